@@ -1,0 +1,27 @@
+"""Argument checks shared by the public functions: errors that name the argument and the shape."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+
+
+def check_last_dims(x: torch.Tensor, name: str, dims: Sequence[int | None]) -> None:
+    """Raise ``ValueError`` unless ``x`` is a tensor whose trailing dims are ``dims``.
+
+    ``None`` in ``dims`` accepts any size at that position.
+    """
+    expected = "(..., " + ", ".join("*" if d is None else str(d) for d in dims) + ")"
+    if not isinstance(x, torch.Tensor):
+        raise ValueError(f"{name} must be a torch.Tensor of shape {expected}, got {type(x).__name__}")
+    if x.ndim < len(dims) or any(
+        d is not None and s != d for s, d in zip(x.shape[x.ndim - len(dims):], dims, strict=True)
+    ):
+        raise ValueError(f"{name} must have shape {expected}, got {tuple(x.shape)}")
+
+
+def check_floating(x: torch.Tensor, name: str) -> None:
+    """Raise ``ValueError`` unless ``x`` has a floating dtype."""
+    if not torch.is_floating_point(x):
+        raise ValueError(f"{name} must be a floating-point tensor, got dtype {x.dtype}")
