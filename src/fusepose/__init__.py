@@ -1,7 +1,15 @@
 """fusepose: IMU-vision sensor fusion in kinematic space for 3D human pose estimation."""
 
+from fusepose.kinematics import FKLayer, IKLayer, forward_kinematics, inverse_kinematics
 from fusepose.skeleton import Skeleton
 
 __version__ = "0.1.0"
 
-__all__ = ["Skeleton", "__version__"]
+__all__ = [
+    "FKLayer",
+    "IKLayer",
+    "Skeleton",
+    "__version__",
+    "forward_kinematics",
+    "inverse_kinematics",
+]

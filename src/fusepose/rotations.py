@@ -96,18 +96,18 @@ def quat_between(u: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     antiparallel vectors give a half turn about a perpendicular axis from :func:`any_perpendicular`.
     The result has ``w >= 0``.
     """
-    u, v = torch.broadcast_tensors(u, v)
+    # Unit vectors first (a fixed rest bone ``u`` is normalised before broadcasting, once).
     uh, vh = safe_normalize(u), safe_normalize(v)
+    u_ok = (uh * uh).sum(-1, keepdim=True) > 0.5
+    half_turn = torch.cat([any_perpendicular(uh), torch.zeros_like(uh[..., :1])], dim=-1)
+    uh, vh = torch.broadcast_tensors(uh, vh)
     w = 1.0 + (uh * vh).sum(-1, keepdim=True)
-    xyz = torch.linalg.cross(uh, vh, dim=-1)
-    q = torch.cat([xyz, w], dim=-1)
-    degenerate_zero = ((uh * uh).sum(-1, keepdim=True) < 0.5) | ((vh * vh).sum(-1, keepdim=True) < 0.5)
-    antiparallel = (w < 1e-6) & ~degenerate_zero
-    half_turn = torch.cat([any_perpendicular(uh), torch.zeros_like(w)], dim=-1)
-    ident = torch.zeros_like(q)
-    ident[..., 3] = 1.0
-    q = torch.where(antiparallel, half_turn, q)
-    q = torch.where(degenerate_zero, ident, q)
+    q = torch.cat([torch.linalg.cross(uh, vh, dim=-1), w], dim=-1)
+    # |q|^2 = 2 w for unit inputs: below ~1e-12 the axis is lost to rounding (antiparallel).
+    antiparallel = w < 1e-12 if q.dtype == torch.float64 else w < 1e-6
+    degenerate = ~(u_ok & ((vh * vh).sum(-1, keepdim=True) > 0.5))
+    q = torch.where(antiparallel, half_turn.expand_as(q), q)
+    q = torch.where(degenerate, q.new_tensor([0.0, 0.0, 0.0, 1.0]), q)
     return quat_normalize(q)
 
 

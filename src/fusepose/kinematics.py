@@ -1,0 +1,203 @@
+"""Differentiable forward kinematics and canonical inverse kinematics (paper III-A, Alg. 1).
+
+Model (DESIGN.md): joint ``j`` owns the bone ``pa(j) -> j`` with rest vector ``r_j`` (from the rest
+pose). ``G_j`` is the rotation of bone ``j`` relative to rest (world frame), ``L_j = G_pa(j)^-1 G_j``
+its local rotation.
+
+- FK: ``G_j = G_pa(j) L_j``, ``p_root = T_1``, ``p_j = p_pa(j) + G_j r_j``. The root's own entry of
+  ``local_rotations`` is applied as ``G_root`` (identity from IK, so FK(IK(P)) needs nothing more).
+- Canonical IK: ``G_j`` is the minimal rotation taking ``r_j`` onto the observed bone
+  ``b_j = p_j - p_pa(j)``; ``G_root`` is the identity. Every bone is solved at once (the minimal
+  rotation of a bone does not depend on its parent), and ``L_j = G_pa(j)^-1 G_j`` is one gather.
+
+FK sweeps the depth levels of the tree (about five for a human), each level one batched step over
+every frame and every joint of that level.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from fusepose._checks import check_floating, check_last_dims
+from fusepose.rotations import quat_between, quat_conj, quat_mul
+from fusepose.skeleton import Skeleton
+
+
+def _quat_rotate(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """Rotate ``v`` ``(..., 3)`` by unit ``q`` ``(..., 4)`` of the same shape (few kernels)."""
+    u, w = q[..., :3], q[..., 3:]
+    t = torch.linalg.cross(u, v, dim=-1)
+    t = t + t
+    return v + w * t + torch.linalg.cross(u, t, dim=-1)
+
+
+class _Tree:
+    """Index tensors of a skeleton for the batched sweeps, cached per device.
+
+    Joints are visited in level order (``order``), so each depth level is one contiguous slice
+    and its parents are gathered from the previous level by a small local index.
+    """
+
+    def __init__(self, skeleton: Skeleton, device: torch.device) -> None:
+        order = list(skeleton.topological_order)
+        where = {j: i for i, j in enumerate(order)}
+        self.parents = skeleton.parents_tensor(device)
+        self.root = skeleton.root
+        self.order = torch.tensor(order, dtype=torch.long, device=device)
+        self.inverse_order = torch.tensor(
+            [where[j] for j in range(len(order))], dtype=torch.long, device=device
+        )
+        self.slices: list[tuple[int, int, torch.Tensor]] = []  # (start, stop, parent in prev level)
+        start = 1
+        prev_start = 0
+        for level in skeleton.levels[1:]:
+            local = [where[skeleton.parents[j]] - prev_start for j in level]
+            self.slices.append(
+                (start, start + len(level), torch.tensor(local, dtype=torch.long, device=device))
+            )
+            prev_start, start = start, start + len(level)
+
+
+_TREES: dict[tuple[Skeleton, torch.device], _Tree] = {}
+
+
+def _tree(skeleton: Skeleton, device: torch.device) -> _Tree:
+    key = (skeleton, device)
+    if key not in _TREES:
+        _TREES[key] = _Tree(skeleton, device)
+    return _TREES[key]
+
+
+def _rest_bones(rest_pose: torch.Tensor, tree: _Tree) -> torch.Tensor:
+    return rest_pose - rest_pose[..., tree.parents, :]
+
+
+def _check_pose(x: torch.Tensor, name: str, skeleton: Skeleton, last: int) -> None:
+    check_last_dims(x, name, (skeleton.num_joints, last))
+    check_floating(x, name)
+
+
+def forward_kinematics(
+    local_rotations: torch.Tensor,
+    rest_pose: torch.Tensor,
+    skeleton: Skeleton,
+    root_position: torch.Tensor | None = None,
+    return_global: bool = False,
+) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
+    """Joint positions from local rotations on a rest pose (paper Eq. 2-3).
+
+    Args:
+        local_rotations: ``(..., J, 4)`` unit quaternions ``L_j`` (xyzw); the root entry is its
+            global rotation.
+        rest_pose: ``(..., J, 3)`` rest T-pose in mm (``(J, 3)`` shared by the batch is fine).
+        skeleton: the kinematic tree.
+        root_position: ``(..., 3)`` position ``T_1`` of the root; the rest pose's root when None.
+        return_global: also return the global rotations ``G`` ``(..., J, 4)``.
+
+    Returns:
+        ``(..., J, 3)`` positions in mm, and ``G`` when ``return_global``. Bone lengths are the
+        rest pose's, always.
+    """
+    _check_pose(local_rotations, "local_rotations", skeleton, 4)
+    _check_pose(rest_pose, "rest_pose", skeleton, 3)
+    tree = _tree(skeleton, local_rotations.device)
+    rest_bones = _rest_bones(rest_pose.to(local_rotations.dtype), tree)
+    batch = torch.broadcast_shapes(local_rotations.shape[:-2], rest_pose.shape[:-2])
+    if root_position is None:
+        root_position = rest_pose[..., tree.root, :].to(local_rotations.dtype)
+    else:
+        check_last_dims(root_position, "root_position", (3,))
+        batch = torch.broadcast_shapes(batch, root_position.shape[:-1])
+    # Level order: every level a contiguous slice of L and of the rest bones.
+    L = local_rotations.index_select(-2, tree.order)
+    L = L * torch.rsqrt((L * L).sum(-1, keepdim=True))  # FK keeps rest lengths even if |q| != 1
+    L = L.expand(*batch, *L.shape[-2:])
+    rest_bones = rest_bones.index_select(-2, tree.order).expand(*batch, *rest_bones.shape[-2:])
+    G_levels = [L[..., :1, :]]
+    P_levels = [root_position.expand(*batch, 3)[..., None, :]]
+    for start, stop, parent in tree.slices:
+        g = quat_mul(G_levels[-1].index_select(-2, parent), L[..., start:stop, :])
+        p = P_levels[-1].index_select(-2, parent) + _quat_rotate(g, rest_bones[..., start:stop, :])
+        G_levels.append(g)
+        P_levels.append(p)
+    P = torch.cat(P_levels, dim=-2).index_select(-2, tree.inverse_order)
+    if not return_global:
+        return P
+    G = torch.cat(G_levels, dim=-2).index_select(-2, tree.inverse_order)
+    return P, G
+
+
+def inverse_kinematics(
+    pose: torch.Tensor,
+    rest_pose: torch.Tensor,
+    skeleton: Skeleton,
+    return_global: bool = False,
+) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
+    """Canonical IK: local rotations that FK turns into ``pose``'s bone directions (Eq. 4, Alg. 1).
+
+    Args:
+        pose: ``(..., J, 3)`` observed joints in mm.
+        rest_pose: ``(..., J, 3)`` rest T-pose in mm.
+        skeleton: the kinematic tree.
+        return_global: also return the global rotations ``G`` ``(..., J, 4)``.
+
+    Returns:
+        ``(..., J, 4)`` local rotations (root entry identity, ``w >= 0`` for every bone's ``G``),
+        and ``G`` when ``return_global``. The root position ``T_1`` is ``pose[..., root, :]``.
+        A zero-length observed bone gets ``G_j = I``; an antiparallel one a half turn about a
+        stable perpendicular axis; a NaN joint makes NaN only the rotations it determines.
+    """
+    _check_pose(pose, "pose", skeleton, 3)
+    _check_pose(rest_pose, "rest_pose", skeleton, 3)
+    tree = _tree(skeleton, pose.device)
+    bones = pose - pose[..., tree.parents, :]
+    G = quat_between(_rest_bones(rest_pose.to(pose.dtype), tree), bones)  # root: zero -> identity
+    L = quat_mul(quat_conj(G[..., tree.parents, :]), G)
+    root_ident = torch.zeros_like(G[..., tree.root, :])
+    root_ident[..., 3] = 1.0
+    L = L.index_copy(-2, torch.tensor([tree.root], device=pose.device), root_ident[..., None, :])
+    return (L, G) if return_global else L
+
+
+class FKLayer(nn.Module):
+    """Parameter-free FK layer holding a skeleton and its rest pose as buffers.
+
+    ``forward(local_rotations (..., J, 4), root_position (..., 3) | None) -> (..., J, 3)``.
+    With ``compile=True`` the sweep is compiled by ``torch.compile`` (fastest at large batch).
+    """
+
+    def __init__(self, skeleton: Skeleton, rest_pose: torch.Tensor, compile: bool = False) -> None:
+        super().__init__()
+        _check_pose(rest_pose, "rest_pose", skeleton, 3)
+        self.skeleton = skeleton
+        self.register_buffer("parents", skeleton.parents_tensor())
+        self.register_buffer("rest_pose", rest_pose.detach().clone())
+        self._fk = torch.compile(forward_kinematics, dynamic=True) if compile else forward_kinematics
+
+    def forward(
+        self,
+        local_rotations: torch.Tensor,
+        root_position: torch.Tensor | None = None,
+        return_global: bool = False,
+    ):
+        return self._fk(local_rotations, self.rest_pose, self.skeleton, root_position, return_global)
+
+
+class IKLayer(nn.Module):
+    """Parameter-free canonical IK layer holding a skeleton and its rest pose as buffers.
+
+    ``forward(pose (..., J, 3)) -> (..., J, 4)`` local rotations (and ``G`` with
+    ``return_global=True``).
+    """
+
+    def __init__(self, skeleton: Skeleton, rest_pose: torch.Tensor, compile: bool = False) -> None:
+        super().__init__()
+        _check_pose(rest_pose, "rest_pose", skeleton, 3)
+        self.skeleton = skeleton
+        self.register_buffer("parents", skeleton.parents_tensor())
+        self.register_buffer("rest_pose", rest_pose.detach().clone())
+        self._ik = torch.compile(inverse_kinematics, dynamic=True) if compile else inverse_kinematics
+
+    def forward(self, pose: torch.Tensor, return_global: bool = False):
+        return self._ik(pose, self.rest_pose, self.skeleton, return_global)
