@@ -1,0 +1,334 @@
+"""BVH motion capture files: parsing, units, a z-up world, and forward kinematics.
+
+:func:`read_bvh` parses ``HIERARCHY`` and ``MOTION`` (any channel order per joint, rotation and
+position channels, ``End Site`` leaves, LF / CRLF / mixed line endings) and runs the file's own
+forward kinematics, vectorised over frames: each joint's rotation is the product of its rotation
+channels *in the order listed*, as intrinsic rotations, so ``Zrotation Xrotation Yrotation`` is
+``R = Rz Rx Ry`` acting on column vectors. A joint with position channels takes them as its
+translation in the parent frame, replacing the matching ``OFFSET`` components (as Blender and
+MotionBuilder read them).
+
+Conventions of the result (DESIGN.md):
+
+- **Units.** Everything is converted to millimetres once, at load time, by ``scale_to_mm``: a
+  number, a preset name of :data:`UNITS` (``"cmu"`` is the CMU unit, 1 unit = 2.54 / 0.45 cm,
+  about 5.64 cm; ``"inch"`` is the Meta FAIR rig's), or ``"auto"``: the unit of a recognised rig
+  (:data:`RIG_UNITS`: the cgspeed CMU conversions by their ``LHipJoint``/``RHipJoint``, the FAIR
+  rig by ``Spine3`` + ``LeftHandEnd``), else the preset that makes the rig's rest-pose height (End
+  Sites included, along the up axis) closest to 1.7 m on a log scale; the presets are at least a
+  factor 2.2 apart, so an adult of 1.2-2.5 m is never ambiguous. ``height_mm`` instead rescales
+  the rig to a given standing height (for files whose unit is unknown or whose subject is not
+  life-size: the FAIR clips read in inches are 0.97 and 1.15 m tall).
+- **World frame.** z up, and the rig's rest pose facing ``+y`` with ``+x`` the subject's right,
+  the body frame of :meth:`fusepose.Skeleton.rest_pose`. The file's up and forward axes are
+  ``up`` / ``forward`` (signed axes such as ``"+y"``) or found with ``"auto"``: up is the axis
+  from the root to the joint whose name contains ``head`` in the rest pose (``+y`` without one,
+  the BVH custom), the subject's right is the mean of the ``right``-named joints minus the mean of
+  the ``left``-named ones (also ``R``/``L`` followed by a capital, as in ``RHipJoint``), and
+  forward is ``up x right`` (``+z`` for a y-up rig without side names). A fixed rotation
+  ``world_from_file`` is then folded into the root, so CMU (y up, facing +z) becomes
+  ``(x, y, z) -> (-x, z, y)``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+import roma
+import torch
+
+from fusepose.data._bvh_parse import BvhFormatError, Joint, parse_hierarchy, parse_motion
+from fusepose.rotations import quat_apply, quat_canonical, quat_mul, rotmat_to_quat
+from fusepose.skeleton import Skeleton
+
+#: Length units, in millimetres per file unit.
+UNITS: dict[str, float] = {
+    "mm": 1.0,
+    "cm": 10.0,
+    "inch": 25.4,
+    "cmu": 25.4 / 0.45,
+    "m": 1000.0,
+}
+
+#: Units of recognised rigs: (joint names that must all be present, unit name).
+RIG_UNITS: tuple[tuple[frozenset[str], str], ...] = (
+    (frozenset({"lhipjoint", "rhipjoint"}), "cmu"),
+    (frozenset({"spine3", "lefthandend", "righthandend"}), "inch"),
+)
+
+_TYPICAL_HEIGHT_MM = 1700.0
+# Standard capture rates, NTSC variants included; a frame time printed to d decimals that rounds
+# to one of these is read as that rate (``.0083333`` -> 120, ``0.008342`` -> 120000 / 1001).
+_RATES = tuple(
+    r for base in (24, 25, 30, 48, 50, 60, 100, 120, 200, 240, 250, 480, 500, 1000)
+    for r in (float(base), base * 1000.0 / 1001.0)
+)
+_AXES = {"x": 0, "y": 1, "z": 2}
+
+
+@dataclass(frozen=True)
+class BvhMotion:
+    """One BVH file after units, world frame and forward kinematics.
+
+    ``J`` counts the file's joints *and* its End Sites (named ``<parent>_end``, no channels,
+    orientation of their parent), in the file's order (parents first). ``T`` is the frame count.
+
+    Attributes:
+        path: the file read.
+        names, parents: the rig's tree (root's parent -1).
+        end_site: which entries are End Sites.
+        channels: each joint's channel names as written (``()`` for End Sites).
+        offsets: ``(J, 3)`` mm, each joint's OFFSET in its parent segment's frame (file axes).
+        positions: ``(T, J, 3)`` mm, joint positions in the z-up world.
+        rotations: ``(T, J, 4)`` xyzw, world-from-segment orientation of each joint's segment
+            (twist included, ``w >= 0``); an End Site has its parent's.
+        fps: frames per second (see :func:`read_bvh` for rounding).
+        scale_to_mm: the unit factor applied; ``unit`` its preset name, ``"custom"`` for a
+            number, ``"height"`` when rescaled by ``height_mm``.
+        world_from_file: ``(4,)`` xyzw, the fixed rotation from file axes to the world.
+    """
+
+    path: str
+    names: tuple[str, ...]
+    parents: tuple[int, ...]
+    end_site: tuple[bool, ...]
+    channels: tuple[tuple[str, ...], ...]
+    offsets: torch.Tensor
+    positions: torch.Tensor
+    rotations: torch.Tensor
+    fps: float
+    scale_to_mm: float
+    unit: str
+    world_from_file: torch.Tensor
+
+    @property
+    def num_frames(self) -> int:
+        return self.positions.shape[0]
+
+    def index(self, name: str) -> int:
+        """Index of a joint by name, exact or else case-insensitive."""
+        if name in self.names:
+            return self.names.index(name)
+        low = [n.lower() for n in self.names]
+        if name.lower() in low:
+            return low.index(name.lower())
+        raise ValueError(f"{self.path}: no joint {name!r}; the rig has {list(self.names)}")
+
+    @cached_property
+    def skeleton(self) -> Skeleton:
+        """The full rig as a :class:`fusepose.Skeleton` (no rest directions)."""
+        return Skeleton(names=self.names, parents=self.parents)
+
+    def rest_positions(self) -> torch.Tensor:
+        """Joint positions ``(J, 3)`` mm of the rig's rest pose (all channels zero), root at 0,
+        in the world frame."""
+        off = quat_apply(self.world_from_file.to(self.offsets), self.offsets)
+        off[self.parents.index(-1)] = 0.0
+        return self.skeleton.chain_sum(off)
+
+    @property
+    def standing_height(self) -> float:
+        """Height in mm of the rest pose, lowest to highest point (End Sites included)."""
+        z = self.rest_positions()[:, 2]
+        return float(z.max() - z.min())
+
+
+def _rate(frame_time: str) -> float:
+    """Frames per second from the frame time as written, snapped to a standard rate."""
+    dt = float(frame_time)
+    decimals = len(frame_time.partition(".")[2]) if "." in frame_time else 0
+    tol = 0.5 * 10.0 ** (-decimals) if decimals else 0.0
+    for r in _RATES:
+        if abs(1.0 / r - dt) <= tol + 1e-12:
+            return r
+    return 1.0 / dt
+
+
+def _axis(spec: str, what: str) -> np.ndarray:
+    s = spec.strip().lower()
+    sign = -1.0 if s.startswith("-") else 1.0
+    s = s.lstrip("+-")
+    if s not in _AXES:
+        raise ValueError(f"{what} must be a signed axis ('+y', '-z', ...) or 'auto'; got {spec!r}")
+    v = np.zeros(3)
+    v[_AXES[s]] = sign
+    return v
+
+
+def _snap(v: np.ndarray) -> np.ndarray:
+    out = np.zeros(3)
+    k = int(np.argmax(np.abs(v)))
+    out[k] = math.copysign(1.0, v[k])
+    return out
+
+
+def _side(name: str) -> int:
+    """+1 for a right-side name, -1 for a left-side one, 0 otherwise."""
+    low = name.lower()
+    if "right" in low or (len(name) > 1 and name[0] == "R" and name[1].isupper()):
+        return 1
+    if "left" in low or (len(name) > 1 and name[0] == "L" and name[1].isupper()):
+        return -1
+    return 0
+
+
+def _world_from_file(joints: list[Joint], rest: np.ndarray, up: str, forward: str) -> np.ndarray:
+    """Rotation matrix (3, 3) taking file axes to the z-up, rest-facing-+y world."""
+    names = [j.name.lower() for j in joints]
+    if up == "auto":
+        heads = [i for i, n in enumerate(names) if "head" in n and not joints[i].end_site]
+        u = _snap(rest[heads[0]] - rest[0]) if heads else np.array([0.0, 1.0, 0.0])
+    else:
+        u = _axis(up, "up")
+    if forward == "auto":
+        side = np.array([_side(j.name) for j in joints], dtype=np.float64)
+        right = np.zeros(3)
+        if (side > 0).any() and (side < 0).any():
+            right = rest[side > 0].mean(0) - rest[side < 0].mean(0)
+        right = right - right.dot(u) * u
+        if np.linalg.norm(right) > 1e-9:
+            f = _snap(np.cross(u, _snap(right)))
+        else:
+            f = np.array([0.0, 0.0, 1.0]) if u[1] != 0 else np.array([0.0, 1.0, 0.0])
+    else:
+        f = _axis(forward, "forward")
+    if abs(f.dot(u)) > 0.5:
+        raise ValueError(f"forward axis {f.tolist()} is not perpendicular to up {u.tolist()}")
+    return np.stack([np.cross(f, u), f, u])  # rows: world x (right), y (forward), z (up)
+
+
+def _scale(
+    spec: float | str, height: float, names: list[str], height_mm: float | None, path: str
+) -> tuple[float, str]:
+    if height_mm is not None:
+        if not (height_mm > 0 and height > 0):
+            raise ValueError(f"{path}: height_mm must be positive and the rig of non-zero height")
+        return float(height_mm) / height, "height"
+    if isinstance(spec, str):
+        if spec == "auto":
+            low = {n.lower() for n in names}
+            for signature, unit in RIG_UNITS:
+                if signature <= low:
+                    return UNITS[unit], unit
+            if not height > 0:
+                raise ValueError(f"{path}: cannot guess the units of a flat rig; pass scale_to_mm")
+            unit = min(UNITS, key=lambda u: abs(math.log(height * UNITS[u] / _TYPICAL_HEIGHT_MM)))
+            return UNITS[unit], unit
+        if spec not in UNITS:
+            raise ValueError(
+                f"scale_to_mm must be a number, 'auto' or one of {sorted(UNITS)}; got {spec!r}"
+            )
+        return UNITS[spec], spec
+    if not float(spec) > 0:
+        raise ValueError(f"scale_to_mm must be positive, got {spec}")
+    return float(spec), "custom"
+
+
+def _local_rotations(joints: list[Joint], frames: torch.Tensor) -> list[torch.Tensor | None]:
+    """Per joint ``(T, 4)`` from its rotation channels (intrinsic, in the listed order)."""
+    out: list[torch.Tensor | None] = []
+    col = 0
+    for j in joints:
+        rot = [(k, c[0]) for k, c in enumerate(j.channels) if c.endswith("rotation")]
+        if rot:
+            angles = frames[:, [col + k for k, _ in rot]]
+            out.append(roma.euler_to_unitquat("".join(a for _, a in rot), angles, degrees=True))
+        else:
+            out.append(None)
+        col += len(j.channels)
+    return out
+
+
+def _translations(joints: list[Joint], frames: torch.Tensor, scale: float) -> list[torch.Tensor]:
+    """Per joint ``(T, 3)`` or ``(1, 3)`` translation in the parent frame, mm."""
+    out, col = [], 0
+    for j in joints:
+        t = frames.new_tensor(j.offset).mul(scale)[None].expand(frames.shape[0], 3).clone()
+        for k, c in enumerate(j.channels):
+            if c.endswith("position"):
+                t[:, _AXES[c[0].lower()]] = frames[:, col + k] * scale
+        out.append(t)
+        col += len(j.channels)
+    return out
+
+
+def read_bvh(
+    path: str | Path,
+    scale_to_mm: float | str = "auto",
+    up: str = "auto",
+    forward: str = "auto",
+    fps: float | None = None,
+    height_mm: float | None = None,
+    dtype: torch.dtype = torch.float32,
+) -> BvhMotion:
+    """Read a BVH file and run its forward kinematics.
+
+    Args:
+        path: the ``.bvh`` file.
+        scale_to_mm: millimetres per file unit, a name of :data:`UNITS`, or ``"auto"`` (see the
+            module docstring).
+        up, forward: the file's up axis and the rest pose's facing direction as signed axes
+            (``"+y"``, ``"-z"``, ...), or ``"auto"``.
+        fps: frame rate override; else ``1 / Frame Time``, snapped to a standard rate when the
+            printed frame time rounds to it (``0.008342`` s -> 119.88 Hz).
+        height_mm: if given, ignore ``scale_to_mm`` and scale the rig so that its rest-pose
+            standing height (:attr:`BvhMotion.standing_height`) is this many mm.
+        dtype: floating dtype of the tensors (the kinematics run in float64).
+
+    Returns:
+        :class:`BvhMotion` with positions ``(T, J, 3)`` mm and rotations ``(T, J, 4)``.
+
+    Raises:
+        BvhFormatError: malformed file, naming file and line.
+    """
+    path = str(path)
+    lines = Path(path).read_text(encoding="utf-8", errors="replace").splitlines()
+    motion = next((i for i, t in enumerate(lines) if t.strip() == "MOTION"), None)
+    if motion is None:
+        raise BvhFormatError(path, len(lines), "no MOTION section")
+    joints = parse_hierarchy(lines, motion, path)
+    n_channels = sum(len(j.channels) for j in joints)
+    data, frame_time = parse_motion(lines, motion + 1, n_channels, path)
+    parents = [j.parent for j in joints]
+    offsets = np.array([j.offset for j in joints], dtype=np.float64)
+    rest = offsets.copy()
+    rest[0] = 0.0
+    for k in range(1, len(joints)):
+        rest[k] += rest[parents[k]]
+    world = _world_from_file(joints, rest, up, forward)
+    height = float(np.ptp(rest @ world[2]))
+    scale, unit = _scale(scale_to_mm, height, [j.name for j in joints], height_mm, path)
+
+    frames = torch.from_numpy(data)
+    w = rotmat_to_quat(torch.from_numpy(world))
+    local = _local_rotations(joints, frames)
+    trans = _translations(joints, frames, scale)
+    glob: list[torch.Tensor] = []
+    pos: list[torch.Tensor] = []
+    for k, (q, t) in enumerate(zip(local, trans, strict=True)):
+        if parents[k] < 0:
+            qw = w.expand(frames.shape[0], 4)
+            glob.append(qw if q is None else quat_mul(qw, q))
+            pos.append(quat_apply(qw, t))
+        else:
+            qp = glob[parents[k]]
+            glob.append(qp if q is None else quat_mul(qp, q))
+            pos.append(pos[parents[k]] + quat_apply(qp, t))
+    return BvhMotion(
+        path=path,
+        names=tuple(j.name for j in joints),
+        parents=tuple(parents),
+        end_site=tuple(j.end_site for j in joints),
+        channels=tuple(j.channels for j in joints),
+        offsets=torch.from_numpy(offsets * scale).to(dtype),
+        positions=torch.stack(pos, dim=1).to(dtype),
+        rotations=quat_canonical(torch.stack(glob, dim=1)).to(dtype),
+        fps=float(fps) if fps is not None else _rate(frame_time),
+        scale_to_mm=scale,
+        unit=unit,
+        world_from_file=w.to(dtype),
+    )
