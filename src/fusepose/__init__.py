@@ -1,5 +1,6 @@
 """fusepose: IMU-vision sensor fusion in kinematic space for 3D human pose estimation."""
 
+from fusepose.fusion import FusionResult, KineFuse, NaiveFuse, kine_fuse, naive_fuse
 from fusepose.kinematics import FKLayer, IKLayer, forward_kinematics, inverse_kinematics
 from fusepose.skeleton import Skeleton
 
@@ -7,9 +8,14 @@ __version__ = "0.1.0"
 
 __all__ = [
     "FKLayer",
+    "FusionResult",
     "IKLayer",
+    "KineFuse",
+    "NaiveFuse",
     "Skeleton",
     "__version__",
     "forward_kinematics",
     "inverse_kinematics",
+    "kine_fuse",
+    "naive_fuse",
 ]

@@ -21,7 +21,7 @@ from torch import nn
 
 from fusepose._checks import check_floating, check_last_dims
 from fusepose.rotations import quat_between, quat_conj, quat_mul
-from fusepose.skeleton import Skeleton
+from fusepose.skeleton import LevelIndex, Skeleton
 
 
 def _quat_rotate(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
@@ -32,44 +32,7 @@ def _quat_rotate(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     return v + w * t + torch.linalg.cross(u, t, dim=-1)
 
 
-class _Tree:
-    """Index tensors of a skeleton for the batched sweeps, cached per device.
-
-    Joints are visited in level order (``order``), so each depth level is one contiguous slice
-    and its parents are gathered from the previous level by a small local index.
-    """
-
-    def __init__(self, skeleton: Skeleton, device: torch.device) -> None:
-        order = list(skeleton.topological_order)
-        where = {j: i for i, j in enumerate(order)}
-        self.parents = skeleton.parents_tensor(device)
-        self.root = skeleton.root
-        self.order = torch.tensor(order, dtype=torch.long, device=device)
-        self.inverse_order = torch.tensor(
-            [where[j] for j in range(len(order))], dtype=torch.long, device=device
-        )
-        self.slices: list[tuple[int, int, torch.Tensor]] = []  # (start, stop, parent in prev level)
-        start = 1
-        prev_start = 0
-        for level in skeleton.levels[1:]:
-            local = [where[skeleton.parents[j]] - prev_start for j in level]
-            self.slices.append(
-                (start, start + len(level), torch.tensor(local, dtype=torch.long, device=device))
-            )
-            prev_start, start = start, start + len(level)
-
-
-_TREES: dict[tuple[Skeleton, torch.device], _Tree] = {}
-
-
-def _tree(skeleton: Skeleton, device: torch.device) -> _Tree:
-    key = (skeleton, device)
-    if key not in _TREES:
-        _TREES[key] = _Tree(skeleton, device)
-    return _TREES[key]
-
-
-def _rest_bones(rest_pose: torch.Tensor, tree: _Tree) -> torch.Tensor:
+def _rest_bones(rest_pose: torch.Tensor, tree: LevelIndex) -> torch.Tensor:
     return rest_pose - rest_pose[..., tree.parents, :]
 
 
@@ -101,30 +64,28 @@ def forward_kinematics(
     """
     _check_pose(local_rotations, "local_rotations", skeleton, 4)
     _check_pose(rest_pose, "rest_pose", skeleton, 3)
-    tree = _tree(skeleton, local_rotations.device)
+    tree = skeleton.level_index(local_rotations.device)
     rest_bones = _rest_bones(rest_pose.to(local_rotations.dtype), tree)
     batch = torch.broadcast_shapes(local_rotations.shape[:-2], rest_pose.shape[:-2])
+    J = skeleton.num_joints
     if root_position is None:
         root_position = rest_pose[..., tree.root, :].to(local_rotations.dtype)
     else:
         check_last_dims(root_position, "root_position", (3,))
         batch = torch.broadcast_shapes(batch, root_position.shape[:-1])
-    # Level order: every level a contiguous slice of L and of the rest bones.
+    # Global rotations, level by level in level order (each level a contiguous slice of L).
     L = local_rotations.index_select(-2, tree.order)
     L = L * torch.rsqrt((L * L).sum(-1, keepdim=True))  # FK keeps rest lengths even if |q| != 1
-    L = L.expand(*batch, *L.shape[-2:])
-    rest_bones = rest_bones.index_select(-2, tree.order).expand(*batch, *rest_bones.shape[-2:])
     G_levels = [L[..., :1, :]]
-    P_levels = [root_position.expand(*batch, 3)[..., None, :]]
     for start, stop, parent in tree.slices:
-        g = quat_mul(G_levels[-1].index_select(-2, parent), L[..., start:stop, :])
-        p = P_levels[-1].index_select(-2, parent) + _quat_rotate(g, rest_bones[..., start:stop, :])
-        G_levels.append(g)
-        P_levels.append(p)
-    P = torch.cat(P_levels, dim=-2).index_select(-2, tree.inverse_order)
+        G_levels.append(quat_mul(G_levels[-1].index_select(-2, parent), L[..., start:stop, :]))
+    G = torch.cat(G_levels, dim=-2).index_select(-2, tree.inverse_order).expand(*batch, J, 4)
+    # Positions: the rotated rest bones summed down the tree, the root's offset its position.
+    offsets = _quat_rotate(G, rest_bones.expand(*batch, J, 3))
+    offsets = offsets.index_copy(-2, tree.root_index, root_position.expand(*batch, 3)[..., None, :])
+    P = tree.accumulate(offsets)
     if not return_global:
         return P
-    G = torch.cat(G_levels, dim=-2).index_select(-2, tree.inverse_order)
     return P, G
 
 
@@ -150,13 +111,13 @@ def inverse_kinematics(
     """
     _check_pose(pose, "pose", skeleton, 3)
     _check_pose(rest_pose, "rest_pose", skeleton, 3)
-    tree = _tree(skeleton, pose.device)
+    tree = skeleton.level_index(pose.device)
     bones = pose - pose[..., tree.parents, :]
     G = quat_between(_rest_bones(rest_pose.to(pose.dtype), tree), bones)  # root: zero -> identity
     L = quat_mul(quat_conj(G[..., tree.parents, :]), G)
     root_ident = torch.zeros_like(G[..., tree.root, :])
     root_ident[..., 3] = 1.0
-    L = L.index_copy(-2, torch.tensor([tree.root], device=pose.device), root_ident[..., None, :])
+    L = L.index_copy(-2, tree.root_index, root_ident[..., None, :])
     return (L, G) if return_global else L
 
 

@@ -78,6 +78,47 @@ def _mirror_name(name: str) -> str | None:
     return None
 
 
+class LevelIndex:
+    """Index tensors of a skeleton for batched sweeps down the tree, on one device.
+
+    Joints are visited in level order (``order``), so each depth level is one contiguous slice
+    ``[start, stop)`` and its parents are gathered from the previous level by a small local index.
+    """
+
+    def __init__(self, skeleton: Skeleton, device: torch.device | str | None) -> None:
+        order = list(skeleton.topological_order)
+        where = {j: i for i, j in enumerate(order)}
+        self.parents = skeleton.parents_tensor(device)
+        self.root = skeleton.root
+        self.root_index = torch.tensor([skeleton.root], dtype=torch.long, device=device)
+        self.order = torch.tensor(order, dtype=torch.long, device=device)
+        self.inverse_order = torch.tensor(
+            [where[j] for j in range(len(order))], dtype=torch.long, device=device
+        )
+        self.slices: list[tuple[int, int, torch.Tensor]] = []  # (start, stop, parent in prev level)
+        start, prev_start = 1, 0
+        for level in skeleton.levels[1:]:
+            local = [where[skeleton.parents[j]] - prev_start for j in level]
+            self.slices.append(
+                (start, start + len(level), torch.tensor(local, dtype=torch.long, device=device))
+            )
+            prev_start, start = start, start + len(level)
+
+    def accumulate(self, offsets: torch.Tensor) -> torch.Tensor:
+        """Sums down the tree: ``out_j = sum of offsets on the path root -> j`` (root's included).
+
+        ``(..., J, C) -> (..., J, C)``; a NaN offset reaches only its joint's descendants.
+        """
+        x = offsets.index_select(-2, self.order)
+        levels = [x[..., :1, :]]
+        for start, stop, parent in self.slices:
+            levels.append(levels[-1].index_select(-2, parent) + x[..., start:stop, :])
+        return torch.cat(levels, dim=-2).index_select(-2, self.inverse_order)
+
+
+_LEVEL_INDEX: dict[tuple[Skeleton, str], LevelIndex] = {}
+
+
 @dataclass(frozen=True)
 class Skeleton:
     """An immutable kinematic tree.
@@ -312,23 +353,18 @@ class Skeleton:
             offsets = roma.quat_action(q, offsets, is_normalized=False)
         return self.chain_sum(offsets)
 
-    @cached_property
-    def _ancestor_mask(self) -> torch.Tensor:
-        """``(J, J)`` with ``[j, k] = 1`` when bone ``k`` lies on the path root -> ``j``."""
-        mask = torch.zeros(self.num_joints, self.num_joints)
-        for j in range(self.num_joints):
-            if self.parents[j] != -1:
-                mask[j, j] = 1.0
-            for k in self.ancestors(j):
-                if self.parents[k] != -1:
-                    mask[j, k] = 1.0
-        return mask
+    def level_index(self, device: torch.device | str | None = None) -> LevelIndex:
+        """The cached :class:`LevelIndex` of this skeleton on ``device``."""
+        key = (self, str(torch.device(device) if device is not None else torch.device("cpu")))
+        if key not in _LEVEL_INDEX:
+            _LEVEL_INDEX[key] = LevelIndex(self, device)
+        return _LEVEL_INDEX[key]
 
     def chain_sum(self, offsets: torch.Tensor) -> torch.Tensor:
-        """Joint positions from per-bone offsets ``(..., J, 3)``: ``p_j = sum of offsets on the
-        path root -> j`` (the root's offset is its position). Finite offsets only."""
-        mask = self._ancestor_mask.to(offsets)
-        return torch.einsum("jk,...kc->...jc", mask, offsets) + offsets[..., self.root, None, :]
+        """Joint positions from per-bone offsets ``(..., J, 3)``: ``p_j`` is the sum of the offsets
+        on the path root -> j, the root's offset being its position."""
+        check_last_dims(offsets, "offsets", (self.num_joints, None))
+        return self.level_index(offsets.device).accumulate(offsets)
 
     def estimate_bone_lengths(
         self,

@@ -1,0 +1,167 @@
+"""KineFuse (paper Alg. 1): fuse IMU rotations with vision in kinematic space.
+
+Canonical IK of the vision pose gives every bone's rotation relative to rest ``G_j^vis``. Each IMU
+bone whose vision direction is more than ``threshold`` from the IMU's takes the IMU's rotation;
+FK on the subject's rest pose then rebuilds the skeleton with constant bone lengths. (Alg. 1 as
+printed compares the IMU bone with the rest bone; like Eq. 7 we compare it with the vision bone.)
+
+Options beyond the paper, all off by default:
+
+- ``imu_twist``: bones under the threshold keep the vision direction but take the IMU's twist
+  about the bone (canonical IK cannot see twist): ``G = G^vis (x) twist(G^imu)``.
+- ``soft``: slerp between vision and IMU rotations by a weight growing with the angle.
+- ``keep_local``: joints whose bones have no trustworthy observation of their own (e.g. an
+  occluded ankle) keep their *local* vision rotation under the fused parent, so a corrected
+  parent (a thigh's twist through a bent knee) carries them along.
+- Where a vision bone is missing (NaN) and the IMU reading is present, the IMU is used.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from torch import nn
+
+from fusepose.fusion.result import FusionResult, prepare_inputs, screening_weights
+from fusepose.kinematics import forward_kinematics, inverse_kinematics
+from fusepose.rotations import (
+    quat_apply,
+    quat_conj,
+    quat_mul,
+    quat_slerp,
+    swing_twist,
+    vector_angle,
+)
+from fusepose.skeleton import Skeleton
+
+
+def _keep_local_mask(
+    keep_local: torch.Tensor | Sequence[str | int] | None, skeleton: Skeleton, like: torch.Tensor
+) -> torch.Tensor | None:
+    if keep_local is None:
+        return None
+    if isinstance(keep_local, torch.Tensor) and keep_local.dtype == torch.bool:
+        if keep_local.shape[-1] != skeleton.num_joints:
+            raise ValueError(
+                f"keep_local mask must have shape (..., {skeleton.num_joints}), got "
+                f"{tuple(keep_local.shape)}"
+            )
+        return keep_local.to(like.device)
+    mask = torch.zeros(skeleton.num_joints, dtype=torch.bool, device=like.device)
+    mask[list(skeleton.indices(keep_local))] = True
+    return mask
+
+
+def _sweep_keep_local(
+    G: torch.Tensor, L_vis: torch.Tensor, keep: torch.Tensor, skeleton: Skeleton
+) -> torch.Tensor:
+    """Level by level: ``G_j = G_pa(j) (x) L_j^vis`` where ``keep`` else the fused ``G_j``."""
+    tree = skeleton.level_index(G.device)
+    keep = keep.expand(G.shape[:-1]).index_select(-1, tree.order)
+    Gs, Ls = G.index_select(-2, tree.order), L_vis.expand_as(G).index_select(-2, tree.order)
+    levels = [Gs[..., :1, :]]
+    for start, stop, parent in tree.slices:
+        carried = quat_mul(levels[-1].index_select(-2, parent), Ls[..., start:stop, :])
+        levels.append(torch.where(keep[..., start:stop, None], carried, Gs[..., start:stop, :]))
+    return torch.cat(levels, dim=-2).index_select(-2, tree.inverse_order)
+
+
+def kine_fuse(
+    pose_vis: torch.Tensor,
+    imu_rotations: torch.Tensor,
+    imu_joints: str | Sequence[str | int],
+    rest_pose: torch.Tensor,
+    skeleton: Skeleton,
+    threshold: float = 0.25,
+    imu_valid: torch.Tensor | None = None,
+    soft: float | None = None,
+    imu_twist: bool = False,
+    keep_local: torch.Tensor | Sequence[str | int] | None = None,
+) -> FusionResult:
+    """KineFuse (Alg. 1).
+
+    Args:
+        pose_vis: ``(..., J, 3)`` vision pose in mm.
+        imu_rotations: ``(..., K, 4)`` IMU bones' rotations relative to rest ``G_j^imu`` (xyzw).
+        imu_joints: the K joints owning the IMU bones (set name, names or indices).
+        rest_pose: ``(..., J, 3)`` the subject's rest T-pose (known or estimated bone lengths).
+        skeleton: the kinematic tree.
+        threshold: screening angle in radians (paper: 0.25); 0 always takes the IMU, pi never.
+        imu_valid: optional ``(..., K)`` mask of readings present (NaN readings are missing too).
+        soft: None (hard switch) or the width in radians of a soft blend.
+        imu_twist: take the IMU's twist also for bones under the threshold.
+        keep_local: joints (names/indices, or a bool mask ``(..., J)``) whose bones keep their
+            vision local rotation under the fused parent.
+
+    Returns:
+        :class:`FusionResult` with the fused pose, fused local and global rotations and the
+        per-bone screening diagnostics. Bone lengths are the rest pose's in every frame.
+    """
+    q_imu, joints, rest_pose = prepare_inputs(
+        pose_vis, imu_rotations, imu_joints, rest_pose, skeleton, imu_valid
+    )
+    index = torch.tensor(joints, device=pose_vis.device)
+    L_vis, G_vis = inverse_kinematics(pose_vis, rest_pose, skeleton, return_global=True)
+    batch = torch.broadcast_shapes(G_vis.shape[:-2], q_imu.shape[:-2])
+    G_vis = G_vis.expand(*batch, *G_vis.shape[-2:])
+    q_imu = q_imu.expand(*batch, *q_imu.shape[-2:])
+    rest_bones = skeleton.bone_vectors(rest_pose)[..., index, :].expand(*batch, len(joints), 3)
+    G_vis_k = G_vis[..., index, :]
+    b_vis = skeleton.bone_vectors(pose_vis)[..., index, :].expand_as(rest_bones)
+    angles = vector_angle(quat_apply(q_imu, rest_bones), b_vis)
+    weights = screening_weights(angles, threshold, soft)
+    imu_ok = torch.isfinite(q_imu).all(-1)
+    weights = torch.where(imu_ok & ~torch.isfinite(b_vis).all(-1), 1.0, weights)
+    q_imu = torch.where(imu_ok[..., None], q_imu, G_vis_k)  # a missing reading falls back to vision
+    base = G_vis_k
+    if imu_twist:
+        _, twist = swing_twist(q_imu, rest_bones)
+        base = torch.where(imu_ok[..., None], quat_mul(G_vis_k, twist), G_vis_k)
+    base = torch.where(torch.isfinite(base), base, q_imu)
+    if soft is None:
+        G_k = torch.where(weights[..., None] > 0.5, q_imu, base)
+    else:
+        G_k = quat_slerp(base, q_imu, weights)
+    G = G_vis.index_copy(-2, index, G_k)
+    keep = _keep_local_mask(keep_local, skeleton, G)
+    if keep is not None:
+        G = _sweep_keep_local(G, L_vis, keep, skeleton)
+    tree = skeleton.level_index(G.device)
+    L = quat_mul(quat_conj(G[..., tree.parents, :]), G)
+    L = L.index_copy(-2, tree.root_index, G[..., tree.root_index, :])  # G_root = identity
+    pose = forward_kinematics(L, rest_pose, skeleton, root_position=pose_vis[..., skeleton.root, :])
+    return FusionResult(
+        pose=pose, replaced=weights > 0.5, angles=angles, weights=weights, imu_joints=joints,
+        local_rotations=L, global_rotations=G,
+    )
+
+
+class KineFuse(nn.Module):
+    """:func:`kine_fuse` as a module holding the skeleton, rest pose, IMU set and options.
+
+    ``forward(pose_vis (..., J, 3), imu_rotations (..., K, 4), imu_valid=None) -> FusionResult``.
+    """
+
+    def __init__(
+        self,
+        skeleton: Skeleton,
+        rest_pose: torch.Tensor,
+        imu_joints: str | Sequence[str | int] = "limbs8",
+        threshold: float = 0.25,
+        soft: float | None = None,
+        imu_twist: bool = False,
+        keep_local: Sequence[str | int] | None = None,
+    ) -> None:
+        super().__init__()
+        self.skeleton = skeleton
+        self.imu_joints = imu_joints if isinstance(imu_joints, str) else skeleton.indices(imu_joints)
+        self.threshold, self.soft, self.imu_twist = threshold, soft, imu_twist
+        self.keep_local = None if keep_local is None else skeleton.indices(keep_local)
+        self.register_buffer("rest_pose", rest_pose.detach().clone())
+
+    def forward(self, pose_vis, imu_rotations, imu_valid=None) -> FusionResult:
+        return kine_fuse(
+            pose_vis, imu_rotations, self.imu_joints, self.rest_pose, self.skeleton,
+            self.threshold, imu_valid, self.soft, self.imu_twist, self.keep_local,
+        )

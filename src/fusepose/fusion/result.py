@@ -1,0 +1,70 @@
+"""The result object of the fusions, and the argument checks they share."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import torch
+
+from fusepose._checks import check_floating, check_last_dims
+from fusepose.imu import normalize_readings, readings_mask_to_nan, resolve_imu_joints
+from fusepose.skeleton import Skeleton
+
+
+@dataclass
+class FusionResult:
+    """What a fusion returns.
+
+    Attributes:
+        pose: ``(..., J, 3)`` the fused pose in mm.
+        replaced: ``(..., K)`` bool, the IMU bones whose vision estimate was replaced (hard switch)
+            or blended with a weight > 0.5 (soft blend).
+        angles: ``(..., K)`` radians between the IMU bone and the vision bone (NaN where either is
+            missing).
+        weights: ``(..., K)`` the IMU's weight per bone in [0, 1] (0 or 1 for the hard switch).
+        local_rotations: ``(..., J, 4)`` fused local rotations (KineFuse only, else None).
+        global_rotations: ``(..., J, 4)`` fused global rotations (KineFuse only, else None).
+        imu_joints: the K joint indices owning the IMU bones.
+    """
+
+    pose: torch.Tensor
+    replaced: torch.Tensor
+    angles: torch.Tensor
+    weights: torch.Tensor
+    imu_joints: tuple[int, ...]
+    local_rotations: torch.Tensor | None = None
+    global_rotations: torch.Tensor | None = None
+
+
+def prepare_inputs(
+    pose_vis: torch.Tensor,
+    imu_rotations: torch.Tensor,
+    imu_joints: str | Sequence[str | int],
+    rest_pose: torch.Tensor,
+    skeleton: Skeleton,
+    imu_valid: torch.Tensor | None,
+) -> tuple[torch.Tensor, tuple[int, ...], torch.Tensor]:
+    """Check the shared arguments; returns (normalised IMU rotations with NaN where missing,
+    joint indices, rest pose in the vision pose's dtype)."""
+    check_last_dims(pose_vis, "pose_vis", (skeleton.num_joints, 3))
+    check_floating(pose_vis, "pose_vis")
+    check_last_dims(rest_pose, "rest_pose", (skeleton.num_joints, 3))
+    joints = resolve_imu_joints(skeleton, imu_joints)
+    check_last_dims(imu_rotations, "imu_rotations", (len(joints), 4))
+    q = readings_mask_to_nan(imu_rotations.to(pose_vis.dtype), imu_valid)
+    return normalize_readings(q, "imu_rotations"), joints, rest_pose.to(pose_vis.dtype)
+
+
+def screening_weights(
+    angles: torch.Tensor, threshold: float, soft: float | None
+) -> torch.Tensor:
+    """The IMU's weight from the angle between IMU and vision bones (Eq. 7 screening).
+
+    Hard switch (``soft=None``): 1 where ``angle > threshold``. Soft blend: a logistic ramp
+    ``sigmoid((angle - threshold) / soft)`` that grows with the angle. Missing (NaN) angles give 0.
+    """
+    ok = torch.isfinite(angles)
+    a = torch.where(ok, angles, torch.zeros_like(angles))
+    w = (a > threshold).to(a.dtype) if soft is None else torch.sigmoid((a - threshold) / soft)
+    return torch.where(ok, w, torch.zeros_like(w))
