@@ -38,7 +38,6 @@ from functools import cached_property
 from pathlib import Path
 
 import numpy as np
-import roma
 import torch
 
 from fusepose.data._bvh_parse import BvhFormatError, Joint, parse_hierarchy, parse_motion
@@ -229,17 +228,36 @@ def _scale(
 
 
 def _local_rotations(joints: list[Joint], frames: torch.Tensor) -> list[torch.Tensor | None]:
-    """Per joint ``(T, 4)`` from its rotation channels (intrinsic, in the listed order)."""
-    out: list[torch.Tensor | None] = []
-    col = 0
+    """Per joint ``(T, 4)`` from its rotation channels (intrinsic, in the listed order).
+
+    The same as ``roma.euler_to_unitquat(order, angles, degrees=True)`` per joint (an intrinsic
+    ``"ZXY"`` is ``q_z q_x q_y``), batched: every channel's elementary quaternion at once, then
+    one product per channel position over all joints with that many rotation channels.
+    """
+    cols, axes, per_joint, col = [], [], [], 0
     for j in joints:
-        rot = [(k, c[0]) for k, c in enumerate(j.channels) if c.endswith("rotation")]
-        if rot:
-            angles = frames[:, [col + k for k, _ in rot]]
-            out.append(roma.euler_to_unitquat("".join(a for _, a in rot), angles, degrees=True))
-        else:
-            out.append(None)
+        mine = []
+        for k, c in enumerate(j.channels):
+            if c.endswith("rotation"):
+                mine.append(len(cols))
+                cols.append(col + k)
+                axes.append(_AXES[c[0].lower()])
+        per_joint.append(mine)
         col += len(j.channels)
+    out: list[torch.Tensor | None] = [None] * len(joints)
+    if not cols:
+        return out
+    half = torch.deg2rad(frames[:, cols]) * 0.5  # (T, R)
+    onehot = torch.nn.functional.one_hot(torch.tensor(axes), 3).to(frames)  # (R, 3)
+    elem = torch.cat([onehot * torch.sin(half)[..., None], torch.cos(half)[..., None]], dim=-1)
+    for n in sorted({len(m) for m in per_joint if m}):
+        group = [k for k, m in enumerate(per_joint) if len(m) == n]
+        idx = torch.tensor([per_joint[k] for k in group])  # (G, n)
+        q = elem[:, idx[:, 0]]
+        for i in range(1, n):
+            q = quat_mul(q, elem[:, idx[:, i]])
+        for g, k in enumerate(group):
+            out[k] = q[:, g]
     return out
 
 
