@@ -98,14 +98,14 @@ def quat_between(u: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     """
     # Unit vectors first (a fixed rest bone ``u`` is normalised before broadcasting, once).
     uh, vh = safe_normalize(u), safe_normalize(v)
-    u_ok = (uh * uh).sum(-1, keepdim=True) > 0.5
+    u_zero = (uh * uh).sum(-1, keepdim=True) < 0.5  # False for NaN: NaN stays NaN
     half_turn = torch.cat([any_perpendicular(uh), torch.zeros_like(uh[..., :1])], dim=-1)
     uh, vh = torch.broadcast_tensors(uh, vh)
     w = 1.0 + (uh * vh).sum(-1, keepdim=True)
     q = torch.cat([torch.linalg.cross(uh, vh, dim=-1), w], dim=-1)
     # |q|^2 = 2 w for unit inputs: below ~1e-12 the axis is lost to rounding (antiparallel).
     antiparallel = w < 1e-12 if q.dtype == torch.float64 else w < 1e-6
-    degenerate = ~(u_ok & ((vh * vh).sum(-1, keepdim=True) > 0.5))
+    degenerate = u_zero | ((vh * vh).sum(-1, keepdim=True) < 0.5)
     q = torch.where(antiparallel, half_turn.expand_as(q), q)
     q = torch.where(degenerate, q.new_tensor([0.0, 0.0, 0.0, 1.0]), q)
     return quat_normalize(q)
