@@ -1,0 +1,255 @@
+"""Retargeting a BVH rig onto the fusepose skeletons by a joint-name map.
+
+A map sends each target joint to one source joint of the file, or to the midpoint of two (a
+``(name_a, name_b)`` tuple), e.g. the head centre between ``Head`` and its End Site. Built-in maps
+(:data:`RIG_MAPS`) cover the cgspeed CMU conversions (MotionBuilder- and 3dsMax-friendly), the Meta
+FAIR rig and the Xsens MVN segment names; they are written once per rig in terms of semantic
+points and translated to each preset by :data:`PRESET_POINTS`. The rig is auto-detected from the
+file's joint names; any other rig takes a user map.
+
+Rotations with twist: a bone ``pa(j) -> j`` is carried by the BVH segment in which both of its
+end points are fixed (a point is fixed in its own segment, its parent's, and through zero-length
+offsets in those of coincident joints); when there is none (a bone that spans several source
+segments, as the spine) the segment that moves the child end relative to its parent is used. With
+``R_s(t)`` that segment's world orientation and ``r_j`` the rest bone,
+``G_j(t) = R_s(t) R_s(0)^-1 G_j(0)`` and ``G_j(0) = quat_between(r_j, b_j(0))``, so ``G_j(t) r_j``
+follows the bone and carries the segment's twist; exactly for a rigid bone, approximately
+otherwise (:meth:`MotionSequence.rotation_residual` measures it). The root's ``G`` is the pelvis
+orientation: the rotation that best fits the rest bones of its children onto the observed ones at
+frame 0 (Wahba), then carried by the root's segment.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+
+import roma
+import torch
+
+from fusepose.data.bvh import BvhMotion, read_bvh
+from fusepose.data.motion import MotionSequence
+from fusepose.rotations import quat_between, quat_canonical, quat_conj, quat_mul, rotmat_to_quat
+from fusepose.skeleton import Skeleton
+
+Source = str | tuple[str, str]
+
+_LIMBS = ("hip", "kne", "ank", "sho", "elb", "wri")
+_MB_LIMBS = ("UpLeg", "Leg", "Foot", "Arm", "ForeArm", "Hand")
+
+#: Built-in rigs: semantic point -> source joint(s). ``<joint>_end`` names an End Site.
+RIG_MAPS: dict[str, dict[str, Source]] = {
+    "cmu_motionbuilder": {
+        "pelvis": "Hips", "spine": ("Spine", "Spine1"), "thorax": "Neck1",
+        "nose": ("Head", "Head_end"), "headtop": "Head_end",
+        **{f"{s}{p}": f"{side}{n}" for s, side in (("l", "Left"), ("r", "Right"))
+           for p, n in zip(_LIMBS, _MB_LIMBS, strict=True)},
+    },
+    "cmu_3dsmax": {
+        "pelvis": "Hips", "spine": ("Chest", "Chest2"), "thorax": "Neck",
+        "nose": ("Head", "Head_end"), "headtop": "Head_end",
+        **{f"{s}{p}": f"{side}{n}" for s, side in (("l", "Left"), ("r", "Right"))
+           for p, n in zip(_LIMBS, ("Hip", "Knee", "Ankle", "Shoulder", "Elbow", "Wrist"),
+                           strict=True)},
+    },
+    "fair": {
+        "pelvis": "Hips", "spine": "Spine2", "thorax": "Neck",
+        "nose": ("Head", "Head_end"), "headtop": "Head_end",
+        **{f"{s}{p}": f"{side}{n}" for s, side in (("l", "Left"), ("r", "Right"))
+           for p, n in zip(_LIMBS, _MB_LIMBS, strict=True)},
+    },
+    "xsens_mvn": {
+        "pelvis": "Pelvis", "spine": "T12", "thorax": "Neck",
+        "nose": ("Head", "Head_end"), "headtop": "Head_end",
+        **{f"{s}{p}": f"{side}{n}" for s, side in (("l", "Left"), ("r", "Right"))
+           for p, n in zip(_LIMBS, ("UpperLeg", "LowerLeg", "Foot", "UpperArm", "ForeArm", "Hand"),
+                           strict=True)},
+    },
+}
+
+#: Preset joint -> semantic point of :data:`RIG_MAPS`.
+PRESET_POINTS: dict[str, dict[str, str]] = {
+    "totalcapture16": {
+        "root": "pelvis", "belly": "spine", "neck": "thorax", "nose": "nose",
+        **{f"{s}{p}": f"{s}{p}" for s in "lr" for p in _LIMBS},
+    },
+    "human36m17": {
+        "Pelvis": "pelvis", "Spine": "spine", "Thorax": "thorax", "Neck/Nose": "nose",
+        "Head": "headtop",
+        **{f"{s.upper()}{n}": f"{s}{p}" for s in "lr"
+           for p, n in zip(_LIMBS, ("Hip", "Knee", "Ank", "Sho", "Elb", "Wri"), strict=True)},
+    },
+}
+
+
+def builtin_joint_map(rig: str, target: str) -> dict[str, Source]:
+    """The built-in map of ``rig`` (a key of :data:`RIG_MAPS`) onto preset ``target``."""
+    if rig not in RIG_MAPS:
+        raise ValueError(f"unknown rig {rig!r}; built-in rigs are {sorted(RIG_MAPS)}")
+    if target not in PRESET_POINTS:
+        raise ValueError(f"no built-in map onto {target!r}; presets are {sorted(PRESET_POINTS)}")
+    return {t: RIG_MAPS[rig][p] for t, p in PRESET_POINTS[target].items()}
+
+
+def _names_of(source: Source) -> tuple[str, ...]:
+    return (source,) if isinstance(source, str) else tuple(source)
+
+
+def detect_rig(names: tuple[str, ...] | list[str]) -> str:
+    """The built-in rig all of whose source joints are among ``names`` (case-insensitive)."""
+    low = {n.lower() for n in names}
+    found = [
+        rig for rig, points in RIG_MAPS.items()
+        if all(n.lower() in low for s in points.values() for n in _names_of(s))
+    ]
+    if len(found) != 1:
+        what = "no built-in rig matches" if not found else f"several rigs match ({found})"
+        raise ValueError(
+            f"{what} the joints {sorted(names)}; pass joint_map= (target name -> source name "
+            f"or (name_a, name_b) for a midpoint), or one of {sorted(RIG_MAPS)}"
+        )
+    return found[0]
+
+
+class _Rig:
+    """Which BVH segments hold each point fixed, from the rig's tree and offsets."""
+
+    def __init__(self, motion: BvhMotion) -> None:
+        self.motion = motion
+        self.depth = motion.skeleton.depths
+        n = len(motion.names)
+        moving = [any(c.endswith("position") for c in ch) for ch in motion.channels]
+        zero = (torch.linalg.vector_norm(motion.offsets.double(), dim=-1) < 1e-3).tolist()
+        top = list(range(n))  # the highest joint at the same place (through zero offsets)
+        for k in range(n):
+            p = motion.parents[k]
+            if p >= 0 and zero[k] and not moving[k]:
+                top[k] = top[p]
+        self.fixed: list[frozenset[int]] = []
+        for k in range(n):
+            seg = {i for i in range(n) if top[i] == top[k] and not motion.end_site[i]}
+            p = motion.parents[top[k]]
+            if p >= 0 and not moving[top[k]]:
+                seg.add(p)
+            self.fixed.append(frozenset(seg))
+
+    def fixed_in(self, source: Source) -> frozenset[int]:
+        out = None
+        for n in _names_of(source):
+            f = self.fixed[self.motion.index(n)]
+            out = f if out is None else out & f
+        return out or frozenset()
+
+    def carrier(self, parent: Source | None, child: Source) -> int:
+        """The segment carrying bone ``parent -> child`` (``parent`` None: the root's own)."""
+        child_set = self.fixed_in(child)
+        if not child_set:  # midpoint of unrelated joints: the segment of the first
+            child_set = self.fixed[self.motion.index(_names_of(child)[0])]
+        if parent is not None:
+            common = child_set & self.fixed_in(parent)
+            if common:
+                return max(common, key=lambda s: (self.depth[s], s))
+        return min(child_set, key=lambda s: (self.depth[s], s))
+
+
+def _gather(motion: BvhMotion, sources: list[Source]) -> torch.Tensor:
+    """Positions ``(T, J, 3)`` of each target joint's source (mean of a midpoint's two)."""
+    cols = []
+    for s in sources:
+        idx = [motion.index(n) for n in _names_of(s)]
+        cols.append(motion.positions[:, idx].mean(dim=1))
+    return torch.stack(cols, dim=1)
+
+
+def retarget(
+    motion: BvhMotion,
+    target: str | Skeleton = "totalcapture16",
+    joint_map: str | Mapping[str, Source] | None = None,
+    name: str | None = None,
+    subject: str = "",
+) -> MotionSequence:
+    """A BVH motion on a fusepose skeleton, with twist-carrying bone rotations.
+
+    Args:
+        motion: from :func:`fusepose.data.read_bvh`.
+        target: a preset name (``"totalcapture16"``, ``"human36m17"``) or a :class:`Skeleton`
+            with ``rest_directions``.
+        joint_map: None (auto-detect a built-in rig), a rig name of :data:`RIG_MAPS`, or a dict
+            target joint name -> source joint name or ``(name_a, name_b)`` midpoint, covering
+            every target joint.
+        name, subject: the sequence's labels (default name: the file stem).
+
+    Returns:
+        :class:`MotionSequence` with positions ``(T, J, 3)`` mm and rotations ``(T, J, 4)``.
+    """
+    skeleton = Skeleton.preset(target) if isinstance(target, str) else target
+    if joint_map is None or isinstance(joint_map, str):
+        if not isinstance(target, str):
+            raise ValueError("a custom target skeleton needs an explicit joint_map dict")
+        rig = detect_rig(motion.names) if joint_map is None else joint_map
+        mapping: Mapping[str, Source] = builtin_joint_map(rig, target)
+    else:
+        rig, mapping = "custom", joint_map
+    missing = [n for n in skeleton.names if n not in mapping]
+    if missing:
+        raise ValueError(f"joint_map has no source for the target joints {missing}")
+    sources = [mapping[n] for n in skeleton.names]
+    for s in sources:
+        for n in _names_of(s):
+            motion.index(n)  # raises naming the file and the rig's joints
+    positions = _gather(motion, sources).double()
+    bone_lengths = skeleton.estimate_bone_lengths(positions)
+    rest = skeleton.bone_vectors(skeleton.rest_pose(bone_lengths))
+    bones0 = skeleton.bone_vectors(positions[0])
+
+    tree = _Rig(motion)
+    parents = skeleton.parents
+    root = skeleton.root
+    carriers = [
+        tree.carrier(None if parents[j] < 0 else sources[parents[j]], sources[j])
+        for j in range(skeleton.num_joints)
+    ]
+    g0 = quat_between(rest, bones0)  # (J, 4)
+    kids = list(skeleton.children[root])
+    if kids:
+        rot = roma.rigid_vectors_registration(rest[kids], bones0[kids])
+        g0[root] = rotmat_to_quat(rot)
+    else:
+        g0[root] = torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=g0.dtype)
+    seg = motion.rotations[:, carriers].double()  # (T, J, 4)
+    glob = quat_mul(quat_mul(seg, quat_conj(seg[:1])), g0[None])
+    dtype = motion.positions.dtype
+    return MotionSequence(
+        skeleton=skeleton,
+        positions=positions.to(dtype),
+        global_rotations=quat_canonical(glob).to(dtype),
+        bone_lengths=bone_lengths.to(dtype),
+        fps=motion.fps,
+        name=Path(motion.path).stem if name is None else name,
+        subject=subject,
+        meta={
+            "source": motion.path,
+            "rig": rig,
+            "unit": motion.unit,
+            "scale_to_mm": motion.scale_to_mm,
+            "joint_map": dict(zip(skeleton.names, sources, strict=True)),
+            "carriers": dict(zip(skeleton.names, (motion.names[c] for c in carriers), strict=True)),
+        },
+    )
+
+
+def load_bvh(
+    path: str | Path,
+    target: str | Skeleton = "totalcapture16",
+    joint_map: str | Mapping[str, Source] | None = None,
+    fps: float | None = None,
+    subject: str = "",
+    **read_kwargs,
+) -> MotionSequence:
+    """:func:`read_bvh` then :func:`retarget`, optionally resampled to ``fps``.
+
+    ``read_kwargs`` go to :func:`read_bvh` (``scale_to_mm``, ``up``, ``forward``, ``height_mm``,
+    ``dtype``).
+    """
+    seq = retarget(read_bvh(path, **read_kwargs), target, joint_map, subject=subject)
+    return seq if fps is None else seq.resample(fps)

@@ -1,0 +1,153 @@
+"""Retargeting BVH rigs onto totalcapture16 / human36m17: maps, detection, twist, real files."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from fusepose.data.bvh import read_bvh
+from fusepose.data.retarget import (
+    PRESET_POINTS,
+    RIG_MAPS,
+    builtin_joint_map,
+    detect_rig,
+    load_bvh,
+    retarget,
+)
+from fusepose.rotations import quat_angle, quat_conj, quat_mul, quat_to_rotvec
+from fusepose.skeleton import Skeleton
+
+LIMBS = {
+    "totalcapture16": ("rkne", "rank", "lkne", "lank", "lelb", "lwri", "relb", "rwri"),
+    "human36m17": ("RKnee", "RAnk", "LKnee", "LAnk", "LElb", "LWri", "RElb", "RWri", "Head"),
+}
+
+# (file, rig, frames at 60 Hz)
+REAL_FILES = [
+    ("mocap/cmu/01_01.bvh", "cmu_motionbuilder", 1376),
+    ("mocap/cmu/131_01.bvh", "cmu_3dsmax", 497),
+    ("mocap/cmu/jumping_jacks_30fps.bvh", "cmu_3dsmax", 249),
+    ("mocap/fair/wave_hello.bvh", "fair", 420),
+    ("mocap/fair/jumping.bvh", "fair", 327),
+]
+
+
+@pytest.fixture
+def mvn_motion(bvh_kit):
+    rig = bvh_kit.mvn_rig()
+    path = bvh_kit.write("mvn.bvh", rig, bvh_kit.random_frames(rig, 30, seed=3))
+    return read_bvh(path, dtype=torch.float64)
+
+
+def test_builtin_maps_cover_both_presets():
+    for rig in RIG_MAPS:
+        for target, points in PRESET_POINTS.items():
+            m = builtin_joint_map(rig, target)
+            assert set(m) == set(Skeleton.preset(target).names)
+            assert all(p in RIG_MAPS[rig] for p in points.values())
+    with pytest.raises(ValueError, match="unknown rig"):
+        builtin_joint_map("vicon", "totalcapture16")
+    with pytest.raises(ValueError, match="no built-in map"):
+        builtin_joint_map("fair", "coco17")
+
+
+@pytest.mark.parametrize("target", ["totalcapture16", "human36m17"])
+def test_synthetic_mvn_rig(mvn_motion, target):
+    seq = retarget(mvn_motion, target)
+    assert seq.meta["rig"] == "xsens_mvn" and seq.name == "mvn"
+    m, sk = mvn_motion, seq.skeleton
+    mapping = builtin_joint_map("xsens_mvn", target)
+    for joint, source in mapping.items():
+        names = (source,) if isinstance(source, str) else source
+        expected = m.positions[:, [m.index(n) for n in names]].mean(dim=1)
+        torch.testing.assert_close(seq.positions[:, sk.index(joint)], expected)
+    limbs = sk.indices(LIMBS[target])
+    assert seq.bone_length_std()[list(limbs)].max() < 1e-9
+    residual = seq.rotation_residual()
+    assert residual[0].max() < 1e-9  # G(0) is the minimal rotation onto every bone
+    assert residual[:, limbs].max() < 1e-9  # rigid bones: G(t) r follows the bone exactly
+    torch.testing.assert_close(seq.global_rotations.norm(dim=-1), torch.ones(30, len(sk)).double())
+
+
+def test_twist_of_the_segment_is_carried(bvh_kit):
+    rig = bvh_kit.mvn_rig()
+    names = [r[0] for r in rig if r[0] is not None]
+    frames = np.zeros((9, 6 + 3 * (len(names) - 1)))
+    frames[:, 1] = 95.0  # pelvis height, cm
+    twist = np.linspace(0.0, 80.0, 9)
+    col = 6 + 3 * (names.index("RightForeArm") - 1) + 2  # its channels are Y Z X
+    frames[:, col] = twist
+    seq = retarget(read_bvh(bvh_kit.write("twist.bvh", rig, frames), dtype=torch.float64))
+    sk = seq.skeleton
+    torch.testing.assert_close(seq.positions, seq.positions[:1].expand_as(seq.positions))
+    wri = sk.index("rwri")
+    delta = quat_mul(seq.global_rotations[:, wri], quat_conj(seq.global_rotations[0, wri]))
+    torch.testing.assert_close(quat_angle(delta), torch.tensor(np.deg2rad(twist)), atol=1e-9, rtol=0)
+    axis = quat_to_rotvec(delta[-1])
+    bone = seq.positions[0, wri] - seq.positions[0, sk.index("relb")]
+    assert abs(torch.nn.functional.cosine_similarity(axis, bone, dim=0)) > 1 - 1e-9
+    others = [j for j in range(len(sk)) if j != wri]
+    torch.testing.assert_close(
+        seq.global_rotations[:, others], seq.global_rotations[:1, others].expand(9, -1, -1)
+    )
+
+
+def test_user_map_with_midpoint_and_custom_skeleton(mvn_motion):
+    mapping = dict(builtin_joint_map("xsens_mvn", "totalcapture16"), belly=("L3", "T12"))
+    seq = retarget(mvn_motion, "totalcapture16", joint_map=mapping, name="custom", subject="S9")
+    assert seq.meta["rig"] == "custom" and (seq.name, seq.subject) == ("custom", "S9")
+    m = mvn_motion
+    mid = 0.5 * (m.positions[:, m.index("L3")] + m.positions[:, m.index("T12")])
+    torch.testing.assert_close(seq.positions[:, seq.skeleton.index("belly")], mid)
+    leg = Skeleton.from_parent_names(
+        ["hip", "knee", "ankle"], [None, "hip", "knee"],
+        rest_directions=[(0, 0, 0), (0, 0, -1), (0, 0, -1)],
+    )
+    seq = retarget(m, leg, {"hip": "RightUpperLeg", "knee": "RightLowerLeg", "ankle": "RightFoot"})
+    torch.testing.assert_close(seq.bone_lengths, torch.tensor([0.0, 430.0, 420.0]).double())
+    assert seq.rotation_residual().max() < 1e-9
+
+
+def test_retarget_errors(mvn_motion, bvh_kit):
+    mapping = builtin_joint_map("xsens_mvn", "totalcapture16")
+    with pytest.raises(ValueError, match="no source for the target joints"):
+        retarget(mvn_motion, joint_map={k: v for k, v in mapping.items() if k != "nose"})
+    with pytest.raises(ValueError, match=r"mvn\.bvh: no joint 'Chin'"):
+        retarget(mvn_motion, joint_map=dict(mapping, nose="Chin"))
+    with pytest.raises(ValueError, match="explicit joint_map"):
+        retarget(mvn_motion, Skeleton.preset("human36m17").__class__(names=("a",), parents=(-1,)))
+    with pytest.raises(ValueError, match="no built-in rig matches"):
+        detect_rig(["Hips", "Spine"])
+    with pytest.raises(ValueError, match="unknown skeleton preset"):
+        retarget(mvn_motion, "coco17")
+
+
+@pytest.mark.parametrize("rel, rig, frames60", REAL_FILES)
+def test_real_files(shared_data, rel, rig, frames60):
+    seq = load_bvh(shared_data / rel, "human36m17", dtype=torch.float64)
+    assert seq.meta["rig"] == rig
+    raw = read_bvh(shared_data / rel)
+    assert seq.num_frames == raw.num_frames and seq.fps == raw.fps
+    sk = seq.skeleton
+    limbs = list(sk.indices(LIMBS["human36m17"]))
+    assert seq.bone_length_std()[limbs].max() < 1e-6  # rigid in the file: constant lengths
+    assert seq.bone_length_std().max() < 10.0  # spine and clavicle bones: a few mm at most
+    residual = seq.rotation_residual()
+    assert residual[:, limbs].max() < math.radians(0.01)
+    assert residual.max() < math.radians(20.0)  # non-rigid bones, reported in the notes
+    # Plausible standing height: the retargeted rest pose ankle -> head top plus an ankle height
+    # close to the rig's own height at the first frame (subjects stand there).
+    rest = seq.rest_pose()
+    skel_h = float(rest[:, 2].max() - rest[:, 2].min())
+    rig_h = float(raw.positions[0, :, 2].max() - raw.positions[0, :, 2].min())
+    assert 0.85 < skel_h / rig_h < 1.0
+    if rig.startswith("cmu"):
+        assert 1250 < skel_h < 1900  # standing height 1.4-2.0 m less the ankle height
+    # Total Capture's rate.
+    at60 = seq.resample(60.0)
+    assert at60.num_frames == frames60 and at60.fps == 60.0
+    if seq.fps == 120.0:
+        torch.testing.assert_close(at60.positions, seq.positions[::2])
