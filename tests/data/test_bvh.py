@@ -213,3 +213,16 @@ def test_real_files(shared_data, rel, frames, fps, unit):
         assert 900 < height < 1300
         assert read_bvh(shared_data / rel, height_mm=1700).standing_height == pytest.approx(1700)
     assert not math.isnan(m.standing_height)
+
+
+def test_compact_layout_and_several_end_sites(bvh_kit):
+    path = bvh_kit.dir / "compact.bvh"
+    path.write_text(
+        "HIERARCHY\nROOT r\n{ OFFSET 0 0 0 CHANNELS 3 Xposition Yposition Zposition\n"
+        "  End Site { OFFSET 0 1 0 }\n  End Site { OFFSET 0 0 1 }\n}\n"
+        "MOTION\nFrames: 2\nFrame Time: 0.01\n0 0 0\n1 2 3\n"
+    )
+    m = read_bvh(path, scale_to_mm=1.0, dtype=torch.float64)
+    assert m.names == ("r", "r_end", "r_end2") and m.fps == 100.0
+    # y up, facing +z -> (x, y, z) becomes (-x, z, y)
+    torch.testing.assert_close(m.positions[1], torch.tensor([[-1.0, 3, 2], [-1, 3, 3], [-1, 4, 2]]).double())

@@ -94,7 +94,8 @@ def parse_hierarchy(lines: list[str], stop: int, path: str) -> list[Joint]:
                 site, l3 = take("Site")
                 if site != "Site":
                     raise BvhFormatError(path, l3, f"expected 'End Site', got 'End {site}'")
-                joint(index, l2, f"{name}_end", True)
+                ends = sum(1 for j in joints if j.end_site and j.parent == index)
+                joint(index, l2, f"{name}_end" + (str(ends + 1) if ends else ""), True)
             else:
                 raise BvhFormatError(path, l2, f"unexpected {tok!r} in joint {name!r}")
 
