@@ -17,7 +17,7 @@ from fusepose.data.retarget import (
     load_bvh,
     retarget,
 )
-from fusepose.rotations import quat_angle, quat_conj, quat_mul, quat_to_rotvec
+from fusepose.rotations import quat_angle, quat_conj, quat_geodesic, quat_mul, quat_to_rotvec
 from fusepose.skeleton import Skeleton
 
 LIMBS = {
@@ -56,7 +56,7 @@ def test_builtin_maps_cover_both_presets():
 
 @pytest.mark.parametrize("target", ["totalcapture16", "human36m17"])
 def test_synthetic_mvn_rig(mvn_motion, target):
-    seq = retarget(mvn_motion, target)
+    seq = retarget(mvn_motion, target, swing_correction=False)
     assert seq.meta["rig"] == "xsens_mvn" and seq.name == "mvn"
     m, sk = mvn_motion, seq.skeleton
     mapping = builtin_joint_map("xsens_mvn", target)
@@ -127,7 +127,7 @@ def test_retarget_errors(mvn_motion, bvh_kit):
 
 @pytest.mark.parametrize("rel, rig, frames60", REAL_FILES)
 def test_real_files(shared_data, rel, rig, frames60):
-    seq = load_bvh(shared_data / rel, "human36m17", dtype=torch.float64)
+    seq = load_bvh(shared_data / rel, "human36m17", swing_correction=False, dtype=torch.float64)
     assert seq.meta["rig"] == rig
     raw = read_bvh(shared_data / rel)
     assert seq.num_frames == raw.num_frames and seq.fps == raw.fps
@@ -138,6 +138,12 @@ def test_real_files(shared_data, rel, rig, frames60):
     residual = seq.rotation_residual()
     assert residual[:, limbs].max() < math.radians(0.01)
     assert residual.max() < math.radians(20.0)  # non-rigid bones, reported in the notes
+    # The default swing correction puts every G r on its bone, leaving the limbs' G as they are.
+    fixed = retarget(read_bvh(shared_data / rel, dtype=torch.float64), "human36m17")
+    assert fixed.rotation_residual().max() < 1e-6
+    assert quat_geodesic(fixed.global_rotations[:, limbs], seq.global_rotations[:, limbs]).max() < 1e-6
+    reported = torch.tensor(list(fixed.meta["residual_max_deg"].values())).double()
+    torch.testing.assert_close(reported, torch.rad2deg(residual.amax(0)))
     # Plausible standing height: the retargeted rest pose ankle -> head top plus an ankle height
     # close to the rig's own height at the first frame (subjects stand there).
     rest = seq.rest_pose()

@@ -14,7 +14,8 @@ segments, as the spine) the segment that moves the child end relative to its par
 ``R_s(t)`` that segment's world orientation and ``r_j`` the rest bone,
 ``G_j(t) = R_s(t) R_s(0)^-1 G_j(0)`` and ``G_j(0) = quat_between(r_j, b_j(0))``, so ``G_j(t) r_j``
 follows the bone and carries the segment's twist; exactly for a rigid bone, approximately
-otherwise (:meth:`MotionSequence.rotation_residual` measures it). The root's ``G`` is the pelvis
+otherwise, where by default the least extra swing puts it on the bone (``swing_correction``; the
+residual it removed is kept in ``meta["residual_max_deg"]``). The root's ``G`` is the pelvis
 orientation: the rotation that best fits the rest bones of its children onto the observed ones at
 frame 0 (Wahba), then carried by the root's segment.
 """
@@ -29,7 +30,15 @@ import torch
 
 from fusepose.data.bvh import BvhMotion, read_bvh
 from fusepose.data.motion import MotionSequence
-from fusepose.rotations import quat_between, quat_canonical, quat_conj, quat_mul, rotmat_to_quat
+from fusepose.rotations import (
+    quat_apply,
+    quat_between,
+    quat_canonical,
+    quat_conj,
+    quat_mul,
+    rotmat_to_quat,
+    vector_angle,
+)
 from fusepose.skeleton import Skeleton
 
 Source = str | tuple[str, str]
@@ -167,6 +176,7 @@ def retarget(
     joint_map: str | Mapping[str, Source] | None = None,
     name: str | None = None,
     subject: str = "",
+    swing_correction: bool = True,
 ) -> MotionSequence:
     """A BVH motion on a fusepose skeleton, with twist-carrying bone rotations.
 
@@ -178,6 +188,11 @@ def retarget(
             target joint name -> source joint name or ``(name_a, name_b)`` midpoint, covering
             every target joint.
         name, subject: the sequence's labels (default name: the file stem).
+        swing_correction: follow the carried ``G_j`` by the least rotation that puts ``G_j r_j``
+            on the observed bone (the identity for a rigid bone; for the spine and clavicles it
+            removes the residual, which ``meta["residual_max_deg"]`` still reports per joint).
+            False keeps the plain carried ``G_j`` (its residual shows in
+            :meth:`MotionSequence.rotation_residual`).
 
     Returns:
         :class:`MotionSequence` with positions ``(T, J, 3)`` mm and rotations ``(T, J, 4)``.
@@ -218,6 +233,14 @@ def retarget(
         g0[root] = torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=g0.dtype)
     seg = motion.rotations[:, carriers].double()  # (T, J, 4)
     glob = quat_mul(quat_mul(seg, quat_conj(seg[:1])), g0[None])
+    bones = skeleton.bone_vectors(positions)
+    carried = quat_apply(glob, rest.expand_as(bones))
+    residual = vector_angle(carried, bones)
+    residual[:, root] = 0.0
+    if swing_correction:  # the least turn putting G r on the observed bone; twist kept
+        fix = quat_between(carried, bones)
+        fix[:, root] = g0.new_tensor([0.0, 0.0, 0.0, 1.0])
+        glob = quat_mul(fix, glob)
     dtype = motion.positions.dtype
     return MotionSequence(
         skeleton=skeleton,
@@ -234,6 +257,10 @@ def retarget(
             "scale_to_mm": motion.scale_to_mm,
             "joint_map": dict(zip(skeleton.names, sources, strict=True)),
             "carriers": dict(zip(skeleton.names, (motion.names[c] for c in carriers), strict=True)),
+            "swing_correction": swing_correction,
+            "residual_max_deg": dict(
+                zip(skeleton.names, torch.rad2deg(residual.amax(0)).tolist(), strict=True)
+            ),
         },
     )
 
@@ -244,6 +271,7 @@ def load_bvh(
     joint_map: str | Mapping[str, Source] | None = None,
     fps: float | None = None,
     subject: str = "",
+    swing_correction: bool = True,
     **read_kwargs,
 ) -> MotionSequence:
     """:func:`read_bvh` then :func:`retarget`, optionally resampled to ``fps``.
@@ -251,5 +279,6 @@ def load_bvh(
     ``read_kwargs`` go to :func:`read_bvh` (``scale_to_mm``, ``up``, ``forward``, ``height_mm``,
     ``dtype``).
     """
-    seq = retarget(read_bvh(path, **read_kwargs), target, joint_map, subject=subject)
+    motion = read_bvh(path, **read_kwargs)
+    seq = retarget(motion, target, joint_map, subject=subject, swing_correction=swing_correction)
     return seq if fps is None else seq.resample(fps)
