@@ -1,0 +1,110 @@
+"""FK / IK throughput: fusepose's batched layers against a per-joint-loop reference.
+
+The reference does the same maths the way body-model libraries do it: rotation matrices and one
+batched matrix product per joint, joints visited one by one in topological order.
+
+    python benchmarks/kinematics.py [--sizes 1 64 4096 65536] [--no-compile] [--device cpu]
+
+Prints frames per second (16 joints, float32) for eager fusepose, ``torch.compile``d fusepose and
+the reference, and the ratios to the reference.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import roma
+import torch
+
+from _timing import print_table, seconds_per_call
+from fusepose import Skeleton, forward_kinematics, inverse_kinematics
+
+
+def reference_fk(L, rest, skeleton, root):
+    """Per-joint loop: ``G_j = G_pa R_j`` and ``p_j = p_pa + G_j r_j`` one joint at a time."""
+    R = roma.unitquat_to_rotmat(L)
+    rest_bones = rest - rest[list(p if p >= 0 else i for i, p in enumerate(skeleton.parents))]
+    G, P = [None] * skeleton.num_joints, [None] * skeleton.num_joints
+    for j in skeleton.topological_order:
+        pa = skeleton.parents[j]
+        if pa < 0:
+            G[j], P[j] = R[:, j], root
+        else:
+            G[j] = G[pa] @ R[:, j]
+            P[j] = P[pa] + (G[j] @ rest_bones[j][:, None])[..., 0]
+    return torch.stack(P, 1)
+
+
+def reference_ik(P, rest, skeleton):
+    """Per-joint loop: Rodrigues' minimal rotation for each bone, then ``L_j = G_pa^T G_j``."""
+    B = P.shape[0]
+    eye = torch.eye(3, dtype=P.dtype).expand(B, 3, 3)
+    G, L = [None] * skeleton.num_joints, [None] * skeleton.num_joints
+    for j in skeleton.topological_order:
+        pa = skeleton.parents[j]
+        if pa < 0:
+            G[j] = L[j] = eye
+            continue
+        r = rest[j] - rest[pa]
+        b = P[:, j] - P[:, pa]
+        r = r / r.norm()
+        b = b / b.norm(dim=-1, keepdim=True)
+        axis = torch.linalg.cross(r.expand_as(b), b, dim=-1)
+        s, c = axis.norm(dim=-1), (b * r).sum(-1)
+        k = axis / s.clamp_min(1e-12)[:, None]
+        K = torch.zeros(B, 3, 3, dtype=P.dtype)
+        K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
+        K = K - K.transpose(1, 2)
+        G[j] = eye + s[:, None, None] * K + (1 - c)[:, None, None] * (K @ K)
+        L[j] = G[pa].transpose(1, 2) @ G[j]
+    return torch.stack(L, 1)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", type=int, nargs="+", default=[1, 64, 4096, 65536])
+    ap.add_argument("--no-compile", action="store_true")
+    ap.add_argument("--device", default="cpu")
+    args = ap.parse_args()
+    dev = torch.device(args.device)
+    torch.manual_seed(0)
+    s = Skeleton.preset("totalcapture16")
+    rest = s.rest_pose().to(dev)
+    fk, ik = forward_kinematics, inverse_kinematics
+    variants = {"eager": (fk, ik)}
+    if not args.no_compile:
+        start = time.perf_counter()
+        cfk, cik = torch.compile(fk, dynamic=True), torch.compile(ik, dynamic=True)
+        L = roma.random_unitquat((8, 16), device=dev)
+        cik(cfk(L, rest, s), rest, s)
+        print(f"torch.compile warm-up: {time.perf_counter() - start:.1f} s (once per process)")
+        variants["compiled"] = (cfk, cik)
+    rows = []
+    with torch.inference_mode():
+        for B in args.sizes:
+            L = roma.random_unitquat((B, 16), device=dev)
+            root = torch.randn(B, 3, device=dev)
+            P = fk(L, rest, s, root)
+            sync = torch.cuda.synchronize if dev.type == "cuda" else (lambda: None)
+            ref = {
+                "FK": seconds_per_call(lambda: (reference_fk(L, rest, s, root), sync())),
+                "IK": seconds_per_call(lambda: (reference_ik(P, rest, s), sync())),
+            }
+            for name, (f, i) in variants.items():
+                t = {
+                    "FK": seconds_per_call(lambda f=f: (f(L, rest, s, root), sync())),
+                    "IK": seconds_per_call(lambda i=i: (i(P, rest, s), sync())),
+                }
+                for op in ("FK", "IK"):
+                    rows.append([
+                        op, str(B), name, f"{B / t[op] / 1e6:.3f}", f"{t[op] * 1e6:.1f}",
+                        f"{B / ref[op] / 1e6:.3f}", f"{ref[op] / t[op]:.1f}x",
+                    ])
+    rows.sort(key=lambda r: (r[0], int(r[1])))
+    print(f"device: {dev}, threads: {torch.get_num_threads()}, torch {torch.__version__}")
+    print_table(["op", "frames", "fusepose", "M frames/s", "us/call", "loop M frames/s", "vs loop"], rows)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,140 @@
+"""AlgTri baseline of the synthetic studio against the paper's Table III (calibration check).
+
+Simulates detections (:mod:`fusepose.data.synthetic.detections`, default config) of the studio
+motion in the default views of the studio rig, triangulates them with the confidences as weights
+and prints the per-joint MPJPE next to the paper's Total Capture baseline, with ratios.
+
+    .venv/bin/python benchmarks/studio_baseline_mpjpe.py [--seconds 60] [--seed 0] [--quick-motion]
+
+Uses the procedural generator (:mod:`fusepose.data.synthetic.motion`) when it is installed, else
+(or with ``--quick-motion``) a small built-in walking/acting motion.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+import roma
+import torch
+
+from fusepose.cameras import stack_projections
+from fusepose.data.synthetic.detections import simulate_detections
+from fusepose.data.synthetic.rig import studio_rig
+from fusepose.skeleton import Skeleton
+from fusepose.triangulation import triangulate
+
+PAPER = {  # Table III, baseline column (mm)
+    "belly": 9.9, "neck": 26.2, "nose": 28.5, "rhip": 11.2, "lhip": 10.2, "rsho": 36.9,
+    "lsho": 38.4, "rkne": 25.3, "rank": 27.7, "lkne": 26.3, "lank": 26.9, "relb": 39.9,
+    "rwri": 45.8, "lelb": 43.8, "lwri": 48.4,
+}
+PAPER_AVERAGE = 25.9
+
+
+def _smooth(T: int, n: int, g: torch.Generator, sigma: float) -> torch.Tensor:
+    white = torch.randn(n, 1, T + 6 * int(sigma), generator=g, dtype=torch.float64)
+    k = torch.exp(-0.5 * (torch.arange(-3 * int(sigma), 3 * int(sigma) + 1) / sigma) ** 2)
+    k = (k / k.norm()).to(torch.float64)
+    return torch.nn.functional.conv1d(white, k.view(1, 1, -1))[:, 0].T  # (T, n), unit variance
+
+
+def quick_motion(skeleton: Skeleton, T: int, fps: float, seed: int) -> torch.Tensor:
+    """``(T, J, 3)`` walking on a circle with smooth random arm/trunk 'acting' on top."""
+    g = torch.Generator().manual_seed(seed)
+    t = torch.arange(T, dtype=torch.float64) / fps
+    n = _smooth(T, 16, g, sigma=0.4 * fps)
+    idx = skeleton.index
+    gait = 2 * math.pi * 0.9 * t
+    heading = 0.35 * t + n[:, 0] * 0.5
+    hip = {s: math.radians(25) * torch.sin(gait + ph) for s, ph in (("r", 0.0), ("l", math.pi))}
+    knee = {s: math.radians(35) * (1 + torch.sin(gait + ph + 1.2)) / 2
+            for s, ph in (("r", 0.0), ("l", math.pi))}
+    G = torch.zeros(T, skeleton.num_joints, 3, dtype=torch.float64)  # rotation vectors
+
+    def rx(a: torch.Tensor) -> torch.Tensor:
+        return torch.stack([a, 0 * a, 0 * a], -1)
+
+    def compose(*rv: torch.Tensor) -> torch.Tensor:
+        q = roma.rotvec_to_unitquat(rv[0])
+        for r in rv[1:]:
+            q = roma.quat_product(q, roma.rotvec_to_unitquat(r))
+        return roma.unitquat_to_rotvec(q)
+
+    for k, (s, sign) in enumerate((("r", 1.0), ("l", -1.0))):
+        G[:, idx(f"{s}kne")] = rx(hip[s] + 0.1 * n[:, 1 + k])
+        G[:, idx(f"{s}ank")] = rx(hip[s] - knee[s])
+        down = torch.stack([0 * t, 0 * t, 0 * t + sign * math.radians(80)], -1)[:, [1, 2, 0]]
+        swing = -0.7 * hip[s] + 0.6 * n[:, 3 + k] + 0.3
+        adduct = torch.stack([0 * t, 0 * t, -sign * 0.5 * (n[:, 5 + k] + 0.3)], -1)
+        elbow = math.radians(30) + 0.8 * n[:, 7 + k].abs()
+        G[:, idx(f"{s}elb")] = compose(adduct, rx(swing), down)
+        G[:, idx(f"{s}wri")] = compose(adduct, rx(swing + elbow), down)
+    trunk = torch.stack([0.1 * n[:, 9], 0.08 * n[:, 10], 0.15 * n[:, 11]], -1)
+    for name in ("belly", "neck", "nose", "lsho", "rsho"):
+        G[:, idx(name)] = trunk
+    yaw = torch.stack([0 * t, 0 * t, heading], -1)
+    q = roma.quat_product(roma.rotvec_to_unitquat(yaw)[:, None], roma.rotvec_to_unitquat(G))
+    rest = skeleton.rest_pose().to(torch.float64)
+    bones = rest - rest[list(p if p >= 0 else 0 for p in skeleton.parents)]
+    offsets = roma.quat_action(q, bones.expand(T, -1, -1), is_normalized=True)
+    radius = 1500.0
+    root = torch.stack([radius * torch.cos(heading - math.pi / 2) * 0 + radius * torch.sin(heading),
+                        -radius * torch.cos(heading), 0 * t + 920.0], -1)
+    offsets[:, skeleton.root] = root
+    return skeleton.chain_sum(offsets)
+
+
+def studio_motions(seconds: float, seed: int, quick: bool):
+    """``[(name, positions (T, J, 3), skeleton, fps)]``: the generator's sequences or the quick one."""
+    sk = Skeleton.preset("totalcapture16")
+    if not quick:
+        try:
+            from fusepose.data.synthetic import motion as gen  # another engineer's generator
+            out = []
+            for i, kind in enumerate(("walking", "acting", "freestyle")):
+                m = gen.generate_sequence(kind, subject=seed + i, n_frames=int(seconds * 60),
+                                          seed=seed + i, dtype=torch.float64)
+                out.append((kind, m.positions, m.skeleton, m.fps))
+            return out
+        except (ImportError, AttributeError, TypeError) as err:
+            print(f"(procedural generator unavailable: {err}; using the quick motion)")
+    fps = 60.0
+    return [("quick", quick_motion(sk, int(seconds * fps), fps, seed), sk, fps)]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=60.0)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--quick-motion", action="store_true")
+    args = ap.parse_args()
+    cams = studio_rig(seed=args.seed)
+    P = stack_projections(cams)
+    rows, all_err = {}, []
+    for name, x, sk, fps in studio_motions(args.seconds, args.seed, args.quick_motion):
+        det = simulate_detections(x, sk, cams, seed=args.seed, fps=fps)
+        X = triangulate(det.points, P, det.confidences)
+        err = (X - x).norm(dim=-1)  # (T, J)
+        all_err.append(err)
+        occ = det.occluded.double().mean().item()
+        swp = det.swapped.double().mean().item()
+        print(f"{name}: {x.shape[0]} frames, MPJPE {err.nanmean():.1f} mm, occluded {occ:.1%}, "
+              f"swapped {swp:.2%}")
+        rows[name] = (sk, err)
+    err = torch.cat(all_err)
+    sk = next(iter(rows.values()))[0]
+    print(f"\n{'joint':>6} {'studio':>8} {'paper':>7} {'ratio':>6}")
+    for j, n in enumerate(sk.names):
+        ours = err[:, j].nanmean().item()
+        ref = PAPER.get(n)
+        print(f"{n:>6} {ours:8.1f} {ref if ref else float('nan'):7.1f} "
+              f"{ours / ref if ref else float('nan'):6.2f}")
+    joints = [sk.index(n) for n in PAPER]
+    ours = err[:, joints].nanmean().item()
+    print(f"{'mean15':>6} {ours:8.1f} {sum(PAPER.values()) / len(PAPER):7.1f}  (paper's 15 joints)")
+    print(f"{'all':>6} {err.nanmean().item():8.1f} {PAPER_AVERAGE:7.1f}  (paper's 'Average' row)")
+
+
+if __name__ == "__main__":
+    main()
