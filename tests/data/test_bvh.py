@@ -136,13 +136,21 @@ def test_world_is_z_up_facing_y(bvh_kit):
 
 @pytest.mark.parametrize(
     "frame_time, fps",
-    [(".0083333", 120.0), ("0.008342", 120000 / 1001), ("0.0333333", 30.0), ("0.0123", 1 / 0.0123)],
+    [
+        (".0083333", 120.0),
+        ("0.008342", 120000 / 1001),
+        ("0.0333333", 30.0),
+        ("0.0123", 1 / 0.0123),
+        ("0.03", 1 / 0.03),  # too few decimals to call it 30 Hz
+    ],
 )
 def test_frame_rate_snaps_to_standard_rates(bvh_kit, frame_time, fps):
     rig = _odd_rig(bvh_kit)
     path = bvh_kit.write("r.bvh", rig, bvh_kit.random_frames(rig, 2), frame_time=frame_time)
     assert read_bvh(path, scale_to_mm=1.0).fps == pytest.approx(fps, rel=1e-12)
     assert read_bvh(path, scale_to_mm=1.0, fps=50).fps == 50.0
+    with pytest.raises(ValueError, match="fps must be positive"):
+        read_bvh(path, fps=0)
 
 
 def _break(text: str, old: str, new: str, count: int = 1) -> str:
@@ -157,6 +165,7 @@ def _break(text: str, old: str, new: str, count: int = 1) -> str:
         (lambda t: _break(t, "OFFSET 0.000000 10.000000", "OFFSET 0.000000 ten"), "ten", "number"),
         (lambda t: _break(t, "JOINT a\n\t{", "JOINT a\n\t("), "\t(", "expected '{'"),
         (lambda t: _break(t, "Frames: 3", "Frames: 4"), None, "Frames: 4 but 3"),
+        (lambda t: _break(t, "Frames: 3", "Frames: 2"), None, "Frames: 2 but 3"),
         (lambda t: _break(t, "Frame Time: 0.0333333", "Frame Time: -1"), "Frame Time", "positive"),
         (lambda t: t.replace("\nMOTION", "\nMOTOIN"), None, "no MOTION"),
     ],
@@ -175,7 +184,12 @@ def test_malformed_header_names_file_and_line(bvh_kit, edit, line_of, message):
 
 
 @pytest.mark.parametrize(
-    "bad, message", [(lambda v: v[:3] + ["1.2.3"] + v[4:], "not a number"), (lambda v: v[:2], "2 values")]
+    "bad, message",
+    [
+        (lambda v: v[:3] + ["1.2.3"] + v[4:], "not a number"),
+        (lambda v: v[:2], "2 values"),
+        (lambda v: v[:3] + ["nan"] + v[4:], "non-finite"),
+    ],
 )
 def test_malformed_frame_names_its_line(bvh_kit, bad, message):
     rig = _odd_rig(bvh_kit)

@@ -38,6 +38,8 @@ def _tokens(lines: list[str], stop: int) -> list[tuple[str, int]]:
 
 
 def parse_hierarchy(lines: list[str], stop: int, path: str) -> list[Joint]:
+    """The joints of ``lines[:stop]`` (``HIERARCHY`` up to ``MOTION``), parents first; any
+    layout of braces and line breaks, names may contain spaces (the rest of the JOINT line)."""
     toks = _tokens(lines, stop)
     last = toks[-1][1] if toks else 1
     pos = 0
@@ -139,7 +141,7 @@ def parse_motion(
     except ValueError:
         raise BvhFormatError(path, header["Frame Time"][1], "Frame Time must be positive") from None
     if len(body) != n_frames:
-        where = body[-1][0] + 1 if len(body) > n_frames else len(lines)
+        where = body[n_frames][0] + 1 if len(body) > n_frames else len(lines)
         raise BvhFormatError(path, where, f"Frames: {n_frames} but {len(body)} frame lines")
     try:
         data = np.array(" ".join(t for _, t in body).split(), dtype=np.float64)
@@ -156,6 +158,10 @@ def parse_motion(
                 except ValueError:
                     raise BvhFormatError(path, i + 1, f"not a number: {tok!r}") from None
         raise BvhFormatError(path, body[0][0] + 1, "cannot read the frame values")
-    return data.reshape(n_frames, n_channels), header["Frame Time"][0]
+    data = data.reshape(n_frames, n_channels)
+    bad = np.flatnonzero(~np.isfinite(data).all(axis=1))
+    if bad.size:
+        raise BvhFormatError(path, body[bad[0]][0] + 1, "non-finite value (nan or inf)")
+    return data, header["Frame Time"][0]
 
 

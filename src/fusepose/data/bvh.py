@@ -131,19 +131,23 @@ class BvhMotion:
 
     @property
     def standing_height(self) -> float:
-        """Height in mm of the rest pose, lowest to highest point (End Sites included)."""
+        """Height in mm of the rest pose, lowest to highest point (End Sites included).
+
+        The rig's own rest pose: the cgspeed CMU rigs splay the legs by about 20 degrees there,
+        so this reads 3-5 % under the subject's upright height.
+        """
         z = self.rest_positions()[:, 2]
         return float(z.max() - z.min())
 
 
 def _rate(frame_time: str) -> float:
-    """Frames per second from the frame time as written, snapped to a standard rate."""
+    """Frames per second from the frame time as written, snapped to the nearest standard rate
+    when the frame time has at least 4 decimals and that rate rounds to it."""
     dt = float(frame_time)
-    decimals = len(frame_time.partition(".")[2]) if "." in frame_time else 0
-    tol = 0.5 * 10.0 ** (-decimals) if decimals else 0.0
-    for r in _RATES:
-        if abs(1.0 / r - dt) <= tol + 1e-12:
-            return r
+    decimals = len(frame_time.partition(".")[2].strip())
+    nearest = min(_RATES, key=lambda r: abs(1.0 / r - dt))
+    if decimals >= 4 and abs(1.0 / nearest - dt) <= 0.5 * 10.0 ** (-decimals) + 1e-12:
+        return nearest
     return 1.0 / dt
 
 
@@ -262,7 +266,7 @@ def _local_rotations(joints: list[Joint], frames: torch.Tensor) -> list[torch.Te
 
 
 def _translations(joints: list[Joint], frames: torch.Tensor, scale: float) -> list[torch.Tensor]:
-    """Per joint ``(T, 3)`` or ``(1, 3)`` translation in the parent frame, mm."""
+    """Per joint ``(T, 3)`` translation in the parent frame, mm."""
     out, col = [], 0
     for j in joints:
         t = frames.new_tensor(j.offset).mul(scale)[None].expand(frames.shape[0], 3).clone()
@@ -304,6 +308,8 @@ def read_bvh(
         BvhFormatError: malformed file, naming file and line.
     """
     path = str(path)
+    if fps is not None and not fps > 0:
+        raise ValueError(f"fps must be positive, got {fps}")
     lines = Path(path).read_text(encoding="utf-8", errors="replace").splitlines()
     motion = next((i for i, t in enumerate(lines) if t.strip() == "MOTION"), None)
     if motion is None:
