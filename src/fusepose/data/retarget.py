@@ -185,8 +185,8 @@ def retarget(
         target: a preset name (``"totalcapture16"``, ``"human36m17"``) or a :class:`Skeleton`
             with ``rest_directions``.
         joint_map: None (auto-detect a built-in rig), a rig name of :data:`RIG_MAPS`, or a dict
-            target joint name -> source joint name or ``(name_a, name_b)`` midpoint, covering
-            every target joint.
+            target joint name -> source joint name or a tuple of names (their midpoint or
+            centroid; ``"<joint>_end"`` names an End Site), covering every target joint.
         name, subject: the sequence's labels (default name: the file stem).
         swing_correction: follow the carried ``G_j`` by the least rotation that puts ``G_j r_j``
             on the observed bone (the identity for a rigid bone; for the spine and clavicles it
@@ -197,6 +197,8 @@ def retarget(
     Returns:
         :class:`MotionSequence` with positions ``(T, J, 3)`` mm and rotations ``(T, J, 4)``.
     """
+    if motion.num_frames == 0:
+        raise ValueError(f"{motion.path}: no frames to retarget")
     skeleton = Skeleton.preset(target) if isinstance(target, str) else target
     if joint_map is None or isinstance(joint_map, str):
         if not isinstance(target, str):
