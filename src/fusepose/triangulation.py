@@ -1,0 +1,356 @@
+"""Batched, confidence-weighted algebraic (DLT) triangulation.
+
+Every view ``v`` with projection ``P_v`` and 2D point ``(x, y)`` contributes the two DLT rows
+``w (x P_v3 - P_v1)`` and ``w (y P_v3 - P_v2)``, scaled by its confidence ``w``; the 3D point is the
+homogeneous vector minimising ``|A X| / |X|``. Before that, for conditioning, each view is written in
+normalised image coordinates (pixels shifted by the principal point and divided by the focal length
+read off ``P_v``; the sign of ``P_v`` is fixed so that points in front have positive depth) and the
+world is shifted to the mean camera centre and scaled by the mean centre distance. The problem is
+then solved for every frame and joint at once, in float64, through the 4x4 normal matrix ``A^T A``:
+
+- ``method="newton"`` (default): the smallest eigenpair of ``A^T A = [[B, b], [b^T, c]]`` from the
+  secular equation ``c - lam - b^T (B - lam I)^-1 b = 0``, a few Newton steps from ``lam = 0`` (the
+  function is decreasing and concave left of its root, so the steps rise monotonically onto the
+  smallest eigenvalue) with closed-form 3x3 solves; pure element-wise arithmetic, no LAPACK call.
+- ``method="eigh"``: ``torch.linalg.eigh`` of ``A^T A``; ``method="svd"``: ``torch.linalg.svd`` of ``A``
+  (the reference; LAPACK solves each small matrix separately, so both are much slower on CPU).
+
+The solution is differentiable with respect to the points, the confidences and the projections.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from fusepose._checks import check_floating, check_last_dims
+
+CHUNK_POINTS = 32768  # points per block: intermediates stay in cache (float64, 256 KiB)
+
+
+@dataclass
+class TriangulationResult:
+    """What :func:`triangulate` found (``return_details=True``).
+
+    Attributes:
+        points: ``(..., J, 3)`` world points, NaN where not ``valid``.
+        valid: ``(..., J)`` at least two usable views and in front of every view used.
+        reprojection_error: ``(..., V, J)`` pixel distance between each 2D point and the projection
+            of the 3D point for every view with a finite 2D point, used or not (NaN for missing
+            2D points and for points that are not ``valid``).
+        views_used: ``(..., V, J)`` views that entered the solution (finite point, confidence > 0,
+            not excluded by the robust option).
+    """
+
+    points: torch.Tensor
+    valid: torch.Tensor
+    reprojection_error: torch.Tensor
+    views_used: torch.Tensor
+
+    @property
+    def num_views(self) -> torch.Tensor:
+        """``(..., J)`` number of views used per point."""
+        return self.views_used.sum(dim=-2)
+
+
+def _normalizers(P: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Conditioning of ``P (..., V, 3, 4)`` (float64).
+
+    Returns ``Pn (..., V, 3, 4)`` (normalised cameras, world similarity folded in), principal points
+    ``(..., V, 2)``, focal lengths ``(..., V)`` and the similarity ``(..., 4)`` = (centre, scale).
+    """
+    M = P[..., :3]
+    sign = torch.sign(torch.linalg.det(M))
+    P = P * (sign / M[..., 2, :].norm(dim=-1))[..., None, None]
+    m1, m2, m3 = P[..., 0, :3], P[..., 1, :3], P[..., 2, :3]
+    cx, cy = (m1 * m3).sum(-1), (m2 * m3).sum(-1)
+    f = (((m1 - cx[..., None] * m3) ** 2).sum(-1) + ((m2 - cy[..., None] * m3) ** 2).sum(-1)) / 2
+    f = f.sqrt()
+    row0 = (P[..., 0, :] - cx[..., None] * P[..., 2, :]) / f[..., None]
+    row1 = (P[..., 1, :] - cy[..., None] * P[..., 2, :]) / f[..., None]
+    Pn = torch.stack([row0, row1, P[..., 2, :]], dim=-2)
+    centres = -torch.linalg.solve(Pn[..., :3], Pn[..., 3:])[..., 0]  # (..., V, 3)
+    c0 = centres.mean(dim=-2)
+    s = (centres - c0[..., None, :]).norm(dim=-1).mean(dim=-1)
+    H = torch.zeros(*c0.shape[:-1], 4, 4, dtype=P.dtype, device=P.device)
+    H[..., :3, :3] = torch.eye(3, dtype=P.dtype, device=P.device) * s[..., None, None]
+    H[..., :3, 3] = c0
+    H[..., 3, 3] = 1.0
+    sim = torch.cat([c0, s[..., None]], dim=-1)
+    return Pn @ H[..., None, :, :], torch.stack([cx, cy], dim=-1), f, sim
+
+
+def _normal_matrix(xn: torch.Tensor, w: torch.Tensor, Pn: torch.Tensor) -> torch.Tensor:
+    """``sum_v w^2 (r1 r1^T + r2 r2^T)``, flattened: ``(16, B, J)``.
+
+    ``xn (B, V, J, 2)`` normalised points, ``w (B, V, J)`` weights, ``Pn (V, 3, 4)`` or
+    ``(B, V, 3, 4)``: one contraction over (view, 4 coefficients) against per-view 4x4 outer products.
+    """
+    p1, p2, p3 = Pn[..., 0, :], Pn[..., 1, :], Pn[..., 2, :]
+
+    def sym(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+        return a[..., :, None] * b[..., None, :] + b[..., :, None] * a[..., None, :]
+
+    outer = [sym(p1, p1) / 2 + sym(p2, p2) / 2, -sym(p3, p1), -sym(p3, p2), sym(p3, p3) / 2]
+    Q = torch.stack(outer, dim=-3).flatten(-2)  # (..., V, 4, 16)
+    x, y = xn[..., 0], xn[..., 1]
+    w2 = w * w
+    coef = torch.stack([w2, w2 * x, w2 * y, w2 * (x * x + y * y)], dim=-1)  # (B, V, J, 4)
+    if Q.ndim == 3:  # one rig shared by the whole batch: a single matrix product
+        B, V, J = coef.shape[:3]
+        c = coef.permute(1, 3, 0, 2).reshape(V * 4, B * J)
+        return (Q.reshape(V * 4, 16).T @ c).reshape(16, B, J)
+    return torch.einsum("bvjk,bvkm->mbj", coef, Q)
+
+
+def _solve_newton(M: torch.Tensor, max_steps: int = 12) -> torch.Tensor:
+    """Smallest eigenvector of the 4x4 matrices ``M (16, ...)``, scaled to ``X_4 = 1``: ``(..., 3)``.
+
+    Newton steps on the secular equation until the eigenvalue moves by less than ``1e-14`` of the
+    trace (two to four steps on realistic data), at most ``max_steps``.
+    """
+    a, b, c, h = M[0], M[5], M[10], M[15]
+    d, e, f = M[1], M[2], M[6]
+    g0, g1, g2 = M[3], M[7], M[11]
+    tol = 1e-14 * (a + b + c + h)
+    lam = torch.zeros_like(h)
+
+    def solve(lam: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        aa, bb, cc = a - lam, b - lam, c - lam  # (B - lam I)^-1 g by the adjugate
+        c11, c22, c33 = bb * cc - f * f, aa * cc - e * e, aa * bb - d * d
+        c12, c13, c23 = e * f - d * cc, d * f - bb * e, d * e - aa * f
+        inv_det = 1 / (aa * c11 + d * c12 + e * c13)
+        y0 = (c11 * g0 + c12 * g1 + c13 * g2) * inv_det
+        y1 = (c12 * g0 + c22 * g1 + c23 * g2) * inv_det
+        y2 = (c13 * g0 + c23 * g1 + c33 * g2) * inv_det
+        return y0, y1, y2
+
+    for _ in range(max_steps):
+        y0, y1, y2 = solve(lam)
+        step = (h - lam - g0 * y0 - g1 * y1 - g2 * y2) / (1 + y0 * y0 + y1 * y1 + y2 * y2)
+        lam = lam + step
+        if not bool((step.detach().abs() > tol).any()):
+            break
+    return -torch.stack(solve(lam), dim=-1)
+
+
+def _solve_dense(M: torch.Tensor, A: torch.Tensor | None, method: str) -> torch.Tensor:
+    """Reference solvers: ``eigh`` of ``M (16, ...)`` or ``svd`` of the rows ``A (..., 2V, 4)``."""
+    if method == "eigh":
+        v = torch.linalg.eigh(M.movedim(0, -1).unflatten(-1, (4, 4))).eigenvectors[..., :, 0]
+    else:
+        v = torch.linalg.svd(A, full_matrices=False).Vh[..., -1, :]
+    return v[..., :3] / v[..., 3:]
+
+
+def _check_inputs(points2d, projections, confidences) -> tuple[int, int]:
+    check_last_dims(points2d, "points2d", [None, None, 2])
+    check_floating(points2d, "points2d")
+    check_last_dims(projections, "projections", [None, 3, 4])
+    V, J = points2d.shape[-3], points2d.shape[-2]
+    if projections.shape[-3] != V:
+        raise ValueError(
+            f"points2d has V={V} views (shape {tuple(points2d.shape)} = (..., V, J, 2)) but "
+            f"projections has {projections.shape[-3]} (shape {tuple(projections.shape)})"
+        )
+    if not torch.isfinite(projections).all():
+        raise ValueError("projections must be finite")
+    if confidences is not None:
+        if confidences.shape[-2:] != (V, J):
+            raise ValueError(
+                f"confidences must have shape (..., V={V}, J={J}), got {tuple(confidences.shape)}"
+            )
+        if not (confidences >= 0).all():
+            raise ValueError("confidences must be >= 0 and not NaN (0 ignores a view)")
+    return V, J
+
+
+def triangulate(
+    points2d: torch.Tensor,
+    projections: torch.Tensor,
+    confidences: torch.Tensor | None = None,
+    *,
+    return_details: bool = False,
+    robust: bool = False,
+    robust_ratio: float = 3.0,
+    robust_min_error: float = 20.0,
+    method: str = "newton",
+) -> torch.Tensor | TriangulationResult:
+    """Triangulate 2D joints seen by calibrated views.
+
+    Args:
+        points2d: ``(..., V, J, 2)`` pixels (undistorted: see ``Camera.undistort_points``).
+            Non-finite points are missing detections: their view is ignored for that joint.
+        projections: ``(..., V, 3, 4)`` or one rig ``(V, 3, 4)`` for the whole batch, world mm.
+        confidences: ``(..., V, J)`` non-negative weights of the DLT rows (``None``: all 1); a view
+            with confidence 0 has no influence. Scaling all confidences of a point changes nothing.
+        return_details: return a :class:`TriangulationResult` instead of the points.
+        robust: iteratively exclude, per point, the view that is an outlier: leaving each used
+            view out in turn, the one whose removal fits the others best is dropped when its own
+            reprojection error against that fit exceeds ``robust_ratio`` times the median error of
+            the others and ``robust_min_error`` pixels; at least two views stay.
+        method: ``"newton"`` (fast, default), ``"eigh"`` or ``"svd"`` (see the module docstring).
+
+    Returns:
+        ``(..., J, 3)`` points in world mm, in the dtype of ``points2d``; NaN where fewer than two
+        usable views remain, where the point lies behind a view it uses, or where the geometry is
+        degenerate. With ``return_details=True``, a :class:`TriangulationResult`.
+
+    Raises:
+        ValueError: on mismatched shapes, non-finite projections, negative or NaN confidences.
+    """
+    V, J = _check_inputs(points2d, projections, confidences)
+    if method not in ("newton", "eigh", "svd"):
+        raise ValueError(f"method must be 'newton', 'eigh' or 'svd', got {method!r}")
+    shapes = [points2d.shape[:-3], projections.shape[:-3]]
+    if confidences is not None:
+        shapes.append(confidences.shape[:-2])
+    batch = torch.broadcast_shapes(*shapes)
+    x = points2d.to(torch.float64).expand(*batch, V, J, 2).reshape(-1, V, J, 2)
+    if confidences is None:
+        w = x.new_ones(x.shape[:-1])
+    else:
+        w = confidences.to(x).expand(*batch, V, J).reshape(-1, V, J)
+    shared = projections.ndim == 3
+    P = projections.to(x)
+    if not shared:
+        P = P.expand(*batch, V, 3, 4).reshape(-1, V, 3, 4)
+    rig = (P, *_normalizers(P))
+    opts = (robust, robust_ratio, robust_min_error, method)
+    step = max(1, CHUNK_POINTS // max(J, 1))  # blocks that stay in cache; not a loop over points
+    parts = []
+    for i in range(0, max(x.shape[0], 1), step):
+        sl = slice(i, i + step)
+        parts.append(_triangulate_flat(x[sl], w[sl], *(r if shared else r[sl] for r in rig), *opts))
+    X, ok, err, used = (torch.cat(z) for z in zip(*parts, strict=True))
+    out = torch.where(ok[..., None], X, float("nan")).to(points2d.dtype).reshape(*batch, J, 3)
+    if not return_details:
+        return out
+    return TriangulationResult(
+        out, ok.reshape(*batch, J), err.to(points2d.dtype).reshape(*batch, V, J),
+        used.reshape(*batch, V, J),
+    )
+
+
+def _triangulate_flat(x, w, P, Pn, pp, f, sim, robust, ratio, min_error, method):
+    """One block: ``x (B, V, J, 2)``, ``w (B, V, J)``, rig tensors shared or with a leading B."""
+    finite = torch.isfinite(x).all(dim=-1)
+    w = torch.where(finite, w, 0.0)
+    x = torch.where(finite[..., None], x, 0.0)
+    xn = (x - pp[..., None, :]) / f[..., None, None]
+    used = w > 0
+    w_used = w
+    while True:
+        X, ok = _solve(xn, w_used, Pn, sim, used, method)
+        Xe = torch.where(ok[..., None], X, sim[..., None, :3])  # keep NaN out of the graph
+        err = torch.where(finite & ok[..., None, :], _reprojection_error(Xe, P, x), float("nan"))
+        if not robust:
+            return X, ok, err, used
+        drop = _view_to_drop(x, xn, w, used, P, Pn, sim, method, ratio, min_error)
+        if not bool(drop.any()):
+            return X, ok, err, used
+        used = used & ~drop
+        w_used = torch.where(used, w, 0.0)
+
+
+def _point_frames(used: torch.Tensor, Pn: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per point, the similarity of the views it uses: mean centre ``(B, J, 3)`` and mean distance
+    ``(B, J)`` of those camera centres, in the (conditioned) rig frame of ``Pn``."""
+    centres = -torch.linalg.solve(Pn[..., :3], Pn[..., 3:])[..., 0]  # (V, 3) or (B, V, 3)
+    u = used.to(Pn.dtype)
+    n = u.sum(dim=-2).clamp(min=1)  # (B, J)
+    eq = "bvj,vk->bjk" if Pn.ndim == 3 else "bvj,bvk->bjk"
+    c = torch.einsum(eq, u, centres) / n[..., None]
+    d = (centres.unsqueeze(-2) - c.unsqueeze(-3)).norm(dim=-1)  # (B, V, J)
+    s = (u * d).sum(dim=-2) / n
+    return c, torch.where(s > 0, s, 1.0)
+
+
+def _to_point_frame(M: torch.Tensor, c: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
+    """``H^T M H`` for ``H = [[s I, c], [0, 1]]``, with ``M (16, B, J)``, ``c (B, J, 3)``, ``s (B, J)``."""
+    Bm = [[M[4 * i + k] for k in range(3)] for i in range(3)]
+    g = [M[4 * i + 3] for i in range(3)]
+    c0, c1, c2 = c.unbind(-1)
+    Bc = [Bm[i][0] * c0 + Bm[i][1] * c1 + Bm[i][2] * c2 for i in range(3)]
+    g2 = [s * (Bc[i] + g[i]) for i in range(3)]
+    h2 = (Bc[0] + 2 * g[0]) * c0 + (Bc[1] + 2 * g[1]) * c1 + (Bc[2] + 2 * g[2]) * c2 + M[15]
+    s2 = s * s
+    rows = [[s2 * Bm[i][k] for k in range(3)] + [g2[i]] for i in range(3)] + [[*g2, h2]]
+    return torch.stack([x for row in rows for x in row])
+
+
+def _solve(xn, w, Pn, sim, used, method) -> tuple[torch.Tensor, torch.Tensor]:
+    """World points ``(B, J, 3)`` and validity ``(B, J)`` from one normal-matrix solve.
+
+    The system is written in the frame of the cameras each point uses (origin at their mean
+    centre, unit their mean distance to it), so views that are not used have no influence at all.
+    """
+    enough = used.sum(dim=-2) >= 2  # (B, J)
+    c, s = _point_frames(used, Pn)
+    M = _to_point_frame(_normal_matrix(xn, w, Pn), c, s)
+    # Points with < 2 views get a harmless placeholder system so no NaN enters the graph.
+    safe = M.new_tensor([1.0, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 0])[:, None, None]
+    M = torch.where(enough, M, safe)
+    if method == "newton":
+        Xp = _solve_newton(M)
+    else:
+        rows = xn.unsqueeze(-1) * Pn[..., None, 2:3, :] - Pn[..., None, 0:2, :]  # (B, V, J, 2, 4)
+        A = (rows * w[..., None, None]).movedim(-4, -3).flatten(-3, -2)  # (B, J, 2V, 4)
+        H = torch.zeros(*s.shape, 4, 4, dtype=s.dtype, device=s.device)
+        H[..., [0, 1, 2], [0, 1, 2]] = s[..., None]
+        H[..., :3, 3] = c
+        H[..., 3, 3] = 1.0
+        Xp = _solve_dense(M, A @ H, method)
+    Xn = Xp * s[..., None] + c  # conditioned rig frame
+    depth = _apply(Xn, Pn[..., 2:3, :])[..., 0]  # (B, V, J), > 0 in front
+    ok = enough & torch.isfinite(Xn).all(-1) & ((depth > 0) | ~used).all(dim=-2)
+    X = Xn * sim[..., None, 3:] + sim[..., None, :3]
+    return X, ok
+
+
+def _apply(X: torch.Tensor, P: torch.Tensor) -> torch.Tensor:
+    """``P (V, R, 4)`` or ``(B, V, R, 4)`` applied to ``[X, 1]`` for ``X (B, J, 3)``: ``(B, V, J, R)``."""
+    V, R = P.shape[-3], P.shape[-2]
+    if P.ndim == 3:
+        out = X @ P[..., :3].reshape(V * R, 3).T + P[..., 3].reshape(V * R)
+        return out.unflatten(-1, (V, R)).movedim(-2, -3)
+    return torch.einsum("bjk,bvrk->bvjr", X, P[..., :3]) + P[..., None, :, 3]
+
+
+def _reprojection_error(X: torch.Tensor, P: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+    """``(B, V, J)`` pixel distances from ``x (B, V, J, 2)`` to the projections of ``X (B, J, 3)``."""
+    proj = _apply(X, P)
+    return (proj[..., :2] / proj[..., 2:] - x).norm(dim=-1)
+
+
+@torch.no_grad()
+def _view_to_drop(x, xn, w, used, P, Pn, sim, method, ratio: float, min_error: float):
+    """``(B, V, J)`` mask of the one view per point that the robust option removes now.
+
+    Each used view ``k`` is left out in turn (all ``V`` problems in one batched solve); the
+    candidate is the view whose removal leaves the smallest median error on the others, and it
+    goes when its own error against that solution exceeds ``ratio`` times that median (scaled by
+    ``sqrt(2m / (2m - 3))`` for the ``m`` views of the fit, which absorb 3 of its ``2m`` residual
+    degrees of freedom) and ``min_error`` pixels. At least two views always stay.
+    """
+    B, V, J = used.shape
+
+    def rep(t: torch.Tensor) -> torch.Tensor:
+        return t.unsqueeze(0).expand(V, *t.shape).reshape(V * B, *t.shape[1:])
+
+    eye = torch.eye(V, dtype=torch.bool, device=used.device)
+    cand = (used.unsqueeze(0) & ~eye[:, None, :, None]).reshape(V * B, V, J)
+    rig = (P, Pn, sim) if Pn.ndim == 3 else tuple(rep(t) for t in (P, Pn, sim))
+    Xk, okk = _solve(rep(xn), torch.where(cand, rep(w), 0.0), rig[1], rig[2], cand, method)
+    errk = _reprojection_error(Xk, rig[0], rep(x)).reshape(V, B, V, J)
+    k = torch.arange(V, device=used.device)
+    e_self = errk[k, :, k, :]  # (V, B, J): error of the left-out view
+    e_others = torch.where(cand.reshape(V, B, V, J), errk, float("nan")).nanmedian(dim=2).values
+    m = used.sum(1).to(x.dtype) - 1  # views left: a fit of m views keeps 2m - 3 of 2m residual dof
+    e_others = e_others * (2 * m / (2 * m - 3).clamp(min=1)).sqrt()  # ~ the noise level
+    eligible = used.transpose(0, 1) & (used.sum(1) > 2) & okk.reshape(V, B, J)
+    best = torch.where(eligible, e_others, float("inf")).argmin(dim=0, keepdim=True)  # (1, B, J)
+    e_self, e_others = e_self.gather(0, best)[0], e_others.gather(0, best)[0]
+    bad = eligible.gather(0, best)[0] & (e_self > ratio * e_others) & (e_self > min_error)
+    return (k[None, :, None] == best.transpose(0, 1)) & bad[:, None, :]
