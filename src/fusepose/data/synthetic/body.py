@@ -9,7 +9,10 @@ Self-occlusion (:func:`self_occlusion`): joint ``j`` is hidden in the view of a 
 ``c`` when the segment ``c -> p_j`` passes through a capsule that does not contain ``p_j`` itself
 (within ``margin_mm``). A capsule containing the joint is the joint's own flesh (the thigh for the
 knee, the pelvis for the hip) and cannot hide it; every other capsule the sight line crosses lies
-between the camera and the joint, since the line ends at the joint. The test is the exact
+between the camera and the joint, since the line ends at the joint. Midline joints (those without a
+left/right mirror: pelvis, spine, neck, head) lie inside the trunk, and a network places them from
+the trunk's outline, so no capsule of a part they touch (trunk, pelvis, shoulders, head) hides
+them (nor do the tops of the thighs hide the pelvis centre); limbs still do. The test is the exact
 segment-segment distance, vectorised over frames x views x joints x capsules.
 """
 
@@ -47,6 +50,8 @@ _H36M17 = (
     ("LKnee", "LAnk", 52.0, "left_calf"), ("RKnee", "RAnk", 52.0, "right_calf"),
 )
 _TABLES = {"totalcapture16": _TC16, "human36m17": _H36M17}
+# Parts that never hide a joint beyond the rule above: the tops of the thighs are pelvis flesh.
+_NEVER_HIDES = {"root": ("left_thigh", "right_thigh"), "Pelvis": ("left_thigh", "right_thigh")}
 
 #: RGB in [0, 1] per part name (left parts cool, right parts warm, trunk grey-blue, head skin).
 PART_COLOURS: dict[str, tuple[float, float, float]] = {
@@ -70,12 +75,14 @@ class CapsuleBody:
         radii: ``(C,)`` float64 radii in mm.
         parts: ``C`` body-part names.
         colours: ``(C, 3)`` float32 RGB in ``[0, 1]``.
+        exempt: ``(J, C)`` bool, capsules that never hide a joint (midline joints' own parts).
     """
 
     ends: torch.Tensor
     radii: torch.Tensor
     parts: tuple[str, ...]
     colours: torch.Tensor
+    exempt: torch.Tensor
 
     @property
     def num_capsules(self) -> int:
@@ -110,7 +117,15 @@ def capsule_body(
     radii = torch.tensor([r * radius_scale for _, _, r, _ in rows], dtype=torch.float64)
     parts = tuple(p for *_, p in rows)
     colours = torch.tensor([PART_COLOURS.get(p, _DEFAULT_COLOUR) for p in parts])
-    return CapsuleBody(ends=ends, radii=radii, parts=parts, colours=colours)
+    paired = {j for pair in skeleton.left_right or () for j in pair}
+    exempt = torch.zeros(skeleton.num_joints, len(parts), dtype=torch.bool)
+    for j in range(skeleton.num_joints):
+        if j in paired:
+            continue
+        touched = {parts[c] for c in range(len(parts)) if j in ends[c].tolist()}
+        touched |= set(_NEVER_HIDES.get(skeleton.names[j], ()))
+        exempt[j] = torch.tensor([p in touched for p in parts])
+    return CapsuleBody(ends=ends, radii=radii, parts=parts, colours=colours, exempt=exempt)
 
 
 def point_segment_distance(p: torch.Tensor, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -119,6 +134,24 @@ def point_segment_distance(p: torch.Tensor, a: torch.Tensor, b: torch.Tensor) ->
     t = ((p - a) * ab).sum(-1) / (ab * ab).sum(-1).clamp_min(1e-12)
     q = a + t.clamp(0, 1)[..., None] * ab
     return (p - q).norm(dim=-1)
+
+
+def _distance_from_dots(a, b, c, e, f, rr) -> torch.Tensor:
+    """Segment-segment distance from the dot products of ``d1 = q1 - p1``, ``d2 = q2 - p2`` and
+    ``r = p1 - p2``: ``a = d1.d1, b = d1.d2, c = d1.r, e = d2.d2, f = d2.r, rr = r.r`` (broadcast)."""
+    eps = 1e-12
+    a_safe, e_safe = a.clamp_min(eps), e.clamp_min(eps)
+    denom = a * e - b * b
+    s = torch.where(denom > eps * a * e, ((b * f - c * e) / denom.clamp_min(eps)).clamp(0, 1), 0.0)
+    t = (b * s + f) / e_safe
+    s = torch.where(t < 0, (-c / a_safe).clamp(0, 1), torch.where(t > 1, ((b - c) / a_safe).clamp(0, 1), s))
+    t = t.clamp(0, 1)
+    s = torch.where(e <= eps, (-c / a_safe).clamp(0, 1), s)  # second segment a point
+    t = torch.where(e <= eps, 0.0, t)
+    s = torch.where(a <= eps, 0.0, s)  # first segment a point
+    t = torch.where(a <= eps, (f / e_safe).clamp(0, 1), t)
+    d2 = rr + s * s * a + t * t * e + 2 * s * c - 2 * t * f - 2 * s * t * b
+    return d2.clamp_min(0).sqrt()
 
 
 def segment_segment_distance(
@@ -130,19 +163,12 @@ def segment_segment_distance(
     5.1.9), degenerate (zero-length) segments included; every case is a ``torch.where``.
     """
     d1, d2, r = q1 - p1, q2 - p2, p1 - p2
-    a, e = (d1 * d1).sum(-1), (d2 * d2).sum(-1)
-    b, c, f = (d1 * d2).sum(-1), (d1 * r).sum(-1), (d2 * r).sum(-1)
-    eps = 1e-12
-    a_safe, e_safe = a.clamp_min(eps), e.clamp_min(eps)
-    denom = a * e - b * b
-    s = torch.where(denom > eps * a * e, ((b * f - c * e) / denom.clamp_min(eps)).clamp(0, 1), 0.0)
-    t = (b * s + f) / e_safe
-    s = torch.where(t < 0, (-c / a_safe).clamp(0, 1), torch.where(t > 1, ((b - c) / a_safe).clamp(0, 1), s))
-    t = t.clamp(0, 1)
-    s = torch.where(a <= eps, 0.0, s)
-    t = torch.where(e <= eps, 0.0, t)
-    t = torch.where((a <= eps) & (e > eps), (f / e_safe).clamp(0, 1), t)
-    return (r + s[..., None] * d1 - t[..., None] * d2).norm(dim=-1)
+
+    def dot(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        return (x * y).sum(-1)
+
+    return _distance_from_dots(dot(d1, d1), dot(d1, d2), dot(d1, r), dot(d2, d2), dot(d2, r),
+                               dot(r, r))
 
 
 def self_occlusion(
@@ -180,8 +206,15 @@ def self_occlusion(
         x = positions[start:start + chunk_frames]  # (t, J, 3)
         a, b = body.axes(x)  # (t, C, 3)
         own = point_segment_distance(x[:, :, None], a[:, None], b[:, None]) < radii + margin_mm
-        d = segment_segment_distance(  # (t, V, J, C)
-            cams[None], x[:, None, :, None], a[:, None, None], b[:, None, None]
+        own = own | body.exempt.to(own.device)
+        # Sight lines cam -> joint against capsule axes a -> b, from factored dot products.
+        d1 = x[:, None] - cams[None, :, 0]  # (t, V, J, 3)
+        d2 = b - a  # (t, C, 3)
+        r = cams[None, :, 0] - a[:, None]  # (t, V, C, 3)
+        d = _distance_from_dots(  # (t, V, J, C)
+            (d1 * d1).sum(-1)[..., None], torch.einsum("tvjk,tck->tvjc", d1, d2),
+            torch.einsum("tvjk,tvck->tvjc", d1, r), (d2 * d2).sum(-1)[:, None, None],
+            (d2[:, None] * r).sum(-1)[:, :, None], (r * r).sum(-1)[:, :, None],
         )
         out.append(((d < radii) & ~own[:, None]).any(-1))
     if not out:

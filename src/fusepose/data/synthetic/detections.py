@@ -1,0 +1,281 @@
+"""Simulated 2D joint detections per view, with a stated error model (see ``docs/studio.md``).
+
+The studio replaces a heatmap network (ResNet + deconvolution head, soft-argmax, as in the paper
+and in Iskakov et al.) by a model of how such a network errs. For joint ``j`` in view ``v`` at frame
+``t``, with ``u`` the projection of the joint (lens distortion included, image pixels):
+
+1. **Input crop.** The network sees a person-centred square crop (the joints' bounding box, its
+   longer side grown by ``crop_margin``) resized to ``crop_size`` px (320). Every error below is in
+   *crop pixels*: a network errs in its own input resolution, so errors scale with the person's
+   apparent size (a far camera gives larger image-space errors).
+2. **Visible joints.** The network's belief is ``u + e`` with ``e`` Gaussian, standard deviation
+   per joint type (``joint_sigma``: ~1 crop px for the pelvis and hips, 4-5 for knees, ankles,
+   neck and head, 5-8 for shoulders, elbows and wrists, whose image landmarks are vague),
+   correlated over ``correlation_s`` seconds (a network's error follows the slowly changing
+   appearance), plus motion blur along the joint's image velocity over
+   ``exposure_frames`` (fast wrists and ankles smear), plus a rare gross outlier
+   (``visible_outlier_prob``, Gaussian of ``visible_outlier_sigma``).
+3. **Occluded joints** (:func:`~fusepose.data.synthetic.body.self_occlusion`: another body part's
+   capsule crosses the sight line) are guessed from context: a bivariate Student-t error
+   (``occluded_dof`` degrees of freedom, scale ``occluded_scale``) - mostly moderate, sometimes far
+   off - and with probability ``lr_swap_prob`` a left/right confusion: the estimate lands on the
+   mirror joint's projection (with that error on top).
+4. **Heatmap quantisation.** The estimate is read on the heatmap grid (stride ``heatmap_stride`` in
+   the crop): the position rounds to the nearest cell centre and soft-argmax recovers a fraction
+   ``subcell_recovery`` of the offset to the true sub-cell position, with a sub-cell jitter
+   ``subcell_jitter`` (cells). Without the other terms the error is at most
+   ``(1 - subcell_recovery) * stride / 2`` crop px per axis.
+5. **Image noise**: ``pixel_sigma`` image px (sub-pixel) of isotropic noise on every estimate.
+6. **Confidence** ``sigmoid(conf_bias - conf_occluded * occluded - conf_error * |e| / s0 + n)``,
+   ``|e|`` the crop-pixel error of steps 2-3 (not the swap: confusions are confident, as real ones
+   are), ``s0`` = 1 crop px, ``n ~ N(0, conf_noise)``; joints projecting outside the image have
+   their confidence scaled by ``outside_conf``. Informative (lower where occluded or badly off) but
+   imperfect (noise; confident swaps; quantisation unseen).
+
+Everything is vectorised over frames, views and joints and seeded (a ``torch.Generator``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import torch
+
+from fusepose._checks import check_floating, check_last_dims
+from fusepose.cameras import Camera
+from fusepose.data.synthetic.body import CapsuleBody, capsule_body, self_occlusion
+from fusepose.skeleton import Skeleton
+
+# Joint types by name keyword (first match wins), for any skeleton's joint names.
+JOINT_TYPES: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("pelvis", ("root", "pelvis")), ("hip", ("hip",)), ("spine", ("belly", "spine")),
+    ("neck", ("neck", "thorax")), ("head", ("nose", "head")), ("shoulder", ("sho",)),
+    ("elbow", ("elb",)), ("wrist", ("wri",)), ("knee", ("kne",)), ("ankle", ("ank",)),
+)
+
+# Per joint type, crop px (320 px crop): calibrated so that confidence-weighted triangulation of
+# the default rig lands on the paper's Total Capture baseline (benchmarks/studio_baseline_mpjpe.py).
+_JOINT_SIGMA = {
+    "pelvis": 0.8, "hip": 1.0, "spine": 1.3, "neck": 4.0, "head": 4.6, "shoulder": 5.4,
+    "elbow": 6.6, "wrist": 7.6, "knee": 4.2, "ankle": 4.8,
+}
+
+
+@dataclass(frozen=True)
+class DetectionConfig:
+    """Parameters of the error model (module docstring); crop px unless named otherwise."""
+
+    crop_size: int = 320
+    heatmap_stride: int = 4
+    crop_margin: float = 0.25
+    subcell_recovery: float = 0.5
+    subcell_jitter: float = 0.1
+    pixel_sigma: float = 0.5
+    joint_sigma: Mapping[str, float] = field(default_factory=lambda: dict(_JOINT_SIGMA))
+    default_joint_sigma: float = 2.0
+    correlation_s: float = 0.1
+    exposure_frames: float = 0.5
+    visible_outlier_prob: float = 0.005
+    visible_outlier_sigma: float = 12.0
+    occluded_scale: float = 10.0
+    occluded_dof: int = 3
+    lr_swap_prob: float = 0.1
+    conf_bias: float = 3.0
+    conf_occluded: float = 1.5
+    conf_error: float = 0.25
+    conf_noise: float = 0.5
+    outside_conf: float = 0.2
+    occlusion_margin_mm: float = 10.0
+
+
+@dataclass
+class Detections:
+    """Simulated detections of ``T`` frames in ``V`` views of ``J`` joints.
+
+    Attributes:
+        points: ``(T, V, J, 2)`` estimated joints, image pixels (distorted, as a network sees them).
+        confidences: ``(T, V, J)`` in ``(0, 1)``.
+        occluded: ``(T, V, J)`` bool, hidden by another body part.
+        swapped: ``(T, V, J)`` bool, a left/right confusion.
+        projections: ``(T, V, J, 2)`` true projections of the joints (pixels).
+        boxes: ``(T, V, 4)`` the person crops ``(x0, y0, x1, y1)`` (outer edges, image pixels).
+    """
+
+    points: torch.Tensor
+    confidences: torch.Tensor
+    occluded: torch.Tensor
+    swapped: torch.Tensor
+    projections: torch.Tensor
+    boxes: torch.Tensor
+
+
+def joint_values(skeleton: Skeleton, table: Mapping[str, float], default: float) -> torch.Tensor:
+    """``(J,)`` float64 per-joint values of a table keyed by joint type (:data:`JOINT_TYPES`)."""
+    out = []
+    for name in skeleton.names:
+        low = name.lower()
+        kind = next((k for k, keys in JOINT_TYPES if any(s in low for s in keys)), None)
+        out.append(float(table.get(kind, default)) if kind is not None else default)
+    return torch.tensor(out, dtype=torch.float64)
+
+
+def person_boxes(uv: torch.Tensor, margin: float = 0.25, min_side: float = 32.0) -> torch.Tensor:
+    """Square boxes ``(..., 4)`` ``(x0, y0, x1, y1)`` around the points ``uv (..., J, 2)``.
+
+    Centred on the points' bounding box, side ``(1 + margin)`` times its longer side (at least
+    ``min_side`` pixels).
+    """
+    check_last_dims(uv, "uv", [None, 2])
+    lo, hi = uv.amin(dim=-2), uv.amax(dim=-2)
+    centre = (lo + hi) / 2
+    side = ((hi - lo).amax(dim=-1) * (1 + margin)).clamp_min(min_side)
+    half = side[..., None] / 2
+    return torch.cat([centre - half, centre + half], dim=-1)
+
+
+def box_scale(boxes: torch.Tensor, crop_size: int) -> torch.Tensor:
+    """Crop pixels per image pixel ``(...)`` of square ``boxes (..., 4)`` resized to ``crop_size``."""
+    return crop_size / (boxes[..., 2] - boxes[..., 0])
+
+
+def quantize_to_heatmap(
+    uv: torch.Tensor,
+    boxes: torch.Tensor,
+    crop_size: int = 320,
+    stride: int = 4,
+    recovery: float = 0.5,
+    jitter: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """Read image points on the heatmap grid of their crop and map them back to image pixels.
+
+    Args:
+        uv: ``(..., J, 2)`` image pixels.
+        boxes: ``(..., 4)`` square crops (:func:`person_boxes`).
+        crop_size, stride: crop side in pixels, heatmap stride in crop pixels.
+        recovery: fraction of the sub-cell offset kept (0: pure rounding to cell centres,
+            1: no quantisation).
+        jitter: optional ``(..., J, 2)`` sub-cell noise in heatmap cells.
+
+    Returns:
+        ``(..., J, 2)`` image pixels; without jitter within ``(1 - recovery) * stride / 2`` crop
+        pixels of ``uv`` per axis.
+    """
+    s = box_scale(boxes, crop_size)[..., None, None]
+    origin = boxes[..., None, :2]
+    h = (uv - origin) * s / stride - 0.5  # heatmap cell coordinates (cell centres at integers)
+    cell = torch.round(h)
+    h_est = cell + recovery * (h - cell)
+    if jitter is not None:
+        h_est = h_est + jitter
+    return (h_est + 0.5) * stride / s + origin
+
+
+def _smooth_normal(shape: Sequence[int], sigma_frames: float, g: torch.Generator) -> torch.Tensor:
+    """Unit-variance Gaussian noise ``(T, ...)`` correlated along the first axis (Gaussian kernel)."""
+    T, rest = shape[0], tuple(shape[1:])
+    if sigma_frames < 0.5:
+        return torch.randn(*shape, generator=g, dtype=torch.float64)
+    half = int(math.ceil(3 * sigma_frames))
+    k = torch.exp(-0.5 * (torch.arange(-half, half + 1, dtype=torch.float64) / sigma_frames) ** 2)
+    k = k / k.norm()
+    n = math.prod(rest)
+    white = torch.randn(n, 1, T + 2 * half, generator=g, dtype=torch.float64)
+    out = torch.nn.functional.conv1d(white, k.view(1, 1, -1))  # (n, 1, T)
+    return out.reshape(*rest, T).movedim(-1, 0)
+
+
+def _mirror_index(skeleton: Skeleton) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(J,)`` index of each joint's mirror (itself if none) and ``(J,)`` bool has-a-mirror."""
+    mirror = list(range(skeleton.num_joints))
+    for a, b in skeleton.left_right or ():
+        mirror[a], mirror[b] = b, a
+    m = torch.tensor(mirror)
+    return m, m != torch.arange(skeleton.num_joints)
+
+
+def simulate_detections(
+    positions: torch.Tensor,
+    skeleton: Skeleton,
+    cameras: Sequence[Camera],
+    config: DetectionConfig | None = None,
+    seed: int = 0,
+    fps: float = 60.0,
+    body: CapsuleBody | None = None,
+) -> Detections:
+    """Simulated 2D detections of a motion in every camera (error model: module docstring).
+
+    Args:
+        positions: ``(T, J, 3)`` joint positions, world mm.
+        skeleton: the joint tree of ``positions`` (joint types by name, left/right pairs).
+        cameras: ``V`` cameras (e.g. :func:`~fusepose.data.synthetic.rig.studio_rig`).
+        config: error model parameters (:class:`DetectionConfig` defaults: calibrated so that
+            confidence-weighted triangulation lands near the paper's AlgTri baseline).
+        seed: seed of every random draw.
+        fps: frame rate of ``positions`` (temporal correlation, motion blur).
+        body: capsules for the occlusion test (default :func:`capsule_body` of ``skeleton``).
+
+    Returns:
+        :class:`Detections`, tensors in the dtype/device of ``positions``.
+    """
+    check_floating(positions, "positions")
+    if positions.ndim != 3 or positions.shape[1:] != (skeleton.num_joints, 3):
+        raise ValueError(
+            f"positions must be (T, J={skeleton.num_joints}, 3), got {tuple(positions.shape)}"
+        )
+    if len(cameras) == 0:
+        raise ValueError("cameras must not be empty")
+    cfg = config or DetectionConfig()
+    body = body or capsule_body(skeleton)
+    T, J, V = positions.shape[0], skeleton.num_joints, len(cameras)
+    g = torch.Generator().manual_seed(int(seed))
+    x = positions.detach().to(torch.float64).cpu()
+    uv = torch.stack([c.to("cpu", torch.float64).project(x) for c in cameras], dim=1)  # (T,V,J,2)
+    centres = torch.stack([c.to("cpu", torch.float64).center for c in cameras])
+    occluded = self_occlusion(x, centres, body, cfg.occlusion_margin_mm)
+    boxes = person_boxes(uv, cfg.crop_margin)
+    scale = box_scale(boxes, cfg.crop_size)[..., None, None]  # crop px per image px
+
+    # Visible-joint belief error, crop px: smooth per-joint noise, motion blur, rare outliers.
+    sigma = joint_values(skeleton, cfg.joint_sigma, cfg.default_joint_sigma)[:, None]
+    e = sigma * _smooth_normal((T, V, J, 2), cfg.correlation_s * fps, g)
+    velocity = torch.zeros_like(uv)
+    velocity[1:] = uv[1:] - uv[:-1]
+    velocity[0] = velocity[1] if T > 1 else 0.0
+    blur = cfg.exposure_frames * (torch.rand(T, V, J, 1, generator=g, dtype=torch.float64) - 0.5)
+    e = e + blur * velocity * scale
+    outlier = torch.rand(T, V, J, 1, generator=g, dtype=torch.float64) < cfg.visible_outlier_prob
+    e = e + outlier * cfg.visible_outlier_sigma * torch.randn(T, V, J, 2, generator=g,
+                                                              dtype=torch.float64)
+    # Occluded joints: bivariate Student-t (integer dof: chi-square from squared normals).
+    chi2 = (torch.randn(T, V, J, cfg.occluded_dof, generator=g, dtype=torch.float64) ** 2).sum(-1)
+    t_err = cfg.occluded_scale * torch.randn(T, V, J, 2, generator=g, dtype=torch.float64)
+    t_err = t_err / (chi2 / cfg.occluded_dof).sqrt()[..., None]
+    e = torch.where(occluded[..., None], t_err, e)
+    mirror, has_mirror = _mirror_index(skeleton)
+    swap_draw = torch.rand(T, V, J, generator=g, dtype=torch.float64) < cfg.lr_swap_prob
+    swapped = swap_draw & occluded & has_mirror
+    target = torch.where(swapped[..., None], uv[:, :, mirror], uv)
+
+    jitter = cfg.subcell_jitter * torch.randn(T, V, J, 2, generator=g, dtype=torch.float64)
+    est = quantize_to_heatmap(target + e / scale, boxes, cfg.crop_size, cfg.heatmap_stride,
+                              cfg.subcell_recovery, jitter)
+    est = est + cfg.pixel_sigma * torch.randn(T, V, J, 2, generator=g, dtype=torch.float64)
+
+    logit = (cfg.conf_bias - cfg.conf_occluded * occluded - cfg.conf_error * e.norm(dim=-1)
+             + cfg.conf_noise * torch.randn(T, V, J, generator=g, dtype=torch.float64))
+    conf = torch.sigmoid(logit)
+    inside = torch.ones_like(conf, dtype=torch.bool)
+    for v, cam in enumerate(cameras):  # V cameras, each with its own image size
+        if cam.image_size is not None:
+            w, h = cam.image_size
+            u = uv[:, v]
+            inside[:, v] = (u[..., 0] > -0.5) & (u[..., 0] < w - 0.5) & (u[..., 1] > -0.5) & (
+                u[..., 1] < h - 0.5)
+    conf = torch.where(inside, conf, conf * cfg.outside_conf)
+    like = positions
+    return Detections(
+        points=est.to(like), confidences=conf.to(like), occluded=occluded.to(like.device),
+        swapped=swapped.to(like.device), projections=uv.to(like), boxes=boxes.to(like),
+    )
