@@ -142,8 +142,8 @@ def _acting_modes(s: Signals, big: bool) -> list[dict[str, torch.Tensor | float]
         one_up = {"r_sho_flex": 160 + nz(8), "r_elb_flex": 10.0, "r_sho_twist": nz(30),
                   "spine_lat": -15 + nz(5), "l_sho_abd": 30 + nz(15)}
         cross = {f"{sd}_{k}": v for sd in "rl" for k, v in
-                 (("sho_flex", 70 + nz(8)), ("sho_hadd", 45 + nz(8)), ("elb_flex", 115 + nz(12)),
-                  ("sho_twist", 20 + nz(10)), ("elb_twist", nz(20)))}
+                 (("sho_flex", 40 + nz(6)), ("sho_hadd", 25 + nz(5)), ("sho_abd", 5.0),
+                  ("elb_flex", 100 + nz(8)), ("sho_twist", 50 + nz(4)), ("elb_twist", nz(20)))}
         kick = {"r_hip_flex": 70 + nz(20, 0.3, 1.0), "r_knee_flex": 40 + nz(30, 0.3, 1.0),
                 "l_knee_flex": 15.0, "r_hip_twist": nz(15), "pelvis_pitch": -5.0,
                 "l_sho_flex": 40.0, "r_sho_abd": 40.0}

@@ -3,9 +3,9 @@
 A sequence is built in four vectorised steps (no loop over frames):
 
 1. a **root path** on the floor inside a ~4 m capture volume: walking and running go round a
-   smooth closed loop (radius 1.1-1.4 m, random lobes, either direction) at a slowly varying
+   smooth closed loop (radius 1.0-1.3 m, random lobes, either direction) at a slowly varying
    speed (walking 1.1-1.45 m/s, running 2.6-3.3 m/s), facing along it; acting and freestyle
-   wander slowly (band-limited noise, at most ~1.8 m from the centre) and turn on the spot;
+   wander slowly (band-limited noise, at most 1.6 m from the centre) and turn on the spot;
 2. **joint angles** (:mod:`fusepose.data.synthetic.angles`): a gait cycle whose stride rate is
    coupled to the ground speed and the leg length (hip flexion, knee flexion with its stance and
    swing peaks, the opposite arm swinging, pelvis and chest counter-rotation), an idle pose with
@@ -191,11 +191,11 @@ def _loop_path(s: Signals, speed: torch.Tensor) -> tuple[torch.Tensor, torch.Ten
     """Floor positions ``(T, 2)`` mm and headings ``(T,)`` rad going round a smooth closed loop
     at ``speed`` ``(T,)`` mm/s, facing along it."""
     theta = torch.linspace(0.0, 2.0 * math.pi, 4097, dtype=torch.float64)
-    radius = float(s.uniform(1100.0, 1400.0))
+    radius = float(s.uniform(1000.0, 1300.0))
     a2, a3 = float(s.uniform(0.0, 0.15)), float(s.uniform(0.0, 0.08))
     p2, p3, rot = (float(s.uniform(0.0, 2.0 * math.pi)) for _ in range(3))
     direction = 1.0 if float(s.uniform(0.0, 1.0)) < 0.5 else -1.0
-    centre = s.uniform(-250.0, 250.0, (2,))
+    centre = s.uniform(-200.0, 200.0, (2,))
     r = radius * (1.0 + a2 * torch.cos(2 * theta + p2) + a3 * torch.cos(3 * theta + p3))
     ang = direction * theta + rot
     xy = torch.stack([r * torch.cos(ang), r * torch.sin(ang)], -1) + centre
@@ -213,10 +213,10 @@ def _loop_path(s: Signals, speed: torch.Tensor) -> tuple[torch.Tensor, torch.Ten
 
 
 def _wander_path(s: Signals, reach: float, turn_deg: float, f_hi: float):
-    """Slow wandering floor positions ``(T, 2)`` mm within ~1.8 m of the centre and headings."""
+    """Slow wandering floor positions ``(T, 2)`` mm within 1.6 m of the centre and headings."""
     centre = s.uniform(-400.0, 400.0, (2, 1))
     pos = centre + reach * s.noise(0.01, f_hi, 2)
-    pos = soft_clamp(pos, -1800.0, 1800.0, 200.0).T
+    pos = soft_clamp(pos, -1600.0, 1600.0, 200.0).T
     yaw = float(s.uniform(-math.pi, math.pi)) + math.radians(turn_deg) * s.noise(0.01, f_hi)[0]
     return pos, yaw
 
