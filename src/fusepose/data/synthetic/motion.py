@@ -17,7 +17,8 @@ A sequence is built in four vectorised steps (no loop over frames):
    (:func:`fusepose.kinematics.forward_kinematics`), giving positions and the global rotations
    ``G`` with twist;
 4. the **height** of the root: the lower ankle (a soft minimum) stays ``0.045 x height`` above the
-   floor ``z = 0``, so crouches lower the pelvis and the feet do not float.
+   floor ``z = 0``, so crouches lower the pelvis and the feet do not float (running therefore has
+   no flight phase; feet are not pinned, so they may slide a little).
 
 Subjects scale the preset's default bone lengths (a 1.75 m adult) to a height of 1.55-1.95 m,
 with a per-bone variation of about 3 % (at most 7 %), the same on the left and the right.
@@ -212,7 +213,9 @@ def _loop_path(s: Signals, speed: torch.Tensor) -> tuple[torch.Tensor, torch.Ten
     return pos, torch.atan2(-tan[:, 0], tan[:, 1])
 
 
-def _wander_path(s: Signals, reach: float, turn_deg: float, f_hi: float):
+def _wander_path(
+    s: Signals, reach: float, turn_deg: float, f_hi: float
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Slow wandering floor positions ``(T, 2)`` mm within 1.6 m of the centre and headings."""
     centre = s.uniform(-400.0, 400.0, (2, 1))
     pos = centre + reach * s.noise(0.01, f_hi, 2)
