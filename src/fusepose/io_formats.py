@@ -165,14 +165,16 @@ class _ValueParser:
 
 
 def parse_toml(text: str, path: str | PathLike[str]) -> tuple[dict[str, Any], dict[str, int]]:
-    """Parse the TOML subset of rig files: ``(tables, line of each table header)``.
+    """Parse the TOML subset of rig files: ``(tables, lines)``.
+
+    ``lines`` maps each table name, and each ``"table.key"``, to its (first) line number.
 
     Top-level keys go into the ``""`` table. Inline tables, dotted keys and arrays of tables are
     not supported and raise :class:`FormatError`.
     """
     tables: dict[str, Any] = {"": {}}
     lines_of: dict[str, int] = {"": 1}
-    current = tables[""]
+    current, table = tables[""], ""
     lines = text.splitlines()
     n = 0
     while n < len(lines):
@@ -186,7 +188,7 @@ def parse_toml(text: str, path: str | PathLike[str]) -> tuple[dict[str, Any], di
             if name in tables:
                 raise FormatError(f"{path}:{start}: table [{name}] defined twice")
             tables[name], lines_of[name] = {}, start
-            current = tables[name]
+            current, table = tables[name], name
             continue
         m = re.fullmatch(r"([A-Za-z0-9_\-]+|\"[^\"]*\")\s*=\s*(.*)", line)
         if not m:
@@ -197,6 +199,7 @@ def parse_toml(text: str, path: str | PathLike[str]) -> tuple[dict[str, Any], di
             n += 1
         parser = _ValueParser(rest, f"{path}:{start}")
         current[key] = parser.value()
+        lines_of[f"{table}.{key}" if table else key] = start
         parser.skip()
         if parser.i != len(parser.s):
             raise parser.fail("unexpected text after the value")

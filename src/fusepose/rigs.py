@@ -32,10 +32,12 @@ __all__ = [
 ]
 
 
-def _field(table: dict[str, Any], key: str, shape: tuple[int, ...], path: Path, line: int,
-           lengths: Sequence[int] | None = None) -> torch.Tensor:
+def _field(table: dict[str, Any], key: str, shape: tuple[int, ...], path: Path,
+           lines: tuple[str, dict[str, int]], lengths: Sequence[int] | None = None) -> torch.Tensor:
+    name, line_of = lines
     if key not in table:
-        raise RigFormatError(f"{path}:{line}: camera table has no '{key}'")
+        raise RigFormatError(f"{path}:{line_of[name]}: camera table [{name}] has no '{key}'")
+    line = line_of.get(f"{name}.{key}", line_of[name])
     try:
         value = torch.tensor(table[key], dtype=torch.float64)
     except (TypeError, ValueError) as e:
@@ -55,15 +57,16 @@ def read_toml_rig(path: str | PathLike[str], dtype: torch.dtype = torch.float64)
     for key, table in tables.items():
         if key == "metadata" or not isinstance(table, dict):
             continue
-        line = lines[key]
+        at = (key, lines)
         if table.get("fisheye", False):
+            line = lines.get(f"{key}.fisheye", lines[key])
             raise RigFormatError(f"{path}:{line}: fisheye camera '{key}' is not supported")
-        size = _field(table, "size", (2,), path, line)
+        size = _field(table, "size", (2,), path, at)
         cams.append(Camera(
-            K=_field(table, "matrix", (3, 3), path, line).to(dtype),
-            R=roma.rotvec_to_rotmat(_field(table, "rotation", (3,), path, line)).to(dtype),
-            t=(_field(table, "translation", (3,), path, line) * 1000.0).to(dtype),
-            dist=_field(table, "distortions", (), path, line, lengths=(0, 1, 4, 5)).to(dtype),
+            K=_field(table, "matrix", (3, 3), path, at).to(dtype),
+            R=roma.rotvec_to_rotmat(_field(table, "rotation", (3,), path, at)).to(dtype),
+            t=(_field(table, "translation", (3,), path, at) * 1000.0).to(dtype),
+            dist=_field(table, "distortions", (), path, at, lengths=(0, 1, 4, 5)).to(dtype),
             image_size=(int(size[0]), int(size[1])),
             name=str(table.get("name", key)),
         ))

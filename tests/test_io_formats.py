@@ -1,0 +1,95 @@
+"""OpenPose JSON, TRC and TOML-subset readers on small generated files."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from fusepose.io_formats import BODY_25B, FormatError, parse_toml, read_openpose_json, read_trc
+
+
+def test_openpose_json(tmp_path: Path) -> None:
+    people = [{"pose_keypoints_2d": [float(i) for i in range(75)]},
+              {"pose_keypoints_2d": [0.0] * 75}]
+    path = tmp_path / "f_keypoints.json"
+    path.write_text(json.dumps({"version": 1.3, "people": people}))
+    kp = read_openpose_json(path)
+    assert kp.shape == (2, 25, 3) and kp.dtype == torch.float64
+    assert kp[0, 1].tolist() == [3.0, 4.0, 5.0] and (kp[1] == 0).all()
+    path.write_text(json.dumps({"people": []}))
+    assert read_openpose_json(path).shape == (0, 0, 3)
+    assert len(BODY_25B) == 25 and BODY_25B[17] == "Neck"
+
+
+@pytest.mark.parametrize("text,message", [
+    ('{"people": [', "not valid JSON"),
+    ('{"persons": []}', "people"),
+    ('{"people": [{"pose_keypoints_2d": [1, 2]}]}', "triples"),
+])
+def test_openpose_errors(tmp_path: Path, text: str, message: str) -> None:
+    path = tmp_path / "bad.json"
+    path.write_text(text)
+    with pytest.raises(FormatError, match=f"bad.json:1: .*{message}"):
+        read_openpose_json(path)
+
+
+TRC = (
+    "PathFileType\t4\t(X/Y/Z)\tdemo.trc\n"
+    "DataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\n"
+    "60\t60\t2\t2\tm\t60\n"
+    "Frame#\tTime\tA\t\t\tB\t\t\n"
+    "\t\tX1\tY1\tZ1\tX2\tY2\tZ2\n"
+    "1\t0.0\t1\t2\t3\t4\t5\t6\n"
+    "2\t0.0166\t7\t8\t9\t\t\t\n"
+)
+
+
+def test_trc(tmp_path: Path) -> None:
+    path = tmp_path / "m.trc"
+    path.write_text(TRC)
+    trc = read_trc(path)
+    assert trc.names == ["A", "B"] and trc.units == "m" and trc.rate == 60.0
+    assert trc.positions.shape == (2, 2, 3) and trc.positions[0, 1].tolist() == [4.0, 5.0, 6.0]
+    assert torch.isnan(trc.positions[1, 1]).all()  # empty cells: a missing marker
+    assert trc.frames.tolist() == [1.0, 2.0]
+
+
+def test_trc_errors_name_the_line(tmp_path: Path) -> None:
+    path = tmp_path / "m.trc"
+    path.write_text(TRC.replace("1\t0.0\t1\t2", "1\t0.0\tx\t2"))
+    with pytest.raises(FormatError, match="m.trc:6: non-numeric"):
+        read_trc(path)
+    path.write_text(TRC.replace("\t8\t9\t\t\t", "\t8"))
+    with pytest.raises(FormatError, match="m.trc:7: expected 8 columns"):
+        read_trc(path)
+    path.write_text(TRC.replace("\tB\t\t", ""))
+    with pytest.raises(FormatError, match="m.trc:4: 1 marker names"):
+        read_trc(path)
+
+
+def test_toml_subset_values() -> None:
+    text = (
+        'top = 1\n[a]\ns = "x \\" y" # comment\nt = \'lit\\eral\'\nb = true\n'
+        'n = [ -1.5e3, +2, 3_000, inf, [ ] ]\nm = [\n  [1, 2],\n  [3, 4],\n]\n["quoted name"]\nk = false\n'
+    )
+    tables, lines = parse_toml(text, "x.toml")
+    assert tables[""] == {"top": 1}
+    assert tables["a"] == {"s": 'x " y', "t": "lit\\eral", "b": True,
+                           "n": [-1500.0, 2, 3000, float("inf"), []], "m": [[1, 2], [3, 4]]}
+    assert tables["quoted name"] == {"k": False}
+    assert lines["a"] == 2 and lines["a.m"] == 7 and lines["quoted name.k"] == 12
+
+
+@pytest.mark.parametrize("text,line,message", [
+    ("[a]\n[a]\n", 2, "twice"),
+    ("[a]\nx = {y = 1}\n", 2, "expected a string"),
+    ('[a]\nx = "open\n', 2, "unterminated"),
+    ("[a]\nx = [1 2]\n", 2, "expected ','"),
+    ("[a]\njust words\n", 2, "key = value"),
+])
+def test_toml_subset_errors(text: str, line: int, message: str) -> None:
+    with pytest.raises(FormatError, match=f"x.toml:{line}: .*{message}"):
+        parse_toml(text, "x.toml")
