@@ -15,7 +15,7 @@ KineFuse and training only has to learn corrections.
 - Output: K gate logits and ``J*4`` quaternion residuals. The IMU weight of bone k is a learnable
   soft version of KineFuse's screening plus the MLP's say,
   ``w = f_k + (1 - f_k) sigmoid((angle - theta_k) / s_k + gate_k)`` with ``angle`` the vision-IMU
-  bone angle, ``theta_k`` (init 0.25 rad), ``s_k`` (init 0.03 rad) and the floor ``f_k`` (init 0)
+  bone angle, ``theta_k`` (init 0.25 rad), ``s_k`` (init 0.03 rad) and the floor ``f_k`` (init 0.0025)
   learnable per bone. The base rotation of an IMU bone is ``nlerp(G^vis, G^imu, w)`` (vision
   alone where the reading is missing), of any other bone ``G^vis``; the fused rotation is
   ``normalize(base + residual)``. The last layer starts at zero, so an untrained module is a soft
@@ -86,19 +86,19 @@ class AdaFuse(nn.Module):
         K = len(self.imu_joints)
         self.register_buffer("imu_index", torch.tensor(self.imu_joints, dtype=torch.long))
         blocks: list[nn.Module] = []
-        width = num_joints * 4 + K * 9
+        size = num_joints * 4 + K * 9
         for _ in range(layers):
-            blocks += [nn.Linear(width, hidden), nn.LayerNorm(hidden), nn.GELU()]
+            blocks += [nn.Linear(size, hidden), nn.LayerNorm(hidden), nn.GELU()]
             if dropout > 0:
                 blocks.append(nn.Dropout(dropout))
-            width = hidden
+            size = hidden
         self.body = nn.Sequential(*blocks)
         self.head = nn.Linear(hidden, K + num_joints * 4)
         nn.init.zeros_(self.head.weight)
         nn.init.zeros_(self.head.bias)
         self.threshold = nn.Parameter(torch.full((K,), float(threshold)))
         self.log_width = nn.Parameter(torch.full((K,), math.log(width)))
-        self.floor = nn.Parameter(torch.zeros(K))
+        self.floor_logit = nn.Parameter(torch.full((K,), -6.0))  # floor sigmoid(-6) = 0.0025
 
     def forward(
         self, G_vis: torch.Tensor, G_imu: torch.Tensor, imu_valid: torch.Tensor,
@@ -127,7 +127,7 @@ class AdaFuse(nn.Module):
         )
         out = self.head(self.body(features.to(self.head.weight.dtype))).to(G_vis.dtype)
         gate, residual = out[..., :K], out[..., K:].unflatten(-1, (J, 4))
-        floor = self.floor.to(gate).clamp(0.0, 1.0)
+        floor = torch.sigmoid(self.floor_logit.to(gate))
         ramp = torch.sigmoid((angle - self.threshold.to(gate)) / self.log_width.to(gate).exp() + gate)
         weights = torch.where(valid, floor + (1 - floor) * ramp, 0.0)
         base = G_vis.index_copy(-2, self.imu_index, _nlerp(G_vis_k, G_imu, weights))
