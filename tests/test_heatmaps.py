@@ -63,7 +63,8 @@ def test_heatmap_edges_map_onto_box_edges() -> None:
     out = heatmap_to_image(edges, (64, 64), box)
     assert torch.allclose(out, torch.tensor([[100.0, 50.0], [356.0, 306.0]], dtype=F64))
     pts = torch.rand(5, 2, dtype=F64) * 60
-    assert torch.allclose(image_to_heatmap(heatmap_to_image(pts, (64, 48), box), (64, 48), box), pts)
+    back = image_to_heatmap(heatmap_to_image(pts, (64, 48), box), (64, 48), box)
+    assert torch.allclose(back, pts)
 
 
 def test_per_view_boxes_broadcast() -> None:

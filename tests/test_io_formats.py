@@ -73,7 +73,8 @@ def test_trc_errors_name_the_line(tmp_path: Path) -> None:
 def test_toml_subset_values() -> None:
     text = (
         'top = 1\n[a]\ns = "x \\" y" # comment\nt = \'lit\\eral\'\nb = true\n'
-        'n = [ -1.5e3, +2, 3_000, inf, [ ] ]\nm = [\n  [1, 2],\n  [3, 4],\n]\n["quoted name"]\nk = false\n'
+        'n = [ -1.5e3, +2, 3_000, inf, [ ] ]\nm = [\n  [1, 2],\n  [3, 4],\n]\n'
+        '["quoted name"]\nk = false\n'
     )
     tables, lines = parse_toml(text, "x.toml")
     assert tables[""] == {"top": 1}

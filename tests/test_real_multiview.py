@@ -83,7 +83,8 @@ def test_calibration_agrees_with_the_qualisys_export(demo: Path) -> None:
     assert [c.name for c in cams] == ["cam01", "cam02", "cam03", "cam04"]
     assert all(c.image_size == (1088, 1920) for c in cams)
     text = (demo / "calibration" / "Calib.qca.txt").read_text()
-    qca = [[float(v) for v in m] for m in re.findall(r'x="([-\d.e]+)" y="([-\d.e]+)" z="([-\d.e]+)"', text)]
+    pattern = r'x="([-\d.e]+)" y="([-\d.e]+)" z="([-\d.e]+)"'
+    qca = [[float(v) for v in m] for m in re.findall(pattern, text)]
     # the .qca file holds each camera's position in mm: same as -R^T t from Rodrigues + metres
     centres = torch.stack([c.center for c in cams])
     assert (centres - torch.tensor(qca, dtype=torch.float64)).norm(dim=-1).max() < 1.0

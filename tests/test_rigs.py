@@ -63,7 +63,8 @@ def test_read_pose2sim_toml(tmp_path: Path) -> None:
     a, b = cams
     assert a.image_size == (1088, 1920) and b.image_size == (1920, 1080)
     assert torch.allclose(a.t, torch.tensor([321.0, 956.0, 2891.0], dtype=F64))  # metres -> mm
-    assert torch.allclose(a.R, roma.rotvec_to_rotmat(torch.tensor([1.688, 1.048, -0.42], dtype=F64)))
+    rotvec = torch.tensor([1.688, 1.048, -0.42], dtype=F64)
+    assert torch.allclose(a.R, roma.rotvec_to_rotmat(rotvec))
     assert torch.allclose(a.dist, torch.tensor([-0.01, 0.002, 1e-5, -2e-5, 0.0], dtype=F64))
     assert b.dist[4] == 0.001 and b.K[0, 2] == 960.0
     assert torch.allclose(b.center, torch.tensor([0.0, 0.0, -3000.0], dtype=F64))
@@ -181,7 +182,8 @@ def test_human36m_parameters() -> None:
     cam = camera_from_h36m(p, name="54138969")
     assert cam.name == "54138969" and cam.distortion_model == "opencv"
     assert torch.allclose(cam.t, torch.from_numpy(p["t"][:, 0]))  # already mm
-    assert torch.allclose(cam.projection_matrix(), torch.from_numpy(p["K"] @ np.hstack([p["R"], p["t"]])))
+    expected = torch.from_numpy(p["K"] @ np.hstack([p["R"], p["t"]]))
+    assert torch.allclose(cam.projection_matrix(), expected)
     record = np.zeros((), dtype=[("R", "f8", (3, 3)), ("t", "f8", (3, 1)), ("K", "f8", (3, 3)),
                                  ("dist", "f8", (5,))])  # the labels file stores numpy records
     for key in ("R", "t", "K", "dist"):

@@ -38,7 +38,8 @@ def random_cameras(V: int, gen: torch.Generator, dist_scale: float = 0.0) -> lis
     return cams
 
 
-def subject_points(shape: tuple[int, ...], gen: torch.Generator, size: float = 500.0) -> torch.Tensor:
+def subject_points(shape: tuple[int, ...], gen: torch.Generator,
+                   size: float = 500.0) -> torch.Tensor:
     """Random points in a ``size`` mm cube around (0, 0, 1000) mm, ``shape + (3,)``."""
     centre = torch.tensor([0.0, 0.0, 1000.0], dtype=F64)
     return centre + size * (torch.rand(*shape, 3, generator=gen, dtype=F64) - 0.5)
@@ -52,35 +53,39 @@ def project_all(cams: list[Camera], X: torch.Tensor, distort: bool = False) -> t
 def reference_loop(points2d: np.ndarray, P: np.ndarray, w: np.ndarray) -> np.ndarray:
     """Plain per-point reference of the documented formulation: one SVD per point, numpy float64.
 
-    ``points2d (N, V, J, 2)``, ``P (V, 3, 4)``, ``w (N, V, J)`` -> ``(N, J, 3)``.
+    ``points2d (N, V, J, 2)``, ``P (V, 3, 4)``, ``w (N, V, J)`` -> ``(N, J, 3)``. Each view is
+    normalised (unit third row, positive determinant, pixels to normalised coordinates); each
+    point's world frame is centred on the mean centre of the cameras it uses and scaled by their
+    mean distance to it.
     """
-    Pn, pps, fs = [], [], []
+    Pn, pps, fs, centres = [], [], [], []
     for Pv in P:
         Pv = Pv * np.sign(np.linalg.det(Pv[:, :3])) / np.linalg.norm(Pv[2, :3])
         cx, cy = Pv[0, :3] @ Pv[2, :3], Pv[1, :3] @ Pv[2, :3]
         f = np.sqrt((np.sum((Pv[0, :3] - cx * Pv[2, :3]) ** 2)
                      + np.sum((Pv[1, :3] - cy * Pv[2, :3]) ** 2)) / 2)
-        T = np.array([[1 / f, 0, -cx / f], [0, 1 / f, -cy / f], [0, 0, 1]])
-        Pn.append(T @ Pv)
+        Pn.append(np.array([[1 / f, 0, -cx / f], [0, 1 / f, -cy / f], [0, 0, 1]]) @ Pv)
         pps.append((cx, cy))
         fs.append(f)
-    centres = [np.linalg.svd(Pv)[2][-1] for Pv in Pn]
-    centres = np.array([c[:3] / c[3] for c in centres])
-    c0 = centres.mean(0)
-    s = np.linalg.norm(centres - c0, axis=1).mean()
-    H = np.eye(4)
-    H[:3, :3] *= s
-    H[:3, 3] = c0
-    Pn = [Pv @ H for Pv in Pn]
+        c = np.linalg.svd(Pv)[2][-1]
+        centres.append(c[:3] / c[3])
     N, V, J, _ = points2d.shape
     out = np.full((N, J, 3), np.nan)
     for n in range(N):
         for j in range(J):
+            views = [v for v in range(V) if w[n, v, j] > 0]
+            if len(views) < 2:
+                continue
+            c0 = np.mean([centres[v] for v in views], axis=0)
+            s = np.mean([np.linalg.norm(centres[v] - c0) for v in views])
+            H = np.eye(4)
+            H[:3, :3] *= s
+            H[:3, 3] = c0
             rows = []
-            for v in range(V):
+            for v in views:
                 x = (points2d[n, v, j] - pps[v]) / fs[v]
-                rows.append(w[n, v, j] * (x[0] * Pn[v][2] - Pn[v][0]))
-                rows.append(w[n, v, j] * (x[1] * Pn[v][2] - Pn[v][1]))
+                rows.append(w[n, v, j] * (x[0] * Pn[v][2] - Pn[v][0]) @ H)
+                rows.append(w[n, v, j] * (x[1] * Pn[v][2] - Pn[v][1]) @ H)
             Xh = np.linalg.svd(np.array(rows))[2][-1]
             out[n, j] = Xh[:3] / Xh[3] * s + c0
     return out
@@ -120,11 +125,14 @@ def noisy_problem(seed: int, N: int = 6, V: int = 4, J: int = 17, noise: float =
 
 
 def test_parity_with_per_point_reference_loop() -> None:
-    _, P, _, uv, conf = noisy_problem(1)
+    _, P, _, uv, conf = noisy_problem(1, V=5)
+    conf[:2] *= torch.rand(2, 5, 17, dtype=F64) > 0.4  # some views unused, some points invalid
     Y = triangulate(uv, P, conf)
     ref = torch.from_numpy(reference_loop(uv.numpy(), P.numpy(), conf.numpy()))
-    err = (Y - ref).norm(dim=-1)
-    assert err.max() < 1e-4, f"max {err.max():.3g} mm at {np.unravel_index(err.argmax(), err.shape)}"
+    assert torch.equal(torch.isnan(Y), torch.isnan(ref)) and torch.isnan(Y).any()
+    err = (Y - ref).norm(dim=-1).nan_to_num(0.0)
+    where = np.unravel_index(err.argmax(), err.shape)
+    assert err.max() < 1e-4, f"max {err.max():.3g} mm at {where}"
 
 
 @pytest.mark.parametrize("method", ["eigh", "svd"])

@@ -3,9 +3,9 @@
 Conventions (shared with :mod:`fusepose.heatmaps`):
 
 - World and camera coordinates are in millimetres; ``x_cam = R @ x_world + t``.
-- Pixel coordinates put the centre of pixel (row ``i``, column ``j``) at ``(x=j, y=i)``; pixel ``j``
-  covers ``[j - 0.5, j + 0.5]``. A crop box ``(x0, y0, x1, y1)`` is given by its outer edges in those
-  coordinates, so the whole ``W x H`` image is ``(-0.5, -0.5, W - 0.5, H - 0.5)``.
+- Pixel coordinates put the centre of pixel (row ``i``, column ``j``) at ``(x=j, y=i)``; pixel
+  ``j`` covers ``[j - 0.5, j + 0.5]``. A crop box ``(x0, y0, x1, y1)`` is given by its outer edges
+  in those coordinates, so the whole ``W x H`` image is ``(-0.5, -0.5, W - 0.5, H - 0.5)``.
 - Distortion follows OpenCV/Brown, coefficients ``(k1, k2, p1, p2, k3)`` on normalised image
   coordinates. Shorter vectors are prefixes: one coefficient is the single radial term of Total
   Capture (``k1``), four are ``(k1, k2, p1, p2)`` as aniposelib/Pose2Sim write them.
@@ -113,7 +113,7 @@ class Camera:
         return points @ self.R.T.to(points) + self.t.to(points)
 
     def project(self, points: torch.Tensor, distort: bool = True) -> torch.Tensor:
-        """``(..., 3)`` world mm -> ``(..., 2)`` pixels, with lens distortion unless ``distort=False``.
+        """``(..., 3)`` world mm -> ``(..., 2)`` pixels, distorted unless ``distort=False``.
 
         Points at or behind the camera plane (depth <= 0) give non-finite or meaningless pixels;
         check the depth with :meth:`world_to_camera` where that can happen.
@@ -136,7 +136,7 @@ class Camera:
         return (uv - K[:2, 2]) @ torch.linalg.inv(K[:2, :2]).T
 
     def undistort_points(self, uv: torch.Tensor, iterations: int = 8) -> torch.Tensor:
-        """``(..., 2)`` distorted pixels -> ``(..., 2)`` pixels of the same camera without distortion.
+        """``(..., 2)`` distorted pixels -> ``(..., 2)`` pixels of this camera without distortion.
 
         Solves ``distort(x) = x_d`` by Newton's method on the normalised coordinates (``iterations``
         fixed steps, batched, differentiable); the result projects with :meth:`projection_matrix`.
@@ -218,14 +218,16 @@ def crop_matrix(box: Sequence[float], out_size: tuple[int, int]) -> torch.Tensor
     )
 
 
-def image_to_crop(uv: torch.Tensor, box: Sequence[float], out_size: tuple[int, int]) -> torch.Tensor:
-    """``(..., 2)`` image pixels -> pixels of ``box`` resized to ``out_size`` (see :func:`crop_matrix`)."""
+def image_to_crop(uv: torch.Tensor, box: Sequence[float],
+                  out_size: tuple[int, int]) -> torch.Tensor:
+    """``(..., 2)`` image pixels -> pixels of ``box`` resized to ``out_size`` (see crop_matrix)."""
     check_last_dims(uv, "uv", [2])
     A = crop_matrix(box, out_size).to(uv)
     return uv @ A[:2, :2].T + A[:2, 2]
 
 
-def crop_to_image(uv: torch.Tensor, box: Sequence[float], out_size: tuple[int, int]) -> torch.Tensor:
+def crop_to_image(uv: torch.Tensor, box: Sequence[float],
+                  out_size: tuple[int, int]) -> torch.Tensor:
     """Inverse of :func:`image_to_crop`: ``(..., 2)`` crop pixels -> ``(..., 2)`` image pixels."""
     check_last_dims(uv, "uv", [2])
     A = crop_matrix(box, out_size).to(uv)

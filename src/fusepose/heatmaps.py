@@ -22,7 +22,7 @@ def soft_argmax(heatmaps: torch.Tensor, temperature: float = 1.0) -> torch.Tenso
         temperature: > 0; smaller values sharpen the distribution towards the hard argmax.
 
     Returns:
-        ``(..., J, 2)`` coordinates ``(x, y)`` in heatmap pixels (centre of pixel (i, j) at x=j, y=i).
+        ``(..., J, 2)`` coordinates ``(x, y)`` in heatmap pixels (pixel (i, j) centred at x=j, y=i).
     """
     check_last_dims(heatmaps, "heatmaps", [None, None, None])
     check_floating(heatmaps, "heatmaps")

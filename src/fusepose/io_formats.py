@@ -2,8 +2,8 @@
 
 - :func:`read_openpose_json`: one OpenPose ``*_keypoints.json`` -> ``(P, K, 3)`` (x, y, confidence)
   per detected person; undetected keypoints are ``(0, 0, 0)`` as OpenPose writes them.
-- :func:`read_trc`: a ``.trc`` marker file -> names, frame numbers, times, ``(F, M, 3)`` positions in
-  the file's units (see ``units``) and its axes, unconverted.
+- :func:`read_trc`: a ``.trc`` marker file -> names, frame numbers, times, ``(F, M, 3)`` positions
+  in the file's units (see ``units``) and its axes, unconverted.
 - :func:`parse_toml`: the TOML subset rig files use (tables, ``key = value``, strings, numbers,
   booleans, nested and multi-line arrays, comments), with the line of every table for messages.
 
@@ -94,7 +94,8 @@ def read_trc(path: str | PathLike[str], dtype: torch.dtype = torch.float64) -> T
         if len(cells) < 2 + 3 * n_markers:
             raise FormatError(f"{path}:{n}: expected {2 + 3 * n_markers} columns, got {len(cells)}")
         try:
-            data.append([float(c) if c.strip() else float("nan") for c in cells[: 2 + 3 * n_markers]])
+            data.append([float(c) if c.strip() else float("nan")
+                         for c in cells[: 2 + 3 * n_markers]])
         except ValueError:
             raise FormatError(f"{path}:{n}: non-numeric value") from None
     table = torch.tensor(data, dtype=dtype).reshape(-1, 2 + 3 * n_markers)

@@ -6,8 +6,9 @@
 - Total Capture ``calibration.cal``: first line ``<ncams> <dist_order>``; per camera the lines
   ``min_row max_row min_col max_col``, ``fx fy cx cy``, the radial coefficient(s), three rows of R
   and t in metres, with ``x_cam = R x_world + t``.
-- Human3.6M parameters as stored by the learnable-triangulation preprocessing: a mapping (dict, npz,
-  numpy record) with ``R`` (3x3), ``t`` (3 or 3x1, mm), ``K`` (3x3), ``dist`` (``k1, k2, p1, p2, k3``).
+- Human3.6M parameters as stored by the learnable-triangulation preprocessing: a mapping (dict,
+  npz, numpy record) with ``R`` (3x3), ``t`` (3 or 3x1, mm), ``K`` (3x3) and ``dist``
+  (``k1, k2, p1, p2, k3``).
 
 Malformed files raise :class:`RigFormatError` (a ``ValueError``) naming the file and the line.
 """
@@ -45,7 +46,8 @@ def _field(table: dict[str, Any], key: str, shape: tuple[int, ...], path: Path,
     ok = value.shape == shape if lengths is None else value.ndim == 1 and len(value) in lengths
     if not ok:
         want = shape if lengths is None else f"one of {list(lengths)} values"
-        raise RigFormatError(f"{path}:{line}: '{key}' must have shape {want}, got {tuple(value.shape)}")
+        got = tuple(value.shape)
+        raise RigFormatError(f"{path}:{line}: '{key}' must have shape {want}, got {got}")
     return value
 
 
@@ -118,14 +120,16 @@ def read_totalcapture_rig(path: str | PathLike[str],
         try:
             values = [float(w) for w in words]
         except ValueError:
-            raise RigFormatError(f"{path}:{n}: {what} must be numbers, got {' '.join(words)!r}") from None
+            got = " ".join(words)
+            raise RigFormatError(f"{path}:{n}: {what} must be numbers, got {got!r}") from None
         if len(values) != count:
             raise RigFormatError(f"{path}:{n}: {what} must have {count} values, got {len(values)}")
         return values, n
 
     (ncams, order), n = take(2, "'<ncams> <dist_order>'")
     if ncams != int(ncams) or ncams < 1 or order not in (0, 1, 2, 3):
-        raise RigFormatError(f"{path}:{n}: bad header: {int(ncams)} cameras, distortion order {order}")
+        raise RigFormatError(
+            f"{path}:{n}: bad header: {int(ncams)} cameras, distortion order {order}")
     cams = []
     for i in range(int(ncams)):
         (r0, r1, c0, c1), _ = take(4, f"camera {i} 'min_row max_row min_col max_col'")
@@ -145,7 +149,8 @@ def read_totalcapture_rig(path: str | PathLike[str],
             name=f"cam{i + 1}",
         ))
     if pos != len(rows):
-        raise RigFormatError(f"{path}:{rows[pos][0]}: unexpected content after {int(ncams)} cameras")
+        line = rows[pos][0]
+        raise RigFormatError(f"{path}:{line}: unexpected content after {int(ncams)} cameras")
     return cams
 
 
@@ -161,7 +166,8 @@ def camera_from_h36m(params: Mapping[str, Any] | Any, name: str = "",
         except (KeyError, ValueError, IndexError):
             raise ValueError(f"camera {name!r}: parameters have no '{key}'") from None
         if value.numel() != int(torch.tensor(shape).prod()):
-            raise ValueError(f"camera {name!r}: '{key}' must have shape {shape}, got {tuple(value.shape)}")
+            got = tuple(value.shape)
+            raise ValueError(f"camera {name!r}: '{key}' must have shape {shape}, got {got}")
         return value.reshape(shape).to(dtype)
 
     return Camera(K=get("K", (3, 3)), R=get("R", (3, 3)), t=get("t", (3,)), dist=get("dist", (5,)),

@@ -1,21 +1,25 @@
 """Batched, confidence-weighted algebraic (DLT) triangulation.
 
 Every view ``v`` with projection ``P_v`` and 2D point ``(x, y)`` contributes the two DLT rows
-``w (x P_v3 - P_v1)`` and ``w (y P_v3 - P_v2)``, scaled by its confidence ``w``; the 3D point is the
-homogeneous vector minimising ``|A X| / |X|``. Before that, for conditioning, each view is written in
-normalised image coordinates (pixels shifted by the principal point and divided by the focal length
-read off ``P_v``; the sign of ``P_v`` is fixed so that points in front have positive depth) and the
-world is shifted to the mean camera centre and scaled by the mean centre distance. The problem is
-then solved for every frame and joint at once, in float64, through the 4x4 normal matrix ``A^T A``:
+``w (x P_v3 - P_v1)`` and ``w (y P_v3 - P_v2)``, scaled by its confidence ``w``; the 3D point is
+the homogeneous vector minimising ``|A X| / |X|``. For conditioning, each view is first written in
+normalised image coordinates (pixels minus the principal point, over the focal length, both read
+off ``P_v``, whose sign is fixed so that points in front have positive depth), and each point's
+world frame is centred on the mean centre of the cameras it uses and scaled by their mean distance
+to it (so a view that is not used has no influence at all). The problem is then solved for every
+frame and joint at once, in float64, through the 4x4 normal matrix ``A^T A``:
 
 - ``method="newton"`` (default): the smallest eigenpair of ``A^T A = [[B, b], [b^T, c]]`` from the
-  secular equation ``c - lam - b^T (B - lam I)^-1 b = 0``, a few Newton steps from ``lam = 0`` (the
+  secular equation ``c - lam - b^T (B - lam I)^-1 b = 0``, Newton steps from ``lam = 0`` (the
   function is decreasing and concave left of its root, so the steps rise monotonically onto the
-  smallest eigenvalue) with closed-form 3x3 solves; pure element-wise arithmetic, no LAPACK call.
-- ``method="eigh"``: ``torch.linalg.eigh`` of ``A^T A``; ``method="svd"``: ``torch.linalg.svd`` of ``A``
-  (the reference; LAPACK solves each small matrix separately, so both are much slower on CPU).
+  smallest eigenvalue; three steps on realistic data) with closed-form 3x3 solves: element-wise
+  arithmetic only, no LAPACK call. It agrees with the SVD to ~1e-10 mm in float64.
+- ``method="eigh"``: ``torch.linalg.eigh`` of ``A^T A``; ``method="svd"``: ``torch.linalg.svd``
+  of ``A`` (the references; LAPACK solves each small matrix separately, so they are slow on CPU).
 
-The solution is differentiable with respect to the points, the confidences and the projections.
+Large batches are processed in blocks of ``CHUNK_POINTS`` points so that the float64
+intermediates stay in cache. The solution is differentiable with respect to the points, the
+confidences and the projections.
 """
 
 from __future__ import annotations
@@ -85,7 +89,7 @@ def _normal_matrix(xn: torch.Tensor, w: torch.Tensor, Pn: torch.Tensor) -> torch
     """``sum_v w^2 (r1 r1^T + r2 r2^T)``, flattened: ``(16, B, J)``.
 
     ``xn (B, V, J, 2)`` normalised points, ``w (B, V, J)`` weights, ``Pn (V, 3, 4)`` or
-    ``(B, V, 3, 4)``: one contraction over (view, 4 coefficients) against per-view 4x4 outer products.
+    ``(B, V, 3, 4)``: one contraction over (view, 4 coefficients) against per-view outer products.
     """
     p1, p2, p3 = Pn[..., 0, :], Pn[..., 1, :], Pn[..., 2, :]
 
@@ -105,7 +109,7 @@ def _normal_matrix(xn: torch.Tensor, w: torch.Tensor, Pn: torch.Tensor) -> torch
 
 
 def _solve_newton(M: torch.Tensor, max_steps: int = 12) -> torch.Tensor:
-    """Smallest eigenvector of the 4x4 matrices ``M (16, ...)``, scaled to ``X_4 = 1``: ``(..., 3)``.
+    """Smallest eigenvector of the 4x4 matrices ``M (16, ...)`` scaled to ``X_4 = 1``: ``(..., 3)``.
 
     Newton steps on the secular equation until the eigenvalue moves by less than ``1e-14`` of the
     trace (two to four steps on realistic data), at most ``max_steps``.
@@ -217,13 +221,14 @@ def triangulate(
     if not shared:
         P = P.expand(*batch, V, 3, 4).reshape(-1, V, 3, 4)
     rig = (P, *_normalizers(P))
-    opts = (robust, robust_ratio, robust_min_error, method)
+    opts = (robust, robust_ratio, robust_min_error, method, return_details)
     step = max(1, CHUNK_POINTS // max(J, 1))  # blocks that stay in cache; not a loop over points
     parts = []
     for i in range(0, max(x.shape[0], 1), step):
         sl = slice(i, i + step)
         parts.append(_triangulate_flat(x[sl], w[sl], *(r if shared else r[sl] for r in rig), *opts))
-    X, ok, err, used = (torch.cat(z) for z in zip(*parts, strict=True))
+    X, ok, err, used = (z[0] if len(z) == 1 or z[0] is None else torch.cat(z)
+                        for z in zip(*parts, strict=True))
     out = torch.where(ok[..., None], X, float("nan")).to(points2d.dtype).reshape(*batch, J, 3)
     if not return_details:
         return out
@@ -233,25 +238,29 @@ def triangulate(
     )
 
 
-def _triangulate_flat(x, w, P, Pn, pp, f, sim, robust, ratio, min_error, method):
+def _triangulate_flat(x, w, P, Pn, pp, f, sim, robust, ratio, min_error, method, details):
     """One block: ``x (B, V, J, 2)``, ``w (B, V, J)``, rig tensors shared or with a leading B."""
     finite = torch.isfinite(x).all(dim=-1)
-    w = torch.where(finite, w, 0.0)
-    x = torch.where(finite[..., None], x, 0.0)
+    if not bool(finite.all()):
+        w = torch.where(finite, w, 0.0)
+        x = torch.where(finite[..., None], x, 0.0)
     xn = (x - pp[..., None, :]) / f[..., None, None]
     used = w > 0
     w_used = w
     while True:
         X, ok = _solve(xn, w_used, Pn, sim, used, method)
-        Xe = torch.where(ok[..., None], X, sim[..., None, :3])  # keep NaN out of the graph
-        err = torch.where(finite & ok[..., None, :], _reprojection_error(Xe, P, x), float("nan"))
         if not robust:
-            return X, ok, err, used
+            break
         drop = _view_to_drop(x, xn, w, used, P, Pn, sim, method, ratio, min_error)
         if not bool(drop.any()):
-            return X, ok, err, used
+            break
         used = used & ~drop
         w_used = torch.where(used, w, 0.0)
+    if not details:
+        return X, ok, None, used
+    Xe = torch.where(ok[..., None], X, sim[..., None, :3])  # keep NaN out of the graph
+    err = torch.where(finite & ok[..., None, :], _reprojection_error(Xe, P, x), float("nan"))
+    return X, ok, err, used
 
 
 def _point_frames(used: torch.Tensor, Pn: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -268,7 +277,10 @@ def _point_frames(used: torch.Tensor, Pn: torch.Tensor) -> tuple[torch.Tensor, t
 
 
 def _to_point_frame(M: torch.Tensor, c: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
-    """``H^T M H`` for ``H = [[s I, c], [0, 1]]``, with ``M (16, B, J)``, ``c (B, J, 3)``, ``s (B, J)``."""
+    """``H^T M H`` for ``H = [[s I, c], [0, 1]]``.
+
+    ``M (16, B, J)`` (flattened 4x4), ``c (B, J, 3)``, ``s (B, J)``.
+    """
     Bm = [[M[4 * i + k] for k in range(3)] for i in range(3)]
     g = [M[4 * i + 3] for i in range(3)]
     c0, c1, c2 = c.unbind(-1)
@@ -286,12 +298,17 @@ def _solve(xn, w, Pn, sim, used, method) -> tuple[torch.Tensor, torch.Tensor]:
     The system is written in the frame of the cameras each point uses (origin at their mean
     centre, unit their mean distance to it), so views that are not used have no influence at all.
     """
-    enough = used.sum(dim=-2) >= 2  # (B, J)
-    c, s = _point_frames(used, Pn)
-    M = _to_point_frame(_normal_matrix(xn, w, Pn), c, s)
-    # Points with < 2 views get a harmless placeholder system so no NaN enters the graph.
-    safe = M.new_tensor([1.0, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 0])[:, None, None]
-    M = torch.where(enough, M, safe)
+    M = _normal_matrix(xn, w, Pn)
+    if bool(used.all()):  # every view used everywhere: the point frames are the rig frame
+        enough = torch.ones(used.shape[::2], dtype=torch.bool, device=used.device)
+        c, s = M.new_zeros(3), M.new_ones(())
+    else:
+        enough = used.sum(dim=-2) >= 2  # (B, J)
+        c, s = _point_frames(used, Pn)
+        M = _to_point_frame(M, c, s)
+        # Points with < 2 views get a harmless placeholder system so no NaN enters the graph.
+        safe = M.new_tensor([1.0, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 0])[:, None, None]
+        M = torch.where(enough, M, safe)
     if method == "newton":
         Xp = _solve_newton(M)
     else:
@@ -302,7 +319,7 @@ def _solve(xn, w, Pn, sim, used, method) -> tuple[torch.Tensor, torch.Tensor]:
         H[..., :3, 3] = c
         H[..., 3, 3] = 1.0
         Xp = _solve_dense(M, A @ H, method)
-    Xn = Xp * s[..., None] + c  # conditioned rig frame
+    Xn = Xp if s.ndim == 0 else Xp * s[..., None] + c  # conditioned rig frame
     depth = _apply(Xn, Pn[..., 2:3, :])[..., 0]  # (B, V, J), > 0 in front
     ok = enough & torch.isfinite(Xn).all(-1) & ((depth > 0) | ~used).all(dim=-2)
     X = Xn * sim[..., None, 3:] + sim[..., None, :3]
@@ -310,7 +327,7 @@ def _solve(xn, w, Pn, sim, used, method) -> tuple[torch.Tensor, torch.Tensor]:
 
 
 def _apply(X: torch.Tensor, P: torch.Tensor) -> torch.Tensor:
-    """``P (V, R, 4)`` or ``(B, V, R, 4)`` applied to ``[X, 1]`` for ``X (B, J, 3)``: ``(B, V, J, R)``."""
+    """``P (V, R, 4)`` or ``(B, V, R, 4)`` applied to ``[X, 1]`` -> ``(B, V, J, R)``."""
     V, R = P.shape[-3], P.shape[-2]
     if P.ndim == 3:
         out = X @ P[..., :3].reshape(V * R, 3).T + P[..., 3].reshape(V * R)
@@ -319,7 +336,7 @@ def _apply(X: torch.Tensor, P: torch.Tensor) -> torch.Tensor:
 
 
 def _reprojection_error(X: torch.Tensor, P: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
-    """``(B, V, J)`` pixel distances from ``x (B, V, J, 2)`` to the projections of ``X (B, J, 3)``."""
+    """``(B, V, J)`` distances from ``x (B, V, J, 2)`` to the projections of ``X (B, J, 3)``."""
     proj = _apply(X, P)
     return (proj[..., :2] / proj[..., 2:] - x).norm(dim=-1)
 
