@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Annotated
+
 import typer
 
 app = typer.Typer(
@@ -9,15 +12,37 @@ app = typer.Typer(
     help="IMU-vision sensor fusion in kinematic space for 3D human pose estimation (FusePose).",
     no_args_is_help=True,
     add_completion=False,
+    pretty_exceptions_show_locals=False,
 )
 
 
-@app.command()
-def demo() -> None:
-    """Run the method end to end on the built-in synthetic capture studio."""
-    from fusepose.demo import run_demo
+@app.callback()
+def _root() -> None:
+    """IMU-vision sensor fusion in kinematic space for 3D human pose estimation (FusePose)."""
 
-    run_demo()
+
+@app.command()
+def demo(
+    quick: Annotated[bool, typer.Option("--quick", help="A small studio: under a minute.")] = False,
+    seed: Annotated[int, typer.Option(help="Seed of everything (reproducible runs).")] = 0,
+    bvh: Annotated[
+        list[Path] | None,
+        typer.Option(help="Real mocap clips (BVH) as test performances instead of procedural motion; repeat the option for several.", exists=True, dir_okay=False),
+    ] = None,
+    out: Annotated[Path, typer.Option(help="Report folder (tables, metrics.json, plots).")] = Path("fusepose-report"),
+    threshold: Annotated[float, typer.Option(help="Screening angle of NaiveFuse/KineFuse, radians.")] = 0.25,
+    known_lengths: Annotated[bool, typer.Option("--known-lengths", help="Give the fusions the true bone lengths (the paper) instead of estimating them from the capture.")] = False,
+    no_adadeepfuse: Annotated[bool, typer.Option("--no-adadeepfuse", help="Skip training AdaDeepFuse.")] = False,
+) -> None:
+    """Run the paper's experiment end to end on the built-in synthetic capture studio."""
+    from fusepose.demo import DemoOptions, run_demo
+
+    run_demo(
+        DemoOptions(
+            quick=quick, seed=seed, bvh=tuple(bvh or ()), out=out, threshold=threshold,
+            lengths="known" if known_lengths else "estimated", adadeepfuse=not no_adadeepfuse,
+        )
+    )
 
 
 def main() -> None:
