@@ -104,3 +104,15 @@ def test_bad_input():
         render_crops(_poses(), SK, [])
     with pytest.raises(ValueError, match="size"):
         render_crops(_poses(), SK, cams, size=4)
+
+
+def test_tiled_renderer_equals_dense_reference():
+    from fusepose.data.synthetic.motion import generate_sequence
+
+    x = generate_sequence("freestyle", n_frames=6, seed=3, dtype=torch.float64).positions
+    cams = studio_rig(views=None)
+    for size in (40, 100):  # 100 is not a multiple of the tile size
+        tiled = render_crops(x, SK, cams, size=size, chunk=2)
+        dense = render_crops(x, SK, cams, size=size, method="dense")
+        assert (tiled.parts == dense.parts).double().mean() > 0.9999
+        assert (tiled.images.int() - dense.images.int()).abs().max() <= 1

@@ -14,7 +14,10 @@ Each crop is the square person box of :func:`~fusepose.data.synthetic.detections
 - shading is Lambertian for a light at the camera: ``ambient + (1 - ambient) sqrt(1 - d^2/rho^2)``
   times the part colour (:data:`~fusepose.data.synthetic.body.PART_COLOURS`).
 
-Everything is one tensor computation over (crops, views, capsules, pixels), in blocks of crops.
+Everything is one tensor computation over (crops, views, capsules, pixels), in blocks of crops;
+by default only the (crop, 16 x 16 tile, capsule) triples whose boxes overlap are evaluated and
+the z-buffer is a scatter-min (``method="dense"`` tests every capsule at every pixel: the same
+image, several times slower).
 """
 
 from __future__ import annotations
@@ -71,7 +74,8 @@ def render_crops(
     ambient: float = 0.35,
     as_float: bool = False,
     seed: int = 0,
-    chunk: int = 8,
+    chunk: int = 32,
+    method: str = "tiled",
 ) -> RenderedCrops:
     """Render the capsule body of every pose in every camera, cropped around the person.
 
@@ -87,7 +91,9 @@ def render_crops(
         ambient: shading floor in ``[0, 1]``.
         as_float: return float images in ``[0, 1]`` instead of uint8.
         seed: seed of the backgrounds.
-        chunk: poses per block (memory: ``chunk * V * C * size^2`` floats per temporary).
+        chunk: poses per block (memory: ``chunk * V * C * size^2`` floats per temporary at most).
+        method: ``"tiled"`` (default: each capsule only against the 16 x 16 pixel tiles its box
+            touches) or ``"dense"`` (every capsule against every pixel; the reference).
 
     Returns:
         :class:`RenderedCrops`.
@@ -99,6 +105,8 @@ def render_crops(
         )
     if len(cameras) == 0:
         raise ValueError("cameras must not be empty")
+    if method not in ("tiled", "dense"):
+        raise ValueError(f"method must be 'tiled' or 'dense', got {method!r}")
     if size < 8:
         raise ValueError(f"size must be at least 8 pixels, got {size}")
     body = body or capsule_body(skeleton)
@@ -127,52 +135,87 @@ def render_crops(
     else:
         bg = torch.tensor(background, dtype=torch.float32).view(1, 1, 3, 1, 1).expand(
             N, V, 3, size, size)
-    ys, xs = torch.meshgrid(torch.arange(size, dtype=torch.float32),
-                            torch.arange(size, dtype=torch.float32), indexing="ij")
-    pix = torch.stack([xs.reshape(-1), ys.reshape(-1)], dim=-1)  # (P, 2)
     images, parts = [], []
-    for start in range(0, N, chunk):
-        sl = slice(start, start + chunk)
-        img, part = _draw(joints2d[sl].float(), depth[sl].float(), focal[sl].float(), body, pix,
-                          bg[sl], ambient, size)
-        images.append(img)
-        parts.append(part)
-    image = torch.cat(images)
+    flat_uv, flat_z, flat_f = joints2d.flatten(0, 1).float(), depth.flatten(0, 1).float(), \
+        focal.reshape(-1).float()
+    flat_bg = bg.flatten(0, 1)
+    step = max(1, chunk * V)
+    for start in range(0, N * V, step):
+        sl = slice(start, start + step)
+        winner, cos2 = _draw(flat_uv[sl], flat_z[sl], flat_f[sl], body, size, method == "tiled")
+        images.append(_compose(winner, cos2, body, flat_bg[sl], ambient))
+        parts.append(winner.view(-1, size, size))
+    image = torch.cat(images).view(N, V, 3, size, size)
     if not as_float:
         image = (image * 255).round().to(torch.uint8)
     return RenderedCrops(
-        images=image, parts=torch.cat(parts), boxes=boxes.to(positions), K=K.to(positions),
+        images=image, parts=torch.cat(parts).view(N, V, size, size), boxes=boxes.to(positions), K=K.to(positions),
         joints2d=joints2d.to(positions), cameras=list(cameras),
     )
 
 
-def _draw(uv, z, focal, body: CapsuleBody, pix, bg, ambient: float, size: int):
-    """One block: ``uv (n, V, J, 2)`` crop px, ``z (n, V, J)``, ``focal (n, V)``, ``pix (P, 2)``,
-    ``bg (n, V, 3, H, W)`` -> images ``(n, V, 3, H, W)`` float and parts ``(n, V, H, W)``."""
+TILE = 16  # pixels per tile side for the culling of capsules that cannot touch a tile
+
+
+def _capsule_eval(px, py, cap):
+    """Front depth (inf outside) and ``cos^2`` of the surface normal to the view ray at pixels
+    ``px, py`` for the capsules ``cap`` (tuple of tensors broadcasting against the pixels)."""
+    ax, ay, abx, aby, ab2, za, dz, ra, dr, r = cap
+    dx, dy = px - ax, py - ay
+    s = ((dx * abx + dy * aby) / ab2).clamp_(0, 1)
+    ex, ey = dx - s * abx, dy - s * aby
+    d2 = ex * ex + ey * ey
+    rho2 = (ra + s * dr).square_()
+    cos2 = (1 - d2 / rho2).clamp_(min=0)
+    zs = za + s * dz - r * cos2.sqrt()
+    return torch.where(d2 < rho2, zs, torch.inf), cos2
+
+
+def _draw(uv, z, focal, body: CapsuleBody, size: int, tiled: bool = True):
+    """Z-buffer of one block: ``uv (M, J, 2)`` crop px, ``z (M, J)``, ``focal (M,)`` ->
+    winning capsule ``(M, P)`` (-1 background) and its ``cos^2`` ``(M, P)``, ``P = size^2``."""
     ia, ib = body.ends[:, 0], body.ends[:, 1]
     r = body.radii.float()
-    a, b = uv[..., ia, :], uv[..., ib, :]  # (n, V, C, 2)
-    za, zb = z[..., ia], z[..., ib]  # (n, V, C)
-    ra, rb = focal[..., None] * r / za, focal[..., None] * r / zb
+    a, b = uv[:, ia], uv[:, ib]  # (M, C, 2)
+    za, zb = z[:, ia], z[:, ib]
+    ra, rb = focal[:, None] * r / za, focal[:, None] * r / zb
     ab = b - a
-    ab2 = (ab * ab).sum(-1).clamp_min(1e-6)
-    # (n, V, C, P) from per-capsule coefficients and the pixel grid by broadcasting
-    px, py = pix[:, 0], pix[:, 1]
-    dx, dy = px - a[..., 0:1], py - a[..., 1:2]
-    s = ((dx * ab[..., 0:1] + dy * ab[..., 1:2]) / ab2[..., None]).clamp_(0, 1)
-    ex, ey = dx - s * ab[..., 0:1], dy - s * ab[..., 1:2]
-    d2 = ex * ex + ey * ey
-    rho = ra[..., None] + s * (rb - ra)[..., None]
-    cos2 = (1 - d2 / (rho * rho)).clamp_(min=0)
-    inside = d2 < rho * rho
-    zs = za[..., None] + s * (zb - za)[..., None] - r[:, None] * cos2.sqrt()
-    zs = torch.where(inside, zs, torch.inf)
-    zmin, winner = zs.min(dim=-2)  # (n, V, P)
-    hit = torch.isfinite(zmin)
-    shade = ambient + (1 - ambient) * cos2.gather(-2, winner[..., None, :]).squeeze(-2).sqrt()
-    colour = body.colours.float()[winner]  # (n, V, P, 3)
-    fg = (colour * shade[..., None]).movedim(-1, -2)  # (n, V, 3, P)
-    shape = (*uv.shape[:2], 3, size, size)
-    img = torch.where(hit[..., None, :], fg, bg.reshape(*shape[:3], -1)).reshape(shape)
-    part = torch.where(hit, winner, -1).reshape(*uv.shape[:2], size, size)
-    return img, part
+    cap = (a[..., 0], a[..., 1], ab[..., 0], ab[..., 1], (ab * ab).sum(-1).clamp_min(1e-6), za,
+           zb - za, ra, rb - ra, r.expand_as(za))  # each (M, C)
+    M, P = uv.shape[0], size * size
+    if not tiled:  # dense reference: every capsule against every pixel
+        ys, xs = torch.meshgrid(torch.arange(size, dtype=torch.float32),
+                                torch.arange(size, dtype=torch.float32), indexing="ij")
+        zs, cos2 = _capsule_eval(xs.reshape(-1), ys.reshape(-1), tuple(c[..., None] for c in cap))
+        zmin, winner = zs.min(dim=-2)  # (M, P)
+        cos2 = cos2.gather(-2, winner[:, None]).squeeze(-2)
+        return torch.where(torch.isfinite(zmin), winner, -1), cos2
+    # Tiled: only (crop, tile, capsule) triples whose boxes overlap are evaluated.
+    nt = -(-size // TILE)
+    reach = torch.maximum(ra, rb) + 1
+    lo, hi = torch.minimum(a, b) - reach[..., None], torch.maximum(a, b) + reach[..., None]
+    t0 = torch.arange(nt, dtype=torch.float32) * TILE - 0.5
+    ox = (hi[..., None, 0] >= t0) & (lo[..., None, 0] <= t0 + TILE)  # (M, C, nt) columns
+    oy = (hi[..., None, 1] >= t0) & (lo[..., None, 1] <= t0 + TILE)
+    m, c, ty, tx = (ox[:, :, None, :] & oy[..., None]).nonzero(as_tuple=True)
+    ly, lx = torch.meshgrid(torch.arange(TILE), torch.arange(TILE), indexing="ij")
+    gx, gy = tx[:, None] * TILE + lx.reshape(-1), ty[:, None] * TILE + ly.reshape(-1)  # (K, T^2)
+    zs, cos2 = _capsule_eval(gx.float(), gy.float(), tuple(q[m, c][:, None] for q in cap))
+    zs = torch.where((gx < size) & (gy < size), zs, torch.inf)
+    flat = m[:, None] * P + gy.clamp(max=size - 1) * size + gx.clamp(max=size - 1)
+    zbuf = torch.full((M * P,), torch.inf).scatter_reduce_(0, flat.reshape(-1), zs.reshape(-1),
+                                                           "amin")
+    win = torch.isfinite(zs) & (zs == zbuf[flat])
+    target = torch.where(win, flat, M * P).reshape(-1)  # losers write to a spare slot
+    winner = torch.full((M * P + 1,), -1, dtype=torch.long)
+    winner.scatter_(0, target, c[:, None].expand_as(flat).reshape(-1))
+    shade = torch.zeros(M * P + 1).scatter_(0, target, cos2.reshape(-1))
+    return winner[:-1].view(M, P), shade[:-1].view(M, P)
+
+
+def _compose(winner, cos2, body: CapsuleBody, bg, ambient: float):
+    """Images ``(M, 3, H, W)`` from winners/``cos^2`` ``(M, P)`` over backgrounds ``bg (M, 3, H, W)``."""
+    shade = ambient + (1 - ambient) * cos2.sqrt()
+    fg = (body.colours.float()[winner.clamp_min(0)] * shade[..., None]).movedim(-1, -2)
+    img = torch.where(winner[:, None] >= 0, fg, bg.flatten(-2))
+    return img.view(bg.shape)
