@@ -1,0 +1,216 @@
+"""Orientation from raw IMU samples: a Mahony complementary filter, and the x-io CSV reader.
+
+The filter (Mahony, Hamel and Pflimlin 2008, "Nonlinear complementary filters on the special
+orthogonal group") integrates the gyroscope and pulls the estimate towards the directions the
+accelerometer (gravity) and, optionally, the magnetometer (north) observe:
+
+- ``q`` is the sensor-to-world rotation (xyzw): ``v_world = q v_sensor q^-1``. The world is z-up
+  and, with a magnetometer, x points to magnetic north's horizontal component (without one, the
+  initial heading is 0 and the heading is the gyroscope's alone).
+- error ``e = a x v + m x w`` with ``v = R^T e_z`` the estimated up direction in the sensor frame
+  and ``w`` the estimated north field (``R^T [|h_xy|, 0, h_z]``, ``h = R m``); corrected rate
+  ``omega + kp e + ki int(e)``; first-order quaternion integration, renormalised.
+- an accelerometer sample far from 1 g (``|a| - 1 g`` beyond ``accel_gate``) does not correct the
+  tilt (the body is accelerating); the initial orientation comes from the first sample (TRIAD).
+
+The recursion is sequential in time, so the samples are a Python loop (unavoidable); every step
+is vectorised over the sensors. The loop runs on float64 numpy arrays of shape ``(K,)``: per step
+they cost about a microsecond an operation where tiny torch tensors cost several, which makes
+the 13,500-sample real recording take about a second instead of many.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from os import PathLike
+from pathlib import Path
+
+import numpy as np
+import roma
+import torch
+
+from fusepose.io_formats import FormatError
+
+
+def _normalize(v: np.ndarray) -> np.ndarray:
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return v / np.where(n > 0, n, 1.0)
+
+
+def _initial(acc: np.ndarray, mag: np.ndarray | None) -> np.ndarray:
+    """``(K, 4)`` xyzw from the first accelerometer (and magnetometer) sample, TRIAD."""
+    z = _normalize(acc)
+    ref = mag if mag is not None else np.broadcast_to([1.0, 0.0, 0.0], acc.shape)
+    x = ref - (ref * z).sum(-1, keepdims=True) * z
+    bad = np.linalg.norm(x, axis=-1) < 1e-6
+    x[bad] = np.cross(z[bad], [0.0, 1.0, 0.0])
+    x = _normalize(x)
+    y = np.cross(z, x)
+    R = np.stack([x, y, z], axis=-2)  # rows: world axes in the sensor frame -> R maps sensor->world
+    return roma.rotmat_to_unitquat(torch.from_numpy(np.ascontiguousarray(R))).numpy()
+
+
+def mahony_filter(
+    gyro: torch.Tensor,
+    accel: torch.Tensor,
+    times: torch.Tensor,
+    mag: torch.Tensor | None = None,
+    kp: float = 1.0,
+    ki: float = 0.0,
+    accel_gate: float = 0.1,
+    q0: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """Orientation of ``K`` sensors from raw samples.
+
+    Args:
+        gyro: ``(N, K, 3)`` angular rate in rad/s, sensor frame.
+        accel: ``(N, K, 3)`` specific force (any unit: only its direction and its size relative to
+            the median size, taken as 1 g, are used).
+        times: ``(N,)`` seconds, increasing.
+        mag: optional ``(N, K, 3)`` magnetic field (any unit).
+        kp, ki: proportional and integral gains (rad/s per unit error); ``kp`` sets how fast tilt
+            (and heading) errors decay, ``ki`` learns a gyroscope bias.
+        accel_gate: skip the correction where ``| |a| / g - 1 |`` exceeds this.
+        q0: optional ``(K, 4)`` initial orientation; from the first sample when None.
+
+    Returns:
+        ``(N, K, 4)`` sensor-to-world unit quaternions (xyzw, ``w >= 0``), in ``gyro``'s dtype.
+    """
+    if gyro.ndim != 3 or gyro.shape[-1] != 3 or accel.shape != gyro.shape:
+        raise ValueError(f"gyro and accel must have the same shape (N, K, 3), got "
+                         f"{tuple(gyro.shape)} and {tuple(accel.shape)}")
+    if mag is not None and mag.shape != gyro.shape:
+        raise ValueError(f"mag must have shape {tuple(gyro.shape)}, got {tuple(mag.shape)}")
+    if times.shape != gyro.shape[:1]:
+        raise ValueError(f"times must have shape ({gyro.shape[0]},), got {tuple(times.shape)}")
+    w_all = gyro.detach().to(torch.float64).cpu().numpy()
+    a_all = accel.detach().to(torch.float64).cpu().numpy()
+    m_all = None if mag is None else _normalize(mag.detach().to(torch.float64).cpu().numpy())
+    t = times.detach().to(torch.float64).cpu().numpy()
+    if np.any(np.diff(t) <= 0):
+        raise ValueError("times must increase")
+    g = np.median(np.linalg.norm(a_all, axis=-1), axis=0)  # (K,) the unit of 1 g
+    quiet_ok = np.abs(np.linalg.norm(a_all, axis=-1) / g - 1.0) <= accel_gate  # (N, K)
+    a_all = _normalize(a_all)
+    N, K = w_all.shape[:2]
+    q = (_initial(a_all[0], None if m_all is None else m_all[0]) if q0 is None
+         else q0.detach().to(torch.float64).cpu().numpy().copy())
+    x, y, z, w = (q[:, i].copy() for i in range(4))
+    integral = np.zeros((K, 3))
+    out = np.empty((N, K, 4))
+    out[0] = np.stack([x, y, z, w], -1)
+    for n in range(1, N):
+        dt = t[n] - t[n - 1]
+        # estimated up (third row of R) in the sensor frame
+        v = np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)
+        e = np.cross(a_all[n], v) * quiet_ok[n][:, None]
+        if m_all is not None:
+            mm = m_all[n]
+            r00, r01, r02 = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
+            r10, r11, r12 = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
+            r20, r21, r22 = v[:, 0], v[:, 1], v[:, 2]
+            h = np.stack([r00 * mm[:, 0] + r01 * mm[:, 1] + r02 * mm[:, 2],
+                          r10 * mm[:, 0] + r11 * mm[:, 1] + r12 * mm[:, 2],
+                          r20 * mm[:, 0] + r21 * mm[:, 1] + r22 * mm[:, 2]], -1)
+            bx, bz = np.hypot(h[:, 0], h[:, 1]), h[:, 2]
+            north = np.stack([r00 * bx + r20 * bz, r01 * bx + r21 * bz, r02 * bx + r22 * bz], -1)
+            e = e + np.cross(mm, north)
+        integral += ki * e * dt
+        om = w_all[n - 1] * 0.5 + w_all[n] * 0.5 + kp * e + integral
+        hx, hy, hz = om[:, 0] * (0.5 * dt), om[:, 1] * (0.5 * dt), om[:, 2] * (0.5 * dt)
+        # q <- q (x) (h, 1), Hamilton product, xyzw
+        x, y, z, w = (w * hx + x + y * hz - z * hy, w * hy - x * hz + y + z * hx,
+                      w * hz + x * hy - y * hx + z, w - x * hx - y * hy - z * hz)
+        s = 1.0 / np.sqrt(x * x + y * y + z * z + w * w)
+        x, y, z, w = x * s, y * s, z * s, w * s
+        out[n] = np.stack([x, y, z, w], -1)
+    out = np.where(out[..., 3:] < 0, -out, out)
+    return torch.from_numpy(out).to(gyro.dtype).to(gyro.device)
+
+
+# ------------------------------------------------------------------ x-io sensor_data.csv
+XIO_COLUMNS = (
+    "Time (s)", "Gyroscope X (deg/s)", "Gyroscope Y (deg/s)", "Gyroscope Z (deg/s)",
+    "Accelerometer X (g)", "Accelerometer Y (g)", "Accelerometer Z (g)",
+    "Magnetometer X (uT)", "Magnetometer Y (uT)", "Magnetometer Z (uT)",
+)
+
+
+@dataclass
+class RawImu:
+    """Raw samples of one sensor: ``times (N,)`` s, ``gyro (N, 3)`` rad/s, ``accel (N, 3)`` g,
+    ``mag (N, 3)`` uT or None."""
+
+    times: torch.Tensor
+    gyro: torch.Tensor
+    accel: torch.Tensor
+    mag: torch.Tensor | None
+
+
+def read_xio_csv(path: str | PathLike[str], dtype: torch.dtype = torch.float64) -> RawImu:
+    """Read an x-io Technologies ``sensor_data.csv`` (header :data:`XIO_COLUMNS`; the magnetometer
+    columns are optional). Gyroscope degrees/s are converted to rad/s."""
+    path = Path(path)
+    lines = path.read_text(encoding="utf-8").splitlines()
+    if not lines:
+        raise FormatError(f"{path}:1:1: empty file")
+    header = [h.strip() for h in lines[0].split(",")]
+    if tuple(header) not in (XIO_COLUMNS, XIO_COLUMNS[:7]):
+        for c, (got, want) in enumerate(zip(header, XIO_COLUMNS, strict=False), start=1):
+            if got != want:
+                raise FormatError(f"{path}:1:{c}: expected column {want!r}, got {got!r}")
+        raise FormatError(f"{path}:1:{len(header) + 1}: expected the columns {list(XIO_COLUMNS)}")
+    width = len(header)
+    rows = []
+    for n, line in enumerate(lines[1:], start=2):
+        if not line.strip():
+            continue
+        cells = line.split(",")
+        if len(cells) != width:
+            raise FormatError(f"{path}:{n}:{min(len(cells), width) + 1}: expected {width} columns, "
+                              f"got {len(cells)}")
+        try:
+            rows.append([float(c) for c in cells])
+        except ValueError:
+            c = next(i for i, x in enumerate(cells, start=1) if not _is_float(x))
+            raise FormatError(f"{path}:{n}:{c}: not a number: {cells[c - 1]!r}") from None
+    data = torch.tensor(rows, dtype=torch.float64)
+    if data.shape[0] < 2 or not bool((data[1:, 0] > data[:-1, 0]).all()):
+        bad = int((data[1:, 0] <= data[:-1, 0]).nonzero()[0, 0]) + 3 if data.shape[0] > 1 else 2
+        raise FormatError(f"{path}:{bad}:1: times must increase (and there must be 2+ samples)")
+    return RawImu(
+        times=data[:, 0].to(dtype),
+        gyro=torch.deg2rad(data[:, 1:4]).to(dtype),
+        accel=data[:, 4:7].to(dtype),
+        mag=data[:, 7:10].to(dtype) if width == 10 else None,
+    )
+
+
+def _is_float(s: str) -> bool:
+    try:
+        float(s)
+    except ValueError:
+        return False
+    return True
+
+
+def gravity_angle(q: torch.Tensor, accel: torch.Tensor) -> torch.Tensor:
+    """Angle (rad) between the filter's up and the measured specific force in the world frame.
+
+    ``q (..., 4)`` sensor-to-world, ``accel (..., 3)`` sensor frame -> ``(...)``.
+    """
+    from fusepose.rotations import quat_apply, vector_angle
+
+    up = torch.zeros_like(accel)
+    up[..., 2] = 1.0
+    return vector_angle(quat_apply(q, accel), up)
+
+
+def heading(q: torch.Tensor) -> torch.Tensor:
+    """Heading (rad, about world z) of the sensor's x axis: ``(..., 4) -> (...)``."""
+    from fusepose.rotations import quat_apply
+
+    ex = torch.zeros(*q.shape[:-1], 3, dtype=q.dtype, device=q.device)
+    ex[..., 0] = 1.0
+    v = quat_apply(q, ex)
+    return torch.atan2(v[..., 1], v[..., 0])
