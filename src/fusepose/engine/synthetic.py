@@ -80,12 +80,14 @@ def corrupt(
 def look_at_projections(
     num_views: int, size: int, distance: float = 3500.0, height: float = 1000.0, fov_deg: float = 50.0
 ) -> torch.Tensor:
-    """``(V, 3, 4)`` pinhole cameras on a circle looking at ``(0, 0, height)``, ``size``-pixel crops.
+    """``(V, 3, 4)`` pinhole cameras on a circle looking at ``(0, 0, height)``, ``size``-pixel crops
+    (evenly spread; two views 90 degrees apart, since opposite ones share their central ray).
 
     Camera frame: x right, y down, z forward; pixel centres at integers (image spans
     ``[-0.5, size - 0.5]``).
     """
-    angles = 2 * math.pi * torch.arange(num_views, dtype=torch.float64) / num_views + 0.3
+    spacing = 2 * math.pi / num_views if num_views > 2 else math.pi / 2  # 2 views: not opposite
+    angles = spacing * torch.arange(num_views, dtype=torch.float64) + 0.3
     centers = torch.stack(
         [distance * torch.cos(angles), distance * torch.sin(angles),
          torch.full_like(angles, height + 400.0)], dim=-1,
