@@ -118,14 +118,19 @@ def _readme(result: ExperimentResult, metrics: dict, tables_md: str, figures: di
 
 
 def write_report(
-    result: ExperimentResult, out_dir: str | os.PathLike, extra: dict | None = None
+    result: ExperimentResult,
+    out_dir: str | os.PathLike,
+    extra: dict | None = None,
+    *,
+    metrics: dict | None = None,
 ) -> dict[str, Path]:
     """Write the report folder of ``result`` into ``out_dir`` (created if needed).
 
     Files: ``metrics.json`` (:func:`~fusepose.evaluation.compute_metrics` updated with ``extra``,
     strict JSON, NaN as null), ``tables.md``, ``summary.csv``, ``table1.csv``, ``table3.csv``,
     ``table5.csv``, the PNGs of :data:`FIGURES` and ``README.md``. A figure that does not apply (no
-    baseline, no IMU on the right forearm...) is left out and the README says why.
+    baseline, no IMU on the right forearm...) is left out and the README says why. ``metrics``
+    may pass the result's :func:`~fusepose.evaluation.compute_metrics` already computed.
 
     Returns:
         key -> path: ``metrics``, ``tables``, ``summary``, ``table1``, ``table3``, ``table5``,
@@ -133,7 +138,7 @@ def write_report(
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    metrics = compute_metrics(result)
+    metrics = dict(metrics) if metrics is not None else compute_metrics(result)
     if extra:
         metrics.update(extra)
     paths: dict[str, Path] = {}

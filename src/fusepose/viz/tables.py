@@ -19,9 +19,13 @@ import csv
 import io
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from rich.console import Console
 from rich.table import Table as RichTable
+
+if TYPE_CHECKING:
+    from fusepose.evaluation import ExperimentResult
 
 #: Display names of the method keys of :data:`fusepose.evaluation.METHODS`.
 METHOD_LABELS = {
@@ -300,9 +304,19 @@ def rich_table(table: Table) -> RichTable:
     return out
 
 
-def print_tables(metrics: dict, console: Console | None = None) -> None:
-    """Print the summary, Table I, Table III and Table V to ``console`` (stdout by default)."""
+def print_tables(
+    metrics: dict, result: ExperimentResult | None = None, console: Console | None = None
+) -> None:
+    """Print the summary, Table I, Table III and Table V to ``console`` (stdout by default).
+
+    ``result``, when given, adds a line on what was evaluated (sequences, frames, IMUs).
+    """
     console = console or Console()
+    if result is not None:
+        frames = sum(int(s.gt.shape[0]) for s in result.sequences)
+        console.print(f"Test split: {len(result.sequences)} sequences, {frames} frames, "
+                      f"{len(result.imu_joints)} IMUs; improvements are over the AlgTri baseline "
+                      "(paper: NaiveFuse 5.4 %, KineFuse 10.0 %, AdaDeepFuse 13.1 %).\n")
     for table in all_tables(metrics).values():
         console.print(rich_table(table))
         console.print()
