@@ -192,7 +192,9 @@ def _up_axis(gt: torch.Tensor) -> int:
 def _views(seq: SequenceResult, n_views: int) -> list[tuple[str, object, int | None]]:
     """(label, projector, view index) triples: camera projections, or two orthographic ones."""
     if seq.cameras:
-        return [(f"camera {seq.cameras[v].name or v} (pixels)", seq.cameras[v].project, v)
+        names = [c.name if c.name and not c.name.isdigit() else f"camera {c.name or v}"
+                 for v, c in enumerate(seq.cameras)]
+        return [(f"{names[v]} (pixels)", seq.cameras[v].project, v)
                 for v in _pick_views(seq.cameras, n_views)]
     up = _up_axis(seq.gt.double())
     a, b = [i for i in range(3) if i != up]

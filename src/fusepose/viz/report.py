@@ -101,6 +101,8 @@ def _readme(result: ExperimentResult, metrics: dict, tables_md: str, figures: di
     n_frames = sum(s.gt.shape[0] for s in result.sequences)
     lines.append(f"{len(result.sequences)} test sequences, {n_frames} frames, "
                  f"{result.skeleton.num_joints} joints, {len(result.imu_joints)} IMUs.")
+    if result.info:
+        lines += ["", "Run: " + ", ".join(f"{k} = {v}" for k, v in result.info.items()) + "."]
     if "baseline" in metrics:
         parts = [f"{method_label(m)} {metrics[m]['mpjpe_mm']:.1f} mm"
                  + (f" ({metrics[m]['improvement_pct']:+.1f} %)" if m != "baseline" else "")
@@ -111,7 +113,10 @@ def _readme(result: ExperimentResult, metrics: dict, tables_md: str, figures: di
               "[table1.csv](table1.csv), [table3.csv](table3.csv), [table5.csv](table5.csv), "
               "[summary.csv](summary.csv).", "", "## Tables", "", tables_md, "## Figures", ""]
     for key, fname in figures.items():
-        lines += [FIGURES[key][1], "", f"![{key}]({fname})", ""]
+        caption = FIGURES[key][1]
+        if key == "fig_skeletons" and not any(s.cameras for s in result.sequences):
+            caption = caption.replace("in two camera views", "in two orthographic projections")
+        lines += [caption, "", f"![{key}]({fname})", ""]
     for key, why in skipped.items():
         lines += [f"- {FIGURES[key][0]} not drawn: {why}"]
     return "\n".join(lines).rstrip() + "\n"

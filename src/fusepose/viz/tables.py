@@ -21,6 +21,7 @@ import math
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
+from rich import box
 from rich.console import Console
 from rich.table import Table as RichTable
 
@@ -135,11 +136,12 @@ class Table:
             c for c in range(len(self.columns))
             if self.changes is not None and any(_finite(row[c]) for row in self.changes)
         ]
+        unit = f" ({self.unit})" if self.unit else ""
         header = [self.index_name]
         for c, name in enumerate(self.columns):
-            header.append(f"{name} ({self.unit})")
+            header.append(f"{name}{unit}")
             if c in with_change:
-                header.append(f"{name} change ({self.unit})")
+                header.append(f"{name} change{unit}")
         buf = io.StringIO()
         writer = csv.writer(buf, lineterminator="\n")
         writer.writerow(header)
@@ -286,10 +288,14 @@ def tables_markdown(metrics: dict) -> str:
 
 def rich_table(table: Table) -> RichTable:
     """A rich table for the terminal: decreases in green, increases in red."""
-    out = RichTable(title=table.title, title_justify="left", header_style="bold")
-    out.add_column(table.index_name, style="bold", no_wrap=True)
+    out = RichTable(title=table.title, title_justify="left", header_style="bold",
+                    box=box.SIMPLE_HEAD)  # no vertical rules: Table III with 4 methods fits 80 columns
+    words = [w for label in [table.index_name, *table.index] for w in label.split()]
+    out.add_column(table.index_name, style="bold", min_width=max(map(len, words)))
+    wide = len(table.columns) > 4  # Table I: "Unseen" over "FS3", so 7 columns fit 80
     for name in table.columns:
-        out.add_column(name, justify="right", min_width=min(len(name), 8))
+        out.add_column(name.replace(" ", "\n") if wide else name, justify="right",
+                       min_width=max(len(w) for w in name.split()))
     for r, label in enumerate(table.index):
         cells = []
         for c in range(len(table.columns)):
