@@ -26,7 +26,13 @@ import torch
 
 from fusepose import Camera, triangulate
 from fusepose.cameras import stack_projections
-from fusepose.triangulation import _normal_matrix, _normalizers, _solve_newton
+from fusepose.triangulation import (
+    CHUNK_POINTS,
+    _normal_matrix,
+    _normalizers,
+    _solve,
+    _solve_newton,
+)
 
 J, V = 17, 4
 
@@ -87,10 +93,13 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--frames", type=int, nargs="+", default=[1, 64, 1024, 16384])
     ap.add_argument("--device", default="cpu")
+    ap.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: default)")
     ap.add_argument("--loop-points", type=int, default=1024)
     ap.add_argument("--dense-max-points", type=int, default=17408,
                     help="skip the slow svd/eigh columns above this many points")
     args = ap.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
     dev = torch.device(args.device)
     sync = torch.cuda.synchronize if dev.type == "cuda" else (lambda: None)
     gen = torch.Generator().manual_seed(0)
@@ -133,20 +142,24 @@ def main() -> None:
 
 
 def breakdown(uv: torch.Tensor, P: torch.Tensor, conf: torch.Tensor, sync) -> None:
-    """Where the time of one ``triangulate`` call on the last size goes, stage by stage."""
+    """Where the time of ``triangulate`` goes: the stages on one block of ``CHUNK_POINTS``."""
+    frames = max(1, CHUNK_POINTS // J)
+    uv, conf = uv[:frames], conf[:frames]
     n = uv.shape[0] * J
-    x = uv.double().reshape(-1, V, J, 2)
-    w = conf.double().reshape(-1, V, J)
-    Pn, pp, f, _ = _normalizers(P.double())
+    x = uv.double()
+    w = conf.double()
+    Pn, pp, f, sim = _normalizers(P.double())
     xn = (x - pp[..., None, :]) / f[..., None, None]
     M = _normal_matrix(xn, w, Pn)
+    used = w > 0
     stages = {
-        "total (triangulate)": partial(triangulate, uv, P, conf),
-        "float32 -> float64 + normalise pixels": lambda: (uv.double() - pp[:, None]) / f[:, None, None],
+        "triangulate (whole call)": partial(triangulate, uv, P, conf),
+        "float32 -> float64, normalised pixels": lambda: (uv.double() - pp[:, None]) / f[:, None, None],
         "normal matrices A^T A (one GEMM)": partial(_normal_matrix, xn, w, Pn),
         "Newton solve (closed-form 3x3)": partial(_solve_newton, M),
+        "normal matrices + solve + validity": partial(_solve, xn, w, Pn, sim, used, "newton"),
     }
-    print(f"\nwhere the time goes, {n} points in one call (rest: checks, masks, depth, output):")
+    print(f"\nwhere the time goes, one block of {n} points:")
     for name, fn in stages.items():
         t = best_time(fn, sync)
         print(f"  {name:<40} {t * 1e3:8.2f} ms")

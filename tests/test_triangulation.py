@@ -131,7 +131,7 @@ def test_parity_with_per_point_reference_loop() -> None:
     ref = torch.from_numpy(reference_loop(uv.numpy(), P.numpy(), conf.numpy()))
     assert torch.equal(torch.isnan(Y), torch.isnan(ref)) and torch.isnan(Y).any()
     err = (Y - ref).norm(dim=-1).nan_to_num(0.0)
-    where = np.unravel_index(err.argmax(), err.shape)
+    where = np.unravel_index(err.argmax().item(), err.shape)
     assert err.max() < 1e-4, f"max {err.max():.3g} mm at {where}"
 
 
@@ -280,3 +280,20 @@ def test_robust_option_excludes_outlier_views() -> None:
     assert err_robust.median() * 5 < err_plain.median()
     kept = robust.views_used
     assert robust.reprojection_error[kept].mean() < plain.reprojection_error[kept].mean()
+
+
+def test_robust_option_with_per_frame_projections_and_float32() -> None:
+    gen = torch.Generator().manual_seed(14)
+    cams = random_cameras(4, gen)
+    P = stack_projections(cams)
+    X = subject_points((6, 5), gen)
+    uv = project_all(cams, X) + 0.5 * torch.randn(6, 4, 5, 2, generator=gen, dtype=F64)
+    uv[:, 1, 0] += 200.0
+    shared = triangulate(uv, P, return_details=True, robust=True)
+    per_frame = triangulate(uv, P.expand(6, 4, 3, 4), return_details=True, robust=True)
+    assert torch.equal(shared.views_used, per_frame.views_used)
+    assert not shared.views_used[:, 1, 0].any() and shared.views_used[:, :, 1:].all()
+    assert (shared.points - per_frame.points).abs().max() < 1e-9
+    r32 = triangulate(uv.float(), P.float(), return_details=True, robust=True)
+    assert r32.points.dtype == r32.reprojection_error.dtype == torch.float32
+    assert torch.equal(r32.views_used, shared.views_used)

@@ -30,6 +30,10 @@ import torch
 
 from fusepose._checks import check_floating, check_last_dims
 
+#: Flat 4x4 indices of the 10 distinct entries of a symmetric matrix: the diagonal (00, 11, 22, 33),
+#: then 01, 02, 12, 03, 13, 23; ``_FULL`` maps the 16 entries back onto them.
+_UNIQUE = [0, 5, 10, 15, 1, 2, 6, 3, 7, 11]
+_FULL = [0, 4, 5, 7, 4, 1, 6, 8, 5, 6, 2, 9, 7, 8, 9, 3]
 CHUNK_POINTS = 32768  # points per block: intermediates stay in cache (float64, 256 KiB)
 
 
@@ -86,7 +90,7 @@ def _normalizers(P: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Ten
 
 
 def _normal_matrix(xn: torch.Tensor, w: torch.Tensor, Pn: torch.Tensor) -> torch.Tensor:
-    """``sum_v w^2 (r1 r1^T + r2 r2^T)``, flattened: ``(16, B, J)``.
+    """``sum_v w^2 (r1 r1^T + r2 r2^T)``: its 10 distinct entries ``(10, B, J)`` (see ``_UNIQUE``).
 
     ``xn (B, V, J, 2)`` normalised points, ``w (B, V, J)`` weights, ``Pn (V, 3, 4)`` or
     ``(B, V, 3, 4)``: one contraction over (view, 4 coefficients) against per-view outer products.
@@ -97,26 +101,24 @@ def _normal_matrix(xn: torch.Tensor, w: torch.Tensor, Pn: torch.Tensor) -> torch
         return a[..., :, None] * b[..., None, :] + b[..., :, None] * a[..., None, :]
 
     outer = [sym(p1, p1) / 2 + sym(p2, p2) / 2, -sym(p3, p1), -sym(p3, p2), sym(p3, p3) / 2]
-    Q = torch.stack(outer, dim=-3).flatten(-2)  # (..., V, 4, 16)
+    Q = torch.stack(outer, dim=-3).flatten(-2)[..., _UNIQUE]  # (..., V, 4, 10)
     x, y = xn[..., 0], xn[..., 1]
     w2 = w * w
-    coef = torch.stack([w2, w2 * x, w2 * y, w2 * (x * x + y * y)], dim=-1)  # (B, V, J, 4)
+    terms = [w2, w2 * x, w2 * y, w2 * (x * x + y * y)]  # (B, V, J) each
     if Q.ndim == 3:  # one rig shared by the whole batch: a single matrix product
-        B, V, J = coef.shape[:3]
-        c = coef.permute(1, 3, 0, 2).reshape(V * 4, B * J)
-        return (Q.reshape(V * 4, 16).T @ c).reshape(16, B, J)
-    return torch.einsum("bvjk,bvkm->mbj", coef, Q)
+        B, V, J = w.shape
+        coef = torch.stack([t.transpose(0, 1) for t in terms], dim=1)  # (V, 4, B, J)
+        return (Q.reshape(V * 4, 10).T @ coef.reshape(V * 4, B * J)).reshape(10, B, J)
+    return torch.einsum("bvjk,bvkm->mbj", torch.stack(terms, dim=-1), Q)
 
 
 def _solve_newton(M: torch.Tensor, max_steps: int = 12) -> torch.Tensor:
-    """Smallest eigenvector of the 4x4 matrices ``M (16, ...)`` scaled to ``X_4 = 1``: ``(..., 3)``.
+    """Smallest eigenvector of the 4x4 matrices ``M (10, ...)`` scaled to ``X_4 = 1``: ``(..., 3)``.
 
     Newton steps on the secular equation until the eigenvalue moves by less than ``1e-14`` of the
     trace (two to four steps on realistic data), at most ``max_steps``.
     """
-    a, b, c, h = M[0], M[5], M[10], M[15]
-    d, e, f = M[1], M[2], M[6]
-    g0, g1, g2 = M[3], M[7], M[11]
+    a, b, c, h, d, e, f, g0, g1, g2 = M.unbind(0)
     tol = 1e-14 * (a + b + c + h)
     lam = torch.zeros_like(h)
 
@@ -140,9 +142,9 @@ def _solve_newton(M: torch.Tensor, max_steps: int = 12) -> torch.Tensor:
 
 
 def _solve_dense(M: torch.Tensor, A: torch.Tensor | None, method: str) -> torch.Tensor:
-    """Reference solvers: ``eigh`` of ``M (16, ...)`` or ``svd`` of the rows ``A (..., 2V, 4)``."""
+    """Reference solvers: ``eigh`` of ``M (10, ...)`` or ``svd`` of the rows ``A (..., 2V, 4)``."""
     if method == "eigh":
-        v = torch.linalg.eigh(M.movedim(0, -1).unflatten(-1, (4, 4))).eigenvectors[..., :, 0]
+        v = torch.linalg.eigh(M[_FULL].movedim(0, -1).unflatten(-1, (4, 4))).eigenvectors[..., :, 0]
     else:
         v = torch.linalg.svd(A, full_matrices=False).Vh[..., -1, :]
     return v[..., :3] / v[..., 3:]
@@ -240,8 +242,10 @@ def triangulate(
 
 def _triangulate_flat(x, w, P, Pn, pp, f, sim, robust, ratio, min_error, method, details):
     """One block: ``x (B, V, J, 2)``, ``w (B, V, J)``, rig tensors shared or with a leading B."""
-    finite = torch.isfinite(x).all(dim=-1)
-    if not bool(finite.all()):
+    if bool(torch.isfinite(x.sum())):  # one reduction instead of a mask in the common case
+        finite = torch.ones_like(w, dtype=torch.bool)
+    else:
+        finite = torch.isfinite(x).all(dim=-1)
         w = torch.where(finite, w, 0.0)
         x = torch.where(finite[..., None], x, 0.0)
     xn = (x - pp[..., None, :]) / f[..., None, None]
@@ -279,17 +283,17 @@ def _point_frames(used: torch.Tensor, Pn: torch.Tensor) -> tuple[torch.Tensor, t
 def _to_point_frame(M: torch.Tensor, c: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
     """``H^T M H`` for ``H = [[s I, c], [0, 1]]``.
 
-    ``M (16, B, J)`` (flattened 4x4), ``c (B, J, 3)``, ``s (B, J)``.
+    ``M (10, B, J)`` (distinct entries, ``_UNIQUE`` order), ``c (B, J, 3)``, ``s (B, J)``.
     """
-    Bm = [[M[4 * i + k] for k in range(3)] for i in range(3)]
-    g = [M[4 * i + 3] for i in range(3)]
+    m00, m11, m22, h, m01, m02, m12, g0, g1, g2 = M.unbind(0)
     c0, c1, c2 = c.unbind(-1)
-    Bc = [Bm[i][0] * c0 + Bm[i][1] * c1 + Bm[i][2] * c2 for i in range(3)]
-    g2 = [s * (Bc[i] + g[i]) for i in range(3)]
-    h2 = (Bc[0] + 2 * g[0]) * c0 + (Bc[1] + 2 * g[1]) * c1 + (Bc[2] + 2 * g[2]) * c2 + M[15]
+    Bc0 = m00 * c0 + m01 * c1 + m02 * c2
+    Bc1 = m01 * c0 + m11 * c1 + m12 * c2
+    Bc2 = m02 * c0 + m12 * c1 + m22 * c2
+    h2 = (Bc0 + 2 * g0) * c0 + (Bc1 + 2 * g1) * c1 + (Bc2 + 2 * g2) * c2 + h
     s2 = s * s
-    rows = [[s2 * Bm[i][k] for k in range(3)] + [g2[i]] for i in range(3)] + [[*g2, h2]]
-    return torch.stack([x for row in rows for x in row])
+    return torch.stack([s2 * m00, s2 * m11, s2 * m22, h2, s2 * m01, s2 * m02, s2 * m12,
+                        s * (Bc0 + g0), s * (Bc1 + g1), s * (Bc2 + g2)])
 
 
 def _solve(xn, w, Pn, sim, used, method) -> tuple[torch.Tensor, torch.Tensor]:
@@ -307,7 +311,7 @@ def _solve(xn, w, Pn, sim, used, method) -> tuple[torch.Tensor, torch.Tensor]:
         c, s = _point_frames(used, Pn)
         M = _to_point_frame(M, c, s)
         # Points with < 2 views get a harmless placeholder system so no NaN enters the graph.
-        safe = M.new_tensor([1.0, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 0])[:, None, None]
+        safe = M.new_tensor([1.0, 1, 1, 0, 0, 0, 0, 0, 0, 0])[:, None, None]
         M = torch.where(enough, M, safe)
     if method == "newton":
         Xp = _solve_newton(M)
@@ -321,7 +325,7 @@ def _solve(xn, w, Pn, sim, used, method) -> tuple[torch.Tensor, torch.Tensor]:
         Xp = _solve_dense(M, A @ H, method)
     Xn = Xp if s.ndim == 0 else Xp * s[..., None] + c  # conditioned rig frame
     depth = _apply(Xn, Pn[..., 2:3, :])[..., 0]  # (B, V, J), > 0 in front
-    ok = enough & torch.isfinite(Xn).all(-1) & ((depth > 0) | ~used).all(dim=-2)
+    ok = enough & torch.isfinite(Xn.sum(-1)) & ((depth > 0) | ~used).all(dim=-2)
     X = Xn * sim[..., None, 3:] + sim[..., None, :3]
     return X, ok
 
