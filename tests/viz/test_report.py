@@ -26,6 +26,7 @@ from fusepose import Camera, Skeleton, forward_kinematics
 from fusepose.evaluation import ExperimentResult, SequenceResult, compute_metrics
 from fusepose.imu import resolve_imu_joints
 from fusepose.viz import (
+    bone_angles,
     plot_bone_angles,
     plot_skeletons,
     print_tables,
@@ -252,3 +253,16 @@ def test_angle_plot_needs_an_imu_on_the_bone():
     upper = resolve_imu_joints(SK, "upper4")  # no forearm IMU
     with pytest.raises(ValueError, match="carries no IMU"):
         plot_bone_angles(_result(imu=upper))
+
+
+def test_bone_angles_of_the_forearm():
+    result = _result()
+    seq = result.sequences[0]
+    rwri, relb = SK.index("rwri"), SK.index("relb")
+    a = bone_angles(result, seq, rwri)
+    assert torch.allclose(a["imu-gt"], torch.zeros(T, dtype=D), atol=1e-6)  # exact IMUs
+    gt_bone = seq.gt[:, rwri] - seq.gt[:, relb]
+    vis_bone = gt_bone + torch.tensor([1.0, 0.0, 0.0], dtype=D)  # offsets 25 - 24 mm along +x
+    cos = (gt_bone * vis_bone).sum(-1) / (gt_bone.norm(dim=-1) * vis_bone.norm(dim=-1))
+    assert torch.allclose(a["vision-gt"], torch.acos(cos), atol=1e-6)
+    assert torch.allclose(a["vision-imu"], a["vision-gt"], atol=1e-6)

@@ -203,16 +203,20 @@ def _views(seq: SequenceResult, n_views: int) -> list[tuple[str, object, int | N
              lambda p, h=h: torch.stack([p[..., h], -p[..., up]], -1), None) for h in (a, b)]
 
 
-def _draw(ax, uv: torch.Tensor, parents: tuple[int, ...], color: str, lw: float, **kw) -> None:
+def _draw(ax, uv: torch.Tensor, parents: tuple[int, ...], color: str, lw: float,
+          left: frozenset[int] = frozenset(), **kw) -> None:
+    """Bones of ``uv`` ``(J, 2)``; those owned by ``left`` joints dashed (to see L/R swaps)."""
     for j, p in enumerate(parents):
         if p >= 0:
-            ax.plot(uv[[p, j], 0], uv[[p, j], 1], color=color, lw=lw, solid_capstyle="round", **kw)
+            ax.plot(uv[[p, j], 0], uv[[p, j], 1], color=color, lw=lw, solid_capstyle="round",
+                    ls=(0, (2.5, 1.2)) if j in left else "-", **kw)
             kw.pop("label", None)
 
 
 def plot_skeletons(result: ExperimentResult, n_frames: int = 2, n_views: int = 2) -> Figure:
     """Fig. 6: rows = the ``n_frames`` frames of largest baseline MPJPE x ``n_views`` camera views
-    (the most different ones), columns = methods; each panel draws the method (colour) over the
+    (the most different ones), columns = methods; each panel draws the method (colour, left-side
+    bones dashed) over the
     ground truth (grey), its MPJPE on that frame in the title; the baseline panel adds the 2D
     detections of that view. Without cameras the views are two orthographic projections."""
     methods = [m for m in result.methods if any(m in s.poses for s in result.sequences)]
@@ -220,6 +224,7 @@ def plot_skeletons(result: ExperimentResult, n_frames: int = 2, n_views: int = 2
     rows = [(i, f, *view) for i, f in frames for view in _views(result.sequences[i], n_views)]
     fig = Figure(figsize=(2.9 * len(methods), 2.9 * max(1, len(rows))), layout="constrained")
     parents = result.skeleton.parents
+    left = frozenset(a for a, _ in result.skeleton.left_right or ())
     for r, (i, f, label, proj, v) in enumerate(rows):
         seq = result.sequences[i]
         gt = seq.gt[f].double()
@@ -234,7 +239,8 @@ def plot_skeletons(result: ExperimentResult, n_frames: int = 2, n_views: int = 2
             _draw(ax, uv_gt, parents, "0.6", 3.2, alpha=0.8, label="ground truth")
             if m in uvs:
                 err = float(torch.nanmean(per_joint_error(seq.poses[m][f].double(), gt)))
-                _draw(ax, uvs[m], parents, method_color(m, result.methods), 1.6, label=method_label(m))
+                _draw(ax, uvs[m], parents, method_color(m, result.methods), 1.6, left,
+                      label=method_label(m))
                 ax.scatter(uvs[m][:, 0], uvs[m][:, 1], s=6, color=method_color(m, result.methods), zorder=3)
                 ax.set_title(f"{method_label(m)}: {err:.1f} mm", fontsize=9)
             if m == "baseline" and seq.detections is not None and v is not None:
@@ -254,7 +260,8 @@ def plot_skeletons(result: ExperimentResult, n_frames: int = 2, n_views: int = 2
             handles.setdefault(lab, h)
     fig.legend(handles.values(), handles.keys(), loc="outside lower center", ncol=len(handles),
                fontsize=9, frameon=False)
-    fig.suptitle("Hardest frames of the baseline: each method (colour) over the ground truth (grey)")
+    fig.suptitle("Hardest frames of the baseline: each method (colour; left side dashed) over the "
+                 "ground truth (grey)")
     return fig
 
 
