@@ -132,10 +132,8 @@ def keypoint_map(
         (p for p in ("totalcapture16", "human36m17") if Skeleton.preset(p).names == skel.names), None)
     table: dict[str, tuple[str, ...]] = {}
     if preset is not None:
-        try:
-            table = _default_map(preset, names)
-        except ValueError:
-            table = {}
+        table = {j: src for j, src in _default_map(preset, names).items()
+                 if all(s in names for s in src)}  # a custom layout keeps what it can
     for joint, src in (map or {}).items():
         if joint not in skel.names:
             raise ValueError(f"map: {joint!r} is not a joint of the skeleton {list(skel.names)}")
@@ -145,7 +143,8 @@ def keypoint_map(
     for joint in skel.names:
         src = table.get(joint)
         if not src:
-            raise ValueError(f"map: no source keypoints for joint {joint!r}")
+            raise ValueError(f"map: no source keypoints for joint {joint!r}; give map={{{joint!r}: "
+                             "[source names]}")
         missing = [s for s in src if s not in where]
         if missing:
             raise ValueError(f"map: joint {joint!r} uses {missing}, not in the layout {list(names)}")

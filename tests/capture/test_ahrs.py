@@ -1,0 +1,114 @@
+"""The Mahony complementary filter: synthetic constant rotations, and the real x-io recording.
+
+Run with ``-s`` to see the figures measured on the real file.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+import torch
+
+from fusepose.capture.ahrs import gravity_angle, heading, mahony_filter, read_xio_csv
+from fusepose.io_formats import FormatError
+from fusepose.rotations import quat_apply, quat_conj, quat_geodesic, quat_mul, rotvec_to_quat
+
+
+def constant_rotation(N: int = 2000, rate: float = 100.0):
+    """Three sensors turning at constant body rates from known orientations, ``(N, 3, ...)``."""
+    t = torch.arange(N, dtype=torch.float64) / rate
+    omega = torch.tensor([[0.0, 0.0, 1.0], [0.3, -0.5, 0.2], [1.5, 0.4, -0.8]], dtype=torch.float64)
+    q0 = rotvec_to_quat(torch.tensor([[0.0, 0.0, 0.0], [0.2, -0.1, 1.0], [-0.4, 0.3, -2.0]],
+                                     dtype=torch.float64))
+    q_true = quat_mul(q0.expand(N, 3, 4), rotvec_to_quat(t[:, None, None] * omega))
+    up = torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64).expand(N, 3, 3)
+    dip = math.radians(60.0)
+    north = torch.tensor([math.cos(dip), 0.0, -math.sin(dip)], dtype=torch.float64).expand(N, 3, 3)
+    inv = quat_conj(q_true)
+    accel, mag = quat_apply(inv, up), 48.0 * quat_apply(inv, north)
+    return t, omega.expand(N, 3, 3), accel, mag, q_true
+
+
+@pytest.mark.parametrize("with_mag", [True, False])
+def test_constant_rotation_is_recovered(with_mag: bool) -> None:
+    t, gyro, accel, mag, q_true = constant_rotation()
+    q0 = None if with_mag else q_true[0]
+    q = mahony_filter(gyro, accel, t, mag if with_mag else None, q0=q0)
+    assert q.shape == (2000, 3, 4) and q.dtype == torch.float64
+    err = torch.rad2deg(quat_geodesic(q, q_true))
+    assert float(err.max()) < 0.1, float(err.max())  # integration error of 10 ms steps
+    assert bool((q[..., 3] >= 0).all())
+
+
+def test_tilt_and_heading_errors_decay_and_a_gyro_bias_is_learnt() -> None:
+    t, gyro, accel, mag, q_true = constant_rotation(N=3000)
+    wrong = quat_mul(q_true[0], rotvec_to_quat(torch.tensor([0.3, -0.2, 0.5], dtype=torch.float64)))
+    bias = torch.tensor([0.02, -0.01, 0.03], dtype=torch.float64)
+    q = mahony_filter(gyro + bias, accel, t, mag, kp=2.0, ki=0.3, q0=wrong)
+    err = torch.rad2deg(quat_geodesic(q, q_true))
+    assert float(err[0].min()) > 20.0
+    assert float(err[-500:].max()) < 0.5, float(err[-500:].max())
+
+
+def test_bad_shapes_and_times_raise() -> None:
+    t, gyro, accel, mag, _ = constant_rotation(N=10)
+    with pytest.raises(ValueError, match="same shape"):
+        mahony_filter(gyro, accel[:, :2], t)
+    with pytest.raises(ValueError, match="times must increase"):
+        mahony_filter(gyro, accel, t.flip(0))
+    with pytest.raises(ValueError, match="mag must have shape"):
+        mahony_filter(gyro, accel, t, mag[..., :2])
+
+
+def test_xio_reader_names_the_bad_cell(tmp_path: Path) -> None:
+    header = ",".join(["Time (s)", "Gyroscope X (deg/s)", "Gyroscope Y (deg/s)",
+                       "Gyroscope Z (deg/s)", "Accelerometer X (g)", "Accelerometer Y (g)",
+                       "Accelerometer Z (g)"])
+    p = tmp_path / "sensor_data.csv"
+    p.write_text(header + "\n0,0,0,0,0,0,1\n0.01,180,0,0,0,0,1\n")
+    d = read_xio_csv(p)
+    assert d.mag is None and math.isclose(float(d.gyro[1, 0]), math.pi)
+    p.write_text(header + "\n0,0,0,0,0,0,1\n0.01,1,2,x,0,0,1\n")
+    with pytest.raises(FormatError, match=r"sensor_data\.csv:3:4: not a number"):
+        read_xio_csv(p)
+    p.write_text(header.replace("Gyroscope Y", "Gyro Y") + "\n")
+    with pytest.raises(FormatError, match=r":1:3: expected column 'Gyroscope Y"):
+        read_xio_csv(p)
+
+
+def quiet_segments(gyro_dps: torch.Tensor, accel_g: torch.Tensor, window: int) -> list[tuple[int, int]]:
+    """``[start, stop)`` stretches where every ``window``-sample window is still."""
+    still = (gyro_dps.norm(dim=-1) < 3.0) & ((accel_g.norm(dim=-1) - 1.0).abs() < 0.03)
+    full = still.float().unfold(0, window, 1).amin(-1).bool()
+    edges = torch.diff(full.int(), prepend=torch.tensor([0]), append=torch.tensor([0]))
+    starts, stops = (edges == 1).nonzero()[:, 0], (edges == -1).nonzero()[:, 0]
+    return [(int(a), int(b) + window - 1) for a, b in zip(starts, stops, strict=True)]
+
+
+def test_real_xio_recording_gravity_and_still_heading(shared_data: Path) -> None:
+    path = shared_data / "imu" / "xio_fusion" / "sensor_data.csv"
+    if not path.is_file():
+        pytest.skip(f"{path} is absent")
+    d = read_xio_csv(path)
+    assert d.times.shape[0] > 13000 and d.mag is not None
+    segs = quiet_segments(torch.rad2deg(d.gyro), d.accel, window=100)  # 1 s windows at ~100 Hz
+    long = [(a, b) for a, b in segs if float(d.times[b - 1] - d.times[a]) > 5.0]
+    assert len(long) >= 3  # measured: 0-13 s, 59-65, 72-80, 96-101, 101-116, 117-135 s
+    quiet = torch.zeros(d.times.shape[0], dtype=torch.bool)
+    for a, b in segs:
+        quiet[a:b] = True
+    for name, mag in (("gyro+accel", None), ("gyro+accel+mag", d.mag[:, None])):
+        q = mahony_filter(d.gyro[:, None], d.accel[:, None], d.times, mag)[:, 0]
+        angle = torch.rad2deg(gravity_angle(q, d.accel))[quiet]
+        h = torch.rad2deg(heading(q))
+        drift = [abs((float(h[b - 1] - h[a]) + 180.0) % 360.0 - 180.0) for a, b in long]
+        print(f"\n{name}: gravity vs accelerometer in quiet periods ({int(quiet.sum())} samples): "
+              f"median {angle.median():.2f} deg, p95 {angle.quantile(0.95):.2f}, max "
+              f"{angle.max():.2f}; heading change over still stretches (> 5 s) "
+              f"{[round(x, 2) for x in drift]} deg")
+        # measured: median 0.20, p95 1.20 deg (max 8 deg: the first samples after a movement)
+        assert float(angle.median()) < 0.5 and float(angle.quantile(0.95)) < 2.0
+        # measured: <= 0.36 deg (gyro only) and <= 1.4 deg (with the magnetometer, gated)
+        assert max(drift) < 3.0
