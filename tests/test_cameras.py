@@ -51,10 +51,13 @@ def test_center_and_world_to_camera() -> None:
 def test_undistort_inverts_distortion(dist, model: str) -> None:
     cam = make_camera(dist)
     assert cam.distortion_model == model and cam.dist.shape == (5,)
-    X = 2500 * (torch.rand(4, 30, 3, dtype=F64) - 0.5)  # out to the image corners, batched
+    gen = torch.Generator().manual_seed(3)
+    X = 2500 * (torch.rand(4, 30, 3, generator=gen, dtype=F64) - 0.5)  # to the corners, batched
     distorted, ideal = cam.project(X), cam.project(X, distort=False)
     inside = ((distorted >= 0) & (distorted < torch.tensor([1920.0, 1080.0], dtype=F64))).all(-1)
-    assert inside.sum() > 30  # points beyond the image can fold over: not invertible there
+    xc = cam.world_to_camera(X)
+    inside &= xc[..., :2].norm(dim=-1) < xc[..., 2]  # beyond r = 1 the model can fold over
+    assert inside.sum() > 30
     assert (distorted - ideal)[inside].abs().max() > 5.0
     assert (cam.undistort_points(distorted) - ideal)[inside].abs().max() < 1e-8
 

@@ -44,7 +44,8 @@ def test_temperature_sharpens() -> None:
 
 
 def test_gradients() -> None:
-    maps = torch.randn(2, 3, 6, 5, dtype=F64, requires_grad=True)
+    gen = torch.Generator().manual_seed(1)
+    maps = torch.randn(2, 3, 6, 5, generator=gen, dtype=F64, requires_grad=True)
     assert torch.autograd.gradcheck(lambda m: soft_argmax(m, 0.7), (maps,))
 
 
@@ -62,7 +63,7 @@ def test_heatmap_edges_map_onto_box_edges() -> None:
     edges = torch.tensor([[-0.5, -0.5], [63.5, 63.5]], dtype=F64)
     out = heatmap_to_image(edges, (64, 64), box)
     assert torch.allclose(out, torch.tensor([[100.0, 50.0], [356.0, 306.0]], dtype=F64))
-    pts = torch.rand(5, 2, dtype=F64) * 60
+    pts = torch.rand(5, 2, generator=torch.Generator().manual_seed(2), dtype=F64) * 60
     back = image_to_heatmap(heatmap_to_image(pts, (64, 48), box), (64, 48), box)
     assert torch.allclose(back, pts)
 

@@ -126,7 +126,9 @@ def noisy_problem(seed: int, N: int = 6, V: int = 4, J: int = 17, noise: float =
 
 def test_parity_with_per_point_reference_loop() -> None:
     _, P, _, uv, conf = noisy_problem(1, V=5)
-    conf[:2] *= torch.rand(2, 5, 17, dtype=F64) > 0.4  # some views unused, some points invalid
+    gen = torch.Generator().manual_seed(100)
+    # some views unused, some points left with fewer than two views
+    conf[:2] *= torch.rand(2, 5, 17, generator=gen, dtype=F64) > 0.4
     Y = triangulate(uv, P, conf)
     ref = torch.from_numpy(reference_loop(uv.numpy(), P.numpy(), conf.numpy()))
     assert torch.equal(torch.isnan(Y), torch.isnan(ref)) and torch.isnan(Y).any()
@@ -153,7 +155,8 @@ def test_float32_agrees_with_float64_svd_to_a_hundredth_of_a_mm() -> None:
 
 def test_scaling_the_confidences_of_a_point_changes_nothing() -> None:
     _, P, _, uv, conf = noisy_problem(4)
-    scale = torch.rand(conf.shape[0], 1, conf.shape[2], dtype=F64) * 100 + 0.01
+    gen = torch.Generator().manual_seed(101)
+    scale = torch.rand(conf.shape[0], 1, conf.shape[2], generator=gen, dtype=F64) * 100 + 0.01
     d = (triangulate(uv, P, conf) - triangulate(uv, P, conf * scale)).norm(dim=-1)
     assert d.max() < 1e-8
 
@@ -162,7 +165,8 @@ def test_a_zero_confidence_view_has_no_influence() -> None:
     _, P, _, uv, conf = noisy_problem(5)
     conf[:, 0] = 0
     wild = uv.clone()
-    wild[:, 0] += 500 * torch.randn_like(wild[:, 0])
+    gen = torch.Generator().manual_seed(103)
+    wild[:, 0] += 500 * torch.randn(wild[:, 0].shape, generator=gen, dtype=F64)
     without = triangulate(uv[:, 1:], P[1:], conf[:, 1:])
     for pts in (uv, wild):
         r = triangulate(pts, P, conf, return_details=True)
@@ -228,6 +232,10 @@ def test_bad_input_raises() -> None:
         triangulate(uv, P * float("inf"))
     with pytest.raises(ValueError, match="points2d"):
         triangulate(uv[..., :1], P)
+    flat = P.clone()
+    flat[1, :, :3] = 0  # a camera at infinity / degenerate matrix
+    with pytest.raises(ValueError, match="invertible"):
+        triangulate(uv, flat)
     with pytest.raises(ValueError, match="method"):
         triangulate(uv, P, method="qr")
 
@@ -237,7 +245,9 @@ def test_leading_dims_and_per_frame_projections() -> None:
     Y = triangulate(uv, P, conf)
     Yb = triangulate(uv.reshape(2, 3, 4, 17, 2), P, conf.reshape(2, 3, 4, 17))
     assert Yb.shape == (2, 3, 17, 3) and (Yb.reshape(6, 17, 3) - Y).abs().max() < 1e-9
-    Pf = P.expand(6, 4, 3, 4) * torch.rand(6, 4, 1, 1, dtype=F64).add(0.5)  # scale is irrelevant
+    gen = torch.Generator().manual_seed(102)
+    scale = torch.rand(6, 4, 1, 1, generator=gen, dtype=F64).add(0.5)
+    Pf = P.expand(6, 4, 3, 4) * scale  # the scale of a projection matrix is irrelevant
     assert (triangulate(uv, Pf, conf) - Y).abs().max() < 1e-8
     assert triangulate(uv[0], P, conf[0]).shape == (17, 3)
 

@@ -30,7 +30,7 @@ def _as_tensor(x: object, like: torch.Tensor | None = None) -> torch.Tensor:
     return t if torch.is_floating_point(t) else t.to(torch.get_default_dtype())
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Camera:
     """One calibrated camera.
 

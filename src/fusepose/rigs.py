@@ -5,7 +5,9 @@
   world to camera) and ``translation`` (metres); other tables (``[metadata]``) are skipped.
 - Total Capture ``calibration.cal``: first line ``<ncams> <dist_order>``; per camera the lines
   ``min_row max_row min_col max_col``, ``fx fy cx cy``, the radial coefficient(s), three rows of R
-  and t in metres, with ``x_cam = R x_world + t``.
+  and t in metres, with ``x_cam = R x_world + t``. The radial coefficient is read as OpenCV's
+  ``k1`` on normalised coordinates (``x_d = x (1 + k1 r^2)``); with ``dist_order`` 2 or 3 the
+  coefficients are ``k1, k2[, k3]``.
 - Human3.6M parameters as stored by the learnable-triangulation preprocessing: a mapping (dict,
   npz, numpy record) with ``R`` (3x3), ``t`` (3 or 3x1, mm), ``K`` (3x3) and ``dist``
   (``k1, k2, p1, p2, k3``).

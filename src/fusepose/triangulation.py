@@ -70,6 +70,8 @@ def _normalizers(P: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Ten
     """
     M = P[..., :3]
     sign = torch.sign(torch.linalg.det(M))
+    if not bool((sign != 0).all()):
+        raise ValueError("projections must have an invertible left 3x3 block (a finite camera)")
     P = P * (sign / M[..., 2, :].norm(dim=-1))[..., None, None]
     m1, m2, m3 = P[..., 0, :3], P[..., 1, :3], P[..., 2, :3]
     cx, cy = (m1 * m3).sum(-1), (m2 * m3).sum(-1)
@@ -204,7 +206,12 @@ def triangulate(
         degenerate. With ``return_details=True``, a :class:`TriangulationResult`.
 
     Raises:
-        ValueError: on mismatched shapes, non-finite projections, negative or NaN confidences.
+        ValueError: on mismatched shapes, non-finite or degenerate projections, negative or NaN
+            confidences.
+
+    Gradients flow to the points, the confidences and the projections of valid points; a view
+    with confidence 0 gets a zero gradient (its rows enter as ``w^2``), and the robust option's
+    choice of views is not differentiated.
     """
     V, J = _check_inputs(points2d, projections, confidences)
     if method not in ("newton", "eigh", "svd"):
