@@ -33,19 +33,21 @@ def _rows(path):
         return [{k: v for k, v in r.items() if k != "samples_per_s"} for r in csv.DictReader(fh)]
 
 
-def test_adadeepfuse_beats_kinefuse_on_the_test_split(tmp_path, record_property):
+def test_adadeepfuse_beats_kinefuse_on_the_studio_test_split(tmp_path, record_property):
+    """Fusion-only AdaDeepFuse trained on the (quick) studio's training split, evaluated on its
+    test split (seen and unseen subjects, estimated bone lengths) against KineFuse."""
     cfg = override(preset("studio-quick"), [
-        "progress=false", f"output_dir={tmp_path / 'adf'}", "data.num_train=8000",
-        "data.num_test=1000", "optim.steps=400", "optim.lr=2e-3", "checkpoint_every=0",
-        "log_every=100",
+        "progress=false", f"output_dir={tmp_path / 'adf'}", "data.source=studio",
+        "optim.steps=400", "optim.lr=2e-3", "checkpoint_every=0", "log_every=100",
     ])
     result = run_training(cfg)
     m = result.metrics
     record_property("mpjpe", m)
-    print(f"test split MPJPE: vision {m['mpjpe_vision']:.2f} mm, KineFuse {m['mpjpe_kinefuse']:.2f} mm,"
-          f" AdaDeepFuse {m['mpjpe_adadeepfuse']:.2f} mm")
-    assert m["mpjpe_kinefuse"] < m["mpjpe_vision"]
-    assert m["mpjpe_adadeepfuse"] < m["mpjpe_kinefuse"] - 0.5
+    print(f"studio test split MPJPE: vision {m['mpjpe_vision']:.2f} mm, KineFuse "
+          f"{m['mpjpe_kinefuse']:.2f} mm, AdaDeepFuse {m['mpjpe_adadeepfuse']:.2f} mm")
+    assert m["num_samples"] > 2000
+    assert m["mpjpe_adadeepfuse"] < m["mpjpe_kinefuse"] - 1.0
+    assert m["mpjpe_adadeepfuse"] < m["mpjpe_vision"]
     assert json.loads((tmp_path / "adf" / "eval.json").read_text()) == pytest.approx(m)
 
 

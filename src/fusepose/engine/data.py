@@ -56,7 +56,7 @@ class TensorSamples(Dataset):
 
 def _external(cfg: DataConfig, mode: str, skeleton: Skeleton) -> tuple[Dataset, Dataset]:
     modules = {
-        "studio": "fusepose.data.synthetic.training",
+        "studio": "fusepose.engine.studio_fusion",
         "totalcapture": "fusepose.data.totalcapture",
         "human36m": "fusepose.data.human36m",
     }

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -108,7 +109,11 @@ def _resolve_resume(resume: str | bool | None, out: Path) -> Path | None:
 
 
 def run_training(
-    cfg: TrainConfig, resume: str | bool | None = None, stop_after: int | None = None
+    cfg: TrainConfig,
+    resume: str | bool | None = None,
+    stop_after: int | None = None,
+    datasets: tuple[Dataset, Dataset | None, Skeleton] | None = None,
+    on_step: Callable[[int], None] | None = None,
 ) -> TrainResult:
     """Train ``cfg`` (see the module docstring).
 
@@ -119,15 +124,18 @@ def run_training(
             :class:`~fusepose.engine.checkpoint.CheckpointError`.
         stop_after: stop after this global step without the final checkpoint or evaluation, as a
             killed run would (the regular checkpoints are written).
+        datasets: ``(train, test or None, skeleton)`` instead of ``cfg.data`` (e.g. an already
+            built studio); no evaluation when test is None.
+        on_step: called with the global step after each optimiser step (rank 0 only).
     """
     info = D.setup(cfg.device)
     try:
-        return _train(cfg, info, resume, stop_after)
+        return _train(cfg, info, resume, stop_after, datasets, on_step)
     finally:
         D.teardown(info)
 
 
-def _train(cfg, info: D.DistInfo, resume, stop_after) -> TrainResult:
+def _train(cfg, info: D.DistInfo, resume, stop_after, datasets, on_step) -> TrainResult:
     out = Path(cfg.output_dir)
     if cfg.optim.batch_size % info.world_size:
         raise ValueError(
@@ -135,7 +143,7 @@ def _train(cfg, info: D.DistInfo, resume, stop_after) -> TrainResult:
         )
     amp = cfg.optim.amp and info.device.type == "cuda"
     torch.manual_seed(cfg.seed)
-    train_set, test_set, skeleton = build_datasets(cfg.data, cfg.mode)
+    train_set, test_set, skeleton = datasets or build_datasets(cfg.data, cfg.mode)
     model = build_model(cfg, skeleton, amp).to(info.device)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.optim.lr, weight_decay=cfg.optim.weight_decay)
     schedule = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: lr_factor(s, cfg))
@@ -211,6 +219,8 @@ def _train(cfg, info: D.DistInfo, resume, stop_after) -> TrainResult:
             tick = time.perf_counter()
         else:
             progress.update(step)
+        if on_step is not None and info.is_main:
+            on_step(step)
         if cfg.checkpoint_every and step % cfg.checkpoint_every == 0:
             checkpoint()
         if stop_after is not None and step >= stop_after:
@@ -221,8 +231,8 @@ def _train(cfg, info: D.DistInfo, resume, stop_after) -> TrainResult:
     if not stopped:
         if not (cfg.checkpoint_every and step % cfg.checkpoint_every == 0):
             checkpoint()
-        metrics = evaluate_model(model, test_set, cfg, skeleton, info)
-        if info.is_main:
+        metrics = evaluate_model(model, test_set, cfg, skeleton, info) if test_set is not None else {}
+        if info.is_main and metrics:
             import json
 
             (out / "eval.json").write_text(json.dumps(metrics, indent=2) + "\n")
