@@ -4,7 +4,8 @@ Simulates detections (:mod:`fusepose.data.synthetic.detections`, default config)
 motion in the default views of the studio rig, triangulates them with the confidences as weights
 and prints the per-joint MPJPE next to the paper's Total Capture baseline, with ratios.
 
-    .venv/bin/python benchmarks/studio_baseline_mpjpe.py [--seconds 60] [--seed 0] [--quick-motion]
+    .venv/bin/python benchmarks/studio_baseline_mpjpe.py [--seconds 60] [--subjects 2] [--seed 0]
+        [--quick-motion]
 
 Uses the procedural generator (:mod:`fusepose.data.synthetic.motion`) when it is installed, else
 (or with ``--quick-motion``) a small built-in walking/acting motion.
@@ -85,17 +86,21 @@ def quick_motion(skeleton: Skeleton, T: int, fps: float, seed: int) -> torch.Ten
     return skeleton.chain_sum(offsets)
 
 
-def studio_motions(seconds: float, seed: int, quick: bool):
-    """``[(name, positions (T, J, 3), skeleton, fps)]``: the generator's sequences or the quick one."""
+def studio_motions(seconds: float, seed: int, quick: bool, subjects: int = 2):
+    """``[(name, positions (T, J, 3), skeleton, fps)]``: every subject doing walking, acting and
+    freestyle (the procedural generator), or the quick motion."""
     sk = Skeleton.preset("totalcapture16")
     if not quick:
         try:
             from fusepose.data.synthetic import motion as gen  # another engineer's generator
+
             out = []
-            for i, kind in enumerate(("walking", "acting", "freestyle")):
-                m = gen.generate_sequence(kind, subject=seed + i, n_frames=int(seconds * 60),
-                                          seed=seed + i, dtype=torch.float64)
-                out.append((kind, m.positions, m.skeleton, m.fps))
+            for subject in range(1, subjects + 1):
+                for i, kind in enumerate(("walking", "acting", "freestyle")):
+                    m = gen.generate_sequence(kind, subject=seed * 100 + subject,
+                                              n_frames=int(seconds * 60), seed=seed * 100 + i,
+                                              dtype=torch.float64)
+                    out.append((kind, m.positions, m.skeleton, m.fps))
             return out
         except (ImportError, AttributeError, TypeError) as err:
             print(f"(procedural generator unavailable: {err}; using the quick motion)")
@@ -107,12 +112,15 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--subjects", type=int, default=2)
     ap.add_argument("--quick-motion", action="store_true")
     args = ap.parse_args()
     cams = studio_rig(seed=args.seed)
     P = stack_projections(cams)
-    rows, all_err = {}, []
-    for name, x, sk, fps in studio_motions(args.seconds, args.seed, args.quick_motion):
+    by_kind: dict[str, list[torch.Tensor]] = {}
+    all_err = []
+    motions = studio_motions(args.seconds, args.seed, args.quick_motion, args.subjects)
+    for name, x, sk, fps in motions:
         det = simulate_detections(x, sk, cams, seed=args.seed, fps=fps)
         X = triangulate(det.points, P, det.confidences)
         err = (X - x).norm(dim=-1)  # (T, J)
@@ -121,9 +129,12 @@ def main() -> None:
         swp = det.swapped.double().mean().item()
         print(f"{name}: {x.shape[0]} frames, MPJPE {err.nanmean():.1f} mm, occluded {occ:.1%}, "
               f"swapped {swp:.2%}")
-        rows[name] = (sk, err)
+        by_kind.setdefault(name, []).append(err)
+    print("per sequence kind: " + ", ".join(
+        f"{k} {torch.cat(v).nanmean():.1f} mm" for k, v in by_kind.items()))
+    print("paper AlgTri (seen/unseen): walking 9.6/24.1, acting 15.3/30.6, freestyle 30.9/61.3")
     err = torch.cat(all_err)
-    sk = next(iter(rows.values()))[0]
+    sk = motions[0][2]
     print(f"\n{'joint':>6} {'studio':>8} {'paper':>7} {'ratio':>6}")
     for j, n in enumerate(sk.names):
         ours = err[:, j].nanmean().item()

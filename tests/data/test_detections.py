@@ -11,6 +11,7 @@ from fusepose.data.synthetic.detections import (
     DetectionConfig,
     box_scale,
     person_boxes,
+    pose_novelty,
     quantize_to_heatmap,
     simulate_detections,
 )
@@ -164,3 +165,17 @@ def test_baseline_lands_near_the_paper():
     wrists = per_joint[list(SK.indices(["lwri", "rwri"]))].mean()
     knees = per_joint[list(SK.indices(["lkne", "rkne"]))].mean()
     assert trunk < 16 and knees > trunk and wrists > knees
+
+
+def test_pose_novelty_upright_zero_and_raised_arms_higher():
+    x = SK.rest_pose().to(torch.float64)
+    upright = x.clone()
+    for side in "lr":
+        sho, elb, wri = (SK.index(side + n) for n in ("sho", "elb", "wri"))
+        upright[elb] = upright[sho] - torch.tensor([0.0, 0.0, 290.0], dtype=torch.float64)
+        upright[wri] = upright[elb] - torch.tensor([0.0, 0.0, 250.0], dtype=torch.float64)
+    nov = pose_novelty(torch.stack([upright, x]), SK)
+    assert float(nov[0]) == pytest.approx(0.0, abs=1e-12)
+    assert float(nov[1]) == pytest.approx(4 / 11)  # T-pose: 4 of 11 bones at 90 degrees
+    walking, freestyle = (pose_novelty(_motion(300, k), SK).mean() for k in ("walking", "freestyle"))
+    assert walking < freestyle

@@ -9,12 +9,16 @@ and in Iskakov et al.) by a model of how such a network errs. For joint ``j`` in
    *crop pixels*: a network errs in its own input resolution, so errors scale with the person's
    apparent size (a far camera gives larger image-space errors).
 2. **Visible joints.** The network's belief is ``u + e`` with ``e`` Gaussian, standard deviation
-   per joint type (``joint_sigma``: ~1 crop px for the pelvis and hips, 4-5 for knees, ankles,
-   neck and head, 5-8 for shoulders, elbows and wrists, whose image landmarks are vague),
+   per joint type (``joint_sigma``: ~0.5 crop px for the pelvis and hips, 2.6-3.1 for knees,
+   ankles, neck and head, 3.5-4.9 for shoulders, elbows and wrists, whose image landmarks are vague),
    correlated over ``correlation_s`` seconds (a network's error follows the slowly changing
    appearance), plus motion blur along the joint's image velocity over
    ``exposure_frames`` (fast wrists and ankles smear), plus a rare gross outlier
-   (``visible_outlier_prob``, Gaussian of ``visible_outlier_sigma``).
+   (``visible_outlier_prob``, Gaussian of ``visible_outlier_sigma``). Unusual poses are harder
+   for a network trained mostly on upright people: the noise (and the occluded scale below) is
+   multiplied by ``1 + pose_gain * novelty_t``, :func:`pose_novelty` (0 upright, arms and legs
+   hanging; ~0.1 walking, ~0.15 acting, ~0.35 freestyle), which reproduces the paper's ordering of
+   the baseline by sequence (walking < acting < freestyle).
 3. **Occluded joints** (:func:`~fusepose.data.synthetic.body.self_occlusion`: another body part's
    capsule crosses the sight line) are guessed from context: a bivariate Student-t error
    (``occluded_dof`` degrees of freedom, scale ``occluded_scale``) - mostly moderate, sometimes far
@@ -58,8 +62,8 @@ JOINT_TYPES: tuple[tuple[str, tuple[str, ...]], ...] = (
 # Per joint type, crop px (320 px crop): calibrated so that confidence-weighted triangulation of
 # the default rig lands on the paper's Total Capture baseline (benchmarks/studio_baseline_mpjpe.py).
 _JOINT_SIGMA = {
-    "pelvis": 0.8, "hip": 1.0, "spine": 1.3, "neck": 4.0, "head": 4.6, "shoulder": 5.4,
-    "elbow": 6.6, "wrist": 7.6, "knee": 4.2, "ankle": 4.8,
+    "pelvis": 0.5, "hip": 0.6, "spine": 0.8, "neck": 2.6, "head": 3.1, "shoulder": 3.5,
+    "elbow": 4.2, "wrist": 4.9, "knee": 2.7, "ankle": 3.1,
 }
 
 
@@ -75,11 +79,12 @@ class DetectionConfig:
     pixel_sigma: float = 0.5
     joint_sigma: Mapping[str, float] = field(default_factory=lambda: dict(_JOINT_SIGMA))
     default_joint_sigma: float = 2.0
+    pose_gain: float = 3.0
     correlation_s: float = 0.1
     exposure_frames: float = 0.5
     visible_outlier_prob: float = 0.005
     visible_outlier_sigma: float = 12.0
-    occluded_scale: float = 10.0
+    occluded_scale: float = 6.0
     occluded_dof: int = 3
     lr_swap_prob: float = 0.1
     conf_bias: float = 3.0
@@ -119,6 +124,27 @@ def joint_values(skeleton: Skeleton, table: Mapping[str, float], default: float)
         kind = next((k for k, keys in JOINT_TYPES if any(s in low for s in keys)), None)
         out.append(float(table.get(kind, default)) if kind is not None else default)
     return torch.tensor(out, dtype=torch.float64)
+
+
+_UP_TYPES, _DOWN_TYPES = ("spine", "neck", "head"), ("knee", "ankle", "elbow", "wrist")
+
+
+def pose_novelty(positions: torch.Tensor, skeleton: Skeleton) -> torch.Tensor:
+    """How far each pose is from upright, ``(...)`` in ``[0, 2]`` from ``positions (..., J, 3)``.
+
+    The mean over the trunk bones (spine, neck, head: neutral up) and the limb bones (thighs,
+    calves, upper arms, forearms: neutral down) of ``1 - cos`` of the angle to the neutral
+    direction, in the z-up world. Joints are typed by name (:data:`JOINT_TYPES`).
+    """
+    check_last_dims(positions, "positions", [skeleton.num_joints, 3])
+    up = joint_values(skeleton, dict.fromkeys(_UP_TYPES, 1.0), 0.0).to(positions)
+    down = joint_values(skeleton, dict.fromkeys(_DOWN_TYPES, 1.0), 0.0).to(positions)
+    sign = up - down  # +1 neutral up, -1 neutral down, 0 not counted
+    if not bool((sign != 0).any()):
+        return positions.new_zeros(positions.shape[:-2])
+    bones = skeleton.bone_vectors(positions)
+    cos = bones[..., 2] / bones.norm(dim=-1).clamp_min(1e-9) * sign
+    return ((1 - cos) * (sign != 0)).sum(-1) / (sign != 0).sum()
 
 
 def person_boxes(uv: torch.Tensor, margin: float = 0.25, min_side: float = 32.0) -> torch.Tensor:
@@ -239,7 +265,8 @@ def simulate_detections(
 
     # Visible-joint belief error, crop px: smooth per-joint noise, motion blur, rare outliers.
     sigma = joint_values(skeleton, cfg.joint_sigma, cfg.default_joint_sigma)[:, None]
-    e = sigma * _smooth_normal((T, V, J, 2), cfg.correlation_s * fps, g)
+    hard = (1 + cfg.pose_gain * pose_novelty(x, skeleton))[:, None, None, None]  # (T, 1, 1, 1)
+    e = hard * sigma * _smooth_normal((T, V, J, 2), cfg.correlation_s * fps, g)
     velocity = torch.zeros_like(uv)
     velocity[1:] = uv[1:] - uv[:-1]
     velocity[0] = velocity[1] if T > 1 else 0.0
@@ -250,7 +277,7 @@ def simulate_detections(
                                                               dtype=torch.float64)
     # Occluded joints: bivariate Student-t (integer dof: chi-square from squared normals).
     chi2 = (torch.randn(T, V, J, cfg.occluded_dof, generator=g, dtype=torch.float64) ** 2).sum(-1)
-    t_err = cfg.occluded_scale * torch.randn(T, V, J, 2, generator=g, dtype=torch.float64)
+    t_err = hard * cfg.occluded_scale * torch.randn(T, V, J, 2, generator=g, dtype=torch.float64)
     t_err = t_err / (chi2 / cfg.occluded_dof).sqrt()[..., None]
     e = torch.where(occluded[..., None], t_err, e)
     mirror, has_mirror = _mirror_index(skeleton)
