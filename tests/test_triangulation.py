@@ -250,6 +250,8 @@ def test_leading_dims_and_per_frame_projections() -> None:
     Pf = P.expand(6, 4, 3, 4) * scale  # the scale of a projection matrix is irrelevant
     assert (triangulate(uv, Pf, conf) - Y).abs().max() < 1e-8
     assert triangulate(uv[0], P, conf[0]).shape == (17, 3)
+    assert triangulate(uv[:0], P, conf[:0]).shape == (0, 17, 3)  # empty batches are fine
+    assert triangulate(uv[:, :, :0], P).shape == (6, 0, 3)
 
 
 def test_gradcheck_points_and_confidences() -> None:

@@ -17,8 +17,8 @@ frame and joint at once, in float64, through the 4x4 normal matrix ``A^T A``:
 - ``method="eigh"``: ``torch.linalg.eigh`` of ``A^T A``; ``method="svd"``: ``torch.linalg.svd``
   of ``A`` (the references; LAPACK solves each small matrix separately, so they are slow on CPU).
 
-Large batches are processed in blocks of ``CHUNK_POINTS`` points so that the float64
-intermediates stay in cache. The solution is differentiable with respect to the points, the
+On CPU, large batches are processed in blocks of ``CHUNK_POINTS`` points so that the float64
+intermediates stay in cache; on GPU in one block. The solution is differentiable with respect to the points, the
 confidences and the projections.
 """
 
@@ -220,18 +220,20 @@ def triangulate(
     if confidences is not None:
         shapes.append(confidences.shape[:-2])
     batch = torch.broadcast_shapes(*shapes)
-    x = points2d.to(torch.float64).expand(*batch, V, J, 2).reshape(-1, V, J, 2)
+    nb = batch.numel()
+    x = points2d.to(torch.float64).expand(*batch, V, J, 2).reshape(nb, V, J, 2)
     if confidences is None:
         w = x.new_ones(x.shape[:-1])
     else:
-        w = confidences.to(x).expand(*batch, V, J).reshape(-1, V, J)
+        w = confidences.to(x).expand(*batch, V, J).reshape(nb, V, J)
     shared = projections.ndim == 3
     P = projections.to(x)
     if not shared:
-        P = P.expand(*batch, V, 3, 4).reshape(-1, V, 3, 4)
+        P = P.expand(*batch, V, 3, 4).reshape(nb, V, 3, 4)
     rig = (P, *_normalizers(P))
     opts = (robust, robust_ratio, robust_min_error, method, return_details)
-    step = max(1, CHUNK_POINTS // max(J, 1))  # blocks that stay in cache; not a loop over points
+    # CPU: blocks that stay in cache (not a loop over points); GPU: one block, kernels are wide
+    step = max(1, (CHUNK_POINTS if x.device.type == "cpu" else 1 << 24) // max(J, 1))
     parts = []
     for i in range(0, max(x.shape[0], 1), step):
         sl = slice(i, i + step)
