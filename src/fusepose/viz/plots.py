@@ -292,17 +292,24 @@ def plot_bone_lengths(
     fig = Figure(figsize=(6.0 * ncols, 3.0 * nrows), layout="constrained")
     for n, j in enumerate(joints):
         ax = fig.add_subplot(nrows, ncols, n + 1)
+        constant = 0
         for m in result.methods:
             if m in lengths:
                 x = lengths[m][:, j]
                 std = float(torch.sqrt(torch.nanmean((x - torch.nanmean(x)) ** 2)))
-                wide = std < 0.05  # a constant trace (KineFuse) would hide under the GT's dashes
-                ax.plot(t, x.numpy(), color=method_color(m, result.methods), lw=3.0 if wide else 1.0,
-                        label=f"{method_label(m)} (std {std:.1f} mm)", zorder=1 if wide else 2)
+                # Constant traces (FK fusions) coincide: draw them as nested bands, widest first,
+                # so neither hides the other nor the GT's dashes.
+                lw = 1.0 if std >= 0.05 else max(1.5, 5.0 - 1.8 * constant)
+                constant += std < 0.05
+                ax.plot(t, x.numpy(), color=method_color(m, result.methods), lw=lw,
+                        label=f"{method_label(m)} (std {std:.1f} mm)", zorder=1 if lw > 1 else 2)
         ax.plot(t, gt_len[:, j].numpy(), color=GT_COLOR, ls="--", lw=1.2, label="ground truth",
                 zorder=3)
         lo, hi = ax.get_ylim()
+        if hi - lo < 20.0:  # constant traces: show them flat, not float noise magnified
+            lo, hi = (lo + hi) / 2 - 10.0, (lo + hi) / 2 + 10.0
         ax.set_ylim(lo, hi + 0.55 * (hi - lo))  # room for the legend above the traces
+        ax.ticklabel_format(axis="y", useOffset=False)
         name = sk.names
         anat = spec[n].replace("_", " ") + " " if isinstance(spec[n], str) and "_" in spec[n] else ""
         ax.set_title(f"{anat}({name[sk.parents[j]]} → {name[j]})"
@@ -311,5 +318,6 @@ def plot_bone_lengths(
         ax.set_ylabel("bone length (mm)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, loc="upper center", ncol=3, framealpha=0.85)
-    fig.suptitle(f"Bone lengths along {_seq_title(seq)}: the baseline stretches, KineFuse keeps the rest length")
+    fig.suptitle(f"Bone lengths along {_seq_title(seq)}: the baseline stretches, fusions through "
+                 "FK (KineFuse, AdaDeepFuse) keep the rest lengths")
     return fig
