@@ -31,7 +31,9 @@ def fuse(
     skeleton: Annotated[str, typer.Option(help="totalcapture16 or human36m17")] = "totalcapture16",
     method: Annotated[str, typer.Option(help="kinefuse, naivefuse or none")] = "kinefuse",
     threshold: Annotated[float, typer.Option(help="screening angle, radians")] = 0.25,
-    layout: Annotated[str, typer.Option(help="keypoint layout: body25b, body25, coco17")] = "body25b",
+    layout: Annotated[str, typer.Option(
+        help="keypoint layout: body25b, body25, coco17, or the names in order, comma-separated")
+    ] = "body25b",
     fps: Annotated[float, typer.Option(help="camera frame rate (frame n at n / fps s)")] = 30.0,
     imu_time_offset: Annotated[float, typer.Option(help="IMU clock minus camera clock, s")] = 0.0,
     robust: Annotated[bool, typer.Option(help="robust triangulation")] = True,

@@ -97,7 +97,9 @@ class KeypointMap:
 
 
 def resolve_layout(layout: str | Sequence[str]) -> tuple[str, ...]:
-    """A layout name of :data:`LAYOUTS` or a sequence of keypoint names -> the names."""
+    """A layout name of :data:`LAYOUTS`, a comma-separated string or a sequence of names -> names."""
+    if isinstance(layout, str) and "," in layout:
+        layout = [n.strip() for n in layout.split(",") if n.strip()]
     if isinstance(layout, str):
         key = layout.lower().replace("_", "").replace("-", "")
         if key not in LAYOUTS:
@@ -121,7 +123,8 @@ def keypoint_map(
         layout: ``"body25"``, ``"body25b"``, ``"coco17"`` or the detector's keypoint names.
         skeleton: a preset name or a :class:`Skeleton`.
         map: optional ``target joint -> source name(s)``; entries override the preset's default
-            map, and for a custom skeleton or layout they must cover every joint.
+            map. A joint without an entry that the layout names itself maps to that keypoint
+            (a layout of the skeleton's own joint names needs no map).
 
     Raises:
         ValueError: naming a target joint without sources or a source name not in the layout.
@@ -141,7 +144,7 @@ def keypoint_map(
     where = {n: i for i, n in enumerate(names)}
     sources = []
     for joint in skel.names:
-        src = table.get(joint)
+        src = table.get(joint) or ((joint,) if joint in where else None)
         if not src:
             raise ValueError(f"map: no source keypoints for joint {joint!r}; give map={{{joint!r}: "
                              "[source names]}")
