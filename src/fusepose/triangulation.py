@@ -169,7 +169,7 @@ def _check_inputs(points2d, projections, confidences) -> tuple[int, int]:
             raise ValueError(
                 f"confidences must have shape (..., V={V}, J={J}), got {tuple(confidences.shape)}"
             )
-        if not (confidences >= 0).all():
+        if confidences.numel() and not bool(confidences.min() >= 0):  # NaN fails this too
             raise ValueError("confidences must be >= 0 and not NaN (0 ignores a view)")
     return V, J
 
@@ -221,31 +221,33 @@ def triangulate(
         shapes.append(confidences.shape[:-2])
     batch = torch.broadcast_shapes(*shapes)
     nb = batch.numel()
-    x = points2d.to(torch.float64).expand(*batch, V, J, 2).reshape(nb, V, J, 2)
-    if confidences is None:
-        w = x.new_ones(x.shape[:-1])
-    else:
-        w = confidences.to(x).expand(*batch, V, J).reshape(nb, V, J)
+    f64 = torch.float64
+    x_all = points2d.expand(*batch, V, J, 2).reshape(nb, V, J, 2)
+    w_all = None if confidences is None else confidences.expand(*batch, V, J).reshape(nb, V, J)
     shared = projections.ndim == 3
-    P = projections.to(x)
+    P = projections.to(f64)
     if not shared:
         P = P.expand(*batch, V, 3, 4).reshape(nb, V, 3, 4)
     rig = (P, *_normalizers(P))
     opts = (robust, robust_ratio, robust_min_error, method, return_details)
-    # CPU: blocks that stay in cache (not a loop over points); GPU: one block, kernels are wide
-    step = max(1, (CHUNK_POINTS if x.device.type == "cpu" else 1 << 24) // max(J, 1))
+    # CPU: blocks that stay in cache (not a loop over points); GPU: one block, kernels are wide.
+    # Each block is converted to float64 on its own, so no full-size float64 copy is made.
+    step = max(1, (CHUNK_POINTS if points2d.device.type == "cpu" else 1 << 24) // max(J, 1))
     parts = []
-    for i in range(0, max(x.shape[0], 1), step):
+    for i in range(0, max(nb, 1), step):
         sl = slice(i, i + step)
-        parts.append(_triangulate_flat(x[sl], w[sl], *(r if shared else r[sl] for r in rig), *opts))
+        x = x_all[sl].to(f64)
+        w = x.new_ones(x.shape[:-1]) if w_all is None else w_all[sl].to(f64)
+        X, ok, err, used = _triangulate_flat(x, w, *(r if shared else r[sl] for r in rig), *opts)
+        X = torch.where(ok[..., None], X, float("nan")).to(points2d.dtype)
+        parts.append((X, ok, None if err is None else err.to(points2d.dtype), used))
     X, ok, err, used = (z[0] if len(z) == 1 or z[0] is None else torch.cat(z)
                         for z in zip(*parts, strict=True))
-    out = torch.where(ok[..., None], X, float("nan")).to(points2d.dtype).reshape(*batch, J, 3)
+    out = X.reshape(*batch, J, 3)
     if not return_details:
         return out
     return TriangulationResult(
-        out, ok.reshape(*batch, J), err.to(points2d.dtype).reshape(*batch, V, J),
-        used.reshape(*batch, V, J),
+        out, ok.reshape(*batch, J), err.reshape(*batch, V, J), used.reshape(*batch, V, J),
     )
 
 
