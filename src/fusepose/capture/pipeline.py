@@ -254,7 +254,8 @@ def fuse_capture(
     Returns:
         :class:`CaptureResult`; ``diagnostics`` holds the fps, the frames without any detection
         per camera, the valid-frame fraction, the reprojection error median (px), the bone-length
-        std (mm, mean over bones) of the triangulated and fused poses and the IMU replacement rate.
+        std (mm, mean over bones) of the triangulated and fused poses, the IMU replacement rate and
+        the fraction of IMU readings present on the camera frames (``imu_coverage``).
     """
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
@@ -308,6 +309,9 @@ def fuse_capture(
         "bone_length_std_fused_mm": _mean_bone_std(result.fused, skel),
         "imu_replaced_fraction": (float(result.replaced.float().mean())
                                   if result.replaced is not None else 0.0),
+        # readings present on the camera frames: low means clocks or fps are off (imu_time_offset)
+        "imu_coverage": (float(torch.isfinite(result.imu_rotations).all(-1).float().mean())
+                         if result.imu_rotations is not None else 0.0),
     }
     return result
 
