@@ -48,7 +48,7 @@ def test_damaged_checkpoint_is_refused(tmp_path, damage):
 
 def test_resume_refuses_a_corrupted_latest_and_keeps_the_previous(tmp_path):
     cfg = override(preset("studio-quick"), [
-        "progress=false", "optim.steps=6", "data.num_train=128", "data.num_test=32",
+        "progress=false", "data.source=synthetic", "optim.steps=6", "data.num_train=128", "data.num_test=32",
         "optim.batch_size=32", "checkpoint_every=2", "model.fuse_hidden=16",
         f"output_dir={tmp_path}",
     ])

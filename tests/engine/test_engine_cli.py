@@ -15,7 +15,7 @@ app.command("eval")(evaluate)
 app.command("presets")(presets)
 
 SETS = [
-    "--set", "progress=false", "--set", "optim.steps=4", "--set", "data.num_train=128",
+    "--set", "progress=false", "--set", "data.source=synthetic", "--set", "optim.steps=4", "--set", "data.num_train=128",
     "--set", "data.num_test=32", "--set", "optim.batch_size=32", "--set", "model.fuse_hidden=16",
     "--set", "checkpoint_every=2",
 ]

@@ -13,7 +13,7 @@ from fusepose.engine import preset, run_training
 from fusepose.engine.config import load_config, override
 
 TINY = [
-    "progress=false", "optim.steps=10", "data.num_train=256", "data.num_test=64",
+    "progress=false", "data.source=synthetic", "optim.steps=10", "data.num_train=256", "data.num_test=64",
     "optim.batch_size=32", "log_every=2", "checkpoint_every=3", "optim.warmup_steps=2",
     "model.fuse_hidden=32",
 ]
@@ -82,7 +82,7 @@ def test_outputs_and_resolved_config(tmp_path):
 
 def test_end_to_end_mode_trains_from_crops(tmp_path):
     cfg = override(preset("studio"), [
-        "progress=false", f"output_dir={tmp_path / 'e2e'}", "data.num_train=24", "data.num_test=4",
+        "progress=false", "data.source=synthetic", f"output_dir={tmp_path / 'e2e'}", "data.num_train=24", "data.num_test=4",
         "data.num_views=2", "data.image_size=64", "model.depth=18", "model.deconv_layers=2",
         "model.deconv_channels=32", "model.pretrained=none", "model.fuse_hidden=32",
         "optim.batch_size=4", "optim.steps=3", "optim.warmup_steps=1", "log_every=1",

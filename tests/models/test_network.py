@@ -14,9 +14,15 @@ from fusepose.models import FusePoseNet, PoseBackbone
 
 @pytest.fixture(scope="module")
 def crops():
-    cfg = DataConfig(num_train=32, num_test=8, num_views=2, image_size=64, seed=5)
-    train, _, skeleton = build_datasets(cfg, "end2end")
-    return skeleton, train.__getitems__(list(range(32)))
+    """32 studio frames (capsule-body crops, 2 views, 64 px, their crop cameras)."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)  # module fixtures run before the per-test single-thread fixture
+    try:
+        cfg = DataConfig(source="studio", num_train=1000, num_views=2, image_size=64, seed=5)
+        train, _, skeleton = build_datasets(cfg, "end2end")
+        return skeleton, train.__getitems__(list(range(0, 320, 10)))
+    finally:
+        torch.set_num_threads(before)
 
 
 def _net(skeleton) -> FusePoseNet:

@@ -90,12 +90,13 @@ class TrainConfig:
 def _presets() -> dict[str, TrainConfig]:
     quick = TrainConfig(
         name="studio-quick", mode="fusion", output_dir="runs/studio-quick",
-        data=DataConfig(source="synthetic", num_train=4000, num_test=1000),
-        optim=OptimConfig(steps=1500, batch_size=128, lr=1e-3),
+        data=DataConfig(source="studio", num_train=4000, num_test=1000),
+        optim=OptimConfig(steps=400, batch_size=128, lr=2e-3),
+        checkpoint_every=100,
     )
     studio = TrainConfig(
         name="studio", mode="end2end", output_dir="runs/studio",
-        data=DataConfig(source="synthetic", num_train=20000, num_test=2000, image_size=128),
+        data=DataConfig(source="studio", num_train=20000, num_test=2000, image_size=128),
         model=ModelConfig(depth=50),
         optim=OptimConfig(steps=20000, batch_size=8, lr=1e-4),
         checkpoint_every=1000,
