@@ -2,7 +2,7 @@
 
 Layouts (:data:`LAYOUTS`): OpenPose ``"body25"``, ``"body25b"`` (the experimental model Pose2Sim
 uses, :data:`fusepose.io_formats.BODY_25B`) and ``"coco17"``; any other tuple of names works with a
-user map. A target joint is the mean of one or more source keypoints (:data:`DEFAULT_MAPS`):
+user map. A target joint is the mean of one or more source keypoints (:func:`keypoint_map`):
 
 - ``totalcapture16``: ``root`` the hip midpoint (BODY_25's own ``MidHip``), ``belly`` the mean of
   hips and shoulders (half way from pelvis to shoulder centre), ``neck`` the detector's ``Neck`` where
