@@ -45,7 +45,7 @@ def test_temperature_sharpens() -> None:
 
 def test_gradients() -> None:
     gen = torch.Generator().manual_seed(1)
-    maps = torch.randn(2, 3, 6, 5, generator=gen, dtype=F64, requires_grad=True)
+    maps = torch.randn(2, 2, 4, 3, generator=gen, dtype=F64, requires_grad=True)
     assert torch.autograd.gradcheck(lambda m: soft_argmax(m, 0.7), (maps,))
 
 
