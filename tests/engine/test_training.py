@@ -86,6 +86,7 @@ def test_end_to_end_mode_trains_from_crops(tmp_path):
         "data.num_views=2", "data.image_size=64", "model.depth=18", "model.deconv_layers=2",
         "model.deconv_channels=32", "model.pretrained=none", "model.fuse_hidden=32",
         "optim.batch_size=4", "optim.steps=3", "optim.warmup_steps=1", "log_every=1",
+        "optim.vision_weight=1.0",
         "checkpoint_every=0",
     ])
     result = run_training(cfg)

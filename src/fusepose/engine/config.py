@@ -65,6 +65,7 @@ class OptimConfig:
     grad_clip: float = 1.0
     amp: bool = True
     alpha: float = 0.01  # Eq. 8 weight of the parameter loss
+    vision_weight: float = 0.0  # beyond Eq. 8: + w * smooth L1 on P^vis (end-to-end from scratch)
 
 
 @dataclass(frozen=True)

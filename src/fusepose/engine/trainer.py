@@ -1,6 +1,7 @@
 """The training loop of both modes, single process or under ``torchrun`` (DDP).
 
-Per step: a batch from :class:`~fusepose.engine.data.ResumableBatches`, forward, Eq. 8 loss,
+Per step: a batch from :class:`~fusepose.engine.data.ResumableBatches`, forward, Eq. 8 loss
+(plus, end-to-end and only when ``optim.vision_weight > 0``, a smooth L1 on the vision pose),
 backward (gradients all-reduced by DDP), gradient clipping, Adam, the LR schedule (linear
 warm-up, cosine decay). A step whose gradient norm is not finite is skipped (on every rank alike:
 the norm is computed from the reduced gradients). Rank 0 writes the CSV metrics, the progress
@@ -28,7 +29,7 @@ from fusepose.engine.config import TrainConfig, save_config, to_dict
 from fusepose.engine.data import ResumableBatches, build_datasets
 from fusepose.engine.evaluate import evaluate_model, forward_batch
 from fusepose.engine.logger import MetricLogger, Progress
-from fusepose.losses import adadeepfuse_loss
+from fusepose.losses import adadeepfuse_loss, pose_loss
 from fusepose.models import AdaDeepFuse, FusePoseNet
 from fusepose.skeleton import Skeleton
 
@@ -190,10 +191,13 @@ def _train(cfg, info: D.DistInfo, resume, stop_after, datasets, on_step) -> Trai
     stream = _stream(train_set, batches, cfg.num_workers)
     while step < cfg.optim.steps:
         batch = {k: v.to(info.device, non_blocking=True) for k, v in next(stream).items()}
-        pose, local, _ = forward_batch(net, batch, cfg.mode)
+        pose, local, vis = forward_batch(net, batch, cfg.mode)
         terms = adadeepfuse_loss(pose, local, batch["pose_gt"], batch["rest_pose"], skeleton, cfg.optim.alpha)
+        total = terms.total
+        if cfg.optim.vision_weight > 0 and cfg.mode == "end2end":
+            total = total + cfg.optim.vision_weight * pose_loss(vis, batch["pose_gt"])
         optimizer.zero_grad(set_to_none=True)
-        scaler.scale(terms.total).backward()
+        scaler.scale(total).backward()
         scaler.unscale_(optimizer)
         norm = torch.nn.utils.clip_grad_norm_(params, cfg.optim.grad_clip)
         if amp or torch.isfinite(norm):
