@@ -152,6 +152,10 @@ def test_shapes_dtype_seed_and_errors():
         simulate_detections(x[:, :5], SK, cams)
     with pytest.raises(ValueError, match="cameras"):
         simulate_detections(x, SK, [])
+    with pytest.raises(ValueError, match="lr_swap_prob"):
+        DetectionConfig(lr_swap_prob=1.5)
+    with pytest.raises(ValueError, match="occluded_dof"):
+        DetectionConfig(occluded_dof=0)
 
 
 def test_baseline_lands_near_the_paper():

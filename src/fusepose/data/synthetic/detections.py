@@ -94,6 +94,16 @@ class DetectionConfig:
     outside_conf: float = 0.2
     occlusion_margin_mm: float = 10.0
 
+    def __post_init__(self) -> None:
+        if self.crop_size <= 0 or self.heatmap_stride <= 0 or self.occluded_dof < 1:
+            raise ValueError(
+                f"crop_size, heatmap_stride and occluded_dof must be positive, got "
+                f"{self.crop_size}, {self.heatmap_stride}, {self.occluded_dof}"
+            )
+        for name in ("visible_outlier_prob", "lr_swap_prob", "subcell_recovery"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
+
 
 @dataclass
 class Detections:
