@@ -45,6 +45,20 @@ def demo(
     )
 
 
+def _register() -> None:
+    """Subcommands whose options live with their packages."""
+    from fusepose.capture.cli import fuse
+    from fusepose.engine.cli import evaluate, presets, train
+
+    app.command("train")(train)
+    app.command("eval")(evaluate)
+    app.command("presets")(presets)
+    app.command("fuse")(fuse)
+
+
+_register()
+
+
 def main() -> None:
     """Console entry point."""
     app()

@@ -82,7 +82,7 @@ def run_demo(options: DemoOptions | None = None, console: Console | None = None)
 
     metrics = compute_metrics(result)
     print_tables(metrics, result, console)
-    paths = write_report(result, opt.out)
+    paths = write_report(result, opt.out, metrics=metrics)
     console.print(f"\nReport written to [bold]{opt.out}[/] ({len(paths)} files), in {result.info['seconds']} s.")
     return metrics
 
