@@ -12,7 +12,7 @@ frame and joint at once, in float64, through the 4x4 normal matrix ``A^T A``:
 - ``method="newton"`` (default): the smallest eigenpair of ``A^T A = [[B, b], [b^T, c]]`` from the
   secular equation ``c - lam - b^T (B - lam I)^-1 b = 0``, Newton steps from ``lam = 0`` (the
   function is decreasing and concave left of its root, so the steps rise monotonically onto the
-  smallest eigenvalue; three steps on realistic data) with closed-form 3x3 solves: element-wise
+  smallest eigenvalue; two or three steps) with closed-form 3x3 solves: element-wise
   arithmetic only, no LAPACK call. It agrees with the SVD to ~1e-10 mm in float64.
 - ``method="eigh"``: ``torch.linalg.eigh`` of ``A^T A``; ``method="svd"``: ``torch.linalg.svd``
   of ``A`` (the references; LAPACK solves each small matrix separately, so they are slow on CPU).
@@ -117,11 +117,11 @@ def _normal_matrix(xn: torch.Tensor, w: torch.Tensor, Pn: torch.Tensor) -> torch
 def _solve_newton(M: torch.Tensor, max_steps: int = 12) -> torch.Tensor:
     """Smallest eigenvector of the 4x4 matrices ``M (10, ...)`` scaled to ``X_4 = 1``: ``(..., 3)``.
 
-    Newton steps on the secular equation until the eigenvalue moves by less than ``1e-14`` of the
-    trace (two to four steps on realistic data), at most ``max_steps``.
+    Newton steps on the secular equation until the eigenvalue moves by less than ``1e-10`` of the
+    trace (two on realistic data: the error then is ~1e-10 mm), at most ``max_steps``.
     """
     a, b, c, h, d, e, f, g0, g1, g2 = M.unbind(0)
-    tol = 1e-14 * (a + b + c + h)
+    tol = 1e-10 * (a + b + c + h)
     lam = torch.zeros_like(h)
 
     def solve(lam: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
