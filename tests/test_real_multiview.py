@@ -6,6 +6,7 @@ so that a regression (units, Rodrigues, joint order, person choice, weights) fai
 
 from __future__ import annotations
 
+import functools
 import itertools
 import re
 from pathlib import Path
@@ -69,6 +70,12 @@ def associate(kp: torch.Tensor, cams, P: torch.Tensor):
 
 @pytest.fixture
 def triangulated(demo: Path):
+    return _triangulated(demo)
+
+
+@functools.cache
+def _triangulated(demo: Path):
+    """Rig, associated detections and Pose2Sim's result (read once per session)."""
     cams = read_toml_rig(demo / "calibration" / "Calib_qualisys.toml")
     P = stack_projections(cams)
     trc = read_trc(demo / "pose3d_triangulated" / "Balancing_for_IK.trc")
@@ -127,6 +134,6 @@ def test_robust_option_lowers_the_error_of_the_views_it_keeps(triangulated) -> N
           f"{after.mean():.2f} px; distance to Pose2Sim median {dist.nanmedian():.2f} mm")
     assert torch.equal(robust.valid, plain.valid)  # never fewer than two views
     assert not (robust.views_used & ~plain.views_used).any()
-    # measured: about 22 % of the views dropped, kept-view median 10.4 -> 4.9 px
+    # measured: 20 % of the views dropped (1333 of 6563), kept-view median 10.4 -> 4.9 px
     assert 0 < dropped < 0.4 * plain.views_used.sum().item()
     assert after.median() < 0.7 * before.median() and after.mean() < before.mean()
