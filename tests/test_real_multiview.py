@@ -134,6 +134,9 @@ def test_robust_option_lowers_the_error_of_the_views_it_keeps(triangulated) -> N
           f"{after.mean():.2f} px; distance to Pose2Sim median {dist.nanmedian():.2f} mm")
     assert torch.equal(robust.valid, plain.valid)  # never fewer than two views
     assert not (robust.views_used & ~plain.views_used).any()
-    # measured: 20 % of the views dropped (1333 of 6563), kept-view median 10.4 -> 4.9 px
-    assert 0 < dropped < 0.4 * plain.views_used.sum().item()
-    assert after.median() < 0.7 * before.median() and after.mean() < before.mean()
+    # measured: 9 % of the views dropped (591 of 6563), kept-view median 11.3 -> 8.9 px and
+    # mean 13.8 -> 9.7 px: the gross outliers (> 40 px) go
+    assert 0.03 * plain.views_used.sum() < dropped < 0.2 * plain.views_used.sum()
+    assert after.median() < 0.9 * before.median() and after.mean() < 0.85 * before.mean()
+    # measured 13.9 mm (18.8 mm without): closer to Pose2Sim's result, itself a robust one
+    assert dist.nanmedian() < 16.0
