@@ -18,8 +18,8 @@ frame and joint at once, in float64, through the 4x4 normal matrix ``A^T A``:
   of ``A`` (the references; LAPACK solves each small matrix separately, so they are slow on CPU).
 
 On CPU, large batches are processed in blocks of ``CHUNK_POINTS`` points so that the float64
-intermediates stay in cache; on GPU in one block. The solution is differentiable with respect to the points, the
-confidences and the projections.
+intermediates stay in cache; on GPU in one block. The solution is differentiable with respect to
+the points, the confidences and the projections.
 """
 
 from __future__ import annotations
