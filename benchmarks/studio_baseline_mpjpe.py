@@ -135,16 +135,20 @@ def main() -> None:
     print("paper AlgTri (seen/unseen): walking 9.6/24.1, acting 15.3/30.6, freestyle 30.9/61.3")
     err = torch.cat(all_err)
     sk = motions[0][2]
-    print(f"\n{'joint':>6} {'studio':>8} {'paper':>7} {'ratio':>6}")
+    kinds = {k: torch.cat(v) for k, v in by_kind.items()}
+    head = " ".join(f"{k:>9}" for k in kinds)
+    print(f"\n{'joint':>6} {head} {'studio':>8} {'paper':>7} {'ratio':>6}")
     for j, n in enumerate(sk.names):
         ours = err[:, j].nanmean().item()
         ref = PAPER.get(n)
-        print(f"{n:>6} {ours:8.1f} {ref if ref else float('nan'):7.1f} "
+        cols = " ".join(f"{e[:, j].nanmean().item():9.1f}" for e in kinds.values())
+        print(f"{n:>6} {cols} {ours:8.1f} {ref if ref else float('nan'):7.1f} "
               f"{ours / ref if ref else float('nan'):6.2f}")
     joints = [sk.index(n) for n in PAPER]
     ours = err[:, joints].nanmean().item()
-    print(f"{'mean15':>6} {ours:8.1f} {sum(PAPER.values()) / len(PAPER):7.1f}  (paper's 15 joints)")
-    print(f"{'all':>6} {err.nanmean().item():8.1f} {PAPER_AVERAGE:7.1f}  (paper's 'Average' row)")
+    pad = " " * (10 * len(kinds))
+    print(f"{'mean15':>6} {pad}{ours:8.1f} {sum(PAPER.values()) / len(PAPER):7.1f}  (paper's 15 joints)")
+    print(f"{'all':>6} {pad}{err.nanmean().item():8.1f} {PAPER_AVERAGE:7.1f}  (paper's 'Average' row)")
 
 
 if __name__ == "__main__":
