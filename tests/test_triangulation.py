@@ -259,6 +259,10 @@ def test_gradcheck_points_and_confidences() -> None:
     uv.requires_grad_(True)
     conf.requires_grad_(True)
     assert torch.autograd.gradcheck(lambda a, b: triangulate(a, P, b), (uv, conf))
+    conf = conf.detach().clone()
+    conf[0, 0, 1] = 0  # the per-point frame path too
+    P = P.clone().requires_grad_(True)
+    assert torch.autograd.gradcheck(lambda p: triangulate(uv.detach(), p, conf), (P,))
 
 
 def test_gradients_are_finite_next_to_invalid_points() -> None:
