@@ -6,6 +6,7 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 from typing import Annotated
 
@@ -53,7 +54,7 @@ def train(
     except (CheckpointError, RuntimeError, ValueError, FileNotFoundError) as err:
         typer.echo(f"error: {err}", err=True)
         raise typer.Exit(code=2) from None
-    if result.metrics:
+    if result.metrics and os.environ.get("RANK", "0") == "0":  # rank 0 speaks under torchrun
         typer.echo(json.dumps({"step": result.step, **result.metrics}, indent=2))
 
 
