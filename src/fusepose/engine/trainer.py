@@ -155,7 +155,7 @@ def _train(cfg, info: D.DistInfo, resume, stop_after, datasets, on_step) -> Trai
     step = 0
     ckpt = _resolve_resume(resume, out)
     if ckpt is not None:
-        state = load_checkpoint(ckpt, map_location=info.device)
+        state = load_checkpoint(ckpt, map_location="cpu")  # RNG states must stay CPU tensors
         model.load_state_dict(state["model"])
         optimizer.load_state_dict(state["optimizer"])
         schedule.load_state_dict(state["schedule"])
