@@ -1,6 +1,6 @@
 """Typer commands ``train`` and ``evaluate`` (registered by :mod:`fusepose.cli` as
 ``fusepose train`` and ``fusepose eval``). The same ``train`` runs under
-``torchrun --nproc_per_node N -m fusepose.cli train ...`` as DistributedDataParallel.
+``torchrun --nproc_per_node N $(which fusepose) train ...`` as DistributedDataParallel.
 """
 
 from __future__ import annotations
