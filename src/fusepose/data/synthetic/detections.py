@@ -9,9 +9,12 @@ and in Iskakov et al.) by a model of how such a network errs. For joint ``j`` in
    *crop pixels*: a network errs in its own input resolution, so errors scale with the person's
    apparent size (a far camera gives larger image-space errors).
 2. **Visible joints.** The network's belief is ``u + e`` with ``e`` Gaussian, standard deviation
-   per joint type (``joint_sigma``: ~0.5 crop px for the pelvis and hips, 2.6-3.1 for knees,
-   ankles, neck and head, 3.5-4.9 for shoulders, elbows and wrists, whose image landmarks are vague),
-   correlated over ``correlation_s`` seconds (a network's error follows the slowly changing
+   per joint type (``joint_sigma``: ~0.5 crop px for the pelvis and hips, 3-3.8 for shoulders,
+   knees, ankles, neck and head, 4.8-5.6 for elbows and wrists, whose image landmarks are vague;
+   distal joints err more than proximal ones, as in the paper's Table III), stretched along the
+   joint's own projected bone (``along_limb`` times the across-bone error, RMS kept: a keypoint's
+   place along a limb is ambiguous, the limb's edges pin it across; this is the bone stretch of
+   heatmap estimates the paper's Fig. 7 shows), correlated over ``correlation_s`` seconds (a network's error follows the slowly changing
    appearance), plus motion blur along the joint's image velocity over
    ``exposure_frames`` (fast wrists and ankles smear), plus a rare gross outlier
    (``visible_outlier_prob``, Gaussian of ``visible_outlier_sigma``). Unusual poses are harder
@@ -62,8 +65,8 @@ JOINT_TYPES: tuple[tuple[str, tuple[str, ...]], ...] = (
 # Per joint type, crop px (320 px crop): calibrated so that confidence-weighted triangulation of
 # the default rig lands on the paper's Total Capture baseline (benchmarks/studio_baseline_mpjpe.py).
 _JOINT_SIGMA = {
-    "pelvis": 0.5, "hip": 0.6, "spine": 0.8, "neck": 2.6, "head": 3.1, "shoulder": 3.5,
-    "elbow": 4.2, "wrist": 4.9, "knee": 2.7, "ankle": 3.1,
+    "pelvis": 0.5, "hip": 0.6, "spine": 0.8, "neck": 3.0, "head": 3.8, "shoulder": 3.1,
+    "elbow": 4.8, "wrist": 5.6, "knee": 3.3, "ankle": 3.7,
 }
 
 
@@ -80,6 +83,7 @@ class DetectionConfig:
     joint_sigma: Mapping[str, float] = field(default_factory=lambda: dict(_JOINT_SIGMA))
     default_joint_sigma: float = 2.0
     pose_gain: float = 3.0
+    along_limb: float = 2.0
     correlation_s: float = 0.1
     exposure_frames: float = 0.5
     visible_outlier_prob: float = 0.005
@@ -222,6 +226,24 @@ def _smooth_normal(shape: Sequence[int], sigma_frames: float, g: torch.Generator
     return out.reshape(*rest, T).movedim(-1, 0)
 
 
+def _along_limb(e: torch.Tensor, uv: torch.Tensor, skeleton: Skeleton, ratio: float) -> torch.Tensor:
+    """Stretch ``e (T, V, J, 2)`` along each joint's own projected bone by ``ratio`` (RMS kept).
+
+    A keypoint's place along a limb is ambiguous (the limb looks alike along its length) while the
+    limb's edges pin it across: the along-bone error is ``ratio`` times the across-bone one.
+    """
+    if ratio == 1.0:
+        return e
+    bone = uv - uv[:, :, skeleton.parents_tensor()]
+    length = torch.linalg.vector_norm(bone, dim=-1, keepdim=True)
+    u = torch.where(length > 1e-9, bone / length.clamp_min(1e-9), torch.zeros_like(bone))
+    along = (e * u).sum(-1, keepdim=True) * u
+    across = e - along
+    c = math.sqrt(2.0 / (1.0 + ratio * ratio))
+    has_bone = length > 1e-9
+    return torch.where(has_bone, c * (ratio * along + across), e)
+
+
 def _mirror_index(skeleton: Skeleton) -> tuple[torch.Tensor, torch.Tensor]:
     """``(J,)`` index of each joint's mirror (itself if none) and ``(J,)`` bool has-a-mirror."""
     mirror = list(range(skeleton.num_joints))
@@ -277,6 +299,7 @@ def simulate_detections(
     sigma = joint_values(skeleton, cfg.joint_sigma, cfg.default_joint_sigma)[:, None]
     hard = (1 + cfg.pose_gain * pose_novelty(x, skeleton))[:, None, None, None]  # (T, 1, 1, 1)
     e = hard * sigma * _smooth_normal((T, V, J, 2), cfg.correlation_s * fps, g)
+    e = _along_limb(e, uv, skeleton, cfg.along_limb)
     velocity = torch.zeros_like(uv)
     velocity[1:] = uv[1:] - uv[:-1]
     velocity[0] = velocity[1] if T > 1 else 0.0
