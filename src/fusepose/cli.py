@@ -33,6 +33,7 @@ def demo(
     threshold: Annotated[float, typer.Option(help="Screening angle of NaiveFuse/KineFuse, radians.")] = 0.25,
     known_lengths: Annotated[bool, typer.Option("--known-lengths", help="Give the fusions the true bone lengths (the paper) instead of estimating them from the capture.")] = False,
     no_adadeepfuse: Annotated[bool, typer.Option("--no-adadeepfuse", help="Skip training AdaDeepFuse.")] = False,
+    bvh_height_mm: Annotated[float | None, typer.Option(help="Rescale every BVH clip to this standing height (mm) instead of trusting the file's units.")] = None,
 ) -> None:
     """Run the paper's experiment end to end on the built-in synthetic capture studio."""
     from fusepose.demo import DemoOptions, run_demo
@@ -41,6 +42,7 @@ def demo(
         DemoOptions(
             quick=quick, seed=seed, bvh=tuple(bvh or ()), out=out, threshold=threshold,
             lengths="known" if known_lengths else "estimated", adadeepfuse=not no_adadeepfuse,
+            bvh_height_mm=bvh_height_mm,
         )
     )
 

@@ -36,6 +36,7 @@ class DemoOptions:
     threshold: float = 0.25
     lengths: str = "estimated"
     adadeepfuse: bool = True
+    bvh_height_mm: float | None = None
 
 
 def _progress(console: Console) -> Progress:
@@ -45,13 +46,12 @@ def _progress(console: Console) -> Progress:
     )
 
 
-def _load_clips(paths: tuple[Path, ...]):
+def _load_clips(paths: tuple[Path, ...], height_mm: float | None):
     from fusepose.data import load_bvh
 
-    clips = []
-    for p in paths:
-        clips.append(load_bvh(p, "totalcapture16", subject=Path(p).stem))
-    return clips
+    return [
+        load_bvh(p, "totalcapture16", subject=Path(p).stem, height_mm=height_mm) for p in paths
+    ]
 
 
 def run_demo(options: DemoOptions | None = None, console: Console | None = None) -> dict:
@@ -61,7 +61,7 @@ def run_demo(options: DemoOptions | None = None, console: Console | None = None)
     torch.manual_seed(opt.seed)
     config = (StudioConfig.quick if opt.quick else StudioConfig)(seed=opt.seed)
     started = time.perf_counter()
-    clips = _load_clips(opt.bvh) if opt.bvh else None
+    clips = _load_clips(opt.bvh, opt.bvh_height_mm) if opt.bvh else None
     with _progress(console) as progress:
         total = studio_size(config, clips)
         task = progress.add_task("Filming the studio", total=total, item="")

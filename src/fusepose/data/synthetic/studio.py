@@ -143,9 +143,9 @@ def build_studio(
 
     Args:
         config: sizes, error models, seed.
-        motions: optional real clips (e.g. from :func:`fusepose.data.load_bvh`): each becomes a
-            test performance of an unseen subject, centred in the capture volume; the training
-            split stays procedural.
+        motions: optional real clips (e.g. from :func:`fusepose.data.load_bvh`), centred in the
+            capture volume, replacing the procedural test performances: the second half of each
+            clip is a test performance, its first half joins the (procedural) training split.
         progress: called with a short label after each sequence (for a progress bar).
 
     Returns:
@@ -167,13 +167,17 @@ def build_studio(
         if progress:
             progress(f"{subject.name}/{name}")
     for k, clip in enumerate(motions or ()):
+        # First half of each clip joins the training split (AdaDeepFuse sees the clip's subject
+        # and style, as the paper's seen subjects), the second half is the test performance.
         clip = centred(clip.resample(config.fps) if clip.fps != config.fps else clip)
-        clip = clip.slice(step=config.test_stride)
-        name = clip.name or f"clip{k}"
-        sequences.append(
-            observe(clip, cameras, config, config.seed * 1000 + 900 + k, name, clip.subject or name,
-                    False, "test")
-        )
+        name, half = clip.name or f"clip{k}", clip.num_frames // 2
+        parts = (("train", clip.slice(0, half, config.train_stride)),
+                 ("test", clip.slice(half, None, config.test_stride)))
+        for j, (split, part) in enumerate(parts):
+            seed = config.seed * 1000 + 900 + 2 * k + j
+            sequences.append(
+                observe(part, cameras, config, seed, name, clip.subject or name, True, split)
+            )
         if progress:
             progress(name)
     joints = resolve_imu_joints(sequences[0].motion.skeleton, config.imus)
