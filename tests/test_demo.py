@@ -1,0 +1,60 @@
+"""The demo end to end: the report, and the paper's ordering on the default studio."""
+
+import json
+
+import pytest
+from typer.testing import CliRunner
+
+from fusepose.cli import app
+from fusepose.demo import DemoOptions, run_demo
+
+FILES = ("metrics.json", "tables.md", "table1.csv", "table3.csv", "table5.csv", "README.md",
+         "joint_improvement.png", "bone_angles.png", "skeletons.png", "bone_lengths.png")
+
+
+def test_quick_demo_from_the_command_line(tmp_path):
+    result = CliRunner().invoke(app, ["demo", "--quick", "--out", str(tmp_path / "r")])
+    assert result.exit_code == 0, result.output
+    assert "Table I" in result.output and "Table III" in result.output
+    for name in FILES:
+        assert (tmp_path / "r" / name).stat().st_size > 100, name
+    metrics = json.loads((tmp_path / "r" / "metrics.json").read_text())
+    assert metrics["methods"] == ["baseline", "naivefuse", "kinefuse", "adadeepfuse"]
+    for m in metrics["methods"]:
+        assert set(metrics[m]) >= {"mpjpe_mm", "per_joint", "per_sequence", "imu_related_mm", "others_mm"}
+    assert len(metrics["baseline"]["per_sequence"]) == 15  # 5 subjects x (W2, A3, FS3)
+
+
+def test_default_studio_has_the_papers_ordering(tmp_path):
+    m = run_demo(DemoOptions(out=tmp_path))
+    err = {k: m[k]["mpjpe_mm"] for k in m["methods"]}
+    assert err["baseline"] > err["naivefuse"] > err["kinefuse"] > err["adadeepfuse"], err
+    # NaiveFuse leaves the joints not related to IMUs exactly as they were; KineFuse improves
+    # them through the bone-stretch fix, and its bones keep their lengths.
+    assert m["naivefuse"]["others_mm"] == m["baseline"]["others_mm"]
+    assert m["kinefuse"]["others_mm"] < m["baseline"]["others_mm"]
+    assert m["kinefuse"]["bone_length_std_mm"] < 1e-6 < m["baseline"]["bone_length_std_mm"]
+
+
+def test_demo_on_real_mocap(shared_data, tmp_path):
+    clips = sorted((shared_data / "mocap").rglob("*.bvh"))
+    assert len(clips) == 5
+    m = run_demo(DemoOptions(out=tmp_path, bvh=tuple(clips)))
+    err = {k: m[k]["mpjpe_mm"] for k in m["methods"]}
+    assert len(m["baseline"]["per_sequence"]) == 5
+    # What holds on the real clips (see the issue note for what does not: KineFuse vs NaiveFuse).
+    assert err["baseline"] > err["naivefuse"] and err["baseline"] > err["kinefuse"], err
+    assert err["baseline"] > err["adadeepfuse"], err
+    assert m["naivefuse"]["others_mm"] == m["baseline"]["others_mm"]
+
+
+def test_bad_bvh_path_is_a_clear_cli_error(tmp_path):
+    result = CliRunner().invoke(app, ["demo", "--bvh", str(tmp_path / "missing.bvh")])
+    assert result.exit_code != 0
+    assert "missing.bvh" in result.output
+
+
+@pytest.mark.parametrize("args", [["--help"], ["demo", "--help"], ["fuse", "--help"], ["train", "--help"]])
+def test_help_lists_the_commands(args):
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
