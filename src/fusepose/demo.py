@@ -88,9 +88,7 @@ def run_demo(options: DemoOptions | None = None, console: Console | None = None)
 
 
 def _train_adadeepfuse(studio, opt: DemoOptions, progress: Progress):
-    """Train fusion-only AdaDeepFuse on the studio's training split; None when unavailable."""
-    try:
-        from fusepose.engine.studio_fusion import train_on_studio
-    except ImportError:
-        return None
+    """Train fusion-only AdaDeepFuse on the studio's training split."""
+    from fusepose.engine.studio_fusion import train_on_studio
+
     return train_on_studio(studio, quick=opt.quick, seed=opt.seed, lengths=opt.lengths, progress=progress)
