@@ -19,8 +19,16 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from fusepose import _fastkin
 from fusepose._checks import check_floating, check_last_dims
-from fusepose.rotations import quat_between, quat_conj, quat_mul
+from fusepose.rotations import (
+    _tiny,
+    any_perpendicular,
+    quat_between,
+    quat_conj,
+    quat_mul,
+    safe_normalize,
+)
 from fusepose.skeleton import LevelIndex, Skeleton
 
 
@@ -39,6 +47,55 @@ def _rest_bones(rest_pose: torch.Tensor, tree: LevelIndex) -> torch.Tensor:
 def _check_pose(x: torch.Tensor, name: str, skeleton: Skeleton, last: int) -> None:
     check_last_dims(x, name, (skeleton.num_joints, last))
     check_floating(x, name)
+
+
+_UNROLL_MIN = 2048  # frames from which the component kernel beats the level sweep (eager)
+
+
+def _fk_levels(L, rest_bones, root, skeleton, batch):
+    """The level sweep: ``L`` unit ``(..., J, 4)`` -> positions and global rotations."""
+    tree = skeleton.level_index(L.device)
+    J = skeleton.num_joints
+    L = L.index_select(-2, tree.order)
+    G_levels = [L[..., :1, :]]
+    for start, stop, parent in tree.slices:
+        G_levels.append(quat_mul(G_levels[-1].index_select(-2, parent), L[..., start:stop, :]))
+    G = torch.cat(G_levels, dim=-2).index_select(-2, tree.inverse_order).expand(*batch, J, 4)
+    # Positions: the rotated rest bones summed down the tree, the root's offset its position.
+    offsets = _quat_rotate(G, rest_bones.expand(*batch, J, 3))
+    offsets = offsets.index_copy(-2, tree.root_index, root.expand(*batch, 3)[..., None, :])
+    return tree.accumulate(offsets), G
+
+
+def _fk_unrolled(L, rest_bones, root, skeleton, batch):
+    return _fastkin.fk(L, rest_bones, root, skeleton.parents, skeleton.topological_order)
+
+
+def _fk_kernel(L, rest_bones, root, skeleton, unrolled: bool):
+    """FK on checked inputs; ``L`` need not be unit (FK keeps rest lengths even if ``|q| != 1``)."""
+    batch = torch.broadcast_shapes(L.shape[:-2], rest_bones.shape[:-2], root.shape[:-1])
+    L = L * torch.rsqrt((L * L).sum(-1, keepdim=True))
+    return (_fk_unrolled if unrolled else _fk_levels)(L, rest_bones, root, skeleton, batch)
+
+
+def _fk_args(local_rotations, rest_pose, skeleton, root_position):
+    """Checks; returns (L, rest bones, root position) in ``local_rotations``' dtype."""
+    _check_pose(local_rotations, "local_rotations", skeleton, 4)
+    _check_pose(rest_pose, "rest_pose", skeleton, 3)
+    tree = skeleton.level_index(local_rotations.device)
+    rest_pose = rest_pose.to(local_rotations.dtype)
+    if root_position is None:
+        root_position = rest_pose[..., tree.root, :]
+    else:
+        check_last_dims(root_position, "root_position", (3,))
+    return local_rotations, _rest_bones(rest_pose, tree), root_position
+
+
+def _numel(*shapes) -> int:
+    n = 1
+    for s in torch.broadcast_shapes(*shapes):
+        n *= s
+    return n
 
 
 def forward_kinematics(
@@ -61,32 +118,46 @@ def forward_kinematics(
     Returns:
         ``(..., J, 3)`` positions in mm, and ``G`` when ``return_global``. Bone lengths are the
         rest pose's, always.
+
+    Small batches run the level sweep, batches of at least ``_UNROLL_MIN`` frames the
+    per-joint component kernel of :mod:`fusepose._fastkin` (same maths, faster at scale).
     """
-    _check_pose(local_rotations, "local_rotations", skeleton, 4)
+    L, rest_bones, root = _fk_args(local_rotations, rest_pose, skeleton, root_position)
+    unrolled = _numel(L.shape[:-2], rest_bones.shape[:-2], root.shape[:-1]) >= _UNROLL_MIN
+    P, G = _fk_kernel(L, rest_bones, root, skeleton, unrolled)
+    return (P, G) if return_global else P
+
+
+def _ik_levels(pose, rest_bones, skeleton):
+    """All bones at once: ``G = quat_between(r, b)``, ``L = G_pa^-1 G`` as one gather."""
+    tree = skeleton.level_index(pose.device)
+    bones = pose - pose[..., tree.parents, :]
+    G = quat_between(rest_bones, bones)  # root: zero -> identity
+    L = quat_mul(quat_conj(G[..., tree.parents, :]), G)
+    root_ident = torch.zeros_like(G[..., tree.root, :])
+    root_ident[..., 3] = 1.0
+    L = L.index_copy(-2, tree.root_index, root_ident[..., None, :])
+    return L, G
+
+
+def _ik_unrolled(pose, rest_bones, skeleton):
+    units = safe_normalize(rest_bones)
+    zero = (units * units).sum(-1) < 0.5
+    half = torch.cat([any_perpendicular(units), torch.zeros_like(units[..., :1])], dim=-1)
+    anti = 1e-12 if pose.dtype == torch.float64 else 1e-6
+    return _fastkin.ik(
+        pose, units, zero, half, skeleton.parents, skeleton.topological_order, _tiny(pose), anti
+    )
+
+
+def _ik_kernel(pose, rest_bones, skeleton, unrolled: bool):
+    return (_ik_unrolled if unrolled else _ik_levels)(pose, rest_bones, skeleton)
+
+
+def _ik_args(pose, rest_pose, skeleton):
+    _check_pose(pose, "pose", skeleton, 3)
     _check_pose(rest_pose, "rest_pose", skeleton, 3)
-    tree = skeleton.level_index(local_rotations.device)
-    rest_bones = _rest_bones(rest_pose.to(local_rotations.dtype), tree)
-    batch = torch.broadcast_shapes(local_rotations.shape[:-2], rest_pose.shape[:-2])
-    J = skeleton.num_joints
-    if root_position is None:
-        root_position = rest_pose[..., tree.root, :].to(local_rotations.dtype)
-    else:
-        check_last_dims(root_position, "root_position", (3,))
-        batch = torch.broadcast_shapes(batch, root_position.shape[:-1])
-    # Global rotations, level by level in level order (each level a contiguous slice of L).
-    L = local_rotations.index_select(-2, tree.order)
-    L = L * torch.rsqrt((L * L).sum(-1, keepdim=True))  # FK keeps rest lengths even if |q| != 1
-    G_levels = [L[..., :1, :]]
-    for start, stop, parent in tree.slices:
-        G_levels.append(quat_mul(G_levels[-1].index_select(-2, parent), L[..., start:stop, :]))
-    G = torch.cat(G_levels, dim=-2).index_select(-2, tree.inverse_order).expand(*batch, J, 4)
-    # Positions: the rotated rest bones summed down the tree, the root's offset its position.
-    offsets = _quat_rotate(G, rest_bones.expand(*batch, J, 3))
-    offsets = offsets.index_copy(-2, tree.root_index, root_position.expand(*batch, 3)[..., None, :])
-    P = tree.accumulate(offsets)
-    if not return_global:
-        return P
-    return P, G
+    return pose, _rest_bones(rest_pose.to(pose.dtype), skeleton.level_index(pose.device))
 
 
 def inverse_kinematics(
@@ -108,16 +179,47 @@ def inverse_kinematics(
         and ``G`` when ``return_global``. The root position ``T_1`` is ``pose[..., root, :]``.
         A zero-length observed bone gets ``G_j = I``; an antiparallel one a half turn about a
         stable perpendicular axis; a NaN joint makes NaN only the rotations it determines.
+
+    Like :func:`forward_kinematics`, large batches run the component kernel.
     """
-    _check_pose(pose, "pose", skeleton, 3)
-    _check_pose(rest_pose, "rest_pose", skeleton, 3)
-    tree = skeleton.level_index(pose.device)
-    bones = pose - pose[..., tree.parents, :]
-    G = quat_between(_rest_bones(rest_pose.to(pose.dtype), tree), bones)  # root: zero -> identity
-    L = quat_mul(quat_conj(G[..., tree.parents, :]), G)
-    root_ident = torch.zeros_like(G[..., tree.root, :])
-    root_ident[..., 3] = 1.0
-    L = L.index_copy(-2, tree.root_index, root_ident[..., None, :])
+    pose, rest_bones = _ik_args(pose, rest_pose, skeleton)
+    unrolled = _numel(pose.shape[:-2], rest_bones.shape[:-2]) >= _UNROLL_MIN
+    L, G = _ik_kernel(pose, rest_bones, skeleton, unrolled)
+    return (L, G) if return_global else L
+
+
+_COMPILED: dict[str, object] = {}
+
+
+def _compiled_kernel(name: str):
+    """``torch.compile(dynamic=True)`` of a kernel, built on first use (compiling takes seconds;
+    dynamo then caches one graph per skeleton and formulation)."""
+    if name not in _COMPILED:
+        _COMPILED[name] = torch.compile({"fk": _fk_kernel, "ik": _ik_kernel}[name], dynamic=True)
+    return _COMPILED[name]
+
+
+_COMPILED_UNROLL_MIN = 256  # compiled: the level sweep graph is cheaper to launch below this
+
+
+def compiled_forward_kinematics(
+    local_rotations, rest_pose, skeleton, root_position=None, return_global=False
+):
+    """:func:`forward_kinematics` with its kernel compiled by ``torch.compile`` (same arguments,
+    same results). Argument checks run eagerly, so the compiled graph has no breaks. The first
+    call per skeleton compiles (seconds); use it for repeated calls (streaming, large batches)."""
+    L, rest_bones, root = _fk_args(local_rotations, rest_pose, skeleton, root_position)
+    unrolled = _numel(L.shape[:-2], rest_bones.shape[:-2], root.shape[:-1]) >= _COMPILED_UNROLL_MIN
+    P, G = _compiled_kernel("fk")(L, rest_bones, root, skeleton, unrolled)
+    return (P, G) if return_global else P
+
+
+def compiled_inverse_kinematics(pose, rest_pose, skeleton, return_global=False):
+    """:func:`inverse_kinematics` with its kernel compiled (see
+    :func:`compiled_forward_kinematics`)."""
+    pose, rest_bones = _ik_args(pose, rest_pose, skeleton)
+    unrolled = _numel(pose.shape[:-2], rest_bones.shape[:-2]) >= _COMPILED_UNROLL_MIN
+    L, G = _compiled_kernel("ik")(pose, rest_bones, skeleton, unrolled)
     return (L, G) if return_global else L
 
 
@@ -134,7 +236,7 @@ class FKLayer(nn.Module):
         self.skeleton = skeleton
         self.register_buffer("parents", skeleton.parents_tensor())
         self.register_buffer("rest_pose", rest_pose.detach().clone())
-        self._fk = torch.compile(forward_kinematics, dynamic=True) if compile else forward_kinematics
+        self._fk = compiled_forward_kinematics if compile else forward_kinematics
 
     def forward(
         self,
@@ -158,7 +260,7 @@ class IKLayer(nn.Module):
         self.skeleton = skeleton
         self.register_buffer("parents", skeleton.parents_tensor())
         self.register_buffer("rest_pose", rest_pose.detach().clone())
-        self._ik = torch.compile(inverse_kinematics, dynamic=True) if compile else inverse_kinematics
+        self._ik = compiled_inverse_kinematics if compile else inverse_kinematics
 
     def forward(self, pose: torch.Tensor, return_global: bool = False):
         return self._ik(pose, self.rest_pose, self.skeleton, return_global)

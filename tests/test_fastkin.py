@@ -1,0 +1,126 @@
+"""The component-form kernels (``fusepose._fastkin``) agree with the level sweeps.
+
+Both formulations are reachable through ``fusepose.kinematics._fk_kernel`` / ``_ik_kernel``
+(``unrolled=False/True``); the public functions pick one by batch size.
+"""
+
+import pytest
+import torch
+
+from fusepose import Skeleton, forward_kinematics, inverse_kinematics
+from fusepose import kinematics as K
+from helpers import assert_close, random_quats
+
+
+def _setup(preset="totalcapture16"):
+    s = Skeleton.preset(preset)
+    return s, s.rest_pose(s.default_bone_lengths(torch.float64))
+
+
+def _both_fk(L, rest, s, root=None):
+    args = K._fk_args(L, rest, s, root)
+    return K._fk_kernel(*args, s, False), K._fk_kernel(*args, s, True)
+
+
+def _both_ik(P, rest, s):
+    args = K._ik_args(P, rest, s)
+    return K._ik_kernel(*args, s, False), K._ik_kernel(*args, s, True)
+
+
+def _degenerate_pose(s, rest):
+    """Random pose with a zero-length, a parallel and an antiparallel bone, and a NaN joint."""
+    g = torch.Generator().manual_seed(3)
+    P = forward_kinematics(random_quats((5, s.num_joints), 3), rest, s) + 20 * torch.randn(
+        5, s.num_joints, 3, generator=g, dtype=rest.dtype
+    )
+    bones = s.bone_vectors(rest)
+    j1, j2, j3 = 2, 5, 11
+    P[0, j1] = P[0, s.parents[j1]]  # zero-length bone
+    P[1, j2] = P[1, s.parents[j2]] + 2.0 * bones[j2]  # parallel to rest
+    P[2, j3] = P[2, s.parents[j3]] - 0.5 * bones[j3]  # antiparallel
+    return P
+
+
+@pytest.mark.parametrize("preset", ["totalcapture16", "human36m17"])
+def test_fk_formulations_agree_in_float64(preset):
+    s, rest = _setup(preset)
+    L = random_quats((2, 3, s.num_joints), 1) * 1.3  # non-unit too: both normalise
+    root = torch.randn(3, 3, dtype=torch.float64)  # broadcasts against (2, 3)
+    rests = torch.stack([rest, rest * 1.1])[:, None]  # one rest pose per subject, (2, 1, J, 3)
+    for args in [(L, rest, s), (L, rests, s, root), (L[0, 0], rest, s, root)]:
+        (P0, G0), (P1, G1) = _both_fk(*args)
+        assert P0.shape == P1.shape and G0.shape == G1.shape
+        assert_close(P1, P0, 1e-9, "positions")
+        assert_close(G1, G0, 1e-12, "global rotations")
+
+
+@pytest.mark.parametrize("preset", ["totalcapture16", "human36m17"])
+def test_ik_formulations_agree_on_degenerate_bones_and_nan(preset):
+    s, rest = _setup(preset)
+    P = _degenerate_pose(s, rest)
+    P[3, 7] = float("nan")
+    (L0, G0), (L1, G1) = _both_ik(P, rest, s)
+    assert torch.equal(L0.isnan(), L1.isnan()) and torch.equal(G0.isnan(), G1.isnan())
+    assert_close(torch.nan_to_num(L1), torch.nan_to_num(L0), 1e-12, "local rotations")
+    assert_close(torch.nan_to_num(G1), torch.nan_to_num(G0), 1e-12, "global rotations")
+    rests = torch.stack([rest, rest * 0.9])[:, None]
+    (L0, _), (L1, _) = _both_ik(P[:3], rests, s)
+    assert L1.shape == (2, 3, s.num_joints, 4)
+    assert_close(L1, L0, 1e-12, "per-subject rest poses")
+
+
+def test_gradients_agree_and_stay_finite_on_degenerate_bones():
+    s, rest = _setup()
+    P = _degenerate_pose(s, rest).requires_grad_()
+    w = torch.randn(5, s.num_joints, 4, dtype=torch.float64)
+    grads = []
+    for unrolled in (False, True):
+        L, G = K._ik_kernel(*K._ik_args(P, rest, s), s, unrolled)
+        Pk, _ = K._fk_kernel(*K._fk_args(L, rest, s, P[..., s.root, :]), s, unrolled)
+        (g,) = torch.autograd.grad((L * w).sum() + (G * w).sum() + Pk.square().sum() * 1e-6, P)
+        grads.append(g)
+    assert torch.isfinite(grads[1]).all()
+    assert_close(grads[1], grads[0], 1e-8, "d/dP")
+
+
+def test_gradcheck_unrolled():
+    s, rest = _setup()
+    L = random_quats((2, s.num_joints), 5).requires_grad_()
+    root = torch.randn(2, 3, dtype=torch.float64, requires_grad=True)
+    torch.autograd.gradcheck(
+        lambda L, r: K._fk_kernel(*K._fk_args(L, rest, s, r), s, True), (L, root)
+    )
+    P = _degenerate_pose(s, rest)[3:].requires_grad_()
+    torch.autograd.gradcheck(lambda P: K._ik_kernel(*K._ik_args(P, rest, s), s, True), (P,))
+
+
+def test_nan_locality_unrolled():
+    s, rest = _setup()
+    L = random_quats((2, s.num_joints), 7)
+    j = s.index("relb")
+    L[0, j] = float("nan")
+    P, _ = _both_fk(L, rest, s)[1]
+    desc = {j} | {k for k in range(s.num_joints) if j in _ancestors(s, k)}
+    bad = P[0].isnan().any(-1)
+    assert set(torch.nonzero(bad).flatten().tolist()) == desc
+    assert not P[1].isnan().any()
+
+
+def _ancestors(s, k):
+    out = []
+    while s.parents[k] >= 0:
+        k = s.parents[k]
+        out.append(k)
+    return out
+
+
+def test_public_functions_switch_formulation_by_batch_size(monkeypatch):
+    s, rest = _setup()
+    L = random_quats((4, s.num_joints), 9)
+    P_small, G_small = forward_kinematics(L, rest, s, return_global=True)
+    Lik_small = inverse_kinematics(P_small, rest, s)
+    monkeypatch.setattr(K, "_UNROLL_MIN", 1)
+    P_big, G_big = forward_kinematics(L, rest, s, return_global=True)
+    assert_close(P_big, P_small, 1e-9, "FK")
+    assert_close(G_big, G_small, 1e-12, "G")
+    assert_close(inverse_kinematics(P_small, rest, s), Lik_small, 1e-12, "IK")
