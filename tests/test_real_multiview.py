@@ -23,11 +23,8 @@ FRAMES = 100
 
 
 @pytest.fixture
-def demo(shared_data: Path) -> Path:
-    root = shared_data / "multiview" / "pose2sim_demo"
-    if not root.is_dir():
-        pytest.skip(f"{root} is absent")
-    return root
+def demo(pose2sim_demo: Path) -> Path:
+    return pose2sim_demo
 
 
 def load_detections(root: Path, names: list[str]) -> torch.Tensor:

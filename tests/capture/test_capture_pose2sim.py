@@ -33,11 +33,8 @@ FPS = 60.0  # the demo's rate (its TRC header)
 
 
 @pytest.fixture
-def demo(shared_data: Path) -> Path:
-    root = shared_data / "multiview" / "pose2sim_demo"
-    if not root.is_dir():
-        pytest.skip(f"{root} is absent")
-    return root
+def demo(pose2sim_demo: Path) -> Path:
+    return pose2sim_demo
 
 
 def smoothed(poses: torch.Tensor, width: int = 5) -> torch.Tensor:
