@@ -124,3 +124,28 @@ def test_public_functions_switch_formulation_by_batch_size(monkeypatch):
     assert_close(P_big, P_small, 1e-9, "FK")
     assert_close(G_big, G_small, 1e-12, "G")
     assert_close(inverse_kinematics(P_small, rest, s), Lik_small, 1e-12, "IK")
+
+
+@pytest.mark.parametrize(
+    "options",
+    [{}, {"imu_twist": True}, {"soft": 0.05}, {"keep_local": ["rank", "lank"], "threshold": 0.0}],
+)
+def test_kine_fuse_formulations_agree(monkeypatch, options):
+    from fusepose import kine_fuse
+    from fusepose.fusion import kinematic
+
+    s, rest = _setup()
+    joints = ["rkne", "rank", "lkne", "lank", "lelb", "lwri", "relb", "rwri"]
+    index = s.indices(joints)
+    P, G = forward_kinematics(random_quats((6, s.num_joints), 11), rest, s, return_global=True)
+    P_vis = P + 30 * torch.randn(P.shape, generator=torch.Generator().manual_seed(1), dtype=P.dtype)
+    P_vis[0, s.index("lwri")] = float("nan")
+    imu = G[:, list(index)].clone()
+    imu[1, 2] = float("nan")  # a missing reading
+    small = kine_fuse(P_vis, imu, joints, rest, s, **options)
+    monkeypatch.setattr(kinematic, "_UNROLL_MIN", 1)
+    big = kine_fuse(P_vis, imu, joints, rest, s, **options)
+    for name in ("pose", "local_rotations", "global_rotations", "angles", "weights"):
+        a, b = getattr(big, name), getattr(small, name)
+        assert torch.equal(a.isnan(), b.isnan()), name
+        assert_close(torch.nan_to_num(a), torch.nan_to_num(b), 1e-9, name)

@@ -73,6 +73,32 @@ def rotate_add(g: Comp, v: Comp, p: Comp) -> Comp:
     return ox, oy, oz
 
 
+def _positions(G: list[Comp], rc: list[Comp], root: Comp, parents, order) -> list[Comp]:
+    P: list[Comp] = [()] * len(parents)
+    for j in order:
+        pa = parents[j]
+        P[j] = root if pa < 0 else rotate_add(G[j], rc[j], P[pa])
+    return P
+
+
+def _split_root(root: torch.Tensor) -> Comp:
+    return tuple(root.movedim(-1, 0).contiguous().unbind(0))
+
+
+def positions(
+    G: torch.Tensor,
+    rest_bones: torch.Tensor,
+    root: torch.Tensor,
+    parents: tuple[int, ...],
+    order: tuple[int, ...],
+) -> torch.Tensor:
+    """``p_root = root``, ``p_j = p_pa(j) + G_j r_j``: unit global rotations ``(..., J, 4)``,
+    rest bones ``(..., J, 3)``, root position ``(..., 3)`` -> positions ``(..., J, 3)``."""
+    batch = torch.broadcast_shapes(G.shape[:-2], rest_bones.shape[:-2], root.shape[:-1])
+    P = _positions(split(G), split(rest_bones), _split_root(root), parents, order)
+    return join(P, batch)
+
+
 def fk(
     L: torch.Tensor,
     rest_bones: torch.Tensor,
@@ -83,18 +109,12 @@ def fk(
     """FK: unit local rotations ``L`` ``(..., J, 4)``, rest bones ``(..., J, 3)``, root position
     ``(..., 3)`` -> positions ``(..., J, 3)`` and global rotations ``(..., J, 4)``."""
     batch = torch.broadcast_shapes(L.shape[:-2], rest_bones.shape[:-2], root.shape[:-1])
-    Lc, rc = split(L), split(rest_bones)
-    root_c = tuple(root.movedim(-1, 0).contiguous().unbind(0))
-    J = len(parents)
-    G: list[Comp] = [()] * J
-    P: list[Comp] = [()] * J
+    Lc = split(L)
+    G: list[Comp] = [()] * len(parents)
     for j in order:
         pa = parents[j]
-        if pa < 0:
-            G[j], P[j] = Lc[j], root_c
-        else:
-            G[j] = qmul(G[pa], Lc[j])
-            P[j] = rotate_add(G[j], rc[j], P[pa])
+        G[j] = Lc[j] if pa < 0 else qmul(G[pa], Lc[j])
+    P = _positions(G, split(rest_bones), _split_root(root), parents, order)
     return join(P, batch), join(G, batch)
 
 

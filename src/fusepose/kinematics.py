@@ -52,6 +52,15 @@ def _check_pose(x: torch.Tensor, name: str, skeleton: Skeleton, last: int) -> No
 _UNROLL_MIN = 2048  # frames from which the component kernel beats the level sweep (eager)
 
 
+def _positions_levels(G, rest_bones, root, skeleton, batch):
+    """Level sweep of ``p_j = p_pa(j) + G_j r_j`` (``G`` unit, ``(..., J, 4)``)."""
+    tree = skeleton.level_index(G.device)
+    J = skeleton.num_joints
+    offsets = _quat_rotate(G.expand(*batch, J, 4), rest_bones.expand(*batch, J, 3))
+    offsets = offsets.index_copy(-2, tree.root_index, root.expand(*batch, 3)[..., None, :])
+    return tree.accumulate(offsets)
+
+
 def _fk_levels(L, rest_bones, root, skeleton, batch):
     """The level sweep: ``L`` unit ``(..., J, 4)`` -> positions and global rotations."""
     tree = skeleton.level_index(L.device)
@@ -61,21 +70,30 @@ def _fk_levels(L, rest_bones, root, skeleton, batch):
     for start, stop, parent in tree.slices:
         G_levels.append(quat_mul(G_levels[-1].index_select(-2, parent), L[..., start:stop, :]))
     G = torch.cat(G_levels, dim=-2).index_select(-2, tree.inverse_order).expand(*batch, J, 4)
-    # Positions: the rotated rest bones summed down the tree, the root's offset its position.
-    offsets = _quat_rotate(G, rest_bones.expand(*batch, J, 3))
-    offsets = offsets.index_copy(-2, tree.root_index, root.expand(*batch, 3)[..., None, :])
-    return tree.accumulate(offsets), G
+    return _positions_levels(G, rest_bones, root, skeleton, batch), G
 
 
 def _fk_unrolled(L, rest_bones, root, skeleton, batch):
     return _fastkin.fk(L, rest_bones, root, skeleton.parents, skeleton.topological_order)
 
 
+def _unit(q: torch.Tensor) -> torch.Tensor:
+    return q * torch.rsqrt((q * q).sum(-1, keepdim=True))
+
+
 def _fk_kernel(L, rest_bones, root, skeleton, unrolled: bool):
     """FK on checked inputs; ``L`` need not be unit (FK keeps rest lengths even if ``|q| != 1``)."""
     batch = torch.broadcast_shapes(L.shape[:-2], rest_bones.shape[:-2], root.shape[:-1])
-    L = L * torch.rsqrt((L * L).sum(-1, keepdim=True))
-    return (_fk_unrolled if unrolled else _fk_levels)(L, rest_bones, root, skeleton, batch)
+    return (_fk_unrolled if unrolled else _fk_levels)(_unit(L), rest_bones, root, skeleton, batch)
+
+
+def _positions_kernel(G, rest_bones, root, skeleton, unrolled: bool):
+    """The second half of FK from global rotations ``G`` ``(..., J, 4)`` (normalised here)."""
+    G = _unit(G)
+    if unrolled:
+        return _fastkin.positions(G, rest_bones, root, skeleton.parents, skeleton.topological_order)
+    batch = torch.broadcast_shapes(G.shape[:-2], rest_bones.shape[:-2], root.shape[:-1])
+    return _positions_levels(G, rest_bones, root, skeleton, batch)
 
 
 def _fk_args(local_rotations, rest_pose, skeleton, root_position):

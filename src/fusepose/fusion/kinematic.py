@@ -24,7 +24,7 @@ import torch
 from torch import nn
 
 from fusepose.fusion.result import FusionResult, prepare_inputs, screening_weights
-from fusepose.kinematics import forward_kinematics, inverse_kinematics
+from fusepose.kinematics import _ik_kernel, _positions_kernel, _rest_bones
 from fusepose.rotations import (
     quat_apply,
     quat_conj,
@@ -98,25 +98,80 @@ def kine_fuse(
         :class:`FusionResult` with the fused pose, fused local and global rotations and the
         per-bone screening diagnostics. Bone lengths are the rest pose's in every frame.
     """
+    return _kine_fuse(
+        pose_vis, imu_rotations, imu_joints, rest_pose, skeleton, threshold, imu_valid, soft,
+        imu_twist, keep_local, _fuse_kernel, _UNROLL_MIN,
+    )
+
+
+_UNROLL_MIN = 2048  # frames from which the component kernels of FK / IK run (eager)
+_COMPILED_UNROLL_MIN = 256
+_COMPILED: list = []
+
+
+def _compiled_fuse_kernel():
+    if not _COMPILED:  # compiling takes seconds: only on first use
+        _COMPILED.append(torch.compile(_fuse_kernel, dynamic=True))
+    return _COMPILED[0]
+
+
+def compiled_kine_fuse(
+    pose_vis, imu_rotations, imu_joints, rest_pose, skeleton, threshold=0.25, imu_valid=None,
+    soft=None, imu_twist=False, keep_local=None,
+) -> FusionResult:
+    """:func:`kine_fuse` with IK, screening and FK compiled into one ``torch.compile`` graph
+    (same arguments and results; the checks and the non-unit warning run eagerly, outside it).
+    The first call per skeleton and option set compiles (tens of seconds on 2 cores)."""
+    return _kine_fuse(
+        pose_vis, imu_rotations, imu_joints, rest_pose, skeleton, threshold, imu_valid, soft,
+        imu_twist, keep_local, _compiled_fuse_kernel(), _COMPILED_UNROLL_MIN,
+    )
+
+
+def _kine_fuse(
+    pose_vis, imu_rotations, imu_joints, rest_pose, skeleton, threshold, imu_valid, soft,
+    imu_twist, keep_local, kernel, unroll_min,
+) -> FusionResult:
     q_imu, joints, rest_pose = prepare_inputs(
         pose_vis, imu_rotations, imu_joints, rest_pose, skeleton, imu_valid
     )
+    keep = _keep_local_mask(keep_local, skeleton, pose_vis)
+    batch = torch.broadcast_shapes(pose_vis.shape[:-2], q_imu.shape[:-2], rest_pose.shape[:-2])
+    frames = 1
+    for n in batch:
+        frames *= n
+    pose, L, G, angles, weights = kernel(
+        pose_vis, q_imu, rest_pose, skeleton, joints, float(threshold), soft, imu_twist, keep,
+        frames >= unroll_min,
+    )
+    return FusionResult(
+        pose=pose, replaced=weights > 0.5, angles=angles, weights=weights, imu_joints=joints,
+        local_rotations=L, global_rotations=G,
+    )
+
+
+def _fuse_kernel(pose_vis, q_imu, rest_pose, skeleton, joints, threshold, soft, imu_twist, keep,
+                 unrolled):
+    """Alg. 1 on checked inputs: IK, screening, FK -> (pose, L, G, angles, weights)."""
+    tree = skeleton.level_index(pose_vis.device)
     index = torch.tensor(joints, device=pose_vis.device)
-    L_vis, G_vis = inverse_kinematics(pose_vis, rest_pose, skeleton, return_global=True)
+    rest_bones = _rest_bones(rest_pose, tree)
+    L_vis, G_vis = _ik_kernel(pose_vis, rest_bones, skeleton, unrolled)
     batch = torch.broadcast_shapes(G_vis.shape[:-2], q_imu.shape[:-2])
     G_vis = G_vis.expand(*batch, *G_vis.shape[-2:])
     q_imu = q_imu.expand(*batch, *q_imu.shape[-2:])
-    rest_bones = skeleton.bone_vectors(rest_pose)[..., index, :].expand(*batch, len(joints), 3)
+    rest_k = rest_bones[..., index, :].expand(*batch, len(joints), 3)
     G_vis_k = G_vis[..., index, :]
-    b_vis = skeleton.bone_vectors(pose_vis)[..., index, :].expand_as(rest_bones)
-    angles = vector_angle(quat_apply(q_imu, rest_bones), b_vis)
+    parents_k = tree.parents[index]
+    b_vis = (pose_vis[..., index, :] - pose_vis[..., parents_k, :]).expand_as(rest_k)
+    angles = vector_angle(quat_apply(q_imu, rest_k), b_vis)
     weights = screening_weights(angles, threshold, soft)
     imu_ok = torch.isfinite(q_imu).all(-1)
     weights = torch.where(imu_ok & ~torch.isfinite(b_vis).all(-1), 1.0, weights)
     q_imu = torch.where(imu_ok[..., None], q_imu, G_vis_k)  # a missing reading falls back to vision
     base = G_vis_k
     if imu_twist:
-        _, twist = swing_twist(q_imu, rest_bones)
+        _, twist = swing_twist(q_imu, rest_k)
         base = torch.where(imu_ok[..., None], quat_mul(G_vis_k, twist), G_vis_k)
     base = torch.where(torch.isfinite(base), base, q_imu)
     if soft is None:
@@ -124,17 +179,13 @@ def kine_fuse(
     else:
         G_k = quat_slerp(base, q_imu, weights)
     G = G_vis.index_copy(-2, index, G_k)
-    keep = _keep_local_mask(keep_local, skeleton, G)
     if keep is not None:
         G = _sweep_keep_local(G, L_vis, keep, skeleton)
-    tree = skeleton.level_index(G.device)
     L = quat_mul(quat_conj(G[..., tree.parents, :]), G)
     L = L.index_copy(-2, tree.root_index, G[..., tree.root_index, :])  # G_root = identity
-    pose = forward_kinematics(L, rest_pose, skeleton, root_position=pose_vis[..., skeleton.root, :])
-    return FusionResult(
-        pose=pose, replaced=weights > 0.5, angles=angles, weights=weights, imu_joints=joints,
-        local_rotations=L, global_rotations=G,
-    )
+    # FK of L on the rest pose: its global rotations are G again, so only the positions remain.
+    pose = _positions_kernel(G, rest_bones, pose_vis[..., tree.root, :], skeleton, unrolled)
+    return pose, L, G, angles, weights
 
 
 class KineFuse(nn.Module):
