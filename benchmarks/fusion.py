@@ -6,6 +6,9 @@ port of Alg. 1 does); fusepose fuses the whole batch in one call.
     python benchmarks/fusion.py [--sizes 1 64 4096 65536] [--no-compile]
 
 16 joints, 8 IMUs (limbs8), float32, CPU. Prints frames per second and the ratio to the loop.
+Variants: ``eager`` (the public functions; KineFuse switches to the component-form FK/IK kernels
+from ``_UNROLL_MIN`` frames) and ``compiled`` (``compiled_kine_fuse``: IK, screening and FK in one
+``torch.compile`` graph, checks outside it; NaiveFuse under plain ``torch.compile``).
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ import torch
 
 from _timing import print_table, seconds_per_call
 from fusepose import Skeleton, forward_kinematics, kine_fuse, naive_fuse
+from fusepose.fusion.kinematic import compiled_kine_fuse
 from fusepose.imu import resolve_imu_joints
 
 
@@ -35,11 +39,14 @@ def main() -> None:
     variants = {"eager": fusions}
     if not args.no_compile:
         start = time.perf_counter()
-        compiled = {k: torch.compile(f, dynamic=True) for k, f in fusions.items()}
-        L = roma.random_unitquat((8, 16))
-        P, G = forward_kinematics(L, rest, s, return_global=True)
-        for f in compiled.values():
-            f(P, G[:, list(joints)], joints, rest, s)
+        compiled = {
+            "NaiveFuse": torch.compile(naive_fuse, dynamic=True), "KineFuse": compiled_kine_fuse
+        }
+        for B in (8, 512):  # KineFuse: both formulations' graphs
+            L = roma.random_unitquat((B, 16))
+            P, G = forward_kinematics(L, rest, s, return_global=True)
+            for f in compiled.values():
+                f(P, G[:, list(joints)], joints, rest, s)
         print(f"torch.compile warm-up: {time.perf_counter() - start:.1f} s (once per process)")
         variants["compiled"] = compiled
     rows = []
@@ -60,7 +67,7 @@ def main() -> None:
             P_vis, G_imu = P + torch.randn_like(P) * 20, G[:, list(joints)]
             for variant, fs in variants.items():
                 for name, f in fs.items():
-                    t = seconds_per_call(lambda f=f: f(P_vis, G_imu, joints, rest, s))
+                    t = seconds_per_call(lambda f=f, P=P_vis, G=G_imu: f(P, G, joints, rest, s))
                     rows.append([
                         name, str(B), variant, f"{B / t / 1e6:.3f}", f"{t * 1e6:.1f}",
                         f"{1 / ref[name] / 1e6:.4f}", f"{ref[name] * B / t:.1f}x",

@@ -5,8 +5,14 @@ batched matrix product per joint, joints visited one by one in topological order
 
     python benchmarks/kinematics.py [--sizes 1 64 4096 65536] [--no-compile] [--device cpu]
 
-Prints frames per second (16 joints, float32) for eager fusepose, ``torch.compile``d fusepose and
-the reference, and the ratios to the reference.
+Prints frames per second (16 joints, float32) for fusepose's variants and the reference, and the
+ratios to the reference:
+
+- ``eager``: the public functions (level sweep below ``_UNROLL_MIN`` frames, the component kernel
+  of ``fusepose._fastkin`` from there up);
+- ``eager levels`` / ``eager unrolled``: each formulation forced, to show the crossover;
+- ``compiled``: ``compiled_forward_kinematics`` / ``compiled_inverse_kinematics`` (checks eager,
+  kernel under ``torch.compile(dynamic=True)``, level sweep below ``_COMPILED_UNROLL_MIN``).
 """
 
 from __future__ import annotations
@@ -19,6 +25,7 @@ import torch
 
 from _timing import print_table, seconds_per_call
 from fusepose import Skeleton, forward_kinematics, inverse_kinematics
+from fusepose import kinematics as K
 
 
 def reference_fk(L, rest, skeleton, root):
@@ -73,28 +80,34 @@ def main() -> None:
     rest = s.rest_pose().to(dev)
     fk, ik = forward_kinematics, inverse_kinematics
     variants = {"eager": (fk, ik)}
+    for name, unrolled in (("eager levels", False), ("eager unrolled", True)):
+        variants[name] = (
+            lambda L, r, s, root, u=unrolled: K._fk_kernel(*K._fk_args(L, r, s, root), s, u)[0],
+            lambda P, r, s, u=unrolled: K._ik_kernel(*K._ik_args(P, r, s), s, u)[0],
+        )
     if not args.no_compile:
         start = time.perf_counter()
-        cfk, cik = torch.compile(fk, dynamic=True), torch.compile(ik, dynamic=True)
-        L = roma.random_unitquat((8, 16), device=dev)
-        cik(cfk(L, rest, s), rest, s)
+        cfk, cik = K.compiled_forward_kinematics, K.compiled_inverse_kinematics
+        for B in (8, 2 * K._COMPILED_UNROLL_MIN):  # both formulations' graphs
+            L = roma.random_unitquat((B, 16), device=dev)
+            cik(cfk(L, rest, s), rest, s)
         print(f"torch.compile warm-up: {time.perf_counter() - start:.1f} s (once per process)")
         variants["compiled"] = (cfk, cik)
+    sync = torch.cuda.synchronize if dev.type == "cuda" else (lambda: None)
     rows = []
     with torch.inference_mode():
         for B in args.sizes:
             L = roma.random_unitquat((B, 16), device=dev)
             root = torch.randn(B, 3, device=dev)
             P = fk(L, rest, s, root)
-            sync = torch.cuda.synchronize if dev.type == "cuda" else (lambda: None)
             ref = {
-                "FK": seconds_per_call(lambda: (reference_fk(L, rest, s, root), sync())),
-                "IK": seconds_per_call(lambda: (reference_ik(P, rest, s), sync())),
+                "FK": seconds_per_call(lambda L=L, root=root: (reference_fk(L, rest, s, root), sync())),
+                "IK": seconds_per_call(lambda P=P: (reference_ik(P, rest, s), sync())),
             }
             for name, (f, i) in variants.items():
                 t = {
-                    "FK": seconds_per_call(lambda f=f: (f(L, rest, s, root), sync())),
-                    "IK": seconds_per_call(lambda i=i: (i(P, rest, s), sync())),
+                    "FK": seconds_per_call(lambda f=f, L=L, root=root: (f(L, rest, s, root), sync())),
+                    "IK": seconds_per_call(lambda i=i, P=P: (i(P, rest, s), sync())),
                 }
                 for op in ("FK", "IK"):
                     rows.append([

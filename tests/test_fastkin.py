@@ -149,3 +149,18 @@ def test_kine_fuse_formulations_agree(monkeypatch, options):
         a, b = getattr(big, name), getattr(small, name)
         assert torch.equal(a.isnan(), b.isnan()), name
         assert_close(torch.nan_to_num(a), torch.nan_to_num(b), 1e-9, name)
+
+
+def test_quat_mul_formulations_agree_and_broadcast(monkeypatch):
+    import roma
+
+    from fusepose import rotations
+
+    p, q = random_quats((3, 1, 5), 1), random_quats((4, 5), 2)
+    expected = roma.quat_product(*torch.broadcast_tensors(p, q))
+    small = rotations.quat_mul(p, q)
+    monkeypatch.setattr(rotations, "_BILINEAR_MAX", 0)
+    large = rotations.quat_mul(p, q)
+    assert small.shape == large.shape == (3, 4, 5, 4)
+    assert_close(small, expected, 1e-15, "bilinear")
+    assert_close(large, expected, 1e-15, "components")

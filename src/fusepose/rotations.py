@@ -10,8 +10,9 @@ from __future__ import annotations
 import roma
 import torch
 
+from fusepose import _fastkin
+
 # Re-exported roma operations, under the names used across fusepose.
-quat_mul = roma.quat_product  #: ``(..., 4) x (..., 4) -> (..., 4)``, Hamilton product ``p q``
 quat_to_rotmat = roma.unitquat_to_rotmat  #: ``(..., 4) -> (..., 3, 3)``
 rotmat_to_quat = roma.rotmat_to_unitquat  #: ``(..., 3, 3) -> (..., 4)``
 rotvec_to_quat = roma.rotvec_to_unitquat  #: ``(..., 3) -> (..., 4)``
@@ -36,6 +37,42 @@ def safe_normalize(v: torch.Tensor, dim: int = -1) -> torch.Tensor:
     sq = (v * v).sum(dim=dim, keepdim=True)
     small = sq <= _tiny(v)
     return torch.where(small, torch.zeros_like(v), v * torch.rsqrt(torch.where(small, 1.0, sq)))
+
+
+# The Hamilton product as a bilinear form: (p q)_k = sum_ij p_i q_j M[4 i + j, k], xyzw.
+_PRODUCT_TERMS = (  # (i, j, k, sign)
+    (3, 0, 0, 1), (0, 3, 0, 1), (1, 2, 0, 1), (2, 1, 0, -1),
+    (3, 1, 1, 1), (0, 2, 1, -1), (1, 3, 1, 1), (2, 0, 1, 1),
+    (3, 2, 2, 1), (0, 1, 2, 1), (1, 0, 2, -1), (2, 3, 2, 1),
+    (3, 3, 3, 1), (0, 0, 3, -1), (1, 1, 3, -1), (2, 2, 3, -1),
+)
+_BILINEAR_MAX = 4096  # elements, measured crossover of the two product formulations
+_PRODUCT_MATRIX: dict[tuple[torch.dtype, torch.device], torch.Tensor] = {}
+
+
+def _product_matrix(dtype: torch.dtype, device: torch.device) -> torch.Tensor:
+    key = (dtype, device)
+    if key not in _PRODUCT_MATRIX:
+        m = torch.zeros(16, 4, dtype=dtype, device=device)
+        for i, j, k, sign in _PRODUCT_TERMS:
+            m[4 * i + j, k] = sign
+        _PRODUCT_MATRIX[key] = m
+    return _PRODUCT_MATRIX[key]
+
+
+def quat_mul(p: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
+    """Hamilton product ``p q``: ``(..., 4) x (..., 4) -> (..., 4)`` (leading dims broadcast).
+
+    Small inputs: one outer product and one ``(16, 4)`` matrix product, two kernels, the fewest
+    dispatches (roma's ``quat_product`` takes ~10; 4x slower at one frame). Large inputs and
+    compiled graphs: the component form of :func:`fusepose._fastkin.qmul` (fused multiply-adds,
+    no ``(..., 16)`` intermediate; 2x faster than either from ~10^4 quaternions, and fusable).
+    """
+    if torch.compiler.is_compiling() or max(p.numel(), q.numel()) > _BILINEAR_MAX:
+        return torch.stack(_fastkin.qmul(p.unbind(-1), q.unbind(-1)), dim=-1)
+    dtype = torch.promote_types(p.dtype, q.dtype)
+    outer = (p[..., :, None] * q[..., None, :]).flatten(-2)
+    return outer @ _product_matrix(dtype, outer.device)
 
 
 def quat_identity(

@@ -192,6 +192,8 @@ class KineFuse(nn.Module):
     """:func:`kine_fuse` as a module holding the skeleton, rest pose, IMU set and options.
 
     ``forward(pose_vis (..., J, 3), imu_rotations (..., K, 4), imu_valid=None) -> FusionResult``.
+    With ``compile=True`` it runs :func:`compiled_kine_fuse` (fastest for repeated calls; the first
+    call compiles).
     """
 
     def __init__(
@@ -203,8 +205,10 @@ class KineFuse(nn.Module):
         soft: float | None = None,
         imu_twist: bool = False,
         keep_local: Sequence[str | int] | None = None,
+        compile: bool = False,
     ) -> None:
         super().__init__()
+        self._fuse = compiled_kine_fuse if compile else kine_fuse
         self.skeleton = skeleton
         self.imu_joints = imu_joints if isinstance(imu_joints, str) else skeleton.indices(imu_joints)
         self.threshold, self.soft, self.imu_twist = threshold, soft, imu_twist
@@ -212,7 +216,7 @@ class KineFuse(nn.Module):
         self.register_buffer("rest_pose", rest_pose.detach().clone())
 
     def forward(self, pose_vis, imu_rotations, imu_valid=None) -> FusionResult:
-        return kine_fuse(
+        return self._fuse(
             pose_vis, imu_rotations, self.imu_joints, self.rest_pose, self.skeleton,
             self.threshold, imu_valid, self.soft, self.imu_twist, self.keep_local,
         )
