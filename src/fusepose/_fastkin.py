@@ -137,7 +137,8 @@ def ik(
     order: tuple[int, ...],
     tiny: float,
     antiparallel: float,
-) -> tuple[torch.Tensor, torch.Tensor]:
+    local: bool = True,
+) -> tuple[torch.Tensor | None, torch.Tensor]:
     """Canonical IK, as :func:`fusepose.rotations.quat_between` bone by bone then ``G_pa^-1 G``.
 
     Args:
@@ -146,6 +147,7 @@ def ik(
         rest_zero: ``(..., J)`` bool, rest bone of zero length (the root's included).
         half_turns: ``(..., J, 4)`` the half turn used for an antiparallel bone.
         tiny, antiparallel: the zero-length and antiparallel thresholds of ``quat_between``.
+        local: compute the local rotations (else None is returned in their place).
 
     Returns:
         local and global rotations ``(..., J, 4)``; the root's both identity.
@@ -175,5 +177,6 @@ def ik(
         q = tuple(torch.where(degenerate, i, c) for i, c in zip(ident, q, strict=True))
         inv = torch.rsqrt(sum(c * c for c in q))  # |q| > 0 in every branch
         G[j] = tuple(c * inv for c in q)
-        L[j] = G[j] if parents[pa] < 0 else conj_mul(G[pa], G[j])
-    return join(L, batch), join(G, batch)
+        if local:
+            L[j] = G[j] if parents[pa] < 0 else conj_mul(G[pa], G[j])
+    return (join(L, batch) if local else None), join(G, batch)

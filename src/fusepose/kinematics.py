@@ -158,18 +158,23 @@ def _ik_levels(pose, rest_bones, skeleton):
     return L, G
 
 
-def _ik_unrolled(pose, rest_bones, skeleton):
+def _ik_unrolled(pose, rest_bones, skeleton, local=True):
     units = safe_normalize(rest_bones)
     zero = (units * units).sum(-1) < 0.5
     half = torch.cat([any_perpendicular(units), torch.zeros_like(units[..., :1])], dim=-1)
     anti = 1e-12 if pose.dtype == torch.float64 else 1e-6
     return _fastkin.ik(
-        pose, units, zero, half, skeleton.parents, skeleton.topological_order, _tiny(pose), anti
+        pose, units, zero, half, skeleton.parents, skeleton.topological_order, _tiny(pose), anti,
+        local,
     )
 
 
-def _ik_kernel(pose, rest_bones, skeleton, unrolled: bool):
-    return (_ik_unrolled if unrolled else _ik_levels)(pose, rest_bones, skeleton)
+def _ik_kernel(pose, rest_bones, skeleton, unrolled: bool, local: bool = True):
+    """IK on checked inputs -> (L, G); ``local=False`` lets the component kernel skip ``L``
+    (None then; the level sweep returns it anyway)."""
+    if unrolled:
+        return _ik_unrolled(pose, rest_bones, skeleton, local)
+    return _ik_levels(pose, rest_bones, skeleton)
 
 
 def _ik_args(pose, rest_pose, skeleton):
