@@ -81,8 +81,9 @@ def _unit(q: torch.Tensor) -> torch.Tensor:
     return q * torch.rsqrt((q * q).sum(-1, keepdim=True))
 
 
-def _fk_kernel(L, rest_bones, root, skeleton, unrolled: bool):
+def _fk_kernel(L, rest_pose, root, skeleton, unrolled: bool):
     """FK on checked inputs; ``L`` need not be unit (FK keeps rest lengths even if ``|q| != 1``)."""
+    rest_bones = _rest_bones(rest_pose, skeleton.level_index(L.device))
     batch = torch.broadcast_shapes(L.shape[:-2], rest_bones.shape[:-2], root.shape[:-1])
     return (_fk_unrolled if unrolled else _fk_levels)(_unit(L), rest_bones, root, skeleton, batch)
 
@@ -97,16 +98,16 @@ def _positions_kernel(G, rest_bones, root, skeleton, unrolled: bool):
 
 
 def _fk_args(local_rotations, rest_pose, skeleton, root_position):
-    """Checks; returns (L, rest bones, root position) in ``local_rotations``' dtype."""
+    """Checks (no tensor ops: they belong in the kernel, compiled or not); returns
+    (L, rest pose in ``L``'s dtype, root position)."""
     _check_pose(local_rotations, "local_rotations", skeleton, 4)
     _check_pose(rest_pose, "rest_pose", skeleton, 3)
-    tree = skeleton.level_index(local_rotations.device)
     rest_pose = rest_pose.to(local_rotations.dtype)
     if root_position is None:
-        root_position = rest_pose[..., tree.root, :]
+        root_position = rest_pose[..., skeleton.root, :]
     else:
         check_last_dims(root_position, "root_position", (3,))
-    return local_rotations, _rest_bones(rest_pose, tree), root_position
+    return local_rotations, rest_pose, root_position
 
 
 def _numel(*shapes) -> int:
@@ -140,9 +141,9 @@ def forward_kinematics(
     Small batches run the level sweep, batches of at least ``_UNROLL_MIN`` frames the
     per-joint component kernel of :mod:`fusepose._fastkin` (same maths, faster at scale).
     """
-    L, rest_bones, root = _fk_args(local_rotations, rest_pose, skeleton, root_position)
-    unrolled = _numel(L.shape[:-2], rest_bones.shape[:-2], root.shape[:-1]) >= _UNROLL_MIN
-    P, G = _fk_kernel(L, rest_bones, root, skeleton, unrolled)
+    L, rest, root = _fk_args(local_rotations, rest_pose, skeleton, root_position)
+    unrolled = _numel(L.shape[:-2], rest.shape[:-2], root.shape[:-1]) >= _UNROLL_MIN
+    P, G = _fk_kernel(L, rest, root, skeleton, unrolled)
     return (P, G) if return_global else P
 
 
@@ -169,9 +170,10 @@ def _ik_unrolled(pose, rest_bones, skeleton, local=True):
     )
 
 
-def _ik_kernel(pose, rest_bones, skeleton, unrolled: bool, local: bool = True):
+def _ik_kernel(pose, rest_pose, skeleton, unrolled: bool, local: bool = True):
     """IK on checked inputs -> (L, G); ``local=False`` lets the component kernel skip ``L``
     (None then; the level sweep returns it anyway)."""
+    rest_bones = _rest_bones(rest_pose, skeleton.level_index(pose.device))
     if unrolled:
         return _ik_unrolled(pose, rest_bones, skeleton, local)
     return _ik_levels(pose, rest_bones, skeleton)
@@ -180,7 +182,7 @@ def _ik_kernel(pose, rest_bones, skeleton, unrolled: bool, local: bool = True):
 def _ik_args(pose, rest_pose, skeleton):
     _check_pose(pose, "pose", skeleton, 3)
     _check_pose(rest_pose, "rest_pose", skeleton, 3)
-    return pose, _rest_bones(rest_pose.to(pose.dtype), skeleton.level_index(pose.device))
+    return pose, rest_pose.to(pose.dtype)
 
 
 def inverse_kinematics(
@@ -205,9 +207,9 @@ def inverse_kinematics(
 
     Like :func:`forward_kinematics`, large batches run the component kernel.
     """
-    pose, rest_bones = _ik_args(pose, rest_pose, skeleton)
-    unrolled = _numel(pose.shape[:-2], rest_bones.shape[:-2]) >= _UNROLL_MIN
-    L, G = _ik_kernel(pose, rest_bones, skeleton, unrolled)
+    pose, rest = _ik_args(pose, rest_pose, skeleton)
+    unrolled = _numel(pose.shape[:-2], rest.shape[:-2]) >= _UNROLL_MIN
+    L, G = _ik_kernel(pose, rest, skeleton, unrolled)
     return (L, G) if return_global else L
 
 
@@ -231,18 +233,18 @@ def compiled_forward_kinematics(
     """:func:`forward_kinematics` with its kernel compiled by ``torch.compile`` (same arguments,
     same results). Argument checks run eagerly, so the compiled graph has no breaks. The first
     call per skeleton compiles (seconds); use it for repeated calls (streaming, large batches)."""
-    L, rest_bones, root = _fk_args(local_rotations, rest_pose, skeleton, root_position)
-    unrolled = _numel(L.shape[:-2], rest_bones.shape[:-2], root.shape[:-1]) >= _COMPILED_UNROLL_MIN
-    P, G = _compiled_kernel("fk")(L, rest_bones, root, skeleton, unrolled)
+    L, rest, root = _fk_args(local_rotations, rest_pose, skeleton, root_position)
+    unrolled = _numel(L.shape[:-2], rest.shape[:-2], root.shape[:-1]) >= _COMPILED_UNROLL_MIN
+    P, G = _compiled_kernel("fk")(L, rest, root, skeleton, unrolled)
     return (P, G) if return_global else P
 
 
 def compiled_inverse_kinematics(pose, rest_pose, skeleton, return_global=False):
     """:func:`inverse_kinematics` with its kernel compiled (see
     :func:`compiled_forward_kinematics`)."""
-    pose, rest_bones = _ik_args(pose, rest_pose, skeleton)
-    unrolled = _numel(pose.shape[:-2], rest_bones.shape[:-2]) >= _COMPILED_UNROLL_MIN
-    L, G = _compiled_kernel("ik")(pose, rest_bones, skeleton, unrolled)
+    pose, rest = _ik_args(pose, rest_pose, skeleton)
+    unrolled = _numel(pose.shape[:-2], rest.shape[:-2]) >= _COMPILED_UNROLL_MIN
+    L, G = _compiled_kernel("ik")(pose, rest, skeleton, unrolled)
     return (L, G) if return_global else L
 
 

@@ -156,7 +156,7 @@ def _fuse_kernel(pose_vis, q_imu, rest_pose, skeleton, joints, threshold, soft, 
     tree = skeleton.level_index(pose_vis.device)
     index = torch.tensor(joints, device=pose_vis.device)
     rest_bones = _rest_bones(rest_pose, tree)
-    L_vis, G_vis = _ik_kernel(pose_vis, rest_bones, skeleton, unrolled, local=keep is not None)
+    L_vis, G_vis = _ik_kernel(pose_vis, rest_pose, skeleton, unrolled, local=keep is not None)
     batch = torch.broadcast_shapes(G_vis.shape[:-2], q_imu.shape[:-2])
     G_vis = G_vis.expand(*batch, *G_vis.shape[-2:])
     q_imu = q_imu.expand(*batch, *q_imu.shape[-2:])
