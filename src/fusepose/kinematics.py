@@ -81,11 +81,14 @@ def _unit(q: torch.Tensor) -> torch.Tensor:
     return q * torch.rsqrt((q * q).sum(-1, keepdim=True))
 
 
-def _fk_kernel(L, rest_pose, root, skeleton, unrolled: bool):
-    """FK on checked inputs; ``L`` need not be unit (FK keeps rest lengths even if ``|q| != 1``)."""
+def _fk_kernel(L, rest_pose, root, skeleton, unrolled: bool, need_global: bool = True):
+    """FK on checked inputs; ``L`` need not be unit (FK keeps rest lengths even if ``|q| != 1``).
+    Returns (P, G); G is None unless ``need_global`` (a compiled graph then never stores it)."""
     rest_bones = _rest_bones(rest_pose, skeleton.level_index(L.device))
     batch = torch.broadcast_shapes(L.shape[:-2], rest_bones.shape[:-2], root.shape[:-1])
-    return (_fk_unrolled if unrolled else _fk_levels)(_unit(L), rest_bones, root, skeleton, batch)
+    fk = _fk_unrolled if unrolled else _fk_levels
+    P, G = fk(_unit(L), rest_bones, root, skeleton, batch)
+    return P, (G if need_global else None)
 
 
 def _positions_kernel(G, rest_bones, root, skeleton, unrolled: bool):
@@ -143,7 +146,7 @@ def forward_kinematics(
     """
     L, rest, root = _fk_args(local_rotations, rest_pose, skeleton, root_position)
     unrolled = _numel(L.shape[:-2], rest.shape[:-2], root.shape[:-1]) >= _UNROLL_MIN
-    P, G = _fk_kernel(L, rest, root, skeleton, unrolled)
+    P, G = _fk_kernel(L, rest, root, skeleton, unrolled, return_global)
     return (P, G) if return_global else P
 
 
@@ -170,13 +173,17 @@ def _ik_unrolled(pose, rest_bones, skeleton, local=True):
     )
 
 
-def _ik_kernel(pose, rest_pose, skeleton, unrolled: bool, local: bool = True):
+def _ik_kernel(
+    pose, rest_pose, skeleton, unrolled: bool, local: bool = True, need_global: bool = True
+):
     """IK on checked inputs -> (L, G); ``local=False`` lets the component kernel skip ``L``
-    (None then; the level sweep returns it anyway)."""
+    (None then; the level sweep returns it anyway); G is None unless ``need_global``."""
     rest_bones = _rest_bones(rest_pose, skeleton.level_index(pose.device))
     if unrolled:
-        return _ik_unrolled(pose, rest_bones, skeleton, local)
-    return _ik_levels(pose, rest_bones, skeleton)
+        L, G = _ik_unrolled(pose, rest_bones, skeleton, local)
+    else:
+        L, G = _ik_levels(pose, rest_bones, skeleton)
+    return L, (G if need_global else None)
 
 
 def _ik_args(pose, rest_pose, skeleton):
@@ -209,7 +216,7 @@ def inverse_kinematics(
     """
     pose, rest = _ik_args(pose, rest_pose, skeleton)
     unrolled = _numel(pose.shape[:-2], rest.shape[:-2]) >= _UNROLL_MIN
-    L, G = _ik_kernel(pose, rest, skeleton, unrolled)
+    L, G = _ik_kernel(pose, rest, skeleton, unrolled, need_global=return_global)
     return (L, G) if return_global else L
 
 
@@ -235,7 +242,7 @@ def compiled_forward_kinematics(
     call per skeleton compiles (seconds); use it for repeated calls (streaming, large batches)."""
     L, rest, root = _fk_args(local_rotations, rest_pose, skeleton, root_position)
     unrolled = _numel(L.shape[:-2], rest.shape[:-2], root.shape[:-1]) >= _COMPILED_UNROLL_MIN
-    P, G = _compiled_kernel("fk")(L, rest, root, skeleton, unrolled)
+    P, G = _compiled_kernel("fk")(L, rest, root, skeleton, unrolled, return_global)
     return (P, G) if return_global else P
 
 
@@ -244,7 +251,7 @@ def compiled_inverse_kinematics(pose, rest_pose, skeleton, return_global=False):
     :func:`compiled_forward_kinematics`)."""
     pose, rest = _ik_args(pose, rest_pose, skeleton)
     unrolled = _numel(pose.shape[:-2], rest.shape[:-2]) >= _COMPILED_UNROLL_MIN
-    L, G = _compiled_kernel("ik")(pose, rest, skeleton, unrolled)
+    L, G = _compiled_kernel("ik")(pose, rest, skeleton, unrolled, need_global=return_global)
     return (L, G) if return_global else L
 
 
