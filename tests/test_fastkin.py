@@ -4,6 +4,8 @@ Both formulations are reachable through ``fusepose.kinematics._fk_kernel`` / ``_
 (``unrolled=False/True``); the public functions pick one by batch size.
 """
 
+import os
+
 import pytest
 import torch
 
@@ -164,3 +166,40 @@ def test_quat_mul_formulations_agree_and_broadcast(monkeypatch):
     assert small.shape == large.shape == (3, 4, 5, 4)
     assert_close(small, expected, 1e-15, "bilinear")
     assert_close(large, expected, 1e-15, "components")
+
+
+def test_run_chunked_matches_one_call(monkeypatch):
+    s, rest = _setup()
+    monkeypatch.setattr(K, "_CHUNK", 2)
+    L = random_quats((3, 5, s.num_joints), 13)
+    root = torch.randn(5, 3, dtype=torch.float64)
+    for r in (rest, torch.stack([rest, rest * 1.1, rest * 0.9])[:, None]):
+        batch = torch.broadcast_shapes(L.shape[:-2], r.shape[:-2], root.shape[:-1])
+        expected = K._fk_kernel(L, r, root, s, True)
+        got = K.run_chunked(lambda *a: K._fk_kernel(*a, s, True), (L, r, root), (2, 2, 1), batch)
+        for a, b in zip(got, expected, strict=True):
+            assert a.shape == b.shape
+            assert_close(a, b, 1e-12, "chunked")
+    no_g = lambda *a: K._fk_kernel(*a, s, True, False)  # noqa: E731
+    got = K.run_chunked(no_g, (L, rest, root), (2, 2, 1), batch)
+    assert got[1] is None
+
+
+@pytest.mark.skipif(
+    not os.environ.get("FUSEPOSE_TEST_COMPILE"),
+    reason="compiles 4 graphs (~30 s on 2 cores); set FUSEPOSE_TEST_COMPILE=1 to run",
+)
+def test_compiled_wrappers_match_eager(monkeypatch):
+    """One small skeleton, both formulations and chunking, through torch.compile."""
+    s = Skeleton(names=("root", "a", "b", "c"), parents=(-1, 0, 1, 1))
+    rest = torch.tensor([[0.0, 0, 0], [0, 100, 0], [0, 200, 0], [50, 100, 0]], dtype=torch.float64)
+    monkeypatch.setattr(K, "_CHUNK", 3)
+    monkeypatch.setattr(K, "_COMPILED_UNROLL_MIN", 4)
+    for B in (2, 11):
+        L = random_quats((B, 4), B)
+        P, G = K.compiled_forward_kinematics(L, rest, s, return_global=True)
+        P0, G0 = forward_kinematics(L, rest, s, return_global=True)
+        assert_close(P, P0, 1e-9, "compiled FK")
+        assert_close(G, G0, 1e-12, "compiled FK G")
+        L_ik = K.compiled_inverse_kinematics(P0, rest, s)
+        assert_close(L_ik, inverse_kinematics(P0, rest, s), 1e-12, "compiled IK")

@@ -114,6 +114,7 @@ def _fk_args(local_rotations, rest_pose, skeleton, root_position):
 
 
 def _numel(*shapes) -> int:
+    """Number of frames of the broadcast batch shapes."""
     n = 1
     for s in torch.broadcast_shapes(*shapes):
         n *= s
@@ -232,6 +233,34 @@ def _compiled_kernel(name: str):
 
 
 _COMPILED_UNROLL_MIN = 256  # compiled: the level sweep graph is cheaper to launch below this
+_CHUNK = 4096  # compiled: frames a call, so that a call's intermediates stay in cache
+
+
+def run_chunked(call, tensors, tails, batch):
+    """``call(*tensors)`` over blocks of ``_CHUNK`` frames of the flattened ``batch``, outputs
+    concatenated (a kernel returns a tuple of tensors ``batch + (...)`` or None).
+
+    ``tails`` gives each tensor's number of non-batch dims; a tensor without batch dims (a
+    shared rest pose) goes whole to every block. Small batches make a single call. Compiled
+    kernels run 1.5-2x faster this way at 65536 frames: 4096 frames of intermediates fit in
+    the cache, 65536 do not.
+    """
+    n = _numel(batch)
+    if n <= 2 * _CHUNK:
+        return call(*tensors)
+    flat = [
+        x if x.ndim == t else x.expand(*batch, *x.shape[x.ndim - t:]).reshape(n, *x.shape[x.ndim - t:])
+        for x, t in zip(tensors, tails, strict=True)
+    ]
+    shared = [x.ndim == t for x, t in zip(tensors, tails, strict=True)]
+    outs = [
+        call(*(x if sh else x[i:i + _CHUNK] for x, sh in zip(flat, shared, strict=True)))
+        for i in range(0, n, _CHUNK)
+    ]
+    return tuple(
+        None if parts[0] is None else torch.cat(parts).view(*batch, *parts[0].shape[1:])
+        for parts in zip(*outs, strict=True)
+    )
 
 
 def compiled_forward_kinematics(
@@ -241,8 +270,12 @@ def compiled_forward_kinematics(
     same results). Argument checks run eagerly, so the compiled graph has no breaks. The first
     call per skeleton compiles (seconds); use it for repeated calls (streaming, large batches)."""
     L, rest, root = _fk_args(local_rotations, rest_pose, skeleton, root_position)
-    unrolled = _numel(L.shape[:-2], rest.shape[:-2], root.shape[:-1]) >= _COMPILED_UNROLL_MIN
-    P, G = _compiled_kernel("fk")(L, rest, root, skeleton, unrolled, return_global)
+    batch = torch.broadcast_shapes(L.shape[:-2], rest.shape[:-2], root.shape[:-1])
+    kernel, unrolled = _compiled_kernel("fk"), _numel(batch) >= _COMPILED_UNROLL_MIN
+    P, G = run_chunked(
+        lambda L, rest, root: kernel(L, rest, root, skeleton, unrolled, return_global),
+        (L, rest, root), (2, 2, 1), batch,
+    )
     return (P, G) if return_global else P
 
 
@@ -250,8 +283,12 @@ def compiled_inverse_kinematics(pose, rest_pose, skeleton, return_global=False):
     """:func:`inverse_kinematics` with its kernel compiled (see
     :func:`compiled_forward_kinematics`)."""
     pose, rest = _ik_args(pose, rest_pose, skeleton)
-    unrolled = _numel(pose.shape[:-2], rest.shape[:-2]) >= _COMPILED_UNROLL_MIN
-    L, G = _compiled_kernel("ik")(pose, rest, skeleton, unrolled, need_global=return_global)
+    batch = torch.broadcast_shapes(pose.shape[:-2], rest.shape[:-2])
+    kernel, unrolled = _compiled_kernel("ik"), _numel(batch) >= _COMPILED_UNROLL_MIN
+    L, G = run_chunked(
+        lambda pose, rest: kernel(pose, rest, skeleton, unrolled, need_global=return_global),
+        (pose, rest), (2, 2), batch,
+    )
     return (L, G) if return_global else L
 
 

@@ -24,7 +24,7 @@ import torch
 from torch import nn
 
 from fusepose.fusion.result import FusionResult, prepare_inputs, screening_weights
-from fusepose.kinematics import _ik_kernel, _positions_kernel, _rest_bones
+from fusepose.kinematics import _ik_kernel, _numel, _positions_kernel, _rest_bones, run_chunked
 from fusepose.rotations import (
     quat_apply,
     quat_conj,
@@ -100,7 +100,7 @@ def kine_fuse(
     """
     return _kine_fuse(
         pose_vis, imu_rotations, imu_joints, rest_pose, skeleton, threshold, imu_valid, soft,
-        imu_twist, keep_local, _fuse_kernel, _UNROLL_MIN,
+        imu_twist, keep_local, _fuse_kernel, _UNROLL_MIN, chunked=False,
     )
 
 
@@ -124,26 +124,30 @@ def compiled_kine_fuse(
     The first call per skeleton and option set compiles (tens of seconds on 2 cores)."""
     return _kine_fuse(
         pose_vis, imu_rotations, imu_joints, rest_pose, skeleton, threshold, imu_valid, soft,
-        imu_twist, keep_local, _compiled_fuse_kernel(), _COMPILED_UNROLL_MIN,
+        imu_twist, keep_local, _compiled_fuse_kernel(), _COMPILED_UNROLL_MIN, chunked=True,
     )
 
 
 def _kine_fuse(
     pose_vis, imu_rotations, imu_joints, rest_pose, skeleton, threshold, imu_valid, soft,
-    imu_twist, keep_local, kernel, unroll_min,
+    imu_twist, keep_local, kernel, unroll_min, chunked,
 ) -> FusionResult:
     q_imu, joints, rest_pose = prepare_inputs(
         pose_vis, imu_rotations, imu_joints, rest_pose, skeleton, imu_valid
     )
     keep = _keep_local_mask(keep_local, skeleton, pose_vis)
     batch = torch.broadcast_shapes(pose_vis.shape[:-2], q_imu.shape[:-2], rest_pose.shape[:-2])
-    frames = 1
-    for n in batch:
-        frames *= n
-    pose, L, G, angles, weights = kernel(
-        pose_vis, q_imu, rest_pose, skeleton, joints, float(threshold), soft, imu_twist, keep,
-        frames >= unroll_min,
-    )
+    unrolled, threshold = _numel(batch) >= unroll_min, float(threshold)
+
+    def call(pose_vis, q_imu, rest_pose):
+        return kernel(
+            pose_vis, q_imu, rest_pose, skeleton, joints, threshold, soft, imu_twist, keep, unrolled
+        )
+
+    if chunked and (keep is None or keep.ndim == 1):
+        pose, L, G, angles, weights = run_chunked(call, (pose_vis, q_imu, rest_pose), (2, 2, 2), batch)
+    else:
+        pose, L, G, angles, weights = call(pose_vis, q_imu, rest_pose)
     return FusionResult(
         pose=pose, replaced=weights > 0.5, angles=angles, weights=weights, imu_joints=joints,
         local_rotations=L, global_rotations=G,
