@@ -10,8 +10,20 @@ its local rotation.
   ``b_j = p_j - p_pa(j)``; ``G_root`` is the identity. Every bone is solved at once (the minimal
   rotation of a bone does not depend on its parent), and ``L_j = G_pa(j)^-1 G_j`` is one gather.
 
-FK sweeps the depth levels of the tree (about five for a human), each level one batched step over
-every frame and every joint of that level.
+Two formulations of the same maths, picked by batch size (tested to agree in float64,
+``tests/test_fastkin.py``):
+
+- the level sweep: the depth levels of the tree (about five for a human), each level one batched
+  step over every frame and every joint of that level; a few dozen tensor ops whatever the batch,
+  the cheapest for small (dispatch-bound) calls;
+- the component kernel of :mod:`fusepose._fastkin`: every quaternion / vector component a tensor
+  of the batch shape, the tree unrolled joint by joint; ~40 element-wise ops a joint, memory-bound
+  and 2-3x faster from ``_UNROLL_MIN`` frames up, and one fused loop under ``torch.compile``.
+
+:func:`compiled_forward_kinematics` / :func:`compiled_inverse_kinematics` (and the layers'
+``compile=True``) run the argument checks eagerly and the kernel under
+``torch.compile(dynamic=True)`` (no graph breaks; one graph per skeleton and formulation, seconds
+to compile on first use), in blocks of ``_CHUNK`` frames.
 """
 
 from __future__ import annotations
@@ -221,15 +233,40 @@ def inverse_kinematics(
     return (L, G) if return_global else L
 
 
-_COMPILED: dict[str, object] = {}
+_COMPILED: dict[tuple[str, bool], object] = {}
 
 
-def _compiled_kernel(name: str):
+# One function (so one code object, one dynamo cache) per formulation: a call then checks the
+# guards of its own few graphs only.
+def _fk_levels_kernel(L, rest, root, skeleton, need_global):
+    return _fk_kernel(L, rest, root, skeleton, False, need_global)
+
+
+def _fk_unrolled_kernel(L, rest, root, skeleton, need_global):
+    return _fk_kernel(L, rest, root, skeleton, True, need_global)
+
+
+def _ik_levels_kernel(pose, rest, skeleton, need_global):
+    return _ik_kernel(pose, rest, skeleton, False, need_global=need_global)
+
+
+def _ik_unrolled_kernel(pose, rest, skeleton, need_global):
+    return _ik_kernel(pose, rest, skeleton, True, need_global=need_global)
+
+
+_KERNELS = {
+    ("fk", False): _fk_levels_kernel, ("fk", True): _fk_unrolled_kernel,
+    ("ik", False): _ik_levels_kernel, ("ik", True): _ik_unrolled_kernel,
+}
+
+
+def _compiled_kernel(name: str, unrolled: bool):
     """``torch.compile(dynamic=True)`` of a kernel, built on first use (compiling takes seconds;
-    dynamo then caches one graph per skeleton and formulation)."""
-    if name not in _COMPILED:
-        _COMPILED[name] = torch.compile({"fk": _fk_kernel, "ik": _ik_kernel}[name], dynamic=True)
-    return _COMPILED[name]
+    dynamo then caches one graph per skeleton)."""
+    key = (name, unrolled)
+    if key not in _COMPILED:
+        _COMPILED[key] = torch.compile(_KERNELS[key], dynamic=True)
+    return _COMPILED[key]
 
 
 _COMPILED_UNROLL_MIN = 256  # compiled: the level sweep graph is cheaper to launch below this
@@ -271,9 +308,9 @@ def compiled_forward_kinematics(
     call per skeleton compiles (seconds); use it for repeated calls (streaming, large batches)."""
     L, rest, root = _fk_args(local_rotations, rest_pose, skeleton, root_position)
     batch = torch.broadcast_shapes(L.shape[:-2], rest.shape[:-2], root.shape[:-1])
-    kernel, unrolled = _compiled_kernel("fk"), _numel(batch) >= _COMPILED_UNROLL_MIN
+    kernel = _compiled_kernel("fk", _numel(batch) >= _COMPILED_UNROLL_MIN)
     P, G = run_chunked(
-        lambda L, rest, root: kernel(L, rest, root, skeleton, unrolled, return_global),
+        lambda L, rest, root: kernel(L, rest, root, skeleton, return_global),
         (L, rest, root), (2, 2, 1), batch,
     )
     return (P, G) if return_global else P
@@ -284,9 +321,9 @@ def compiled_inverse_kinematics(pose, rest_pose, skeleton, return_global=False):
     :func:`compiled_forward_kinematics`)."""
     pose, rest = _ik_args(pose, rest_pose, skeleton)
     batch = torch.broadcast_shapes(pose.shape[:-2], rest.shape[:-2])
-    kernel, unrolled = _compiled_kernel("ik"), _numel(batch) >= _COMPILED_UNROLL_MIN
+    kernel = _compiled_kernel("ik", _numel(batch) >= _COMPILED_UNROLL_MIN)
     L, G = run_chunked(
-        lambda pose, rest: kernel(pose, rest, skeleton, unrolled, need_global=return_global),
+        lambda pose, rest: kernel(pose, rest, skeleton, return_global),
         (pose, rest), (2, 2), batch,
     )
     return (L, G) if return_global else L
@@ -296,7 +333,8 @@ class FKLayer(nn.Module):
     """Parameter-free FK layer holding a skeleton and its rest pose as buffers.
 
     ``forward(local_rotations (..., J, 4), root_position (..., 3) | None) -> (..., J, 3)``.
-    With ``compile=True`` the sweep is compiled by ``torch.compile`` (fastest at large batch).
+    With ``compile=True`` it runs :func:`compiled_forward_kinematics` (fastest for repeated
+    calls; the first call compiles).
     """
 
     def __init__(self, skeleton: Skeleton, rest_pose: torch.Tensor, compile: bool = False) -> None:
@@ -320,7 +358,7 @@ class IKLayer(nn.Module):
     """Parameter-free canonical IK layer holding a skeleton and its rest pose as buffers.
 
     ``forward(pose (..., J, 3)) -> (..., J, 4)`` local rotations (and ``G`` with
-    ``return_global=True``).
+    ``return_global=True``). With ``compile=True`` it runs :func:`compiled_inverse_kinematics`.
     """
 
     def __init__(self, skeleton: Skeleton, rest_pose: torch.Tensor, compile: bool = False) -> None:
