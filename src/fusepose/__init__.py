@@ -4,7 +4,14 @@ from fusepose.cameras import Camera
 from fusepose.data import MotionSequence, load_bvh, read_bvh
 from fusepose.fusion import FusionResult, KineFuse, NaiveFuse, kine_fuse, naive_fuse
 from fusepose.heatmaps import soft_argmax
-from fusepose.kinematics import FKLayer, IKLayer, forward_kinematics, inverse_kinematics
+from fusepose.kinematics import (
+    FKLayer,
+    IKLayer,
+    compiled_forward_kinematics,
+    compiled_inverse_kinematics,
+    forward_kinematics,
+    inverse_kinematics,
+)
 from fusepose.models.adafuse import AdaDeepFuse
 from fusepose.skeleton import Skeleton
 from fusepose.triangulation import triangulate
@@ -22,6 +29,8 @@ __all__ = [
     "NaiveFuse",
     "Skeleton",
     "__version__",
+    "compiled_forward_kinematics",
+    "compiled_inverse_kinematics",
     "forward_kinematics",
     "inverse_kinematics",
     "kine_fuse",

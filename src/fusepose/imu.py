@@ -101,11 +101,14 @@ def normalize_readings(q: torch.Tensor, name: str = "quaternions", tol: float = 
     NaN readings (missing) stay NaN. A zero quaternion is an error: it is no rotation at all.
     """
     norm = torch.linalg.vector_norm(q, dim=-1, keepdim=True)
-    finite = torch.isfinite(norm)
-    if bool((norm[finite] == 0).any()):
+    if norm.numel() == 0:
+        return q / norm
+    off = torch.where(torch.isfinite(norm), (norm - 1.0).abs(), torch.zeros_like(norm))
+    # One host sync for both checks (NaN == 0 is False, so missing readings pass).
+    any_zero, worst = torch.stack([(norm == 0).any().to(off.dtype), off.amax()]).tolist()
+    if any_zero:
         raise ValueError(f"{name} contains a zero quaternion (no rotation); mark it missing (NaN)")
-    if bool(((norm[finite] - 1.0).abs() > tol).any()):
-        worst = float((norm[finite] - 1.0).abs().max())
+    if worst > tol:
         warnings.warn(
             f"{name} are not unit quaternions (|q| off by up to {worst:.3g}); normalising",
             stacklevel=2,
