@@ -329,7 +329,19 @@ def compiled_inverse_kinematics(pose, rest_pose, skeleton, return_global=False):
     return (L, G) if return_global else L
 
 
-class FKLayer(nn.Module):
+class _TreeLayer(nn.Module):
+    """A parameter-free layer holding a skeleton and its rest pose (and parents) as buffers."""
+
+    def __init__(self, skeleton: Skeleton, rest_pose: torch.Tensor, fn, compiled_fn, compile: bool):
+        super().__init__()
+        _check_pose(rest_pose, "rest_pose", skeleton, 3)
+        self.skeleton = skeleton
+        self.register_buffer("parents", skeleton.parents_tensor())
+        self.register_buffer("rest_pose", rest_pose.detach().clone())
+        self._fn = compiled_fn if compile else fn
+
+
+class FKLayer(_TreeLayer):
     """Parameter-free FK layer holding a skeleton and its rest pose as buffers.
 
     ``forward(local_rotations (..., J, 4), root_position (..., 3) | None) -> (..., J, 3)``.
@@ -338,12 +350,7 @@ class FKLayer(nn.Module):
     """
 
     def __init__(self, skeleton: Skeleton, rest_pose: torch.Tensor, compile: bool = False) -> None:
-        super().__init__()
-        _check_pose(rest_pose, "rest_pose", skeleton, 3)
-        self.skeleton = skeleton
-        self.register_buffer("parents", skeleton.parents_tensor())
-        self.register_buffer("rest_pose", rest_pose.detach().clone())
-        self._fk = compiled_forward_kinematics if compile else forward_kinematics
+        super().__init__(skeleton, rest_pose, forward_kinematics, compiled_forward_kinematics, compile)
 
     def forward(
         self,
@@ -351,10 +358,10 @@ class FKLayer(nn.Module):
         root_position: torch.Tensor | None = None,
         return_global: bool = False,
     ):
-        return self._fk(local_rotations, self.rest_pose, self.skeleton, root_position, return_global)
+        return self._fn(local_rotations, self.rest_pose, self.skeleton, root_position, return_global)
 
 
-class IKLayer(nn.Module):
+class IKLayer(_TreeLayer):
     """Parameter-free canonical IK layer holding a skeleton and its rest pose as buffers.
 
     ``forward(pose (..., J, 3)) -> (..., J, 4)`` local rotations (and ``G`` with
@@ -362,12 +369,7 @@ class IKLayer(nn.Module):
     """
 
     def __init__(self, skeleton: Skeleton, rest_pose: torch.Tensor, compile: bool = False) -> None:
-        super().__init__()
-        _check_pose(rest_pose, "rest_pose", skeleton, 3)
-        self.skeleton = skeleton
-        self.register_buffer("parents", skeleton.parents_tensor())
-        self.register_buffer("rest_pose", rest_pose.detach().clone())
-        self._ik = compiled_inverse_kinematics if compile else inverse_kinematics
+        super().__init__(skeleton, rest_pose, inverse_kinematics, compiled_inverse_kinematics, compile)
 
     def forward(self, pose: torch.Tensor, return_global: bool = False):
-        return self._ik(pose, self.rest_pose, self.skeleton, return_global)
+        return self._fn(pose, self.rest_pose, self.skeleton, return_global)
