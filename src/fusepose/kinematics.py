@@ -28,6 +28,8 @@ to compile on first use), in blocks of ``_CHUNK`` frames.
 
 from __future__ import annotations
 
+import math
+
 import torch
 from torch import nn
 
@@ -125,12 +127,23 @@ def _fk_args(local_rotations, rest_pose, skeleton, root_position):
     return local_rotations, rest_pose, root_position
 
 
+def _broadcast(*shapes) -> tuple[int, ...]:
+    """``torch.broadcast_shapes`` in plain Python (that one costs ~8 us, too much for a
+    one-frame call); the same ``ValueError`` on incompatible shapes."""
+    n = max(len(s) for s in shapes)
+    out = [1] * n
+    for s in shapes:
+        for i, d in enumerate(s, n - len(s)):
+            if d != 1:
+                if out[i] not in (1, d):
+                    raise ValueError(f"shapes {[tuple(x) for x in shapes]} do not broadcast")
+                out[i] = d
+    return tuple(out)
+
+
 def _numel(*shapes) -> int:
     """Number of frames of the broadcast batch shapes."""
-    n = 1
-    for s in torch.broadcast_shapes(*shapes):
-        n *= s
-    return n
+    return math.prod(_broadcast(*shapes))
 
 
 def forward_kinematics(
@@ -307,7 +320,7 @@ def compiled_forward_kinematics(
     same results). Argument checks run eagerly, so the compiled graph has no breaks. The first
     call per skeleton compiles (seconds); use it for repeated calls (streaming, large batches)."""
     L, rest, root = _fk_args(local_rotations, rest_pose, skeleton, root_position)
-    batch = torch.broadcast_shapes(L.shape[:-2], rest.shape[:-2], root.shape[:-1])
+    batch = _broadcast(L.shape[:-2], rest.shape[:-2], root.shape[:-1])
     kernel = _compiled_kernel("fk", _numel(batch) >= _COMPILED_UNROLL_MIN)
     P, G = run_chunked(
         lambda L, rest, root: kernel(L, rest, root, skeleton, return_global),
@@ -320,7 +333,7 @@ def compiled_inverse_kinematics(pose, rest_pose, skeleton, return_global=False):
     """:func:`inverse_kinematics` with its kernel compiled (see
     :func:`compiled_forward_kinematics`)."""
     pose, rest = _ik_args(pose, rest_pose, skeleton)
-    batch = torch.broadcast_shapes(pose.shape[:-2], rest.shape[:-2])
+    batch = _broadcast(pose.shape[:-2], rest.shape[:-2])
     kernel = _compiled_kernel("ik", _numel(batch) >= _COMPILED_UNROLL_MIN)
     L, G = run_chunked(
         lambda pose, rest: kernel(pose, rest, skeleton, return_global),
