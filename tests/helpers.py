@@ -28,4 +28,15 @@ def quat_equal_up_to_sign(p: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
     return torch.minimum((p - q).abs().amax(-1), (p + q).abs().amax(-1))
 
 
-__all__ = ["assert_close", "quat_equal_up_to_sign", "random_quats", "roma"]
+def studio_camera(eye) -> Camera:  # noqa: F821
+    """A 1920x1080, f = 1300 px camera at ``eye`` (mm) aimed at the point (0, 0, 1000)."""
+    from fusepose.cameras import Camera
+    from fusepose.data.synthetic.rig import look_at
+
+    eye = torch.tensor(eye, dtype=torch.float64)
+    R, t = look_at(eye, torch.tensor([0.0, 0.0, 1000.0], dtype=torch.float64))
+    K = torch.tensor([[1300.0, 0, 959.5], [0, 1300.0, 539.5], [0, 0, 1]], dtype=torch.float64)
+    return Camera(K=K, R=R, t=t, image_size=(1920, 1080))
+
+
+__all__ = ["assert_close", "quat_equal_up_to_sign", "random_quats", "roma", "studio_camera"]

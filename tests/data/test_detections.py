@@ -5,7 +5,7 @@ import dataclasses
 import pytest
 import torch
 
-from fusepose.cameras import Camera, stack_projections
+from fusepose.cameras import stack_projections
 from fusepose.data.synthetic.body import capsule_body, segment_segment_distance, self_occlusion
 from fusepose.data.synthetic.detections import (
     DetectionConfig,
@@ -16,9 +16,10 @@ from fusepose.data.synthetic.detections import (
     simulate_detections,
 )
 from fusepose.data.synthetic.motion import generate_sequence
-from fusepose.data.synthetic.rig import look_at, studio_rig
+from fusepose.data.synthetic.rig import studio_rig
 from fusepose.skeleton import Skeleton
 from fusepose.triangulation import triangulate
+from helpers import studio_camera
 
 SK = Skeleton.preset("totalcapture16")
 NOISELESS = DetectionConfig(
@@ -27,11 +28,7 @@ NOISELESS = DetectionConfig(
 )
 
 
-def _camera(eye) -> Camera:
-    eye = torch.tensor(eye, dtype=torch.float64)
-    R, t = look_at(eye, torch.tensor([0.0, 0.0, 1000.0], dtype=torch.float64))
-    K = torch.tensor([[1300.0, 0, 959.5], [0, 1300.0, 539.5], [0, 0, 1]], dtype=torch.float64)
-    return Camera(K=K, R=R, t=t, image_size=(1920, 1080))
+_camera = studio_camera
 
 
 def _pose_hands_front_and_back() -> torch.Tensor:

@@ -3,21 +3,17 @@
 import pytest
 import torch
 
-from fusepose.cameras import Camera
 from fusepose.data.synthetic.body import capsule_body
 from fusepose.data.synthetic.render import render_crops
-from fusepose.data.synthetic.rig import look_at, studio_rig
+from fusepose.data.synthetic.rig import studio_rig
 from fusepose.skeleton import Skeleton
+from helpers import studio_camera
 
 SK = Skeleton.preset("totalcapture16")
 BODY = capsule_body(SK)
 
 
-def _camera(eye) -> Camera:
-    eye = torch.tensor(eye, dtype=torch.float64)
-    R, t = look_at(eye, torch.tensor([0.0, 0.0, 1000.0], dtype=torch.float64))
-    K = torch.tensor([[1300.0, 0, 959.5], [0, 1300.0, 539.5], [0, 0, 1]], dtype=torch.float64)
-    return Camera(K=K, R=R, t=t, image_size=(1920, 1080))
+_camera = studio_camera
 
 
 def _poses() -> torch.Tensor:

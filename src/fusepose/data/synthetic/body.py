@@ -220,3 +220,15 @@ def self_occlusion(
     if not out:
         return torch.zeros(0, camera_centres.shape[0], positions.shape[1], dtype=torch.bool)
     return torch.cat(out)
+
+
+def check_motion(positions: torch.Tensor, skeleton: Skeleton, cameras) -> None:
+    """The argument checks shared by the detector and the renderer: ``positions (T, J, 3)``
+    floating point and at least one camera; ``ValueError`` naming the argument otherwise."""
+    check_floating(positions, "positions")
+    if positions.ndim != 3 or positions.shape[1:] != (skeleton.num_joints, 3):
+        raise ValueError(
+            f"positions must be (T, J={skeleton.num_joints}, 3), got {tuple(positions.shape)}"
+        )
+    if len(cameras) == 0:
+        raise ValueError("cameras must not be empty")

@@ -50,9 +50,9 @@ from dataclasses import dataclass, field
 
 import torch
 
-from fusepose._checks import check_floating, check_last_dims
+from fusepose._checks import check_last_dims
 from fusepose.cameras import Camera
-from fusepose.data.synthetic.body import CapsuleBody, capsule_body, self_occlusion
+from fusepose.data.synthetic.body import CapsuleBody, capsule_body, check_motion, self_occlusion
 from fusepose.skeleton import Skeleton
 
 # Joint types by name keyword (first match wins), for any skeleton's joint names.
@@ -277,13 +277,7 @@ def simulate_detections(
     Returns:
         :class:`Detections`, tensors in the dtype/device of ``positions``.
     """
-    check_floating(positions, "positions")
-    if positions.ndim != 3 or positions.shape[1:] != (skeleton.num_joints, 3):
-        raise ValueError(
-            f"positions must be (T, J={skeleton.num_joints}, 3), got {tuple(positions.shape)}"
-        )
-    if len(cameras) == 0:
-        raise ValueError("cameras must not be empty")
+    check_motion(positions, skeleton, cameras)
     cfg = config or DetectionConfig()
     body = body or capsule_body(skeleton)
     T, J, V = positions.shape[0], skeleton.num_joints, len(cameras)

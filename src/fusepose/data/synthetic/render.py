@@ -27,9 +27,8 @@ from dataclasses import dataclass
 
 import torch
 
-from fusepose._checks import check_floating
 from fusepose.cameras import Camera
-from fusepose.data.synthetic.body import CapsuleBody, capsule_body
+from fusepose.data.synthetic.body import CapsuleBody, capsule_body, check_motion
 from fusepose.data.synthetic.detections import person_boxes
 from fusepose.skeleton import Skeleton
 
@@ -98,13 +97,7 @@ def render_crops(
     Returns:
         :class:`RenderedCrops`.
     """
-    check_floating(positions, "positions")
-    if positions.ndim != 3 or positions.shape[1:] != (skeleton.num_joints, 3):
-        raise ValueError(
-            f"positions must be (N, J={skeleton.num_joints}, 3), got {tuple(positions.shape)}"
-        )
-    if len(cameras) == 0:
-        raise ValueError("cameras must not be empty")
+    check_motion(positions, skeleton, cameras)
     if method not in ("tiled", "dense"):
         raise ValueError(f"method must be 'tiled' or 'dense', got {method!r}")
     if size < 8:
