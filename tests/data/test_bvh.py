@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from fusepose.data.bvh import UNITS, BvhFormatError, read_bvh
+from fusepose.data.bvh import TYPICAL_HEIGHT_MM, UNITS, BvhFormatError, read_bvh
 from fusepose.rotations import quat_to_rotmat
 
 # (file, frames, fps, unit) as in ../shared/data/README.md
@@ -16,8 +16,8 @@ REAL_FILES = [
     ("mocap/cmu/01_01.bvh", 2752, 120.0, "cmu"),
     ("mocap/cmu/131_01.bvh", 994, 120.0, "cmu"),
     ("mocap/cmu/jumping_jacks_30fps.bvh", 125, 30.0, "cmu"),
-    ("mocap/fair/wave_hello.bvh", 839, 120000 / 1001, "inch"),
-    ("mocap/fair/jumping.bvh", 654, 120000 / 1001, "inch"),
+    ("mocap/fair/wave_hello.bvh", 839, 120000 / 1001, "height"),  # no known unit: 1.7 m
+    ("mocap/fair/jumping.bvh", 654, 120000 / 1001, "height"),
 ]
 
 
@@ -113,6 +113,20 @@ def test_units_presets_auto_and_override(bvh_kit):
         read_bvh(path, scale_to_mm="furlong")
     with pytest.raises(ValueError, match="scale_to_mm must be positive"):
         read_bvh(path, scale_to_mm=-1.0)
+
+
+def test_rig_of_no_known_unit_is_scaled_to_an_adult(bvh_kit):
+    # The FAIR rig (recognised by Spine3 and the hand-end joints) has no known unit: "auto"
+    # scales it to a typical standing height instead of reading it in inches.
+    rig = bvh_kit.mvn_rig(unit=0.04)  # 1.71 m in a unit of 25 mm, nearest preset "inch"
+    names = {"T8": "Spine3", "LeftHand": "LeftHandEnd", "RightHand": "RightHandEnd"}
+    rig = [(names.get(n, n), *rest) for n, *rest in rig]
+    path = bvh_kit.write("fair_like.bvh", rig, bvh_kit.random_frames(rig, 2))
+    m = read_bvh(path, dtype=torch.float64)
+    assert m.unit == "height" and m.standing_height == pytest.approx(TYPICAL_HEIGHT_MM)
+    assert read_bvh(path, scale_to_mm="inch").unit == "inch"
+    plain = bvh_kit.write("plain.bvh", bvh_kit.mvn_rig(unit=0.04), bvh_kit.random_frames(rig, 2))
+    assert read_bvh(plain).unit == "inch"  # an unrecognised rig: the nearest preset
 
 
 def test_world_is_z_up_facing_y(bvh_kit):
@@ -219,13 +233,13 @@ def test_real_files(shared_data, rel, frames, fps, unit):
     rest = m.rest_positions()
     toes = [i for i, n in enumerate(m.names) if "toe" in n.lower() and n.endswith("_end")]
     assert (rest[toes, 1] > 50).all()
-    # The subject stands at the start of each clip: the rig's height there.
+    # The subject stands at the start of each clip: an adult's height there, in mm (read in
+    # inches, the FAIR subjects were 0.97 and 1.15 m tall).
     height = float(m.positions[0, :, 2].max() - m.positions[0, :, 2].min())
-    if unit == "cmu":
-        assert 1400 < height < 2000
-    else:  # the FAIR clips read in inches are child-sized; height_mm rescales them
-        assert 900 < height < 1300
-        assert read_bvh(shared_data / rel, height_mm=1700).standing_height == pytest.approx(1700)
+    assert 1400 < height < 2000
+    if unit == "height":
+        assert m.standing_height == pytest.approx(1700.0)
+    assert read_bvh(shared_data / rel, height_mm=1800).standing_height == pytest.approx(1800)
     assert not math.isnan(m.standing_height)
 
 

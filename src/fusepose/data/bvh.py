@@ -12,13 +12,16 @@ Conventions of the result (DESIGN.md):
 
 - **Units.** Everything is converted to millimetres once, at load time, by ``scale_to_mm``: a
   number, a preset name of :data:`UNITS` (``"cmu"`` is the CMU unit, 1 unit = 2.54 / 0.45 cm,
-  about 5.64 cm; ``"inch"`` is the Meta FAIR rig's), or ``"auto"``: the unit of a recognised rig
-  (:data:`RIG_UNITS`: the cgspeed CMU conversions by their ``LHipJoint``/``RHipJoint``, the FAIR
-  rig by ``Spine3`` + ``LeftHandEnd``), else the preset that makes the rig's rest-pose height (End
-  Sites included, along the up axis) closest to 1.7 m on a log scale; the presets are at least a
-  factor 2.2 apart, so an adult of 1.2-2.5 m is never ambiguous. ``height_mm`` instead rescales
-  the rig to a given standing height (for files whose unit is unknown or whose subject is not
-  life-size: the FAIR clips read in inches are 0.97 and 1.15 m tall).
+  about 5.64 cm), or ``"auto"``: the unit of a recognised rig (:data:`RIG_UNITS`: the cgspeed
+  CMU conversions by their ``LHipJoint``/``RHipJoint``), a typical adult's standing height for a
+  recognised rig of no known unit (the Meta FAIR rig, by ``Spine3`` + ``LeftHandEnd``: read as
+  inches its two clips' subjects would be 0.97 and 1.15 m tall, with an adult's proportions
+  (hip to ankle 48-53 % of the height), and the two rigs differ by 18 %, so no one unit fits; they
+  are scaled to 1.7 m, ``unit == "height"``), else the preset that makes the rig's rest-pose height
+  (End Sites included, along the up axis) closest to 1.7 m on a log scale; the presets are at
+  least a factor 2.2 apart, so an adult of 1.2-2.5 m is never ambiguous. ``height_mm`` instead
+  rescales the rig to a given standing height (files of unknown unit, a subject of known
+  height).
 - **World frame.** z up, and the rig's rest pose facing ``+y`` with ``+x`` the subject's right,
   the body frame of :meth:`fusepose.Skeleton.rest_pose`. The file's up and forward axes are
   ``up`` / ``forward`` (signed axes such as ``"+y"``) or found with ``"auto"``: up is the axis
@@ -53,13 +56,15 @@ UNITS: dict[str, float] = {
     "m": 1000.0,
 }
 
-#: Units of recognised rigs: (joint names that must all be present, unit name).
+#: Units of recognised rigs: (joint names that must all be present, unit name); ``"height"``:
+#: no known unit, the rig is scaled to :data:`TYPICAL_HEIGHT_MM` (its rest-pose height).
 RIG_UNITS: tuple[tuple[frozenset[str], str], ...] = (
     (frozenset({"lhipjoint", "rhipjoint"}), "cmu"),
-    (frozenset({"spine3", "lefthandend", "righthandend"}), "inch"),
+    (frozenset({"spine3", "lefthandend", "righthandend"}), "height"),
 )
 
-_TYPICAL_HEIGHT_MM = 1700.0
+#: Standing height (mm) of a rig of unknown unit under ``scale_to_mm="auto"``.
+TYPICAL_HEIGHT_MM = 1700.0
 # Standard capture rates, NTSC variants included; a frame time printed to d decimals that rounds
 # to one of these is read as that rate (``.0083333`` -> 120, ``0.008342`` -> 120000 / 1001).
 _RATES = tuple(
@@ -216,10 +221,12 @@ def _scale(
             low = {n.lower() for n in names}
             for signature, unit in RIG_UNITS:
                 if signature <= low:
+                    if unit == "height":
+                        return _scale(spec, height, names, TYPICAL_HEIGHT_MM, path)
                     return UNITS[unit], unit
             if not height > 0:
                 raise ValueError(f"{path}: cannot guess the units of a flat rig; pass scale_to_mm")
-            unit = min(UNITS, key=lambda u: abs(math.log(height * UNITS[u] / _TYPICAL_HEIGHT_MM)))
+            unit = min(UNITS, key=lambda u: abs(math.log(height * UNITS[u] / TYPICAL_HEIGHT_MM)))
             return UNITS[unit], unit
         if spec not in UNITS:
             raise ValueError(
