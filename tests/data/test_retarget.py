@@ -67,7 +67,6 @@ def test_synthetic_mvn_rig(mvn_motion, target):
     limbs = sk.indices(LIMBS[target])
     assert seq.bone_length_std()[list(limbs)].max() < 1e-9
     residual = seq.rotation_residual()
-    assert residual[0].max() < 1e-9  # G(0) is the minimal rotation onto every bone
     assert residual[:, limbs].max() < 1e-9  # rigid bones: G(t) r follows the bone exactly
     torch.testing.assert_close(seq.global_rotations.norm(dim=-1), torch.ones(30, len(sk)).double())
 
@@ -93,6 +92,37 @@ def test_twist_of_the_segment_is_carried(bvh_kit):
     torch.testing.assert_close(
         seq.global_rotations[:, others], seq.global_rotations[:1, others].expand(9, -1, -1)
     )
+
+
+def test_rotations_are_relative_to_the_rest_pose_not_to_the_first_frame(bvh_kit):
+    # A T-pose rig (fusepose's rest directions) whose clip starts turned half a turn about the
+    # vertical with the right forearm twisted 60 degrees: G is the segment's rotation away from
+    # the rest pose, so the legs' G is that half turn (not the identity, which the least
+    # rotation of a straight-down leg at the first frame would give) and the forearm's twist
+    # shows from the first frame on.
+    rig = bvh_kit.mvn_rig()
+    names = [r[0] for r in rig if r[0] is not None]
+    frames = np.zeros((5, 6 + 3 * (len(names) - 1)))
+    frames[:, 1] = 95.0  # pelvis height, cm
+    frames[:, 4] = 180.0  # the root's Xrotation... (ZXY): column 3 Z, 4 X, 5 Y; Y is up
+    frames[:, 4], frames[:, 5] = 0.0, 180.0
+    frames[:, 6 + 3 * (names.index("RightForeArm") - 1) + 2] = 60.0  # its channels are Y Z X
+    frames[1:, 6 + 3 * (names.index("LeftLowerLeg") - 1) + 1] = np.linspace(10.0, 80.0, 4)  # knee
+    seq = retarget(read_bvh(bvh_kit.write("turned.bvh", rig, frames), dtype=torch.float64))
+    sk = seq.skeleton
+    half_turn = torch.tensor([0.0, 0.0, 1.0, 0.0], dtype=torch.float64)  # about world z
+    for j in ("root", "rkne", "rank", "lkne", "relb"):
+        assert quat_geodesic(seq.global_rotations[0, sk.index(j)], half_turn) < 1e-9, j
+    twist = quat_mul(quat_conj(half_turn), seq.global_rotations[0, sk.index("rwri")])
+    assert float(quat_angle(twist)) == pytest.approx(math.radians(60.0), abs=1e-9)
+    assert abs(float(quat_to_rotvec(twist)[0])) == pytest.approx(math.radians(60.0), abs=1e-9)
+    # The knee flexes about the subject's left-right axis (x) in the rest frame, as a
+    # procedural subject's does, whatever the heading.
+    knee = quat_mul(quat_conj(seq.global_rotations[:, sk.index("lkne")]),
+                    seq.global_rotations[:, sk.index("lank")])
+    axis = quat_to_rotvec(knee[-1])
+    assert abs(float(axis[0])) == pytest.approx(math.radians(80.0), abs=1e-9)
+    assert seq.rotation_residual().max() < 1e-9
 
 
 def test_user_map_with_midpoint_and_custom_skeleton(mvn_motion):
@@ -135,9 +165,16 @@ def test_real_files(shared_data, rel, rig, frames60):
     limbs = list(sk.indices(LIMBS["human36m17"]))
     assert seq.bone_length_std()[limbs].max() < 1e-6  # rigid in the file: constant lengths
     assert seq.bone_length_std().max() < 10.0  # spine and clavicle bones: a few mm at most
+    if rig.startswith("cmu"):  # every bone one rigid source segment, but the neck's
+        others = [j for j in range(len(sk)) if sk.names[j] != "Neck/Nose"]
+        assert seq.bone_length_std()[others].max() < 1e-6
     residual = seq.rotation_residual()
     assert residual[:, limbs].max() < math.radians(0.01)
-    assert residual.max() < math.radians(20.0)  # non-rigid bones, reported in the notes
+    # Non-rigid bones, reported in the notes; the neck bone (base of the neck to the head
+    # centre) spans the neck joints and carries the head's twist: up to 39 degrees on 01_01.
+    neck = sk.index("Neck/Nose")
+    assert residual[:, neck].max() < math.radians(45.0)
+    assert residual[:, [j for j in range(len(sk)) if j != neck]].max() < math.radians(20.0)
     # The default swing correction puts every G r on its bone, leaving the limbs' G as they are.
     fixed = retarget(read_bvh(shared_data / rel, dtype=torch.float64), "human36m17")
     assert fixed.rotation_residual().max() < 1e-6
@@ -152,6 +189,17 @@ def test_real_files(shared_data, rel, rig, frames60):
     assert 0.85 < skel_h / rig_h < 1.0
     if rig.startswith("cmu"):
         assert 1250 < skel_h < 1900  # standing height 1.4-2.0 m less the ankle height
+    # G relative to the rest pose: the knees flex about the subject's left-right axis (the rest
+    # frame's x), as a procedural subject's do, in every rig (before, a FAIR clip starting
+    # half a turn from its rest heading had them flex about +x instead of -x).
+    for knee, ankle in (("LKnee", "LAnk"), ("RKnee", "RAnk")):
+        L = quat_mul(quat_conj(fixed.global_rotations[:, sk.index(knee)]),
+                     fixed.global_rotations[:, sk.index(ankle)])
+        rv = quat_to_rotvec(L)
+        bent = rv.norm(dim=-1) > math.radians(20.0)
+        if bent.any():
+            axis = torch.nn.functional.normalize(rv[bent], dim=-1).mean(0)
+            assert axis[0] < -0.95, (knee, axis)
     # Total Capture's rate.
     at60 = seq.resample(60.0)
     assert at60.num_frames == frames60 and at60.fps == 60.0

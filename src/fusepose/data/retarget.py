@@ -11,13 +11,19 @@ Rotations with twist: a bone ``pa(j) -> j`` is carried by the BVH segment in whi
 end points are fixed (a point is fixed in its own segment, its parent's, and through zero-length
 offsets in those of coincident joints); when there is none (a bone that spans several source
 segments, as the spine) the segment that moves the child end relative to its parent is used. With
-``R_s(t)`` that segment's world orientation and ``r_j`` the rest bone,
-``G_j(t) = R_s(t) R_s(0)^-1 G_j(0)`` and ``G_j(0) = quat_between(r_j, b_j(0))``, so ``G_j(t) r_j``
-follows the bone and carries the segment's twist; exactly for a rigid bone, approximately
-otherwise, where by default the least extra swing puts it on the bone (``swing_correction``; the
-residual it removed is kept in ``meta["residual_max_deg"]``). The root's ``G`` is the pelvis
-orientation: the rotation that best fits the rest bones of its children onto the observed ones at
-frame 0 (Wahba), then carried by the root's segment.
+``R_s(t)`` that segment's world orientation, ``W`` the file-to-world rotation (every segment's
+orientation in the file's rest pose, all channels zero), ``r_j`` the rest bone and ``b_j^rest``
+the bone in the file's rest pose, ``G_j(t) = R_s(t) W^-1 C_j`` with ``C_j = quat_between(r_j,
+b_j^rest)``: the segment's rotation away from the file's rest pose, after the least rotation that
+takes fusepose's T-pose bone onto the file's rest bone (the identity for a rig whose rest pose is
+fusepose's T-pose; an abduction for the arms-down or leg-splayed rest poses of the CMU rigs). So
+``G_j`` is relative to the rest pose whatever the clip's first frame is (a subject turned half a
+turn there, an arm twisted), and ``G_j(t) r_j`` follows the bone, carrying the segment's twist:
+exactly for a rigid bone, approximately otherwise, where by default the least extra swing puts it
+on the bone (``swing_correction``; the residual it removed is kept in
+``meta["residual_max_deg"]``). The root's ``G`` is the pelvis orientation: ``C_root`` is the
+rotation that best fits the rest bones of its children onto those of the file's rest pose
+(Wahba), carried by the root's segment.
 """
 
 from __future__ import annotations
@@ -47,15 +53,20 @@ _LIMBS = ("hip", "kne", "ank", "sho", "elb", "wri")
 _MB_LIMBS = ("UpLeg", "Leg", "Foot", "Arm", "ForeArm", "Hand")
 
 #: Built-in rigs: semantic point -> source joint(s). ``<joint>_end`` names an End Site.
+#: ``thorax`` is the base of the neck, fixed in the thorax segment, as Total Capture's ``Neck``
+#: (a child of ``Spine3`` beside the clavicles): the cgspeed CMU ``Neck`` / ``lowerneck``, where
+#: both clavicles start (their ``Neck1`` / ``Neck`` lie 10 cm up the neck: the shoulder bones
+#: hung from there stretched by 6-7 mm std as the head nodded), and ``spine`` halfway up to it,
+#: so that every CMU trunk and shoulder bone is one rigid source segment.
 RIG_MAPS: dict[str, dict[str, Source]] = {
     "cmu_motionbuilder": {
-        "pelvis": "Hips", "spine": ("Spine", "Spine1"), "thorax": "Neck1",
+        "pelvis": "Hips", "spine": "Spine", "thorax": "Neck",
         "nose": ("Head", "Head_end"), "headtop": "Head_end",
         **{f"{s}{p}": f"{side}{n}" for s, side in (("l", "Left"), ("r", "Right"))
            for p, n in zip(_LIMBS, _MB_LIMBS, strict=True)},
     },
     "cmu_3dsmax": {
-        "pelvis": "Hips", "spine": ("Chest", "Chest2"), "thorax": "Neck",
+        "pelvis": "Hips", "spine": "Chest", "thorax": "lowerneck",
         "nose": ("Head", "Head_end"), "headtop": "Head_end",
         **{f"{s}{p}": f"{side}{n}" for s, side in (("l", "Left"), ("r", "Right"))
            for p, n in zip(_LIMBS, ("Hip", "Knee", "Ankle", "Shoulder", "Elbow", "Wrist"),
@@ -74,6 +85,14 @@ RIG_MAPS: dict[str, dict[str, Source]] = {
            for p, n in zip(_LIMBS, ("UpperLeg", "LowerLeg", "Foot", "UpperArm", "ForeArm", "Hand"),
                            strict=True)},
     },
+}
+
+#: Joints that tell the built-in rigs apart, beyond those their maps use (the cgspeed
+#: MotionBuilder conversion and the FAIR rig share every mapped name).
+RIG_SIGNATURES: dict[str, tuple[str, ...]] = {
+    "cmu_motionbuilder": ("LHipJoint", "RHipJoint", "Neck1"),
+    "cmu_3dsmax": ("LHipJoint", "RHipJoint"),
+    "fair": ("Spine3",),
 }
 
 #: Preset joint -> semantic point of :data:`RIG_MAPS`.
@@ -105,11 +124,13 @@ def _names_of(source: Source) -> tuple[str, ...]:
 
 
 def detect_rig(names: tuple[str, ...] | list[str]) -> str:
-    """The built-in rig all of whose source joints are among ``names`` (case-insensitive)."""
+    """The built-in rig all of whose source joints and :data:`RIG_SIGNATURES` are among
+    ``names`` (case-insensitive)."""
     low = {n.lower() for n in names}
     found = [
         rig for rig, points in RIG_MAPS.items()
         if all(n.lower() in low for s in points.values() for n in _names_of(s))
+        and all(n.lower() in low for n in RIG_SIGNATURES.get(rig, ()))
     ]
     if len(found) != 1:
         what = "no built-in rig matches" if not found else f"several rigs match ({found})"
@@ -170,6 +191,12 @@ def _gather(motion: BvhMotion, sources: list[Source]) -> torch.Tensor:
     return torch.stack(cols, dim=1)
 
 
+def _gather_rest(motion: BvhMotion, sources: list[Source]) -> torch.Tensor:
+    """Positions ``(J, 3)`` of each target joint's source in the file's rest pose (world axes)."""
+    rest = motion.rest_positions().double()
+    return torch.stack([rest[[motion.index(n) for n in _names_of(s)]].mean(0) for s in sources])
+
+
 def retarget(
     motion: BvhMotion,
     target: str | Skeleton = "totalcapture16",
@@ -217,7 +244,7 @@ def retarget(
     positions = _gather(motion, sources).double()
     bone_lengths = skeleton.estimate_bone_lengths(positions)
     rest = skeleton.bone_vectors(skeleton.rest_pose(bone_lengths))
-    bones0 = skeleton.bone_vectors(positions[0])
+    file_rest = skeleton.bone_vectors(_gather_rest(motion, sources))
 
     tree = _Rig(motion)
     parents = skeleton.parents
@@ -226,22 +253,23 @@ def retarget(
         tree.carrier(None if parents[j] < 0 else sources[parents[j]], sources[j])
         for j in range(skeleton.num_joints)
     ]
-    g0 = quat_between(rest, bones0)  # (J, 4)
+    c = quat_between(rest, file_rest)  # (J, 4): fusepose's T-pose bone -> the file's rest bone
     kids = list(skeleton.children[root])
     if kids:
-        rot = roma.rigid_vectors_registration(rest[kids], bones0[kids])
-        g0[root] = rotmat_to_quat(rot)
+        rot = roma.rigid_vectors_registration(rest[kids], file_rest[kids])
+        c[root] = rotmat_to_quat(rot)
     else:
-        g0[root] = torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=g0.dtype)
+        c[root] = torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=c.dtype)
     seg = motion.rotations[:, carriers].double()  # (T, J, 4)
-    glob = quat_mul(quat_mul(seg, quat_conj(seg[:1])), g0[None])
+    w_inv = quat_conj(motion.world_from_file.double())
+    glob = quat_mul(quat_mul(seg, w_inv.expand_as(seg)), c[None].expand_as(seg))
     bones = skeleton.bone_vectors(positions)
     carried = quat_apply(glob, rest.expand_as(bones))
     residual = vector_angle(carried, bones)
     residual[:, root] = 0.0
     if swing_correction:  # the least turn putting G r on the observed bone; twist kept
         fix = quat_between(carried, bones)
-        fix[:, root] = g0.new_tensor([0.0, 0.0, 0.0, 1.0])
+        fix[:, root] = c.new_tensor([0.0, 0.0, 0.0, 1.0])
         glob = quat_mul(fix, glob)
     dtype = motion.positions.dtype
     return MotionSequence(
