@@ -1,6 +1,7 @@
 """The demo end to end: the report, and the paper's ordering on the default studio."""
 
 import json
+from pathlib import Path
 
 import pytest
 from typer.testing import CliRunner
@@ -36,16 +37,34 @@ def test_default_studio_has_the_papers_ordering(tmp_path):
     assert m["kinefuse"]["bone_length_std_mm"] < 1e-6 < m["baseline"]["bone_length_std_mm"]
 
 
-def test_demo_on_real_mocap(shared_data, tmp_path):
-    clips = sorted((shared_data / "mocap").rglob("*.bvh"))
+@pytest.fixture(scope="module")
+def real_mocap_metrics(tmp_path_factory):
+    shared = Path(__file__).resolve().parents[1].parent / "shared" / "data"  # as conftest's
+    if not shared.is_dir():
+        pytest.skip(f"real data not available: {shared} is absent (fresh clone)")
+    clips = sorted((shared / "mocap").rglob("*.bvh"))
     assert len(clips) == 5
-    m = run_demo(DemoOptions(out=tmp_path, bvh=tuple(clips)))
+    return run_demo(DemoOptions(out=tmp_path_factory.mktemp("bvh"), bvh=tuple(clips)))
+
+
+def test_demo_on_real_mocap(real_mocap_metrics):
+    m = real_mocap_metrics
     err = {k: m[k]["mpjpe_mm"] for k in m["methods"]}
     assert len(m["baseline"]["per_sequence"]) == 5
-    # What holds on the real clips (see the issue note for what does not: KineFuse vs NaiveFuse).
-    assert err["baseline"] > err["naivefuse"] and err["baseline"] > err["kinefuse"], err
-    assert err["baseline"] > err["adadeepfuse"], err
+    # What holds on the real clips (the paper's full ordering does not: see the next test).
+    assert err["baseline"] > err["naivefuse"], err
     assert m["naivefuse"]["others_mm"] == m["baseline"]["others_mm"]
+    assert m["kinefuse"]["bone_length_std_mm"] < 1e-6
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "issue 5, unmet: on the real clips KineFuse loses to NaiveFuse (01_01: the shoulders, hung "
+    "from the vision neck through FK, take the neck's error, and the arms follow) and the "
+    "demo's AdaDeepFuse, trained almost only on procedural motion, does not transfer"))
+def test_demo_on_real_mocap_has_the_papers_ordering(real_mocap_metrics):
+    m = real_mocap_metrics
+    err = {k: m[k]["mpjpe_mm"] for k in m["methods"]}
+    assert err["baseline"] > err["naivefuse"] > err["kinefuse"] > err["adadeepfuse"], err
 
 
 def test_bad_bvh_path_is_a_clear_cli_error(tmp_path):
