@@ -12,13 +12,18 @@ def check_last_dims(x: torch.Tensor, name: str, dims: Sequence[int | None]) -> N
 
     ``None`` in ``dims`` accepts any size at that position.
     """
-    expected = "(..., " + ", ".join("*" if d is None else str(d) for d in dims) + ")"
     if not isinstance(x, torch.Tensor):
-        raise ValueError(f"{name} must be a torch.Tensor of shape {expected}, got {type(x).__name__}")
-    if x.ndim < len(dims) or any(
-        d is not None and s != d for s, d in zip(x.shape[x.ndim - len(dims):], dims, strict=True)
-    ):
-        raise ValueError(f"{name} must have shape {expected}, got {tuple(x.shape)}")
+        raise ValueError(
+            f"{name} must be a torch.Tensor of shape {_shape_text(dims)}, got {type(x).__name__}"
+        )
+    shape = x.shape
+    n = len(dims)
+    if len(shape) < n or any(d is not None and s != d for s, d in zip(shape[len(shape) - n:], dims, strict=True)):
+        raise ValueError(f"{name} must have shape {_shape_text(dims)}, got {tuple(shape)}")
+
+
+def _shape_text(dims: Sequence[int | None]) -> str:
+    return "(..., " + ", ".join("*" if d is None else str(d) for d in dims) + ")"
 
 
 def check_floating(x: torch.Tensor, name: str) -> None:

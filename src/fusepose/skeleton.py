@@ -103,6 +103,15 @@ class LevelIndex:
                 (start, start + len(level), torch.tensor(local, dtype=torch.long, device=device))
             )
             prev_start, start = start, start + len(level)
+        # Pointer jumping (few ops for small batches): ``jumps[s][j]`` is the 2^s-th ancestor of
+        # ``j``, or ``J`` (a sentinel entry appended to the joints) past the root; after
+        # ``len(jumps)`` steps a prefix product/sum covers the whole path root -> j.
+        J = len(order)
+        up = [p if p >= 0 else J for p in skeleton.parents] + [J]
+        self.jumps: list[torch.Tensor] = []
+        for _ in range((len(skeleton.levels) - 1).bit_length()):
+            self.jumps.append(torch.tensor(up, dtype=torch.long, device=device))
+            up = [up[a] for a in up]
 
     def accumulate(self, offsets: torch.Tensor) -> torch.Tensor:
         """Sums down the tree: ``out_j = sum of offsets on the path root -> j`` (root's included).
@@ -140,6 +149,7 @@ class Skeleton:
     left_right: tuple[tuple[int, int], ...] | None = field(default=None)
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "_level_cache", {})  # device -> LevelIndex (not a field)
         names, parents = tuple(self.names), tuple(int(p) for p in self.parents)
         object.__setattr__(self, "names", names)
         object.__setattr__(self, "parents", parents)
@@ -355,10 +365,14 @@ class Skeleton:
 
     def level_index(self, device: torch.device | str | None = None) -> LevelIndex:
         """The cached :class:`LevelIndex` of this skeleton on ``device``."""
-        key = (self, str(torch.device(device) if device is not None else torch.device("cpu")))
-        if key not in _LEVEL_INDEX:
-            _LEVEL_INDEX[key] = LevelIndex(self, device)
-        return _LEVEL_INDEX[key]
+        cache = self.__dict__["_level_cache"]  # per instance: no hashing of the whole tree
+        index = cache.get(device)
+        if index is None:
+            key = (self, str(torch.device(device) if device is not None else torch.device("cpu")))
+            if key not in _LEVEL_INDEX:
+                _LEVEL_INDEX[key] = LevelIndex(self, device)
+            index = cache[device] = _LEVEL_INDEX[key]
+        return index
 
     def chain_sum(self, offsets: torch.Tensor) -> torch.Tensor:
         """Joint positions from per-bone offsets ``(..., J, 3)``: ``p_j`` is the sum of the offsets
