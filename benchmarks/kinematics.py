@@ -1,18 +1,21 @@
-"""FK / IK throughput: fusepose's batched layers against a per-joint-loop reference.
+"""FK / IK throughput: fusepose's batched layers against per-joint-loop references.
 
-The reference does the same maths the way body-model libraries do it: rotation matrices and one
-batched matrix product per joint, joints visited one by one in topological order.
+The references do the same maths the way body-model libraries do it, joints visited one by one
+in topological order: FK as SMPL-family models chain it (one 4x4 rigid transform and one batched
+matrix product per joint; the "vs loop" column), and a leaner 3x3 loop (rotation and offset
+products per joint; "vs 3x3 loop"); IK as Rodrigues' minimal rotation per bone. Both FK loops
+are checked against fusepose's result first.
 
     python benchmarks/kinematics.py [--sizes 1 64 4096 65536] [--no-compile] [--device cpu]
 
-Prints frames per second (16 joints, float32) for fusepose's variants and the reference, and the
-ratios to the reference:
+Prints frames per second (16 joints, float32) for fusepose's variants and the references, and
+the ratios:
 
-- ``eager``: the public functions (level sweep below ``_UNROLL_MIN`` frames, the component kernel
-  of ``fusepose._fastkin`` from there up);
-- ``eager levels`` / ``eager unrolled``: each formulation forced, to show the crossover;
+- ``eager``: the public functions (the few-op batch-first formulation below ``_LARGE_MIN``
+  frames, the batch-last kernel of ``fusepose._fastkin`` from there up);
+- ``eager few-op`` / ``eager batch-last``: each formulation forced, to show the crossover;
 - ``compiled``: ``compiled_forward_kinematics`` / ``compiled_inverse_kinematics`` (checks eager,
-  kernel under ``torch.compile(dynamic=True)``, level sweep below ``_COMPILED_UNROLL_MIN``).
+  the batch-last block kernel under ``torch.compile(dynamic=True)``).
 """
 
 from __future__ import annotations
@@ -28,10 +31,33 @@ from fusepose import Skeleton, forward_kinematics, inverse_kinematics
 from fusepose import kinematics as K
 
 
+def _rest_bones(rest, skeleton):
+    return rest - rest[list(p if p >= 0 else i for i, p in enumerate(skeleton.parents))]
+
+
 def reference_fk(L, rest, skeleton, root):
-    """Per-joint loop: ``G_j = G_pa R_j`` and ``p_j = p_pa + G_j r_j`` one joint at a time."""
+    """Per-joint loop as SMPL-family body models chain it: one 4x4 rigid transform per joint,
+    one batched matrix product per joint. Joint ``j`` owns bone ``pa(j) -> j`` (DESIGN.md), so
+    its transform is ``[L_j | L_j r_j]``: ``T_j = T_pa [L_j | L_j r_j]`` gives ``G_j`` and
+    ``p_j = p_pa + G_j r_j``."""
+    B, J = L.shape[:2]
     R = roma.unitquat_to_rotmat(L)
-    rest_bones = rest - rest[list(p if p >= 0 else i for i, p in enumerate(skeleton.parents))]
+    T = torch.zeros(B, J, 4, 4, dtype=L.dtype, device=L.device)
+    T[..., :3, :3] = R
+    T[..., :3, 3] = (R @ _rest_bones(rest, skeleton)[..., None])[..., 0]
+    T[:, skeleton.root, :3, 3] = root
+    T[..., 3, 3] = 1.0
+    chain = [None] * J
+    for j in skeleton.topological_order:
+        pa = skeleton.parents[j]
+        chain[j] = T[:, j] if pa < 0 else chain[pa] @ T[:, j]
+    return torch.stack(chain, 1)[..., :3, 3]
+
+
+def reference_fk_3x3(L, rest, skeleton, root):
+    """A leaner per-joint loop: ``G_j = G_pa R_j`` and ``p_j = p_pa + G_j r_j`` (3x3 products)."""
+    R = roma.unitquat_to_rotmat(L)
+    rest_bones = _rest_bones(rest, skeleton)
     G, P = [None] * skeleton.num_joints, [None] * skeleton.num_joints
     for j in skeleton.topological_order:
         pa = skeleton.parents[j]
@@ -80,15 +106,15 @@ def main() -> None:
     rest = s.rest_pose().to(dev)
     fk, ik = forward_kinematics, inverse_kinematics
     variants = {"eager": (fk, ik)}
-    for name, unrolled in (("eager levels", False), ("eager unrolled", True)):
+    for name, large in (("eager few-op", False), ("eager batch-last", True)):
         variants[name] = (
-            lambda L, r, s, root, u=unrolled: K._fk_kernel(*K._fk_args(L, r, s, root), s, u)[0],
-            lambda P, r, s, u=unrolled: K._ik_kernel(*K._ik_args(P, r, s), s, u)[0],
+            lambda L, r, s, root, u=large: K._fk_kernel(*K._fk_args(L, r, s, root), s, u, False)[0],
+            lambda P, r, s, u=large: K._ik_kernel(*K._ik_args(P, r, s), s, u, need_global=False)[0],
         )
     if not args.no_compile:
         start = time.perf_counter()
         cfk, cik = K.compiled_forward_kinematics, K.compiled_inverse_kinematics
-        for B in (8, 2 * K._COMPILED_UNROLL_MIN):  # both formulations' graphs
+        for B in (1, 8):  # sizes 1 and >1 are two graphs under dynamic shapes
             L = roma.random_unitquat((B, 16), device=dev)
             cik(cfk(L, rest, s), rest, s)
         print(f"torch.compile warm-up: {time.perf_counter() - start:.1f} s (once per process)")
@@ -104,6 +130,7 @@ def main() -> None:
                 "FK": seconds_per_call(lambda L=L, root=root: (reference_fk(L, rest, s, root), sync())),
                 "IK": seconds_per_call(lambda P=P: (reference_ik(P, rest, s), sync())),
             }
+            t_3x3 = seconds_per_call(lambda L=L, root=root: (reference_fk_3x3(L, rest, s, root), sync()))
             for name, (f, i) in variants.items():
                 t = {
                     "FK": seconds_per_call(lambda f=f, L=L, root=root: (f(L, rest, s, root), sync())),
@@ -113,10 +140,18 @@ def main() -> None:
                     rows.append([
                         op, str(B), name, f"{B / t[op] / 1e6:.3f}", f"{t[op] * 1e6:.1f}",
                         f"{B / ref[op] / 1e6:.3f}", f"{ref[op] / t[op]:.1f}x",
+                        f"{t_3x3 / t[op]:.1f}x" if op == "FK" else "",
                     ])
+            if B == args.sizes[0]:
+                for ref_fn in (reference_fk, reference_fk_3x3):
+                    err = (ref_fn(L, rest, s, root) - P).abs().max().item()
+                    assert err < 1e-2, f"{ref_fn.__name__} disagrees with fusepose by {err} mm"
+            rows.append(["FK", str(B), "(3x3 loop)", f"{B / t_3x3 / 1e6:.3f}", f"{t_3x3 * 1e6:.1f}",
+                         "", "", ""])
     rows.sort(key=lambda r: (r[0], int(r[1])))
     print(f"device: {dev}, threads: {torch.get_num_threads()}, torch {torch.__version__}")
-    print_table(["op", "frames", "fusepose", "M frames/s", "us/call", "loop M frames/s", "vs loop"], rows)
+    print_table(["op", "frames", "fusepose", "M frames/s", "us/call", "loop M frames/s", "vs loop",
+                 "vs 3x3 loop"], rows)
 
 
 if __name__ == "__main__":

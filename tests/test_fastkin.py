@@ -1,7 +1,7 @@
-"""The component-form kernels (``fusepose._fastkin``) agree with the level sweeps.
+"""The batch-last kernels (``fusepose._fastkin``) agree with the few-op batch-first ones.
 
 Both formulations are reachable through ``fusepose.kinematics._fk_kernel`` / ``_ik_kernel``
-(``unrolled=False/True``); the public functions pick one by batch size.
+(``large=False/True``); the public functions pick one by batch size.
 """
 
 import os
@@ -9,7 +9,7 @@ import os
 import pytest
 import torch
 
-from fusepose import Skeleton, forward_kinematics, inverse_kinematics
+from fusepose import Skeleton, _fastkin, forward_kinematics, inverse_kinematics
 from fusepose import kinematics as K
 from helpers import assert_close, random_quats
 
@@ -76,16 +76,16 @@ def test_gradients_agree_and_stay_finite_on_degenerate_bones():
     P = _degenerate_pose(s, rest).requires_grad_()
     w = torch.randn(5, s.num_joints, 4, dtype=torch.float64)
     grads = []
-    for unrolled in (False, True):
-        L, G = K._ik_kernel(*K._ik_args(P, rest, s), s, unrolled)
-        Pk, _ = K._fk_kernel(*K._fk_args(L, rest, s, P[..., s.root, :]), s, unrolled)
+    for large in (False, True):
+        L, G = K._ik_kernel(*K._ik_args(P, rest, s), s, large)
+        Pk, _ = K._fk_kernel(*K._fk_args(L, rest, s, P[..., s.root, :]), s, large)
         (g,) = torch.autograd.grad((L * w).sum() + (G * w).sum() + Pk.square().sum() * 1e-6, P)
         grads.append(g)
     assert torch.isfinite(grads[1]).all()
     assert_close(grads[1], grads[0], 1e-8, "d/dP")
 
 
-def test_gradcheck_unrolled():
+def test_gradcheck_large():
     s, rest = _setup()
     L = random_quats((2, s.num_joints), 5).requires_grad_()
     root = torch.randn(2, 3, dtype=torch.float64, requires_grad=True)
@@ -96,7 +96,7 @@ def test_gradcheck_unrolled():
     torch.autograd.gradcheck(lambda P: K._ik_kernel(*K._ik_args(P, rest, s), s, True), (P,))
 
 
-def test_nan_locality_unrolled():
+def test_nan_locality_large():
     s, rest = _setup()
     L = random_quats((2, s.num_joints), 7)
     j = s.index("relb")
@@ -121,7 +121,7 @@ def test_public_functions_switch_formulation_by_batch_size(monkeypatch):
     L = random_quats((4, s.num_joints), 9)
     P_small, G_small = forward_kinematics(L, rest, s, return_global=True)
     Lik_small = inverse_kinematics(P_small, rest, s)
-    monkeypatch.setattr(K, "_UNROLL_MIN", 1)
+    monkeypatch.setattr(K, "_LARGE_MIN", 1)
     P_big, G_big = forward_kinematics(L, rest, s, return_global=True)
     assert_close(P_big, P_small, 1e-9, "FK")
     assert_close(G_big, G_small, 1e-12, "G")
@@ -145,7 +145,7 @@ def test_kine_fuse_formulations_agree(monkeypatch, options):
     imu = G[:, list(index)].clone()
     imu[1, 2] = float("nan")  # a missing reading
     small = kine_fuse(P_vis, imu, joints, rest, s, **options)
-    monkeypatch.setattr(kinematic, "_UNROLL_MIN", 1)
+    monkeypatch.setattr(kinematic, "_LARGE_MIN", 1)
     big = kine_fuse(P_vis, imu, joints, rest, s, **options)
     for name in ("pose", "local_rotations", "global_rotations", "angles", "weights"):
         a, b = getattr(big, name), getattr(small, name)
@@ -170,7 +170,7 @@ def test_quat_mul_formulations_agree_and_broadcast(monkeypatch):
 
 def test_run_chunked_matches_one_call(monkeypatch):
     s, rest = _setup()
-    monkeypatch.setattr(K, "_CHUNK", 2)
+    monkeypatch.setattr(_fastkin, "BLOCK", 2)
     L = random_quats((3, 5, s.num_joints), 13)
     root = torch.randn(5, 3, dtype=torch.float64)
     for r in (rest, torch.stack([rest, rest * 1.1, rest * 0.9])[:, None]):
@@ -193,8 +193,7 @@ def test_compiled_wrappers_match_eager(monkeypatch):
     """One small skeleton, both formulations and chunking, through torch.compile."""
     s = Skeleton(names=("root", "a", "b", "c"), parents=(-1, 0, 1, 1))
     rest = torch.tensor([[0.0, 0, 0], [0, 100, 0], [0, 200, 0], [50, 100, 0]], dtype=torch.float64)
-    monkeypatch.setattr(K, "_CHUNK", 3)
-    monkeypatch.setattr(K, "_COMPILED_UNROLL_MIN", 4)
+    monkeypatch.setattr(_fastkin, "BLOCK", 3)
     for B in (2, 11):
         L = random_quats((B, 4), B)
         P, G = K.compiled_forward_kinematics(L, rest, s, return_global=True)
@@ -203,3 +202,56 @@ def test_compiled_wrappers_match_eager(monkeypatch):
         assert_close(G, G0, 1e-12, "compiled FK G")
         L_ik = K.compiled_inverse_kinematics(P0, rest, s)
         assert_close(L_ik, inverse_kinematics(P0, rest, s), 1e-12, "compiled IK")
+    from fusepose.fusion.kinematic import compiled_kine_fuse, kine_fuse
+
+    P0[1, 2] = float("nan")  # a missing vision joint
+    imu = G0[:, [2, 3]].clone()
+    imu[0, 1] = float("nan")  # a missing reading
+    got, expected = compiled_kine_fuse(P0, imu, ["b", "c"], rest, s, threshold=0.1), kine_fuse(
+        P0, imu, ["b", "c"], rest, s, threshold=0.1
+    )
+    for name in ("pose", "local_rotations", "global_rotations", "angles", "weights"):
+        a, b = getattr(got, name), getattr(expected, name)
+        assert torch.equal(a.isnan(), b.isnan()), name
+        assert_close(torch.nan_to_num(a), torch.nan_to_num(b), 1e-9, f"compiled KineFuse {name}")
+
+
+def test_positions_only_fk_matches_the_quaternion_path():
+    """Without ``return_global`` small calls chain rotation matrices (fewest ops): same positions,
+    rest lengths kept for non-unit quaternions, NaN confined to the joint's descendants."""
+    s, rest = _setup()
+    L = random_quats((3, s.num_joints), 21) * 1.7
+    j = s.index("lelb")
+    L[2, j] = float("nan")
+    root = torch.randn(3, 3, dtype=torch.float64)
+    P = forward_kinematics(L, rest, s, root)
+    P_q, _ = forward_kinematics(L, rest, s, root, return_global=True)
+    assert torch.equal(P.isnan(), P_q.isnan())
+    assert_close(torch.nan_to_num(P), torch.nan_to_num(P_q), 1e-9, "positions")
+    desc = {j} | {k for k in range(s.num_joints) if j in _ancestors(s, k)}
+    assert set(torch.nonzero(P[2].isnan().any(-1)).flatten().tolist()) == desc
+    assert_close(s.bone_lengths(P[:2]), s.bone_lengths(rest).expand(2, -1), 1e-9, "lengths")
+
+
+def test_rest_pose_memo_follows_in_place_changes_and_new_tensors():
+    s, rest = _setup()
+    rest = rest.clone()
+    P = forward_kinematics(random_quats((2, s.num_joints), 23), rest, s)
+    L0 = inverse_kinematics(P, rest, s)
+    rest[s.index("lwri")] *= 1.5  # in place: the memoised rest bones must not be reused
+    L1 = inverse_kinematics(P, rest, s)
+    L_fresh = inverse_kinematics(P, rest.clone(), s)
+    assert_close(L1, L_fresh, 1e-12, "after an in-place change")
+    assert not torch.allclose(L0, L1)
+    P1 = forward_kinematics(L1, rest, s, P[..., s.root, :])
+    assert_close(s.bone_lengths(P1), s.bone_lengths(rest).expand(2, -1), 1e-9, "new lengths")
+    fresh = rest.clone()
+    with torch.inference_mode():  # memoised inside inference mode, then used with autograd
+        inverse_kinematics(P, fresh, s)
+        forward_kinematics(L1, fresh, s)
+    P_grad = P.clone().requires_grad_()
+    inverse_kinematics(P_grad, fresh, s).sum().backward()
+    L_grad = L1.clone().requires_grad_()
+    forward_kinematics(L_grad, fresh, s).sum().backward()
+    assert torch.isfinite(L_grad.grad).all()
+    assert torch.isfinite(P_grad.grad).all()

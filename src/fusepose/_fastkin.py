@@ -1,43 +1,33 @@
-"""FK and canonical IK unrolled per joint in component form: the large-batch kernels.
+"""FK and canonical IK in batch-last layout: the large-batch kernels.
 
-Same maths as the level sweeps of :mod:`fusepose.kinematics` (which stay the formulation for small
-eager calls), laid out for throughput: every quaternion and vector component is its own tensor
-of the batch shape, and the tree is unrolled joint by joint in topological order. Each step is
-then a contiguous element-wise pass over the batch (``addcmul`` fuses a product and a sum), with
-no gathers, no concatenations and no ``(..., 4)`` inner dims that defeat vectorisation. The cost
-is a fixed ~40 tensor ops a joint, so this wins from a few thousand frames up, and under
-``torch.compile`` the whole tree becomes one loop over the batch.
+Same maths as the few-op formulations of :mod:`fusepose.kinematics` (which stay the path for small
+calls), laid out for throughput. A block of ``c`` frames is transposed once into ``(J, C, c)``
+tensors (joint, component, frame): every quaternion or vector component of a set of joints is then
+a ``(m, c)`` slab whose frames are contiguous, so each step is a plain element-wise pass
+(``addcmul`` fuses a product and a sum) and gathering joints (parents, a depth level, IMU bones) is
+a copy of whole rows. The tree is swept one depth level at a time, all joints of a level in one
+step; nothing loops over joints or frames. The block driver :func:`run_blocks` runs blocks of
+``BLOCK`` frames so that a block's intermediates stay in cache, and writes the results back
+batch-first.
 
-Why two formulations: the level sweep is a few dozen ops whatever the tree, the cheapest at one
-frame (dispatch-bound); this kernel is memory-bound and 3-6x faster at large batch. Both are
-tested to agree in float64 (``tests/test_fastkin.py``).
-
-Inputs are ``(..., J, C)`` tensors that broadcast against each other (a ``(J, 3)`` rest pose
-shared by the batch is split into 0-d components). Outputs have the broadcast batch shape.
+Why two formulations: the batch-first one is a few dozen ops whatever the batch, the cheapest at
+one frame (dispatch-bound); this one is memory-bound and several times faster at large batch.
+Both are tested to agree in float64 (``tests/test_fastkin.py``).
 """
 
 from __future__ import annotations
+
+import math
 
 import torch
 
 Comp = tuple[torch.Tensor, ...]
 
-
-def split(x: torch.Tensor) -> list[Comp]:
-    """``(..., J, C)`` -> per joint a tuple of ``C`` contiguous tensors of shape ``(...)``."""
-    J, C = x.shape[-2:]
-    flat = x.reshape(*x.shape[:-2], J * C).movedim(-1, 0).contiguous().unbind(0)
-    return [tuple(flat[j * C:(j + 1) * C]) for j in range(J)]
-
-
-def join(parts: list[Comp], batch: torch.Size) -> torch.Tensor:
-    """Inverse of :func:`split`: per joint ``C`` tensors -> ``batch + (J, C)``."""
-    flat = [c if c.shape == batch else c.expand(batch) for comp in parts for c in comp]
-    return torch.stack(flat, dim=-1).view(*batch, len(parts), len(parts[0]))
+BLOCK = 4096  # frames per block: a block's (J, C, c) intermediates fit in a core's L2 cache
 
 
 def qmul(a: Comp, b: Comp) -> Comp:
-    """Hamilton product ``a b`` of xyzw components."""
+    """Hamilton product ``a b`` of xyzw components (any broadcastable shapes)."""
     ax, ay, az, aw = a
     bx, by, bz, bw = b
     x = torch.addcmul(torch.addcmul(torch.addcmul(aw * bx, ax, bw), ay, bz), az, by, value=-1)
@@ -59,124 +49,133 @@ def conj_mul(a: Comp, b: Comp) -> Comp:
     return x, y, z, w
 
 
-def rotate_add(g: Comp, v: Comp, p: Comp) -> Comp:
-    """``p + g v g^-1`` for unit ``g``: ``t = 2 u x v``, ``v + w t + u x t`` (u = g's vector part)."""
+def rotate(g: Comp, v: Comp) -> Comp:
+    """``g v g^-1`` for unit ``g``: ``t = 2 u x v``, ``v + w t + u x t`` (u = g's vector part)."""
     gx, gy, gz, gw = g
     vx, vy, vz = v
     tx = 2 * torch.addcmul(gy * vz, gz, vy, value=-1)
     ty = 2 * torch.addcmul(gz * vx, gx, vz, value=-1)
     tz = 2 * torch.addcmul(gx * vy, gy, vx, value=-1)
-    px, py, pz = p
-    ox = torch.addcmul(torch.addcmul(torch.addcmul(px + vx, gw, tx), gy, tz), gz, ty, value=-1)
-    oy = torch.addcmul(torch.addcmul(torch.addcmul(py + vy, gw, ty), gz, tx), gx, tz, value=-1)
-    oz = torch.addcmul(torch.addcmul(torch.addcmul(pz + vz, gw, tz), gx, ty), gy, tx, value=-1)
+    ox = torch.addcmul(torch.addcmul(torch.addcmul(vx, gw, tx), gy, tz), gz, ty, value=-1)
+    oy = torch.addcmul(torch.addcmul(torch.addcmul(vy, gw, ty), gz, tx), gx, tz, value=-1)
+    oz = torch.addcmul(torch.addcmul(torch.addcmul(vz, gw, tz), gx, ty), gy, tx, value=-1)
     return ox, oy, oz
 
 
-def _positions(G: list[Comp], rc: list[Comp], root: Comp, parents, order) -> list[Comp]:
-    P: list[Comp] = [()] * len(parents)
-    for j in order:
-        pa = parents[j]
-        P[j] = root if pa < 0 else rotate_add(G[j], rc[j], P[pa])
-    return P
+def _stack(c: Comp) -> torch.Tensor:
+    """Components ``(m, c)`` (or broadcastable) -> ``(m, C, c)``."""
+    return torch.stack(torch.broadcast_tensors(*c), dim=1)
 
 
-def _split_root(root: torch.Tensor) -> Comp:
-    return tuple(root.movedim(-1, 0).contiguous().unbind(0))
+def unit(q: torch.Tensor) -> torch.Tensor:
+    """Normalise ``(m, 4, c)`` quaternions along the component dim."""
+    x, y, z, w = q.unbind(1)
+    sq = torch.addcmul(torch.addcmul(torch.addcmul(x * x, y, y), z, z), w, w)
+    return q * torch.rsqrt(sq)[:, None]
 
 
-def positions(
-    G: torch.Tensor,
-    rest_bones: torch.Tensor,
-    root: torch.Tensor,
-    parents: tuple[int, ...],
-    order: tuple[int, ...],
-) -> torch.Tensor:
-    """``p_root = root``, ``p_j = p_pa(j) + G_j r_j``: unit global rotations ``(..., J, 4)``,
-    rest bones ``(..., J, 3)``, root position ``(..., 3)`` -> positions ``(..., J, 3)``."""
-    batch = torch.broadcast_shapes(G.shape[:-2], rest_bones.shape[:-2], root.shape[:-1])
-    P = _positions(split(G), split(rest_bones), _split_root(root), parents, order)
-    return join(P, batch)
+def _qmul_rows(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    return _stack(qmul(a.unbind(1), b.unbind(1)))
 
 
-def fk(
-    L: torch.Tensor,
-    rest_bones: torch.Tensor,
-    root: torch.Tensor,
-    parents: tuple[int, ...],
-    order: tuple[int, ...],
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """FK: unit local rotations ``L`` ``(..., J, 4)``, rest bones ``(..., J, 3)``, root position
-    ``(..., 3)`` -> positions ``(..., J, 3)`` and global rotations ``(..., J, 4)``."""
-    batch = torch.broadcast_shapes(L.shape[:-2], rest_bones.shape[:-2], root.shape[:-1])
-    Lc = split(L)
-    G: list[Comp] = [()] * len(parents)
-    for j in order:
-        pa = parents[j]
-        G[j] = Lc[j] if pa < 0 else qmul(G[pa], Lc[j])
-    P = _positions(G, split(rest_bones), _split_root(root), parents, order)
-    return join(P, batch), join(G, batch)
+def sweep_rotations(L: torch.Tensor, tree) -> torch.Tensor:
+    """``G_j = G_pa(j) L_j`` level by level: ``(J, 4, c)`` joint order -> ``G`` in *level* order
+    (``tree.order``)."""
+    Lo = L.index_select(0, tree.order)
+    levels = [Lo[:1]]
+    for start, stop, parent in tree.slices:
+        levels.append(_qmul_rows(levels[-1].index_select(0, parent), Lo[start:stop]))
+    return torch.cat(levels, 0)
 
 
-def _safe_unit(b: Comp, tiny: float) -> tuple[Comp, torch.Tensor]:
-    """``b / |b|`` (zero below ``tiny``, finite gradients) and the is-zero mask."""
-    bx, by, bz = b
+def positions(G, rest_bones, root, tree) -> torch.Tensor:
+    """``p_root = root``, ``p_j = p_pa(j) + G_j r_j``; everything in level order.
+
+    Args: unit ``G`` ``(J, 4, c)``, rest bones ``(J, 3, c or 1)`` (the root's zero), root
+    position ``(3, c)``. Returns ``(J, 3, c)``; a NaN reaches only the joint and its descendants.
+    """
+    off = _stack(rotate(G.unbind(1), rest_bones.unbind(1)))
+    levels = [off[:1] + root]
+    for start, stop, parent in tree.slices:
+        levels.append(levels[-1].index_select(0, parent) + off[start:stop])
+    return torch.cat(levels, 0)
+
+
+def fk(L, rest_bones, root, tree, need_global: bool = True):
+    """FK of local rotations ``(J, 4, c)`` (normalised here; rest bones and root as in
+    :func:`positions`, joint order) -> positions ``(J, 3, c)`` and global rotations
+    ``(J, 4, c)`` (None unless ``need_global``), joint order."""
+    G = sweep_rotations(unit(L), tree)
+    P = positions(G, rest_bones.index_select(0, tree.order), root, tree)
+    inv = tree.inverse_order
+    return P.index_select(0, inv), (G.index_select(0, inv) if need_global else None)
+
+
+def bone_rotations(pose, rest_units, half_turns, tree, tiny: float, antiparallel: float):
+    """Canonical IK's ``G_j`` as :func:`fusepose.rotations.quat_between` (rest bone, bone).
+
+    Args:
+        pose: ``(J, 3, c)`` joints.
+        rest_units: ``(J, 3, c or 1)`` unit rest bones, zero where degenerate (the root).
+        half_turns: ``(J, 4, c or 1)`` the half turn used for an antiparallel bone.
+        tiny, antiparallel: the zero-length and antiparallel thresholds of ``quat_between``.
+
+    Returns ``(J, 4, c)`` unit, ``w >= 0``; identity for a zero-length bone or rest bone.
+    """
+    bx, by, bz = (pose - pose.index_select(0, tree.parents)).unbind(1)
     sq = torch.addcmul(torch.addcmul(bx * bx, by, by), bz, bz)
     small = sq <= tiny
     inv = torch.rsqrt(torch.where(small, 1.0, sq))
     zero = torch.zeros((), dtype=sq.dtype, device=sq.device)
-    return tuple(torch.where(small, zero, c * inv) for c in b), small
+    vx, vy, vz = (torch.where(small, zero, c * inv) for c in (bx, by, bz))
+    ux, uy, uz = rest_units.unbind(1)
+    w = torch.addcmul(torch.addcmul(1 + ux * vx, uy, vy), uz, vz)
+    q = _stack((torch.addcmul(uy * vz, uz, vy, value=-1), torch.addcmul(uz * vx, ux, vz, value=-1),
+                torch.addcmul(ux * vy, uy, vx, value=-1), w))
+    q = torch.where((w < antiparallel)[:, None], half_turns, q)
+    return unit(q)  # |q| > 0 in every branch
 
 
-def ik(
-    pose: torch.Tensor,
-    rest_units: torch.Tensor,
-    rest_zero: torch.Tensor,
-    half_turns: torch.Tensor,
-    parents: tuple[int, ...],
-    order: tuple[int, ...],
-    tiny: float,
-    antiparallel: float,
-    local: bool = True,
-) -> tuple[torch.Tensor | None, torch.Tensor]:
-    """Canonical IK, as :func:`fusepose.rotations.quat_between` bone by bone then ``G_pa^-1 G``.
+def local_rotations(G: torch.Tensor, tree) -> torch.Tensor:
+    """``L_j = G_pa(j)^-1 G_j`` ``(J, 4, c)`` (the root's ``G_root^-1 G_root = I``)."""
+    return _stack(conj_mul(G.index_select(0, tree.parents).unbind(1), G.unbind(1)))
 
-    Args:
-        pose: ``(..., J, 3)`` observed joints.
-        rest_units: ``(..., J, 3)`` unit rest bones (zero where degenerate).
-        rest_zero: ``(..., J)`` bool, rest bone of zero length (the root's included).
-        half_turns: ``(..., J, 4)`` the half turn used for an antiparallel bone.
-        tiny, antiparallel: the zero-length and antiparallel thresholds of ``quat_between``.
-        local: compute the local rotations (else None is returned in their place).
 
-    Returns:
-        local and global rotations ``(..., J, 4)``; the root's both identity.
+def ik(pose, rest_units, half_turns, tree, tiny, antiparallel, need_local=True):
+    """Canonical IK ``(J, 3, c)`` -> local (None unless ``need_local``) and global rotations."""
+    G = bone_rotations(pose, rest_units, half_turns, tree, tiny, antiparallel)
+    return (local_rotations(G, tree) if need_local else None), G
+
+
+def to_block(x: torch.Tensor) -> torch.Tensor:
+    """Batch-first ``(c, J, C)`` / ``(c, C)`` -> batch-last ``(J, C, c)`` / ``(C, c)``."""
+    return x.movedim(0, -1).contiguous()
+
+
+def from_block(x: torch.Tensor | None) -> torch.Tensor | None:
+    """Inverse of :func:`to_block` as a view (the driver's concatenation makes it contiguous)."""
+    return None if x is None else x.movedim(-1, 0)
+
+
+def run_blocks(block, tensors, tails, batch, size: int | None = None):
+    """``block(*tensors)`` over blocks of ``size`` frames of the flattened ``batch``.
+
+    ``tails`` gives each tensor's number of non-batch dims. A tensor without batch dims (a shared
+    rest pose) goes whole to every block; the others in ``(c, ...)`` blocks. ``block`` returns a
+    tuple of batch-first ``(c, ...)`` tensors (or None), concatenated here into ``batch + (...)``.
+    ``size`` defaults to :data:`BLOCK`.
     """
-    batch = torch.broadcast_shapes(pose.shape[:-2], rest_units.shape[:-2], half_turns.shape[:-2])
-    pc, uc, hc = split(pose), split(rest_units), split(half_turns)
-    zc = rest_zero.movedim(-1, 0).unbind(0)
-    one = torch.ones((), dtype=pose.dtype, device=pose.device)
-    zero = torch.zeros((), dtype=pose.dtype, device=pose.device)
-    ident = (zero, zero, zero, one)
-    J = len(parents)
-    G: list[Comp] = [ident] * J
-    L: list[Comp] = [ident] * J
-    for j in order:
-        pa = parents[j]
-        if pa < 0:
-            continue
-        bone = tuple(c - q for c, q in zip(pc[j], pc[pa], strict=True))
-        (vx, vy, vz), v_zero = _safe_unit(bone, tiny)
-        ux, uy, uz = uc[j]
-        w = 1.0 + torch.addcmul(torch.addcmul(ux * vx, uy, vy), uz, vz)
-        q = (torch.addcmul(uy * vz, uz, vy, value=-1), torch.addcmul(uz * vx, ux, vz, value=-1),
-             torch.addcmul(ux * vy, uy, vx, value=-1), w)
-        flip = w < antiparallel
-        q = tuple(torch.where(flip, h, c) for h, c in zip(hc[j], q, strict=True))
-        degenerate = v_zero | zc[j]
-        q = tuple(torch.where(degenerate, i, c) for i, c in zip(ident, q, strict=True))
-        inv = torch.rsqrt(sum(c * c for c in q))  # |q| > 0 in every branch
-        G[j] = tuple(c * inv for c in q)
-        if local:
-            L[j] = G[j] if parents[pa] < 0 else conj_mul(G[pa], G[j])
-    return (join(L, batch) if local else None), join(G, batch)
+    n, size = math.prod(batch), size or BLOCK
+    shared = [x.ndim == t for x, t in zip(tensors, tails, strict=True)]
+    flat = [
+        x if sh else x.expand(*batch, *x.shape[x.ndim - t:]).reshape(n, *x.shape[x.ndim - t:])
+        for x, t, sh in zip(tensors, tails, shared, strict=True)
+    ]
+    outs = [
+        block(*(x if sh else x[i:i + size] for x, sh in zip(flat, shared, strict=True)))
+        for i in range(0, max(n, 1), size)
+    ]
+    return tuple(
+        None if parts[0] is None else torch.cat(parts).view(*batch, *parts[0].shape[1:])
+        for parts in zip(*outs, strict=True)
+    )

@@ -11,51 +11,73 @@ its local rotation.
   rotation of a bone does not depend on its parent), and ``L_j = G_pa(j)^-1 G_j`` is one gather.
 
 Two formulations of the same maths, picked by batch size (tested to agree in float64,
-``tests/test_fastkin.py``):
+``tests/test_fastkin.py``); neither loops over frames or joints:
 
-- the level sweep: the depth levels of the tree (about five for a human), each level one batched
-  step over every frame and every joint of that level; a few dozen tensor ops whatever the batch,
-  the cheapest for small (dispatch-bound) calls;
-- the component kernel of :mod:`fusepose._fastkin`: every quaternion / vector component a tensor
-  of the batch shape, the tree unrolled joint by joint; ~40 element-wise ops a joint, memory-bound
-  and 2-3x faster from ``_UNROLL_MIN`` frames up, and one fused loop under ``torch.compile``.
+- the few-op formulation (batch-first): the tree's path products and sums by pointer jumping
+  (``log2(depth)`` steps, each over every joint; three for a human), rotations as quadratic forms
+  of the quaternions (one outer product and one matrix product); about 25 tensor ops whatever the
+  batch, the cheapest for small, dispatch-bound calls (one frame: ~70-80 us);
+- the batch-last kernel of :mod:`fusepose._fastkin`: blocks of frames transposed to
+  ``(joint, component, frame)``, swept one depth level at a time with fused multiply-adds over
+  contiguous frame rows; memory-bound, from ``_LARGE_MIN`` frames up.
 
 :func:`compiled_forward_kinematics` / :func:`compiled_inverse_kinematics` (and the layers'
-``compile=True``) run the argument checks eagerly and the kernel under
-``torch.compile(dynamic=True)`` (no graph breaks; one graph per skeleton and formulation, seconds
-to compile on first use), in blocks of ``_CHUNK`` frames.
+``compile=True``) run the argument checks eagerly and the batch-last block kernel under
+``torch.compile(dynamic=True)`` (no graph breaks; one graph per skeleton, seconds to compile on
+first use). Small derived tensors of a rest pose (its bones, unit bones, half turns) are memoised
+per rest-pose tensor (:func:`_from_rest`).
 """
 
 from __future__ import annotations
 
 import math
+import weakref
 
 import torch
 from torch import nn
 
-from fusepose import _fastkin
+from fusepose import _fastkin, _smallkin
 from fusepose._checks import check_floating, check_last_dims
 from fusepose.rotations import (
     _tiny,
     any_perpendicular,
-    quat_between,
-    quat_conj,
-    quat_mul,
     safe_normalize,
 )
 from fusepose.skeleton import LevelIndex, Skeleton
 
+_REST: dict[int, tuple] = {}
 
-def _quat_rotate(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-    """Rotate ``v`` ``(..., 3)`` by unit ``q`` ``(..., 4)`` of the same shape (few kernels)."""
-    u, w = q[..., :3], q[..., 3:]
-    t = torch.linalg.cross(u, v, dim=-1)
-    t = t + t
-    return v + w * t + torch.linalg.cross(u, t, dim=-1)
+
+def _from_rest(rest_pose: torch.Tensor, tree: LevelIndex, name: str, fn):
+    """``fn()``, a tensor derived from ``rest_pose`` alone, memoised per rest-pose tensor.
+
+    Repeated calls with the same rest pose (a layer's buffer, a subject's estimate) then skip
+    a few dispatch-bound ops (a one-frame call is ~1 us an op). The key is the tensor's
+    identity, checked through a weak reference, and its version counter, so a new tensor or an
+    in-place change recomputes. Not used when the rest pose needs gradients, is an inference
+    tensor, or while compiling; entries are made outside inference mode, so a value made there
+    can still serve autograd later.
+    """
+    if rest_pose.requires_grad or rest_pose.is_inference() or torch.compiler.is_compiling():
+        return fn()
+    entry = _REST.get(id(rest_pose))
+    if (entry is None or entry[0]() is not rest_pose or entry[1] != rest_pose._version
+            or entry[2] is not tree):
+        if len(_REST) >= 64:
+            _REST.clear()
+        entry = (weakref.ref(rest_pose), rest_pose._version, tree, {})
+        _REST[id(rest_pose)] = entry
+    if name not in entry[3]:
+        with torch.inference_mode(False):
+            entry[3][name] = fn()
+    return entry[3][name]
 
 
 def _rest_bones(rest_pose: torch.Tensor, tree: LevelIndex) -> torch.Tensor:
-    return rest_pose - rest_pose[..., tree.parents, :]
+    """``r_j = rest_j - rest_pa(j)`` ``(..., J, 3)`` (the root's zero)."""
+    return _from_rest(
+        rest_pose, tree, "bones", lambda: rest_pose - rest_pose.index_select(-2, tree.parents)
+    )
 
 
 def _check_pose(x: torch.Tensor, name: str, skeleton: Skeleton, last: int) -> None:
@@ -63,55 +85,83 @@ def _check_pose(x: torch.Tensor, name: str, skeleton: Skeleton, last: int) -> No
     check_floating(x, name)
 
 
-_UNROLL_MIN = 2048  # frames from which the component kernel beats the level sweep (eager)
+def _to_block(x: torch.Tensor, tail: int) -> torch.Tensor:
+    """A block ``(c, ...)`` -> batch-last; a shared tensor (no batch dim) gets a frame dim of 1."""
+    return x[..., None] if x.ndim == tail else _fastkin.to_block(x)
 
 
-def _positions_levels(G, rest_bones, root, skeleton, batch):
-    """Level sweep of ``p_j = p_pa(j) + G_j r_j`` (``G`` unit, ``(..., J, 4)``)."""
-    tree = skeleton.level_index(G.device)
-    J = skeleton.num_joints
-    offsets = _quat_rotate(G.expand(*batch, J, 4), rest_bones.expand(*batch, J, 3))
-    offsets = offsets.index_copy(-2, tree.root_index, root.expand(*batch, 3)[..., None, :])
-    return tree.accumulate(offsets)
-
-
-def _fk_levels(L, rest_bones, root, skeleton, batch):
-    """The level sweep: ``L`` unit ``(..., J, 4)`` -> positions and global rotations."""
+def _fk_block(L, rest_bones, root, skeleton, need_global):
+    """FK of one block of frames ``(c, J, 4)`` (rest bones ``(J, 3)`` or ``(c, J, 3)``)."""
     tree = skeleton.level_index(L.device)
-    J = skeleton.num_joints
-    L = L.index_select(-2, tree.order)
-    G_levels = [L[..., :1, :]]
-    for start, stop, parent in tree.slices:
-        G_levels.append(quat_mul(G_levels[-1].index_select(-2, parent), L[..., start:stop, :]))
-    G = torch.cat(G_levels, dim=-2).index_select(-2, tree.inverse_order).expand(*batch, J, 4)
-    return _positions_levels(G, rest_bones, root, skeleton, batch), G
+    P, G = _fastkin.fk(_to_block(L, 2), _to_block(rest_bones, 2), _to_block(root, 1), tree,
+                       need_global)
+    return _fastkin.from_block(P), _fastkin.from_block(G)
 
 
-def _fk_unrolled(L, rest_bones, root, skeleton, batch):
-    return _fastkin.fk(L, rest_bones, root, skeleton.parents, skeleton.topological_order)
+def _positions_block(G, rest_bones, root, skeleton):
+    tree = skeleton.level_index(G.device)
+    Gb = _fastkin.unit(_to_block(G, 2)).index_select(0, tree.order)
+    rb = _to_block(rest_bones, 2).index_select(0, tree.order)
+    P = _fastkin.positions(Gb, rb, _to_block(root, 1), tree)
+    return (_fastkin.from_block(P.index_select(0, tree.inverse_order)),)
 
 
-def _unit(q: torch.Tensor) -> torch.Tensor:
-    return q * torch.rsqrt((q * q).sum(-1, keepdim=True))
+def _ik_block(pose, units, half, skeleton, local, need_global):
+    """IK of one block ``(c, J, 3)`` (unit rest bones and half turns from :func:`_ik_rest`)."""
+    tree = skeleton.level_index(pose.device)
+    anti = 1e-12 if pose.dtype == torch.float64 else 1e-6
+    L, G = _fastkin.ik(_to_block(pose, 2), _to_block(units, 2), _to_block(half, 2), tree,
+                       _tiny(pose), anti, local)
+    return _fastkin.from_block(L), (_fastkin.from_block(G) if need_global else None)
 
 
-def _fk_kernel(L, rest_pose, root, skeleton, unrolled: bool, need_global: bool = True):
+def _ik_rest(rest_pose, rest_bones, tree):
+    """Unit rest bones (zero where degenerate) and their antiparallel half turns (memoised)."""
+
+    def make():
+        units = safe_normalize(rest_bones)
+        zero = torch.zeros_like(units[..., :1])
+        return units, torch.cat([any_perpendicular(units), zero], dim=-1)
+
+    return _from_rest(rest_pose, tree, "ik", make)
+
+
+_LARGE_MIN = 80  # frames from which the batch-last kernel beats the few-op one (eager, measured)
+
+
+def _fk_kernel(L, rest_pose, root, skeleton, large: bool, need_global: bool = True):
     """FK on checked inputs; ``L`` need not be unit (FK keeps rest lengths even if ``|q| != 1``).
-    Returns (P, G); G is None unless ``need_global`` (a compiled graph then never stores it)."""
-    rest_bones = _rest_bones(rest_pose, skeleton.level_index(L.device))
-    batch = torch.broadcast_shapes(L.shape[:-2], rest_bones.shape[:-2], root.shape[:-1])
-    fk = _fk_unrolled if unrolled else _fk_levels
-    P, G = fk(_unit(L), rest_bones, root, skeleton, batch)
-    return P, (G if need_global else None)
+    Returns (P, G); G is None unless ``need_global``."""
+    tree = skeleton.level_index(L.device)
+    rest_bones = _rest_bones(rest_pose, tree)
+    shape = _broadcast(L.shape[:-2], rest_bones.shape[:-2], root.shape[:-1])
+    if not large and not need_global:
+        return _smallkin.fk_positions(L, rest_bones, root, tree), None
+    if not large:
+        G = _smallkin.rotations(_smallkin.unit(L), tree)
+        return _smallkin.positions(G, rest_bones, root, tree), G.expand(*shape, *G.shape[-2:])
+    batch = shape or (1,)
+    P, G = _fastkin.run_blocks(lambda L, r, root: _fk_block(L, r, root, skeleton, need_global),
+                   (L.expand(*batch, *L.shape[-2:]), rest_bones, root.expand(*batch, 3)),
+                   (2, 2, 1), batch)
+    return _unflat(P, shape), _unflat(G, shape)
 
 
-def _positions_kernel(G, rest_bones, root, skeleton, unrolled: bool):
+def _unflat(x, shape):
+    return None if x is None else x.view(*shape, *x.shape[x.ndim - 2:])
+
+
+def _positions_kernel(G, rest_bones, root, skeleton, large: bool):
     """The second half of FK from global rotations ``G`` ``(..., J, 4)`` (normalised here)."""
-    G = _unit(G)
-    if unrolled:
-        return _fastkin.positions(G, rest_bones, root, skeleton.parents, skeleton.topological_order)
-    batch = torch.broadcast_shapes(G.shape[:-2], rest_bones.shape[:-2], root.shape[:-1])
-    return _positions_levels(G, rest_bones, root, skeleton, batch)
+    tree = skeleton.level_index(G.device)
+    if not large:
+        return _smallkin.positions(_smallkin.unit(G), rest_bones, root, tree)
+    shape = _broadcast(G.shape[:-2], rest_bones.shape[:-2], root.shape[:-1])
+    batch = shape or (1,)
+    (P,) = _fastkin.run_blocks(lambda G, r, root: _positions_block(G, r, root, skeleton),
+                   (G.expand(*batch, *G.shape[-2:]), rest_bones, root.expand(*batch, 3)),
+                   (2, 2, 1), batch)
+    return _unflat(P, shape)
 
 
 def _fk_args(local_rotations, rest_pose, skeleton, root_position):
@@ -167,49 +217,30 @@ def forward_kinematics(
         ``(..., J, 3)`` positions in mm, and ``G`` when ``return_global``. Bone lengths are the
         rest pose's, always.
 
-    Small batches run the level sweep, batches of at least ``_UNROLL_MIN`` frames the
-    per-joint component kernel of :mod:`fusepose._fastkin` (same maths, faster at scale).
+    Small batches run the few-op formulation, batches of at least ``_LARGE_MIN`` frames the
+    batch-last kernel of :mod:`fusepose._fastkin` (same maths, faster at scale).
     """
     L, rest, root = _fk_args(local_rotations, rest_pose, skeleton, root_position)
-    unrolled = _numel(L.shape[:-2], rest.shape[:-2], root.shape[:-1]) >= _UNROLL_MIN
-    P, G = _fk_kernel(L, rest, root, skeleton, unrolled, return_global)
+    large = _numel(L.shape[:-2], rest.shape[:-2], root.shape[:-1]) >= _LARGE_MIN
+    P, G = _fk_kernel(L, rest, root, skeleton, large, return_global)
     return (P, G) if return_global else P
 
 
-def _ik_levels(pose, rest_bones, skeleton):
-    """All bones at once: ``G = quat_between(r, b)``, ``L = G_pa^-1 G`` as one gather."""
-    tree = skeleton.level_index(pose.device)
-    bones = pose - pose[..., tree.parents, :]
-    G = quat_between(rest_bones, bones)  # root: zero -> identity
-    L = quat_mul(quat_conj(G[..., tree.parents, :]), G)
-    root_ident = torch.zeros_like(G[..., tree.root, :])
-    root_ident[..., 3] = 1.0
-    L = L.index_copy(-2, tree.root_index, root_ident[..., None, :])
-    return L, G
-
-
-def _ik_unrolled(pose, rest_bones, skeleton, local=True):
-    units = safe_normalize(rest_bones)
-    zero = (units * units).sum(-1) < 0.5
-    half = torch.cat([any_perpendicular(units), torch.zeros_like(units[..., :1])], dim=-1)
-    anti = 1e-12 if pose.dtype == torch.float64 else 1e-6
-    return _fastkin.ik(
-        pose, units, zero, half, skeleton.parents, skeleton.topological_order, _tiny(pose), anti,
-        local,
-    )
-
-
 def _ik_kernel(
-    pose, rest_pose, skeleton, unrolled: bool, local: bool = True, need_global: bool = True
+    pose, rest_pose, skeleton, large: bool, local: bool = True, need_global: bool = True
 ):
-    """IK on checked inputs -> (L, G); ``local=False`` lets the component kernel skip ``L``
-    (None then; the level sweep returns it anyway); G is None unless ``need_global``."""
-    rest_bones = _rest_bones(rest_pose, skeleton.level_index(pose.device))
-    if unrolled:
-        L, G = _ik_unrolled(pose, rest_bones, skeleton, local)
-    else:
-        L, G = _ik_levels(pose, rest_bones, skeleton)
-    return L, (G if need_global else None)
+    """IK on checked inputs -> (L, G); ``L`` is None unless ``local``, G unless ``need_global``."""
+    tree = skeleton.level_index(pose.device)
+    rest_bones = _rest_bones(rest_pose, tree)
+    if not large:
+        G = _smallkin.bone_rotations(pose, *_ik_rest(rest_pose, rest_bones, tree), tree)
+        return (_smallkin.local_rotations(G, tree) if local else None), (G if need_global else None)
+    shape = _broadcast(pose.shape[:-2], rest_bones.shape[:-2])
+    batch = shape or (1,)
+    units, half = _ik_rest(rest_pose, rest_bones, tree)
+    L, G = _fastkin.run_blocks(lambda P, u, h: _ik_block(P, u, h, skeleton, local, need_global),
+                   (pose.expand(*batch, *pose.shape[-2:]), units, half), (2, 2, 2), batch)
+    return _unflat(L, shape), _unflat(G, shape)
 
 
 def _ik_args(pose, rest_pose, skeleton):
@@ -238,107 +269,67 @@ def inverse_kinematics(
         A zero-length observed bone gets ``G_j = I``; an antiparallel one a half turn about a
         stable perpendicular axis; a NaN joint makes NaN only the rotations it determines.
 
-    Like :func:`forward_kinematics`, large batches run the component kernel.
+    Like :func:`forward_kinematics`, large batches run the batch-last kernel.
     """
     pose, rest = _ik_args(pose, rest_pose, skeleton)
-    unrolled = _numel(pose.shape[:-2], rest.shape[:-2]) >= _UNROLL_MIN
-    L, G = _ik_kernel(pose, rest, skeleton, unrolled, need_global=return_global)
+    large = _numel(pose.shape[:-2], rest.shape[:-2]) >= _LARGE_MIN
+    L, G = _ik_kernel(pose, rest, skeleton, large, need_global=return_global)
     return (L, G) if return_global else L
 
 
-_COMPILED: dict[tuple[str, bool], object] = {}
+_COMPILED: dict[str, object] = {}
 
 
-# One function (so one code object, one dynamo cache) per formulation: a call then checks the
-# guards of its own few graphs only.
-def _fk_levels_kernel(L, rest, root, skeleton, need_global):
-    return _fk_kernel(L, rest, root, skeleton, False, need_global)
-
-
-def _fk_unrolled_kernel(L, rest, root, skeleton, need_global):
-    return _fk_kernel(L, rest, root, skeleton, True, need_global)
-
-
-def _ik_levels_kernel(pose, rest, skeleton, need_global):
-    return _ik_kernel(pose, rest, skeleton, False, need_global=need_global)
-
-
-def _ik_unrolled_kernel(pose, rest, skeleton, need_global):
-    return _ik_kernel(pose, rest, skeleton, True, need_global=need_global)
-
-
-_KERNELS = {
-    ("fk", False): _fk_levels_kernel, ("fk", True): _fk_unrolled_kernel,
-    ("ik", False): _ik_levels_kernel, ("ik", True): _ik_unrolled_kernel,
-}
-
-
-def _compiled_kernel(name: str, unrolled: bool):
-    """``torch.compile(dynamic=True)`` of a kernel, built on first use (compiling takes seconds;
-    dynamo then caches one graph per skeleton)."""
-    key = (name, unrolled)
-    if key not in _COMPILED:
-        _COMPILED[key] = torch.compile(_KERNELS[key], dynamic=True)
-    return _COMPILED[key]
-
-
-_COMPILED_UNROLL_MIN = 256  # compiled: the level sweep graph is cheaper to launch below this
-_CHUNK = 4096  # compiled: frames a call, so that a call's intermediates stay in cache
+def _compiled(name: str, fn):
+    """``torch.compile(dynamic=True)`` of a block kernel, built on first use (compiling takes
+    seconds; dynamo then caches one graph per skeleton and option set)."""
+    if name not in _COMPILED:
+        _COMPILED[name] = torch.compile(fn, dynamic=True)
+    return _COMPILED[name]
 
 
 def run_chunked(call, tensors, tails, batch):
-    """``call(*tensors)`` over blocks of ``_CHUNK`` frames of the flattened ``batch``, outputs
-    concatenated (a kernel returns a tuple of tensors ``batch + (...)`` or None).
-
-    ``tails`` gives each tensor's number of non-batch dims; a tensor without batch dims (a
-    shared rest pose) goes whole to every block. Small batches make a single call. Compiled
-    kernels run 1.5-2x faster this way at 65536 frames: 4096 frames of intermediates fit in
-    the cache, 65536 do not.
-    """
-    n = _numel(batch)
-    if n <= 2 * _CHUNK:
+    """``call(*tensors)`` over blocks of ``_fastkin.BLOCK`` frames of the flattened ``batch``
+    (a tensor without batch dims goes whole to every block), outputs concatenated back into
+    ``batch + (...)``. One call when the batch fits one block."""
+    if _numel(batch) <= _fastkin.BLOCK:
         return call(*tensors)
-    flat = [
-        x if x.ndim == t else x.expand(*batch, *x.shape[x.ndim - t:]).reshape(n, *x.shape[x.ndim - t:])
-        for x, t in zip(tensors, tails, strict=True)
-    ]
-    shared = [x.ndim == t for x, t in zip(tensors, tails, strict=True)]
-    outs = [
-        call(*(x if sh else x[i:i + _CHUNK] for x, sh in zip(flat, shared, strict=True)))
-        for i in range(0, n, _CHUNK)
-    ]
-    return tuple(
-        None if parts[0] is None else torch.cat(parts).view(*batch, *parts[0].shape[1:])
-        for parts in zip(*outs, strict=True)
-    )
+    return _fastkin.run_blocks(call, tensors, tails, batch)
 
 
 def compiled_forward_kinematics(
     local_rotations, rest_pose, skeleton, root_position=None, return_global=False
 ):
-    """:func:`forward_kinematics` with its kernel compiled by ``torch.compile`` (same arguments,
-    same results). Argument checks run eagerly, so the compiled graph has no breaks. The first
-    call per skeleton compiles (seconds); use it for repeated calls (streaming, large batches)."""
+    """:func:`forward_kinematics` with its batch-last block kernel compiled by ``torch.compile``
+    (same arguments, same results). Argument checks run eagerly, so the compiled graph has no
+    breaks. The first call per skeleton compiles (seconds); use it for repeated calls."""
     L, rest, root = _fk_args(local_rotations, rest_pose, skeleton, root_position)
-    batch = _broadcast(L.shape[:-2], rest.shape[:-2], root.shape[:-1])
-    kernel = _compiled_kernel("fk", _numel(batch) >= _COMPILED_UNROLL_MIN)
-    P, G = run_chunked(
-        lambda L, rest, root: kernel(L, rest, root, skeleton, return_global),
-        (L, rest, root), (2, 2, 1), batch,
+    rest_bones = _rest_bones(rest, skeleton.level_index(L.device))
+    shape = _broadcast(L.shape[:-2], rest.shape[:-2], root.shape[:-1])
+    batch = shape or (1,)
+    kernel = _compiled("fk", _fk_block)
+    P, G = _fastkin.run_blocks(
+        lambda L, r, root: kernel(L, r, root, skeleton, return_global),
+        (L.expand(*batch, *L.shape[-2:]), rest_bones, root.expand(*batch, 3)), (2, 2, 1), batch,
     )
+    P, G = _unflat(P, shape), _unflat(G, shape)
     return (P, G) if return_global else P
 
 
 def compiled_inverse_kinematics(pose, rest_pose, skeleton, return_global=False):
-    """:func:`inverse_kinematics` with its kernel compiled (see
+    """:func:`inverse_kinematics` with its block kernel compiled (see
     :func:`compiled_forward_kinematics`)."""
     pose, rest = _ik_args(pose, rest_pose, skeleton)
-    batch = _broadcast(pose.shape[:-2], rest.shape[:-2])
-    kernel = _compiled_kernel("ik", _numel(batch) >= _COMPILED_UNROLL_MIN)
-    L, G = run_chunked(
-        lambda pose, rest: kernel(pose, rest, skeleton, return_global),
-        (pose, rest), (2, 2), batch,
+    tree = skeleton.level_index(pose.device)
+    units, half = _ik_rest(rest, _rest_bones(rest, tree), tree)
+    shape = _broadcast(pose.shape[:-2], rest.shape[:-2])
+    batch = shape or (1,)
+    kernel = _compiled("ik", _ik_block)
+    L, G = _fastkin.run_blocks(
+        lambda P, u, h: kernel(P, u, h, skeleton, True, return_global),
+        (pose.expand(*batch, *pose.shape[-2:]), units, half), (2, 2, 2), batch,
     )
+    L, G = _unflat(L, shape), _unflat(G, shape)
     return (L, G) if return_global else L
 
 
