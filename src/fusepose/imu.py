@@ -103,11 +103,11 @@ def normalize_readings(q: torch.Tensor, name: str = "quaternions", tol: float = 
     norm = torch.linalg.vector_norm(q, dim=-1, keepdim=True)
     if norm.numel() == 0:
         return q / norm
-    off = torch.where(torch.isfinite(norm), (norm - 1.0).abs(), torch.zeros_like(norm))
-    # One host sync for both checks (NaN == 0 is False, so missing readings pass).
-    any_zero, worst = torch.stack([(norm == 0).any().to(off.dtype), off.amax()]).tolist()
-    if any_zero:
+    # One pass and one host sync for both checks; missing (NaN) readings count as unit.
+    low, high = torch.stack(torch.aminmax(torch.nan_to_num(norm, nan=1.0, posinf=1.0))).tolist()
+    if low == 0:
         raise ValueError(f"{name} contains a zero quaternion (no rotation); mark it missing (NaN)")
+    worst = max(high - 1.0, 1.0 - low)
     if worst > tol:
         warnings.warn(
             f"{name} are not unit quaternions (|q| off by up to {worst:.3g}); normalising",

@@ -18,13 +18,24 @@ Options beyond the paper, all off by default:
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import torch
 from torch import nn
 
+from fusepose import _fastkin
+from fusepose.fusion import _fastfuse
 from fusepose.fusion.result import FusionResult, prepare_inputs, screening_weights
-from fusepose.kinematics import _ik_kernel, _numel, _positions_kernel, _rest_bones, run_chunked
+from fusepose.kinematics import (
+    _LARGE_MIN,
+    _broadcast,
+    _ik_kernel,
+    _ik_rest,
+    _positions_kernel,
+    _rest_bones,
+    run_chunked,
+)
 from fusepose.rotations import (
     quat_apply,
     quat_conj,
@@ -100,19 +111,17 @@ def kine_fuse(
     """
     return _kine_fuse(
         pose_vis, imu_rotations, imu_joints, rest_pose, skeleton, threshold, imu_valid, soft,
-        imu_twist, keep_local, _fuse_kernel, _UNROLL_MIN, chunked=False,
+        imu_twist, keep_local, compiled=False,
     )
 
 
-_UNROLL_MIN = 2048  # frames from which the component kernels of FK / IK run (eager)
-_COMPILED_UNROLL_MIN = 256
-_COMPILED: list = []
+_COMPILED: dict[str, object] = {}
 
 
-def _compiled_fuse_kernel():
-    if not _COMPILED:  # compiling takes seconds: only on first use
-        _COMPILED.append(torch.compile(_fuse_kernel, dynamic=True))
-    return _COMPILED[0]
+def _compiled(name: str, fn):
+    if name not in _COMPILED:  # compiling takes seconds: only on first use
+        _COMPILED[name] = torch.compile(fn, dynamic=True)
+    return _COMPILED[name]
 
 
 def compiled_kine_fuse(
@@ -124,30 +133,48 @@ def compiled_kine_fuse(
     The first call per skeleton and option set compiles (tens of seconds on 2 cores)."""
     return _kine_fuse(
         pose_vis, imu_rotations, imu_joints, rest_pose, skeleton, threshold, imu_valid, soft,
-        imu_twist, keep_local, _compiled_fuse_kernel(), _COMPILED_UNROLL_MIN, chunked=True,
+        imu_twist, keep_local, compiled=True,
     )
 
 
 def _kine_fuse(
     pose_vis, imu_rotations, imu_joints, rest_pose, skeleton, threshold, imu_valid, soft,
-    imu_twist, keep_local, kernel, unroll_min, chunked,
+    imu_twist, keep_local, compiled: bool,
 ) -> FusionResult:
     q_imu, joints, rest_pose = prepare_inputs(
         pose_vis, imu_rotations, imu_joints, rest_pose, skeleton, imu_valid
     )
     keep = _keep_local_mask(keep_local, skeleton, pose_vis)
-    batch = torch.broadcast_shapes(pose_vis.shape[:-2], q_imu.shape[:-2], rest_pose.shape[:-2])
-    unrolled, threshold = _numel(batch) >= unroll_min, float(threshold)
-
-    def call(pose_vis, q_imu, rest_pose):
-        return kernel(
-            pose_vis, q_imu, rest_pose, skeleton, joints, threshold, soft, imu_twist, keep, unrolled
+    shape = _broadcast(pose_vis.shape[:-2], q_imu.shape[:-2], rest_pose.shape[:-2])
+    large, threshold = math.prod(shape) >= _LARGE_MIN, float(threshold)
+    if soft is None and not imu_twist and keep is None and (large or compiled):
+        # The paper's KineFuse in the batch-last layout, in blocks of frames.
+        tree = skeleton.level_index(pose_vis.device)
+        rest_bones = _rest_bones(rest_pose, tree)
+        units, half = _ik_rest(rest_pose, rest_bones, tree)
+        block = _compiled("block", _fastfuse.fuse_block) if compiled else _fastfuse.fuse_block
+        batch = shape or (1,)
+        outs = _fastkin.run_blocks(
+            lambda P, Q, r, u, h: block(P, Q, r, u, h, skeleton, joints, threshold),
+            (pose_vis.expand(*batch, *pose_vis.shape[-2:]), q_imu.expand(*batch, *q_imu.shape[-2:]),
+             rest_bones, units, half),
+            (2, 2, 2, 2, 2), batch,
         )
-
-    if chunked and (keep is None or keep.ndim == 1):
-        pose, L, G, angles, weights = run_chunked(call, (pose_vis, q_imu, rest_pose), (2, 2, 2), batch)
+        pose, L, G, angles, weights = (x.view(*shape, *x.shape[len(batch):]) for x in outs)
     else:
-        pose, L, G, angles, weights = call(pose_vis, q_imu, rest_pose)
+        kernel = _compiled("kernel", _fuse_kernel) if compiled else _fuse_kernel
+
+        def call(pose_vis, q_imu, rest_pose):
+            return kernel(
+                pose_vis, q_imu, rest_pose, skeleton, joints, threshold, soft, imu_twist, keep, large
+            )
+
+        if compiled and (keep is None or keep.ndim == 1):
+            pose, L, G, angles, weights = run_chunked(
+                call, (pose_vis, q_imu, rest_pose), (2, 2, 2), shape
+            )
+        else:
+            pose, L, G, angles, weights = call(pose_vis, q_imu, rest_pose)
     return FusionResult(
         pose=pose, replaced=weights > 0.5, angles=angles, weights=weights, imu_joints=joints,
         local_rotations=L, global_rotations=G,
@@ -155,12 +182,12 @@ def _kine_fuse(
 
 
 def _fuse_kernel(pose_vis, q_imu, rest_pose, skeleton, joints, threshold, soft, imu_twist, keep,
-                 unrolled):
+                 large):
     """Alg. 1 on checked inputs: IK, screening, FK -> (pose, L, G, angles, weights)."""
     tree = skeleton.level_index(pose_vis.device)
     index = torch.tensor(joints, device=pose_vis.device)
     rest_bones = _rest_bones(rest_pose, tree)
-    L_vis, G_vis = _ik_kernel(pose_vis, rest_pose, skeleton, unrolled, local=keep is not None)
+    L_vis, G_vis = _ik_kernel(pose_vis, rest_pose, skeleton, large, local=keep is not None)
     batch = torch.broadcast_shapes(G_vis.shape[:-2], q_imu.shape[:-2])
     G_vis = G_vis.expand(*batch, *G_vis.shape[-2:])
     q_imu = q_imu.expand(*batch, *q_imu.shape[-2:])
@@ -188,7 +215,7 @@ def _fuse_kernel(pose_vis, q_imu, rest_pose, skeleton, joints, threshold, soft, 
     L = quat_mul(quat_conj(G[..., tree.parents, :]), G)
     L = L.index_copy(-2, tree.root_index, G[..., tree.root_index, :])  # G_root = identity
     # FK of L on the rest pose: its global rotations are G again, so only the positions remain.
-    pose = _positions_kernel(G, rest_bones, pose_vis[..., tree.root, :], skeleton, unrolled)
+    pose = _positions_kernel(G, rest_bones, pose_vis[..., tree.root, :], skeleton, large)
     return pose, L, G, angles, weights
 
 
