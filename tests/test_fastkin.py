@@ -194,6 +194,7 @@ def test_compiled_wrappers_match_eager(monkeypatch):
     s = Skeleton(names=("root", "a", "b", "c"), parents=(-1, 0, 1, 1))
     rest = torch.tensor([[0.0, 0, 0], [0, 100, 0], [0, 200, 0], [50, 100, 0]], dtype=torch.float64)
     monkeypatch.setattr(_fastkin, "BLOCK", 3)
+    monkeypatch.setattr(K, "_LARGE_MIN", 1)  # small calls through the graph too
     for B in (2, 11):
         L = random_quats((B, 4), B)
         P, G = K.compiled_forward_kinematics(L, rest, s, return_global=True)

@@ -302,10 +302,15 @@ def compiled_forward_kinematics(
 ):
     """:func:`forward_kinematics` with its batch-last block kernel compiled by ``torch.compile``
     (same arguments, same results). Argument checks run eagerly, so the compiled graph has no
-    breaks. The first call per skeleton compiles (seconds); use it for repeated calls."""
+    breaks. The first large call per skeleton compiles (seconds); use it for repeated calls.
+    Calls under ``_LARGE_MIN`` frames run the eager few-op kernel, which starts faster than any
+    graph."""
     L, rest, root = _fk_args(local_rotations, rest_pose, skeleton, root_position)
-    rest_bones = _rest_bones(rest, skeleton.level_index(L.device))
     shape = _broadcast(L.shape[:-2], rest.shape[:-2], root.shape[:-1])
+    if math.prod(shape) < _LARGE_MIN:  # the eager few-op kernel launches faster than a graph
+        P, G = _fk_kernel(L, rest, root, skeleton, False, return_global)
+        return (P, G) if return_global else P
+    rest_bones = _rest_bones(rest, skeleton.level_index(L.device))
     batch = shape or (1,)
     kernel = _compiled("fk", _fk_block)
     P, G = _fastkin.run_blocks(
@@ -320,9 +325,12 @@ def compiled_inverse_kinematics(pose, rest_pose, skeleton, return_global=False):
     """:func:`inverse_kinematics` with its block kernel compiled (see
     :func:`compiled_forward_kinematics`)."""
     pose, rest = _ik_args(pose, rest_pose, skeleton)
+    shape = _broadcast(pose.shape[:-2], rest.shape[:-2])
+    if math.prod(shape) < _LARGE_MIN:  # the eager few-op kernel launches faster than a graph
+        L, G = _ik_kernel(pose, rest, skeleton, False, need_global=return_global)
+        return (L, G) if return_global else L
     tree = skeleton.level_index(pose.device)
     units, half = _ik_rest(rest, _rest_bones(rest, tree), tree)
-    shape = _broadcast(pose.shape[:-2], rest.shape[:-2])
     batch = shape or (1,)
     kernel = _compiled("ik", _ik_block)
     L, G = _fastkin.run_blocks(

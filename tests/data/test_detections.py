@@ -24,7 +24,7 @@ from helpers import studio_camera
 SK = Skeleton.preset("totalcapture16")
 NOISELESS = DetectionConfig(
     subcell_jitter=0.0, pixel_sigma=0.0, joint_sigma={}, default_joint_sigma=0.0,
-    exposure_frames=0.0, visible_outlier_prob=0.0, occluded_scale=0.0, lr_swap_prob=0.0,
+    exposure_s=0.0, visible_outlier_prob=0.0, occluded_scale=0.0, lr_swap_prob=0.0,
 )
 
 
@@ -100,6 +100,28 @@ def test_quantisation_error_bounded_by_the_grid():
     det = simulate_detections(x, SK, cams, NOISELESS)
     bound = 0.5 * 4 / 2 / box_scale(det.boxes, 320)[..., None, None]
     assert ((det.points - det.projections).abs() <= bound + 1e-9).all()
+
+
+def test_motion_blur_is_the_shutters_whatever_frames_are_filmed():
+    # A subject gliding at 1.5 m/s, filmed at 60 fps and every 8th frame (the studio's test
+    # split): the blur is the 1/120 s shutter's smear in both, not a fraction of the frame gap.
+    cfg = dataclasses.replace(NOISELESS, subcell_recovery=1.0, exposure_s=1 / 120)
+    rest = SK.rest_pose().to(torch.float64) + torch.tensor([-1500.0, 0.0, 1000.0], dtype=torch.float64)
+    t = torch.arange(121, dtype=torch.float64) / 60  # x from -1.5 to 1.5 m
+    x = rest + 1500.0 * t[:, None, None] * torch.tensor([1.0, 0.0, 0.0], dtype=torch.float64)
+    cams = studio_rig()
+    blur = {}
+    for step in (1, 8):
+        det = simulate_detections(x[::step], SK, cams, cfg, seed=3, fps=60.0 / step)
+        off = (det.points - det.projections).norm(dim=-1)[1:]  # (T-1, V, J)
+        speed = (det.projections[1:] - det.projections[:-1]).norm(dim=-1) * 60.0 / step  # px/s
+        assert (off <= 0.5 / 120 * speed + 1e-9).all()  # within half the shutter's smear
+        blur[step] = off.pow(2).mean().sqrt()
+    assert 0.8 < float(blur[8] / blur[1]) < 1.25, blur
+    with pytest.raises(ValueError, match="exposure_s"):
+        DetectionConfig(exposure_s=-1.0)
+    with pytest.raises(ValueError, match="fps"):
+        simulate_detections(x[:2], SK, cams, cfg, fps=0.0)
 
 
 def test_left_right_confusion_rate_as_configured():

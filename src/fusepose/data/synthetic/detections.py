@@ -15,8 +15,9 @@ and in Iskakov et al.) by a model of how such a network errs. For joint ``j`` in
    joint's own projected bone (``along_limb`` times the across-bone error, RMS kept: a keypoint's
    place along a limb is ambiguous, the limb's edges pin it across; this is the bone stretch of
    heatmap estimates the paper's Fig. 7 shows), correlated over ``correlation_s`` seconds (a network's error follows the slowly changing
-   appearance), plus motion blur along the joint's image velocity over
-   ``exposure_frames`` (fast wrists and ankles smear), plus a rare gross outlier
+   appearance), plus motion blur along the joint's image velocity over the shutter time
+   ``exposure_s`` (fast wrists and ankles smear; a time in seconds, so a motion filmed only every
+   n-th frame, as the studio's splits, blurs as much as at its full rate), plus a rare gross outlier
    (``visible_outlier_prob``, Gaussian of ``visible_outlier_sigma``). Unusual poses are harder
    for a network trained mostly on upright people: the noise (and the occluded scale below) is
    multiplied by ``1 + pose_gain * novelty_t``, :func:`pose_novelty` (0 upright, arms and legs
@@ -85,7 +86,7 @@ class DetectionConfig:
     pose_gain: float = 3.0
     along_limb: float = 2.0
     correlation_s: float = 0.1
-    exposure_frames: float = 0.5
+    exposure_s: float = 0.5 / 60.0
     visible_outlier_prob: float = 0.005
     visible_outlier_sigma: float = 12.0
     occluded_scale: float = 6.0
@@ -104,6 +105,8 @@ class DetectionConfig:
                 f"crop_size, heatmap_stride and occluded_dof must be positive, got "
                 f"{self.crop_size}, {self.heatmap_stride}, {self.occluded_dof}"
             )
+        if self.exposure_s < 0:
+            raise ValueError(f"exposure_s must be >= 0 seconds, got {self.exposure_s}")
         for name in ("visible_outlier_prob", "lr_swap_prob", "subcell_recovery"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
@@ -271,13 +274,16 @@ def simulate_detections(
         config: error model parameters (:class:`DetectionConfig` defaults: calibrated so that
             confidence-weighted triangulation lands near the paper's AlgTri baseline).
         seed: seed of every random draw.
-        fps: frame rate of ``positions`` (temporal correlation, motion blur).
+        fps: frame rate of ``positions`` (temporal correlation; image velocity for the motion
+            blur, from consecutive frames ``1 / fps`` seconds apart).
         body: capsules for the occlusion test (default :func:`capsule_body` of ``skeleton``).
 
     Returns:
         :class:`Detections`, tensors in the dtype/device of ``positions``.
     """
     check_motion(positions, skeleton, cameras)
+    if not fps > 0:
+        raise ValueError(f"fps must be positive, got {fps}")
     cfg = config or DetectionConfig()
     body = body or capsule_body(skeleton)
     T, J, V = positions.shape[0], skeleton.num_joints, len(cameras)
@@ -294,10 +300,12 @@ def simulate_detections(
     hard = (1 + cfg.pose_gain * pose_novelty(x, skeleton))[:, None, None, None]  # (T, 1, 1, 1)
     e = hard * sigma * _smooth_normal((T, V, J, 2), cfg.correlation_s * fps, g)
     e = _along_limb(e, uv, skeleton, cfg.along_limb)
+    # Image velocity in px/s (frames 1/fps s apart) over the shutter time: the blur is the
+    # camera's, the same whichever frames of the motion are filmed (not a fraction of the gap).
     velocity = torch.zeros_like(uv)
-    velocity[1:] = uv[1:] - uv[:-1]
+    velocity[1:] = (uv[1:] - uv[:-1]) * fps
     velocity[0] = velocity[1] if T > 1 else 0.0
-    blur = cfg.exposure_frames * (torch.rand(T, V, J, 1, generator=g, dtype=torch.float64) - 0.5)
+    blur = cfg.exposure_s * (torch.rand(T, V, J, 1, generator=g, dtype=torch.float64) - 0.5)
     e = e + blur * velocity * scale
     outlier = torch.rand(T, V, J, 1, generator=g, dtype=torch.float64) < cfg.visible_outlier_prob
     e = e + outlier * cfg.visible_outlier_sigma * torch.randn(T, V, J, 2, generator=g,
