@@ -6,9 +6,10 @@ port of Alg. 1 does); fusepose fuses the whole batch in one call.
     python benchmarks/fusion.py [--sizes 1 64 4096 65536] [--no-compile]
 
 16 joints, 8 IMUs (limbs8), float32, CPU. Prints frames per second and the ratio to the loop.
-Variants: ``eager`` (the public functions; KineFuse switches to the component-form FK/IK kernels
-from ``_UNROLL_MIN`` frames) and ``compiled`` (``compiled_kine_fuse``: IK, screening and FK in one
-``torch.compile`` graph, checks outside it; NaiveFuse under plain ``torch.compile``).
+Variants: ``eager`` (the public functions; from ``_LARGE_MIN`` frames KineFuse runs IK, screening
+and FK in the batch-last blocks of ``fusepose.fusion._fastfuse``) and ``compiled``
+(``compiled_kine_fuse``: that block kernel under ``torch.compile``, checks outside it; NaiveFuse
+under plain ``torch.compile``).
 """
 
 from __future__ import annotations
@@ -42,7 +43,7 @@ def main() -> None:
         compiled = {
             "NaiveFuse": torch.compile(naive_fuse, dynamic=True), "KineFuse": compiled_kine_fuse
         }
-        for B in (8, 512):  # KineFuse: both formulations' graphs
+        for B in (1, 8):  # sizes 1 and >1: two graphs under dynamic shapes
             L = roma.random_unitquat((B, 16))
             P, G = forward_kinematics(L, rest, s, return_global=True)
             for f in compiled.values():

@@ -68,7 +68,8 @@ def fuse_block(pose_vis, q_imu, rest_bones, units, half, skeleton, joints, thres
     G_vis = _fastkin.bone_rotations(P, _block(units, 2), _block(half, 2), tree, tiny, anti)
     Q = _fastkin.to_block(q_imu)  # (K, 4, c)
     b_imu = _fastkin.rotate(Q.unbind(1), r.index_select(0, index).unbind(1))
-    b_vis = P.index_select(0, index) - P.index_select(0, tree.parents.index_select(0, index))
+    parents_k = _index(tuple(skeleton.parents[j] for j in joints), device)
+    b_vis = P.index_select(0, index) - P.index_select(0, parents_k)
     angles = _angle(b_imu, b_vis.unbind(1), tiny)  # (K, c)
     weights = (angles > threshold).to(dtype)  # NaN angle: 0
     # A unit reading is NaN in all components or none (missing readings are NaN, normalised).

@@ -185,26 +185,27 @@ def _fuse_kernel(pose_vis, q_imu, rest_pose, skeleton, joints, threshold, soft, 
                  large):
     """Alg. 1 on checked inputs: IK, screening, FK -> (pose, L, G, angles, weights)."""
     tree = skeleton.level_index(pose_vis.device)
-    index = torch.tensor(joints, device=pose_vis.device)
+    index = _fastfuse._index(joints, pose_vis.device)
+    parents_k = _fastfuse._index(tuple(skeleton.parents[j] for j in joints), pose_vis.device)
     rest_bones = _rest_bones(rest_pose, tree)
     L_vis, G_vis = _ik_kernel(pose_vis, rest_pose, skeleton, large, local=keep is not None)
-    batch = torch.broadcast_shapes(G_vis.shape[:-2], q_imu.shape[:-2])
+    batch = _broadcast(G_vis.shape[:-2], q_imu.shape[:-2])
     G_vis = G_vis.expand(*batch, *G_vis.shape[-2:])
     q_imu = q_imu.expand(*batch, *q_imu.shape[-2:])
-    rest_k = rest_bones[..., index, :].expand(*batch, len(joints), 3)
-    G_vis_k = G_vis[..., index, :]
-    parents_k = tree.parents[index]
-    b_vis = (pose_vis[..., index, :] - pose_vis[..., parents_k, :]).expand_as(rest_k)
-    angles = vector_angle(quat_apply(q_imu, rest_k), b_vis)
+    rest_k = rest_bones.index_select(-2, index).expand(*batch, len(joints), 3)
+    G_vis_k = G_vis.index_select(-2, index)
+    b_vis = pose_vis.index_select(-2, index) - pose_vis.index_select(-2, parents_k)
+    angles = vector_angle(quat_apply(q_imu, rest_k), b_vis.expand_as(rest_k))
     weights = screening_weights(angles, threshold, soft)
-    imu_ok = torch.isfinite(q_imu).all(-1)
-    weights = torch.where(imu_ok & ~torch.isfinite(b_vis).all(-1), 1.0, weights)
+    imu_ok = q_imu[..., 3] == q_imu[..., 3]  # normalised readings: NaN in all components or none
+    # With the reading present, a NaN angle means a missing vision bone: take the IMU.
+    weights = torch.where(imu_ok & (angles != angles), 1.0, weights)
     q_imu = torch.where(imu_ok[..., None], q_imu, G_vis_k)  # a missing reading falls back to vision
     base = G_vis_k
     if imu_twist:
         _, twist = swing_twist(q_imu, rest_k)
         base = torch.where(imu_ok[..., None], quat_mul(G_vis_k, twist), G_vis_k)
-    base = torch.where(torch.isfinite(base), base, q_imu)
+    base = torch.where(base[..., 3:] == base[..., 3:], base, q_imu)  # NaN in all comps or none
     if soft is None:
         G_k = torch.where(weights[..., None] > 0.5, q_imu, base)
     else:
@@ -212,8 +213,7 @@ def _fuse_kernel(pose_vis, q_imu, rest_pose, skeleton, joints, threshold, soft, 
     G = G_vis.index_copy(-2, index, G_k)
     if keep is not None:
         G = _sweep_keep_local(G, L_vis, keep, skeleton)
-    L = quat_mul(quat_conj(G[..., tree.parents, :]), G)
-    L = L.index_copy(-2, tree.root_index, G[..., tree.root_index, :])  # G_root = identity
+    L = quat_mul(quat_conj(G.index_select(-2, tree.parents)), G)  # G_root = I: L_root = I
     # FK of L on the rest pose: its global rotations are G again, so only the positions remain.
     pose = _positions_kernel(G, rest_bones, pose_vis[..., tree.root, :], skeleton, large)
     return pose, L, G, angles, weights
