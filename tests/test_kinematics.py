@@ -147,3 +147,17 @@ def test_non_unit_quaternions_still_keep_rest_lengths():
     L = random_quats((4, 16), 1) * 3.0
     P = forward_kinematics(L, rest, s)
     assert_close(s.bone_lengths(P), s.bone_lengths(rest).expand(4, -1), 1e-9, "lengths")
+
+
+def test_functorch_vmap_and_jacrev():
+    """No data-dependent control flow: ``torch.func`` transforms work through FK and IK."""
+    s = Skeleton.preset("totalcapture16")
+    rest = s.rest_pose().double()
+    L = random_quats((4, s.num_joints), 31)
+    P = forward_kinematics(L, rest, s)
+    L_ik = torch.func.vmap(lambda p: inverse_kinematics(p, rest, s))(P)
+    assert torch.allclose(L_ik, inverse_kinematics(P, rest, s), atol=1e-12)
+    P_fk = torch.func.vmap(lambda q: forward_kinematics(q, rest, s))(L)
+    assert torch.allclose(P_fk, P, atol=1e-9)
+    J = torch.func.jacrev(lambda p: inverse_kinematics(p, rest, s))(P[0])
+    assert J.shape == (s.num_joints, 4, s.num_joints, 3) and torch.isfinite(J).all()

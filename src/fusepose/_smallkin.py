@@ -129,8 +129,7 @@ def bone_rotations(pose, u, half, tree: LevelIndex) -> torch.Tensor:
     w = 1.0 + (u * v).sum(-1, keepdim=True)
     q = torch.cat([torch.linalg.cross(u, v, dim=-1), w], dim=-1)
     flip = w < (1e-12 if pose.dtype == torch.float64 else 1e-6)  # antiparallel: axis lost
-    if torch.compiler.is_compiling() or bool(flip.any()):
-        q = torch.where(flip, half, q)
+    q = torch.where(flip, half, q)
     return unit(q)  # |q| > 0 in every branch; w >= 0
 
 

@@ -60,12 +60,15 @@ def _from_rest(rest_pose: torch.Tensor, tree: LevelIndex, name: str, fn):
     """
     if rest_pose.requires_grad or rest_pose.is_inference() or torch.compiler.is_compiling():
         return fn()
+    try:
+        version = rest_pose._version
+    except (AttributeError, RuntimeError):  # tensors without a version counter (subclasses)
+        return fn()
     entry = _REST.get(id(rest_pose))
-    if (entry is None or entry[0]() is not rest_pose or entry[1] != rest_pose._version
-            or entry[2] is not tree):
+    if entry is None or entry[0]() is not rest_pose or entry[1] != version or entry[2] is not tree:
         if len(_REST) >= 64:
             _REST.clear()
-        entry = (weakref.ref(rest_pose), rest_pose._version, tree, {})
+        entry = (weakref.ref(rest_pose), version, tree, {})
         _REST[id(rest_pose)] = entry
     if name not in entry[3]:
         with torch.inference_mode(False):
