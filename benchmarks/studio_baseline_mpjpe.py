@@ -5,7 +5,11 @@ motion in the default views of the studio rig, triangulates them with the confid
 and prints the per-joint MPJPE next to the paper's Total Capture baseline, with ratios.
 
     .venv/bin/python benchmarks/studio_baseline_mpjpe.py [--seconds 60] [--subjects 2] [--seed 0]
-        [--quick-motion]
+        [--quick-motion] [--stride N] [--bvh FILE ...]
+
+``--bvh`` films real clips instead (whole clips at 60 fps, centred as in the demo's studio);
+``--stride N`` films every n-th frame only, as the demo's splits (test: 8), which must give the
+same figures up to sampling (the error model's blur and correlation are in seconds).
 
 Uses the procedural generator (:mod:`fusepose.data.synthetic.motion`) when it is installed, else
 (or with ``--quick-motion``) a small built-in walking/acting motion.
@@ -108,18 +112,39 @@ def studio_motions(seconds: float, seed: int, quick: bool, subjects: int = 2):
     return [("quick", quick_motion(sk, int(seconds * fps), fps, seed), sk, fps)]
 
 
+def clip_motions(paths: list[str]):
+    """``[(name, positions (T, J, 3), skeleton, fps)]`` of real clips at 60 fps, centred."""
+    from pathlib import Path
+
+    from fusepose.data import load_bvh
+    from fusepose.data.synthetic.studio import centred
+
+    out = []
+    for p in paths:
+        clip = load_bvh(p, "totalcapture16", subject=Path(p).stem)
+        clip = centred(clip.resample(60.0) if clip.fps != 60.0 else clip)
+        out.append((Path(p).stem, clip.positions, clip.skeleton, clip.fps))
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--subjects", type=int, default=2)
     ap.add_argument("--quick-motion", action="store_true")
+    ap.add_argument("--stride", type=int, default=1, help="film every n-th frame (demo test: 8)")
+    ap.add_argument("--bvh", action="append", default=[], help="a real clip (repeat per file)")
     args = ap.parse_args()
     cams = studio_rig(seed=args.seed)
     P = stack_projections(cams)
     by_kind: dict[str, list[torch.Tensor]] = {}
     all_err = []
-    motions = studio_motions(args.seconds, args.seed, args.quick_motion, args.subjects)
+    if args.bvh:
+        motions = clip_motions(args.bvh)
+    else:
+        motions = studio_motions(args.seconds, args.seed, args.quick_motion, args.subjects)
+    motions = [(n, x[::args.stride], sk, fps / args.stride) for n, x, sk, fps in motions]
     for name, x, sk, fps in motions:
         det = simulate_detections(x, sk, cams, seed=args.seed, fps=fps)
         X = triangulate(det.points, P, det.confidences)
