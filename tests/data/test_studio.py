@@ -47,12 +47,22 @@ def test_real_clips_are_split_between_train_and_test():
     subject = make_subject(1)
     clip = generate_sequence("walking", subject, 480, 60.0, seed=1, dtype=torch.float64, name="clip")
     clip = clip.__class__(**{**clip.__dict__, "positions": clip.positions + torch.tensor([3000.0, -2000.0, 0.0], dtype=torch.float64)})
-    studio = build_studio(_tiny(), motions=[clip])
+    labels = []
+    studio = build_studio(_tiny(), motions=[clip], progress=labels.append)
+    assert len(labels) == studio_size(_tiny(), [clip]) == 1
     tests = studio.split("test")
     assert [s.name for s in tests] == ["clip"] and tests[0].seen
-    clip_train = [s for s in studio.split("train") if s.name == "clip"]
-    assert len(clip_train) == 1
+    # The training split is the clip's own first half, every frame (the paper's protocol:
+    # the dataset's own training split, all its frames), no procedural performance.
+    clip_train = studio.split("train")
+    assert [s.name for s in clip_train] == ["clip"] and clip_train[0].motion.num_frames == 240
+    assert tests[0].motion.num_frames == 240 // _tiny().test_stride
+    # The former protocol on request: the procedural training performances join it.
+    both = _tiny(procedural_training_with_clips=True)
+    mixed = build_studio(both, motions=[clip])
+    assert [s.name for s in mixed.split("train")] == [n for n, _ in TRAIN_SEQUENCES] + ["clip"]
+    assert len(mixed.sequences) == studio_size(both, [clip]) + 1  # the clip: two sequences
     # Centred in the capture volume (the clip was 3.6 m off centre), feet on the floor.
-    both = torch.cat([clip_train[0].motion.positions, tests[0].motion.positions])
-    assert both[:, 0, :2].mean(0).abs().max() < 300.0
+    halves = [clip_train[0].motion.positions, tests[0].motion.positions]  # equal spans of time
+    assert (sum(h[:, 0, :2].mean(0) for h in halves) / 2).abs().max() < 300.0
     assert abs(float(tests[0].motion.positions[..., 2].min())) < 60.0

@@ -43,6 +43,12 @@ class StudioConfig:
         test_stride: evaluate every n-th test frame (the paper: 8); only those frames are filmed.
         train_stride: film every n-th training frame (the paper trains on all; fewer frames keep
             the CPU demo short, and consecutive frames at 60 Hz add little).
+        clip_train_stride: the same for the first halves of real clips (default every frame, as
+            the paper: the clips are short, their training halves 24 s in all for the five
+            shared ones).
+        procedural_training_with_clips: with real clips, also film the procedural training
+            performances (off: the training split is the clips' own first halves, the paper's
+            protocol of training on the dataset's own training split).
         imus: the IMU set (``limbs8``, ``upper4``, ``lower4`` or bones).
         imu: the simulated suit's error model; detections: the 2D error model.
         seed: seed of everything (subjects, motion, rig jitter, detections, IMUs).
@@ -55,6 +61,8 @@ class StudioConfig:
     fps: float = 60.0
     test_stride: int = 8
     train_stride: int = 4
+    clip_train_stride: int = 1
+    procedural_training_with_clips: bool = False
     imus: str | tuple = "limbs8"
     imu: ImuSuitConfig = field(default_factory=ImuSuitConfig)
     detections: DetectionConfig = field(default_factory=DetectionConfig)
@@ -144,8 +152,11 @@ def build_studio(
     Args:
         config: sizes, error models, seed.
         motions: optional real clips (e.g. from :func:`fusepose.data.load_bvh`), centred in the
-            capture volume, replacing the procedural test performances: the second half of each
-            clip is a test performance, its first half joins the (procedural) training split.
+            capture volume, replacing the procedural performances: the second half of each clip
+            is a test performance (every ``test_stride``-th frame), its first half the training
+            split (every ``clip_train_stride``-th frame). The procedural training performances
+            join it only with ``config.procedural_training_with_clips`` (they are another
+            dataset: other performers, a generator's motion).
         progress: called with a short label after each sequence (for a progress bar).
 
     Returns:
@@ -156,7 +167,7 @@ def build_studio(
     subjects = make_subjects(config.seen_subjects + config.unseen_subjects, seed=config.seed)
     sequences = []
     for k, (subject, seen, split, name, kind, seconds) in enumerate(_tasks(config, subjects)):
-        if motions is not None and split == "test":
+        if motions is not None and (split == "test" or not config.procedural_training_with_clips):
             continue
         seed = config.seed * 1000 + k
         motion = generate_sequence(
@@ -167,11 +178,11 @@ def build_studio(
         if progress:
             progress(f"{subject.name}/{name}")
     for k, clip in enumerate(motions or ()):
-        # First half of each clip joins the training split (AdaDeepFuse sees the clip's subject
-        # and style, as the paper's seen subjects), the second half is the test performance.
+        # First half of each clip is the training split (AdaDeepFuse sees the clip's subject and
+        # style, as the paper's seen subjects), the second half is the test performance.
         clip = centred(clip.resample(config.fps) if clip.fps != config.fps else clip)
         name, half = clip.name or f"clip{k}", clip.num_frames // 2
-        parts = (("train", clip.slice(0, half, config.train_stride)),
+        parts = (("train", clip.slice(0, half, config.clip_train_stride)),
                  ("test", clip.slice(half, None, config.test_stride)))
         for j, (split, part) in enumerate(parts):
             seed = config.seed * 1000 + 900 + 2 * k + j
@@ -199,6 +210,6 @@ def studio_size(config: StudioConfig, motions: Sequence[MotionSequence] | None =
     subjects = config.seen_subjects + config.unseen_subjects
     tasks = sum(1 for _ in _tasks(config, [None] * subjects))  # type: ignore[list-item]
     if motions is not None:
-        tasks -= subjects * len(TEST_SEQUENCES)
+        tasks = tasks - subjects * len(TEST_SEQUENCES) if config.procedural_training_with_clips else 0
         tasks += len(motions)
     return tasks
