@@ -256,3 +256,20 @@ def test_rest_pose_memo_follows_in_place_changes_and_new_tensors():
     forward_kinematics(L_grad, fresh, s).sum().backward()
     assert torch.isfinite(L_grad.grad).all()
     assert torch.isfinite(P_grad.grad).all()
+
+
+def test_blocks_write_in_place_without_autograd_and_concatenate_with_it(monkeypatch):
+    s, rest = _setup()
+    L = random_quats((7, s.num_joints), 29)
+    P_one, G_one = K._fk_kernel(L, rest, rest[s.root].expand(7, 3), s, True)
+    L_grad = L.clone().requires_grad_()
+    (g_one,) = torch.autograd.grad(K._fk_kernel(L_grad, rest, rest[s.root], s, True)[0].sum(), L_grad)
+    monkeypatch.setattr(_fastkin, "BLOCK", 3)  # 3 blocks, the last one short
+    with torch.no_grad():
+        P, G = K._fk_kernel(L, rest, rest[s.root].expand(7, 3), s, True)
+    assert P.is_contiguous() and G.is_contiguous()
+    assert_close(P, P_one, 1e-12, "blocks, no autograd")
+    assert_close(G, G_one, 1e-12, "blocks, no autograd")
+    P_grad, _ = K._fk_kernel(L_grad, rest, rest[s.root], s, True)
+    (g,) = torch.autograd.grad(P_grad.sum(), L_grad)
+    assert_close(g, g_one, 1e-12, "gradient through blocks")

@@ -171,10 +171,19 @@ def run_blocks(block, tensors, tails, batch, size: int | None = None):
         x if sh else x.expand(*batch, *x.shape[x.ndim - t:]).reshape(n, *x.shape[x.ndim - t:])
         for x, t, sh in zip(tensors, tails, shared, strict=True)
     ]
-    outs = [
-        block(*(x if sh else x[i:i + size] for x, sh in zip(flat, shared, strict=True)))
-        for i in range(0, max(n, 1), size)
-    ]
+    starts = range(0, max(n, 1), size)
+    args = lambda i: (x if sh else x[i:i + size] for x, sh in zip(flat, shared, strict=True))  # noqa: E731
+    if len(starts) > 1 and not (torch.is_grad_enabled() and any(x.requires_grad for x in tensors)):
+        # No autograd: each block's results go straight into the outputs while still in cache.
+        results: list = []
+        for i in starts:
+            for k, part in enumerate(block(*args(i))):
+                if i == 0:
+                    results.append(None if part is None else part.new_empty(n, *part.shape[1:]))
+                if part is not None:
+                    results[k][i:i + size].copy_(part)
+        return tuple(None if r is None else r.view(*batch, *r.shape[1:]) for r in results)
+    outs = [block(*args(i)) for i in starts]
     return tuple(
         None if parts[0] is None else torch.cat(parts).view(*batch, *parts[0].shape[1:])
         for parts in zip(*outs, strict=True)
