@@ -114,7 +114,7 @@ def main() -> None:
     if not args.no_compile:
         start = time.perf_counter()
         cfk, cik = K.compiled_forward_kinematics, K.compiled_inverse_kinematics
-        for B in (1, 8):  # sizes 1 and >1 are two graphs under dynamic shapes
+        for B in (K._LARGE_MIN, 2 * K._LARGE_MIN):  # smaller calls run eagerly; two sizes: one dynamic graph
             L = roma.random_unitquat((B, 16), device=dev)
             cik(cfk(L, rest, s), rest, s)
         print(f"torch.compile warm-up: {time.perf_counter() - start:.1f} s (once per process)")

@@ -83,7 +83,7 @@ def fuse_block(pose_vis, q_imu, rest_bones, units, half, skeleton, joints, thres
     G = G_vis.index_copy(0, index, torch.where(weights[:, None] > 0.5, q, base))
     L = _fastkin.local_rotations(G, tree)
     order = tree.order
-    pose = _fastkin.positions(
-        _fastkin.unit(G).index_select(0, order), r.index_select(0, order), P[tree.root], tree
+    pose = _fastkin.positions(  # G is unit: IK's rotations and normalised readings
+        G.index_select(0, order), r.index_select(0, order), P[tree.root], tree
     ).index_select(0, tree.inverse_order)
     return tuple(_fastkin.from_block(x) for x in (pose, L, G, angles, weights))
