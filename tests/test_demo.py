@@ -60,9 +60,9 @@ def test_demo_on_real_mocap(real_mocap_metrics):
 @pytest.mark.xfail(strict=True, reason=(
     "issue 5, unmet: on the real clips KineFuse loses to NaiveFuse (the shoulders, hung from the "
     "vision neck through FK, take the neck's error: the side cameras lose the base of the neck "
-    "behind the upper arms, neck 29 mm against shoulders 26) and AdaDeepFuse, trained on the "
-    "clips' own first halves (24 s, the paper's protocol), overfits them: 7.7 mm there, 26.6 on "
-    "the test halves"))
+    "behind the upper arms, neck 29 mm against shoulders 26) and AdaDeepFuse, trained the "
+    "paper's 15 epochs on the clips' own first halves (24 s), stays above the baseline (25.5 "
+    "against 24.7 mm)"))
 def test_demo_on_real_mocap_has_the_papers_ordering(real_mocap_metrics):
     m = real_mocap_metrics
     err = {k: m[k]["mpjpe_mm"] for k in m["methods"]}

@@ -91,4 +91,4 @@ def _train_adadeepfuse(studio, opt: DemoOptions, progress: Progress):
     """Train fusion-only AdaDeepFuse on the studio's training split."""
     from fusepose.engine.studio_fusion import train_on_studio
 
-    return train_on_studio(studio, quick=opt.quick, seed=opt.seed, lengths=opt.lengths, progress=progress)
+    return train_on_studio(studio, seed=opt.seed, lengths=opt.lengths, progress=progress)

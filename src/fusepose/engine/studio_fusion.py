@@ -99,32 +99,43 @@ def training_splits(cfg: DataConfig, mode: str, skeleton: Skeleton):
             StudioCrops(test, cams, cfg.image_size, skeleton))
 
 
+PAPER_EPOCHS = 15  # "we train ... for 15 epochs using Adam" (paper, Sec. IV, Total Capture)
+
+
 def train_on_studio(
-    studio, quick: bool = False, seed: int = 0, lengths: str = "estimated", progress=None,
-    config: TrainConfig | None = None,
+    studio, seed: int = 0, lengths: str = "estimated", progress=None,
+    config: TrainConfig | None = None, epochs: float = PAPER_EPOCHS,
 ) -> Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]:
     """Train fusion-only AdaDeepFuse on ``studio``'s training split (for ``fusepose demo``).
 
+    The training length is the paper's protocol, ``epochs`` passes over the training split
+    (default 15): about 1100 steps of 128 on the default studio, 185 on the quick one, 170 on the
+    first halves of the five real clips, whose 24 s a fixed step budget would show ~90 times.
+
     Args:
         studio: a built :class:`~fusepose.data.synthetic.studio.Studio`.
-        quick: fewer steps (the demo's ``--quick``).
         seed: training seed.
         lengths: rest-pose bone lengths, ``"estimated"`` or ``"known"`` (as the evaluation).
         progress: optional rich ``Progress`` to show a "Training AdaDeepFuse" task on.
-        config: the training config (default: the ``studio-quick`` preset, outputs in a temp dir).
+        config: the training config (default: the ``studio-quick`` preset, outputs in a temp dir,
+            ``epochs`` over the training split); its own ``optim.steps`` when given.
+        epochs: passes over the training split when ``config`` is None.
 
     Returns:
         ``fn(pose_vis (T, J, 3), imu_rotations (T, K, 4), rest_pose (J, 3)) -> (T, J, 3)``.
     """
     from fusepose.engine.trainer import run_training
 
-    cfg = config or override(preset("studio-quick"), [
-        f"seed={seed}", "progress=false", "checkpoint_every=0", "device=cpu",
-        f"optim.steps={400 if quick else 1000}", "optim.lr=2e-3",
-        f"output_dir={tempfile.mkdtemp(prefix='fusepose-adf-')}",
-    ])
-    cfg = replace(cfg, data=replace(cfg.data, source="studio"))
     train = TensorSamples(studio_samples(studio, "train", lengths, finite_only=True))
+    if config is None:
+        base = preset("studio-quick")
+        steps = max(1, round(epochs * len(train) / base.optim.batch_size))
+        config = override(base, [
+            f"seed={seed}", "progress=false", "checkpoint_every=0", "device=cpu",
+            f"optim.steps={steps}", "optim.lr=2e-3",
+            f"output_dir={tempfile.mkdtemp(prefix='fusepose-adf-')}",
+        ])
+    cfg = replace(config, data=replace(config.data, source="studio"))
     skeleton = studio.sequences[0].motion.skeleton
     task = progress.add_task("Training AdaDeepFuse", total=cfg.optim.steps, item="") if progress else None
 
