@@ -147,8 +147,12 @@ def ik(pose, rest_units, half_turns, tree, tiny, antiparallel, need_local=True):
     return (local_rotations(G, tree) if need_local else None), G
 
 
-def to_block(x: torch.Tensor) -> torch.Tensor:
-    """Batch-first ``(c, J, C)`` / ``(c, C)`` -> batch-last ``(J, C, c)`` / ``(C, c)``."""
+def to_block(x: torch.Tensor, tail: int | None = None) -> torch.Tensor:
+    """Batch-first ``(c, J, C)`` / ``(c, C)`` -> batch-last ``(J, C, c)`` / ``(C, c)``. With
+    ``tail`` (the non-batch dims), a tensor without a frame dim (shared by the block, e.g. a rest
+    pose) gets a trailing frame dim of 1 instead."""
+    if tail is not None and x.ndim == tail:
+        return x[..., None]
     return x.movedim(0, -1).contiguous()
 
 

@@ -13,7 +13,7 @@ from typing import NamedTuple
 
 import torch
 
-from fusepose.rotations import _product_matrix, _tiny, quat_mul
+from fusepose.rotations import _antiparallel, _product_matrix, _tiny, quat_mul
 from fusepose.skeleton import LevelIndex
 
 
@@ -128,7 +128,7 @@ def bone_rotations(pose, u, half, tree: LevelIndex) -> torch.Tensor:
         u, v = torch.broadcast_tensors(u, v)
     w = 1.0 + (u * v).sum(-1, keepdim=True)
     q = torch.cat([torch.linalg.cross(u, v, dim=-1), w], dim=-1)
-    flip = w < (1e-12 if pose.dtype == torch.float64 else 1e-6)  # antiparallel: axis lost
+    flip = w < _antiparallel(pose)  # the axis is lost to rounding
     q = torch.where(flip, half, q)
     return unit(q)  # |q| > 0 in every branch; w >= 0
 

@@ -39,6 +39,7 @@ from torch import nn
 from fusepose import _fastkin, _smallkin
 from fusepose._checks import check_floating, check_last_dims
 from fusepose.rotations import (
+    _antiparallel,
     _tiny,
     any_perpendicular,
     safe_normalize,
@@ -88,33 +89,26 @@ def _check_pose(x: torch.Tensor, name: str, skeleton: Skeleton, last: int) -> No
     check_floating(x, name)
 
 
-def _to_block(x: torch.Tensor, tail: int) -> torch.Tensor:
-    """A block ``(c, ...)`` -> batch-last; a shared tensor (no batch dim) gets a frame dim of 1."""
-    return x[..., None] if x.ndim == tail else _fastkin.to_block(x)
-
-
 def _fk_block(L, rest_bones, root, skeleton, need_global):
     """FK of one block of frames ``(c, J, 4)`` (rest bones ``(J, 3)`` or ``(c, J, 3)``)."""
-    tree = skeleton.level_index(L.device)
-    P, G = _fastkin.fk(_to_block(L, 2), _to_block(rest_bones, 2), _to_block(root, 1), tree,
-                       need_global)
+    tree, block = skeleton.level_index(L.device), _fastkin.to_block
+    P, G = _fastkin.fk(block(L, 2), block(rest_bones, 2), block(root, 1), tree, need_global)
     return _fastkin.from_block(P), _fastkin.from_block(G)
 
 
 def _positions_block(G, rest_bones, root, skeleton):
-    tree = skeleton.level_index(G.device)
-    Gb = _fastkin.unit(_to_block(G, 2)).index_select(0, tree.order)
-    rb = _to_block(rest_bones, 2).index_select(0, tree.order)
-    P = _fastkin.positions(Gb, rb, _to_block(root, 1), tree)
+    tree, block = skeleton.level_index(G.device), _fastkin.to_block
+    Gb = _fastkin.unit(block(G, 2)).index_select(0, tree.order)
+    rb = block(rest_bones, 2).index_select(0, tree.order)
+    P = _fastkin.positions(Gb, rb, block(root, 1), tree)
     return (_fastkin.from_block(P.index_select(0, tree.inverse_order)),)
 
 
 def _ik_block(pose, units, half, skeleton, local, need_global):
     """IK of one block ``(c, J, 3)`` (unit rest bones and half turns from :func:`_ik_rest`)."""
-    tree = skeleton.level_index(pose.device)
-    anti = 1e-12 if pose.dtype == torch.float64 else 1e-6
-    L, G = _fastkin.ik(_to_block(pose, 2), _to_block(units, 2), _to_block(half, 2), tree,
-                       _tiny(pose), anti, local)
+    tree, block = skeleton.level_index(pose.device), _fastkin.to_block
+    L, G = _fastkin.ik(block(pose, 2), block(units, 2), block(half, 2), tree, _tiny(pose),
+                       _antiparallel(pose), local)
     return _fastkin.from_block(L), (_fastkin.from_block(G) if need_global else None)
 
 

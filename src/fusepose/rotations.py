@@ -25,6 +25,12 @@ def _tiny(x: torch.Tensor) -> float:
     return _TINY.get(x.dtype, 1e-12)
 
 
+def _antiparallel(x: torch.Tensor) -> float:
+    """``1 + cos`` below which two unit vectors count as antiparallel: ``|u x v|`` is then lost
+    to rounding and the rotation axis must be chosen (``quat_between``)."""
+    return 1e-12 if x.dtype == torch.float64 else 1e-6
+
+
 def safe_norm(v: torch.Tensor, dim: int = -1, keepdim: bool = False) -> torch.Tensor:
     """Euclidean norm whose gradient at the zero vector is 0 instead of NaN."""
     sq = (v * v).sum(dim=dim, keepdim=keepdim)
@@ -141,7 +147,7 @@ def quat_between(u: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     w = 1.0 + (uh * vh).sum(-1, keepdim=True)
     q = torch.cat([torch.linalg.cross(uh, vh, dim=-1), w], dim=-1)
     # |q|^2 = 2 w for unit inputs: below ~1e-12 the axis is lost to rounding (antiparallel).
-    antiparallel = w < 1e-12 if q.dtype == torch.float64 else w < 1e-6
+    antiparallel = w < _antiparallel(q)
     degenerate = u_zero | ((vh * vh).sum(-1, keepdim=True) < 0.5)
     q = torch.where(antiparallel, half_turn.expand_as(q), q)
     q = torch.where(degenerate, q.new_tensor([0.0, 0.0, 0.0, 1.0]), q)

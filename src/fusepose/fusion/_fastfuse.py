@@ -13,7 +13,7 @@ from __future__ import annotations
 import torch
 
 from fusepose import _fastkin
-from fusepose.rotations import _tiny
+from fusepose.rotations import _antiparallel, _tiny
 
 _INDEX: dict[tuple[tuple[int, ...], torch.device], torch.Tensor] = {}
 
@@ -39,10 +39,6 @@ def _angle(a, b, tiny: float) -> torch.Tensor:
     return torch.atan2(norm, torch.addcmul(torch.addcmul(ax * bx, ay, by), az, bz))
 
 
-def _block(x: torch.Tensor, tail: int) -> torch.Tensor:
-    return x[..., None] if x.ndim == tail else _fastkin.to_block(x)
-
-
 def fuse_block(pose_vis, q_imu, rest_bones, units, half, skeleton, joints, threshold: float):
     """KineFuse of one block of ``c`` frames.
 
@@ -63,9 +59,9 @@ def fuse_block(pose_vis, q_imu, rest_bones, units, half, skeleton, joints, thres
     index = _index(joints, device)
     tiny = _tiny(pose_vis)
     P = _fastkin.to_block(pose_vis)  # (J, 3, c)
-    r = _block(rest_bones, 2)
-    anti = 1e-12 if dtype == torch.float64 else 1e-6
-    G_vis = _fastkin.bone_rotations(P, _block(units, 2), _block(half, 2), tree, tiny, anti)
+    r = _fastkin.to_block(rest_bones, 2)
+    units, half = _fastkin.to_block(units, 2), _fastkin.to_block(half, 2)
+    G_vis = _fastkin.bone_rotations(P, units, half, tree, tiny, _antiparallel(pose_vis))
     Q = _fastkin.to_block(q_imu)  # (K, 4, c)
     b_imu = _fastkin.rotate(Q.unbind(1), r.index_select(0, index).unbind(1))
     parents_k = _index(tuple(skeleton.parents[j] for j in joints), device)

@@ -30,6 +30,7 @@ from fusepose.fusion.result import FusionResult, prepare_inputs, screening_weigh
 from fusepose.kinematics import (
     _LARGE_MIN,
     _broadcast,
+    _compiled,
     _ik_kernel,
     _ik_rest,
     _positions_kernel,
@@ -115,15 +116,6 @@ def kine_fuse(
     )
 
 
-_COMPILED: dict[str, object] = {}
-
-
-def _compiled(name: str, fn):
-    if name not in _COMPILED:  # compiling takes seconds: only on first use
-        _COMPILED[name] = torch.compile(fn, dynamic=True)
-    return _COMPILED[name]
-
-
 def compiled_kine_fuse(
     pose_vis, imu_rotations, imu_joints, rest_pose, skeleton, threshold=0.25, imu_valid=None,
     soft=None, imu_twist=False, keep_local=None,
@@ -152,7 +144,7 @@ def _kine_fuse(
         tree = skeleton.level_index(pose_vis.device)
         rest_bones = _rest_bones(rest_pose, tree)
         units, half = _ik_rest(rest_pose, rest_bones, tree)
-        block = _compiled("block", _fastfuse.fuse_block) if compiled else _fastfuse.fuse_block
+        block = _compiled("kinefuse-block", _fastfuse.fuse_block) if compiled else _fastfuse.fuse_block
         batch = shape or (1,)
         outs = _fastkin.run_blocks(
             lambda P, Q, r, u, h: block(P, Q, r, u, h, skeleton, joints, threshold),
@@ -162,7 +154,7 @@ def _kine_fuse(
         )
         pose, L, G, angles, weights = (x.view(*shape, *x.shape[len(batch):]) for x in outs)
     else:
-        kernel = _compiled("kernel", _fuse_kernel) if compiled else _fuse_kernel
+        kernel = _compiled("kinefuse-kernel", _fuse_kernel) if compiled else _fuse_kernel
 
         def call(pose_vis, q_imu, rest_pose):
             return kernel(
