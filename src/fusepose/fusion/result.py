@@ -64,7 +64,8 @@ def screening_weights(
     Hard switch (``soft=None``): 1 where ``angle > threshold``. Soft blend: a logistic ramp
     ``sigmoid((angle - threshold) / soft)`` that grows with the angle. Missing (NaN) angles give 0.
     """
-    ok = torch.isfinite(angles)
-    a = torch.where(ok, angles, torch.zeros_like(angles))
-    w = (a > threshold).to(a.dtype) if soft is None else torch.sigmoid((a - threshold) / soft)
+    if soft is None:
+        return (angles > threshold).to(angles.dtype)  # NaN > t is False: weight 0
+    ok = torch.isfinite(angles)  # NaN kept out of the sigmoid: no NaN gradient either
+    w = torch.sigmoid((torch.where(ok, angles, torch.zeros_like(angles)) - threshold) / soft)
     return torch.where(ok, w, torch.zeros_like(w))
