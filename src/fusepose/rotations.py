@@ -109,11 +109,28 @@ def quat_canonical(q: torch.Tensor) -> torch.Tensor:
     return torch.where(q[..., 3:4] < 0, -q, q)
 
 
+_CROSS_COMPONENTS_MIN = 12288  # elements from which the component form beats linalg.cross (2x)
+
+
+def cross(u: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """``u x v`` over the last dim ``(..., 3)`` (broadcasting): ``torch.linalg.cross`` for small
+    inputs, a component form (3 fused products, one stack) for large ones."""
+    if max(u.numel(), v.numel()) < _CROSS_COMPONENTS_MIN:
+        if u.shape != v.shape:
+            u, v = torch.broadcast_tensors(u, v)
+        return torch.linalg.cross(u, v, dim=-1)
+    ux, uy, uz = u.unbind(-1)
+    vx, vy, vz = v.unbind(-1)
+    return torch.stack([torch.addcmul(uy * vz, uz, vy, value=-1),
+                        torch.addcmul(uz * vx, ux, vz, value=-1),
+                        torch.addcmul(ux * vy, uy, vx, value=-1)], dim=-1)
+
+
 def quat_apply(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     """Rotate vectors ``v`` ``(..., 3)`` by unit quaternions ``q`` ``(..., 4)`` (broadcasting)."""
     u, w = q[..., :3], q[..., 3:]
-    t = 2.0 * torch.linalg.cross(u.expand_as(v) if u.shape != v.shape else u, v, dim=-1)
-    return v + w * t + torch.linalg.cross(u.expand_as(t) if u.shape != t.shape else u, t, dim=-1)
+    t = 2.0 * cross(u, v)
+    return v + w * t + cross(u, t)
 
 
 def any_perpendicular(v: torch.Tensor) -> torch.Tensor:
@@ -157,7 +174,7 @@ def quat_between(u: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
 def vector_angle(u: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     """Angle in radians between vectors ``(..., 3)`` -> ``(...)``, accurate near 0 and pi."""
     u, v = torch.broadcast_tensors(u, v)
-    return torch.atan2(safe_norm(torch.linalg.cross(u, v, dim=-1)), (u * v).sum(-1))
+    return torch.atan2(safe_norm(cross(u, v)), (u * v).sum(-1))
 
 
 def quat_angle(q: torch.Tensor) -> torch.Tensor:

@@ -7,9 +7,10 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
+from fusepose.fusion._fastfuse import _index
 from fusepose.fusion.result import FusionResult, prepare_inputs, screening_weights
-from fusepose.imu import imu_bone_vectors
-from fusepose.rotations import vector_angle
+from fusepose.kinematics import _rest_bones
+from fusepose.rotations import quat_apply, vector_angle
 from fusepose.skeleton import Skeleton
 
 
@@ -45,9 +46,12 @@ def naive_fuse(
     q, joints, rest_pose = prepare_inputs(
         pose_vis, imu_rotations, imu_joints, rest_pose, skeleton, imu_valid
     )
-    index = torch.tensor(joints, device=pose_vis.device)
-    b_vis = skeleton.bone_vectors(pose_vis)[..., index, :]
-    b_imu = imu_bone_vectors(q, rest_pose, skeleton, joints)
+    index = _index(joints, pose_vis.device)
+    parents_k = _index(tuple(skeleton.parents[j] for j in joints), pose_vis.device)
+    b_vis = pose_vis.index_select(-2, index) - pose_vis.index_select(-2, parents_k)
+    tree = skeleton.level_index(pose_vis.device)
+    rest_k = _rest_bones(rest_pose, tree).index_select(-2, index)
+    b_imu = quat_apply(q, rest_k.expand(*q.shape[:-1], 3))  # G_j^imu r_j
     angles = vector_angle(b_imu, b_vis)
     weights = screening_weights(angles, threshold, soft)
     w = weights[..., None]
