@@ -1,7 +1,7 @@
 """FK and canonical IK in batch-last layout: the large-batch kernels.
 
-Same maths as the few-op formulations of :mod:`fusepose.kinematics` (which stay the path for small
-calls), laid out for throughput. A block of ``c`` frames is transposed once into ``(J, C, c)``
+Same maths as the few-op kernels of :mod:`fusepose._smallkin` (the path for small calls), laid
+out for throughput. A block of ``c`` frames is transposed once into ``(J, C, c)``
 tensors (joint, component, frame): every quaternion or vector component of a set of joints is then
 a ``(m, c)`` slab whose frames are contiguous, so each step is a plain element-wise pass
 (``addcmul`` fuses a product and a sum) and gathering joints (parents, a depth level, IMU bones) is

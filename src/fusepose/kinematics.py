@@ -13,7 +13,7 @@ its local rotation.
 Two formulations of the same maths, picked by batch size (tested to agree in float64,
 ``tests/test_fastkin.py``); neither loops over frames or joints:
 
-- the few-op formulation (batch-first): the tree's path products and sums by pointer jumping
+- the few-op formulation of :mod:`fusepose._smallkin` (batch-first): the tree's path products and sums by pointer jumping
   (``log2(depth)`` steps, each over every joint; three for a human), rotations as quadratic forms
   of the quaternions (one outer product and one matrix product); about 25 tensor ops whatever the
   batch, the cheapest for small, dispatch-bound calls (one frame: ~70-80 us);
