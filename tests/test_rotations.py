@@ -117,3 +117,20 @@ def test_vector_angle_accurate_near_zero_and_pi(dtype):
     v = torch.tensor([[1.0, 1e-4, 0], [-1.0, 1e-4, 0]], dtype=dtype)
     a = vector_angle(u, v)
     torch.testing.assert_close(a, torch.tensor([1e-4, torch.pi - 1e-4], dtype=dtype), rtol=1e-3, atol=0)
+
+
+def test_cross_formulations_agree_and_broadcast(monkeypatch):
+    from fusepose import rotations
+
+    g = torch.Generator().manual_seed(5)
+    u = torch.randn(6, 1, 3, dtype=torch.float64, generator=g)
+    v = torch.randn(4, 3, dtype=torch.float64, generator=g)
+    expected = torch.linalg.cross(*torch.broadcast_tensors(u, v), dim=-1)
+    small = rotations.cross(u, v)
+    monkeypatch.setattr(rotations, "_CROSS_COMPONENTS_MIN", 0)  # the large-batch form
+    large = rotations.cross(u, v)
+    assert small.shape == large.shape == (6, 4, 3)
+    assert torch.allclose(small, expected, atol=1e-15) and torch.allclose(large, expected, atol=1e-15)
+    q = torch.nn.functional.normalize(torch.randn(6, 4, 4, dtype=torch.float64, generator=g), dim=-1)
+    R = torch.from_numpy(Rotation.from_quat(q.reshape(-1, 4).numpy()).as_matrix()).view(6, 4, 3, 3)
+    assert torch.allclose(rotations.quat_apply(q, v), (R @ v[..., None])[..., 0], atol=1e-12)
