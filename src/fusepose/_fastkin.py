@@ -122,12 +122,17 @@ def bone_rotations(pose, rest_units, half_turns, tree, tiny: float, antiparallel
 
     Returns ``(J, 4, c)`` unit, ``w >= 0``; identity for a zero-length bone or rest bone.
     """
-    bx, by, bz = (pose - pose.index_select(0, tree.parents)).unbind(1)
+    return rotations_of_bones(pose - pose.index_select(0, tree.parents), rest_units, half_turns,
+                              tiny, antiparallel)
+
+
+def rotations_of_bones(bones, rest_units, half_turns, tiny: float, antiparallel: float):
+    """:func:`bone_rotations` from the bone vectors ``(J, 3, c)`` themselves."""
+    bx, by, bz = bones.unbind(1)
     sq = torch.addcmul(torch.addcmul(bx * bx, by, by), bz, bz)
-    small = sq <= tiny
-    inv = torch.rsqrt(torch.where(small, 1.0, sq))
-    zero = torch.zeros((), dtype=sq.dtype, device=sq.device)
-    vx, vy, vz = (torch.where(small, zero, c * inv) for c in (bx, by, bz))
+    small = sq <= tiny  # a zero-length bone: v = 0 (so the identity), with zero gradient
+    inv = torch.where(small, 0.0, torch.rsqrt(torch.where(small, 1.0, sq)))
+    vx, vy, vz = bx * inv, by * inv, bz * inv
     ux, uy, uz = rest_units.unbind(1)
     w = torch.addcmul(torch.addcmul(1 + ux * vx, uy, vy), uz, vz)
     q = _stack((torch.addcmul(uy * vz, uz, vy, value=-1), torch.addcmul(uz * vx, ux, vz, value=-1),

@@ -61,11 +61,11 @@ def fuse_block(pose_vis, q_imu, rest_bones, units, half, skeleton, joints, thres
     P = _fastkin.to_block(pose_vis)  # (J, 3, c)
     r = _fastkin.to_block(rest_bones, 2)
     units, half = _fastkin.to_block(units, 2), _fastkin.to_block(half, 2)
-    G_vis = _fastkin.bone_rotations(P, units, half, tree, tiny, _antiparallel(pose_vis))
+    bones = P - P.index_select(0, tree.parents)
+    G_vis = _fastkin.rotations_of_bones(bones, units, half, tiny, _antiparallel(pose_vis))
     Q = _fastkin.to_block(q_imu)  # (K, 4, c)
     b_imu = _fastkin.rotate(Q.unbind(1), r.index_select(0, index).unbind(1))
-    parents_k = _index(tuple(skeleton.parents[j] for j in joints), device)
-    b_vis = P.index_select(0, index) - P.index_select(0, parents_k)
+    b_vis = bones.index_select(0, index)
     angles = _angle(b_imu, b_vis.unbind(1), tiny)  # (K, c)
     weights = (angles > threshold).to(dtype)  # NaN angle: 0
     # A unit reading is NaN in all components or none (missing readings are NaN, normalised).
