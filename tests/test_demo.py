@@ -79,3 +79,20 @@ def test_bad_bvh_path_is_a_clear_cli_error(tmp_path):
 def test_help_lists_the_commands(args):
     result = CliRunner().invoke(app, args)
     assert result.exit_code == 0, result.output
+
+
+def test_bvh_takes_several_files_after_one_flag(tmp_path, monkeypatch):
+    """``--bvh A.bvh B.bvh`` (what a shell glob gives) passes every file to the demo; files
+    without ``--bvh`` are a clear error."""
+    import fusepose.demo
+
+    seen = {}
+    monkeypatch.setattr(fusepose.demo, "run_demo", lambda options: seen.setdefault("bvh", options.bvh))
+    files = [tmp_path / f"{name}.bvh" for name in ("a", "b", "c")]
+    for f in files:
+        f.write_text("HIERARCHY\n")
+    result = CliRunner().invoke(app, ["demo", "--bvh", *map(str, files), "--quick"])
+    assert result.exit_code == 0, result.output
+    assert seen["bvh"] == tuple(files)
+    result = CliRunner().invoke(app, ["demo", str(files[0])])
+    assert result.exit_code != 0 and "after --bvh" in result.output

@@ -27,7 +27,11 @@ def demo(
     seed: Annotated[int, typer.Option(help="Seed of everything (reproducible runs).")] = 0,
     bvh: Annotated[
         list[Path] | None,
-        typer.Option(help="Real mocap clips (BVH) as test performances instead of procedural motion; repeat the option for several.", exists=True, dir_okay=False),
+        typer.Option(help="Real mocap clips (BVH) instead of procedural motion: --bvh A.bvh B.bvh ... (or the option repeated).", exists=True, dir_okay=False),
+    ] = None,
+    more_bvh: Annotated[
+        list[Path] | None,
+        typer.Argument(help="More BVH clips after --bvh (a shell glob: --bvh clips/*.bvh).", exists=True, dir_okay=False, show_default=False),
     ] = None,
     out: Annotated[Path, typer.Option(help="Report folder (tables, metrics.json, plots).")] = Path("fusepose-report"),
     threshold: Annotated[float, typer.Option(help="Screening angle of NaiveFuse/KineFuse, radians.")] = 0.25,
@@ -38,9 +42,14 @@ def demo(
     """Run the paper's experiment end to end on the built-in synthetic capture studio."""
     from fusepose.demo import DemoOptions, run_demo
 
+    if more_bvh and not bvh:
+        raise typer.BadParameter(
+            f"{more_bvh[0]}: BVH files go after --bvh (fusepose demo --bvh A.bvh B.bvh)",
+            param_hint="BVH files",
+        )
     run_demo(
         DemoOptions(
-            quick=quick, seed=seed, bvh=tuple(bvh or ()), out=out, threshold=threshold,
+            quick=quick, seed=seed, bvh=(*(bvh or ()), *(more_bvh or ())), out=out, threshold=threshold,
             lengths="known" if known_lengths else "estimated", adadeepfuse=not no_adadeepfuse,
             bvh_height_mm=bvh_height_mm,
         )
