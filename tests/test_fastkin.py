@@ -273,3 +273,24 @@ def test_blocks_write_in_place_without_autograd_and_concatenate_with_it(monkeypa
     P_grad, _ = K._fk_kernel(L_grad, rest, rest[s.root], s, True)
     (g,) = torch.autograd.grad(P_grad.sum(), L_grad)
     assert_close(g, g_one, 1e-12, "gradient through blocks")
+
+
+def test_kine_fuse_block_gradients_match_the_generic_kernel(monkeypatch):
+    from fusepose import kine_fuse
+    from fusepose.fusion import kinematic
+
+    s, rest = _setup()
+    joints = ["rkne", "rank", "lkne", "lank", "lelb", "lwri", "relb", "rwri"]
+    P, G = forward_kinematics(random_quats((5, s.num_joints), 41), rest, s, return_global=True)
+    noise = 30 * torch.randn(P.shape, generator=torch.Generator().manual_seed(2), dtype=P.dtype)
+    imu = G[:, list(s.indices(joints))].clone().requires_grad_()
+    grads = []
+    for large_min in (10**9, 1):  # the generic kernel, then the batch-last block
+        monkeypatch.setattr(kinematic, "_LARGE_MIN", large_min)
+        P_vis = (P + noise).requires_grad_()
+        out = kine_fuse(P_vis, imu, joints, rest, s, threshold=0.1)
+        loss = out.pose.square().sum() * 1e-4 + out.local_rotations.sum() + out.angles.sum()
+        grads.append(torch.autograd.grad(loss, (P_vis, imu)))
+    for a, b in zip(*grads, strict=True):
+        assert torch.isfinite(a).all()
+        assert_close(a, b, 1e-9, "d/d inputs")
