@@ -126,6 +126,7 @@ class LevelIndex:
 
 
 _LEVEL_INDEX: dict[tuple[Skeleton, str], LevelIndex] = {}
+_PRESET_CACHE: dict[tuple[type, str], Skeleton] = {}
 
 
 @dataclass(frozen=True)
@@ -202,6 +203,13 @@ class Skeleton:
         """A built-in skeleton: ``"totalcapture16"`` or ``"human36m17"``."""
         if name not in _PRESETS:
             raise ValueError(f"unknown skeleton preset {name!r}; choose one of {sorted(_PRESETS)}")
+        key = (cls, name)  # immutable, so one instance per preset (and its cached indices)
+        if key not in _PRESET_CACHE:
+            _PRESET_CACHE[key] = cls._build_preset(name)
+        return _PRESET_CACHE[key]
+
+    @classmethod
+    def _build_preset(cls, name: str) -> Skeleton:
         table = _PRESETS[name]
         names = tuple(table)
         index = {n: i for i, n in enumerate(names)}
