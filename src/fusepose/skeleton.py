@@ -373,7 +373,9 @@ class Skeleton:
 
     def level_index(self, device: torch.device | str | None = None) -> LevelIndex:
         """The cached :class:`LevelIndex` of this skeleton on ``device``."""
-        cache = self.__dict__["_level_cache"]  # per instance: no hashing of the whole tree
+        # Per instance (no hashing of the whole tree); setdefault: an instance unpickled from an
+        # older version has no cache yet.
+        cache = self.__dict__.setdefault("_level_cache", {})
         index = cache.get(device)
         if index is None:
             key = (self, str(torch.device(device) if device is not None else torch.device("cpu")))
