@@ -193,7 +193,8 @@ def run_blocks(block, tensors, tails, batch, size: int | None = None):
                     results[k][i:i + size].copy_(part)
         return tuple(None if r is None else r.view(*batch, *r.shape[1:]) for r in results)
     outs = [block(*args(i)) for i in starts]
+    join = torch.cat if len(outs) > 1 else (lambda parts: parts[0].contiguous())  # noqa: E731
     return tuple(
-        None if parts[0] is None else torch.cat(parts).view(*batch, *parts[0].shape[1:])
+        None if parts[0] is None else join(parts).view(*batch, *parts[0].shape[1:])
         for parts in zip(*outs, strict=True)
     )
