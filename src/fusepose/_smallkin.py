@@ -4,7 +4,7 @@ The tree's path products and path sums by pointer jumping (``LevelIndex.jumps``:
 steps over every joint, a sentinel entry past the root), and rotations as quadratic forms of the
 quaternions (one outer product, one matrix product). About 25 tensor ops whatever the batch, so a
 one-frame call costs ~70-80 us of dispatch; :mod:`fusepose._fastkin` takes over for large batches.
-A NaN reaches only the joint it sits in and its descendants, as in the level sweeps.
+A NaN reaches only the joint it sits in and its descendants, as in the batch-last level sweeps.
 """
 
 from __future__ import annotations
