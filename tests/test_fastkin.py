@@ -294,3 +294,17 @@ def test_kine_fuse_block_gradients_match_the_generic_kernel(monkeypatch):
     for a, b in zip(*grads, strict=True):
         assert torch.isfinite(a).all()
         assert_close(a, b, 1e-9, "d/d inputs")
+
+
+def test_rest_pose_memo_holds_only_small_live_rest_poses():
+    s, rest = _setup()
+    P = forward_kinematics(random_quats((2, s.num_joints), 3), rest, s)
+    for _ in range(3):
+        inverse_kinematics(P, rest.clone(), s)  # each clone is freed after its call
+    keep = rest.clone()
+    inverse_kinematics(P, keep, s)  # a new entry: the freed ones are dropped
+    assert id(keep) in K._REST
+    assert all(entry[0]() is not None for entry in K._REST.values())
+    per_frame = rest.expand(1000, *rest.shape).clone()  # a rest pose per frame: not memoised
+    inverse_kinematics(forward_kinematics(random_quats((1000, s.num_joints), 4), rest, s), per_frame, s)
+    assert id(per_frame) not in K._REST

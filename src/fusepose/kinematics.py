@@ -47,6 +47,7 @@ from fusepose.rotations import (
 from fusepose.skeleton import LevelIndex, Skeleton
 
 _REST: dict[int, tuple] = {}
+_REST_MEMO_MAX = 3 * 4096  # elements: a shared rest pose or a few subjects', not one per frame
 
 
 def _from_rest(rest_pose: torch.Tensor, tree: LevelIndex, name: str, fn):
@@ -59,7 +60,8 @@ def _from_rest(rest_pose: torch.Tensor, tree: LevelIndex, name: str, fn):
     tensor, or while compiling; entries are made outside inference mode, so a value made there
     can still serve autograd later.
     """
-    if rest_pose.requires_grad or rest_pose.is_inference() or torch.compiler.is_compiling():
+    if (rest_pose.requires_grad or rest_pose.is_inference() or torch.compiler.is_compiling()
+            or rest_pose.numel() > _REST_MEMO_MAX):  # per-frame rest poses: not worth holding
         return fn()
     try:
         version = rest_pose._version
@@ -67,6 +69,8 @@ def _from_rest(rest_pose: torch.Tensor, tree: LevelIndex, name: str, fn):
         return fn()
     entry = _REST.get(id(rest_pose))
     if entry is None or entry[0]() is not rest_pose or entry[1] != version or entry[2] is not tree:
+        for key in [k for k, e in _REST.items() if e[0]() is None]:  # rest poses since freed
+            del _REST[key]
         if len(_REST) >= 64:
             _REST.clear()
         entry = (weakref.ref(rest_pose), version, tree, {})
