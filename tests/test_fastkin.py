@@ -308,3 +308,17 @@ def test_rest_pose_memo_holds_only_small_live_rest_poses():
     per_frame = rest.expand(1000, *rest.shape).clone()  # a rest pose per frame: not memoised
     inverse_kinematics(forward_kinematics(random_quats((1000, s.num_joints), 4), rest, s), per_frame, s)
     assert id(per_frame) not in K._REST
+
+
+def test_blocks_split_the_batch_on_the_cpu_only():
+    calls = []
+
+    def block(x):
+        calls.append(x.shape[0])
+        return (x * 2,)
+
+    for device, expected in (("cpu", [4096, 4096, 1808]), ("meta", [10000])):
+        calls.clear()
+        x = torch.ones(10000, 3, device=device)
+        (out,) = _fastkin.run_blocks(block, (x,), (1,), (10000,))
+        assert calls == expected and out.shape == (10000, 3) and out.device.type == device

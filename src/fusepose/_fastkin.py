@@ -172,9 +172,11 @@ def run_blocks(block, tensors, tails, batch, size: int | None = None):
     ``tails`` gives each tensor's number of non-batch dims. A tensor without batch dims (a shared
     rest pose) goes whole to every block; the others in ``(c, ...)`` blocks. ``block`` returns a
     tuple of batch-first ``(c, ...)`` tensors (or None), concatenated here into ``batch + (...)``.
-    ``size`` defaults to :data:`BLOCK`.
+    ``size`` defaults to :data:`BLOCK` on the CPU and to the whole batch on other devices.
     """
-    n, size = math.prod(batch), size or BLOCK
+    n = math.prod(batch)
+    # On the CPU blocks keep the intermediates in cache; an accelerator wants one launch per op.
+    size = size or (BLOCK if tensors[0].device.type == "cpu" else max(n, 1))
     shared = [x.ndim == t for x, t in zip(tensors, tails, strict=True)]
     flat = [
         x if sh else x.expand(*batch, *x.shape[x.ndim - t:]).reshape(n, *x.shape[x.ndim - t:])
