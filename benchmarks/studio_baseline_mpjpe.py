@@ -5,9 +5,11 @@ motion in the default views of the studio rig, triangulates them with the confid
 and prints the per-joint MPJPE next to the paper's Total Capture baseline, with ratios.
 
     .venv/bin/python benchmarks/studio_baseline_mpjpe.py [--seconds 60] [--subjects 2] [--seed 0]
-        [--quick-motion] [--stride N] [--bvh FILE ...]
+        [--quick-motion] [--stride N] [--bvh FILE ...] [--headings N]
 
-``--bvh`` films real clips instead (whole clips at 60 fps, centred as in the demo's studio);
+``--bvh`` films real clips instead (whole clips at 60 fps, centred as in the demo's studio, each
+at ``--headings`` headings over a quarter turn from the file's own, as the demo: 4; 1 films the
+file's heading only);
 ``--stride N`` films every n-th frame only, as the demo's splits (test: 8), which must give the
 same figures up to sampling (the error model's blur and correlation are in seconds).
 
@@ -112,18 +114,21 @@ def studio_motions(seconds: float, seed: int, quick: bool, subjects: int = 2):
     return [("quick", quick_motion(sk, int(seconds * fps), fps, seed), sk, fps)]
 
 
-def clip_motions(paths: list[str]):
-    """``[(name, positions (T, J, 3), skeleton, fps)]`` of real clips at 60 fps, centred."""
+def clip_motions(paths: list[str], headings: int = 1):
+    """``[(name, positions (T, J, 3), skeleton, fps)]`` of real clips at 60 fps, centred, each
+    at ``headings`` headings spread over a quarter turn (the 4-view ring's period)."""
     from pathlib import Path
 
     from fusepose.data import load_bvh
-    from fusepose.data.synthetic.studio import centred
+    from fusepose.data.synthetic.studio import centred, turned
 
     out = []
     for p in paths:
         clip = load_bvh(p, "totalcapture16", subject=Path(p).stem)
         clip = centred(clip.resample(60.0) if clip.fps != 60.0 else clip)
-        out.append((Path(p).stem, clip.positions, clip.skeleton, clip.fps))
+        for h in range(headings):
+            placed = turned(clip, 90.0 * h / headings)
+            out.append((Path(p).stem, placed.positions, clip.skeleton, clip.fps))
     return out
 
 
@@ -135,13 +140,14 @@ def main() -> None:
     ap.add_argument("--quick-motion", action="store_true")
     ap.add_argument("--stride", type=int, default=1, help="film every n-th frame (demo test: 8)")
     ap.add_argument("--bvh", action="append", default=[], help="a real clip (repeat per file)")
+    ap.add_argument("--headings", type=int, default=4, help="headings per clip (1: the file's)")
     args = ap.parse_args()
     cams = studio_rig(seed=args.seed)
     P = stack_projections(cams)
     by_kind: dict[str, list[torch.Tensor]] = {}
     all_err = []
     if args.bvh:
-        motions = clip_motions(args.bvh)
+        motions = clip_motions(args.bvh, args.headings)
     else:
         motions = studio_motions(args.seconds, args.seed, args.quick_motion, args.subjects)
     motions = [(n, x[::args.stride], sk, fps / args.stride) for n, x, sk, fps in motions]

@@ -10,6 +10,7 @@ Freestyle 1/2, Acting 1/2, Running 1; test on Walking 2, Acting 3, Freestyle 3 o
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 
@@ -22,6 +23,7 @@ from fusepose.data.synthetic.imu_sim import ImuRecording, ImuSuitConfig, simulat
 from fusepose.data.synthetic.motion import Subject, generate_sequence, make_subjects
 from fusepose.data.synthetic.rig import studio_rig
 from fusepose.imu import resolve_imu_joints
+from fusepose.rotations import quat_apply, quat_mul
 from fusepose.triangulation import triangulate
 
 #: (sequence name, motion kind) of the training and test performances.
@@ -49,6 +51,14 @@ class StudioConfig:
         procedural_training_with_clips: with real clips, also film the procedural training
             performances (off: the training split is the clips' own first halves, the paper's
             protocol of training on the dataset's own training split).
+        clip_headings: each real clip is filmed at this many headings (turned about the
+            vertical through its centre), evenly over the ring's period (360 degrees / views: a
+            quarter turn for the 4 views), both halves. A file's forward axis is arbitrary, and a
+            clip performed on the spot keeps one heading: at the file's own, two of the four
+            cameras may see it exactly side-on throughout. The figures are then the average over
+            headings (and the test split has ``clip_headings`` times the frames).
+        clip_heading_deg: heading of a clip's first placement, degrees counter-clockwise from
+            the file's own; None draws it per clip from the seed (0 with one heading: the file's).
         imus: the IMU set (``limbs8``, ``upper4``, ``lower4`` or bones).
         imu: the simulated suit's error model; detections: the 2D error model.
         seed: seed of everything (subjects, motion, rig jitter, detections, IMUs).
@@ -63,10 +73,16 @@ class StudioConfig:
     train_stride: int = 4
     clip_train_stride: int = 1
     procedural_training_with_clips: bool = False
+    clip_headings: int = 4
+    clip_heading_deg: float | None = None
     imus: str | tuple = "limbs8"
     imu: ImuSuitConfig = field(default_factory=ImuSuitConfig)
     detections: DetectionConfig = field(default_factory=DetectionConfig)
     seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.clip_headings < 1:
+            raise ValueError(f"clip_headings must be >= 1, got {self.clip_headings}")
 
     @classmethod
     def quick(cls, **overrides) -> StudioConfig:
@@ -83,7 +99,8 @@ class StudioSequence:
         split: ``"train"`` or ``"test"``; motion: ground truth (``positions (T, J, 3)`` mm);
         detections: 2D joints in every view; vision: ``(T, J, 3)`` confidence-weighted
         triangulation (NaN where < 2 usable views); imu: the raw recording;
-        imu_rotations: ``(T, K, 4)`` ``G^imu`` read back through :func:`fusepose.imu.calibrate`.
+        imu_rotations: ``(T, K, 4)`` ``G^imu`` read back through :func:`fusepose.imu.calibrate`;
+        part: for a clip filmed at several headings, which one (``"heading 17 deg"``), else "".
     """
 
     name: str
@@ -95,6 +112,7 @@ class StudioSequence:
     vision: torch.Tensor
     imu: ImuRecording
     imu_rotations: torch.Tensor
+    part: str = ""
 
 
 @dataclass
@@ -154,7 +172,8 @@ def build_studio(
         motions: optional real clips (e.g. from :func:`fusepose.data.load_bvh`), centred in the
             capture volume, replacing the procedural performances: the second half of each clip
             is a test performance (every ``test_stride``-th frame), its first half the training
-            split (every ``clip_train_stride``-th frame). The procedural training performances
+            split (every ``clip_train_stride``-th frame), each filmed at ``clip_headings``
+            headings (sequences of the same name and subject). The procedural training performances
             join it only with ``config.procedural_training_with_clips`` (they are another
             dataset: other performers, a generator's motion).
         progress: called with a short label after each sequence (for a progress bar).
@@ -177,18 +196,26 @@ def build_studio(
         sequences.append(observe(motion, cameras, config, seed, name, subject.name, seen, split))
         if progress:
             progress(f"{subject.name}/{name}")
+    headings = torch.Generator().manual_seed(config.seed * 1000 + 899)
+    period, n = 360.0 / len(cameras), config.clip_headings
     for k, clip in enumerate(motions or ()):
         # First half of each clip is the training split (AdaDeepFuse sees the clip's subject and
-        # style, as the paper's seen subjects), the second half is the test performance.
+        # style, as the paper's seen subjects), the second half is the test performance; both
+        # filmed at every heading. The placements keep the clip's name and subject.
         clip = centred(clip.resample(config.fps) if clip.fps != config.fps else clip)
         name, half = clip.name or f"clip{k}", clip.num_frames // 2
-        parts = (("train", clip.slice(0, half, config.clip_train_stride)),
-                 ("test", clip.slice(half, None, config.test_stride)))
-        for j, (split, part) in enumerate(parts):
-            seed = config.seed * 1000 + 900 + 2 * k + j
-            sequences.append(
-                observe(part, cameras, config, seed, name, clip.subject or name, True, split)
-            )
+        first = float(torch.rand((), generator=headings, dtype=torch.float64)) * period
+        if config.clip_heading_deg is not None:
+            first = config.clip_heading_deg
+        for h in range(n):
+            heading = first + period * h / n
+            placed = turned(clip, heading)
+            parts = (("train", placed.slice(0, half, config.clip_train_stride)),
+                     ("test", placed.slice(half, None, config.test_stride)))
+            for j, (split, part) in enumerate(parts):
+                seed = config.seed * 1000 + 900 + 2 * (k * n + h) + j
+                seq = observe(part, cameras, config, seed, name, clip.subject or name, True, split)
+                sequences.append(replace(seq, part=f"heading {heading:.0f} deg" if n > 1 else ""))
         if progress:
             progress(name)
     joints = resolve_imu_joints(sequences[0].motion.skeleton, config.imus)
@@ -203,6 +230,21 @@ def centred(motion: MotionSequence) -> MotionSequence:
     shift[2] = -torch.nan_to_num(pos[..., 2], nan=0.0).amin()
     return replace(motion, positions=pos + shift, global_rotations=motion.global_rotations.to(torch.float64),
                    bone_lengths=motion.bone_lengths.to(torch.float64))
+
+
+def turned(motion: MotionSequence, yaw_deg: float) -> MotionSequence:
+    """``motion`` turned by ``yaw_deg`` degrees counter-clockwise (seen from above) about the
+    vertical axis through the origin: positions rotated, every ``G_j`` left-multiplied by the turn
+    (bone lengths, and so the rest pose, unchanged)."""
+    half = math.radians(yaw_deg) / 2.0
+    pos = motion.positions
+    q = torch.tensor([0.0, 0.0, math.sin(half), math.cos(half)], dtype=pos.dtype, device=pos.device)
+    G = motion.global_rotations
+    return replace(
+        motion,
+        positions=quat_apply(q.expand(*pos.shape[:-1], 4), pos),
+        global_rotations=quat_mul(q.to(G.dtype).expand_as(G), G),
+    )
 
 
 def studio_size(config: StudioConfig, motions: Sequence[MotionSequence] | None = None) -> int:
