@@ -77,6 +77,8 @@ def run_demo(options: DemoOptions | None = None, console: Console | None = None)
     result.info["seconds"] = round(time.perf_counter() - started, 1)
     result.info["preset"] = "quick" if opt.quick else "default"
     result.info["motion"] = "bvh: " + ", ".join(Path(p).name for p in opt.bvh) if opt.bvh else "procedural"
+    if opt.bvh:
+        result.info["clip_headings"] = config.clip_headings
     from fusepose.viz.report import write_report
     from fusepose.viz.tables import print_tables
 

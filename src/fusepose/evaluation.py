@@ -34,6 +34,9 @@ class SequenceResult:
         rest_pose: ``(J, 3)`` the rest pose given to the kinematic fusions.
         detections: optional ``(T, V, J, 2)`` 2D joints seen by the cameras (pixels).
         cameras: optional list of the V :class:`~fusepose.cameras.Camera` objects.
+        part: which part of its performance this is, when filmed in several (e.g.
+            ``"heading 17 deg"``); parts share ``subject`` and ``name`` and are merged in the
+            metrics.
     """
 
     name: str
@@ -46,6 +49,7 @@ class SequenceResult:
     rest_pose: torch.Tensor
     detections: torch.Tensor | None = None
     cameras: list | None = None
+    part: str = ""
 
 
 @dataclass
@@ -64,6 +68,14 @@ class ExperimentResult:
             self.methods = tuple(m for m in METHODS if m in present) + tuple(
                 sorted(present - set(METHODS))
             )
+
+    def describe(self) -> str:
+        """``"5 test sequences, 182 frames"``; sequences sharing a subject and name (parts of one
+        performance, e.g. a clip filmed at several headings) count once, their parts apart."""
+        frames = sum(int(s.gt.shape[0]) for s in self.sequences)
+        performances = len({(s.subject, s.name) for s in self.sequences})
+        parts = "" if performances == len(self.sequences) else f" in {len(self.sequences)} parts"
+        return f"{performances} test sequence{'s' * (performances != 1)}{parts}, {frames} frames"
 
     @property
     def imu_related(self) -> tuple[int, ...]:
@@ -87,8 +99,9 @@ def compute_metrics(result: ExperimentResult) -> dict:
     """The figures of the paper's tables, JSON-ready.
 
     Returns a dict with, per method key: ``mpjpe_mm`` (all test frames and joints), ``per_joint``
-    (name -> mm), ``per_sequence`` (``"S1/W2"`` -> mm), ``seen`` / ``unseen`` per sequence name and
-    averaged, ``imu_related_mm`` / ``others_mm``, ``bone_length_std_mm`` (mean over bones), and
+    (name -> mm), ``per_sequence`` (``"S1/W2"`` -> mm; sequences of the same subject and name,
+    e.g. a clip filmed at several headings, are one performance), ``seen`` / ``unseen`` per
+    sequence name and averaged, ``imu_related_mm`` / ``others_mm``, ``bone_length_std_mm`` (mean over bones), and
     ``improvement_pct`` over the baseline. ``info`` of the experiment is copied under ``"info"``.
     """
     names = result.skeleton.names
@@ -100,7 +113,7 @@ def compute_metrics(result: ExperimentResult) -> dict:
                 continue
             e = per_joint_error(seq.poses[method].double(), seq.gt.double())  # (T, J)
             errs.append(e)
-            per_seq[f"{seq.subject}/{seq.name}"] = _mean(e)
+            per_seq.setdefault(f"{seq.subject}/{seq.name}", []).append(e)  # parts of one performance
             groups["seen" if seq.seen else "unseen"].setdefault(seq.name, []).append(e)
             stds.append(bone_length_std(seq.poses[method].double(), result.skeleton))
         if not errs:
@@ -109,7 +122,7 @@ def compute_metrics(result: ExperimentResult) -> dict:
         entry = {
             "mpjpe_mm": _mean(e),
             "per_joint": {names[j]: _mean(e[:, j]) for j in range(len(names))},
-            "per_sequence": per_seq,
+            "per_sequence": {k: _mean(torch.cat(v)) for k, v in per_seq.items()},
             "imu_related_mm": _mean(e[:, list(result.imu_related)]),
             "others_mm": _mean(e[:, list(result.others)]),
             "bone_length_std_mm": _mean(torch.stack(stds)[:, [j for j in range(len(names)) if j != result.skeleton.root]]),

@@ -5,8 +5,11 @@ test performance of a :class:`~fusepose.data.synthetic.studio.Studio` and collec
 :class:`~fusepose.evaluation.ExperimentResult` for the report.
 
 The kinematic fusions need the subject's rest pose. The paper uses known bone lengths; by default
-we estimate them from the capture itself (the median over the sequence of the triangulated bone
-lengths, left and right pooled), which is what a user without a body scan has.
+we estimate them from the capture itself: per bone, the median over every frame filmed of the
+subject (all its performances, both splits) of the triangulated length, which is what a user
+without a body scan has. Left and right are estimated apart: real bodies are not symmetric (the
+CMU clips' skeletons differ left to right by up to 15 mm in the upper arm and thigh), and a
+symmetric estimate puts that difference into every frame that KineFuse rebuilds.
 """
 
 from __future__ import annotations
@@ -23,22 +26,29 @@ from fusepose.fusion import kine_fuse, naive_fuse
 PoseFusion = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
 
 
-def subject_rest_pose(seq: StudioSequence, lengths: str = "estimated") -> torch.Tensor:
-    """The rest pose given to the kinematic fusions: from the capture or the true lengths.
+def subject_rest_poses(studio: Studio, lengths: str = "estimated") -> dict[str, torch.Tensor]:
+    """Subject name -> the ``(J, 3)`` rest pose given to the kinematic fusions.
 
     Args:
-        seq: the performance.
-        lengths: ``"estimated"`` (robust median of the AlgTri bone lengths of the performance,
-            symmetric) or ``"known"`` (the subject's true lengths, as in the paper).
+        studio: the studio; every sequence of a subject (training and test) is pooled.
+        lengths: ``"estimated"`` (per bone, the median of the AlgTri lengths over all the
+            subject's frames, left and right apart) or ``"known"`` (the subject's true lengths,
+            as in the paper).
     """
-    skeleton = seq.motion.skeleton
-    if lengths == "known":
-        bone_lengths = seq.motion.bone_lengths.to(seq.vision)
-    elif lengths == "estimated":
-        bone_lengths = skeleton.estimate_bone_lengths(seq.vision, symmetric=True)
-    else:
+    if lengths not in ("estimated", "known"):
         raise ValueError(f"lengths must be 'estimated' or 'known', got {lengths!r}")
-    return skeleton.rest_pose(bone_lengths)
+    by_subject: dict[str, list[StudioSequence]] = {}
+    for seq in studio.sequences:
+        by_subject.setdefault(seq.subject, []).append(seq)
+    out = {}
+    for subject, seqs in by_subject.items():
+        skeleton = seqs[0].motion.skeleton
+        if lengths == "known":
+            bone_lengths = seqs[0].motion.bone_lengths.to(seqs[0].vision)
+        else:
+            bone_lengths = skeleton.estimate_bone_lengths(torch.cat([s.vision for s in seqs]))
+        out[subject] = skeleton.rest_pose(bone_lengths)
+    return out
 
 
 def evaluate_studio(
@@ -57,8 +67,9 @@ def evaluate_studio(
     results = []
     skeleton = studio.sequences[0].motion.skeleton
     joints = studio.imu_joints
+    rests = subject_rest_poses(studio, lengths)
     for seq in studio.split(split):
-        rest = subject_rest_pose(seq, lengths)
+        rest = rests[seq.subject]
         poses = {
             "baseline": seq.vision,
             "naivefuse": naive_fuse(seq.vision, seq.imu_rotations, joints, rest, skeleton, threshold).pose,
@@ -72,6 +83,7 @@ def evaluate_studio(
                 name=seq.name, subject=seq.subject, seen=seq.seen, fps=seq.motion.fps,
                 gt=seq.motion.positions, poses=poses, imu_rotations=seq.imu_rotations,
                 rest_pose=rest, detections=seq.detections.points, cameras=studio.cameras,
+                part=seq.part,
             )
         )
     info = {

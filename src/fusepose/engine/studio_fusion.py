@@ -27,17 +27,18 @@ def studio_samples(studio, split: str, lengths: str = "estimated", finite_only: 
     """Stack the frames of ``split`` (float32): ``pose_vis``, ``imu_rotations``, ``imu_valid``,
     ``pose_gt``, ``rest_pose`` (each ``(N, ...)``). ``finite_only`` drops frames whose vision
     pose or ground truth has a NaN (training)."""
-    from fusepose.experiment import subject_rest_pose
+    from fusepose.experiment import subject_rest_poses
 
     parts: dict[str, list[torch.Tensor]] = {k: [] for k in
                                             ("pose_vis", "imu_rotations", "imu_valid", "pose_gt", "rest_pose")}
+    rests = subject_rest_poses(studio, lengths)
     for seq in studio.split(split):
         T = seq.vision.shape[0]
         parts["pose_vis"].append(seq.vision)
         parts["imu_rotations"].append(seq.imu_rotations)
         parts["imu_valid"].append(torch.isfinite(seq.imu_rotations).all(-1))
         parts["pose_gt"].append(seq.motion.positions)
-        parts["rest_pose"].append(subject_rest_pose(seq, lengths).expand(T, -1, -1))
+        parts["rest_pose"].append(rests[seq.subject].expand(T, -1, -1))
     if not parts["pose_vis"]:
         raise ValueError(f"the studio has no {split!r} performances")
     out = {k: torch.cat(v).float() if k != "imu_valid" else torch.cat(v) for k, v in parts.items()}

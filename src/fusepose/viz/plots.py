@@ -95,8 +95,14 @@ def _sequence(result: ExperimentResult, sequence: int | None, joint: int | None 
     return max(range(len(scores)), key=scores.__getitem__)
 
 
+def _seq_name(seq: SequenceResult) -> str:
+    """``S1/W2``, or the clip's name alone when it is its subject's; then the part, if any."""
+    name = seq.name if seq.subject == seq.name else f"{seq.subject}/{seq.name}"
+    return f"{name}, {seq.part}" if seq.part else name
+
+
 def _seq_title(seq: SequenceResult) -> str:
-    return f"{seq.subject}/{seq.name} ({'seen' if seq.seen else 'unseen'} subject)"
+    return f"{_seq_name(seq)} ({'seen' if seq.seen else 'unseen'} subject)"
 
 
 def bone_angles(result: ExperimentResult, seq: SequenceResult, joint: int) -> dict[str, torch.Tensor]:
@@ -253,7 +259,7 @@ def plot_skeletons(result: ExperimentResult, n_frames: int = 2, n_views: int = 2
             ax.set_xticks([])
             ax.set_yticks([])
             if c == 0:
-                ax.set_ylabel(f"{seq.subject}/{seq.name} frame {f}\n{label}", fontsize=8)
+                ax.set_ylabel(f"{_seq_name(seq)}\nframe {f}, {label}", fontsize=8)
     handles = {}
     for ax in fig.axes:
         for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):

@@ -98,8 +98,7 @@ def json_ready(x: object) -> object:
 def _readme(result: ExperimentResult, metrics: dict, tables_md: str, figures: dict[str, str],
             skipped: dict[str, str]) -> str:
     lines = ["# FusePose experiment report", ""]
-    n_frames = sum(s.gt.shape[0] for s in result.sequences)
-    lines.append(f"{len(result.sequences)} test sequences, {n_frames} frames, "
+    lines.append(f"{result.describe()}, "
                  f"{result.skeleton.num_joints} joints, {len(result.imu_joints)} IMUs.")
     if result.info:
         lines += ["", "Run: " + ", ".join(f"{k} = {v}" for k, v in result.info.items()) + "."]

@@ -319,8 +319,7 @@ def print_tables(
     """
     console = console or Console()
     if result is not None:
-        frames = sum(int(s.gt.shape[0]) for s in result.sequences)
-        console.print(f"Test split: {len(result.sequences)} sequences, {frames} frames, "
+        console.print(f"Test split: {result.describe()}, "
                       f"{len(result.imu_joints)} IMUs; improvements are over the AlgTri baseline "
                       "(paper: NaiveFuse 5.4 %, KineFuse 10.0 %, AdaDeepFuse 13.1 %).\n")
     for table in all_tables(metrics).values():
