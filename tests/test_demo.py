@@ -47,26 +47,16 @@ def real_mocap_metrics(tmp_path_factory):
     return run_demo(DemoOptions(out=tmp_path_factory.mktemp("bvh"), bvh=tuple(clips)))
 
 
-def test_demo_on_real_mocap(real_mocap_metrics):
+def test_demo_on_real_mocap_has_the_papers_ordering(real_mocap_metrics):
+    """The paper's ordering also on the five real clips (each filmed at 4 headings)."""
     m = real_mocap_metrics
     err = {k: m[k]["mpjpe_mm"] for k in m["methods"]}
     assert len(m["baseline"]["per_sequence"]) == 5
-    # What holds on the real clips (the paper's full ordering does not: see the next test).
-    assert err["baseline"] > err["naivefuse"], err
-    assert m["naivefuse"]["others_mm"] == m["baseline"]["others_mm"]
-    assert m["kinefuse"]["bone_length_std_mm"] < 1e-6
-
-
-@pytest.mark.xfail(strict=True, reason=(
-    "issue 5, unmet: on the real clips KineFuse loses to NaiveFuse (the shoulders, hung from the "
-    "vision neck through FK, take the neck's error: the side cameras lose the base of the neck "
-    "behind the upper arms, neck 29 mm against shoulders 26) and AdaDeepFuse, trained the "
-    "paper's 15 epochs on the clips' own first halves (24 s), stays above the baseline (25.5 "
-    "against 24.7 mm)"))
-def test_demo_on_real_mocap_has_the_papers_ordering(real_mocap_metrics):
-    m = real_mocap_metrics
-    err = {k: m[k]["mpjpe_mm"] for k in m["methods"]}
+    assert m["info"]["test_frames"] == 4 * 182  # 4 headings x every 8th frame of the test halves
     assert err["baseline"] > err["naivefuse"] > err["kinefuse"] > err["adadeepfuse"], err
+    assert m["naivefuse"]["others_mm"] == m["baseline"]["others_mm"]
+    assert m["kinefuse"]["others_mm"] < m["baseline"]["others_mm"]
+    assert m["kinefuse"]["bone_length_std_mm"] < 1e-6
 
 
 def test_bad_bvh_path_is_a_clear_cli_error(tmp_path):
