@@ -86,3 +86,27 @@ def test_bvh_takes_several_files_after_one_flag(tmp_path, monkeypatch):
     assert seen["bvh"] == tuple(files)
     result = CliRunner().invoke(app, ["demo", str(files[0])])
     assert result.exit_code != 0 and "after --bvh" in result.output
+
+
+@pytest.mark.parametrize(("flag", "headings", "first"), [([], 4, None), (["--bvh-headings", "1"], 1, 0.0)])
+def test_bvh_headings_reach_the_studio(tmp_path, monkeypatch, flag, headings, first):
+    """Clips are filmed at 4 headings by default; ``--bvh-headings 1`` keeps the file's own."""
+    import fusepose.demo
+
+    class Filmed(Exception):
+        pass
+
+    def capture(config, clips):
+        seen["config"] = config
+        raise Filmed
+
+    seen = {}
+    monkeypatch.setattr(fusepose.demo, "_load_clips", lambda paths, height: ["clip"])
+    monkeypatch.setattr(fusepose.demo, "studio_size", capture)
+    clip = tmp_path / "a.bvh"
+    clip.write_text("HIERARCHY\n")
+    result = CliRunner().invoke(app, ["demo", "--bvh", str(clip), *flag])
+    assert isinstance(result.exception, Filmed), result.output
+    assert (seen["config"].clip_headings, seen["config"].clip_heading_deg) == (headings, first)
+    result = CliRunner().invoke(app, ["demo", "--bvh", str(clip), "--bvh-headings", "0"])
+    assert result.exit_code != 0 and "--bvh-headings" in result.output

@@ -38,6 +38,7 @@ def demo(
     known_lengths: Annotated[bool, typer.Option("--known-lengths", help="Give the fusions the true bone lengths (the paper) instead of estimating them from the capture.")] = False,
     no_adadeepfuse: Annotated[bool, typer.Option("--no-adadeepfuse", help="Skip training AdaDeepFuse.")] = False,
     bvh_height_mm: Annotated[float | None, typer.Option(help="Rescale every BVH clip to this standing height (mm) instead of trusting the file's units.")] = None,
+    bvh_headings: Annotated[int, typer.Option(min=1, help="Film each BVH clip at this many headings over a quarter turn (1: the file's own heading).")] = 4,
 ) -> None:
     """Run the paper's experiment end to end on the built-in synthetic capture studio."""
     from fusepose.demo import DemoOptions, run_demo
@@ -51,7 +52,7 @@ def demo(
         DemoOptions(
             quick=quick, seed=seed, bvh=(*(bvh or ()), *(more_bvh or ())), out=out, threshold=threshold,
             lengths="known" if known_lengths else "estimated", adadeepfuse=not no_adadeepfuse,
-            bvh_height_mm=bvh_height_mm,
+            bvh_height_mm=bvh_height_mm, bvh_headings=bvh_headings,
         )
     )
 

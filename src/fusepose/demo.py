@@ -37,6 +37,7 @@ class DemoOptions:
     lengths: str = "estimated"
     adadeepfuse: bool = True
     bvh_height_mm: float | None = None
+    bvh_headings: int = 4
 
 
 def _progress(console: Console) -> Progress:
@@ -59,7 +60,11 @@ def run_demo(options: DemoOptions | None = None, console: Console | None = None)
     opt = options or DemoOptions()
     console = console or Console()
     torch.manual_seed(opt.seed)
-    config = (StudioConfig.quick if opt.quick else StudioConfig)(seed=opt.seed)
+    # One heading is the file's own; several are spread over a quarter turn from a seeded start.
+    headings = {"clip_headings": opt.bvh_headings}
+    if opt.bvh_headings == 1:
+        headings["clip_heading_deg"] = 0.0
+    config = (StudioConfig.quick if opt.quick else StudioConfig)(seed=opt.seed, **headings)
     started = time.perf_counter()
     clips = _load_clips(opt.bvh, opt.bvh_height_mm) if opt.bvh else None
     with _progress(console) as progress:
