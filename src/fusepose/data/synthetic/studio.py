@@ -204,9 +204,8 @@ def build_studio(
         # filmed at every heading. The placements keep the clip's name and subject.
         clip = centred(clip.resample(config.fps) if clip.fps != config.fps else clip)
         name, half = clip.name or f"clip{k}", clip.num_frames // 2
-        first = float(torch.rand((), generator=headings, dtype=torch.float64)) * period
-        if config.clip_heading_deg is not None:
-            first = config.clip_heading_deg
+        drawn = float(torch.rand((), generator=headings, dtype=torch.float64)) * period  # every clip
+        first = drawn if config.clip_heading_deg is None else config.clip_heading_deg
         for h in range(n):
             heading = first + period * h / n
             placed = turned(clip, heading)
