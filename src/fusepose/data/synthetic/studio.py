@@ -23,7 +23,7 @@ from fusepose.data.synthetic.imu_sim import ImuRecording, ImuSuitConfig, simulat
 from fusepose.data.synthetic.motion import Subject, generate_sequence, make_subjects
 from fusepose.data.synthetic.rig import studio_rig
 from fusepose.imu import resolve_imu_joints
-from fusepose.rotations import quat_apply, quat_mul
+from fusepose.rotations import quat_apply, quat_mul, rotvec_to_quat
 from fusepose.triangulation import triangulate
 
 #: (sequence name, motion kind) of the training and test performances.
@@ -235,10 +235,8 @@ def turned(motion: MotionSequence, yaw_deg: float) -> MotionSequence:
     """``motion`` turned by ``yaw_deg`` degrees counter-clockwise (seen from above) about the
     vertical axis through the origin: positions rotated, every ``G_j`` left-multiplied by the turn
     (bone lengths, and so the rest pose, unchanged)."""
-    half = math.radians(yaw_deg) / 2.0
-    pos = motion.positions
-    q = torch.tensor([0.0, 0.0, math.sin(half), math.cos(half)], dtype=pos.dtype, device=pos.device)
-    G = motion.global_rotations
+    pos, G = motion.positions, motion.global_rotations
+    q = rotvec_to_quat(torch.tensor([0.0, 0.0, math.radians(yaw_deg)], dtype=pos.dtype, device=pos.device))
     return replace(
         motion,
         positions=quat_apply(q.expand(*pos.shape[:-1], 4), pos),
