@@ -58,7 +58,8 @@ class StudioConfig:
             cameras may see it exactly side-on throughout. The figures are then the average over
             headings (and the test split has ``clip_headings`` times the frames).
         clip_heading_deg: heading of a clip's first placement, degrees counter-clockwise from
-            the file's own; None draws it per clip from the seed (0 with one heading: the file's).
+            the file's own (0: the file's heading); None draws it per clip from the seed, within
+            the period.
         imus: the IMU set (``limbs8``, ``upper4``, ``lower4`` or bones).
         imu: the simulated suit's error model; detections: the 2D error model.
         seed: seed of everything (subjects, motion, rig jitter, detections, IMUs).
