@@ -14,7 +14,7 @@ import time
 
 import torch
 
-from fusepose.data.synthetic.motion import generate_sequence
+from fusepose.data.synthetic.procedural import generate_sequence
 from fusepose.data.synthetic.render import render_crops
 from fusepose.data.synthetic.rig import studio_rig
 

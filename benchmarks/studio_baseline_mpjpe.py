@@ -13,7 +13,7 @@ file's heading only);
 ``--stride N`` films every n-th frame only, as the demo's splits (test: 8), which must give the
 same figures up to sampling (the error model's blur and correlation are in seconds).
 
-Uses the procedural generator (:mod:`fusepose.data.synthetic.motion`) when it is installed, else
+Uses the procedural generator (:mod:`fusepose.data.synthetic.procedural`) when it is installed, else
 (or with ``--quick-motion``) a small built-in walking/acting motion.
 """
 
@@ -25,11 +25,11 @@ import math
 import roma
 import torch
 
-from fusepose.cameras import stack_projections
 from fusepose.data.synthetic.detections import simulate_detections
 from fusepose.data.synthetic.rig import studio_rig
+from fusepose.geometry.cameras import stack_projections
+from fusepose.geometry.triangulation import triangulate
 from fusepose.skeleton import Skeleton
-from fusepose.triangulation import triangulate
 
 PAPER = {  # Table III, baseline column (mm)
     "belly": 9.9, "neck": 26.2, "nose": 28.5, "rhip": 11.2, "lhip": 10.2, "rsho": 36.9,

@@ -20,8 +20,8 @@ import time
 import torch
 
 from fusepose.engine.synthetic import corrupt, look_at_projections, render_blobs, synthetic_poses
-from fusepose.losses import adadeepfuse_loss
 from fusepose.models import AdaDeepFuse, FusePoseNet
+from fusepose.models.losses import adadeepfuse_loss
 from fusepose.skeleton import Skeleton
 
 

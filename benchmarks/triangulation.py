@@ -25,8 +25,8 @@ from functools import partial
 import torch
 
 from fusepose import Camera, triangulate
-from fusepose.cameras import stack_projections
-from fusepose.triangulation import (
+from fusepose.geometry.cameras import stack_projections
+from fusepose.geometry.triangulation import (
     CHUNK_POINTS,
     _normal_matrix,
     _normalizers,

@@ -30,8 +30,8 @@ def quat_equal_up_to_sign(p: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
 
 def studio_camera(eye) -> Camera:  # noqa: F821
     """A 1920x1080, f = 1300 px camera at ``eye`` (mm) aimed at the point (0, 0, 1000)."""
-    from fusepose.cameras import Camera
     from fusepose.data.synthetic.rig import look_at
+    from fusepose.geometry.cameras import Camera
 
     eye = torch.tensor(eye, dtype=torch.float64)
     R, t = look_at(eye, torch.tensor([0.0, 0.0, 1000.0], dtype=torch.float64))

@@ -15,9 +15,10 @@ import pytest
 import torch
 
 from fusepose import triangulate
-from fusepose.cameras import stack_projections
-from fusepose.io_formats import BODY_25B, read_openpose_json, read_trc
-from fusepose.rigs import read_toml_rig
+from fusepose.geometry.cameras import stack_projections
+from fusepose.io.openpose import BODY_25B, read_openpose_json
+from fusepose.io.rigs import read_toml_rig
+from fusepose.io.trc import read_trc
 
 FRAMES = 100
 

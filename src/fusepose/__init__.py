@@ -1,9 +1,10 @@
 """fusepose: IMU-vision sensor fusion in kinematic space for 3D human pose estimation."""
 
-from fusepose.cameras import Camera
+from fusepose._version import __version__
 from fusepose.data import MotionSequence, load_bvh, read_bvh
 from fusepose.fusion import FusionResult, KineFuse, NaiveFuse, kine_fuse, naive_fuse
-from fusepose.heatmaps import soft_argmax
+from fusepose.geometry.cameras import Camera
+from fusepose.geometry.triangulation import triangulate
 from fusepose.kinematics import (
     FKLayer,
     IKLayer,
@@ -13,10 +14,8 @@ from fusepose.kinematics import (
     inverse_kinematics,
 )
 from fusepose.models.adafuse import AdaDeepFuse
+from fusepose.models.heatmaps import soft_argmax
 from fusepose.skeleton import Skeleton
-from fusepose.triangulation import triangulate
-
-__version__ = "0.1.0"
 
 __all__ = [
     "AdaDeepFuse",

@@ -21,8 +21,8 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from fusepose.data.synthetic.studio import StudioConfig, build_studio, studio_size
-from fusepose.evaluation import compute_metrics
-from fusepose.experiment import evaluate_studio
+from fusepose.evaluation.results import compute_metrics
+from fusepose.evaluation.studio import evaluate_studio
 
 
 @dataclass

@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from fusepose.capture.ahrs import gravity_angle, heading, mahony_filter, read_xio_csv
-from fusepose.io_formats import FormatError
+from fusepose.io.errors import FormatError
 from fusepose.rotations import quat_apply, quat_conj, quat_geodesic, quat_mul, rotvec_to_quat
 
 

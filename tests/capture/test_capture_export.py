@@ -7,9 +7,10 @@ from pathlib import Path
 import pytest
 import torch
 
-from fusepose.capture._atomic import atomic_write
 from fusepose.capture.export import read_pose_csv, write_pose_csv, write_trc
-from fusepose.io_formats import FormatError, read_trc
+from fusepose.io.atomic import atomic_write
+from fusepose.io.errors import FormatError
+from fusepose.io.trc import read_trc
 from helpers import assert_close
 
 NAMES = ("root", "a", "b")

@@ -15,7 +15,8 @@ from fusepose.capture.keypoints import (
     map_keypoints,
     read_openpose_folders,
 )
-from fusepose.io_formats import BODY_25B, FormatError
+from fusepose.io.errors import FormatError
+from fusepose.io.openpose import BODY_25B
 from fusepose.skeleton import Skeleton
 from helpers import assert_close
 

@@ -22,10 +22,10 @@ from fusepose.capture.imu_files import (
     write_imu_csv,
 )
 from fusepose.capture.pipeline import fuse_capture
+from fusepose.evaluation.metrics import bone_length_std
 from fusepose.imu import IMU_SETS, resolve_imu_joints
-from fusepose.io_formats import read_trc
+from fusepose.io.trc import read_trc
 from fusepose.kinematics import inverse_kinematics
-from fusepose.metrics import bone_length_std
 from fusepose.rotations import quat_conj, quat_mul
 from helpers import random_quats
 

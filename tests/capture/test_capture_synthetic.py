@@ -24,9 +24,9 @@ from fusepose.capture.imu_files import (
 from fusepose.capture.pipeline import fuse_capture
 from fusepose.data.synthetic.rig import RingRigConfig, ring_rig
 from fusepose.imu import IMU_SETS, resolve_imu_joints
-from fusepose.io_formats import read_trc
+from fusepose.io.rigs import write_toml_rig
+from fusepose.io.trc import read_trc
 from fusepose.kinematics import forward_kinematics
-from fusepose.rigs import write_toml_rig
 from fusepose.rotations import quat_apply, quat_conj, quat_mul, rotvec_to_quat
 from fusepose.skeleton import Skeleton
 from helpers import random_quats

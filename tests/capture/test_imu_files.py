@@ -16,7 +16,7 @@ from fusepose.capture.imu_files import (
     write_imu_calibration,
     write_imu_csv,
 )
-from fusepose.io_formats import FormatError
+from fusepose.io.errors import FormatError
 from fusepose.rotations import quat_geodesic, quat_slerp
 from helpers import assert_close, quat_equal_up_to_sign, random_quats
 

@@ -5,7 +5,6 @@ import dataclasses
 import pytest
 import torch
 
-from fusepose.cameras import stack_projections
 from fusepose.data.synthetic.body import capsule_body, segment_segment_distance, self_occlusion
 from fusepose.data.synthetic.detections import (
     DetectionConfig,
@@ -15,10 +14,11 @@ from fusepose.data.synthetic.detections import (
     quantize_to_heatmap,
     simulate_detections,
 )
-from fusepose.data.synthetic.motion import generate_sequence
+from fusepose.data.synthetic.procedural import generate_sequence
 from fusepose.data.synthetic.rig import studio_rig
+from fusepose.geometry.cameras import stack_projections
+from fusepose.geometry.triangulation import triangulate
 from fusepose.skeleton import Skeleton
-from fusepose.triangulation import triangulate
 from helpers import studio_camera
 
 SK = Skeleton.preset("totalcapture16")

@@ -14,7 +14,7 @@ from fusepose.data.synthetic.imu_sim import (
     bone_direction_error,
     simulate_imus,
 )
-from fusepose.data.synthetic.motion import generate_sequence, make_subject
+from fusepose.data.synthetic.procedural import generate_sequence, make_subject
 from fusepose.imu import resolve_imu_joints
 from fusepose.rotations import (
     quat_canonical,

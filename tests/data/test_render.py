@@ -103,7 +103,7 @@ def test_bad_input():
 
 
 def test_tiled_renderer_equals_dense_reference():
-    from fusepose.data.synthetic.motion import generate_sequence
+    from fusepose.data.synthetic.procedural import generate_sequence
 
     x = generate_sequence("freestyle", n_frames=6, seed=3, dtype=torch.float64).positions
     cams = studio_rig(views=None)

@@ -5,7 +5,6 @@ import math
 import pytest
 import torch
 
-from fusepose.cameras import stack_projections
 from fusepose.data.synthetic.rig import (
     DEFAULT_VIEWS,
     RingRigConfig,
@@ -14,7 +13,8 @@ from fusepose.data.synthetic.rig import (
     select_views,
     studio_rig,
 )
-from fusepose.triangulation import triangulate
+from fusepose.geometry.cameras import stack_projections
+from fusepose.geometry.triangulation import triangulate
 
 
 def test_ring_matches_total_capture_layout():

@@ -3,7 +3,7 @@ import math
 import pytest
 import torch
 
-from fusepose.data.synthetic.motion import generate_sequence, make_subject
+from fusepose.data.synthetic.procedural import generate_sequence, make_subject
 from fusepose.data.synthetic.studio import (
     TEST_SEQUENCES,
     TRAIN_SEQUENCES,
@@ -13,7 +13,7 @@ from fusepose.data.synthetic.studio import (
     studio_size,
     turned,
 )
-from fusepose.metrics import mpjpe
+from fusepose.evaluation.metrics import mpjpe
 from fusepose.rotations import quat_apply
 
 

@@ -8,8 +8,8 @@ import torch
 
 from fusepose.engine.config import DataConfig
 from fusepose.engine.data import build_datasets
-from fusepose.losses import adadeepfuse_loss
 from fusepose.models import FusePoseNet, PoseBackbone
+from fusepose.models.losses import adadeepfuse_loss
 
 
 @pytest.fixture(scope="module")

@@ -23,7 +23,7 @@ import torch
 from rich.console import Console
 
 from fusepose import Camera, Skeleton, forward_kinematics
-from fusepose.evaluation import ExperimentResult, SequenceResult, compute_metrics
+from fusepose.evaluation.results import ExperimentResult, SequenceResult, compute_metrics
 from fusepose.imu import resolve_imu_joints
 from fusepose.viz import (
     bone_angles,
@@ -36,7 +36,7 @@ from fusepose.viz import (
     table5,
     write_report,
 )
-from fusepose.viz.report import FIGURES, _atomic_write, json_ready
+from fusepose.viz.report import FIGURES, json_ready
 from fusepose.viz.tables import format_change, summary_table
 
 T = 10
@@ -224,20 +224,6 @@ def test_readme_embeds_figures_and_tables(report):
 def test_no_temporary_files_left(report):
     _, out, paths = report
     assert sorted(p.name for p in out.iterdir()) == sorted(p.name for p in paths.values())
-
-
-def test_failed_write_keeps_old_file_and_no_temp(tmp_path):
-    target = tmp_path / "metrics.json"
-    target.write_text("old")
-
-    def boom(f):
-        f.write("half")
-        raise RuntimeError("disk full")
-
-    with pytest.raises(RuntimeError):
-        _atomic_write(target, boom, binary=False)
-    assert target.read_text() == "old"
-    assert [p.name for p in tmp_path.iterdir()] == ["metrics.json"]
 
 
 # ------------------------------------------------------------------------------------- fallbacks

@@ -19,7 +19,7 @@ from fusepose.capture.imu_files import (
     write_imu_csv,
 )
 from fusepose.capture.keypoints import (
-    Detections,
+    CaptureDetections,
     KeypointMap,
     keypoint_map,
     map_keypoints,
@@ -28,7 +28,7 @@ from fusepose.capture.keypoints import (
 from fusepose.capture.pipeline import CaptureResult, fuse_capture
 
 __all__ = [
-    "CaptureResult", "Detections", "ImuCalibration", "ImuStream", "KeypointMap", "fuse_capture",
+    "CaptureResult", "CaptureDetections", "ImuCalibration", "ImuStream", "KeypointMap", "fuse_capture",
     "keypoint_map", "mahony_filter", "map_keypoints", "read_imu_calibration", "read_imu_csv",
     "read_openpose_folders", "read_xio_csv", "resample_orientations", "write_imu_calibration",
     "write_imu_csv",

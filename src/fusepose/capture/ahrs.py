@@ -34,7 +34,7 @@ import numpy as np
 import roma
 import torch
 
-from fusepose.io_formats import FormatError
+from fusepose.io.errors import FormatError
 
 
 def _normalize(v: np.ndarray) -> np.ndarray:

@@ -6,7 +6,7 @@
 - JSON (:func:`write_json`): plain lists, ``null`` where missing.
 - TRC (:func:`write_trc`): the OpenSim/Pose2Sim marker format in **metres**; by default in
   Pose2Sim's Y-up axes, ``trc (X, Y, Z) = world (y, z, x)`` for a z-up world (``y_up=False``
-  keeps the world axes). :func:`fusepose.io_formats.read_trc` reads it back.
+  keeps the world axes). :func:`fusepose.io.trc.read_trc` reads it back.
 """
 
 from __future__ import annotations
@@ -24,8 +24,8 @@ import numpy as np
 import torch
 
 from fusepose._checks import check_last_dims
-from fusepose.capture._atomic import atomic_write, atomic_write_text
-from fusepose.io_formats import FormatError
+from fusepose.io.atomic import atomic_write, atomic_write_text
+from fusepose.io.errors import FormatError
 
 
 def _check(poses: torch.Tensor, names: Sequence[str], frames: torch.Tensor) -> None:

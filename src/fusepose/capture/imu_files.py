@@ -23,7 +23,7 @@ suffix), one table per sensor, the offsets of :func:`fusepose.imu.calibrate`::
 
 Without ``q_rest`` the bone frame is fusepose's convention (:func:`default_rest_frames`: the frame
 whose x axis is the rest bone), the one :func:`fusepose.imu.sensor_to_bone_offsets` estimates
-``q_bone`` for when given those frames. Errors raise :class:`~fusepose.io_formats.FormatError`
+``q_bone`` for when given those frames. Errors raise :class:`~fusepose.io.errors.FormatError`
 naming ``file:line:column``.
 """
 
@@ -41,8 +41,9 @@ from pathlib import Path
 import torch
 
 from fusepose._checks import check_last_dims
-from fusepose.capture._atomic import atomic_write_text
-from fusepose.io_formats import FormatError, parse_toml
+from fusepose.io.atomic import atomic_write_text
+from fusepose.io.errors import FormatError
+from fusepose.io.toml import parse_toml
 from fusepose.rotations import quat_slerp
 from fusepose.skeleton import Skeleton
 

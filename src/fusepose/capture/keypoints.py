@@ -1,7 +1,7 @@
 """Detector keypoint layouts -> fusepose skeletons, and OpenPose JSON folders -> arrays.
 
 Layouts (:data:`LAYOUTS`): OpenPose ``"body25"``, ``"body25b"`` (the experimental model Pose2Sim
-uses, :data:`fusepose.io_formats.BODY_25B`) and ``"coco17"``; any other tuple of names works with a
+uses, :data:`fusepose.io.openpose.BODY_25B`) and ``"coco17"``; any other tuple of names works with a
 user map. A target joint is the mean of one or more source keypoints (:func:`keypoint_map`):
 
 - ``totalcapture16``: ``root`` the hip midpoint (BODY_25's own ``MidHip``), ``belly`` the mean of
@@ -29,7 +29,8 @@ from pathlib import Path
 
 import torch
 
-from fusepose.io_formats import BODY_25B, FormatError, read_openpose_json
+from fusepose.io.errors import FormatError
+from fusepose.io.openpose import BODY_25B, read_openpose_json
 from fusepose.skeleton import Skeleton
 
 BODY_25 = (
@@ -197,7 +198,7 @@ def map_keypoints(
 
 # ------------------------------------------------------------------ OpenPose folders
 @dataclass
-class Detections:
+class CaptureDetections:
     """2D detections of one capture: ``T`` frames, ``V`` cameras, ``J_src`` keypoints.
 
     Attributes:
@@ -280,7 +281,7 @@ def read_openpose_folders(
     layout: str | Sequence[str] = "body25b",
     select: str = "confidence",
     warn: bool = True,
-) -> Detections:
+) -> CaptureDetections:
     """Read one folder of OpenPose JSON files per camera.
 
     Frames are matched across cameras by the last number in each file name (``cam01.0042.json``,
@@ -297,7 +298,7 @@ def read_openpose_folders(
             person closest to the previous frame's choice).
 
     Returns:
-        :class:`Detections` with ``points (T, V, J_src, 2)`` and ``confidences (T, V, J_src)``.
+        :class:`CaptureDetections` with ``points (T, V, J_src, 2)`` and ``confidences (T, V, J_src)``.
     """
     if select not in ("confidence", "track"):
         raise ValueError(f"select must be 'confidence' or 'track', got {select!r}")
@@ -332,5 +333,5 @@ def read_openpose_folders(
         short = {k: (f"{len(v)} frames: {v[:10]}" + (" ..." if len(v) > 10 else ""))
                  for k, v in lost.items()}
         warnings.warn(f"no detection (kept as NaN, confidence 0) in {short}", stacklevel=2)
-    return Detections(points, conf, torch.tensor(frames), missing, people, names,
+    return CaptureDetections(points, conf, torch.tensor(frames), missing, people, names,
                       tuple(Path(f).name for f in folders))

@@ -2,8 +2,8 @@
 
 :func:`fuse_capture` steps, each an existing fusepose function:
 
-1. cameras from the rig file (:func:`fusepose.rigs.read_toml_rig` for ``.toml``,
-   :func:`fusepose.rigs.read_totalcapture_rig` for ``.cal``);
+1. cameras from the rig file (:func:`fusepose.io.rigs.read_toml_rig` for ``.toml``,
+   :func:`fusepose.io.rigs.read_totalcapture_rig` for ``.cal``);
 2. OpenPose JSON folders, one per camera in the rig's order
    (:func:`fusepose.capture.keypoints.read_openpose_folders`), undistorted
    (:meth:`fusepose.Camera.undistort_points`), keypoints under ``min_confidence`` dropped;
@@ -33,7 +33,6 @@ from typing import Any
 
 import torch
 
-from fusepose.cameras import Camera, stack_projections
 from fusepose.capture import export
 from fusepose.capture.imu_files import (
     default_rest_frames,
@@ -42,17 +41,18 @@ from fusepose.capture.imu_files import (
     resample_orientations,
 )
 from fusepose.capture.keypoints import (
-    Detections,
+    CaptureDetections,
     keypoint_map,
     map_keypoints,
     read_openpose_folders,
 )
+from fusepose.evaluation.metrics import bone_length_std
 from fusepose.fusion import kine_fuse, naive_fuse
+from fusepose.geometry.cameras import Camera, stack_projections
+from fusepose.geometry.triangulation import triangulate
 from fusepose.imu import calibrate, relative_to_rest, resolve_imu_joints
-from fusepose.metrics import bone_length_std
-from fusepose.rigs import read_toml_rig, read_totalcapture_rig
+from fusepose.io.rigs import read_toml_rig, read_totalcapture_rig
 from fusepose.skeleton import Skeleton
-from fusepose.triangulation import triangulate
 
 METHODS = ("kinefuse", "naivefuse", "none")
 
@@ -144,7 +144,7 @@ def read_rig(path: str | PathLike[str]) -> list[Camera]:
 
 
 def triangulate_detections(
-    detections: Detections, cameras: Sequence[Camera], min_confidence: float = 0.3,
+    detections: CaptureDetections, cameras: Sequence[Camera], min_confidence: float = 0.3,
     robust: bool = True, max_reprojection_error: float | None = 40.0,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Undistort and triangulate every detector keypoint.

@@ -1,8 +1,8 @@
 """Checkpoints written atomically and verified by a checksum.
 
 File layout: a header line ``FUSEPOSE-CKPT 1 <payload bytes> <sha256 hex>\\n`` then the
-``torch.save`` payload. :func:`save_checkpoint` writes a temporary file in the same folder,
-fsyncs it and ``os.replace``-s it onto ``ckpt-<step>.pt`` (readers see the old file or the new
+``torch.save`` payload. :func:`save_checkpoint` writes ``ckpt-<step>.pt`` through
+:func:`fusepose.io.atomic.atomic_write` (readers see the old file or the new
 one, never a half-written one); older checkpoints beyond ``keep`` are removed only after the new
 one is in place. :func:`load_checkpoint` refuses a truncated or corrupted file with
 :class:`CheckpointError` naming the file and the problem.
@@ -12,12 +12,13 @@ from __future__ import annotations
 
 import hashlib
 import io
-import os
 import re
 from pathlib import Path
 from typing import Any
 
 import torch
+
+from fusepose.io.atomic import atomic_write_bytes
 
 MAGIC = b"FUSEPOSE-CKPT 1 "
 _NAME = re.compile(r"^ckpt-(\d+)\.pt$")
@@ -49,22 +50,7 @@ def save_checkpoint(state: dict[str, Any], folder: str | Path, step: int, keep: 
     torch.save(state, buffer)
     payload = buffer.getvalue()
     header = MAGIC + f"{len(payload)} {hashlib.sha256(payload).hexdigest()}\n".encode()
-    final = checkpoint_path(folder, step)
-    tmp = folder / f".{final.name}.tmp-{os.getpid()}"
-    with open(tmp, "wb") as fh:
-        fh.write(header)
-        fh.write(payload)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, final)
-    try:  # make the rename durable
-        dir_fd = os.open(folder, os.O_RDONLY)
-        try:
-            os.fsync(dir_fd)
-        finally:
-            os.close(dir_fd)
-    except OSError:  # pragma: no cover - platforms without directory fsync
-        pass
+    final = atomic_write_bytes(checkpoint_path(folder, step), header + payload)
     for old in list_checkpoints(folder)[:-keep] if keep > 0 else []:
         old.unlink(missing_ok=True)
     return final

@@ -27,7 +27,7 @@ def studio_samples(studio, split: str, lengths: str = "estimated", finite_only: 
     """Stack the frames of ``split`` (float32): ``pose_vis``, ``imu_rotations``, ``imu_valid``,
     ``pose_gt``, ``rest_pose`` (each ``(N, ...)``). ``finite_only`` drops frames whose vision
     pose or ground truth has a NaN (training)."""
-    from fusepose.experiment import subject_rest_poses
+    from fusepose.evaluation.studio import subject_rest_poses
 
     parts: dict[str, list[torch.Tensor]] = {k: [] for k in
                                             ("pose_vis", "imu_rotations", "imu_valid", "pose_gt", "rest_pose")}
@@ -59,8 +59,8 @@ class StudioCrops(TensorSamples):
         self.cameras, self.size, self.skeleton = list(cameras), image_size, skeleton
 
     def __getitems__(self, indices: list[int]) -> dict[str, torch.Tensor]:
-        from fusepose.cameras import stack_projections
         from fusepose.data.synthetic.render import render_crops
+        from fusepose.geometry.cameras import stack_projections
 
         batch = super().__getitems__(indices)
         crops = render_crops(batch["pose_gt"].double(), self.skeleton, self.cameras, self.size,

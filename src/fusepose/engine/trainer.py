@@ -29,8 +29,8 @@ from fusepose.engine.config import TrainConfig, save_config, to_dict
 from fusepose.engine.data import ResumableBatches, build_datasets
 from fusepose.engine.evaluate import evaluate_model, forward_batch
 from fusepose.engine.logger import MetricLogger, Progress
-from fusepose.losses import adadeepfuse_loss, pose_loss
 from fusepose.models import AdaDeepFuse, FusePoseNet
+from fusepose.models.losses import adadeepfuse_loss, pose_loss
 from fusepose.skeleton import Skeleton
 
 

@@ -17,11 +17,11 @@ import torch
 from torch import nn
 
 from fusepose._checks import check_last_dims
-from fusepose.heatmaps import heatmap_to_image, soft_argmax
+from fusepose.geometry.triangulation import triangulate
 from fusepose.models.adafuse import AdaDeepFuse
 from fusepose.models.backbone import PoseBackbone
+from fusepose.models.heatmaps import heatmap_to_image, soft_argmax
 from fusepose.skeleton import Skeleton
-from fusepose.triangulation import triangulate
 
 
 @dataclass

@@ -18,9 +18,9 @@ import numpy as np
 import torch
 from matplotlib.figure import Figure
 
-from fusepose.evaluation import ExperimentResult, SequenceResult
+from fusepose.evaluation.metrics import per_joint_error
+from fusepose.evaluation.results import ExperimentResult, SequenceResult
 from fusepose.imu import imu_bone_vectors, resolve_imu_joints
-from fusepose.metrics import per_joint_error
 from fusepose.rotations import vector_angle
 from fusepose.viz.tables import joint_label, method_label
 

@@ -1,6 +1,5 @@
 """The report folder of an experiment: ``metrics.json``, the tables (Markdown, CSV), the figures
-(PNG) and a ``README.md`` that shows them. Every file is written atomically (a temporary file in
-the same folder, then :func:`os.replace`), so a reader never sees half a report file.
+(PNG) and a ``README.md`` that shows them. Every file is written atomically (:func:`fusepose.io.atomic.atomic_write`), so a reader never sees half a report file.
 """
 
 from __future__ import annotations
@@ -8,13 +7,13 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
 from matplotlib.figure import Figure
 
-from fusepose.evaluation import ExperimentResult, compute_metrics
+from fusepose.evaluation.results import ExperimentResult, compute_metrics
+from fusepose.io.atomic import atomic_write, atomic_write_text
 from fusepose.viz.plots import (
     plot_bone_angles,
     plot_bone_lengths,
@@ -50,38 +49,14 @@ FIGURES = {
 }
 
 
-def _umask() -> int:
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
-
-
-def _atomic_write(path: Path, write: Callable[[object], None], binary: bool) -> Path:
-    """Write ``path`` through ``write(file)`` into a temporary sibling, then rename it over ``path``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb" if binary else "w", **({} if binary else {"encoding": "utf-8"})) as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual file mode
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
-
-
 def write_text(path: str | os.PathLike, text: str) -> Path:
     """Atomically write ``text`` (UTF-8) to ``path``."""
-    return _atomic_write(Path(path), lambda f: f.write(text), binary=False)
+    return atomic_write_text(path, text)
 
 
 def save_figure(fig: Figure, path: str | os.PathLike, dpi: int = 120) -> Path:
     """Atomically save ``fig`` as a PNG at ``path``."""
-    return _atomic_write(Path(path), lambda f: fig.savefig(f, format="png", dpi=dpi), binary=True)
+    return atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=dpi), binary=True)
 
 
 def json_ready(x: object) -> object:

@@ -26,7 +26,7 @@ from rich.console import Console
 from rich.table import Table as RichTable
 
 if TYPE_CHECKING:
-    from fusepose.evaluation import ExperimentResult
+    from fusepose.evaluation.results import ExperimentResult
 
 #: Display names of the method keys of :data:`fusepose.evaluation.METHODS`.
 METHOD_LABELS = {

@@ -2,7 +2,7 @@
 
 A pose is a set of named degrees of freedom (radians), one ``(T,)`` trajectory each; for the
 limbs the name starts with the side, ``r_`` or ``l_``. Sign conventions (anatomical, the same for
-both sides; :mod:`fusepose.data.synthetic.motion` turns them into rotations):
+both sides; :mod:`fusepose.data.synthetic.procedural` turns them into rotations):
 
 - ``spine_*``, ``chest_*``, ``neck_*``: lumbar, thoracic and head segments; ``flex`` forward
   bend, ``lat`` lateral bend to the right, ``rot`` axial rotation to the left.

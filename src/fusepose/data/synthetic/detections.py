@@ -52,8 +52,8 @@ from dataclasses import dataclass, field
 import torch
 
 from fusepose._checks import check_last_dims
-from fusepose.cameras import Camera
 from fusepose.data.synthetic.body import CapsuleBody, capsule_body, check_motion, self_occlusion
+from fusepose.geometry.cameras import Camera
 from fusepose.skeleton import Skeleton
 
 # Joint types by name keyword (first match wins), for any skeleton's joint names.

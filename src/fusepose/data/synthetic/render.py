@@ -27,9 +27,9 @@ from dataclasses import dataclass
 
 import torch
 
-from fusepose.cameras import Camera
 from fusepose.data.synthetic.body import CapsuleBody, capsule_body, check_motion
 from fusepose.data.synthetic.detections import person_boxes
+from fusepose.geometry.cameras import Camera
 from fusepose.skeleton import Skeleton
 
 

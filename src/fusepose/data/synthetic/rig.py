@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import torch
 
-from fusepose.cameras import Camera
+from fusepose.geometry.cameras import Camera
 
 #: 0-based indices of the views used by default (Total Capture's cameras 1, 3, 5, 7, 1-based).
 DEFAULT_VIEWS: tuple[int, ...] = (0, 2, 4, 6)

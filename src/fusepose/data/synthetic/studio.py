@@ -16,15 +16,15 @@ from dataclasses import dataclass, field, replace
 
 import torch
 
-from fusepose.cameras import Camera, stack_projections
 from fusepose.data.motion import MotionSequence
 from fusepose.data.synthetic.detections import DetectionConfig, Detections, simulate_detections
 from fusepose.data.synthetic.imu_sim import ImuRecording, ImuSuitConfig, simulate_imus
-from fusepose.data.synthetic.motion import Subject, generate_sequence, make_subjects
+from fusepose.data.synthetic.procedural import Subject, generate_sequence, make_subjects
 from fusepose.data.synthetic.rig import studio_rig
+from fusepose.geometry.cameras import Camera, stack_projections
+from fusepose.geometry.triangulation import triangulate
 from fusepose.imu import resolve_imu_joints
 from fusepose.rotations import quat_apply, quat_mul, rotvec_to_quat
-from fusepose.triangulation import triangulate
 
 #: (sequence name, motion kind) of the training and test performances.
 TRAIN_SEQUENCES = (

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from fusepose import Camera, soft_argmax
-from fusepose.heatmaps import heatmap_to_image, image_to_heatmap
+from fusepose.models.heatmaps import heatmap_to_image, image_to_heatmap
 
 F64 = torch.float64
 

@@ -3,7 +3,13 @@ import math
 import torch
 
 from fusepose import Skeleton
-from fusepose.metrics import bone_length_std, mpjpe, mpjpe_root_relative, pa_mpjpe, per_joint_error
+from fusepose.evaluation.metrics import (
+    bone_length_std,
+    mpjpe,
+    mpjpe_root_relative,
+    pa_mpjpe,
+    per_joint_error,
+)
 from fusepose.rotations import quat_apply
 from helpers import random_quats
 

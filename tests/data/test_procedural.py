@@ -9,7 +9,7 @@ import torch
 
 from fusepose.data.motion import MotionSequence
 from fusepose.data.synthetic.angles import DOF_NAMES, JOINT_LIMITS_DEG, KINDS, limits_of
-from fusepose.data.synthetic.motion import (
+from fusepose.data.synthetic.procedural import (
     HEIGHT_RANGE_MM,
     generate_sequence,
     make_subject,

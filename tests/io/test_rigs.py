@@ -10,7 +10,7 @@ import roma
 import torch
 
 from fusepose import Camera
-from fusepose.rigs import (
+from fusepose.io.rigs import (
     RigFormatError,
     camera_from_h36m,
     cameras_from_h36m,
@@ -94,11 +94,11 @@ def test_toml_round_trip(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("broken,line,message", [
     ("matrix = [ [ 1.0, 0.0], [0.0, 1.0]]", 5, "matrix"),
-    ("matrix = [ [ 1681.2, 0.0, 533.0], [ 0.0, 1681.1, 948.1], [ 0.0, 0.0, 1.0]", 5, "']'"),
-    ("matrix == 3", 5, "expected a string"),
-    ("[cam_1", 2, "key = value"),
-    ("matrix = [ [ 1681.2, 0.0, 533.0], [ 0.0, 1681.1, 948.1], [ 0.0, 0.0, oops]]", 5, "expected"),
-    ("fisheye = false\nfisheye2 = 1 2", 10, "unexpected"),
+    ("matrix = [ [ 1681.2, 0.0, 533.0], [ 0.0, 1681.1, 948.1], [ 0.0, 0.0, 1.0]", 6, "Unclosed"),
+    ("matrix == 3", 5, "Invalid value"),
+    ("[cam_1", 2, "Expected ']'"),
+    ("matrix = [ [ 1681.2, 0.0, 533.0], [ 0.0, 1681.1, 948.1], [ 0.0, 0.0, oops]]", 5, "Invalid"),
+    ("fisheye = false\nfisheye2 = 1 2", 10, "Expected newline"),
 ])
 def test_malformed_toml_names_file_and_line(tmp_path: Path, broken: str, line: int,
                                              message: str) -> None:

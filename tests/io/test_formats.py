@@ -8,7 +8,10 @@ from pathlib import Path
 import pytest
 import torch
 
-from fusepose.io_formats import BODY_25B, FormatError, parse_toml, read_openpose_json, read_trc
+from fusepose.io.errors import FormatError
+from fusepose.io.openpose import BODY_25B, read_openpose_json
+from fusepose.io.toml import parse_toml, read_toml
+from fusepose.io.trc import read_trc
 
 
 def test_openpose_json(tmp_path: Path) -> None:
@@ -86,11 +89,30 @@ def test_toml_subset_values() -> None:
 
 @pytest.mark.parametrize("text,line,message", [
     ("[a]\n[a]\n", 2, "twice"),
-    ("[a]\nx = {y = 1}\n", 2, "expected a string"),
-    ('[a]\nx = "open\n', 2, "unterminated"),
-    ("[a]\nx = [1 2]\n", 2, "expected ','"),
-    ("[a]\njust words\n", 2, "key = value"),
+    ('[a]\nx = "open\n', 2, "Illegal character"),
+    ("[a]\nx = [1 2]\n", 2, "Unclosed array"),
+    ("[a]\njust words\n", 2, "Expected '='"),
 ])
-def test_toml_subset_errors(text: str, line: int, message: str) -> None:
-    with pytest.raises(FormatError, match=f"x.toml:{line}: .*{message}"):
+def test_toml_errors_name_line_and_column(text: str, line: int, message: str) -> None:
+    with pytest.raises(FormatError, match=f"x.toml:{line}:[0-9]+: invalid TOML: .*{message}"):
         parse_toml(text, "x.toml")
+
+
+def test_toml_is_full_toml_with_key_lines() -> None:
+    tables, lines = parse_toml("[a]\nx = {y = 1}\n[a.b]\nz = 2\n", "x.toml")
+    assert tables["a"] == {"x": {"y": 1}, "b": {"z": 2}}
+    assert lines["a.x"] == 2 and lines["a.b"] == 3 and lines["a.b.z"] == 4
+
+
+def test_read_toml_names_the_file(tmp_path) -> None:
+    binary = tmp_path / "rig.toml"
+    binary.write_bytes(b"\x89PNG\r\n\x1a\n\x00\xff")
+    with pytest.raises(FormatError, match="rig.toml:1: not UTF-8"):
+        read_toml(binary)
+    with pytest.raises(FormatError, match="missing.toml: no such file"):
+        read_toml(tmp_path / "missing.toml")
+    with pytest.raises(FormatError, match="is a directory"):
+        read_toml(tmp_path)
+    bom = tmp_path / "bom.toml"
+    bom.write_bytes("\ufeff[a]\nk = 1\n".encode())
+    assert read_toml(bom)[0] == {"a": {"k": 1}}

@@ -7,7 +7,7 @@ import torch
 
 from fusepose.engine.synthetic import synthetic_poses
 from fusepose.kinematics import inverse_kinematics
-from fusepose.losses import adadeepfuse_loss, pose_loss, quaternion_loss
+from fusepose.models.losses import adadeepfuse_loss, pose_loss, quaternion_loss
 from fusepose.skeleton import Skeleton
 
 

@@ -7,8 +7,8 @@ import pytest
 import torch
 
 from fusepose import triangulate
-from fusepose.cameras import Camera, stack_projections
-from fusepose.triangulation import TriangulationResult
+from fusepose.geometry.cameras import Camera, stack_projections
+from fusepose.geometry.triangulation import TriangulationResult
 
 F64 = torch.float64
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import torch
 
-from fusepose.metrics import bone_length_std, per_joint_error
+from fusepose.evaluation.metrics import bone_length_std, per_joint_error
 from fusepose.skeleton import Skeleton
 
 #: Method keys in report order; ``baseline`` is the vision-only AlgTri.
@@ -33,7 +33,7 @@ class SequenceResult:
         imu_rotations: ``(T, K, 4)`` the IMU bones' rotations relative to rest used by fusion.
         rest_pose: ``(J, 3)`` the rest pose given to the kinematic fusions.
         detections: optional ``(T, V, J, 2)`` 2D joints seen by the cameras (pixels).
-        cameras: optional list of the V :class:`~fusepose.cameras.Camera` objects.
+        cameras: optional list of the V :class:`~fusepose.geometry.cameras.Camera` objects.
         part: which part of its performance this is, when filmed in several (e.g.
             ``"heading 17 deg"``); parts share ``subject`` and ``name`` and are merged in the
             metrics.

@@ -4,8 +4,8 @@ import pytest
 import torch
 
 from fusepose import Skeleton
-from fusepose.evaluation import ExperimentResult, SequenceResult, compute_metrics
-from fusepose.experiment import subject_rest_poses
+from fusepose.evaluation.results import ExperimentResult, SequenceResult, compute_metrics
+from fusepose.evaluation.studio import subject_rest_poses
 
 
 def _sequence(subject, split, vision, bone_lengths, skeleton):

@@ -288,7 +288,7 @@ def generate_sequence(
     root = torch.cat([floor, (ANKLE_HEIGHT * subject.height_mm - lowest)[:, None]], dim=-1)
     P = P + root[:, None, :]
     meta = {"kind": kind, "seed": seed if isinstance(seed, int) else None,
-            "height_mm": subject.height_mm, "generator": "fusepose.data.synthetic.motion",
+            "height_mm": subject.height_mm, "generator": "fusepose.data.synthetic.procedural",
             "angles": {k: v.to(dtype=dtype, device=device) for k, v in angles.items()}}
     return MotionSequence(
         skeleton=skel,

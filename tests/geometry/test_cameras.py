@@ -7,7 +7,7 @@ import roma
 import torch
 
 from fusepose import Camera
-from fusepose.cameras import crop_to_image, image_to_crop, stack_projections
+from fusepose.geometry.cameras import crop_to_image, image_to_crop, stack_projections
 
 F64 = torch.float64
 

@@ -1,0 +1,183 @@
+"""Camera rig files: readers that convert units once (to mm), and a TOML writer.
+
+- aniposelib / Pose2Sim TOML: one table per camera with ``name``, ``size = [width, height]``,
+  ``matrix`` (3x3 K), ``distortions`` (``k1, k2, p1, p2[, k3]``), ``rotation`` (Rodrigues vector,
+  world to camera) and ``translation`` (metres); other tables (``[metadata]``) are skipped.
+- Total Capture ``calibration.cal``: first line ``<ncams> <dist_order>``; per camera the lines
+  ``min_row max_row min_col max_col``, ``fx fy cx cy``, the radial coefficient(s), three rows of R
+  and t in metres, with ``x_cam = R x_world + t``. The radial coefficient is read as OpenCV's
+  ``k1`` on normalised coordinates (``x_d = x (1 + k1 r^2)``); with ``dist_order`` 2 or 3 the
+  coefficients are ``k1, k2[, k3]``.
+- Human3.6M parameters as stored by the learnable-triangulation preprocessing: a mapping (dict,
+  npz, numpy record) with ``R`` (3x3), ``t`` (3 or 3x1, mm), ``K`` (3x3) and ``dist``
+  (``k1, k2, p1, p2, k3``).
+
+Malformed files raise :class:`RigFormatError` (a ``ValueError``) naming the file and the line.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from os import PathLike
+from pathlib import Path
+from typing import Any
+
+import roma
+import torch
+
+from fusepose.geometry.cameras import Camera
+from fusepose.io.errors import FormatError as RigFormatError
+from fusepose.io.toml import read_toml
+
+__all__ = [
+    "RigFormatError", "read_toml_rig", "write_toml_rig", "read_totalcapture_rig",
+    "camera_from_h36m", "cameras_from_h36m",
+]
+
+
+def _field(table: dict[str, Any], key: str, shape: tuple[int, ...], path: Path,
+           lines: tuple[str, dict[str, int]], lengths: Sequence[int] | None = None) -> torch.Tensor:
+    name, line_of = lines
+    if key not in table:
+        raise RigFormatError(f"{path}:{line_of[name]}: camera table [{name}] has no '{key}'")
+    line = line_of.get(f"{name}.{key}", line_of[name])
+    try:
+        value = torch.tensor(table[key], dtype=torch.float64)
+    except (TypeError, ValueError) as e:
+        raise RigFormatError(f"{path}:{line}: '{key}' must be numbers: {e}") from None
+    ok = value.shape == shape if lengths is None else value.ndim == 1 and len(value) in lengths
+    if not ok:
+        want = shape if lengths is None else f"one of {list(lengths)} values"
+        got = tuple(value.shape)
+        raise RigFormatError(f"{path}:{line}: '{key}' must have shape {want}, got {got}")
+    return value
+
+
+def read_toml_rig(path: str | PathLike[str], dtype: torch.dtype = torch.float64) -> list[Camera]:
+    """Cameras of an aniposelib/Pose2Sim calibration TOML, translations converted to mm."""
+    path = Path(path)
+    tables, lines = read_toml(path)
+    cams = []
+    for key, table in tables.items():
+        if key == "metadata" or not isinstance(table, dict):
+            continue
+        at = (key, lines)
+        if table.get("fisheye", False):
+            line = lines.get(f"{key}.fisheye", lines[key])
+            raise RigFormatError(f"{path}:{line}: fisheye camera '{key}' is not supported")
+        size = _field(table, "size", (2,), path, at)
+        cams.append(Camera(
+            K=_field(table, "matrix", (3, 3), path, at).to(dtype),
+            R=roma.rotvec_to_rotmat(_field(table, "rotation", (3,), path, at)).to(dtype),
+            t=(_field(table, "translation", (3,), path, at) * 1000.0).to(dtype),
+            dist=_field(table, "distortions", (), path, at, lengths=(0, 1, 4, 5)).to(dtype),
+            image_size=(int(size[0]), int(size[1])),
+            name=str(table.get("name", key)),
+        ))
+    if not cams:
+        raise RigFormatError(f"{path}:1: no camera table found")
+    return cams
+
+
+def _fmt(values: torch.Tensor) -> str:
+    if values.ndim == 0:
+        return repr(float(values))
+    return "[ " + ", ".join(_fmt(v) for v in values) + "]"
+
+
+def write_toml_rig(cameras: Sequence[Camera], path: str | PathLike[str]) -> None:
+    """Write ``cameras`` as an aniposelib/Pose2Sim TOML (translations in metres, Rodrigues R)."""
+    out = []
+    for i, cam in enumerate(cameras, start=1):
+        c = cam.to(torch.float64)
+        dist = c.dist if float(c.dist[4]) != 0.0 else c.dist[:4]
+        size = c.image_size or (0, 0)
+        name = (cam.name or f"cam{i:02d}").replace("\\", "\\\\").replace('"', '\\"')
+        out += [
+            f"[cam_{i}]", f'name = "{name}"',
+            f"size = [ {float(size[0])!r}, {float(size[1])!r}]",
+            f"matrix = {_fmt(c.K)}", f"distortions = {_fmt(dist)}",
+            f"rotation = {_fmt(roma.rotmat_to_rotvec(c.R))}",
+            f"translation = {_fmt(c.t / 1000.0)}", "fisheye = false", "",
+        ]
+    out += ["[metadata]", "adjusted = false", "error = 0.0", ""]
+    Path(path).write_text("\n".join(out), encoding="utf-8")
+
+
+def read_totalcapture_rig(path: str | PathLike[str],
+                          dtype: torch.dtype = torch.float64) -> list[Camera]:
+    """Cameras of a Total Capture ``calibration.cal`` (t converted from metres to mm)."""
+    path = Path(path)
+    rows = [(n, line.split()) for n, line in
+            enumerate(path.read_text(encoding="utf-8").splitlines(), start=1) if line.strip()]
+    pos = 0
+
+    def take(count: int, what: str) -> tuple[list[float], int]:
+        nonlocal pos
+        if pos >= len(rows):
+            last = rows[-1][0] if rows else 0
+            raise RigFormatError(f"{path}:{last + 1}: file ends where {what} was expected")
+        n, words = rows[pos]
+        pos += 1
+        try:
+            values = [float(w) for w in words]
+        except ValueError:
+            got = " ".join(words)
+            raise RigFormatError(f"{path}:{n}: {what} must be numbers, got {got!r}") from None
+        if len(values) != count:
+            raise RigFormatError(f"{path}:{n}: {what} must have {count} values, got {len(values)}")
+        return values, n
+
+    (ncams, order), n = take(2, "'<ncams> <dist_order>'")
+    if ncams != int(ncams) or ncams < 1 or order not in (0, 1, 2, 3):
+        raise RigFormatError(
+            f"{path}:{n}: bad header: {int(ncams)} cameras, distortion order {order}")
+    cams = []
+    for i in range(int(ncams)):
+        (r0, r1, c0, c1), _ = take(4, f"camera {i} 'min_row max_row min_col max_col'")
+        (fx, fy, cx, cy), _ = take(4, f"camera {i} 'fx fy cx cy'")
+        dist, _ = take(int(order), f"camera {i} distortion") if order else ([], 0)
+        R = [take(3, f"camera {i} rotation row {k}")[0] for k in range(3)]
+        t, _ = take(3, f"camera {i} translation")
+        d = (dist + [0.0] * 5)[:5] if dist else []
+        if len(d) == 5 and order == 3:  # three radial terms: k1, k2, k3
+            d = [dist[0], dist[1], 0.0, 0.0, dist[2]]
+        cams.append(Camera(
+            K=torch.tensor([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]], dtype=dtype),
+            R=torch.tensor(R, dtype=dtype),
+            t=torch.tensor(t, dtype=torch.float64).mul(1000.0).to(dtype),
+            dist=torch.tensor(d, dtype=dtype),
+            image_size=(int(c1 - c0 + 1), int(r1 - r0 + 1)),
+            name=f"cam{i + 1}",
+        ))
+    if pos != len(rows):
+        line = rows[pos][0]
+        raise RigFormatError(f"{path}:{line}: unexpected content after {int(ncams)} cameras")
+    return cams
+
+
+def camera_from_h36m(params: Mapping[str, Any] | Any, name: str = "",
+                     dtype: torch.dtype = torch.float64) -> Camera:
+    """A :class:`Camera` from learnable-triangulation Human3.6M parameters (R, t mm, K, dist).
+
+    ``params`` is anything indexable by those keys (dict, ``np.load`` result, numpy record).
+    """
+    def get(key: str, shape: tuple[int, ...]) -> torch.Tensor:
+        try:
+            value = torch.as_tensor(params[key], dtype=torch.float64)
+        except (KeyError, ValueError, IndexError):
+            raise ValueError(f"camera {name!r}: parameters have no '{key}'") from None
+        if value.numel() != int(torch.tensor(shape).prod()):
+            got = tuple(value.shape)
+            raise ValueError(f"camera {name!r}: '{key}' must have shape {shape}, got {got}")
+        return value.reshape(shape).to(dtype)
+
+    return Camera(K=get("K", (3, 3)), R=get("R", (3, 3)), t=get("t", (3,)), dist=get("dist", (5,)),
+                  name=name)
+
+
+def cameras_from_h36m(params: Mapping[str, Any] | Sequence[Any],
+                      dtype: torch.dtype = torch.float64) -> list[Camera]:
+    """Cameras from a ``name -> parameters`` mapping or a sequence of parameter sets."""
+    items = params.items() if isinstance(params, Mapping) else enumerate(params)
+    return [camera_from_h36m(p, name=str(k), dtype=dtype) for k, p in items]
