@@ -19,7 +19,9 @@ import time
 
 import torch
 
-from fusepose.engine.synthetic import corrupt, look_at_projections, render_blobs, synthetic_poses
+from fusepose.data.synthetic.random_poses import corrupt, synthetic_poses
+from fusepose.data.synthetic.rig import studio_rig
+from fusepose.engine.data import CropSamples
 from fusepose.models import AdaDeepFuse, FusePoseNet
 from fusepose.models.losses import adadeepfuse_loss
 from fusepose.skeleton import Skeleton
@@ -95,10 +97,9 @@ def bench_end_to_end(samples: int, steps: int) -> None:
     sk = Skeleton.preset("totalcapture16")
     g = torch.Generator().manual_seed(0)
     d = corrupt(synthetic_poses(samples, sk, g), sk, g)
-    P = look_at_projections(4, 320)
+    crops = CropSamples(d, studio_rig(), 320, sk).__getitems__(list(range(samples)))
     batch = {k: v.to(device) for k, v in d.items()}
-    images = render_blobs(d["pose_gt"], P, 320).to(device)
-    P = P.to(device)
+    images, P = crops["images"].to(device), crops["projections"].to(device)
     print(f"\nEnd-to-end training, {torch.cuda.get_device_name()}, {samples} samples x 4 views, 320 x 320")
     print(f"{'backbone':10s} {'precision':>10} {'images/s':>10} {'ratio':>7}")
     for depth in (50, 152):

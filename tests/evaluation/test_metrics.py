@@ -7,6 +7,7 @@ from fusepose.evaluation.metrics import (
     bone_length_std,
     mpjpe,
     mpjpe_root_relative,
+    mpjpe_sum_count,
     pa_mpjpe,
     per_joint_error,
 )
@@ -46,3 +47,16 @@ def test_bone_length_std_zero_for_rigid_motion():
     stretched = rigid.clone()
     stretched[::2, s.index("lwri")] += torch.tensor([-30.0, 0.0, 0.0], dtype=torch.float64)  # along the bone
     assert float(bone_length_std(stretched, s)[s.index("lwri")]) > 5
+
+
+def test_mpjpe_sum_count_adds_up_over_batches_to_mpjpe():
+    g = torch.Generator().manual_seed(1)
+    pred, gt = torch.randn(2, 6, 5, 3, generator=g), torch.randn(2, 6, 5, 3, generator=g)
+    pred[0, 1, 2] = float("nan")
+    parts = [mpjpe_sum_count(p, t) for p, t in zip(pred, gt, strict=True)]
+    total, count = sum(p[0] for p in parts), sum(p[1] for p in parts)
+    assert int(count) == 2 * 6 * 5 - 1
+    assert torch.allclose(total / count, mpjpe(pred, gt))
+    flat = zip(pred.reshape(-1, 3), gt.reshape(-1, 3), strict=True)
+    plain = torch.stack([(p - t).norm() for p, t in flat])
+    assert torch.allclose(total / count, plain[plain.isfinite()].mean())

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from fusepose.engine.synthetic import corrupt, synthetic_poses
+from fusepose.data.synthetic.random_poses import corrupt, synthetic_poses
 from fusepose.fusion import kine_fuse
 from fusepose.models import AdaDeepFuse, AdaFuse
 from fusepose.skeleton import Skeleton

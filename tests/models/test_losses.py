@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from fusepose.engine.synthetic import synthetic_poses
+from fusepose.data.synthetic.random_poses import synthetic_poses
 from fusepose.kinematics import inverse_kinematics
 from fusepose.models.losses import adadeepfuse_loss, pose_loss, quaternion_loss
 from fusepose.skeleton import Skeleton

@@ -20,7 +20,7 @@ Mode = Literal["fusion", "end2end"]
 class DataConfig:
     """Where the samples come from.
 
-    ``source``: ``"synthetic"`` (built-in FK poses with simulated vision/IMU errors, blob crops),
+    ``source``: ``"synthetic"`` (random FK poses with simulated vision/IMU errors, :mod:`fusepose.data.synthetic.random_poses`; crops from the studio renderer),
     ``"studio"`` (the synthetic studio of ``fusepose.data.synthetic``), ``"totalcapture"`` or
     ``"human36m"`` (loaders in ``fusepose.data``; ``root`` is the dataset folder).
     """

@@ -14,8 +14,10 @@ from collections.abc import Iterator
 import torch
 from torch.utils.data import Dataset, DistributedSampler
 
+from fusepose.data.synthetic.random_poses import corrupt, synthetic_poses
+from fusepose.data.synthetic.rig import studio_rig
 from fusepose.engine.config import DataConfig
-from fusepose.engine.synthetic import corrupt, look_at_projections, render_blobs, synthetic_poses
+from fusepose.models.backbone import imagenet_normalize
 from fusepose.skeleton import Skeleton
 
 
@@ -24,34 +26,56 @@ class TensorSamples(Dataset):
 
     Args:
         tensors: equal-length tensors.
-        projections: optional ``(V, 3, 4)`` crop cameras shared by every sample (end-to-end).
-        image_size: crop side when ``projections`` is given.
     """
 
-    def __init__(
-        self,
-        tensors: dict[str, torch.Tensor],
-        projections: torch.Tensor | None = None,
-        image_size: int = 0,
-    ) -> None:
+    def __init__(self, tensors: dict[str, torch.Tensor]) -> None:
         sizes = {k: v.shape[0] for k, v in tensors.items()}
         if len(set(sizes.values())) != 1:
             raise ValueError(f"tensors must share their first dim, got {sizes}")
-        self.tensors, self.projections, self.image_size = tensors, projections, image_size
+        self.tensors = tensors
 
     def __len__(self) -> int:
         return next(iter(self.tensors.values())).shape[0]
 
     def __getitems__(self, indices: list[int]) -> dict[str, torch.Tensor]:
         idx = torch.as_tensor(indices, dtype=torch.long)
-        batch = {k: v[idx] for k, v in self.tensors.items()}
-        if self.projections is not None:
-            batch["projections"] = self.projections.expand(len(indices), *self.projections.shape)
-            batch["images"] = render_blobs(batch["pose_gt"], self.projections, self.image_size)
-        return batch
+        return {k: v[idx] for k, v in self.tensors.items()}
 
     def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
         return {k: v[0] for k, v in self.__getitems__([index]).items()}
+
+
+class CropSamples(TensorSamples):
+    """End-to-end samples: each batch's crops rendered from its ground truth by the studio
+    renderer (:func:`fusepose.data.synthetic.render.render_crops`), ImageNet-normalised, with
+    their crop cameras as ``projections (B, V, 3, 4)`` (crop pixels, mm).
+
+    Args:
+        tensors: equal-length tensors holding at least ``pose_gt (N, J, 3)``.
+        cameras: the ``V`` source cameras filming the samples.
+        image_size: crop side in pixels.
+        skeleton: the joint tree (for the capsule body).
+    """
+
+    def __init__(
+        self, tensors: dict[str, torch.Tensor], cameras, image_size: int, skeleton: Skeleton
+    ) -> None:
+        super().__init__(tensors)
+        self.cameras, self.size, self.skeleton = list(cameras), image_size, skeleton
+
+    def __getitems__(self, indices: list[int]) -> dict[str, torch.Tensor]:
+        from fusepose.data.synthetic.render import render_crops
+        from fusepose.geometry.cameras import stack_projections
+
+        batch = super().__getitems__(indices)
+        crops = render_crops(batch["pose_gt"].double(), self.skeleton, self.cameras, self.size,
+                             as_float=True, seed=int(indices[0]))
+        src = stack_projections(self.cameras).to(torch.float64)  # (V, 3, 4) = K [R | t]
+        K_src = torch.stack([c.K.to(torch.float64) for c in self.cameras])
+        P = crops.K @ torch.linalg.inv(K_src) @ src  # crop K [R | t]
+        batch["images"] = imagenet_normalize(crops.images.float())
+        batch["projections"] = P.float()
+        return batch
 
 
 def _external(cfg: DataConfig, mode: str, skeleton: Skeleton) -> tuple[Dataset, Dataset]:
@@ -104,8 +128,8 @@ def build_datasets(cfg: DataConfig, mode: str) -> tuple[Dataset, Dataset, Skelet
         samples.pop("global_rotations")
         if mode == "end2end":
             samples.pop("pose_vis")
-            P = look_at_projections(cfg.num_views, cfg.image_size)
-            out.append(TensorSamples(samples, P, cfg.image_size))
+            cameras = studio_rig(seed=cfg.seed)[: cfg.num_views]
+            out.append(CropSamples(samples, cameras, cfg.image_size, skeleton))
         else:
             out.append(TensorSamples(samples))
     return out[0], out[1], skeleton

@@ -11,6 +11,7 @@ from torch import nn
 from torch.utils.data import Dataset
 
 from fusepose.engine import distributed as D
+from fusepose.evaluation.metrics import mpjpe_sum_count
 from fusepose.fusion import kine_fuse
 from fusepose.skeleton import Skeleton
 
@@ -31,9 +32,8 @@ def forward_batch(
 
 
 def _error_sums(pred: torch.Tensor, gt: torch.Tensor) -> tuple[float, float]:
-    d = (pred - gt).norm(dim=-1)
-    ok = torch.isfinite(d)
-    return float(d[ok].sum()), float(ok.sum())
+    total, count = mpjpe_sum_count(pred, gt)
+    return float(total), float(count)
 
 
 @torch.no_grad()

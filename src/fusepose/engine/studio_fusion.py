@@ -18,8 +18,7 @@ from dataclasses import replace
 import torch
 
 from fusepose.engine.config import DataConfig, TrainConfig, override, preset
-from fusepose.engine.data import TensorSamples
-from fusepose.engine.synthetic import IMAGENET_MEAN, IMAGENET_STD
+from fusepose.engine.data import CropSamples, TensorSamples
 from fusepose.skeleton import Skeleton
 
 
@@ -48,33 +47,6 @@ def studio_samples(studio, split: str, lengths: str = "estimated", finite_only: 
     return out
 
 
-class StudioCrops(TensorSamples):
-    """End-to-end samples: each batch's crops rendered from the ground truth by the studio
-    renderer; ``projections`` are the crop cameras ``(B, V, 3, 4)`` (crop pixels, mm)."""
-
-    def __init__(
-        self, tensors: dict[str, torch.Tensor], cameras, image_size: int, skeleton: Skeleton
-    ) -> None:
-        super().__init__(tensors)
-        self.cameras, self.size, self.skeleton = list(cameras), image_size, skeleton
-
-    def __getitems__(self, indices: list[int]) -> dict[str, torch.Tensor]:
-        from fusepose.data.synthetic.render import render_crops
-        from fusepose.geometry.cameras import stack_projections
-
-        batch = super().__getitems__(indices)
-        crops = render_crops(batch["pose_gt"].double(), self.skeleton, self.cameras, self.size,
-                             as_float=True, seed=int(indices[0]))
-        src = stack_projections(self.cameras).to(torch.float64)  # (V, 3, 4) = K [R | t]
-        K_src = torch.stack([c.K.to(torch.float64) for c in self.cameras])
-        P = crops.K @ torch.linalg.inv(K_src) @ src  # crop K [R | t]
-        mean = torch.tensor(IMAGENET_MEAN).view(3, 1, 1)
-        std = torch.tensor(IMAGENET_STD).view(3, 1, 1)
-        batch["images"] = (crops.images.float() - mean) / std
-        batch["projections"] = P.float()
-        return batch
-
-
 def _build(cfg: DataConfig):
     from fusepose.data.synthetic.studio import StudioConfig, build_studio
 
@@ -96,8 +68,8 @@ def training_splits(cfg: DataConfig, mode: str, skeleton: Skeleton):
     cams = studio.cameras[: cfg.num_views]
     for d in (train, test):
         d.pop("pose_vis")
-    return (StudioCrops(train, cams, cfg.image_size, skeleton),
-            StudioCrops(test, cams, cfg.image_size, skeleton))
+    return (CropSamples(train, cams, cfg.image_size, skeleton),
+            CropSamples(test, cams, cfg.image_size, skeleton))
 
 
 PAPER_EPOCHS = 15  # "we train ... for 15 epochs using Adam" (paper, Sec. IV, Total Capture)

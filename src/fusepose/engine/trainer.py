@@ -29,6 +29,7 @@ from fusepose.engine.config import TrainConfig, save_config, to_dict
 from fusepose.engine.data import ResumableBatches, build_datasets
 from fusepose.engine.evaluate import evaluate_model, forward_batch
 from fusepose.engine.logger import MetricLogger, Progress
+from fusepose.evaluation.metrics import mpjpe
 from fusepose.models import AdaDeepFuse, FusePoseNet
 from fusepose.models.losses import adadeepfuse_loss, pose_loss
 from fusepose.skeleton import Skeleton
@@ -207,7 +208,7 @@ def _train(cfg, info: D.DistInfo, resume, stop_after, datasets, on_step) -> Trai
         step += 1
         with torch.no_grad():
             n = float(pose.shape[0])
-            err = (pose - batch["pose_gt"]).norm(dim=-1).nanmean()
+            err = mpjpe(pose, batch["pose_gt"])
             for k, v in (("loss", terms.total), ("loss_pose", terms.pose), ("loss_params", terms.params), ("mpjpe", err)):
                 sums[k] += float(v) * n
             sums["n"] += n

@@ -11,6 +11,7 @@ from fusepose.evaluation.metrics import (
     bone_length_std,
     mpjpe,
     mpjpe_root_relative,
+    mpjpe_sum_count,
     pa_mpjpe,
     per_joint_error,
 )
@@ -24,6 +25,7 @@ __all__ = [
     "compute_metrics",
     "mpjpe",
     "mpjpe_root_relative",
+    "mpjpe_sum_count",
     "pa_mpjpe",
     "per_joint_error",
 ]

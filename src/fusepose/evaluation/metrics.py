@@ -38,6 +38,14 @@ def mpjpe(pred: torch.Tensor, target: torch.Tensor, joints=None) -> torch.Tensor
     return torch.nanmean(err)
 
 
+def mpjpe_sum_count(pred: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The sum of the finite per-joint errors and their count (scalars), for MPJPE summed over
+    batches or ranks: ``mpjpe(pred, target) == sum / count``."""
+    err = per_joint_error(pred, target)
+    ok = torch.isfinite(err)
+    return torch.where(ok, err, 0.0).sum(), ok.sum()
+
+
 def mpjpe_root_relative(pred: torch.Tensor, target: torch.Tensor, root: int = 0) -> torch.Tensor:
     """MPJPE after moving both poses' ``root`` joint to the origin; scalar."""
     return mpjpe(pred - pred[..., root : root + 1, :], target - target[..., root : root + 1, :])
