@@ -198,8 +198,7 @@ def triangulate(
             view out in turn, the one whose removal fits the others best is dropped when its own
             reprojection error against that fit exceeds ``robust_ratio`` times the median error of
             the others and ``robust_min_error`` pixels; at least two views stay. The defaults
-            suit 1-2 kpx images: on Pose2Sim's demo (1920 px, OpenPose) they drop 9 % of the
-            views and bring the result closest to Pose2Sim's own (13.9 mm median, 18.8 without).
+            suit 1-2 kpx images (``docs/capture.md`` shows their effect on a real capture).
         method: ``"newton"`` (fast, default), ``"eigh"`` or ``"svd"`` (see the module docstring).
 
     Returns:
