@@ -68,3 +68,18 @@ def test_checkpoints_use_it(tmp_path, umask, monkeypatch):
     with pytest.raises(OSError, match="disk full"):
         save_checkpoint({"w": torch.zeros(2)}, tmp_path, step=4)
     assert sorted(p.name for p in tmp_path.iterdir()) == [path.name]
+
+
+def test_capture_exports_have_the_normal_mode(tmp_path, umask):
+    from fusepose.capture.export import write_json, write_npz, write_pose_csv, write_trc
+
+    umask(0o022)
+    poses, names, frames = torch.zeros(2, 3, 3), ["a", "b", "c"], torch.arange(2)
+    written = [
+        write_pose_csv(tmp_path / "p.csv", poses, names, frames),
+        write_npz(tmp_path / "p.npz", {"poses": poses}),
+        write_json(tmp_path / "p.json", {"ok": True}),
+        write_trc(tmp_path / "p.trc", poses, names, frames, rate=30.0),
+    ]
+    assert [_mode(p) for p in written] == [0o644] * 4
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(p.name for p in written)
