@@ -15,6 +15,8 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
+import stat
 
 import matplotlib.image as mpimg
 import pytest
@@ -219,6 +221,13 @@ def test_readme_embeds_figures_and_tables(report):
     for _, (fname, _) in FIGURES.items():
         assert f"]({fname})" in text
     assert "Table III" in text and "table1.csv" in text and "not drawn" not in text
+
+
+def test_report_files_have_the_mode_the_umask_gives(report):
+    _, out, paths = report
+    mask = os.umask(0o022)
+    os.umask(mask)
+    assert {stat.S_IMODE(p.stat().st_mode) for p in paths.values()} == {0o666 & ~mask}
 
 
 def test_no_temporary_files_left(report):
