@@ -1,6 +1,6 @@
 """The parametric skeleton: joint tree, presets, rest T-pose and bone lengths.
 
-Conventions (see DESIGN.md): positions in millimetres, poses ``(..., J, 3)``. Every non-root joint
+Conventions (see docs/conventions.md): positions in millimetres, poses ``(..., J, 3)``. Every non-root joint
 ``j`` owns the bone ``parents[j] -> j``. The rest T-pose is built in the *body frame*: ``+z`` up,
 ``+y`` the direction the subject faces, ``+x`` the subject's right; arms horizontal, legs down.
 """
