@@ -110,8 +110,11 @@ def test_fusion_lowers_the_error_of_the_triangulated_pose(capture, method) -> No
     r = run(capture, method)
     truth, bad = capture["truth"], capture["bad"]
     assert r.valid.tolist() == [f != BLIND for f in range(FRAMES)]
-    assert torch.isnan(r.triangulated[BLIND]).all() and torch.isnan(r.fused[BLIND]).all()
     ok = r.valid
+    assert torch.isnan(r.triangulated[BLIND]).all()
+    # the blind frame is a one-frame gap: filled in kinematic space, marked, near the truth
+    assert r.filled[BLIND].all() and int(r.filled.sum()) == SKEL.num_joints
+    assert mpjpe(r.fused[BLIND], truth[BLIND]) < 3 * mpjpe(r.fused[ok], truth[ok])
     tri, fused = mpjpe(r.triangulated[ok], truth[ok]), mpjpe(r.fused[ok], truth[ok])
     wrists = [SKEL.index("lwri"), SKEL.index("rwri")]
     tri_w = mpjpe(r.triangulated[ok & bad][:, wrists], truth[ok & bad][:, wrists])
@@ -140,7 +143,8 @@ def test_exports_parse_back(capture, tmp_path: Path) -> None:
     assert np.allclose(npz["fused"], r.fused.numpy(), equal_nan=True)
     assert npz["valid"].tolist() == r.valid.tolist() and list(npz["joint_names"]) == list(SKEL.names)
     js = json.loads(written["json"].read_text())
-    assert js["fused"][BLIND][0] == [None, None, None] and js["method"] == "kinefuse"
+    assert js["triangulated"][BLIND][0] == [None, None, None] and js["method"] == "kinefuse"
+    assert js["filled"][BLIND] == [True] * SKEL.num_joints
     assert js["diagnostics"]["valid_fraction"] == pytest.approx((FRAMES - 1) / FRAMES)
     trc = read_trc(written["trc"])
     assert trc.units == "m" and trc.rate == FPS and trc.names == list(SKEL.names)

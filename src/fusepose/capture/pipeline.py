@@ -34,6 +34,17 @@ from typing import Any
 import torch
 
 from fusepose.capture import export
+from fusepose.capture.checks import (
+    MIN_JOINT_VALID_FRACTION,
+    check_camera_order,
+    imu_warnings,
+    resolve_fps,
+    suggest_layout,
+    time_overlap,
+    warn,
+)
+from fusepose.capture.filtering import jitter, local_from_global, smooth_kinematic, to_kinematic
+from fusepose.capture.gaps import fill_gaps, recover_root
 from fusepose.capture.imu_files import (
     default_rest_frames,
     read_imu_calibration,
@@ -41,7 +52,9 @@ from fusepose.capture.imu_files import (
     resample_orientations,
 )
 from fusepose.capture.keypoints import (
+    LAYOUTS,
     CaptureDetections,
+    KeypointMap,
     keypoint_map,
     map_keypoints,
     read_openpose_folders,
@@ -51,10 +64,13 @@ from fusepose.fusion import kine_fuse, naive_fuse
 from fusepose.geometry.cameras import Camera, stack_projections
 from fusepose.geometry.triangulation import triangulate
 from fusepose.imu import calibrate, relative_to_rest, resolve_imu_joints
+from fusepose.kinematics import forward_kinematics
 from fusepose.io.rigs import read_toml_rig, read_totalcapture_rig
 from fusepose.skeleton import Skeleton
 
 METHODS = ("kinefuse", "naivefuse", "none")
+#: The optional arrays of a kinematic pass, exported when present.
+KINEMATIC_ARRAYS = ("root_recovered", "filled", "root_positions", "local_rotations", "unfiltered")
 
 
 @dataclass
@@ -73,6 +89,13 @@ class CaptureResult:
         replaced: ``(T, K)`` bones the fusion took from the IMU; ``angles`` ``(T, K)`` the IMU to
             vision angles (rad), or None.
         diagnostics: figures worth printing (see :func:`fuse_capture`).
+        root_recovered: ``(T,)`` frames whose lost root was put back from the hips or the pelvis
+            IMU (:func:`fusepose.capture.gaps.recover_root`); ``filled`` ``(T, J)`` joints missing
+            from the fusion's output and filled over a short gap; both None without a kinematic
+            pass (``method="none"`` and no filter).
+        root_positions, local_rotations: ``(T, 3)`` mm and ``(T, J, 4)`` the output's kinematic
+            state (FK of them on ``rest_pose`` gives ``fused``); ``unfiltered`` ``(T, J, 3)`` the
+            output before the temporal filter.
     """
 
     skeleton: Skeleton
@@ -91,6 +114,11 @@ class CaptureResult:
     replaced: torch.Tensor | None = None
     angles: torch.Tensor | None = None
     diagnostics: dict[str, Any] = field(default_factory=dict)
+    root_recovered: torch.Tensor | None = None
+    filled: torch.Tensor | None = None
+    root_positions: torch.Tensor | None = None
+    local_rotations: torch.Tensor | None = None
+    unfiltered: torch.Tensor | None = None
 
     def save(self, out_dir: str | PathLike[str], formats: Sequence[str] = ("csv", "npz", "json", "trc"),
              fps: float | None = None, stem: str = "capture") -> dict[str, Path]:
@@ -109,7 +137,7 @@ class CaptureResult:
             "rest_pose": self.rest_pose, "imu_bones": list(self.imu_bones),
             "imu_joints": list(self.imu_joints),
         }
-        for key in ("imu_rotations", "replaced", "angles"):
+        for key in ("imu_rotations", "replaced", "angles", *KINEMATIC_ARRAYS):
             if getattr(self, key) is not None:
                 arrays[key] = getattr(self, key)
         written: dict[str, Path] = {}
@@ -217,13 +245,20 @@ def fuse_capture(
     *,
     layout: str | Sequence[str] = "body25b",
     keypoints_map: Mapping[str, str | Sequence[str]] | None = None,
-    fps: float = 30.0,
+    fps: float | None = None,
     imu_time_offset: float = 0.0,
     imus: Sequence[str] | None = None,
     min_confidence: float = 0.3,
     max_reprojection_error: float | None = 40.0,
     max_bone_deviation: float | None = 0.5,
     select: str = "confidence",
+    filter: str = "none",
+    cutoff: float = 6.0,
+    filter_space: str = "global",
+    max_gap: int = 10,
+    pelvis_imu: str | None = None,
+    frame_times: torch.Tensor | None = None,
+    check_order: bool = True,
 ) -> CaptureResult:
     """Fuse a user's capture (module docstring for the steps).
 
@@ -241,7 +276,7 @@ def fuse_capture(
         robust: robust triangulation (outlier views excluded).
         layout, keypoints_map: the detector's layout and an optional map override.
         fps: camera frame rate; frame ``n`` is at ``n / fps`` s on the IMU clock, plus
-            ``imu_time_offset``.
+            ``imu_time_offset``. Required unless ``frame_times`` are given (ValueError).
         imus: the sensors of the CSV to use (all by default).
         min_confidence: detections below it are ignored.
         max_reprojection_error: triangulated keypoints reprojecting worse (px) are dropped
@@ -250,6 +285,18 @@ def fuse_capture(
             this fraction is dropped (NaN): two views agreeing on a wrong detection (the other
             person, an OpenPose artefact) cannot be caught otherwise. None keeps every joint.
         select: person choice per file, ``"confidence"`` or ``"track"``.
+        filter: temporal filter in kinematic space (:mod:`fusepose.capture.filtering`):
+            ``"none"``, ``"butterworth"``, ``"kalman"`` or ``"one-euro"``; ``cutoff`` in Hz;
+            ``filter_space`` ``"global"`` (bone rotations relative to rest) or ``"local"``.
+        max_gap: a joint or root lost for at most this many frames is filled in kinematic space
+            (:mod:`fusepose.capture.gaps`; ``filled`` marks it); a lost root is put back from the
+            seen hips. 0 fills nothing. With ``method="none"`` and no filter, the triangulated
+            pose is returned as is (no gap filling).
+        pelvis_imu: a sensor of the CSV on the pelvis: the root's orientation (it turns the hip
+            bones, screened like any IMU bone, and puts a lost root back from one seen hip). Its
+            calibration's ``q_rest`` defaults to the identity (pelvis frame = world at rest).
+        frame_times: ``(T,)`` seconds of the frames (camera clock) instead of ``frames / fps``.
+        check_order: verify the folders' order against the rig (:mod:`fusepose.capture.checks`).
 
     Returns:
         :class:`CaptureResult`; ``diagnostics`` holds the fps, the frames without any detection
@@ -268,34 +315,40 @@ def fuse_capture(
         dirs = sorted(p for p in Path(dirs[0]).iterdir() if p.is_dir())
     kmap = keypoint_map(layout, skel, keypoints_map)
     det = read_openpose_folders(dirs, kmap.layout, select=select)
+    fps = resolve_fps(fps, frame_times)
+    checks_done = _check_detections(det, cameras, dirs, min_confidence, check_order)
     points, ok, reproj = triangulate_detections(det, cameras, min_confidence, robust,
                                                   max_reprojection_error)
-    tri, conf = map_keypoints(points, ok.to(points.dtype), kmap)
-    joint_valid = conf > 0
-    if bone_lengths is None:
-        bone_lengths = skel.estimate_bone_lengths(tri, symmetric=True, valid=joint_valid)
-        if not bool(torch.isfinite(bone_lengths).all()):
-            bad = [skel.names[j] for j in (~torch.isfinite(bone_lengths)).nonzero()[:, 0].tolist()]
-            raise ValueError(f"bones {bad} were never triangulated; give bone_lengths")
-    bone_lengths = bone_lengths.to(tri)
-    if max_bone_deviation is not None:  # a joint whose bone is far too long or short is an outlier
-        ratio = skel.bone_lengths(tri) / bone_lengths.clamp_min(1e-9)
-        has_bone = torch.tensor([p >= 0 for p in skel.parents], device=tri.device)
-        bad = ((ratio - 1.0).abs() > max_bone_deviation) & has_bone
-        joint_valid = joint_valid & ~bad
-        tri = torch.where(joint_valid[..., None], tri, torch.nan)
+    tri, joint_valid, bone_lengths = skeleton_joints(points, ok, kmap, bone_lengths,
+                                                     max_bone_deviation)
+    _check_layout(layout, joint_valid, points, ok, skel, keypoints_map, bone_lengths,
+                  max_bone_deviation)
     rest = skel.rest_pose(bone_lengths)
-    times = det.frames.to(torch.float64) / fps
+    times = _frame_times(det.frames, fps, frame_times)
+    fps = fps if fps is not None else _rate_of(times)
     result = CaptureResult(skel, method, det.frames, times, tri, tri.clone(), joint_valid,
                            joint_valid.all(-1), bone_lengths, rest)
+    pelvis = None
+    if pelvis_imu is not None:
+        pelvis = pelvis_rotations(imu_csv, calibration, pelvis_imu, times + imu_time_offset)
+    kinematic = method != "none" or filter != "none"
+    vis = tri
+    if kinematic:
+        vis, result.root_recovered = recover_root(tri, rest, skel, pelvis, max_gap)
     if method != "none":
         G, bones, joints = imu_rotations_on_frames(imu_csv, calibration, skel, rest,
                                                    times + imu_time_offset, imus)
+        if pelvis is not None:
+            G, bones, joints = _with_pelvis(G, bones, joints, pelvis, pelvis_imu, skel)
         fuse = kine_fuse if method == "kinefuse" else naive_fuse
-        fr = fuse(tri, G, joints, rest, skel, threshold=threshold)
+        fr = fuse(vis, G, joints, rest, skel, threshold=threshold)
         result.fused, result.imu_rotations = fr.pose, G
         result.imu_bones, result.imu_joints = bones, joints
         result.replaced, result.angles = fr.replaced, fr.angles
+    else:
+        result.fused = vis.clone()
+    if kinematic:
+        _kinematic_pass(result, fps, filter, cutoff, filter_space, max_gap)
     kept = torch.isfinite(reproj)
     result.diagnostics = {
         "fps": fps,
@@ -313,6 +366,12 @@ def fuse_capture(
         "imu_coverage": (float(torch.isfinite(result.imu_rotations).all(-1).float().mean())
                          if result.imu_rotations is not None else 0.0),
     }
+    result.diagnostics.update(_quality_report(result, fps, filter, cutoff, max_gap, checks_done))
+    if method != "none":
+        _report_imu(result.diagnostics, imu_csv, times + imu_time_offset)
+    if result.diagnostics["joint_valid_fraction"] < MIN_JOINT_VALID_FRACTION:
+        warn(result.diagnostics, f"only {result.diagnostics['joint_valid_fraction']:.0%} of the "
+             "joints were triangulated: check the layout, the camera order and min_confidence")
     return result
 
 
@@ -320,3 +379,174 @@ def _mean_bone_std(poses: torch.Tensor, skeleton: Skeleton) -> float:
     std = bone_length_std(poses, skeleton)
     bones = torch.tensor([j for j in range(skeleton.num_joints) if skeleton.parents[j] >= 0])
     return float(std[bones].nanmean())
+
+
+# ------------------------------------------------------------------ steps of fuse_capture
+def undistorted_detections(
+    detections: CaptureDetections, cameras: Sequence[Camera], min_confidence: float = 0.3
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(T, V, J_src, 2)`` undistorted pixels and ``(T, V, J_src)`` confidences (0 under
+    ``min_confidence`` or where the point is missing)."""
+    uv = torch.stack([c.to(torch.float64).undistort_points(detections.points[:, v])
+                      for v, c in enumerate(cameras)], dim=1)
+    conf = torch.where(detections.confidences >= min_confidence, detections.confidences, 0.0)
+    return uv, torch.where(torch.isfinite(uv).all(-1), conf, 0.0)
+
+
+def _check_detections(det: CaptureDetections, cameras: Sequence[Camera], dirs: Sequence[Any],
+                      min_confidence: float, check_order: bool) -> dict[str, Any]:
+    """Camera count and order (:func:`fusepose.capture.checks.check_camera_order`)."""
+    if not check_order or len(cameras) != det.points.shape[1]:
+        return {"camera_order": "not checked"}
+    uv, conf = undistorted_detections(det, cameras, min_confidence)
+    return {"camera_order": f"verified by {check_camera_order(cameras, dirs, uv, conf)}"}
+
+
+def skeleton_joints(
+    points: torch.Tensor, ok: torch.Tensor, kmap: KeypointMap, bone_lengths: torch.Tensor | None,
+    max_bone_deviation: float | None,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Triangulated keypoints ``(T, J_src, 3)`` -> skeleton joints ``(T, J, 3)`` (NaN where not
+    seen or an outlier bone), ``(T, J)`` validity and the ``(J,)`` bone lengths (given, or the
+    left/right pooled median of the capture)."""
+    skel = kmap.skeleton
+    tri, conf = map_keypoints(points, ok.to(points.dtype), kmap)
+    joint_valid = conf > 0
+    if bone_lengths is None:
+        bone_lengths = skel.estimate_bone_lengths(tri, symmetric=True, valid=joint_valid)
+        if not bool(torch.isfinite(bone_lengths).all()):
+            bad = [skel.names[j] for j in (~torch.isfinite(bone_lengths)).nonzero()[:, 0].tolist()]
+            raise ValueError(f"bones {bad} were never triangulated; give bone_lengths")
+    bone_lengths = bone_lengths.to(tri)
+    if max_bone_deviation is not None:  # a joint whose bone is far too long or short is an outlier
+        ratio = skel.bone_lengths(tri) / bone_lengths.clamp_min(1e-9)
+        has_bone = torch.tensor([p >= 0 for p in skel.parents], device=tri.device)
+        bad = ((ratio - 1.0).abs() > max_bone_deviation) & has_bone
+        joint_valid = joint_valid & ~bad
+        tri = torch.where(joint_valid[..., None], tri, torch.nan)
+    return tri, joint_valid, bone_lengths
+
+
+def _check_layout(layout: str | Sequence[str], joint_valid: torch.Tensor, points: torch.Tensor,
+                  ok: torch.Tensor, skel: Skeleton, keypoints_map: Any,
+                  bone_lengths: torch.Tensor | None, max_bone_deviation: float | None) -> None:
+    """A preset layout whose joints do not triangulate: ValueError naming the one that does."""
+    if not isinstance(layout, str) or "," in layout:
+        return
+    given = layout.lower().replace("_", "").replace("-", "")
+
+    def score(name: str):
+        def run() -> float:
+            try:
+                kmap = keypoint_map(name, skel, keypoints_map)
+                _, valid, _ = skeleton_joints(points, ok, kmap, None, max_bone_deviation)
+            except ValueError:
+                return 0.0
+            return float(valid.float().mean())
+        return run
+
+    candidates = {n: score(n) for n, names in LAYOUTS.items() if len(names) == points.shape[-2]}
+    suggest_layout(given, float(joint_valid.float().mean()), candidates)
+
+
+def _frame_times(frames: torch.Tensor, fps: float | None,
+                 frame_times: torch.Tensor | None) -> torch.Tensor:
+    if frame_times is None:
+        return frames.to(torch.float64) / fps
+    times = torch.as_tensor(frame_times, dtype=torch.float64)
+    if times.shape != frames.shape:
+        raise ValueError(f"frame_times must have one time per frame ({len(frames)}), got "
+                         f"{tuple(times.shape)}")
+    return times
+
+
+def _rate_of(times: torch.Tensor) -> float:
+    """The frame rate of timestamps: 1 / the median interval."""
+    dt = times.diff()
+    if len(dt) == 0 or not bool((dt > 0).all()):
+        raise ValueError("frame_times must be strictly increasing")
+    return float(1.0 / dt.median())
+
+
+def pelvis_rotations(imu_csv: Any, calibration: Any, sensor: str,
+                     times: torch.Tensor) -> torch.Tensor:
+    """``(T, 4)`` the pelvis sensor's rotation relative to rest on the frame times (Eq. 5; the
+    calibration's ``q_rest`` or the identity)."""
+    if imu_csv is None or calibration is None:
+        raise ValueError("pelvis_imu needs imu_csv and calibration")
+    stream = read_imu_csv(imu_csv)
+    if sensor not in stream.bones:
+        raise ValueError(f"{imu_csv}: no columns for the pelvis sensor {sensor!r}; it has "
+                         f"{list(stream.bones)}")
+    cal = read_imu_calibration(calibration).select([sensor])
+    k = stream.bones.index(sensor)
+    q = resample_orientations(stream.times, stream.quaternions[:, k: k + 1], times)
+    q_rest = cal.q_rest if cal.q_rest is not None else torch.tensor([[0.0, 0.0, 0.0, 1.0]])
+    return relative_to_rest(calibrate(q, cal.q_ref.to(q), cal.q_bone.to(q)), q_rest.to(q))[:, 0]
+
+
+def pelvis_joints(skeleton: Skeleton) -> tuple[int, ...]:
+    """The joints whose bones are the pelvis: the root's children named like a hip."""
+    return tuple(j for j, p in enumerate(skeleton.parents)
+                 if p == skeleton.root and "hip" in skeleton.names[j].lower())
+
+
+def _with_pelvis(G: torch.Tensor, bones: tuple[str, ...], joints: tuple[int, ...],
+                 pelvis: torch.Tensor, sensor: str, skel: Skeleton):
+    """The pelvis rotation added as the IMU of each hip bone (not already instrumented)."""
+    extra = [j for j in pelvis_joints(skel) if j not in joints]
+    if not extra:
+        return G, bones, joints
+    G = torch.cat([G, pelvis[:, None, :].expand(-1, len(extra), 4).to(G)], dim=1)
+    return (G, (*bones, *(f"{sensor}:{skel.names[j]}" for j in extra)), (*joints, *extra))
+
+
+def _kinematic_pass(result: CaptureResult, fps: float, filter: str, cutoff: float, space: str,
+                    max_gap: int) -> None:
+    """Short gaps filled and the temporal filter, both in kinematic space (bone lengths kept)."""
+    skel, rest = result.skeleton, result.rest_pose
+    before = result.fused
+    root, G = to_kinematic(before, rest, skel)
+    root, G, _, _ = fill_gaps(root, G, max_gap)
+    filled_pose = forward_kinematics(local_from_global(G, skel), rest, skel, root_position=root)
+    result.filled = ~torch.isfinite(before).all(-1) & torch.isfinite(filled_pose).all(-1)
+    result.unfiltered = filled_pose
+    if filter != "none":
+        if space == "local":
+            root, L = smooth_kinematic(root, local_from_global(G, skel), fps, filter, cutoff)
+        else:
+            root, G = smooth_kinematic(root, G, fps, filter, cutoff)
+            L = local_from_global(G, skel)
+    else:
+        L = local_from_global(G, skel)
+    result.fused = forward_kinematics(L, rest, skel, root_position=root)
+    result.root_positions, result.local_rotations = root, L
+
+
+def _quality_report(result: CaptureResult, fps: float, filter: str, cutoff: float, max_gap: int,
+                    checks_done: dict[str, Any]) -> dict[str, Any]:
+    """The kinematic pass's figures: filter, jitter before/after, frames recovered and filled."""
+    out: dict[str, Any] = dict(checks_done)
+    out.update({"filter": filter, "cutoff_hz": cutoff if filter != "none" else None,
+                "max_gap_frames": max_gap,
+                "jitter_triangulated_mm": jitter(result.triangulated),
+                "jitter_fused_mm": jitter(result.fused)})
+    if result.root_recovered is not None:
+        out["root_recovered_frames"] = result.root_recovered.nonzero()[:, 0].tolist()
+    if result.filled is not None:
+        out["filled_joints"] = int(result.filled.sum())
+        out["filled_frames"] = result.filled.any(-1).nonzero()[:, 0].tolist()
+    out["output_complete_fraction"] = float(torch.isfinite(result.fused).all(-1).all(-1)
+                                            .float().mean())
+    return out
+
+
+def _report_imu(diagnostics: dict[str, Any], imu_csv: Any, frame_times: torch.Tensor) -> None:
+    """IMU time overlap into the diagnostics, and the warnings of
+    :func:`fusepose.capture.checks.imu_warnings`."""
+    stream = read_imu_csv(imu_csv)
+    overlap = time_overlap(stream.times, frame_times)
+    diagnostics["imu_time_overlap"] = overlap
+    span = (float(stream.times.min()), float(stream.times.max())) if len(stream.times) else (0, 0)
+    frames = (float(frame_times.min()), float(frame_times.max())) if len(frame_times) else (0, 0)
+    imu_warnings(diagnostics, overlap, span, frames)

@@ -1,0 +1,253 @@
+"""Checks of a capture that turn silent wrong results into errors or warnings.
+
+- :func:`check_camera_order`: the keypoint folders must be given in the rig's camera order. The
+  rig's camera names are matched with the folders' names and their files' name prefixes
+  (``cam01`` ~ ``cam1_json`` ~ ``cam01.0000.json``); where names say nothing, the order is
+  checked by reprojection (:func:`order_by_reprojection`): an order reprojecting far worse than
+  a permutation of it is an error suggesting that permutation.
+- :func:`suggest_layout`: a layout whose joints do not triangulate (BODY_25 read as BODY_25B...)
+  is an error naming the layout that does.
+- :func:`imu_warnings`: IMU coverage, time overlap and replacement rate outside sane ranges.
+- :func:`resolve_fps`: the frame rate is required unless the detections carry timestamps.
+
+Warnings are :class:`CaptureWarning` and go into ``capture.json`` too (:func:`warn`).
+"""
+
+from __future__ import annotations
+
+import itertools
+import re
+import warnings
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from fusepose.geometry.cameras import Camera, stack_projections
+from fusepose.geometry.triangulation import triangulate
+
+#: Sane ranges: below / above these a capture is reported.
+MIN_IMU_COVERAGE = 0.5
+MIN_TIME_OVERLAP = 0.9
+MAX_REPLACED_FRACTION = 0.5
+MIN_JOINT_VALID_FRACTION = 0.5
+
+
+class CaptureWarning(UserWarning):
+    """A capture that ran but whose result is suspect (the message says why and what to do)."""
+
+
+def warn(diagnostics: dict[str, Any], message: str) -> None:
+    """Record ``message`` in ``diagnostics["warnings"]`` and issue it as a :class:`CaptureWarning`."""
+    diagnostics.setdefault("warnings", []).append(message)
+    warnings.warn(message, CaptureWarning, stacklevel=3)
+
+
+# ------------------------------------------------------------------ camera order
+_FRAME_NUM = re.compile(r"\d+(?!.*\d)")
+
+
+def _norm(name: str) -> str:
+    """``"Cam_01"`` -> ``"cam1"``, ``"cam1_json"`` -> ``"cam1"``: comparable camera names."""
+    s = re.sub(r"[^a-z0-9]", "", name.lower())
+    s = re.sub(r"(json|keypoints|pose|openpose)$", "", s)
+    return re.sub(r"\d+", lambda m: str(int(m.group())), s)
+
+
+def _file_prefix(folder: Path) -> str:
+    """The name part before the frame number of a folder's first ``.json`` file ('' if none)."""
+    first = next(iter(sorted(folder.glob("*.json"))), None)
+    if first is None:
+        return ""
+    stem = first.name.removesuffix(".json").removesuffix("_keypoints")
+    m = _FRAME_NUM.search(stem)
+    return stem[: m.start()] if m else stem
+
+
+def folder_labels(folders: Sequence[str | Path]) -> list[set[str]]:
+    """Per folder, its comparable names: the folder's own and its files' prefix."""
+    out = []
+    for f in folders:
+        p = Path(f)
+        out.append({n for n in (_norm(p.name), _norm(_file_prefix(p))) if n})
+    return out
+
+
+def order_from_names(
+    camera_names: Sequence[str], folders: Sequence[str | Path]
+) -> list[int] | None:
+    """``order[i]`` = the folder matching rig camera ``i`` by name, or None where names do not
+    decide (a name missing, not unique, or not found)."""
+    rig = [_norm(n) for n in camera_names]
+    if not all(rig) or len(set(rig)) != len(rig):
+        return None
+    labels = folder_labels(folders)
+    order = []
+    for name in rig:
+        hits = [v for v, lab in enumerate(labels) if name in lab]
+        if len(hits) != 1:
+            return None
+        order.append(hits[0])
+    return order if len(set(order)) == len(order) else None
+
+
+def _median_reprojection(uv: torch.Tensor, conf: torch.Tensor, P: torch.Tensor) -> float:
+    r = triangulate(uv, P, conf, return_details=True)
+    err = torch.where(r.views_used & r.valid[..., None, :], r.reprojection_error, torch.nan)
+    ok = torch.isfinite(err)
+    return float(err[ok].median()) if bool(ok.any()) else float("inf")
+
+
+def order_by_reprojection(
+    uv: torch.Tensor,
+    conf: torch.Tensor,
+    cameras: Sequence[Camera],
+    frames: int = 20,
+    max_views: int = 6,
+) -> tuple[float, float, tuple[int, ...]]:
+    """Median reprojection error (px) of the given order and of the best permutation of the views.
+
+    Args:
+        uv: ``(T, V, J, 2)`` undistorted pixels (NaN: missing); ``conf`` ``(T, V, J)``.
+        cameras: the ``V`` cameras the views are given for.
+        frames: the most complete frames used.
+        max_views: more views are not permuted (the given order's error is returned as best).
+
+    Returns:
+        ``(given, best, permutation)``: ``permutation[i]`` the view that camera ``i`` should get.
+    """
+    T, V = uv.shape[:2]
+    seen = (conf > 0).sum((1, 2))
+    pick = seen.argsort(descending=True)[: min(frames, T)]
+    uv, conf = uv[pick], conf[pick]
+    P = stack_projections([c.to(torch.float64) for c in cameras])
+    given = _median_reprojection(uv, conf, P)
+    best, best_perm = given, tuple(range(V))
+    if V > max_views:
+        return given, best, best_perm
+    for perm in itertools.permutations(range(V)):
+        if perm == best_perm:
+            continue
+        e = _median_reprojection(uv[:, list(perm)], conf[:, list(perm)], P)
+        if e < best:
+            best, best_perm = e, perm
+    return given, best, best_perm
+
+
+def check_camera_order(
+    cameras: Sequence[Camera],
+    folders: Sequence[str | Path],
+    uv: torch.Tensor,
+    conf: torch.Tensor,
+    ratio: float = 2.0,
+    min_px: float = 10.0,
+) -> str:
+    """Raise ValueError when the folders are not in the rig's camera order (module docstring).
+
+    Returns how the order was verified: ``"names"`` or ``"reprojection"``.
+    """
+    names = [c.name for c in cameras]
+    order = order_from_names(names, folders)
+    label = [Path(f).name for f in folders]
+    if order is not None:
+        if order != list(range(len(order))):
+            pairs = ", ".join(
+                f"rig camera {names[i]} is {label[v]}, given #{v + 1}"
+                for i, v in enumerate(order)
+                if v != i
+            )
+            raise ValueError(
+                f"keypoint folders are not in the rig's camera order (by their names: {pairs}); "
+                f"give them as {' '.join(label[v] for v in order)}"
+            )
+        return "names"
+    given, best, perm = order_by_reprojection(uv, conf, cameras)
+    if given > ratio * best and given - best > min_px:
+        raise ValueError(
+            f"keypoint folders look out of the rig's camera order: median reprojection "
+            f"{given:.1f} px as given, {best:.1f} px in the order "
+            f"{' '.join(label[v] for v in perm)} (rig cameras {' '.join(names)}); give them in "
+            "the rig's order"
+        )
+    return "reprojection"
+
+
+# ------------------------------------------------------------------ layout
+def suggest_layout(
+    layout_name: str,
+    joint_valid_fraction: float,
+    candidates: dict[str, Callable[[], float]],
+    margin: float = 0.2,
+) -> None:
+    """Raise ValueError when another layout triangulates clearly more joints.
+
+    Args:
+        layout_name: the layout given.
+        joint_valid_fraction: the fraction of skeleton joints it triangulated.
+        candidates: ``{layout: () -> its joint valid fraction}`` for layouts of the same size.
+        margin: how much more (fraction of the joints) another layout must give.
+    """
+    if joint_valid_fraction >= 1.0 - margin / 4:
+        return
+    scores = {name: fn() for name, fn in candidates.items() if name != layout_name}
+    if not scores:
+        return
+    best = max(scores, key=scores.__getitem__)
+    if scores[best] > joint_valid_fraction + margin:
+        raise ValueError(
+            f"layout {layout_name!r} triangulates {joint_valid_fraction:.0%} of the joints, "
+            f"{best!r} {scores[best]:.0%}: the detections look like {best!r} "
+            f"(give --layout {best})"
+        )
+
+
+# ------------------------------------------------------------------ IMU, fps
+def time_overlap(imu_times: torch.Tensor, frame_times: torch.Tensor) -> float:
+    """Fraction of the camera frames (on the IMU clock) inside the IMU recording's time span."""
+    if len(frame_times) == 0 or len(imu_times) == 0:
+        return 0.0
+    lo, hi = float(imu_times.min()), float(imu_times.max())
+    return float(((frame_times >= lo) & (frame_times <= hi)).double().mean())
+
+
+def imu_warnings(
+    diagnostics: dict[str, Any],
+    overlap: float,
+    imu_span: tuple[float, float],
+    frame_span: tuple[float, float],
+) -> None:
+    """Warn (:func:`warn`) on IMU figures outside the sane ranges of this module."""
+    cov, rep = diagnostics.get("imu_coverage", 1.0), diagnostics.get("imu_replaced_fraction", 0.0)
+    if overlap < MIN_TIME_OVERLAP:
+        warn(
+            diagnostics,
+            f"the IMU recording ({imu_span[0]:.2f}-{imu_span[1]:.2f} s) covers "
+            f"{overlap:.0%} of the camera frames ({frame_span[0]:.2f}-{frame_span[1]:.2f} s on "
+            "the IMU clock): check --imu-time-offset and --fps",
+        )
+    if cov < MIN_IMU_COVERAGE:
+        warn(
+            diagnostics,
+            f"IMU readings on only {cov:.0%} of the camera frames: the rest is "
+            "vision only (check --imu-time-offset, --fps and gaps in the IMU file)",
+        )
+    if rep > MAX_REPLACED_FRACTION:
+        warn(
+            diagnostics,
+            f"the IMUs replaced {rep:.0%} of the vision bones: IMU calibration or "
+            "time offset is likely off (or --threshold too low)",
+        )
+
+
+def resolve_fps(fps: float | None, frame_times: torch.Tensor | None) -> float | None:
+    """The frame rate to use: ``fps``, or None when ``frame_times`` are given.
+
+    Raises ValueError when neither is: detections without timestamps need the rate.
+    """
+    if fps is None and frame_times is None:
+        raise ValueError(
+            "fps is required (--fps): the keypoint files carry no timestamps, and a "
+            "wrong rate silently shifts IMUs and TRC times"
+        )
+    return fps
