@@ -6,6 +6,10 @@
   resampling onto camera frames.
 - :mod:`~fusepose.capture.ahrs`: orientation from raw gyro/accelerometer/magnetometer samples.
 - :mod:`~fusepose.capture.pipeline`: :func:`fuse_capture` and :class:`CaptureResult` exports.
+- :mod:`~fusepose.capture.checks`: camera order, layout, IMU and frame-rate checks.
+- :mod:`~fusepose.capture.gaps`, :mod:`~fusepose.capture.filtering`: gap filling, lost-root
+  recovery and temporal filters in kinematic space (bone lengths kept).
+- :mod:`~fusepose.capture.streaming`: :class:`Fuser`, frame-by-frame fusion with a causal filter.
 """
 
 from fusepose.capture.ahrs import mahony_filter, read_xio_csv
@@ -26,9 +30,10 @@ from fusepose.capture.keypoints import (
     read_openpose_folders,
 )
 from fusepose.capture.pipeline import CaptureResult, fuse_capture
+from fusepose.capture.streaming import Fuser
 
 __all__ = [
-    "CaptureResult", "CaptureDetections", "ImuCalibration", "ImuStream", "KeypointMap", "fuse_capture",
+    "CaptureResult", "CaptureDetections", "Fuser", "ImuCalibration", "ImuStream", "KeypointMap", "fuse_capture",
     "keypoint_map", "mahony_filter", "map_keypoints", "read_imu_calibration", "read_imu_csv",
     "read_openpose_folders", "read_xio_csv", "resample_orientations", "write_imu_calibration",
     "write_imu_csv",

@@ -64,8 +64,8 @@ from fusepose.fusion import kine_fuse, naive_fuse
 from fusepose.geometry.cameras import Camera, stack_projections
 from fusepose.geometry.triangulation import triangulate
 from fusepose.imu import calibrate, relative_to_rest, resolve_imu_joints
-from fusepose.kinematics import forward_kinematics
 from fusepose.io.rigs import read_toml_rig, read_totalcapture_rig
+from fusepose.kinematics import forward_kinematics
 from fusepose.skeleton import Skeleton
 
 METHODS = ("kinefuse", "naivefuse", "none")

@@ -1,0 +1,107 @@
+"""Streaming fusion (``fusepose.capture.Fuser``) per frame, against plain references.
+
+    python benchmarks/streaming.py [--frames 200] [--views 4]
+
+One CPU thread, float64, ``totalcapture16`` (16 joints), 8 IMUs (limbs8), a synthetic ring rig
+of ``--views`` cameras with lens distortion, 16 detector keypoints per view. Two figures:
+
+- fusion after triangulation (``Fuser.fuse_joints``: IMU screening, KineFuse, one-euro filter,
+  FK) against the batch library called on one frame (``fusepose.kine_fuse``);
+- end to end (``Fuser.step``: undistortion, robust DLT, keypoint map, fusion, filter) against
+  the batch path on one frame (``Camera.undistort_points`` + ``fusepose.triangulate(robust=True)``
+  + ``kine_fuse``).
+
+Prints microseconds per frame and the ratio to the reference (issue targets: < 100 us and
+< 1 ms on one core).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+import numpy as np
+import torch
+
+from _timing import print_table, seconds_per_call
+from fusepose import Skeleton, forward_kinematics, kine_fuse, triangulate
+from fusepose.capture import Fuser
+from fusepose.capture.imu_files import ImuCalibration
+from fusepose.data.synthetic.rig import RingRigConfig, ring_rig
+from fusepose.geometry.cameras import stack_projections
+from fusepose.imu import IMU_SETS, resolve_imu_joints
+from fusepose.rotations import rotvec_to_quat
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=200)
+    ap.add_argument("--views", type=int, default=4)
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    s = Skeleton.preset("totalcapture16")
+    lengths = s.default_bone_lengths(torch.float64)
+    rest = s.rest_pose(lengths)
+    g = torch.Generator().manual_seed(0)
+    T, J = args.frames, s.num_joints
+    t = torch.arange(T, dtype=torch.float64)[:, None, None] / 60.0
+    rv = 0.5 * torch.sin(2 * math.pi * 0.7 * t + torch.rand(1, J, 3, generator=g,
+                                                           dtype=torch.float64) * 6)
+    L = rotvec_to_quat(rv)
+    root = torch.tensor([0.0, 0.0, 950.0], dtype=torch.float64).expand(T, 3)
+    truth, G = forward_kinematics(L, rest, s, root_position=root, return_global=True)
+    cams = ring_rig(RingRigConfig(num_cameras=args.views, dist_k1=-0.05), seed=1)
+    uv = torch.stack([c.project(truth) for c in cams], 1)
+    uv = uv + torch.randn(uv.shape, generator=g, dtype=torch.float64)
+    conf = torch.full(uv.shape[:-1], 0.9, dtype=torch.float64)
+    bones = IMU_SETS["limbs8"]
+    joints = resolve_imu_joints(s, bones)
+    ident = torch.tensor([[0.0, 0.0, 0.0, 1.0]], dtype=torch.float64).expand(len(bones), 4)
+    from fusepose.capture.imu_files import default_rest_frames
+    from fusepose.rotations import quat_mul
+
+    q_rest = default_rest_frames(s, rest, joints)
+    readings = quat_mul(G[:, list(joints)], q_rest)  # q_ref = q_bone = identity
+    cal = ImuCalibration(bones, ident, ident, None)
+    fuser = Fuser(cams, s, cal, lengths, 60.0, layout=s.names)
+    pts_np, conf_np, read_np = uv.numpy(), conf.numpy(), readings.numpy()
+    G_imu = np.stack([fuser.imu_rotations(r) for r in read_np])
+    joints_np = truth.numpy()
+    P = stack_projections(cams)
+    i = [0]
+
+    def nxt() -> int:
+        i[0] = (i[0] + 1) % T
+        return i[0]
+
+    def fusion_stream():
+        k = nxt()
+        fuser.fuse_joints(joints_np[k], G_imu[k])
+
+    G_t = torch.from_numpy(G_imu)
+
+    def fusion_ref():
+        k = nxt()
+        kine_fuse(truth[k], G_t[k], joints, rest, s)
+
+    def e2e_stream():
+        k = nxt()
+        fuser.step(pts_np[k], conf_np[k], read_np[k])
+
+    def e2e_ref():
+        k = nxt()
+        und = torch.stack([c.undistort_points(uv[k, v]) for v, c in enumerate(cams)])
+        X = triangulate(und, P, conf[k], robust=True)
+        kine_fuse(X, G_t[k], joints, rest, s)
+
+    rows = []
+    for name, fn, ref, target in (("fusion after triangulation", fusion_stream, fusion_ref, 100),
+                                  (f"end to end, {args.views} views", e2e_stream, e2e_ref, 1000)):
+        a, b = seconds_per_call(fn) * 1e6, seconds_per_call(ref) * 1e6
+        rows.append([name, f"{a:.0f}", f"{b:.0f}", f"{b / a:.1f}x", f"< {target}"])
+    print_table(["per frame", "Fuser (us)", "batch library on 1 frame (us)", "speed-up",
+                 "target (us)"], rows)
+
+
+if __name__ == "__main__":
+    main()

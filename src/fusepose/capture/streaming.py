@@ -1,0 +1,451 @@
+"""Frame-by-frame fusion for live use: :class:`Fuser`.
+
+``Fuser(rig, skeleton, calibration, bone_lengths=...)`` is fed one frame at a time, the ``V``
+cameras' 2D detections and the IMU readings, and returns the fused pose at once, filtered by a
+causal filter. Per frame (all in NumPy float64, no per-frame allocation of torch tensors):
+
+1. undistortion (the batch path's Newton steps) and a confidence-weighted DLT of every detector
+   keypoint, with the batch path's robust option (the worst view of a point left out while it
+   reprojects ``robust_ratio`` times worse than the others and over ``robust_min_error`` px) and
+   ``max_reprojection_error``;
+2. the skeleton's joints as means of keypoints (:func:`fusepose.capture.keypoints.keypoint_map`),
+   joints whose bone deviates over ``max_bone_deviation`` from ``bone_lengths`` dropped;
+3. KineFuse (Alg. 1, as :func:`fusepose.kine_fuse`): canonical IK, each IMU bone screened against
+   the vision bone, FK on the rest pose (bone lengths exact);
+4. a one-euro filter (:class:`fusepose.capture.filtering.OneEuroFilter`) on the root trajectory
+   and the sign-consistent bone rotations; a bone or root unseen holds its last filtered value for
+   up to ``max_gap`` frames (marked in ``filled``).
+
+:meth:`Fuser.step` runs all of it; :meth:`Fuser.fuse_joints` starts after triangulation (joints in
+mm). ``benchmarks/streaming.py`` times both.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from os import PathLike
+
+import numpy as np
+import torch
+
+from fusepose.capture.filtering import OneEuroFilter
+from fusepose.capture.imu_files import ImuCalibration, default_rest_frames, read_imu_calibration
+from fusepose.capture.keypoints import keypoint_map
+from fusepose.geometry.cameras import Camera
+from fusepose.imu import resolve_imu_joints
+from fusepose.skeleton import Skeleton
+
+
+# ------------------------------------------------------------------ quaternions (xyzw, NumPy)
+def qmul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Hamilton product of ``(..., 4)`` xyzw quaternions."""
+    px, py, pz, pw = np.moveaxis(p, -1, 0)
+    qx, qy, qz, qw = np.moveaxis(q, -1, 0)
+    return np.stack(
+        [
+            pw * qx + px * qw + py * qz - pz * qy,
+            pw * qy - px * qz + py * qw + pz * qx,
+            pw * qz + px * qy - py * qx + pz * qw,
+            pw * qw - px * qx - py * qy - pz * qz,
+        ],
+        -1,
+    )
+
+
+def qconj(q: np.ndarray) -> np.ndarray:
+    return q * np.array([-1.0, -1.0, -1.0, 1.0])
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a x b`` of ``(..., 3)`` arrays (cheaper than ``np.cross`` on small arrays)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], -1)
+
+
+def qapply(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rotate ``(..., 3)`` vectors by ``(..., 4)`` unit quaternions."""
+    u, w = q[..., :3], q[..., 3:]
+    t = 2.0 * _cross(u, v)
+    return v + w * t + _cross(u, t)
+
+
+def qbetween(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Minimal rotations taking unit ``u`` onto unit ``v`` ``(..., 3)`` (as canonical IK)."""
+    w = 1.0 + (u * v).sum(-1, keepdims=True)
+    q = np.concatenate([_cross(u, v), w], -1)
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+@dataclass
+class FusedFrame:
+    """One frame out of :class:`Fuser` (NumPy arrays).
+
+    Attributes:
+        pose: ``(J, 3)`` mm, fused and filtered (NaN only before a joint was ever seen or after a
+            gap longer than ``max_gap``).
+        triangulated: ``(J, 3)`` mm, the vision joints (NaN where not seen).
+        replaced: ``(K,)`` the IMU bones that replaced vision.
+        filled: ``(J,)`` joints whose bone or root was held over a gap.
+    """
+
+    pose: np.ndarray
+    triangulated: np.ndarray
+    replaced: np.ndarray
+    filled: np.ndarray
+
+
+class Fuser:
+    """Streaming FusePose (module docstring).
+
+    Args:
+        rig: the cameras (a list of :class:`~fusepose.Camera` or a rig file, see
+            :func:`fusepose.capture.pipeline.read_rig`), in the order frames give their views.
+        skeleton: a preset name or a :class:`~fusepose.Skeleton`.
+        calibration: the IMU offsets (:class:`~fusepose.capture.imu_files.ImuCalibration` or its
+            file); None for vision only. Readings passed to :meth:`step` are raw sensor
+            orientations of its sensors, in its order (or ``imus``).
+        bone_lengths: ``(J,)`` mm (e.g. ``fuse_capture(...).bone_lengths`` of a calibration take).
+        fps: the frame rate (the filter's clock).
+        layout, keypoints_map: the detector layout (as :func:`fuse_capture`).
+        imus: the sensors of ``calibration`` fed, in the order of the readings (all by default).
+        threshold: KineFuse's screening angle, rad.
+        min_confidence, max_reprojection_error, max_bone_deviation, robust: as
+            :func:`fusepose.capture.fuse_capture`.
+        cutoff, beta: the one-euro filter's minimum cut-off (Hz) and speed coefficient;
+            ``cutoff=None`` switches filtering off.
+        max_gap: frames a lost bone or root is held.
+    """
+
+    def __init__(
+        self,
+        rig: Sequence[Camera] | str | PathLike[str],
+        skeleton: str | Skeleton,
+        calibration: ImuCalibration | str | PathLike[str] | None,
+        bone_lengths: torch.Tensor | Sequence[float],
+        fps: float,
+        *,
+        layout: str | Sequence[str] = "body25b",
+        keypoints_map: Mapping[str, str | Sequence[str]] | None = None,
+        imus: Sequence[str] | None = None,
+        threshold: float = 0.25,
+        min_confidence: float = 0.3,
+        max_reprojection_error: float | None = 40.0,
+        max_bone_deviation: float | None = 0.5,
+        robust: bool = True,
+        robust_ratio: float = 3.0,
+        robust_min_error: float = 40.0,
+        cutoff: float | None = 4.0,
+        beta: float = 0.01,
+        max_gap: int = 10,
+    ) -> None:
+        from fusepose.capture.pipeline import read_rig
+
+        cams = read_rig(rig) if isinstance(rig, str | PathLike) else list(rig)
+        self.skeleton = Skeleton.preset(skeleton) if isinstance(skeleton, str) else skeleton
+        s = self.skeleton
+        self.kmap = keypoint_map(layout, s, keypoints_map)
+        self.V, self.J = len(cams), s.num_joints
+        c64 = [c.to(torch.float64) for c in cams]
+        self._K = np.stack([c.K.numpy() for c in c64])
+        self._Kinv = np.linalg.inv(self._K[:, :2, :2])
+        self._dist = np.stack([c.dist.numpy() for c in c64])
+        self._P = np.stack([c.projection_matrix().numpy() for c in c64])
+        self._undistort = bool(np.any(self._dist != 0))
+        self._condition()
+        idx, mask = self.kmap.index_tensors()
+        self._src, self._src_mask = idx.numpy(), mask.numpy()
+        self._src_n = mask.sum(-1).numpy().astype(np.float64)
+        bl = torch.as_tensor(bone_lengths, dtype=torch.float64)
+        if bl.shape != (self.J,):
+            raise ValueError(f"bone_lengths must have shape ({self.J},), got {tuple(bl.shape)}")
+        rest = s.rest_pose(bl)
+        self.rest_pose = rest
+        self._parents = np.array([max(p, 0) for p in s.parents])
+        self._has_bone = np.array([p >= 0 for p in s.parents])
+        self._root = s.root
+        bones = (rest - rest[list(self._parents)]).numpy()
+        bones[self._root] = 0.0
+        self._rest_bones = bones
+        n = np.linalg.norm(bones, axis=-1, keepdims=True)
+        self._rest_units = np.where(n > 0, bones / np.where(n > 0, n, 1.0), 0.0)
+        self._lengths = bl.numpy()
+        anc = np.zeros((self.J, self.J))
+        for j in range(self.J):
+            k = j
+            while k != self._root and k >= 0:
+                anc[j, k] = 1.0
+                k = s.parents[k]
+        self._ancestors = anc  # p = root + anc @ (G r)
+        self._ancestors_bool = anc.astype(bool)
+        self._root_kids = np.array([j for j, q in enumerate(s.parents) if q == self._root])
+        self.threshold = float(threshold)
+        self.min_confidence = min_confidence
+        self.max_reprojection_error = max_reprojection_error
+        self.max_bone_deviation = max_bone_deviation
+        self.robust, self.robust_ratio, self.robust_min_error = (
+            robust,
+            robust_ratio,
+            robust_min_error,
+        )
+        self._imu_setup(calibration, imus, rest)
+        self.fps, self.max_gap = float(fps), int(max_gap)
+        self._filter = None if cutoff is None else OneEuroFilter(fps, cutoff, beta)
+        self.reset()
+
+    def _condition(self) -> None:
+        """The views' normalised projections, principal points, focal lengths, centres."""
+        P = self._P
+        M = P[:, :, :3]
+        self._sign = np.sign(np.linalg.det(M))
+        P = P * (self._sign / np.linalg.norm(M[:, 2], axis=-1))[:, None, None]
+        m1, m2, m3 = P[:, 0, :3], P[:, 1, :3], P[:, 2, :3]
+        cx, cy = (m1 * m3).sum(-1), (m2 * m3).sum(-1)
+        f = np.sqrt(
+            (((m1 - cx[:, None] * m3) ** 2).sum(-1) + ((m2 - cy[:, None] * m3) ** 2).sum(-1)) / 2
+        )
+        row0 = (P[:, 0] - cx[:, None] * P[:, 2]) / f[:, None]
+        row1 = (P[:, 1] - cy[:, None] * P[:, 2]) / f[:, None]
+        self._Pn = np.stack([row0, row1, P[:, 2]], 1)
+        self._pp, self._f = np.stack([cx, cy], -1), f
+        self._centres = -np.linalg.solve(self._Pn[:, :, :3], self._Pn[:, :, 3:])[..., 0]
+
+    def _imu_setup(self, calibration, imus, rest) -> None:
+        if calibration is None:
+            self.imu_bones, self._imu_joints = (), np.zeros(0, dtype=np.int64)
+            return
+        cal = (
+            calibration
+            if isinstance(calibration, ImuCalibration)
+            else read_imu_calibration(calibration)
+        )
+        cal = cal.select(tuple(imus) if imus is not None else cal.bones)
+        joints = resolve_imu_joints(self.skeleton, cal.bones)
+        q_rest = (
+            cal.q_rest
+            if cal.q_rest is not None
+            else default_rest_frames(self.skeleton, rest, joints)
+        )
+        self.imu_bones, self._imu_joints = cal.bones, np.array(joints, dtype=np.int64)
+        self._q_ref = cal.q_ref.double().numpy()
+        self._q_bone_inv = qconj(cal.q_bone.double().numpy())
+        self._q_rest_inv = qconj(q_rest.double().numpy())
+
+    def reset(self) -> None:
+        """Forget the past (filter state and held values)."""
+        if self._filter is not None:
+            self._filter.reset()
+        self._last = np.full(3 + 4 * self.J, np.nan)
+        self._age = np.zeros(1 + self.J, dtype=np.int64)
+
+    # -------------------------------------------------------------- steps
+    def imu_rotations(self, readings: np.ndarray) -> np.ndarray:
+        """Raw sensor orientations ``(K, 4)`` -> ``G^imu`` ``(K, 4)`` (Eq. 5; NaN stays NaN)."""
+        q = np.asarray(readings, dtype=np.float64)
+        q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+        return qmul(qmul(qmul(self._q_ref, q), self._q_bone_inv), self._q_rest_inv)
+
+    def triangulate(self, points: np.ndarray, confidences: np.ndarray) -> np.ndarray:
+        """``(V, J_src, 2)`` distorted pixels and ``(V, J_src)`` confidences -> ``(J_src, 3)`` mm."""
+        uv = np.asarray(points, dtype=np.float64)
+        w = np.asarray(confidences, dtype=np.float64)
+        w = np.where((w >= self.min_confidence) & np.isfinite(uv).all(-1), w, 0.0)
+        xn = np.einsum("vij,vkj->vki", self._Kinv, uv - self._K[:, None, :2, 2])
+        if self._undistort:
+            xn = self._undistort_normalized(xn)
+        uv = np.einsum("vij,vkj->vki", self._K[:, :2, :2], xn) + self._K[:, None, :2, 2]
+        uv = np.where(w[..., None] > 0, uv, 0.0)
+        X, err = self._dlt(uv, w)
+        if self.robust and self.V >= 3:
+            for _ in range(self.V - 2):
+                if not (np.nan_to_num(err) > self.robust_min_error).any():
+                    break
+                drop = self._outlier_views(uv, w, err)
+                if not drop.any():
+                    break
+                w = np.where(drop, 0.0, w)
+                X, err = self._dlt(uv, w)
+        if self.max_reprojection_error is not None:
+            worst = np.where(w > 0, err, 0.0).max(0)
+            X[worst > self.max_reprojection_error] = np.nan
+        return X
+
+    def _undistort_normalized(self, xd: np.ndarray, iterations: int = 8) -> np.ndarray:
+        k1, k2, p1, p2, k3 = (self._dist[:, i, None] for i in range(5))
+        xn = xd.copy()
+        for _ in range(iterations):
+            x, y = xn[..., 0], xn[..., 1]
+            r2 = x * x + y * y
+            radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+            dx = 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+            dy = p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+            dr = k1 + r2 * (2 * k2 + 3 * k3 * r2)
+            fx, fy = x * radial + dx - xd[..., 0], y * radial + dy - xd[..., 1]
+            jxx = radial + 2 * x * x * dr + 2 * p1 * y + 6 * p2 * x
+            jyy = radial + 2 * y * y * dr + 6 * p1 * y + 2 * p2 * x
+            jxy = 2 * x * y * dr + 2 * p1 * x + 2 * p2 * y
+            det = jxx * jyy - jxy * jxy
+            step = np.stack([jyy * fx - jxy * fy, jxx * fy - jxy * fx], -1) / det[..., None]
+            xn = xn - step
+            if not np.abs(np.nan_to_num(step)).max() > 1e-13:  # converged (Newton: quadratic)
+                break
+        return xn
+
+    def _dlt(self, uv: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Weighted DLT of ``(V, N, 2)`` points -> ``(N, 3)`` (NaN: < 2 views, behind a view) and
+        ``(V, N)`` reprojection errors (px). Conditioned as :func:`fusepose.triangulate`: views
+        in normalised image coordinates, each point's frame centred on the mean centre of the
+        cameras it uses and scaled by their mean distance to it."""
+        used = w > 0
+        xn = (uv - self._pp[:, None]) / self._f[:, None, None]
+        u = used.astype(np.float64)
+        n = np.maximum(u.sum(0), 1.0)
+        c = (u.T @ self._centres) / n[:, None]  # (N, 3)
+        d = np.linalg.norm(self._centres[:, None] - c[None], axis=-1)  # (V, N)
+        sc = (u * d).sum(0) / n
+        sc = np.where(sc > 0, sc, 1.0)
+        Pn = self._Pn  # (V, 3, 4)
+        # rows in the point frame: r H with H = [[s I, c], [0, 1]]
+        r1 = xn[..., 0:1] * Pn[:, None, 2] - Pn[:, None, 0]  # (V, N, 4)
+        r2 = xn[..., 1:2] * Pn[:, None, 2] - Pn[:, None, 1]
+        A = np.concatenate([r1, r2], 0) * np.concatenate([w, w], 0)[..., None]  # (2V, N, 4)
+        A = np.concatenate(
+            [
+                A[..., :3] * sc[None, :, None],
+                (A[..., :3] * c[None]).sum(-1, keepdims=True) + A[..., 3:],
+            ],
+            -1,
+        )
+        M = np.einsum("rni,rnj->nij", A, A)
+        _, vecs = np.linalg.eigh(M)
+        Xh = vecs[..., 0]
+        with np.errstate(divide="ignore", invalid="ignore"):  # points without views: NaN below
+            X = c + sc[:, None] * Xh[:, :3] / Xh[:, 3:]
+            proj = np.einsum("vij,nj->vni", self._P, np.concatenate([X, np.ones((len(X), 1))], -1))
+            depth = proj[..., 2]
+            err = np.linalg.norm(proj[..., :2] / depth[..., None] - uv, axis=-1)
+        bad = (used.sum(0) < 2) | (used & (depth * self._sign[:, None] <= 0)).any(0)
+        X[bad] = np.nan
+        return X, np.where(used, err, np.nan)
+
+    def _outlier_views(self, uv: np.ndarray, w: np.ndarray, err: np.ndarray) -> np.ndarray:
+        """``(V, N)`` the view to drop per point: the batch path's leave-one-out rule."""
+        used = w > 0
+        n_used = used.sum(0)
+        best_fit = np.full(uv.shape[1], np.inf)
+        best_view = np.full(uv.shape[1], -1)
+        own = np.full(uv.shape[1], np.nan)
+        others = np.full(uv.shape[1], np.nan)
+        for v in range(self.V):
+            wv = w.copy()
+            wv[v] = 0.0
+            X, e = self._dlt(uv, wv)
+            e_all = self._reproject(X, uv)
+            others_v = used & (np.arange(self.V)[:, None] != v)
+            fit = np.nanmedian(np.where(others_v & np.isfinite(e), e, np.inf), 0)
+            better = used[v] & (n_used >= 3) & np.isfinite(fit) & (fit < best_fit)
+            best_fit = np.where(better, fit, best_fit)
+            best_view = np.where(better, v, best_view)
+            own = np.where(better, e_all[v], own)
+            others = np.where(better, fit, others)
+        drop_pt = (
+            (best_view >= 0) & (own > self.robust_ratio * others) & (own > self.robust_min_error)
+        )
+        drop = np.zeros_like(used)
+        cols = np.flatnonzero(drop_pt)
+        drop[best_view[cols], cols] = True
+        return drop
+
+    def _reproject(self, X: np.ndarray, uv: np.ndarray) -> np.ndarray:
+        proj = np.einsum("vij,nj->vni", self._P, np.concatenate([X, np.ones((len(X), 1))], -1))
+        return np.linalg.norm(proj[..., :2] / proj[..., 2:3] - uv, axis=-1)
+
+    def joints(self, keypoints: np.ndarray) -> np.ndarray:
+        """``(J_src, 3)`` triangulated keypoints -> ``(J, 3)`` skeleton joints (NaN: unseen or an
+        outlier bone)."""
+        pts = keypoints[self._src]  # (J, S, 3)
+        pts = np.where(self._src_mask[..., None], pts, 0.0)
+        p = pts.sum(1) / self._src_n[:, None]
+        if self.max_bone_deviation is not None:
+            length = np.linalg.norm(p - p[self._parents], axis=-1)
+            ratio = length / np.maximum(self._lengths, 1e-9)
+            out = self._has_bone & (np.abs(ratio - 1.0) > self.max_bone_deviation)
+            p[out] = np.nan
+        return p
+
+    def fuse_joints(self, joints: np.ndarray, imu: np.ndarray | None = None) -> FusedFrame:
+        """Fusion after triangulation: ``(J, 3)`` vision joints (mm, NaN: unseen) and ``G^imu``
+        ``(K, 4)`` (:meth:`imu_rotations`; None: none this frame) -> :class:`FusedFrame`."""
+        p = np.asarray(joints, dtype=np.float64)
+        b = p - p[self._parents]
+        n = np.linalg.norm(b, axis=-1, keepdims=True)
+        G = qbetween(self._rest_units, b / np.where(n > 0, n, 1.0))
+        G[self._root] = (0.0, 0.0, 0.0, 1.0)
+        K = len(self._imu_joints)
+        replaced = np.zeros(K, dtype=bool)
+        if K and imu is not None:
+            k = self._imu_joints
+            q = np.asarray(imu, dtype=np.float64)
+            b_imu = qapply(q, self._rest_bones[k])
+            cos = (b_imu * b[k]).sum(-1) / (np.linalg.norm(b_imu, axis=-1) * n[k, 0])
+            angle = np.arccos(np.clip(cos, -1.0, 1.0))
+            ok = np.isfinite(q).all(-1)
+            replaced = ok & ((angle > self.threshold) | ~np.isfinite(angle))
+            G[k[replaced]] = q[replaced]
+        root = p[self._root]
+        if not np.isfinite(root).all():
+            root = self._root_from_hips(p)
+        state = np.concatenate([root, G.reshape(-1)])
+        state, filled = self._filter_step(state)
+        root, G = state[:3], state[3:].reshape(self.J, 4)
+        pose = root + self._ancestors @ qapply(G, self._rest_bones)
+        return FusedFrame(pose, p, replaced, filled)
+
+    def _root_from_hips(self, p: np.ndarray) -> np.ndarray:
+        """A lost root from two seen children of the root (the swing of their offset)."""
+        kids = self._root_kids
+        seen = kids[np.isfinite(p[kids]).all(-1)]
+        if len(seen) < 2:
+            return np.full(3, np.nan)
+        a, b = seen[:2]
+        d_rest, d_obs = self._rest_bones[a] - self._rest_bones[b], p[a] - p[b]
+        q = qbetween(d_rest / np.linalg.norm(d_rest), d_obs / np.linalg.norm(d_obs))
+        return (p[[a, b]] - qapply(q, self._rest_bones[[a, b]])).mean(0)
+
+    def _filter_step(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Sign-consistent rotations, held values over short gaps, the one-euro filter."""
+        q = state[3:].reshape(self.J, 4)
+        last_q = self._last[3:].reshape(self.J, 4)
+        flip = (q * np.nan_to_num(last_q)).sum(-1) < 0
+        q[flip] *= -1.0
+        seen = np.concatenate([[np.isfinite(state[:3]).all()], np.isfinite(q).all(-1)])
+        self._age = np.where(seen, 0, self._age + 1)
+        hold = ~seen & (self._age <= self.max_gap)
+        mask = np.concatenate([np.repeat(hold[:1], 3), np.repeat(hold[1:], 4)])
+        state = np.where(mask, self._last, state)
+        if self._filter is not None:
+            state = self._filter.step(state)
+            state[3:] = (
+                state[3:].reshape(self.J, 4)
+                / np.linalg.norm(state[3:].reshape(self.J, 4), axis=-1, keepdims=True)
+            ).reshape(-1)
+        self._last = np.where(np.isfinite(state), state, self._last)
+        lost = ~seen & ~hold
+        gone = np.concatenate([np.repeat(lost[:1], 3), np.repeat(lost[1:], 4)])
+        state = np.where(gone, np.nan, state)
+        filled = (self._ancestors_bool @ hold[1:]) | hold[0]
+        return state, filled
+
+    def step(
+        self, points: np.ndarray, confidences: np.ndarray, imu_readings: np.ndarray | None = None
+    ) -> FusedFrame:
+        """One frame: ``(V, J_src, 2)`` pixels, ``(V, J_src)`` confidences and the raw readings
+        ``(K, 4)`` (NaN rows: missing; None: none) -> :class:`FusedFrame`."""
+        joints = self.joints(self.triangulate(points, confidences))
+        G = (
+            None
+            if imu_readings is None or not len(self._imu_joints)
+            else self.imu_rotations(imu_readings)
+        )
+        return self.fuse_joints(joints, G)

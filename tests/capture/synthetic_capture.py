@@ -1,0 +1,87 @@
+"""A synthetic capture on disk for the capture tests: a rig file, OpenPose-like JSON folders
+projected from a known motion (one frame seen by one camera only, forearms corrupted every third
+frame), an IMU CSV and its calibration made from the ground truth."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import torch
+
+from fusepose.capture.imu_files import (
+    ImuCalibration,
+    default_rest_frames,
+    write_imu_calibration,
+    write_imu_csv,
+)
+from fusepose.data.synthetic.rig import RingRigConfig, ring_rig
+from fusepose.imu import IMU_SETS, resolve_imu_joints
+from fusepose.io.rigs import write_toml_rig
+from fusepose.kinematics import forward_kinematics
+from fusepose.rotations import quat_apply, quat_conj, quat_mul, rotvec_to_quat
+from fusepose.skeleton import Skeleton
+from helpers import random_quats
+
+SKEL = Skeleton.preset("totalcapture16")
+FPS, IMU_RATE, FRAMES = 25.0, 100.0, 40
+BLIND = 7  # the frame only one camera sees: nothing can be triangulated
+
+
+def motion(t: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Smooth local rotations ``(N, J, 4)`` and root positions ``(N, 3)`` at times ``t (N,)``."""
+    J = SKEL.num_joints
+    g = torch.Generator().manual_seed(3)
+    amp = torch.rand(J, 3, generator=g, dtype=torch.float64) * 0.8
+    freq = 0.3 + torch.rand(J, 3, generator=g, dtype=torch.float64)
+    phase = torch.rand(J, 3, generator=g, dtype=torch.float64) * 6.0
+    rv = amp * torch.sin(2 * math.pi * freq * t[:, None, None] + phase)
+    rv[:, SKEL.root] = torch.stack([torch.zeros_like(t), torch.zeros_like(t), 0.5 * t], -1)
+    root = torch.stack([200 * torch.sin(t), 100 * torch.cos(t), torch.full_like(t, 950.0)], -1)
+    return rotvec_to_quat(rv), root
+
+
+def make_capture(root: Path) -> dict:
+    """Write the capture into ``root``; returns its ground truth and masks."""
+    rest = SKEL.rest_pose(SKEL.default_bone_lengths(torch.float64))
+    cams = ring_rig(RingRigConfig(num_cameras=4, dist_k1=-0.05), seed=1)
+    write_toml_rig(cams, root / "rig.toml")
+    t = torch.arange(FRAMES, dtype=torch.float64) / FPS
+    L, root_pos = motion(t)
+    truth = forward_kinematics(L, rest, SKEL, root_position=root_pos)
+    seen = truth.clone()
+    bad = torch.arange(FRAMES) % 3 == 0  # the detector swings both forearms 0.5 rad, in every view
+    for j in (SKEL.index("lwri"), SKEL.index("rwri")):
+        elbow = truth[bad, SKEL.parents[j]]
+        forearm = truth[bad, j] - elbow
+        axis = torch.linalg.cross(forearm, torch.tensor([0.3, 0.4, 1.0], dtype=torch.float64).expand_as(forearm))
+        turn = rotvec_to_quat(0.5 * axis / axis.norm(dim=-1, keepdim=True))
+        seen[bad, j] = elbow + quat_apply(turn, forearm)
+    g = torch.Generator().manual_seed(0)
+    for v, cam in enumerate(cams):
+        uv = cam.project(seen) + torch.randn(FRAMES, SKEL.num_joints, 2, generator=g,
+                                              dtype=torch.float64) * 1.0
+        folder = root / "pose" / f"cam{v + 1}_json"
+        folder.mkdir(parents=True)
+        for f in range(FRAMES):
+            kp = torch.cat([uv[f], torch.full((SKEL.num_joints, 1), 0.9, dtype=torch.float64)], -1)
+            people = [] if f == BLIND and v > 0 else [{"pose_keypoints_2d": kp.flatten().tolist()}]
+            (folder / f"cam{v + 1:02d}.{f:04d}.json").write_text(json.dumps({"people": people}))
+    # IMUs: Eq. 5 inverted from the ground truth, at their own rate, one sensor with a gap
+    bones = IMU_SETS["limbs8"]
+    joints = resolve_imu_joints(SKEL, bones)
+    ti = torch.arange(-0.2, FRAMES / FPS + 0.2, 1 / IMU_RATE, dtype=torch.float64)
+    L_imu, root_imu = motion(ti)
+    _, G = forward_kinematics(L_imu, rest, SKEL, root_position=root_imu, return_global=True)
+    q_rest = default_rest_frames(SKEL, rest, joints)
+    q_ref, q_bone = random_quats((8,), seed=10), random_quats((8,), seed=11)
+    q_bw = quat_mul(G[:, list(joints)], q_rest)
+    q_sensor = quat_mul(quat_mul(quat_conj(q_ref), q_bw), q_bone)
+    gap = (ti > 0.5) & (ti < 0.7)
+    q_sensor[gap, bones.index("left_forearm")] = torch.nan
+    write_imu_csv(root / "imu.csv", ti, bones, q_sensor)
+    write_imu_calibration(root / "imu_calibration.toml", ImuCalibration(bones, q_ref, q_bone))
+    return {"root": root, "truth": truth, "bad": bad, "gap_frames": (t > 0.5) & (t < 0.7)}
+
+

@@ -1,0 +1,74 @@
+"""The streaming :class:`fusepose.capture.Fuser` against the batch path on a synthetic capture."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from fusepose.capture import Fuser
+from fusepose.capture.filtering import jitter
+from fusepose.capture.imu_files import read_imu_csv, resample_orientations
+from fusepose.capture.keypoints import read_openpose_folders
+from fusepose.capture.pipeline import fuse_capture
+from synthetic_capture import BLIND, FPS, SKEL, make_capture
+
+
+@pytest.fixture(scope="module")
+def capture(tmp_path_factory) -> dict:
+    c = make_capture(tmp_path_factory.mktemp("stream"))
+    root = c["root"]
+    dirs = sorted((root / "pose").iterdir())
+    with pytest.warns(UserWarning, match="no detection"):
+        det = read_openpose_folders(dirs, SKEL.names)
+        batch = fuse_capture(root / "rig.toml", dirs, root / "imu.csv",
+                             root / "imu_calibration.toml", layout=SKEL.names, fps=FPS, max_gap=0)
+    stream = read_imu_csv(root / "imu.csv")
+    readings = resample_orientations(stream.times, stream.quaternions, batch.times)
+    return {**c, "det": det, "batch": batch, "readings": readings.numpy()}
+
+
+def fuser(c: dict, **kw) -> Fuser:
+    root = c["root"]
+    return Fuser(root / "rig.toml", SKEL, root / "imu_calibration.toml", c["batch"].bone_lengths,
+                 FPS, layout=SKEL.names, **kw)
+
+
+def run(f: Fuser, c: dict, frames=None):
+    det = c["det"]
+    frames = range(len(det.frames)) if frames is None else frames
+    return [f.step(det.points[t].numpy(), det.confidences[t].numpy(), c["readings"][t])
+            for t in frames]
+
+
+def test_unfiltered_stream_equals_the_batch_kinefuse(capture) -> None:
+    out = run(fuser(capture, cutoff=None, max_gap=0), capture)
+    b = capture["batch"]
+    tri = torch.from_numpy(np.stack([o.triangulated for o in out]))
+    pose = torch.from_numpy(np.stack([o.pose for o in out]))
+    assert torch.equal(torch.isnan(tri), torch.isnan(b.triangulated))
+    assert float((tri - b.triangulated).nan_to_num().abs().max()) < 1e-6
+    ok = b.valid
+    assert float((pose[ok] - b.fused[ok]).abs().max()) < 1e-6
+    replaced = torch.from_numpy(np.stack([o.replaced for o in out]))
+    assert torch.equal(replaced[ok], b.replaced[ok])
+    assert torch.isnan(pose[BLIND]).all()  # no gap holding asked for
+
+
+def test_filter_is_causal_smooths_and_holds_short_gaps(capture) -> None:
+    f = fuser(capture)
+    out = run(f, capture)
+    pose = torch.from_numpy(np.stack([o.pose for o in out]))
+    raw = torch.from_numpy(np.stack([o.pose for o in run(fuser(capture, cutoff=None), capture)]))
+    assert jitter(pose) < 0.8 * jitter(raw)  # measured 0.72 at 25 fps, 4 Hz cut-off
+    lengths = SKEL.bone_lengths(pose)[:, 1:]
+    assert float((lengths - capture["batch"].bone_lengths[1:]).abs().max()) < 1e-6
+    assert out[BLIND].filled.all() and bool(np.isfinite(out[BLIND].pose).all())
+    assert not any(o.filled.any() for t, o in enumerate(out) if t != BLIND)
+    # reset forgets the past: the same inputs again give the same outputs
+    f.reset()
+    det = capture["det"]
+    t0 = 20
+    early = [f.step(det.points[t].numpy(), det.confidences[t].numpy(), capture["readings"][t])
+             for t in range(t0)]
+    assert all(np.array_equal(a.pose, b.pose) for a, b in zip(early, out[:t0], strict=True))
