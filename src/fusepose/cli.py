@@ -16,8 +16,22 @@ app = typer.Typer(
 )
 
 
+def _print_version(value: bool) -> None:
+    if value:
+        from fusepose._version import __version__
+
+        typer.echo(f"fusepose {__version__}")
+        raise typer.Exit()
+
+
 @app.callback()
-def _root() -> None:
+def _root(
+    version: Annotated[
+        bool,
+        typer.Option("--version", callback=_print_version, is_eager=True,
+                     help="Print the version and exit."),
+    ] = False,
+) -> None:
     """IMU-vision sensor fusion in kinematic space for 3D human pose estimation (FusePose)."""
 
 

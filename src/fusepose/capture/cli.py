@@ -3,56 +3,156 @@
     fusepose fuse calib.toml pose/cam1_json pose/cam2_json ... --imu imu.csv \\
         --calibration imu_calib.toml --out results/ --method kinefuse --fps 60
 
-Writes ``capture_fused.csv``, ``capture_triangulated.csv``, ``capture.npz``, ``capture.json`` and
-``capture_fused.trc`` into the output folder and prints the diagnostics.
+Every option can come from a ``fuse.toml`` (``--config``, :mod:`fusepose.capture.config`); the
+flags given override it. Writes ``capture_fused.csv``, ``capture_triangulated.csv``,
+``capture.npz``, ``capture.json``, ``capture_fused.trc`` and the resolved ``fuse.toml`` into the
+output folder and prints the diagnostics. Warnings print as one ``warning: ...`` line each.
 """
 
 from __future__ import annotations
 
 import json
+import math
+import warnings
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
 
 def fuse(
-    rig: Annotated[Path, typer.Argument(help="camera calibration (.toml Pose2Sim/aniposelib, .cal)")],
+    rig: Annotated[
+        Path | None, typer.Argument(help="camera calibration (.toml Pose2Sim/aniposelib, .cal)")
+    ] = None,
     keypoints: Annotated[
-        list[Path],
+        list[Path] | None,
         typer.Argument(help="OpenPose JSON folders, one per camera in the rig's order (or one "
                             "folder holding one sub-folder per camera)"),
-    ],
-    out: Annotated[Path, typer.Option("--out", "-o", help="output folder")] = Path("fusepose_out"),
+    ] = None,
+    config: Annotated[
+        Path | None, typer.Option("--config", help="fuse.toml holding any of these options")
+    ] = None,
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="output folder")] = None,
     imu: Annotated[Path | None, typer.Option("--imu", help="IMU orientation CSV")] = None,
     calibration: Annotated[
         Path | None, typer.Option("--calibration", help="IMU offsets (q_ref, q_bone), TOML/JSON")
     ] = None,
-    skeleton: Annotated[str, typer.Option(help="totalcapture16 or human36m17")] = "totalcapture16",
-    method: Annotated[str, typer.Option(help="kinefuse, naivefuse or none")] = "kinefuse",
-    threshold: Annotated[float, typer.Option(help="screening angle, radians")] = 0.25,
-    layout: Annotated[str, typer.Option(
+    skeleton: Annotated[str | None, typer.Option(help="totalcapture16 or human36m17")] = None,
+    method: Annotated[str | None, typer.Option(help="kinefuse, naivefuse or none")] = None,
+    threshold: Annotated[float | None, typer.Option(help="screening angle, radians")] = None,
+    layout: Annotated[str | None, typer.Option(
         help="keypoint layout: body25b, body25, coco17, or the names in order, comma-separated")
-    ] = "body25b",
-    fps: Annotated[float, typer.Option(help="camera frame rate (frame n at n / fps s)")] = 30.0,
-    imu_time_offset: Annotated[float, typer.Option(help="IMU clock minus camera clock, s")] = 0.0,
-    robust: Annotated[bool, typer.Option(help="robust triangulation")] = True,
+    ] = None,
+    fps: Annotated[float | None, typer.Option(
+        help="camera frame rate, required (frame n at n / fps s)")] = None,
+    imu_time_offset: Annotated[
+        float | None, typer.Option(help="IMU clock minus camera clock, s")] = None,
+    robust: Annotated[bool | None, typer.Option(help="robust triangulation")] = None,
+    min_confidence: Annotated[
+        float | None, typer.Option(help="detections below it are ignored")] = None,
+    max_reprojection_error: Annotated[float | None, typer.Option(
+        help="px; triangulated keypoints reprojecting worse are dropped (inf: off)")] = None,
+    max_bone_deviation: Annotated[float | None, typer.Option(
+        help="fraction; joints whose bone is off by more are dropped (inf: off)")] = None,
+    select: Annotated[
+        str | None, typer.Option(help="person per file: confidence or track")] = None,
+    imus: Annotated[str | None, typer.Option(
+        help="IMU sensors of the CSV to use, comma-separated (default: all)")] = None,
+    bone_lengths: Annotated[str | None, typer.Option(
+        help="bone lengths in mm, comma-separated, one per joint in skeleton order (root 0)")
+    ] = None,
+    filter: Annotated[str | None, typer.Option(
+        help="temporal filter in kinematic space: none, butterworth, kalman, one-euro")] = None,
+    cutoff: Annotated[float | None, typer.Option(help="the filter's cut-off, Hz")] = None,
+    filter_space: Annotated[
+        str | None, typer.Option(help="filter bone rotations: global or local")] = None,
+    max_gap: Annotated[
+        int | None, typer.Option(help="fill gaps up to this many frames (0: off)")] = None,
+    pelvis_imu: Annotated[
+        str | None, typer.Option(help="the CSV sensor on the pelvis: the root orientation")
+    ] = None,
+    check_order: Annotated[
+        bool | None, typer.Option(help="verify the camera order against the rig")] = None,
 ) -> None:
     """Fuse a capture: 2D detections + camera rig (+ IMU files) -> 3D poses and exports."""
-    from fusepose.capture.pipeline import fuse_capture
+    from fusepose.capture.config import read_config, resolve_options, write_config
 
-    if method != "none" and (imu is None or calibration is None):
-        raise typer.BadParameter(f"--method {method} needs --imu and --calibration "
-                                 "(or use --method none)")
+    given: dict[str, Any] = {k: v for k, v in locals().items() if k not in ("config",)}
+    given["keypoints"] = [str(p) for p in keypoints] if keypoints else None
+    given["imus"] = _names(imus)
+    given["bone_lengths"] = _numbers(bone_lengths, "--bone-lengths")
     try:
-        result = fuse_capture(rig, keypoints, imu, calibration, skeleton=skeleton, method=method,
-                              threshold=threshold, robust=robust, layout=layout, fps=fps,
-                              imu_time_offset=imu_time_offset)
+        opts = resolve_options(read_config(config) if config else {}, given)
     except ValueError as e:
         typer.echo(f"error: {e}", err=True)
         raise typer.Exit(code=1) from None
-    written = result.save(out, fps=fps)
-    summary = {k: v for k, v in result.diagnostics.items() if k != "frames_without_detection"}
+    if opts["rig"] is None or not opts["keypoints"]:
+        raise typer.BadParameter("give the rig file and the keypoint folders (or rig/keypoints "
+                                 "in --config)")
+    if opts["method"] != "none" and (opts["imu"] is None or opts["calibration"] is None):
+        raise typer.BadParameter(f"--method {opts['method']} needs --imu and --calibration "
+                                 "(or use --method none)")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            result = _run(opts)
+        except ValueError as e:
+            _echo_warnings(caught)
+            typer.echo(f"error: {e}", err=True)
+            raise typer.Exit(code=1) from None
+    _echo_warnings(caught)
+    written = result.save(opts["out"], fps=result.diagnostics["fps"])
+    written["config"] = write_config(Path(opts["out"]) / "fuse.toml", opts)
+    summary = {k: v for k, v in result.diagnostics.items()
+               if k not in ("frames_without_detection", "warnings")}
     typer.echo(json.dumps(summary, indent=1))
     for kind, path in written.items():
         typer.echo(f"{kind}: {path}")
+
+
+def _run(opts: dict[str, Any]):
+    """``fuse_capture`` with the resolved options."""
+    import torch
+
+    from fusepose.capture.pipeline import fuse_capture
+
+    lengths = opts["bone_lengths"]
+    return fuse_capture(
+        opts["rig"], opts["keypoints"], opts["imu"], opts["calibration"],
+        skeleton=opts["skeleton"], method=opts["method"], threshold=opts["threshold"],
+        robust=opts["robust"], layout=opts["layout"], fps=opts["fps"],
+        imu_time_offset=opts["imu_time_offset"], imus=opts["imus"],
+        min_confidence=opts["min_confidence"],
+        max_reprojection_error=_off_if_inf(opts["max_reprojection_error"]),
+        max_bone_deviation=_off_if_inf(opts["max_bone_deviation"]), select=opts["select"],
+        bone_lengths=None if lengths is None else torch.tensor(lengths, dtype=torch.float64),
+        filter=opts["filter"], cutoff=opts["cutoff"], filter_space=opts["filter_space"],
+        max_gap=opts["max_gap"], pelvis_imu=opts["pelvis_imu"], check_order=opts["check_order"],
+    )
+
+
+def _off_if_inf(x: float | None) -> float | None:
+    return None if x is None or math.isinf(x) else x
+
+
+def _names(text: str | None) -> list[str] | None:
+    return None if text is None else [t.strip() for t in text.split(",") if t.strip()]
+
+
+def _numbers(text: str | None, option: str) -> list[float] | None:
+    if text is None:
+        return None
+    try:
+        return [float(t) for t in text.split(",")]
+    except ValueError:
+        raise typer.BadParameter(f"{option}: numbers separated by commas, got {text!r}") from None
+
+
+def _echo_warnings(caught: list[warnings.WarningMessage]) -> None:
+    """Each warning as one line on stderr, no source line, no traceback."""
+    seen = set()
+    for w in caught:
+        text = " ".join(str(w.message).split())
+        if text not in seen:
+            seen.add(text)
+            typer.echo(f"warning: {text}", err=True)

@@ -410,6 +410,9 @@ def skeleton_joints(
     seen or an outlier bone), ``(T, J)`` validity and the ``(J,)`` bone lengths (given, or the
     left/right pooled median of the capture)."""
     skel = kmap.skeleton
+    if bone_lengths is not None and tuple(bone_lengths.shape) != (skel.num_joints,):
+        raise ValueError(f"bone_lengths must hold one length per joint ({skel.num_joints}, root "
+                         f"0, in the order {list(skel.names)}), got {tuple(bone_lengths.shape)}")
     tri, conf = map_keypoints(points, ok.to(points.dtype), kmap)
     joint_valid = conf > 0
     if bone_lengths is None:
