@@ -55,13 +55,17 @@ def make_capture(root: Path) -> dict:
     for j in (SKEL.index("lwri"), SKEL.index("rwri")):
         elbow = truth[bad, SKEL.parents[j]]
         forearm = truth[bad, j] - elbow
-        axis = torch.linalg.cross(forearm, torch.tensor([0.3, 0.4, 1.0], dtype=torch.float64).expand_as(forearm))
+        axis = torch.linalg.cross(
+            forearm, torch.tensor([0.3, 0.4, 1.0], dtype=torch.float64).expand_as(forearm)
+        )
         turn = rotvec_to_quat(0.5 * axis / axis.norm(dim=-1, keepdim=True))
         seen[bad, j] = elbow + quat_apply(turn, forearm)
     g = torch.Generator().manual_seed(0)
     for v, cam in enumerate(cams):
-        uv = cam.project(seen) + torch.randn(FRAMES, SKEL.num_joints, 2, generator=g,
-                                              dtype=torch.float64) * 1.0
+        uv = (
+            cam.project(seen)
+            + torch.randn(FRAMES, SKEL.num_joints, 2, generator=g, dtype=torch.float64) * 1.0
+        )
         folder = root / "pose" / f"cam{v + 1}_json"
         folder.mkdir(parents=True)
         for f in range(FRAMES):
@@ -83,5 +87,3 @@ def make_capture(root: Path) -> dict:
     write_imu_csv(root / "imu.csv", ti, bones, q_sensor)
     write_imu_calibration(root / "imu_calibration.toml", ImuCalibration(bones, q_ref, q_bone))
     return {"root": root, "truth": truth, "bad": bad, "gap_frames": (t > 0.5) & (t < 0.7)}
-
-

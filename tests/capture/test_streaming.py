@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from synthetic_capture import BLIND, FPS, SKEL, make_capture
 
 from fusepose.capture import Fuser
 from fusepose.capture.filtering import jitter
 from fusepose.capture.imu_files import read_imu_csv, resample_orientations
 from fusepose.capture.keypoints import read_openpose_folders
 from fusepose.capture.pipeline import fuse_capture
-from synthetic_capture import BLIND, FPS, SKEL, make_capture
 
 
 @pytest.fixture(scope="module")
@@ -21,8 +21,15 @@ def capture(tmp_path_factory) -> dict:
     dirs = sorted((root / "pose").iterdir())
     with pytest.warns(UserWarning, match="no detection"):
         det = read_openpose_folders(dirs, SKEL.names)
-        batch = fuse_capture(root / "rig.toml", dirs, root / "imu.csv",
-                             root / "imu_calibration.toml", layout=SKEL.names, fps=FPS, max_gap=0)
+        batch = fuse_capture(
+            root / "rig.toml",
+            dirs,
+            root / "imu.csv",
+            root / "imu_calibration.toml",
+            layout=SKEL.names,
+            fps=FPS,
+            max_gap=0,
+        )
     stream = read_imu_csv(root / "imu.csv")
     readings = resample_orientations(stream.times, stream.quaternions, batch.times)
     return {**c, "det": det, "batch": batch, "readings": readings.numpy()}
@@ -30,15 +37,23 @@ def capture(tmp_path_factory) -> dict:
 
 def fuser(c: dict, **kw) -> Fuser:
     root = c["root"]
-    return Fuser(root / "rig.toml", SKEL, root / "imu_calibration.toml", c["batch"].bone_lengths,
-                 FPS, layout=SKEL.names, **kw)
+    return Fuser(
+        root / "rig.toml",
+        SKEL,
+        root / "imu_calibration.toml",
+        c["batch"].bone_lengths,
+        FPS,
+        layout=SKEL.names,
+        **kw,
+    )
 
 
 def run(f: Fuser, c: dict, frames=None):
     det = c["det"]
     frames = range(len(det.frames)) if frames is None else frames
-    return [f.step(det.points[t].numpy(), det.confidences[t].numpy(), c["readings"][t])
-            for t in frames]
+    return [
+        f.step(det.points[t].numpy(), det.confidences[t].numpy(), c["readings"][t]) for t in frames
+    ]
 
 
 def test_unfiltered_stream_equals_the_batch_kinefuse(capture) -> None:
@@ -69,6 +84,8 @@ def test_filter_is_causal_smooths_and_holds_short_gaps(capture) -> None:
     f.reset()
     det = capture["det"]
     t0 = 20
-    early = [f.step(det.points[t].numpy(), det.confidences[t].numpy(), capture["readings"][t])
-             for t in range(t0)]
+    early = [
+        f.step(det.points[t].numpy(), det.confidences[t].numpy(), capture["readings"][t])
+        for t in range(t0)
+    ]
     assert all(np.array_equal(a.pose, b.pose) for a, b in zip(early, out[:t0], strict=True))

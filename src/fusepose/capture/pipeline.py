@@ -90,9 +90,10 @@ class CaptureResult:
             vision angles (rad), or None.
         diagnostics: figures worth printing (see :func:`fuse_capture`).
         root_recovered: ``(T,)`` frames whose lost root was put back from the hips or the pelvis
-            IMU (:func:`fusepose.capture.gaps.recover_root`); ``filled`` ``(T, J)`` joints missing
-            from the fusion's output and filled over a short gap; both None without a kinematic
-            pass (``method="none"`` and no filter).
+            IMU (:func:`fusepose.capture.gaps.recover_root`); ``filled`` ``(T, J)`` joints not
+            triangulated yet in the output (filled over a short gap, a recovered root, or an IMU
+            bone under a missing vision bone); both None without a kinematic pass
+            (``method="none"`` and no filter).
         root_positions, local_rotations: ``(T, 3)`` mm and ``(T, J, 4)`` the output's kinematic
             state (FK of them on ``rest_pose`` gives ``fused``); ``unfiltered`` ``(T, J, 3)`` the
             output before the temporal filter.
@@ -512,7 +513,7 @@ def _kinematic_pass(result: CaptureResult, fps: float, filter: str, cutoff: floa
     root, G = to_kinematic(before, rest, skel)
     root, G, _, _ = fill_gaps(root, G, max_gap)
     filled_pose = forward_kinematics(local_from_global(G, skel), rest, skel, root_position=root)
-    result.filled = ~torch.isfinite(before).all(-1) & torch.isfinite(filled_pose).all(-1)
+    result.filled = ~torch.isfinite(result.triangulated).all(-1) & torch.isfinite(filled_pose).all(-1)
     result.unfiltered = filled_pose
     if filter != "none":
         if space == "local":

@@ -1,0 +1,116 @@
+"""Each silent wrong result of issue 15 turned into an error or a warning (synthetic capture)."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import pytest
+import torch
+from synthetic_capture import FPS, SKEL, make_capture
+
+from fusepose.capture.checks import CaptureWarning, order_from_names
+from fusepose.capture.imu_files import read_imu_csv, write_imu_csv
+from fusepose.capture.pipeline import fuse_capture
+
+
+@pytest.fixture(scope="module")
+def capture(tmp_path_factory) -> dict:
+    return make_capture(tmp_path_factory.mktemp("checks"))
+
+
+def dirs_of(c: dict) -> list[Path]:
+    return sorted((c["root"] / "pose").iterdir())
+
+
+def run(c: dict, dirs=None, **kw):
+    kw = {"layout": SKEL.names, "fps": FPS, "method": "none", **kw}
+    with pytest.warns(UserWarning):
+        return fuse_capture(c["root"] / "rig.toml", dirs or dirs_of(c), **kw)
+
+
+def test_camera_order_is_checked_by_names() -> None:
+    assert order_from_names(["cam01", "cam02"], ["cam1_json", "cam2_json"]) == [0, 1]
+    assert order_from_names(["cam01", "cam02"], ["cam2_json", "cam1_json"]) == [1, 0]
+    assert order_from_names(["left", "right"], ["a", "b"]) is None  # names say nothing
+
+
+def test_swapped_cameras_are_an_error(capture) -> None:
+    d = dirs_of(capture)
+    with pytest.raises(ValueError, match="not in the rig's camera order.*give them as cam1_json"):
+        run(capture, [d[1], d[0], d[2], d[3]])
+
+
+def test_swapped_unnamed_cameras_are_caught_by_reprojection(capture, tmp_path: Path) -> None:
+    # folders and files renamed so that names say nothing: the reprojection decides
+    anon = []
+    for v, d in enumerate(dirs_of(capture)):
+        new = tmp_path / f"view_{'abcd'[v]}"
+        new.mkdir()
+        for f in d.glob("*.json"):
+            shutil.copy(f, new / f"frame{f.name.split('.')[1]}.json")
+        anon.append(new)
+    r = run(capture, anon)
+    assert r.diagnostics["camera_order"] == "verified by reprojection"
+    with pytest.raises(ValueError, match=r"reprojection .* order view_a view_b view_c view_d"):
+        run(capture, [anon[1], anon[0], anon[2], anon[3]])
+
+
+def test_few_triangulated_joints_warn(capture) -> None:
+    r = run(capture)
+    assert r.diagnostics["joint_valid_fraction"] > 0.9 and "warnings" not in r.diagnostics
+    lengths = SKEL.default_bone_lengths(torch.float64)
+    r = run(capture, min_confidence=0.95, bone_lengths=lengths)  # every detection is at 0.9
+    assert r.diagnostics["joint_valid_fraction"] == 0.0
+    assert any("joints were triangulated" in w for w in r.diagnostics["warnings"])
+
+
+def test_body25_on_body25b_names_the_layout() -> None:
+    from fusepose.capture.checks import suggest_layout
+
+    with pytest.raises(ValueError, match="look like 'body25b' .*--layout body25b"):
+        suggest_layout("body25", 0.3, {"body25": lambda: 0.3, "body25b": lambda: 0.99})
+    suggest_layout("body25b", 0.99, {"body25": lambda: 0.3})  # fine: nothing raised
+
+
+def test_fps_is_required_unless_frame_times_are_given(capture) -> None:
+    with pytest.raises(ValueError, match="fps is required"):
+        run(capture, fps=None)
+    times = torch.arange(40, dtype=torch.float64) / FPS
+    r = run(capture, fps=None, frame_times=times)
+    assert r.diagnostics["fps"] == pytest.approx(FPS)
+
+
+def imu_run(c: dict, **kw):
+    root = c["root"]
+    with pytest.warns(UserWarning) as got:
+        r = fuse_capture(
+            root / "rig.toml",
+            dirs_of(c),
+            kw.pop("imu", root / "imu.csv"),
+            root / "imu_calibration.toml",
+            layout=SKEL.names,
+            fps=FPS,
+            **kw,
+        )
+    return r, [str(w.message) for w in got if issubclass(w.category, CaptureWarning)]
+
+
+def test_imu_time_offset_without_overlap_warns(capture) -> None:
+    r, msgs = imu_run(capture, imu_time_offset=100.0)
+    assert r.diagnostics["imu_coverage"] == 0.0 and r.diagnostics["imu_time_overlap"] == 0.0
+    assert any("covers 0% of the camera frames" in m for m in msgs)
+    assert any("IMU readings on only 0%" in m for m in msgs)
+    assert r.diagnostics["warnings"] == msgs
+    r, msgs = imu_run(capture)
+    assert not msgs and "warnings" not in r.diagnostics
+
+
+def test_imus_replacing_most_bones_warn(capture, tmp_path: Path) -> None:
+    s = read_imu_csv(capture["root"] / "imu.csv")
+    q = s.quaternions.clone()
+    q[..., :] = torch.tensor([0.3, 0.5, 0.1, 0.8]) / torch.tensor([0.3, 0.5, 0.1, 0.8]).norm()
+    write_imu_csv(tmp_path / "imu.csv", s.times, s.bones, q)
+    r, msgs = imu_run(capture, imu=tmp_path / "imu.csv")
+    assert r.diagnostics["imu_replaced_fraction"] > 0.5
+    assert any("the IMUs replaced" in m for m in msgs)
