@@ -7,7 +7,7 @@
 - :func:`recover_root`: a frame whose root joint is lost (the mid-hip is the mean of both hips:
   one lost hip loses it) no longer loses every joint through FK. The root is put back from the
   root's children that are seen (hips, belly), each minus its rest bone turned by the pelvis
-  orientation, taken from (in this order) a pelvis IMU, two seen children (the swing between
+  orientation, taken from (in this order) a pelvis IMU, both hips seen (the swing between
   their rest and observed offsets) or the children's bone rotations interpolated over a gap of
   at most ``max_gap`` frames.
 """
@@ -121,16 +121,19 @@ def recover_root(
     if pelvis is not None:
         ok = torch.isfinite(pelvis).all(-1)
         G_kids = torch.where(ok[:, None, None], pelvis.to(poses)[:, None, :], G_kids)
-    two = seen.sum(-1) >= 2
+    hips = [i for i, j in enumerate(kids) if "hip" in skeleton.names[j].lower()]
+    two = seen[:, hips].all(-1) if len(hips) == 2 else torch.zeros_like(lost)
     for t in (lost & (two | torch.isfinite(G_kids).all(-1).any(-1))).nonzero()[:, 0].tolist():
         idx = seen[t].nonzero()[:, 0]
         if len(idx) == 0:
             continue
-        if len(idx) >= 2 and (pelvis is None or not bool(torch.isfinite(pelvis[t]).all())):
-            a, b = idx[0], idx[1]  # the swing between two children's rest and observed offsets
+        if bool(two[t]) and (pelvis is None or not bool(torch.isfinite(pelvis[t]).all())):
+            a, b = hips  # both hips: the swing between their rest and observed offsets
             q = quat_between(offsets[a] - offsets[b], poses[t, kids[a]] - poses[t, kids[b]])
             est = poses[t, [kids[i] for i in (a, b)]] - quat_apply(q, offsets[[a, b]])
         else:
+            if pelvis is not None and bool(torch.isfinite(pelvis[t]).all()) and hips:
+                idx = idx[torch.isin(idx, torch.tensor(hips))]  # the pelvis turns the hips only
             ok = idx[torch.isfinite(G_kids[t, idx]).all(-1)]
             if len(ok) == 0:
                 continue

@@ -179,7 +179,9 @@ class Fuser:
                 k = s.parents[k]
         self._ancestors = anc  # p = root + anc @ (G r)
         self._ancestors_bool = anc.astype(bool)
-        self._root_kids = np.array([j for j, q in enumerate(s.parents) if q == self._root])
+        self._root_kids = np.array(
+            [j for j, q in enumerate(s.parents) if q == self._root and "hip" in s.names[j].lower()]
+        )
         self.threshold = float(threshold)
         self.min_confidence = min_confidence
         self.max_reprojection_error = max_reprojection_error
@@ -403,7 +405,7 @@ class Fuser:
         return FusedFrame(pose, p, replaced, filled)
 
     def _root_from_hips(self, p: np.ndarray) -> np.ndarray:
-        """A lost root from two seen children of the root (the swing of their offset)."""
+        """A lost root from both hips seen (the swing of their offset)."""
         kids = self._root_kids
         seen = kids[np.isfinite(p[kids]).all(-1)]
         if len(seen) < 2:
