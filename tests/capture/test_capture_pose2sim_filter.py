@@ -57,6 +57,7 @@ def test_filter_halves_the_jitter_and_fills_frame_52(pose2sim_demo: Path) -> Non
     kw = {"method": "none", "fps": FPS}
     raw = fuse_capture(rig, dirs, **kw)
     filt = fuse_capture(rig, dirs, filter="butterworth", cutoff=6.0, **kw)
+    lsq = fuse_capture(rig, dirs, filter="butterworth", cutoff=6.0, fit="lsq", **kw)
     skel = raw.skeleton
     # frame 52 lost the left hip, hence the root: put back from the right hip, then filled
     assert torch.isnan(raw.triangulated[52, skel.root]).all()
@@ -68,14 +69,19 @@ def test_filter_halves_the_jitter_and_fills_frame_52(pose2sim_demo: Path) -> Non
     d_tri = distance_to_pose2sim(raw.triangulated, skel, pose2sim_demo)
     d_rigid = distance_to_pose2sim(filt.unfiltered, skel, pose2sim_demo)
     d_filt = distance_to_pose2sim(filt.fused, skel, pose2sim_demo)
+    d_lsq_rigid = distance_to_pose2sim(lsq.unfiltered, skel, pose2sim_demo)
+    d_lsq = distance_to_pose2sim(lsq.fused, skel, pose2sim_demo)
+    j_lsq = jitter(lsq.fused)
     print(
         f"\nPose2Sim demo: jitter (mean |acceleration|, mm/frame^2) triangulated {j_tri:.2f}, "
-        f"filtered {j_filt:.2f} (x{j_tri / j_filt:.1f} less); median distance to Pose2Sim's TRC: "
-        f"triangulated {d_tri:.1f} mm, rest-length skeleton unfiltered {d_rigid:.1f} mm, "
-        f"filtered {d_filt:.1f} mm"
+        f"filtered {j_filt:.2f} (x{j_tri / j_filt:.1f} less), with fit=lsq {j_lsq:.2f}; median "
+        f"distance to Pose2Sim's TRC: triangulated {d_tri:.1f} mm; rest-length skeleton by "
+        f"canonical IK {d_rigid:.1f} mm unfiltered, {d_filt:.1f} mm filtered; by the "
+        f"least-squares fit {d_lsq_rigid:.1f} mm unfiltered, {d_lsq:.1f} mm filtered"
     )
-    assert j_filt < 0.5 * j_tri
-    assert d_filt < d_rigid + 2.0  # the filter itself moves nothing away from Pose2Sim
+    assert j_filt < 0.5 * j_tri and j_lsq < 0.5 * j_tri
+    assert d_filt < d_rigid + 2.0 and d_lsq < d_lsq_rigid + 2.0  # the filter moves nothing away
+    assert d_lsq < d_filt - 5.0  # measured 13.3 vs 21.7 mm: chain errors no longer add up
 
 
 def test_demo_checks(pose2sim_demo: Path) -> None:

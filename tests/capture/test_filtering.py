@@ -122,3 +122,22 @@ def test_recover_root_from_one_hip_or_a_pelvis_imu() -> None:
     assert bool(rec[20]) and float((out[20, SKEL.root] - truth[20, SKEL.root]).norm()) < 1e-6
     out, rec = recover_root(lost, rest, SKEL, max_gap=0)  # neither: left lost
     assert not rec.any()
+
+
+def test_least_squares_fit_beats_canonical_ik_with_stretched_bones() -> None:
+    from fusepose.capture.filtering import from_kinematic, to_kinematic
+    from fusepose.capture.fitting import fit_skeleton
+
+    truth, _, rest = motion(T=30)
+    g = torch.Generator().manual_seed(5)
+    observed = truth + 15.0 * torch.randn(truth.shape, generator=g, dtype=torch.float64)
+    observed[7, SKEL.index("lkne")] = torch.nan  # a lost knee: its bones stay undetermined
+    ik = from_kinematic(*to_kinematic(observed, rest, SKEL), rest, SKEL)
+    fit = fit_skeleton(observed, rest, SKEL)
+    assert torch.equal(torch.isnan(fit), torch.isnan(ik))
+    lengths = SKEL.bone_lengths(fit)[:, 1:]
+    assert float((lengths - SKEL.bone_lengths(rest)[1:]).nan_to_num().abs().max()) < 1e-9
+    sq = lambda x: float(((x - observed) ** 2).sum(-1).nanmean())  # noqa: E731
+    assert sq(fit) < 0.8 * sq(ik)  # the objective it minimises
+    err = lambda x: float((x - truth).norm(dim=-1).nanmean())  # noqa: E731
+    assert err(fit) < err(ik)

@@ -54,6 +54,7 @@ OPTIONS: dict[str, tuple[str, Any]] = {
     "max_gap": ("int", 10),
     "pelvis_imu": ("str", None),
     "check_order": ("bool", True),
+    "fit": ("str", "ik"),
 }
 
 
