@@ -26,10 +26,8 @@ def fuse(
     ] = None,
     keypoints: Annotated[
         list[Path] | None,
-        typer.Argument(
-            help="OpenPose JSON folders, one per camera in the rig's order (or one "
-            "folder holding one sub-folder per camera)"
-        ),
+        typer.Argument(help="OpenPose JSON folders, one per camera in the rig's order (or one "
+                            "folder holding one sub-folder per camera)"),
     ] = None,
     config: Annotated[
         Path | None, typer.Option("--config", help="fuse.toml holding any of these options")
@@ -42,67 +40,42 @@ def fuse(
     skeleton: Annotated[str | None, typer.Option(help="totalcapture16 or human36m17")] = None,
     method: Annotated[str | None, typer.Option(help="kinefuse, naivefuse or none")] = None,
     threshold: Annotated[float | None, typer.Option(help="screening angle, radians")] = None,
-    layout: Annotated[
-        str | None,
-        typer.Option(
-            help="keypoint layout: body25b, body25, coco17, or the names in order, comma-separated"
-        ),
+    layout: Annotated[str | None, typer.Option(
+        help="keypoint layout: body25b, body25, coco17, or the names in order, comma-separated")
     ] = None,
-    fps: Annotated[
-        float | None, typer.Option(help="camera frame rate, required (frame n at n / fps s)")
-    ] = None,
+    fps: Annotated[float | None, typer.Option(
+        help="camera frame rate, required (frame n at n / fps s)")] = None,
     imu_time_offset: Annotated[
-        float | None, typer.Option(help="IMU clock minus camera clock, s")
-    ] = None,
+        float | None, typer.Option(help="IMU clock minus camera clock, s")] = None,
     robust: Annotated[bool | None, typer.Option(help="robust triangulation")] = None,
     min_confidence: Annotated[
-        float | None, typer.Option(help="detections below it are ignored")
+        float | None, typer.Option(help="detections below it are ignored")] = None,
+    max_reprojection_error: Annotated[float | None, typer.Option(
+        help="px; triangulated keypoints reprojecting worse are dropped (inf: off)")] = None,
+    max_bone_deviation: Annotated[float | None, typer.Option(
+        help="fraction; joints whose bone is off by more are dropped (inf: off)")] = None,
+    select: Annotated[
+        str | None, typer.Option(help="person per file: confidence or track")] = None,
+    imus: Annotated[str | None, typer.Option(
+        help="IMU sensors of the CSV to use, comma-separated (default: all)")] = None,
+    bone_lengths: Annotated[str | None, typer.Option(
+        help="bone lengths in mm, comma-separated, one per joint in skeleton order (root 0)")
     ] = None,
-    max_reprojection_error: Annotated[
-        float | None,
-        typer.Option(help="px; triangulated keypoints reprojecting worse are dropped (inf: off)"),
-    ] = None,
-    max_bone_deviation: Annotated[
-        float | None,
-        typer.Option(help="fraction; joints whose bone is off by more are dropped (inf: off)"),
-    ] = None,
-    select: Annotated[str | None, typer.Option(help="person per file: confidence or track")] = None,
-    imus: Annotated[
-        str | None,
-        typer.Option(help="IMU sensors of the CSV to use, comma-separated (default: all)"),
-    ] = None,
-    bone_lengths: Annotated[
-        str | None,
-        typer.Option(
-            help="bone lengths in mm, comma-separated, one per joint in skeleton order (root 0)"
-        ),
-    ] = None,
-    filter: Annotated[
-        str | None,
-        typer.Option(
-            help="temporal filter in kinematic space: none, butterworth, kalman, one-euro"
-        ),
-    ] = None,
+    filter: Annotated[str | None, typer.Option(
+        help="temporal filter in kinematic space: none, butterworth, kalman, one-euro")] = None,
     cutoff: Annotated[float | None, typer.Option(help="the filter's cut-off, Hz")] = None,
     filter_space: Annotated[
-        str | None, typer.Option(help="filter bone rotations: global or local")
-    ] = None,
+        str | None, typer.Option(help="filter bone rotations: global or local")] = None,
     max_gap: Annotated[
-        int | None, typer.Option(help="fill gaps up to this many frames (0: off)")
-    ] = None,
+        int | None, typer.Option(help="fill gaps up to this many frames (0: off)")] = None,
     pelvis_imu: Annotated[
         str | None, typer.Option(help="the CSV sensor on the pelvis: the root orientation")
     ] = None,
     check_order: Annotated[
-        bool | None, typer.Option(help="verify the camera order against the rig")
-    ] = None,
-    fit: Annotated[
-        str | None,
-        typer.Option(
-            help="skeleton fit to the vision joints: ik (canonical, the paper's) or lsq (least "
-            "squares)"
-        ),
-    ] = None,
+        bool | None, typer.Option(help="verify the camera order against the rig")] = None,
+    fit: Annotated[str | None, typer.Option(
+        help="skeleton fit to the vision joints: ik (canonical, the paper's) or lsq (least "
+             "squares)")] = None,
 ) -> None:
     """Fuse a capture: 2D detections + camera rig (+ IMU files) -> 3D poses and exports."""
     from fusepose.capture.config import read_config, resolve_options, write_config
@@ -117,13 +90,11 @@ def fuse(
         typer.echo(f"error: {e}", err=True)
         raise typer.Exit(code=1) from None
     if opts["rig"] is None or not opts["keypoints"]:
-        raise typer.BadParameter(
-            "give the rig file and the keypoint folders (or rig/keypoints in --config)"
-        )
+        raise typer.BadParameter("give the rig file and the keypoint folders (or rig/keypoints "
+                                 "in --config)")
     if opts["method"] != "none" and (opts["imu"] is None or opts["calibration"] is None):
-        raise typer.BadParameter(
-            f"--method {opts['method']} needs --imu and --calibration (or use --method none)"
-        )
+        raise typer.BadParameter(f"--method {opts['method']} needs --imu and --calibration "
+                                 "(or use --method none)")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
@@ -135,11 +106,8 @@ def fuse(
     _echo_warnings(caught)
     written = result.save(opts["out"], fps=result.diagnostics["fps"])
     written["config"] = write_config(Path(opts["out"]) / "fuse.toml", opts)
-    summary = {
-        k: v
-        for k, v in result.diagnostics.items()
-        if k not in ("frames_without_detection", "warnings")
-    }
+    summary = {k: v for k, v in result.diagnostics.items()
+               if k not in ("frames_without_detection", "warnings")}
     typer.echo(json.dumps(summary, indent=1))
     for kind, path in written.items():
         typer.echo(f"{kind}: {path}")
@@ -153,29 +121,16 @@ def _run(opts: dict[str, Any]):
 
     lengths = opts["bone_lengths"]
     return fuse_capture(
-        opts["rig"],
-        opts["keypoints"],
-        opts["imu"],
-        opts["calibration"],
-        skeleton=opts["skeleton"],
-        method=opts["method"],
-        threshold=opts["threshold"],
-        robust=opts["robust"],
-        layout=opts["layout"],
-        fps=opts["fps"],
-        imu_time_offset=opts["imu_time_offset"],
-        imus=opts["imus"],
+        opts["rig"], opts["keypoints"], opts["imu"], opts["calibration"],
+        skeleton=opts["skeleton"], method=opts["method"], threshold=opts["threshold"],
+        robust=opts["robust"], layout=opts["layout"], fps=opts["fps"],
+        imu_time_offset=opts["imu_time_offset"], imus=opts["imus"],
         min_confidence=opts["min_confidence"],
         max_reprojection_error=_off_if_inf(opts["max_reprojection_error"]),
-        max_bone_deviation=_off_if_inf(opts["max_bone_deviation"]),
-        select=opts["select"],
+        max_bone_deviation=_off_if_inf(opts["max_bone_deviation"]), select=opts["select"],
         bone_lengths=None if lengths is None else torch.tensor(lengths, dtype=torch.float64),
-        filter=opts["filter"],
-        cutoff=opts["cutoff"],
-        filter_space=opts["filter_space"],
-        max_gap=opts["max_gap"],
-        pelvis_imu=opts["pelvis_imu"],
-        check_order=opts["check_order"],
+        filter=opts["filter"], cutoff=opts["cutoff"], filter_space=opts["filter_space"],
+        max_gap=opts["max_gap"], pelvis_imu=opts["pelvis_imu"], check_order=opts["check_order"],
         fit=opts["fit"],
     )
 

@@ -122,13 +122,8 @@ class CaptureResult:
     local_rotations: torch.Tensor | None = None
     unfiltered: torch.Tensor | None = None
 
-    def save(
-        self,
-        out_dir: str | PathLike[str],
-        formats: Sequence[str] = ("csv", "npz", "json", "trc"),
-        fps: float | None = None,
-        stem: str = "capture",
-    ) -> dict[str, Path]:
+    def save(self, out_dir: str | PathLike[str], formats: Sequence[str] = ("csv", "npz", "json", "trc"),
+             fps: float | None = None, stem: str = "capture") -> dict[str, Path]:
         """Write the exports into ``out_dir`` (each file atomically); returns ``{kind: path}``.
 
         ``csv``: ``<stem>_fused.csv`` and ``<stem>_triangulated.csv``; ``npz``, ``json``: every
@@ -138,17 +133,10 @@ class CaptureResult:
         names = self.skeleton.names
         fps = fps or float(self.diagnostics.get("fps", 30.0))
         arrays = {
-            "joint_names": list(names),
-            "parents": list(self.skeleton.parents),
-            "frames": self.frames,
-            "times": self.times,
-            "triangulated": self.triangulated,
-            "fused": self.fused,
-            "joint_valid": self.joint_valid,
-            "valid": self.valid,
-            "bone_lengths": self.bone_lengths,
-            "rest_pose": self.rest_pose,
-            "imu_bones": list(self.imu_bones),
+            "joint_names": list(names), "parents": list(self.skeleton.parents), "frames": self.frames,
+            "times": self.times, "triangulated": self.triangulated, "fused": self.fused,
+            "joint_valid": self.joint_valid, "valid": self.valid, "bone_lengths": self.bone_lengths,
+            "rest_pose": self.rest_pose, "imu_bones": list(self.imu_bones),
             "imu_joints": list(self.imu_joints),
         }
         for key in ("imu_rotations", "replaced", "angles", *KINEMATIC_ARRAYS):
@@ -157,30 +145,21 @@ class CaptureResult:
         written: dict[str, Path] = {}
         unknown = set(formats) - {"csv", "npz", "json", "trc"}
         if unknown:
-            raise ValueError(
-                f"unknown export formats {sorted(unknown)}; choose csv, npz, json, trc"
-            )
+            raise ValueError(f"unknown export formats {sorted(unknown)}; choose csv, npz, json, trc")
         if "csv" in formats:
-            written["csv"] = export.write_pose_csv(
-                out / f"{stem}_fused.csv", self.fused, names, self.frames
-            )
+            written["csv"] = export.write_pose_csv(out / f"{stem}_fused.csv", self.fused, names,
+                                                   self.frames)
             written["csv_triangulated"] = export.write_pose_csv(
-                out / f"{stem}_triangulated.csv", self.triangulated, names, self.frames
-            )
+                out / f"{stem}_triangulated.csv", self.triangulated, names, self.frames)
         if "npz" in formats:
             written["npz"] = export.write_npz(out / f"{stem}.npz", arrays)
         if "json" in formats:
-            meta = {
-                "skeleton": list(names),
-                "method": self.method,
-                "units": "mm",
-                "diagnostics": self.diagnostics,
-            }
+            meta = {"skeleton": list(names), "method": self.method, "units": "mm",
+                    "diagnostics": self.diagnostics}
             written["json"] = export.write_json(out / f"{stem}.json", {**meta, **arrays})
         if "trc" in formats:
-            written["trc"] = export.write_trc(
-                out / f"{stem}_fused.trc", self.fused, names, self.frames, rate=fps
-            )
+            written["trc"] = export.write_trc(out / f"{stem}_fused.trc", self.fused, names,
+                                              self.frames, rate=fps)
         return written
 
 
@@ -195,11 +174,8 @@ def read_rig(path: str | PathLike[str]) -> list[Camera]:
 
 
 def triangulate_detections(
-    detections: CaptureDetections,
-    cameras: Sequence[Camera],
-    min_confidence: float = 0.3,
-    robust: bool = True,
-    max_reprojection_error: float | None = 40.0,
+    detections: CaptureDetections, cameras: Sequence[Camera], min_confidence: float = 0.3,
+    robust: bool = True, max_reprojection_error: float | None = 40.0,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Undistort and triangulate every detector keypoint.
 
@@ -218,17 +194,10 @@ def triangulate_detections(
     """
     V = detections.points.shape[1]
     if len(cameras) != V:
-        raise ValueError(
-            f"{V} keypoint folders for {len(cameras)} cameras in the rig; give one "
-            "folder per camera, in the rig's order"
-        )
-    uv = torch.stack(
-        [
-            c.to(torch.float64).undistort_points(detections.points[:, v])
-            for v, c in enumerate(cameras)
-        ],
-        dim=1,
-    )
+        raise ValueError(f"{V} keypoint folders for {len(cameras)} cameras in the rig; give one "
+                         "folder per camera, in the rig's order")
+    uv = torch.stack([c.to(torch.float64).undistort_points(detections.points[:, v])
+                      for v, c in enumerate(cameras)], dim=1)
     conf = torch.where(detections.confidences >= min_confidence, detections.confidences, 0.0)
     conf = torch.where(torch.isfinite(uv).all(-1), conf, 0.0)
     P = stack_projections([c.to(torch.float64) for c in cameras])
@@ -242,12 +211,8 @@ def triangulate_detections(
 
 
 def imu_rotations_on_frames(
-    imu_csv: str | PathLike[str],
-    calibration: str | PathLike[str],
-    skeleton: Skeleton,
-    rest_pose: torch.Tensor,
-    times: torch.Tensor,
-    imus: Sequence[str] | None = None,
+    imu_csv: str | PathLike[str], calibration: str | PathLike[str], skeleton: Skeleton,
+    rest_pose: torch.Tensor, times: torch.Tensor, imus: Sequence[str] | None = None,
     max_gap: float | None = None,
 ) -> tuple[torch.Tensor, tuple[str, ...], tuple[int, ...]]:
     """``G^imu`` ``(T, K, 4)`` on the frame times ``(T,)`` s from an IMU CSV and its calibration.
@@ -259,16 +224,12 @@ def imu_rotations_on_frames(
     bones = tuple(imus) if imus is not None else stream.bones
     missing = [b for b in bones if b not in stream.bones]
     if missing:
-        raise ValueError(
-            f"{imu_csv}: no columns for sensors {missing}; it has {list(stream.bones)}"
-        )
+        raise ValueError(f"{imu_csv}: no columns for sensors {missing}; it has {list(stream.bones)}")
     cal = read_imu_calibration(calibration).select(bones)
     joints = resolve_imu_joints(skeleton, bones)
     cols = torch.tensor([stream.bones.index(b) for b in bones], dtype=torch.long)
     q = resample_orientations(stream.times, stream.quaternions[:, cols], times, max_gap=max_gap)
-    q_rest = (
-        cal.q_rest if cal.q_rest is not None else default_rest_frames(skeleton, rest_pose, joints)
-    )
+    q_rest = cal.q_rest if cal.q_rest is not None else default_rest_frames(skeleton, rest_pose, joints)
     G = relative_to_rest(calibrate(q, cal.q_ref.to(q), cal.q_bone.to(q)), q_rest.to(q))
     return G, bones, joints
 
@@ -364,30 +325,17 @@ def fuse_capture(
     det = read_openpose_folders(dirs, kmap.layout, select=select)
     fps = resolve_fps(fps, frame_times)
     checks_done = _check_detections(det, cameras, dirs, min_confidence, check_order)
-    points, ok, reproj = triangulate_detections(
-        det, cameras, min_confidence, robust, max_reprojection_error
-    )
-    tri, joint_valid, bone_lengths = skeleton_joints(
-        points, ok, kmap, bone_lengths, max_bone_deviation
-    )
-    _check_layout(
-        layout, joint_valid, points, ok, skel, keypoints_map, bone_lengths, max_bone_deviation
-    )
+    points, ok, reproj = triangulate_detections(det, cameras, min_confidence, robust,
+                                                  max_reprojection_error)
+    tri, joint_valid, bone_lengths = skeleton_joints(points, ok, kmap, bone_lengths,
+                                                     max_bone_deviation)
+    _check_layout(layout, joint_valid, points, ok, skel, keypoints_map, bone_lengths,
+                  max_bone_deviation)
     rest = skel.rest_pose(bone_lengths)
     times = _frame_times(det.frames, fps, frame_times)
     fps = fps if fps is not None else _rate_of(times)
-    result = CaptureResult(
-        skel,
-        method,
-        det.frames,
-        times,
-        tri,
-        tri.clone(),
-        joint_valid,
-        joint_valid.all(-1),
-        bone_lengths,
-        rest,
-    )
+    result = CaptureResult(skel, method, det.frames, times, tri, tri.clone(), joint_valid,
+                           joint_valid.all(-1), bone_lengths, rest)
     pelvis = None
     if pelvis_imu is not None:
         pelvis = pelvis_rotations(imu_csv, calibration, pelvis_imu, times + imu_time_offset)
@@ -397,9 +345,8 @@ def fuse_capture(
         vis, result.root_recovered = recover_root(tri, rest, skel, pelvis, max_gap)
         vis = _fitted(vis, rest, skel, fit)
     if method != "none":
-        G, bones, joints = imu_rotations_on_frames(
-            imu_csv, calibration, skel, rest, times + imu_time_offset, imus
-        )
+        G, bones, joints = imu_rotations_on_frames(imu_csv, calibration, skel, rest,
+                                                   times + imu_time_offset, imus)
         if pelvis is not None:
             G, bones, joints = _with_pelvis(G, bones, joints, pelvis, pelvis_imu, skel)
         fuse = kine_fuse if method == "kinefuse" else naive_fuse
@@ -415,35 +362,25 @@ def fuse_capture(
     result.diagnostics = {
         "fps": fps,
         "frames": int(len(det.frames)),
-        "frames_without_detection": {
-            c: det.frames[det.missing[:, v]].tolist() for v, c in enumerate(det.cameras)
-        },
+        "frames_without_detection": {c: det.frames[det.missing[:, v]].tolist()
+                                     for v, c in enumerate(det.cameras)},
         "valid_fraction": float(result.valid.float().mean()),
         "joint_valid_fraction": float(joint_valid.float().mean()),
-        "reprojection_median_px": float(reproj[kept].median())
-        if bool(kept.any())
-        else float("nan"),
+        "reprojection_median_px": float(reproj[kept].median()) if bool(kept.any()) else float("nan"),
         "bone_length_std_triangulated_mm": _mean_bone_std(tri, skel),
         "bone_length_std_fused_mm": _mean_bone_std(result.fused, skel),
-        "imu_replaced_fraction": (
-            float(result.replaced.float().mean()) if result.replaced is not None else 0.0
-        ),
+        "imu_replaced_fraction": (float(result.replaced.float().mean())
+                                  if result.replaced is not None else 0.0),
         # readings present on the camera frames: low means clocks or fps are off (imu_time_offset)
-        "imu_coverage": (
-            float(torch.isfinite(result.imu_rotations).all(-1).float().mean())
-            if result.imu_rotations is not None
-            else 0.0
-        ),
+        "imu_coverage": (float(torch.isfinite(result.imu_rotations).all(-1).float().mean())
+                         if result.imu_rotations is not None else 0.0),
     }
     result.diagnostics.update(_quality_report(result, fit, filter, cutoff, max_gap, checks_done))
     if method != "none":
         _report_imu(result.diagnostics, imu_csv, times + imu_time_offset)
     if result.diagnostics["joint_valid_fraction"] < MIN_JOINT_VALID_FRACTION:
-        warn(
-            result.diagnostics,
-            f"only {result.diagnostics['joint_valid_fraction']:.0%} of the "
-            "joints were triangulated: check the layout, the camera order and min_confidence",
-        )
+        warn(result.diagnostics, f"only {result.diagnostics['joint_valid_fraction']:.0%} of the "
+             "joints were triangulated: check the layout, the camera order and min_confidence")
     return result
 
 
@@ -459,24 +396,14 @@ def undistorted_detections(
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """``(T, V, J_src, 2)`` undistorted pixels and ``(T, V, J_src)`` confidences (0 under
     ``min_confidence`` or where the point is missing)."""
-    uv = torch.stack(
-        [
-            c.to(torch.float64).undistort_points(detections.points[:, v])
-            for v, c in enumerate(cameras)
-        ],
-        dim=1,
-    )
+    uv = torch.stack([c.to(torch.float64).undistort_points(detections.points[:, v])
+                      for v, c in enumerate(cameras)], dim=1)
     conf = torch.where(detections.confidences >= min_confidence, detections.confidences, 0.0)
     return uv, torch.where(torch.isfinite(uv).all(-1), conf, 0.0)
 
 
-def _check_detections(
-    det: CaptureDetections,
-    cameras: Sequence[Camera],
-    dirs: Sequence[Any],
-    min_confidence: float,
-    check_order: bool,
-) -> dict[str, Any]:
+def _check_detections(det: CaptureDetections, cameras: Sequence[Camera], dirs: Sequence[Any],
+                      min_confidence: float, check_order: bool) -> dict[str, Any]:
     """Camera count and order (:func:`fusepose.capture.checks.check_camera_order`)."""
     if not check_order or len(cameras) != det.points.shape[1]:
         return {"camera_order": "not checked"}
@@ -485,10 +412,7 @@ def _check_detections(
 
 
 def skeleton_joints(
-    points: torch.Tensor,
-    ok: torch.Tensor,
-    kmap: KeypointMap,
-    bone_lengths: torch.Tensor | None,
+    points: torch.Tensor, ok: torch.Tensor, kmap: KeypointMap, bone_lengths: torch.Tensor | None,
     max_bone_deviation: float | None,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Triangulated keypoints ``(T, J_src, 3)`` -> skeleton joints ``(T, J, 3)`` (NaN where not
@@ -496,10 +420,8 @@ def skeleton_joints(
     left/right pooled median of the capture)."""
     skel = kmap.skeleton
     if bone_lengths is not None and tuple(bone_lengths.shape) != (skel.num_joints,):
-        raise ValueError(
-            f"bone_lengths must hold one length per joint ({skel.num_joints}, root "
-            f"0, in the order {list(skel.names)}), got {tuple(bone_lengths.shape)}"
-        )
+        raise ValueError(f"bone_lengths must hold one length per joint ({skel.num_joints}, root "
+                         f"0, in the order {list(skel.names)}), got {tuple(bone_lengths.shape)}")
     tri, conf = map_keypoints(points, ok.to(points.dtype), kmap)
     joint_valid = conf > 0
     if bone_lengths is None:
@@ -517,16 +439,9 @@ def skeleton_joints(
     return tri, joint_valid, bone_lengths
 
 
-def _check_layout(
-    layout: str | Sequence[str],
-    joint_valid: torch.Tensor,
-    points: torch.Tensor,
-    ok: torch.Tensor,
-    skel: Skeleton,
-    keypoints_map: Any,
-    bone_lengths: torch.Tensor | None,
-    max_bone_deviation: float | None,
-) -> None:
+def _check_layout(layout: str | Sequence[str], joint_valid: torch.Tensor, points: torch.Tensor,
+                  ok: torch.Tensor, skel: Skeleton, keypoints_map: Any,
+                  bone_lengths: torch.Tensor | None, max_bone_deviation: float | None) -> None:
     """A preset layout whose joints do not triangulate: ValueError naming the one that does."""
     if not isinstance(layout, str) or "," in layout:
         return
@@ -540,23 +455,20 @@ def _check_layout(
             except ValueError:
                 return 0.0
             return float(valid.float().mean())
-
         return run
 
     candidates = {n: score(n) for n, names in LAYOUTS.items() if len(names) == points.shape[-2]}
     suggest_layout(given, float(joint_valid.float().mean()), candidates)
 
 
-def _frame_times(
-    frames: torch.Tensor, fps: float | None, frame_times: torch.Tensor | None
-) -> torch.Tensor:
+def _frame_times(frames: torch.Tensor, fps: float | None,
+                 frame_times: torch.Tensor | None) -> torch.Tensor:
     if frame_times is None:
         return frames.to(torch.float64) / fps
     times = torch.as_tensor(frame_times, dtype=torch.float64)
     if times.shape != frames.shape:
-        raise ValueError(
-            f"frame_times must have one time per frame ({len(frames)}), got {tuple(times.shape)}"
-        )
+        raise ValueError(f"frame_times must have one time per frame ({len(frames)}), got "
+                         f"{tuple(times.shape)}")
     return times
 
 
@@ -568,42 +480,31 @@ def _rate_of(times: torch.Tensor) -> float:
     return float(1.0 / dt.median())
 
 
-def pelvis_rotations(
-    imu_csv: Any, calibration: Any, sensor: str, times: torch.Tensor
-) -> torch.Tensor:
+def pelvis_rotations(imu_csv: Any, calibration: Any, sensor: str,
+                     times: torch.Tensor) -> torch.Tensor:
     """``(T, 4)`` the pelvis sensor's rotation relative to rest on the frame times (Eq. 5; the
     calibration's ``q_rest`` or the identity)."""
     if imu_csv is None or calibration is None:
         raise ValueError("pelvis_imu needs imu_csv and calibration")
     stream = read_imu_csv(imu_csv)
     if sensor not in stream.bones:
-        raise ValueError(
-            f"{imu_csv}: no columns for the pelvis sensor {sensor!r}; it has {list(stream.bones)}"
-        )
+        raise ValueError(f"{imu_csv}: no columns for the pelvis sensor {sensor!r}; it has "
+                         f"{list(stream.bones)}")
     cal = read_imu_calibration(calibration).select([sensor])
     k = stream.bones.index(sensor)
-    q = resample_orientations(stream.times, stream.quaternions[:, k : k + 1], times)
+    q = resample_orientations(stream.times, stream.quaternions[:, k: k + 1], times)
     q_rest = cal.q_rest if cal.q_rest is not None else torch.tensor([[0.0, 0.0, 0.0, 1.0]])
     return relative_to_rest(calibrate(q, cal.q_ref.to(q), cal.q_bone.to(q)), q_rest.to(q))[:, 0]
 
 
 def pelvis_joints(skeleton: Skeleton) -> tuple[int, ...]:
     """The joints whose bones are the pelvis: the root's children named like a hip."""
-    return tuple(
-        j
-        for j, p in enumerate(skeleton.parents)
-        if p == skeleton.root and "hip" in skeleton.names[j].lower()
-    )
+    return tuple(j for j, p in enumerate(skeleton.parents)
+                 if p == skeleton.root and "hip" in skeleton.names[j].lower())
 
 
-def _with_pelvis(
-    G: torch.Tensor,
-    bones: tuple[str, ...],
-    joints: tuple[int, ...],
-    pelvis: torch.Tensor,
-    sensor: str,
-    skel: Skeleton,
-):
+def _with_pelvis(G: torch.Tensor, bones: tuple[str, ...], joints: tuple[int, ...],
+                 pelvis: torch.Tensor, sensor: str, skel: Skeleton):
     """The pelvis rotation added as the IMU of each hip bone (not already instrumented)."""
     extra = [j for j in pelvis_joints(skel) if j not in joints]
     if not extra:
@@ -622,18 +523,15 @@ def _fitted(vis: torch.Tensor, rest: torch.Tensor, skel: Skeleton, fit: str) -> 
     raise ValueError(f"fit must be 'ik' or 'lsq', got {fit!r}")
 
 
-def _kinematic_pass(
-    result: CaptureResult, fps: float, filter: str, cutoff: float, space: str, max_gap: int
-) -> None:
+def _kinematic_pass(result: CaptureResult, fps: float, filter: str, cutoff: float, space: str,
+                    max_gap: int) -> None:
     """Short gaps filled and the temporal filter, both in kinematic space (bone lengths kept)."""
     skel, rest = result.skeleton, result.rest_pose
     before = result.fused
     root, G = to_kinematic(before, rest, skel)
     root, G, _, _ = fill_gaps(root, G, max_gap)
     filled_pose = forward_kinematics(local_from_global(G, skel), rest, skel, root_position=root)
-    result.filled = ~torch.isfinite(result.triangulated).all(-1) & torch.isfinite(filled_pose).all(
-        -1
-    )
+    result.filled = ~torch.isfinite(result.triangulated).all(-1) & torch.isfinite(filled_pose).all(-1)
     result.unfiltered = filled_pose
     if filter != "none":
         if space == "local":
@@ -647,34 +545,22 @@ def _kinematic_pass(
     result.root_positions, result.local_rotations = root, L
 
 
-def _quality_report(
-    result: CaptureResult,
-    fit: str,
-    filter: str,
-    cutoff: float,
-    max_gap: int,
-    checks_done: dict[str, Any],
-) -> dict[str, Any]:
+def _quality_report(result: CaptureResult, fit: str, filter: str, cutoff: float, max_gap: int,
+                    checks_done: dict[str, Any]) -> dict[str, Any]:
     """The kinematic pass's figures: filter, jitter before/after, frames recovered and filled."""
     out: dict[str, Any] = dict(checks_done)
-    out.update(
-        {
-            "fit": fit,
-            "filter": filter,
-            "cutoff_hz": cutoff if filter != "none" else None,
-            "max_gap_frames": max_gap,
-            "jitter_triangulated_mm": jitter(result.triangulated),
-            "jitter_fused_mm": jitter(result.fused),
-        }
-    )
+    out.update({"fit": fit, "filter": filter,
+                "cutoff_hz": cutoff if filter != "none" else None,
+                "max_gap_frames": max_gap,
+                "jitter_triangulated_mm": jitter(result.triangulated),
+                "jitter_fused_mm": jitter(result.fused)})
     if result.root_recovered is not None:
         out["root_recovered_frames"] = result.root_recovered.nonzero()[:, 0].tolist()
     if result.filled is not None:
         out["filled_joints"] = int(result.filled.sum())
         out["filled_frames"] = result.filled.any(-1).nonzero()[:, 0].tolist()
-    out["output_complete_fraction"] = float(
-        torch.isfinite(result.fused).all(-1).all(-1).float().mean()
-    )
+    out["output_complete_fraction"] = float(torch.isfinite(result.fused).all(-1).all(-1)
+                                            .float().mean())
     return out
 
 
