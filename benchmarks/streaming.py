@@ -5,11 +5,12 @@
 One CPU thread, float64, ``totalcapture16`` (16 joints), 8 IMUs (limbs8), a synthetic ring rig
 of ``--views`` cameras with lens distortion, 16 detector keypoints per view. Two figures:
 
-- fusion after triangulation (``Fuser.fuse_joints``: IMU screening, KineFuse, one-euro filter,
-  FK) against the batch library called on one frame (``fusepose.kine_fuse``);
+- fusion after triangulation (``Fuser.fuse_joints``: Eq. 5 on the raw readings, IMU screening,
+  KineFuse, one-euro filter, FK) against the batch library called on one frame
+  (``fusepose.imu.calibrate`` + ``relative_to_rest`` + ``fusepose.kine_fuse``);
 - end to end (``Fuser.step``: undistortion, robust DLT, keypoint map, fusion, filter) against
   the batch path on one frame (``Camera.undistort_points`` + ``fusepose.triangulate(robust=True)``
-  + ``kine_fuse``).
+  + Eq. 5 + ``kine_fuse``).
 
 Prints microseconds per frame and the ratio to the reference (issue targets: < 100 us and
 < 1 ms on one core).
@@ -20,7 +21,6 @@ from __future__ import annotations
 import argparse
 import math
 
-import numpy as np
 import torch
 
 from _timing import print_table, seconds_per_call
@@ -29,7 +29,7 @@ from fusepose.capture import Fuser
 from fusepose.capture.imu_files import ImuCalibration
 from fusepose.data.synthetic.rig import RingRigConfig, ring_rig
 from fusepose.geometry.cameras import stack_projections
-from fusepose.imu import IMU_SETS, resolve_imu_joints
+from fusepose.imu import IMU_SETS, calibrate, relative_to_rest, resolve_imu_joints
 from fusepose.rotations import rotvec_to_quat
 
 
@@ -45,8 +45,9 @@ def main() -> None:
     g = torch.Generator().manual_seed(0)
     T, J = args.frames, s.num_joints
     t = torch.arange(T, dtype=torch.float64)[:, None, None] / 60.0
-    rv = 0.5 * torch.sin(2 * math.pi * 0.7 * t + torch.rand(1, J, 3, generator=g,
-                                                           dtype=torch.float64) * 6)
+    rv = 0.5 * torch.sin(
+        2 * math.pi * 0.7 * t + torch.rand(1, J, 3, generator=g, dtype=torch.float64) * 6
+    )
     L = rotvec_to_quat(rv)
     root = torch.tensor([0.0, 0.0, 950.0], dtype=torch.float64).expand(T, 3)
     truth, G = forward_kinematics(L, rest, s, root_position=root, return_global=True)
@@ -65,7 +66,6 @@ def main() -> None:
     cal = ImuCalibration(bones, ident, ident, None)
     fuser = Fuser(cams, s, cal, lengths, 60.0, layout=s.names)
     pts_np, conf_np, read_np = uv.numpy(), conf.numpy(), readings.numpy()
-    G_imu = np.stack([fuser.imu_rotations(r) for r in read_np])
     joints_np = truth.numpy()
     P = stack_projections(cams)
     i = [0]
@@ -76,13 +76,12 @@ def main() -> None:
 
     def fusion_stream():
         k = nxt()
-        fuser.fuse_joints(joints_np[k], G_imu[k])
-
-    G_t = torch.from_numpy(G_imu)
+        fuser.fuse_joints(joints_np[k], read_np[k])
 
     def fusion_ref():
         k = nxt()
-        kine_fuse(truth[k], G_t[k], joints, rest, s)
+        G_k = relative_to_rest(calibrate(readings[k], ident, ident), q_rest)
+        kine_fuse(truth[k], G_k, joints, rest, s)
 
     def e2e_stream():
         k = nxt()
@@ -92,15 +91,20 @@ def main() -> None:
         k = nxt()
         und = torch.stack([c.undistort_points(uv[k, v]) for v, c in enumerate(cams)])
         X = triangulate(und, P, conf[k], robust=True)
-        kine_fuse(X, G_t[k], joints, rest, s)
+        G_k = relative_to_rest(calibrate(readings[k], ident, ident), q_rest)
+        kine_fuse(X, G_k, joints, rest, s)
 
     rows = []
-    for name, fn, ref, target in (("fusion after triangulation", fusion_stream, fusion_ref, 100),
-                                  (f"end to end, {args.views} views", e2e_stream, e2e_ref, 1000)):
+    for name, fn, ref, target in (
+        ("fusion after triangulation", fusion_stream, fusion_ref, 100),
+        (f"end to end, {args.views} views", e2e_stream, e2e_ref, 1000),
+    ):
         a, b = seconds_per_call(fn) * 1e6, seconds_per_call(ref) * 1e6
         rows.append([name, f"{a:.0f}", f"{b:.0f}", f"{b / a:.1f}x", f"< {target}"])
-    print_table(["per frame", "Fuser (us)", "batch library on 1 frame (us)", "speed-up",
-                 "target (us)"], rows)
+    print_table(
+        ["per frame", "Fuser (us)", "batch library on 1 frame (us)", "speed-up", "target (us)"],
+        rows,
+    )
 
 
 if __name__ == "__main__":

@@ -89,3 +89,30 @@ def test_filter_is_causal_smooths_and_holds_short_gaps(capture) -> None:
         for t in range(t0)
     ]
     assert all(np.array_equal(a.pose, b.pose) for a, b in zip(early, out[:t0], strict=True))
+
+
+def test_missing_and_low_confidence_points_match_the_batch_triangulation(capture) -> None:
+    from fusepose.capture.pipeline import read_rig, triangulate_detections
+
+    det = capture["det"]
+    pts, conf = det.points[:6].clone(), det.confidences[:6].clone()
+    pts[2, 0, 5] = torch.nan  # a keypoint one camera missed
+    conf[3, 1, :4] = 0.1  # under min_confidence in one view
+    pts[4, 2:, 7] = torch.nan  # seen by two views only
+    f = fuser(capture, cutoff=None)
+    got = torch.from_numpy(
+        np.stack([f.triangulate(pts[t].numpy(), conf[t].numpy()) for t in range(6)])
+    )
+    from dataclasses import replace
+
+    sub = replace(
+        det,
+        points=pts,
+        confidences=conf,
+        frames=det.frames[:6],
+        missing=det.missing[:6],
+        num_people=det.num_people[:6],
+    )
+    want, _, _ = triangulate_detections(sub, read_rig(capture["root"] / "rig.toml"))
+    assert torch.equal(torch.isnan(got), torch.isnan(want))
+    assert float((got - want).nan_to_num().abs().max()) < 1e-6

@@ -13,8 +13,9 @@ causal filter. Per frame (all in NumPy float64, no per-frame allocation of torch
 3. KineFuse (Alg. 1, as :func:`fusepose.kine_fuse`): canonical IK, each IMU bone screened against
    the vision bone, FK on the rest pose (bone lengths exact);
 4. a one-euro filter (:class:`fusepose.capture.filtering.OneEuroFilter`) on the root trajectory
-   and the sign-consistent bone rotations; a bone or root unseen holds its last filtered value for
-   up to ``max_gap`` frames (marked in ``filled``).
+   and the unit bone directions (canonical IK's rotations are the swings onto them, so filtering
+   them is filtering the bones' rotations), renormalised; a bone or root unseen holds its last
+   filtered value for up to ``max_gap`` frames (marked in ``filled``).
 
 :meth:`Fuser.step` runs all of it; :meth:`Fuser.fuse_joints` starts after triangulation (joints in
 mm). ``benchmarks/streaming.py`` times both.
@@ -76,6 +77,37 @@ def qbetween(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     w = 1.0 + (u * v).sum(-1, keepdims=True)
     q = np.concatenate([_cross(u, v), w], -1)
     return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def _rotation_forms(u: np.ndarray) -> np.ndarray:
+    """``(K, 3)`` vectors -> ``(K, 3, 4, 4)`` symmetric ``Q`` with ``(q^T Q_i q)_i = |q|^2 R(q) u``
+    for any quaternion ``q`` (the rotation matrix's homogeneous quadratic form)."""
+
+    def rh(
+        q: np.ndarray, u_k: np.ndarray
+    ) -> np.ndarray:  # |q|^2 R(q) u for (4,) q, by the homogeneous formula
+        x, y, z, w = q
+        n = x * x + y * y + z * z + w * w
+        R = np.array(
+            [
+                [n - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                [2 * (x * y + z * w), n - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                [2 * (x * z - y * w), 2 * (y * z + x * w), n - 2 * (x * x + y * y)],
+            ]
+        )
+        return R @ u_k
+
+    out = np.zeros((len(u), 3, 4, 4))
+    eye = np.eye(4)
+    for k, u_k in enumerate(u):
+        for a in range(4):
+            fa = rh(eye[a], u_k)
+            out[k, :, a, a] = fa
+            for b in range(a + 1, 4):
+                out[k, :, a, b] = out[k, :, b, a] = (
+                    rh(eye[a] + eye[b], u_k) - fa - rh(eye[b], u_k)
+                ) / 2
+    return out
 
 
 @dataclass
@@ -179,6 +211,8 @@ class Fuser:
                 k = s.parents[k]
         self._ancestors = anc  # p = root + anc @ (G r)
         self._ancestors_bool = anc.astype(bool)
+        self._anc_len = anc * np.linalg.norm(bones, axis=-1)[None, :]  # p = root + this @ dirs
+        self._cos_threshold = float(np.cos(threshold))
         self._root_kids = np.array(
             [j for j, q in enumerate(s.parents) if q == self._root and "hip" in s.names[j].lower()]
         )
@@ -233,12 +267,21 @@ class Fuser:
         self._q_ref = cal.q_ref.double().numpy()
         self._q_bone_inv = qconj(cal.q_bone.double().numpy())
         self._q_rest_inv = qconj(q_rest.double().numpy())
+        # G = q_ref q q_bone^-1 q_rest^-1 = C q (C orthogonal, (K, 4, 4)); the IMU bone direction
+        # R(G) u = |q|^-2 (q^T C^T Q_i C q)_i with Q the homogeneous rotation's quadratic forms
+        right = qmul(self._q_bone_inv, self._q_rest_inv)
+        eye = np.eye(4)
+        C = np.stack(
+            [qmul(qmul(self._q_ref, np.broadcast_to(e, self._q_ref.shape)), right) for e in eye], -1
+        )  # (K, 4, 4): column a = image of e_a
+        Q = _rotation_forms(self._rest_units[self._imu_joints])  # (K, 3, 4, 4)
+        self._imu_forms = np.einsum("kab,kibc,kcd->kiad", C.transpose(0, 2, 1), Q, C)
 
     def reset(self) -> None:
         """Forget the past (filter state and held values)."""
         if self._filter is not None:
             self._filter.reset()
-        self._last = np.full(3 + 4 * self.J, np.nan)
+        self._last = np.full((1 + self.J, 3), np.nan)
         self._age = np.zeros(1 + self.J, dtype=np.int64)
 
     # -------------------------------------------------------------- steps
@@ -253,6 +296,7 @@ class Fuser:
         uv = np.asarray(points, dtype=np.float64)
         w = np.asarray(confidences, dtype=np.float64)
         w = np.where((w >= self.min_confidence) & np.isfinite(uv).all(-1), w, 0.0)
+        uv = np.where(w[..., None] > 0, uv, self._K[:, None, :2, 2])  # unused: the centre, no NaN
         xn = np.einsum("vij,vkj->vki", self._Kinv, uv - self._K[:, None, :2, 2])
         if self._undistort:
             xn = self._undistort_normalized(xn)
@@ -274,25 +318,28 @@ class Fuser:
         return X
 
     def _undistort_normalized(self, xd: np.ndarray, iterations: int = 8) -> np.ndarray:
+        """The batch path's Newton steps (:func:`fusepose.geometry.cameras.undistort_normalized`)
+        from ``x = x_d``, stopped once converged; ``(V, N, 2)`` normalised coordinates."""
         k1, k2, p1, p2, k3 = (self._dist[:, i, None] for i in range(5))
-        xn = xd.copy()
+        k2_2, k3_3, p1_2, p2_2, p1_6, p2_6 = 2 * k2, 3 * k3, 2 * p1, 2 * p2, 6 * p1, 6 * p2
+        ux, uy = xd[..., 0], xd[..., 1]
+        x, y = ux.copy(), uy.copy()
         for _ in range(iterations):
-            x, y = xn[..., 0], xn[..., 1]
-            r2 = x * x + y * y
+            xx, yy, xy = x * x, y * y, x * y
+            r2 = xx + yy
             radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-            dx = 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
-            dy = p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
-            dr = k1 + r2 * (2 * k2 + 3 * k3 * r2)
-            fx, fy = x * radial + dx - xd[..., 0], y * radial + dy - xd[..., 1]
-            jxx = radial + 2 * x * x * dr + 2 * p1 * y + 6 * p2 * x
-            jyy = radial + 2 * y * y * dr + 6 * p1 * y + 2 * p2 * x
-            jxy = 2 * x * y * dr + 2 * p1 * x + 2 * p2 * y
+            dr2 = 2 * (k1 + r2 * (k2_2 + k3_3 * r2))
+            fx = x * radial + p1_2 * xy + p2 * (r2 + 2 * xx) - ux
+            fy = y * radial + p1 * (r2 + 2 * yy) + p2_2 * xy - uy
+            jxx = radial + xx * dr2 + p1_2 * y + p2_6 * x
+            jyy = radial + yy * dr2 + p1_6 * y + p2_2 * x
+            jxy = xy * dr2 + p1_2 * x + p2_2 * y
             det = jxx * jyy - jxy * jxy
-            step = np.stack([jyy * fx - jxy * fy, jxx * fy - jxy * fx], -1) / det[..., None]
-            xn = xn - step
-            if not np.abs(np.nan_to_num(step)).max() > 1e-13:  # converged (Newton: quadratic)
+            sx, sy = (jyy * fx - jxy * fy) / det, (jxx * fy - jxy * fx) / det
+            x, y = x - sx, y - sy
+            if not (np.abs(sx).max() > 1e-13 or np.abs(sy).max() > 1e-13):  # NaN: stops too
                 break
-        return xn
+        return np.stack([x, y], -1)
 
     def _dlt(self, uv: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Weighted DLT of ``(V, N, 2)`` points -> ``(N, 3)`` (NaN: < 2 views, behind a view) and
@@ -376,32 +423,42 @@ class Fuser:
             p[out] = np.nan
         return p
 
-    def fuse_joints(self, joints: np.ndarray, imu: np.ndarray | None = None) -> FusedFrame:
-        """Fusion after triangulation: ``(J, 3)`` vision joints (mm, NaN: unseen) and ``G^imu``
-        ``(K, 4)`` (:meth:`imu_rotations`; None: none this frame) -> :class:`FusedFrame`."""
+    def fuse_joints(self, joints: np.ndarray, imu_readings: np.ndarray | None = None) -> FusedFrame:
+        """Fusion after triangulation: ``(J, 3)`` vision joints (mm, NaN: unseen) and the raw IMU
+        readings ``(K, 4)`` (NaN rows: missing; None: none this frame) -> :class:`FusedFrame`.
+
+        KineFuse on bone directions: canonical IK's ``G_j`` turns the rest bone onto the observed
+        direction, so FK needs only the unit directions (vision's, or the IMU bone's ``G^imu u``
+        where it replaces them); the filter state is the root and these directions.
+        """
         p = np.asarray(joints, dtype=np.float64)
         b = p - p[self._parents]
-        n = np.linalg.norm(b, axis=-1, keepdims=True)
-        G = qbetween(self._rest_units, b / np.where(n > 0, n, 1.0))
-        G[self._root] = (0.0, 0.0, 0.0, 1.0)
-        K = len(self._imu_joints)
-        replaced = np.zeros(K, dtype=bool)
-        if K and imu is not None:
+        n = np.sqrt((b * b).sum(-1))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            d = b / n[:, None]
+        d[self._root] = 0.0
+        replaced = np.zeros(len(self._imu_joints), dtype=bool)
+        if len(self._imu_joints) and imu_readings is not None:
             k = self._imu_joints
-            q = np.asarray(imu, dtype=np.float64)
-            b_imu = qapply(q, self._rest_bones[k])
-            cos = (b_imu * b[k]).sum(-1) / (np.linalg.norm(b_imu, axis=-1) * n[k, 0])
-            angle = np.arccos(np.clip(cos, -1.0, 1.0))
-            ok = np.isfinite(q).all(-1)
-            replaced = ok & ((angle > self.threshold) | ~np.isfinite(angle))
-            G[k[replaced]] = q[replaced]
+            q = np.asarray(imu_readings, dtype=np.float64)
+            t = np.einsum("kiab,kb->kia", self._imu_forms, q)
+            d_imu = (t * q[:, None, :]).sum(-1) / (q * q).sum(-1, keepdims=True)
+            cos = (d_imu * d[k]).sum(-1)
+            replaced = np.isfinite(q[:, 3]) & ~(cos >= self._cos_threshold)
+            d[k[replaced]] = d_imu[replaced]
         root = p[self._root]
         if not np.isfinite(root).all():
             root = self._root_from_hips(p)
-        state = np.concatenate([root, G.reshape(-1)])
+        state = np.empty((1 + self.J, 3))
+        state[0], state[1:] = root, d
         state, filled = self._filter_step(state)
-        root, G = state[:3], state[3:].reshape(self.J, 4)
-        pose = root + self._ancestors @ qapply(G, self._rest_bones)
+        dirs = state[1:]
+        lost = ~np.isfinite(dirs).all(-1)
+        if lost.any():
+            pose = state[0] + self._anc_len @ np.where(lost[:, None], 0.0, dirs)
+            pose[self._ancestors_bool @ lost] = np.nan
+        else:
+            pose = state[0] + self._anc_len @ dirs
         return FusedFrame(pose, p, replaced, filled)
 
     def _root_from_hips(self, p: np.ndarray) -> np.ndarray:
@@ -416,26 +473,24 @@ class Fuser:
         return (p[[a, b]] - qapply(q, self._rest_bones[[a, b]])).mean(0)
 
     def _filter_step(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Sign-consistent rotations, held values over short gaps, the one-euro filter."""
-        q = state[3:].reshape(self.J, 4)
-        last_q = self._last[3:].reshape(self.J, 4)
-        flip = (q * np.nan_to_num(last_q)).sum(-1) < 0
-        q[flip] *= -1.0
-        seen = np.concatenate([[np.isfinite(state[:3]).all()], np.isfinite(q).all(-1)])
-        self._age = np.where(seen, 0, self._age + 1)
-        hold = ~seen & (self._age <= self.max_gap)
-        mask = np.concatenate([np.repeat(hold[:1], 3), np.repeat(hold[1:], 4)])
-        state = np.where(mask, self._last, state)
+        """``(1 + J, 3)`` root and bone directions: held over short gaps, one-euro filtered."""
+        seen = np.isfinite(state).all(-1)
+        if seen.all():
+            self._age[:] = 0
+            hold = seen & False
+        else:
+            self._age = np.where(seen, 0, self._age + 1)
+            hold = ~seen & (self._age <= self.max_gap)
+            state = np.where(hold[:, None], self._last, state)
         if self._filter is not None:
-            state = self._filter.step(state)
-            state[3:] = (
-                state[3:].reshape(self.J, 4)
-                / np.linalg.norm(state[3:].reshape(self.J, 4), axis=-1, keepdims=True)
-            ).reshape(-1)
-        self._last = np.where(np.isfinite(state), state, self._last)
-        lost = ~seen & ~hold
-        gone = np.concatenate([np.repeat(lost[:1], 3), np.repeat(lost[1:], 4)])
-        state = np.where(gone, np.nan, state)
+            state = self._filter.step(state.reshape(-1)).reshape(1 + self.J, 3)
+            norm = np.sqrt((state[1:] * state[1:]).sum(-1))
+            norm[self._root] = 1.0  # the root's row: zero, no direction
+            state[1:] /= norm[:, None]
+        ok = np.isfinite(state).all(-1)
+        self._last[ok] = state[ok]
+        if not seen.all():
+            state[~seen & ~hold] = np.nan
         filled = (self._ancestors_bool @ hold[1:]) | hold[0]
         return state, filled
 
@@ -444,10 +499,4 @@ class Fuser:
     ) -> FusedFrame:
         """One frame: ``(V, J_src, 2)`` pixels, ``(V, J_src)`` confidences and the raw readings
         ``(K, 4)`` (NaN rows: missing; None: none) -> :class:`FusedFrame`."""
-        joints = self.joints(self.triangulate(points, confidences))
-        G = (
-            None
-            if imu_readings is None or not len(self._imu_joints)
-            else self.imu_rotations(imu_readings)
-        )
-        return self.fuse_joints(joints, G)
+        return self.fuse_joints(self.joints(self.triangulate(points, confidences)), imu_readings)
