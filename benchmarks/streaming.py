@@ -12,14 +12,16 @@ of ``--views`` cameras with lens distortion, 16 detector keypoints per view. Two
   the batch path on one frame (``Camera.undistort_points`` + ``fusepose.triangulate(robust=True)``
   + Eq. 5 + ``kine_fuse``).
 
-Prints microseconds per frame and the ratio to the reference (issue targets: < 100 us and
-< 1 ms on one core).
+Prints microseconds per frame in process CPU time (on a shared machine, the time spent waiting for
+a core is not counted; one thread, so this is the time on one core), the wall-clock time beside
+it, and the ratio to the reference (issue targets: < 100 us and < 1 ms on one core).
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import time
 
 import torch
 
@@ -31,6 +33,26 @@ from fusepose.data.synthetic.rig import RingRigConfig, ring_rig
 from fusepose.geometry.cameras import stack_projections
 from fusepose.imu import IMU_SETS, calibrate, relative_to_rest, resolve_imu_joints
 from fusepose.rotations import rotvec_to_quat
+
+
+def cpu_seconds_per_call(fn, min_time: float = 0.3, repeats: int = 5) -> float:
+    """Like ``_timing.seconds_per_call`` but in process CPU time: on a shared machine the time
+    the process waits for a core is not counted (one thread: CPU time = time on one core)."""
+    fn()
+    start = time.process_time()
+    n = 0
+    while time.process_time() - start < 0.05:
+        fn()
+        n += 1
+    per = (time.process_time() - start) / n
+    n = max(1, int(min_time / max(per, 1e-7)))
+    times = []
+    for _ in range(repeats):
+        start = time.process_time()
+        for _ in range(n):
+            fn()
+        times.append((time.process_time() - start) / n)
+    return sorted(times)[len(times) // 2]
 
 
 def main() -> None:
@@ -99,10 +121,18 @@ def main() -> None:
         ("fusion after triangulation", fusion_stream, fusion_ref, 100),
         (f"end to end, {args.views} views", e2e_stream, e2e_ref, 1000),
     ):
-        a, b = seconds_per_call(fn) * 1e6, seconds_per_call(ref) * 1e6
-        rows.append([name, f"{a:.0f}", f"{b:.0f}", f"{b / a:.1f}x", f"< {target}"])
+        a, b = cpu_seconds_per_call(fn) * 1e6, cpu_seconds_per_call(ref) * 1e6
+        wall = seconds_per_call(fn) * 1e6
+        rows.append([name, f"{a:.0f}", f"{wall:.0f}", f"{b:.0f}", f"{b / a:.1f}x", f"< {target}"])
     print_table(
-        ["per frame", "Fuser (us)", "batch library on 1 frame (us)", "speed-up", "target (us)"],
+        [
+            "per frame",
+            "Fuser CPU (us)",
+            "Fuser wall (us)",
+            "batch library on 1 frame, CPU (us)",
+            "speed-up",
+            "target (us)",
+        ],
         rows,
     )
 
