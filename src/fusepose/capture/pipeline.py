@@ -345,8 +345,8 @@ def fuse_capture(
         vis, result.root_recovered = recover_root(tri, rest, skel, pelvis, max_gap)
         vis = _fitted(vis, rest, skel, fit)
     if method != "none":
-        G, bones, joints = imu_rotations_on_frames(imu_csv, calibration, skel, rest,
-                                                   times + imu_time_offset, imus)
+        G, bones, joints = _limb_imu_rotations(imu_csv, calibration, skel, rest,
+                                               times + imu_time_offset, imus, pelvis_imu)
         if pelvis is not None:
             G, bones, joints = _with_pelvis(G, bones, joints, pelvis, pelvis_imu, skel)
         fuse = kine_fuse if method == "kinefuse" else naive_fuse
@@ -495,6 +495,17 @@ def pelvis_rotations(imu_csv: Any, calibration: Any, sensor: str,
     q = resample_orientations(stream.times, stream.quaternions[:, k: k + 1], times)
     q_rest = cal.q_rest if cal.q_rest is not None else torch.tensor([[0.0, 0.0, 0.0, 1.0]])
     return relative_to_rest(calibrate(q, cal.q_ref.to(q), cal.q_bone.to(q)), q_rest.to(q))[:, 0]
+
+
+def _limb_imu_rotations(imu_csv: Any, calibration: Any, skel: Skeleton, rest: torch.Tensor,
+                        times: torch.Tensor, imus: Sequence[str] | None, pelvis_imu: str | None):
+    """:func:`imu_rotations_on_frames` of the bone sensors: with a pelvis sensor, the CSV's
+    other sensors by default (possibly none: ``(T, 0, 4)``)."""
+    if pelvis_imu is not None and imus is None:
+        imus = [b for b in read_imu_csv(imu_csv).bones if b != pelvis_imu]
+    if imus is not None and len(imus) == 0:
+        return torch.zeros(len(times), 0, 4, dtype=torch.float64), (), ()
+    return imu_rotations_on_frames(imu_csv, calibration, skel, rest, times, imus)
 
 
 def pelvis_joints(skeleton: Skeleton) -> tuple[int, ...]:
