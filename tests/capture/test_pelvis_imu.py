@@ -6,6 +6,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from synthetic_capture import FPS, SKEL, make_capture, motion
 
 from fusepose.capture.imu_files import (
     ImuCalibration,
@@ -17,7 +18,6 @@ from fusepose.capture.imu_files import (
 from fusepose.capture.pipeline import fuse_capture
 from fusepose.rotations import quat_apply, quat_conj, quat_mul, vector_angle
 from helpers import random_quats
-from synthetic_capture import FPS, SKEL, make_capture, motion
 
 
 @pytest.fixture(scope="module")
