@@ -39,7 +39,7 @@ class CaptureWarning(UserWarning):
 
 
 def warn(diagnostics: dict[str, Any], message: str) -> None:
-    """Record ``message`` in ``diagnostics["warnings"]`` and issue it as a :class:`CaptureWarning`."""
+    """Record ``message`` in ``diagnostics["warnings"]``; issue it as a :class:`CaptureWarning`."""
     diagnostics.setdefault("warnings", []).append(message)
     warnings.warn(message, CaptureWarning, stacklevel=3)
 

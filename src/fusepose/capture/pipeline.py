@@ -298,7 +298,8 @@ def fuse_capture(
         pelvis_imu: a sensor of the CSV on the pelvis: the root's orientation (it turns the hip
             bones, screened like any IMU bone, and puts a lost root back from one seen hip). Its
             calibration's ``q_rest`` defaults to the identity (pelvis frame = world at rest).
-        frame_times: ``(T,)`` seconds of the frames (camera clock) instead of ``frames / fps``.
+        frame_times: ``(T,)`` seconds of the frames (camera clock) instead of ``frames / fps``;
+            by default the detections' own ``times`` where their reader provides them.
         check_order: verify the folders' order against the rig (:mod:`fusepose.capture.checks`).
         fit: how the rest-length skeleton follows the vision joints before fusion: ``"ik"``
             (canonical IK, the paper's: each bone along its observed direction) or ``"lsq"``
@@ -323,6 +324,8 @@ def fuse_capture(
         dirs = sorted(p for p in Path(dirs[0]).iterdir() if p.is_dir())
     kmap = keypoint_map(layout, skel, keypoints_map)
     det = read_openpose_folders(dirs, kmap.layout, select=select)
+    if frame_times is None:  # detections read from files that carry timestamps
+        frame_times = getattr(det, "times", None)
     fps = resolve_fps(fps, frame_times)
     checks_done = _check_detections(det, cameras, dirs, min_confidence, check_order)
     points, ok, reproj = triangulate_detections(det, cameras, min_confidence, robust,
@@ -542,7 +545,8 @@ def _kinematic_pass(result: CaptureResult, fps: float, filter: str, cutoff: floa
     root, G = to_kinematic(before, rest, skel)
     root, G, _, _ = fill_gaps(root, G, max_gap)
     filled_pose = forward_kinematics(local_from_global(G, skel), rest, skel, root_position=root)
-    result.filled = ~torch.isfinite(result.triangulated).all(-1) & torch.isfinite(filled_pose).all(-1)
+    seen = torch.isfinite(result.triangulated).all(-1)
+    result.filled = ~seen & torch.isfinite(filled_pose).all(-1)
     result.unfiltered = filled_pose
     if filter != "none":
         if space == "local":
