@@ -153,9 +153,12 @@ def _numbers(text: str | None, option: str) -> list[float] | None:
 
 
 def _echo_warnings(caught: list[warnings.WarningMessage]) -> None:
-    """Each warning as one line on stderr, no source line, no traceback."""
+    """Each user-facing warning (``UserWarning`` and subclasses) as one line on stderr, no
+    source line, no traceback; others (deprecations inside libraries) stay hidden as by default."""
     seen = set()
     for w in caught:
+        if not issubclass(w.category, UserWarning):
+            continue
         text = " ".join(str(w.message).split())
         if text not in seen:
             seen.add(text)
