@@ -19,8 +19,15 @@
 6. ``kinefuse`` (:func:`fusepose.kine_fuse`), ``naivefuse`` (:func:`fusepose.naive_fuse`) or
    ``none`` (the triangulated pose, for a capture without IMUs).
 
-Frames where triangulation fails keep NaN joints and are flagged (``joint_valid``, ``valid``);
-the other frames are produced all the same.
+Around them (:mod:`fusepose.capture.checks`, :mod:`~fusepose.capture.gaps`,
+:mod:`~fusepose.capture.fitting`, :mod:`~fusepose.capture.filtering`): the camera order, the
+layout and the frame rate are checked before anything is computed (errors), the IMU figures after
+(warnings, also in ``diagnostics["warnings"]``); a lost root is put back from the hips or a pelvis
+IMU before fusion, the vision pose optionally fitted by least squares (``fit="lsq"``); after
+fusion short gaps are filled and the temporal filter runs, both in kinematic space.
+
+Frames where triangulation fails keep NaN joints in ``triangulated`` and are flagged
+(``joint_valid``, ``valid``); the fused output fills short gaps (``filled``).
 """
 
 from __future__ import annotations
