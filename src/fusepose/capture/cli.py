@@ -57,7 +57,8 @@ def fuse(
     select: Annotated[
         str | None, typer.Option(help="person per file: confidence or track")] = None,
     imus: Annotated[str | None, typer.Option(
-        help="IMU sensors of the CSV to use, comma-separated (default: all)")] = None,
+        help="IMU sensors of the CSV to use, comma-separated, or an IMU set name such as "
+             "limbs8 (default: all)")] = None,
     bone_lengths: Annotated[str | None, typer.Option(
         help="bone lengths in mm, comma-separated, one per joint in skeleton order (root 0)")
     ] = None,

@@ -71,7 +71,7 @@ from fusepose.evaluation.metrics import bone_length_std
 from fusepose.fusion import kine_fuse, naive_fuse
 from fusepose.geometry.cameras import Camera, stack_projections
 from fusepose.geometry.triangulation import triangulate
-from fusepose.imu import calibrate, relative_to_rest, resolve_imu_joints
+from fusepose.imu import IMU_SETS, calibrate, relative_to_rest, resolve_imu_joints
 from fusepose.io.rigs import read_toml_rig, read_totalcapture_rig
 from fusepose.kinematics import forward_kinematics
 from fusepose.skeleton import Skeleton
@@ -287,7 +287,8 @@ def fuse_capture(
         layout, keypoints_map: the detector's layout and an optional map override.
         fps: camera frame rate; frame ``n`` is at ``n / fps`` s on the IMU clock, plus
             ``imu_time_offset``. Required unless ``frame_times`` are given (ValueError).
-        imus: the sensors of the CSV to use (all by default).
+        imus: the sensors of the CSV to use (all by default), or the name of an IMU set
+            (``"limbs8"``, :data:`fusepose.imu.IMU_SETS`).
         min_confidence: detections below it are ignored.
         max_reprojection_error: triangulated keypoints reprojecting worse (px) are dropped
             (:func:`triangulate_detections`).
@@ -510,7 +511,12 @@ def pelvis_rotations(imu_csv: Any, calibration: Any, sensor: str,
 def _limb_imu_rotations(imu_csv: Any, calibration: Any, skel: Skeleton, rest: torch.Tensor,
                         times: torch.Tensor, imus: Sequence[str] | None, pelvis_imu: str | None):
     """:func:`imu_rotations_on_frames` of the bone sensors: with a pelvis sensor, the CSV's
-    other sensors by default (possibly none: ``(T, 0, 4)``)."""
+    other sensors by default (possibly none: ``(T, 0, 4)``); ``imus`` may name an IMU set
+    (:data:`fusepose.imu.IMU_SETS`, e.g. ``"limbs8"``)."""
+    if isinstance(imus, str):
+        imus = [imus]
+    if imus is not None and len(imus) == 1 and imus[0] in IMU_SETS:
+        imus = list(IMU_SETS[imus[0]])
     if pelvis_imu is not None and imus is None:
         imus = [b for b in read_imu_csv(imu_csv).bones if b != pelvis_imu]
     if imus is not None and len(imus) == 0:
