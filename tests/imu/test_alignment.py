@@ -20,10 +20,27 @@ from helpers import assert_close, quat_equal_up_to_sign, random_quats
 def test_imu_sets_by_name():
     tc = Skeleton.preset("totalcapture16")
     assert [tc.names[j] for j in resolve_imu_joints(tc, "limbs8")] == [
-        "rkne", "rank", "lkne", "lank", "lelb", "lwri", "relb", "rwri"
+        "rkne",
+        "rank",
+        "lkne",
+        "lank",
+        "lelb",
+        "lwri",
+        "relb",
+        "rwri",
     ]
-    assert {tc.names[j] for j in resolve_imu_joints(tc, "upper4")} == {"rkne", "lkne", "lelb", "relb"}
-    assert {tc.names[j] for j in resolve_imu_joints(tc, "lower4")} == {"rank", "lank", "lwri", "rwri"}
+    assert {tc.names[j] for j in resolve_imu_joints(tc, "upper4")} == {
+        "rkne",
+        "lkne",
+        "lelb",
+        "relb",
+    }
+    assert {tc.names[j] for j in resolve_imu_joints(tc, "lower4")} == {
+        "rank",
+        "lank",
+        "lwri",
+        "rwri",
+    }
     h36 = Skeleton.preset("human36m17")
     assert h36.names[resolve_imu_joints(h36, ["left_forearm"])[0]] == "LWri"
     assert resolve_imu_joints(tc, ["lwri", 3]) == (tc.index("lwri"), 3)
@@ -76,8 +93,13 @@ def test_static_pose_offsets_recover_the_sensor_to_bone_offsets():
     G_static = random_quats((8,), 6)  # any known calibration pose
     q_bw = quat_mul(G_static, q_rest_w)
     g = torch.Generator().manual_seed(0)
-    noise = torch.cat([torch.randn(100, 8, 3, generator=g, dtype=torch.float64) * 0.005,
-                       torch.ones(100, 8, 1, dtype=torch.float64)], -1)
+    noise = torch.cat(
+        [
+            torch.randn(100, 8, 3, generator=g, dtype=torch.float64) * 0.005,
+            torch.ones(100, 8, 1, dtype=torch.float64),
+        ],
+        -1,
+    )
     q_sensor = quat_mul(quat_mul(q_bw, q_bone), noise / noise.norm(dim=-1, keepdim=True))
     est = sensor_to_bone_offsets(q_sensor, G_static, q_rest_w)
     assert quat_equal_up_to_sign(est, q_bone).max() < 3e-3

@@ -68,7 +68,8 @@ class ImuCalibration:
             :func:`default_rest_frames` of the skeleton, see :meth:`with_rest`).
         residual_deg: ``(K,)`` median angle between the calibrated IMU bone and the vision bone
             (estimated calibrations only).
-        frames_used: ``(K,)`` frames that agreed with the fit (inliers).
+        frames_used: ``(K,)`` frames that agreed with the fit (inliers: residual within three
+            robust scales, for calibrate_from_vision three residual medians).
         twist: per sensor, where the twist about the bone came from (:data:`TWIST_SOURCES`).
         q_ref_track: ``(T, K, 4)`` per-frame ``q_ref`` re-estimated over a sliding window (heading
             drift), or None; :meth:`apply` uses it for a ``T``-frame stream.

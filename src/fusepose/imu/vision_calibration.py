@@ -276,7 +276,8 @@ def calibrate_from_vision(
     ok &= torch.linalg.vector_norm(bvec.nan_to_num(0.0), dim=-1) > 1e-6
     if valid is not None:
         v = valid.to(torch.bool)
-        v = v[:, None].expand(T, K) if v.ndim == 1 else v
+        if v.shape == (T,):
+            v = v[:, None].expand(T, K)
         if v.shape != (T, K):
             raise ValueError(f"valid must be (T,) or (T, K) = ({T}, {K}), got {tuple(valid.shape)}")
         ok &= v
@@ -288,19 +289,31 @@ def calibrate_from_vision(
         )
     R_s = _rotmat(torch.where(ok[..., None], q_s, q_s.new_tensor([0.0, 0, 0, 1])))
     R_ref, u, err, w = fit_bone_axes(d, R_s, ok, heading_only)
+    track = None
+    if window_s is not None:  # alternate the heading track and the bone axis
+        for _ in range(3):
+            track = _heading_track(R_ref, R_s, u, d, torch.where(w > 0.1, w, 0.0), window_s, fps)
+            Rt = _rz(track) @ R_ref
+            local = torch.einsum("tkji,tklj,tkl->tki", R_s, Rt, d)
+            u = safe_normalize((w[..., None] * local).sum(0))
+            err = vector_angle(torch.einsum("tkij,tkjl,kl->tki", Rt, R_s, u), d)
+            w, _ = _weights(err[None], ok[None])
+            w = w[0]
+        err = torch.where(ok, err, torch.nan)
     q_ref = quat_canonical(roma.rotmat_to_unitquat(R_ref))
+    q_ref_t = q_ref if track is None else quat_canonical(turn_heading(q_ref.expand(T, K, 4), track))
     x = torch.zeros_like(u)
     x[:, 0] = 1.0
     q_b0 = quat_conj(quat_between(x, u))  # q_bone^-1 x = u, twist still free
     q_rest = default_rest_frames(skeleton, rest, joints)
     r_hat = safe_normalize(skeleton.bone_vectors(rest)[list(joints)])
     q_s_safe = torch.where(ok[..., None], q_s, q_s.new_tensor([0.0, 0, 0, 1]))
-    G0 = quat_mul(quat_mul(quat_mul(q_ref, q_s_safe), quat_conj(q_b0)), quat_conj(q_rest))
+    G0 = quat_mul(quat_mul(quat_mul(q_ref_t, q_s_safe), quat_conj(q_b0)), quat_conj(q_rest))
     tau, source = _twists(G0, d, pose, ok, w, r_hat, joints, names, skeleton, rest, table)
     # G = G0 Rot(r, tau)  <=>  q_bone = Rot(x, -tau) q_b0
     q_bone = quat_canonical(quat_mul(_about(x, -tau), q_b0))
-    inlier = (w > 0.5) & ok
-    cal = ImuCalibration(
+    inlier = (w > 0.1) & ok  # within 3 robust scales
+    return ImuCalibration(
         names,
         q_ref,
         q_bone,
@@ -308,10 +321,9 @@ def calibrate_from_vision(
         residual_deg=torch.rad2deg(err.nanmedian(dim=0).values),
         frames_used=inlier.sum(0),
         twist=source,
+        q_ref_track=None if track is None else q_ref_t,
+        drift_deg=None if track is None else torch.rad2deg(track),
     )
-    if window_s is not None:
-        cal = _track_heading(cal, R_s, u, d, inlier, w, window_s, fps)
-    return cal
 
 
 def _about(axis: torch.Tensor, angle: torch.Tensor) -> torch.Tensor:
@@ -341,7 +353,7 @@ def _twists(G0, d, pose, ok, w, r_hat, joints, names, skeleton, rest, table):
                 (p * b).sum(-1),
             )
             size = torch.linalg.vector_norm(p, dim=-1)
-            good = ok[:, k] & torch.isfinite(phi) & (w[:, k] > 0.5)
+            good = ok[:, k] & torch.isfinite(phi) & (w[:, k] > 0.1)
             bent = good & (size > math.sin(math.radians(_MIN_BEND_DEG)))
             if int(bent.sum()) >= _MIN_BENT_FRAMES:
                 tau[k] = _robust_circular_mean(torch.where(bent, phi, torch.nan), size**2)
@@ -350,18 +362,16 @@ def _twists(G0, d, pose, ok, w, r_hat, joints, names, skeleton, rest, table):
         can = quat_between(r.expand_as(d[:, k]), d[:, k])
         _, tw = swing_twist(quat_mul(inv[:, k], can), r.expand_as(d[:, k]))
         ang = 2 * torch.atan2((tw[..., :3] * r).sum(-1), tw[..., 3])
-        good = ok[:, k] & (w[:, k] > 0.5)
+        good = ok[:, k] & (w[:, k] > 0.1)
         tau[k] = _robust_circular_mean(torch.where(good, ang, torch.nan), torch.ones_like(ang))
         source.append("convention")
     return tau, tuple(source)
 
 
-def _track_heading(cal, R_s, u, d, inlier, w, window_s: float, fps: float) -> ImuCalibration:
-    """Sliding-window heading of ``q_ref`` (module docstring), keeping ``u``."""
-    T, K = inlier.shape
-    R_ref = _rotmat(cal.q_ref)
+def _heading_track(R_ref, R_s, u, d, wt, window_s: float, fps: float) -> torch.Tensor:
+    """Heading ``(T, K)`` rad of the reference over sliding windows (module docstring)."""
+    T, K = wt.shape
     v = torch.einsum("kij,tkjl,kl->tki", R_ref, R_s, u)  # predicted bone, world, no drift
-    wt = torch.where(inlier, w, 0.0)
     t = torch.arange(T, dtype=d.dtype) / fps
     step = window_s / 4
     centres = torch.arange(0.0, float(t[-1]) + step, step, dtype=d.dtype)
@@ -373,20 +383,17 @@ def _track_heading(cal, R_s, u, d, inlier, w, window_s: float, fps: float) -> Im
     delta = torch.atan2(B, A)
     enough = horiz > 5.0  # windows where the bone moved: else keep the neighbours' heading
     delta = torch.where(enough, delta, torch.nan)
-    track = torch.empty(T, K, dtype=d.dtype)
+    track = torch.zeros(T, K, dtype=d.dtype)
     for k in range(K):
         ok = torch.isfinite(delta[:, k])
         if not bool(ok.any()):
-            track[:, k] = 0.0
             continue
         c, a = centres[ok], delta[ok, k]
         a = a[0] + torch.cumsum(
             torch.remainder(torch.diff(a, prepend=a[:1]) + math.pi, 2 * math.pi) - math.pi, 0
         )  # unwrap
         track[:, k] = _interp(t, c, a)
-    q_track = quat_canonical(turn_heading(cal.q_ref.expand(T, K, 4), track))
-    cal.q_ref_track, cal.drift_deg = q_track, torch.rad2deg(track)
-    return cal
+    return track
 
 
 def _interp(x: torch.Tensor, xp: torch.Tensor, fp: torch.Tensor) -> torch.Tensor:
