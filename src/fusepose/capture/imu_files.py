@@ -32,6 +32,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from os import PathLike
@@ -46,7 +47,7 @@ from fusepose.imu.resample import resample_orientations
 from fusepose.io_formats import FormatError
 
 __all__ = [
-    "ImuCalibration", "ImuStream", "default_rest_frames", "read_imu_calibration", "read_imu_csv",
+    "QUAT_ORDERS", "ImuCalibration", "ImuStream", "default_rest_frames", "read_imu_calibration", "read_imu_csv",
     "resample_orientations", "write_imu_calibration", "write_imu_csv",
 ]
 
@@ -62,29 +63,44 @@ class ImuStream:
     quaternions: torch.Tensor
 
 
-def _bones_from_header(header: list[str], path: Path) -> tuple[str, ...]:
+#: Quaternion orders of the plain CSV (``read_imu_csv(quat_order=...)``, ``--quat-order``).
+QUAT_ORDERS = ("xyzw", "wxyz")
+
+
+def _bones_from_header(header: list[str], path: Path, order: str = "xyzw") -> tuple[str, ...]:
     if not header or header[0].strip() != "time":
         raise FormatError(f"{path}:{{line}}:1: the first column must be 'time'")
     cols = [h.strip() for h in header[1:]]
     if len(cols) % 4:
         raise FormatError(f"{path}:{{line}}:{len(header)}: after 'time' come 4 columns per sensor, "
                           f"got {len(cols)}")
+    named = tuple(f"q{a}" for a in order)
     bones = []
     for k in range(len(cols) // 4):
         group = cols[4 * k: 4 * k + 4]
-        bone = group[0].removesuffix("_qx")
-        for a, (name, axis) in enumerate(zip(group, _AXES, strict=True)):
+        generic = group[0].endswith("_q0")
+        suffixes = ("q0", "q1", "q2", "q3") if generic else named
+        bone = re.sub(r"_q[xyzw0-3]$", "", group[0])
+        for a, (name, axis) in enumerate(zip(group, suffixes, strict=True)):
             if name != f"{bone}_{axis}":
+                other = [o for o in QUAT_ORDERS if o != order][0]
+                hint = (f" (a {other} file? quat_order={other!r}, --quat-order {other})"
+                        if not generic and group[0] == f"{bone}_q{other[0]}" else "")
                 raise FormatError(f"{path}:{{line}}:{2 + 4 * k + a}: expected column "
-                                  f"'{bone}_{axis}', got {name!r}")
+                                  f"'{bone}_{axis}', got {name!r}{hint}")
         bones.append(bone)
     if len(set(bones)) != len(bones):
         raise FormatError(f"{path}:{{line}}:2: sensors repeat in the header: {bones}")
     return tuple(bones)
 
 
-def read_imu_csv(path: str | PathLike[str], dtype: torch.dtype = torch.float64) -> ImuStream:
-    """Read an orientation CSV (module docstring) -> :class:`ImuStream`.
+def read_imu_csv(path: str | PathLike[str], dtype: torch.dtype = torch.float64,
+                 quat_order: str = "xyzw") -> ImuStream:
+    """Read an orientation CSV (module docstring) -> :class:`ImuStream` (xyzw).
+
+    ``quat_order`` is the order of each sensor's four columns: ``"xyzw"`` (columns ``<bone>_qx,
+    _qy, _qz, _qw``) or ``"wxyz"`` (``<bone>_qw, _qx, _qy, _qz``, scalar first); columns named
+    ``<bone>_q0 .. _q3`` are read in that order too.
 
     Readings are unit-normalised; a reading whose norm is off by more than 10 % is an error (not
     a quaternion), as are a zero quaternion, a partly empty group, non-numbers and times that do
@@ -96,9 +112,11 @@ def read_imu_csv(path: str | PathLike[str], dtype: torch.dtype = torch.float64) 
             if r and not r[0].lstrip().startswith("#") and any(c.strip() for c in r)]
     if not rows:
         raise FormatError(f"{path}:1:1: empty file, expected a 'time,...' header")
+    if quat_order not in QUAT_ORDERS:
+        raise ValueError(f"quat_order must be one of {QUAT_ORDERS}, got {quat_order!r}")
     head_line, header = rows[0]
     try:
-        bones = _bones_from_header(header, path)
+        bones = _bones_from_header(header, path, quat_order)
     except FormatError as e:
         raise FormatError(str(e).replace("{line}", str(head_line))) from None
     width = 1 + 4 * len(bones)
@@ -135,10 +153,12 @@ def read_imu_csv(path: str | PathLike[str], dtype: torch.dtype = torch.float64) 
                 norm = math.sqrt(sum(x * x for x in group))
                 if abs(norm - 1.0) > 0.1:
                     raise FormatError(f"{path}:{n}:{col}: sensor {bones[k]!r} quaternion has norm "
-                                      f"{norm:.3g}, not a unit quaternion (x, y, z, w)")
+                                      f"{norm:.3g}, not a unit quaternion")
         quats.append(q)
     t = torch.tensor([x for x, _ in times], dtype=torch.float64).to(dtype)
     q = torch.tensor(quats, dtype=torch.float64).reshape(len(quats), len(bones), 4)
+    if quat_order == "wxyz":
+        q = q[..., [1, 2, 3, 0]]
     q = q / torch.linalg.vector_norm(q, dim=-1, keepdim=True)
     return ImuStream(t, bones, q.to(dtype))
 

@@ -1,0 +1,154 @@
+"""Xsens MT Manager exports and the sensor map: a folder read back, malformed files, unknown IDs;
+the plain CSV's quaternion order."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import torch
+
+from fusepose.capture.imu_files import read_imu_csv, write_imu_csv
+from fusepose.capture.xsens import read_sensor_map, read_xsens_export, read_xsens_folder
+from fusepose.io_formats import FormatError
+from helpers import quat_equal_up_to_sign, random_quats
+
+HEADER = (
+    "PacketCounter,SampleTimeFine,Acc_X,Acc_Y,Acc_Z,Gyr_X,Gyr_Y,Gyr_Z,"
+    "Quat_q0,Quat_q1,Quat_q2,Quat_q3"
+)
+
+
+def export(
+    path: Path, q_xyzw: torch.Tensor, start_tick: int, delim: str = ",", step: int = 100
+) -> Path:
+    """An MT Manager-style export of ``q_xyzw`` ``(N, 4)`` at 100 Hz (ticks of 100 us)."""
+    lines = [
+        "// General information:",
+        "//  MT Manager version: 2022.0.0",
+        "// Update Rate: 100.0Hz",
+        "// Filter Profile: human (46.1)",
+        HEADER.replace(",", delim),
+    ]
+    for i, q in enumerate(q_xyzw.tolist()):
+        tick = (start_tick + i * step) % 2**32
+        cells = [i % 65536, tick, 0.1, 0.2, 9.81, 0.01, -0.02, 0.03, q[3], q[0], q[1], q[2]]
+        lines.append(delim.join(repr(c) if isinstance(c, float) else str(c) for c in cells))
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_folder_through_the_map(tmp_path: Path) -> None:
+    qa, qb = random_quats((20,), 1), random_quats((20,), 2)
+    export(tmp_path / "MT_01200627-000_00B4212C.txt", qa, 2**32 - 500)  # the clock wraps
+    export(tmp_path / "MT_01200627-000_00B4212D.txt", qb, 2**32 - 500, delim="\t")
+    m = tmp_path / "map.csv"
+    m.write_text("# Awinda suit\nsensor,bone\n00b4212c,left_thigh\n00B4212D,left_calf\n")
+    rec = read_xsens_folder(tmp_path, m)
+    assert rec.stream.bones == ("left_thigh", "left_calf")
+    assert torch.allclose(rec.stream.times, torch.arange(20, dtype=torch.float64) * 0.01)
+    assert float(quat_equal_up_to_sign(rec.stream.quaternions[:, 0], qa).max()) < 1e-12
+    assert float(quat_equal_up_to_sign(rec.stream.quaternions[:, 1], qb).max()) < 1e-12
+    raw = rec.raw["left_calf"]
+    assert (
+        raw is not None
+        and raw.mag is None
+        and torch.allclose(raw.accel[:, 2], torch.tensor(9.81, dtype=torch.float64))
+    )
+    (tmp_path / "MT_01200627-000_00B4212E.txt").write_text("")
+    with pytest.raises(ValueError, match=r"00B4212E is not in the map .*map\.csv"):
+        read_xsens_folder(tmp_path, m)
+    (tmp_path / "MT_01200627-000_00B4212E.txt").unlink()
+    (tmp_path / "MT_01200627-000_00B4212D.txt").unlink()
+    with pytest.raises(ValueError, match=r"map\.csv: no export .* \['00B4212D'\]"):
+        read_xsens_folder(tmp_path, m)
+
+
+def good(tmp_path: Path) -> list[str]:
+    return (
+        export(tmp_path / "MT_X_00B4212C.txt", random_quats((5,), 3), 1000).read_text().splitlines()
+    )
+
+
+@pytest.mark.parametrize(
+    "edit, where, what",
+    [
+        (
+            lambda L: L[:6] + [L[6].replace("9.81", "9.8.1")] + L[7:],
+            ":7:5:",
+            "not a number in 'Acc_Z'",
+        ),
+        (lambda L: L[:6] + [L[6].rsplit(",", 1)[0]] + L[7:], ":7:12:", "expected 12 columns"),
+        (lambda L: L[:6] + [L[5]] + L[7:], ":7:2:", "SampleTimeFine does not increase"),
+        (
+            lambda L: L[:4] + [L[4].replace(",Quat_q3", ",Other")] + L[5:],
+            ":5:1:",
+            "'Quat_q3' is missing",
+        ),
+        (
+            lambda L: L[:4] + [L[4].replace("SampleTimeFine", "X")] + L[5:],
+            None,
+            None,
+        ),  # PacketCounter and the update rate give the times
+        (
+            lambda L: L[:2] + L[3:4] + [L[4].replace("SampleTimeFine", "X")] + L[5:],
+            ":4:1:",
+            "Update Rate",
+        ),
+        (
+            lambda L: (
+                L[:6] + [L[6].replace(",0.1,", ",3.0,").rsplit(",", 4)[0] + ",2,0,0,0"] + L[7:]
+            ),
+            ":7:9:",
+            "norm 2",
+        ),
+        (lambda L: L[:4], ":5:1:", "no column header"),
+    ],
+)
+def test_malformed_export_names_file_line_and_column(tmp_path: Path, edit, where, what) -> None:
+    p = tmp_path / "MT_X_00B4212C.txt"
+    lines = edit(good(tmp_path))
+    p.write_text("\n".join(lines) + "\n")
+    if where is None:
+        e = read_xsens_export(p)
+        assert torch.allclose(e.times, torch.arange(5, dtype=torch.float64) * 0.01)
+        return
+    with pytest.raises(FormatError, match=what) as err:
+        read_xsens_export(p)
+    assert str(err.value).startswith(f"{p}{where}"), str(err.value)
+
+
+@pytest.mark.parametrize(
+    "text, where, what",
+    [
+        ("00B4212C,left_thigh\n00B4212C,left_calf\n", ":2:1:", "mapped twice"),
+        ("00B4212C,left_thigh\n00B4212D,left_thigh\n", ":2:10:", "already has sensor"),
+        ("00B4212C\n", ":1:2:", "expected 'sensor_id,bone'"),
+        ("# nothing\n", ":1:1:", "no 'sensor_id,bone' rows"),
+    ],
+)
+def test_malformed_map(tmp_path: Path, text, where, what) -> None:
+    p = tmp_path / "map.csv"
+    p.write_text(text)
+    with pytest.raises(FormatError, match=what) as e:
+        read_sensor_map(p)
+    assert str(e.value).startswith(f"{p}{where}"), str(e.value)
+
+
+def test_plain_csv_quaternion_order(tmp_path: Path) -> None:
+    t = torch.arange(4, dtype=torch.float64) * 0.01
+    q = random_quats((4, 2), 4)
+    xyzw = read_imu_csv(write_imu_csv(tmp_path / "a.csv", t, ("lwri", "rwri"), q))
+    rows = ["time,lwri_qw,lwri_qx,lwri_qy,lwri_qz,rwri_q0,rwri_q1,rwri_q2,rwri_q3"]
+    for i in range(4):
+        w = q[i][:, [3, 0, 1, 2]].reshape(-1).tolist()
+        rows.append(",".join(repr(x) for x in [float(t[i])] + w))
+    (tmp_path / "b.csv").write_text("\n".join(rows) + "\n")
+    wxyz = read_imu_csv(tmp_path / "b.csv", quat_order="wxyz")
+    assert float(quat_equal_up_to_sign(wxyz.quaternions, xyzw.quaternions).max()) < 1e-12
+    with pytest.raises(
+        FormatError, match=r"b\.csv:1:2: expected column 'lwri_qx'.*--quat-order wxyz"
+    ):
+        read_imu_csv(tmp_path / "b.csv")
+    with pytest.raises(ValueError, match="quat_order must be one of"):
+        read_imu_csv(tmp_path / "b.csv", quat_order="zyxw")
