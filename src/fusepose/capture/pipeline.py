@@ -13,9 +13,10 @@
    exact, not in the images);
 4. bone lengths (given, or :meth:`fusepose.Skeleton.estimate_bone_lengths` of the triangulated
    capture, left/right pooled) and the subject's rest pose;
-5. IMU orientations (:func:`~fusepose.capture.imu_files.read_imu_csv`) slerped onto the camera
-   frame times (frame number / ``fps`` + ``imu_time_offset``), calibrated by Eq. 5
-   (:func:`fusepose.imu.calibrate`, :func:`fusepose.imu.relative_to_rest`);
+5. IMU orientations (:func:`~fusepose.capture.imu_files.read_imu_csv`, or Xsens exports)
+   slerped onto the camera frame times (frame number / ``fps`` + ``imu_time_offset``, given or
+   found: ``"auto"``), calibrated by Eq. 5 with the offsets of a file or found from the capture
+   (``calibration="auto"``): :mod:`fusepose.capture.imu_step`;
 6. ``kinefuse`` (:func:`fusepose.kine_fuse`), ``naivefuse`` (:func:`fusepose.naive_fuse`) or
    ``none`` (the triangulated pose, for a capture without IMUs).
 
@@ -35,12 +36,8 @@ import torch
 
 from fusepose.cameras import Camera, stack_projections
 from fusepose.capture import export
-from fusepose.capture.imu_files import (
-    default_rest_frames,
-    read_imu_calibration,
-    read_imu_csv,
-    resample_orientations,
-)
+from fusepose.capture.imu_files import read_imu_csv
+from fusepose.capture.imu_step import ImuStep, imu_step, read_imu_stream
 from fusepose.capture.keypoints import (
     Detections,
     keypoint_map,
@@ -48,7 +45,7 @@ from fusepose.capture.keypoints import (
     read_openpose_folders,
 )
 from fusepose.fusion import kine_fuse, naive_fuse
-from fusepose.imu import calibrate, relative_to_rest, resolve_imu_joints
+from fusepose.imu import ImuCalibration
 from fusepose.metrics import bone_length_std
 from fusepose.rigs import read_toml_rig, read_totalcapture_rig
 from fusepose.skeleton import Skeleton
@@ -73,6 +70,7 @@ class CaptureResult:
         replaced: ``(T, K)`` bones the fusion took from the IMU; ``angles`` ``(T, K)`` the IMU to
             vision angles (rad), or None.
         diagnostics: figures worth printing (see :func:`fuse_capture`).
+        imu_calibration: the IMU offsets used (found by ``calibration="auto"`` or read), or None.
     """
 
     skeleton: Skeleton
@@ -91,6 +89,7 @@ class CaptureResult:
     replaced: torch.Tensor | None = None
     angles: torch.Tensor | None = None
     diagnostics: dict[str, Any] = field(default_factory=dict)
+    imu_calibration: ImuCalibration | None = None
 
     def save(self, out_dir: str | PathLike[str], formats: Sequence[str] = ("csv", "npz", "json", "trc"),
              fps: float | None = None, stem: str = "capture") -> dict[str, Path]:
@@ -130,7 +129,15 @@ class CaptureResult:
         if "trc" in formats:
             written["trc"] = export.write_trc(out / f"{stem}_fused.trc", self.fused, names,
                                               self.frames, rate=fps)
+        written.update(self._save_imu_calibration(out, stem))
         return written
+
+    def _save_imu_calibration(self, out: Path, stem: str) -> dict[str, Path]:
+        """A calibration found from the capture (``"auto"``) is written for reuse as
+        ``<stem>_imu_calibration.toml`` (``--calibration`` reads it)."""
+        if self.imu_calibration is None or self.diagnostics.get("imu_calibration_source") != "auto":
+            return {}
+        return {"imu_calibration": self.imu_calibration.write(out / f"{stem}_imu_calibration.toml")}
 
 
 def read_rig(path: str | PathLike[str]) -> list[Camera]:
@@ -188,20 +195,27 @@ def imu_rotations_on_frames(
     """``G^imu`` ``(T, K, 4)`` on the frame times ``(T,)`` s from an IMU CSV and its calibration.
 
     ``imus`` selects sensors of the CSV (all by default); each needs offsets in ``calibration``.
-    Returns the rotations, the sensor names and the joints owning their bones.
+    Returns the rotations, the sensor names and the joints owning their bones. (The full step,
+    with ``"auto"`` offsets and clocks: :func:`fusepose.capture.imu_step.imu_step`.)
     """
-    stream = read_imu_csv(imu_csv)
-    bones = tuple(imus) if imus is not None else stream.bones
-    missing = [b for b in bones if b not in stream.bones]
-    if missing:
-        raise ValueError(f"{imu_csv}: no columns for sensors {missing}; it has {list(stream.bones)}")
-    cal = read_imu_calibration(calibration).select(bones)
-    joints = resolve_imu_joints(skeleton, bones)
-    cols = torch.tensor([stream.bones.index(b) for b in bones], dtype=torch.long)
-    q = resample_orientations(stream.times, stream.quaternions[:, cols], times, max_gap=max_gap)
-    q_rest = cal.q_rest if cal.q_rest is not None else default_rest_frames(skeleton, rest_pose, joints)
-    G = relative_to_rest(calibrate(q, cal.q_ref.to(q), cal.q_bone.to(q)), q_rest.to(q))
-    return G, bones, joints
+    step = imu_step(read_imu_csv(imu_csv), calibration, skeleton, rest_pose, times,
+                    torch.full((times.numel(), skeleton.num_joints, 3), torch.nan), imus,
+                    max_gap=max_gap)
+    return step.rotations, step.bones, step.joints
+
+
+def run_imu_step(
+    result: CaptureResult, imu: str | PathLike[str], calibration, times: torch.Tensor,
+    imus: Sequence[str] | None, imu_time_offset: float | str, quat_order: str,
+    imu_map: str | PathLike[str] | None, auto_window_s: float | None,
+) -> ImuStep:
+    """Step 5 of :func:`fuse_capture` on ``result`` (its triangulated poses and rest pose)."""
+    stream = read_imu_stream(imu, quat_order, imu_map)
+    step = imu_step(stream, calibration, result.skeleton, result.rest_pose, times,
+                    result.triangulated, imus, imu_time_offset, auto_window_s=auto_window_s)
+    result.imu_rotations, result.imu_bones, result.imu_joints = step.rotations, step.bones, step.joints
+    result.imu_calibration = step.calibration
+    return step
 
 
 def fuse_capture(
@@ -218,8 +232,11 @@ def fuse_capture(
     layout: str | Sequence[str] = "body25b",
     keypoints_map: Mapping[str, str | Sequence[str]] | None = None,
     fps: float = 30.0,
-    imu_time_offset: float = 0.0,
+    imu_time_offset: float | str = 0.0,
     imus: Sequence[str] | None = None,
+    quat_order: str = "xyzw",
+    imu_map: str | PathLike[str] | None = None,
+    auto_window_s: float | None = None,
     min_confidence: float = 0.3,
     max_reprojection_error: float | None = 40.0,
     max_bone_deviation: float | None = 0.5,
@@ -231,8 +248,10 @@ def fuse_capture(
         rig_file: camera calibration (``.toml`` or ``.cal``).
         keypoints_dirs: one OpenPose JSON folder per camera, in the rig's camera order (a single
             folder holding one sub-folder per camera is accepted too).
-        imu_csv, calibration: the IMU orientation CSV and its offsets file
-            (:mod:`fusepose.capture.imu_files`); required unless ``method="none"``.
+        imu_csv, calibration: the IMU orientations (a CSV, :mod:`fusepose.capture.imu_files`, or
+            a folder of Xsens exports with ``imu_map``) and their offsets file, or
+            ``calibration="auto"`` to find the offsets from the capture
+            (:func:`fusepose.imu.calibrate_from_vision`); required unless ``method="none"``.
         skeleton: ``"totalcapture16"``, ``"human36m17"`` or a :class:`Skeleton` (with ``layout``
             and ``keypoints_map`` covering it).
         bone_lengths: ``(J,)`` mm; estimated from the triangulated capture when None.
@@ -241,8 +260,12 @@ def fuse_capture(
         robust: robust triangulation (outlier views excluded).
         layout, keypoints_map: the detector's layout and an optional map override.
         fps: camera frame rate; frame ``n`` is at ``n / fps`` s on the IMU clock, plus
-            ``imu_time_offset``.
+            ``imu_time_offset`` (seconds, or ``"auto"``: :func:`fusepose.imu.estimate_time_offset`).
         imus: the sensors of the CSV to use (all by default).
+        quat_order: the CSV's quaternion column order, ``"xyzw"`` or ``"wxyz"``.
+        imu_map: the ``sensor_id,bone`` map of a folder of Xsens exports.
+        auto_window_s: with ``calibration="auto"``, re-estimate each sensor's heading over windows
+            of this length (heading drift; None: one heading).
         min_confidence: detections below it are ignored.
         max_reprojection_error: triangulated keypoints reprojecting worse (px) are dropped
             (:func:`triangulate_detections`).
@@ -254,8 +277,10 @@ def fuse_capture(
     Returns:
         :class:`CaptureResult`; ``diagnostics`` holds the fps, the frames without any detection
         per camera, the valid-frame fraction, the reprojection error median (px), the bone-length
-        std (mm, mean over bones) of the triangulated and fused poses, the IMU replacement rate and
-        the fraction of IMU readings present on the camera frames (``imu_coverage``).
+        std (mm, mean over bones) of the triangulated and fused poses, the IMU replacement rate,
+        the fraction of IMU readings present on the camera frames (``imu_coverage``) and the IMU
+        step's offsets (:meth:`fusepose.capture.imu_step.ImuStep.diagnostics`: the time offset
+        and its source, the calibration per sensor with its residual and frames used).
     """
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
@@ -288,14 +313,13 @@ def fuse_capture(
     times = det.frames.to(torch.float64) / fps
     result = CaptureResult(skel, method, det.frames, times, tri, tri.clone(), joint_valid,
                            joint_valid.all(-1), bone_lengths, rest)
+    step = None
     if method != "none":
-        G, bones, joints = imu_rotations_on_frames(imu_csv, calibration, skel, rest,
-                                                   times + imu_time_offset, imus)
+        step = run_imu_step(result, imu_csv, calibration, times, imus, imu_time_offset,
+                            quat_order, imu_map, auto_window_s)
         fuse = kine_fuse if method == "kinefuse" else naive_fuse
-        fr = fuse(tri, G, joints, rest, skel, threshold=threshold)
-        result.fused, result.imu_rotations = fr.pose, G
-        result.imu_bones, result.imu_joints = bones, joints
-        result.replaced, result.angles = fr.replaced, fr.angles
+        fr = fuse(tri, result.imu_rotations, result.imu_joints, rest, skel, threshold=threshold)
+        result.fused, result.replaced, result.angles = fr.pose, fr.replaced, fr.angles
     kept = torch.isfinite(reproj)
     result.diagnostics = {
         "fps": fps,
@@ -313,6 +337,8 @@ def fuse_capture(
         "imu_coverage": (float(torch.isfinite(result.imu_rotations).all(-1).float().mean())
                          if result.imu_rotations is not None else 0.0),
     }
+    if step is not None:
+        result.diagnostics.update(step.diagnostics())
     return result
 
 

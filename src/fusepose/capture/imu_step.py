@@ -1,0 +1,167 @@
+"""The IMU step of :func:`fusepose.capture.fuse_capture`: read the IMU files, put them on the camera
+clock (a given ``imu_time_offset`` or ``"auto"``), calibrate them (an offsets file or ``"auto"``)
+and turn them into the rotations relative to rest that the fusion takes.
+
+- ``imu_time_offset="auto"``: :func:`fusepose.imu.estimate_time_offset` against the triangulated
+  poses;
+- ``calibration="auto"``: :func:`fusepose.imu.calibrate_from_vision` on the readings slerped onto
+  the camera frames (heading-only reference offsets; ``auto_window_s`` re-estimates the heading
+  over sliding windows).
+
+Both are reported in :meth:`ImuStep.diagnostics` (``capture.json`` and the console).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from os import PathLike
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from fusepose.capture.imu_files import ImuStream, read_imu_calibration, read_imu_csv
+from fusepose.imu import (
+    ImuCalibration,
+    TimeOffset,
+    calibrate_from_vision,
+    estimate_time_offset,
+    resample_orientations,
+    resolve_imu_joints,
+)
+from fusepose.skeleton import Skeleton
+
+AUTO = "auto"
+
+
+@dataclass
+class ImuStep:
+    """What the IMU step produced.
+
+    Attributes:
+        rotations: ``(T, K, 4)`` ``G^imu`` on the camera frames (NaN: no reading).
+        bones, joints: the sensors and the joints owning their bones.
+        time_offset_s: IMU clock minus camera clock used; ``time_offset``: what
+            :func:`~fusepose.imu.estimate_time_offset` found (``"auto"``), else None.
+        calibration: the offsets used; ``calibration_source``: ``"file"`` or ``"auto"``.
+    """
+
+    rotations: torch.Tensor
+    bones: tuple[str, ...]
+    joints: tuple[int, ...]
+    time_offset_s: float
+    time_offset: TimeOffset | None
+    calibration: ImuCalibration
+    calibration_source: str
+
+    def diagnostics(self) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            "imu_time_offset_s": self.time_offset_s,
+            "imu_time_offset_source": AUTO if self.time_offset is not None else "given",
+            "imu_calibration_source": self.calibration_source,
+        }
+        if self.time_offset is not None:
+            out["imu_time_offset_correlation"] = self.time_offset.correlation
+            out["imu_clock_rate_ppm"] = self.time_offset.rate_ppm
+        out["imu_calibration"] = self.calibration.summary()
+        return out
+
+
+def read_imu_stream(
+    path: str | PathLike[str],
+    quat_order: str = "xyzw",
+    sensor_map: str | PathLike[str] | None = None,
+) -> ImuStream:
+    """Orientation readings from a plain CSV (:func:`~fusepose.capture.imu_files.read_imu_csv`,
+    ``quat_order``) or a folder of Xsens MT Manager exports with ``sensor_map``
+    (:func:`~fusepose.capture.xsens.read_xsens_folder`)."""
+    path = Path(path)
+    if path.is_dir():
+        if sensor_map is None:
+            raise ValueError(
+                f"{path} is a folder of Xsens exports: give the sensor map "
+                "(imu_map=..., --imu-map map.csv: 'sensor_id,bone' rows)"
+            )
+        from fusepose.capture.xsens import read_xsens_folder
+
+        return read_xsens_folder(path, sensor_map).stream
+    return read_imu_csv(path, quat_order=quat_order)
+
+
+def imu_step(
+    stream: ImuStream,
+    calibration: str | PathLike[str] | ImuCalibration,
+    skeleton: Skeleton,
+    rest_pose: torch.Tensor,
+    frame_times: torch.Tensor,
+    triangulated: torch.Tensor,
+    imus: Sequence[str] | None = None,
+    time_offset: float | str = 0.0,
+    max_gap: float | None = None,
+    auto_window_s: float | None = None,
+    max_offset_s: float = 2.0,
+) -> ImuStep:
+    """The IMU step (module docstring).
+
+    Args:
+        stream: the readings (:func:`read_imu_stream`).
+        calibration: an offsets file, an :class:`~fusepose.imu.ImuCalibration` or ``"auto"``.
+        skeleton, rest_pose: the subject (``rest_pose`` ``(J, 3)``).
+        frame_times: ``(T,)`` camera frame times, s (``frame / fps``).
+        triangulated: ``(T, J, 3)`` mm, for ``"auto"``.
+        imus: sensors of the stream to use (all by default).
+        time_offset: IMU clock minus camera clock, s, or ``"auto"``.
+        max_gap: see :func:`~fusepose.imu.resample_orientations`.
+        auto_window_s: with ``calibration="auto"``, the heading-drift window (None: one heading).
+        max_offset_s: search range of ``time_offset="auto"``.
+    """
+    bones = tuple(imus) if imus is not None else stream.bones
+    missing = [b for b in bones if b not in stream.bones]
+    if missing:
+        raise ValueError(f"the IMU file has no sensors {missing}; it has {list(stream.bones)}")
+    joints = resolve_imu_joints(skeleton, bones)
+    cols = torch.tensor([stream.bones.index(b) for b in bones], dtype=torch.long)
+    q = stream.quaternions[:, cols]
+    found = None
+    if isinstance(time_offset, str):
+        if time_offset != AUTO:
+            raise ValueError(f"imu_time_offset must be seconds or 'auto', got {time_offset!r}")
+        found = estimate_time_offset(
+            stream.times,
+            q,
+            frame_times,
+            triangulated,
+            joints,
+            skeleton,
+            max_offset_s,
+            rest_pose=rest_pose,
+            return_details=True,
+        )
+        offset = found.offset_s
+    else:
+        offset = float(time_offset)
+    q_frames = resample_orientations(stream.times, q, frame_times + offset, max_gap=max_gap)
+    if isinstance(calibration, str) and calibration == AUTO:
+        fps = 1.0 / float(frame_times.diff().median())
+        cal = calibrate_from_vision(
+            q_frames,
+            triangulated,
+            joints,
+            rest_pose,
+            skeleton,
+            bones=bones,
+            window_s=auto_window_s,
+            fps=fps,
+        )
+        source = AUTO
+    else:
+        cal = (
+            calibration
+            if isinstance(calibration, ImuCalibration)
+            else read_imu_calibration(calibration)
+        )
+        cal = cal.select(bones).with_rest(skeleton, rest_pose, joints)
+        source = "file"
+    G = cal.apply(q_frames.to(cal.q_ref.dtype)).to(q_frames)
+    return ImuStep(G, bones, joints, offset, found, cal, source)
