@@ -1,6 +1,8 @@
-"""The Mahony complementary filter: synthetic constant rotations, and the real x-io recording.
+"""x-io's Fusion through fusion_ahrs: synthetic constant rotations, rejection of a disturbed
+magnetometer, the x-io reader, and the real x-io recording.
 
-Run with ``-s`` to see the figures measured on the real file.
+Run with ``-s`` to see the figures measured on the real file (the comparison with the former
+hand-written Mahony filter is ``benchmarks/imu_xio.py``).
 """
 
 from __future__ import annotations
@@ -11,7 +13,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from fusepose.capture.ahrs import gravity_angle, heading, mahony_filter, read_xio_csv
+from fusepose.capture.ahrs import fusion_ahrs, gravity_angle, heading, read_xio_csv
 from fusepose.io_formats import FormatError
 from fusepose.rotations import quat_apply, quat_conj, quat_geodesic, quat_mul, rotvec_to_quat
 
@@ -20,8 +22,9 @@ def constant_rotation(N: int = 2000, rate: float = 100.0):
     """Three sensors turning at constant body rates from known orientations, ``(N, 3, ...)``."""
     t = torch.arange(N, dtype=torch.float64) / rate
     omega = torch.tensor([[0.0, 0.0, 1.0], [0.3, -0.5, 0.2], [1.5, 0.4, -0.8]], dtype=torch.float64)
-    q0 = rotvec_to_quat(torch.tensor([[0.0, 0.0, 0.0], [0.2, -0.1, 1.0], [-0.4, 0.3, -2.0]],
-                                     dtype=torch.float64))
+    q0 = rotvec_to_quat(
+        torch.tensor([[0.0, 0.0, 0.0], [0.2, -0.1, 1.0], [-0.4, 0.3, -2.0]], dtype=torch.float64)
+    )
     q_true = quat_mul(q0.expand(N, 3, 4), rotvec_to_quat(t[:, None, None] * omega))
     up = torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64).expand(N, 3, 3)
     dip = math.radians(60.0)
@@ -32,40 +35,65 @@ def constant_rotation(N: int = 2000, rate: float = 100.0):
 
 
 @pytest.mark.parametrize("with_mag", [True, False])
-def test_constant_rotation_is_recovered(with_mag: bool) -> None:
+def test_constant_rotation_is_followed(with_mag: bool) -> None:
     t, gyro, accel, mag, q_true = constant_rotation()
-    q0 = None if with_mag else q_true[0]
-    q = mahony_filter(gyro, accel, t, mag if with_mag else None, q0=q0)
+    q0 = "first" if with_mag else q_true[0]  # without a magnetometer the heading is not observed
+    q = fusion_ahrs(gyro, accel * 9.81, t, mag if with_mag else None, q0=q0)
     assert q.shape == (2000, 3, 4) and q.dtype == torch.float64
     err = torch.rad2deg(quat_geodesic(q, q_true))
-    assert float(err.max()) < 0.1, float(err.max())  # integration error of 10 ms steps
+    print(f"\nmag {with_mag}: error max {float(err.max()):.3f} deg, last {err[-1].tolist()}")
+    assert float(err.max()) < 1.5, float(err.max())  # Fusion's gain 0.5 lags a turning sensor
     assert bool((q[..., 3] >= 0).all())
 
 
-def test_tilt_and_heading_errors_decay_and_a_gyro_bias_is_learnt() -> None:
+def test_tilt_error_decays_and_a_disturbed_field_is_not_followed() -> None:
     t, gyro, accel, mag, q_true = constant_rotation(N=3000)
     wrong = quat_mul(q_true[0], rotvec_to_quat(torch.tensor([0.3, -0.2, 0.5], dtype=torch.float64)))
-    bias = torch.tensor([0.02, -0.01, 0.03], dtype=torch.float64)
-    q = mahony_filter(gyro + bias, accel, t, mag, kp=2.0, ki=0.3, q0=wrong)
+    q = fusion_ahrs(gyro, accel, t, mag, q0=wrong)
     err = torch.rad2deg(quat_geodesic(q, q_true))
     assert float(err[0].min()) > 20.0
-    assert float(err[-500:].max()) < 0.5, float(err[-500:].max())
+    assert float(err[-500:].max()) < 1.5, float(err[-500:].max())
+    # a magnet nearby for 10 s: the field turns by 60 deg and grows by 30 %
+    bad = (t > 10) & (t < 20)
+    turn = rotvec_to_quat(torch.tensor([0.0, 0.0, math.radians(60.0)], dtype=torch.float64))
+    disturbed = mag.clone()
+    disturbed[bad] = 1.3 * quat_apply(turn.expand(int(bad.sum()), 3, 4), mag[bad])
+    for gate, limit in ((0.05, 2.0), (None, None)):
+        q = fusion_ahrs(
+            gyro, accel, t, disturbed, q0=q_true[0], mag_gate=gate, recovery_trigger_s=2.0
+        )
+        e = float(torch.rad2deg(quat_geodesic(q, q_true))[bad].max())
+        print(f"\nmag_gate {gate}: error during the disturbance up to {e:.1f} deg")
+        if limit is not None:
+            assert e < limit
+        else:
+            assert e > 10.0  # Fusion alone re-trusts the field after its recovery period
 
 
 def test_bad_shapes_and_times_raise() -> None:
     t, gyro, accel, mag, _ = constant_rotation(N=10)
     with pytest.raises(ValueError, match="same shape"):
-        mahony_filter(gyro, accel[:, :2], t)
+        fusion_ahrs(gyro, accel[:, :2], t)
     with pytest.raises(ValueError, match="times must increase"):
-        mahony_filter(gyro, accel, t.flip(0))
+        fusion_ahrs(gyro, accel, t.flip(0))
     with pytest.raises(ValueError, match="mag must have shape"):
-        mahony_filter(gyro, accel, t, mag[..., :2])
+        fusion_ahrs(gyro, accel, t, mag[..., :2])
+    with pytest.raises(ValueError, match="q0 must be"):
+        fusion_ahrs(gyro, accel, t, q0="last")
 
 
 def test_xio_reader_names_the_bad_cell(tmp_path: Path) -> None:
-    header = ",".join(["Time (s)", "Gyroscope X (deg/s)", "Gyroscope Y (deg/s)",
-                       "Gyroscope Z (deg/s)", "Accelerometer X (g)", "Accelerometer Y (g)",
-                       "Accelerometer Z (g)"])
+    header = ",".join(
+        [
+            "Time (s)",
+            "Gyroscope X (deg/s)",
+            "Gyroscope Y (deg/s)",
+            "Gyroscope Z (deg/s)",
+            "Accelerometer X (g)",
+            "Accelerometer Y (g)",
+            "Accelerometer Z (g)",
+        ]
+    )
     p = tmp_path / "sensor_data.csv"
     p.write_text(header + "\n0,0,0,0,0,0,1\n0.01,180,0,0,0,0,1\n")
     d = read_xio_csv(p)
@@ -78,7 +106,9 @@ def test_xio_reader_names_the_bad_cell(tmp_path: Path) -> None:
         read_xio_csv(p)
 
 
-def quiet_segments(gyro_dps: torch.Tensor, accel_g: torch.Tensor, window: int) -> list[tuple[int, int]]:
+def quiet_segments(
+    gyro_dps: torch.Tensor, accel_g: torch.Tensor, window: int
+) -> list[tuple[int, int]]:
     """``[start, stop)`` stretches where every ``window``-sample window is still."""
     still = (gyro_dps.norm(dim=-1) < 3.0) & ((accel_g.norm(dim=-1) - 1.0).abs() < 0.03)
     full = still.float().unfold(0, window, 1).amin(-1).bool()
@@ -100,15 +130,17 @@ def test_real_xio_recording_gravity_and_still_heading(shared_data: Path) -> None
     for a, b in segs:
         quiet[a:b] = True
     for name, mag in (("gyro+accel", None), ("gyro+accel+mag", d.mag[:, None])):
-        q = mahony_filter(d.gyro[:, None], d.accel[:, None], d.times, mag)[:, 0]
+        q = fusion_ahrs(d.gyro[:, None], d.accel[:, None], d.times, mag)[:, 0]
         angle = torch.rad2deg(gravity_angle(q, d.accel))[quiet]
         h = torch.rad2deg(heading(q))
         drift = [abs((float(h[b - 1] - h[a]) + 180.0) % 360.0 - 180.0) for a, b in long]
-        print(f"\n{name}: gravity vs accelerometer in quiet periods ({int(quiet.sum())} samples): "
-              f"median {angle.median():.2f} deg, p95 {angle.quantile(0.95):.2f}, max "
-              f"{angle.max():.2f}; heading change over still stretches (> 5 s) "
-              f"{[round(x, 2) for x in drift]} deg")
-        # measured: median 0.20, p95 1.20 deg (max 8 deg: the first samples after a movement)
+        print(
+            f"\n{name}: gravity vs accelerometer in quiet periods ({int(quiet.sum())} samples): "
+            f"median {angle.median():.2f} deg, p95 {angle.quantile(0.95):.2f}, max "
+            f"{angle.max():.2f}; heading change over still stretches (> 5 s) "
+            f"{[round(x, 2) for x in drift]} deg"
+        )
+        # measured: median 0.21, p95 1.31 deg (max 8 deg: the first samples after a movement)
         assert float(angle.median()) < 0.5 and float(angle.quantile(0.95)) < 2.0
-        # measured: <= 0.36 deg (gyro only) and <= 1.4 deg (with the magnetometer, gated)
+        # measured: <= 0.29 deg (gyro only) and <= 1.7 deg (with the magnetometer, gated)
         assert max(drift) < 3.0

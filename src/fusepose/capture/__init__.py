@@ -4,11 +4,14 @@
   onto fusepose skeletons; OpenPose JSON folders read into arrays.
 - :mod:`~fusepose.capture.imu_files`: the IMU orientation CSV, the calibration offsets file,
   resampling onto camera frames.
-- :mod:`~fusepose.capture.ahrs`: orientation from raw gyro/accelerometer/magnetometer samples.
+- :mod:`~fusepose.capture.ahrs`: orientation from raw gyro/accelerometer/magnetometer samples
+  (x-io's Fusion).
+- :mod:`~fusepose.capture.xsens`: Xsens MT Manager exports and their sensor map.
+- :mod:`~fusepose.capture.imu_step`: the IMU step of the pipeline (``"auto"`` offsets and clock).
 - :mod:`~fusepose.capture.pipeline`: :func:`fuse_capture` and :class:`CaptureResult` exports.
 """
 
-from fusepose.capture.ahrs import mahony_filter, read_xio_csv
+from fusepose.capture.ahrs import fusion_ahrs, read_xio_csv
 from fusepose.capture.imu_files import (
     ImuCalibration,
     ImuStream,
@@ -28,8 +31,20 @@ from fusepose.capture.keypoints import (
 from fusepose.capture.pipeline import CaptureResult, fuse_capture
 
 __all__ = [
-    "CaptureResult", "Detections", "ImuCalibration", "ImuStream", "KeypointMap", "fuse_capture",
-    "keypoint_map", "mahony_filter", "map_keypoints", "read_imu_calibration", "read_imu_csv",
-    "read_openpose_folders", "read_xio_csv", "resample_orientations", "write_imu_calibration",
+    "CaptureResult",
+    "Detections",
+    "ImuCalibration",
+    "ImuStream",
+    "KeypointMap",
+    "fuse_capture",
+    "fusion_ahrs",
+    "keypoint_map",
+    "map_keypoints",
+    "read_imu_calibration",
+    "read_imu_csv",
+    "read_openpose_folders",
+    "read_xio_csv",
+    "resample_orientations",
+    "write_imu_calibration",
     "write_imu_csv",
 ]

@@ -1,31 +1,23 @@
-"""Orientation from raw IMU samples: a Mahony complementary filter, and the x-io CSV reader.
+"""Orientation from raw IMU samples through x-io's Fusion AHRS (``imufusion``), and the x-io CSV.
 
-The filter (Mahony, Hamel and Pflimlin 2008, "Nonlinear complementary filters on the special
-orthogonal group") integrates the gyroscope and pulls the estimate towards the directions the
-accelerometer (gravity) and, optionally, the magnetometer (north) observe:
+:func:`fusion_ahrs` runs Fusion (a revised Madgwick filter: gyroscope bias while still,
+acceleration and magnetic rejection with recovery) per sensor, with what a capture needs around
+it: per-sample intervals, an accelerometer in any unit, an initial orientation from the first
+sample instead of Fusion's 3 s initialisation (which assumes a still sensor), a magnetometer
+magnitude gate (Fusion's rejection compares directions only) and an optional stillness gate for
+the tilt correction. ``q`` is the sensor-to-world rotation (xyzw): ``v_world = q v_sensor q^-1``,
+z up, and with a magnetometer x towards magnetic north's horizontal component (without one the
+initial heading is 0 and the heading is the gyroscope's).
 
-- ``q`` is the sensor-to-world rotation (xyzw): ``v_world = q v_sensor q^-1``. The world is z-up
-  and, with a magnetometer, x points to magnetic north's horizontal component (without one, the
-  initial heading is 0 and the heading is the gyroscope's alone).
-- error ``e = a x v + m x w`` with ``v = R^T e_z`` the estimated up direction in the sensor frame
-  and ``w`` the estimated north field (``R^T [|h_xy|, 0, h_z]``, ``h = R m``), both from the
-  estimate and the samples at the same time ``n-1``; corrected rate ``omega + kp e + ki int(e)``
-  (``omega`` the mean of samples ``n-1`` and ``n``) integrated over ``[t_{n-1}, t_n]`` to first
-  order, renormalised.
-- the magnetometer corrects the heading only (its error is projected on the up axis), so a
-  disturbed field cannot tilt the estimate;
-- an accelerometer sample far from 1 g (``accel_gate``) does not correct the tilt (the body is
-  accelerating), a field far from its median strength (``mag_gate``) does not correct the heading
-  (a magnetic disturbance); the initial orientation comes from the first sample (TRIAD).
-
-The recursion is sequential in time, so the samples are a Python loop (unavoidable); every step
-is vectorised over the sensors. The loop runs on float64 numpy arrays of shape ``(K,)``: per step
-they cost about a microsecond an operation where tiny torch tensors cost several, which makes
-the 13,500-sample real recording take about a second instead of many.
+Fusion replaces the hand-written Mahony filter fusepose had: on the shared x-io recording the two
+are within 0.1-0.5 degree of each other (docs/imu.md), on the gaitmap foot recording Fusion's
+orientation is 2-3 degrees (median) from the foot markers where Mahony's is 8; the Mahony filter
+lives on in ``benchmarks/_mahony.py`` as the reference of that comparison.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from os import PathLike
 from pathlib import Path
@@ -42,14 +34,7 @@ def _normalize(v: np.ndarray) -> np.ndarray:
     return v / np.where(n > 0, n, 1.0)
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``(K, 3) x (K, 3)``: np.cross without its per-call overhead (it sits in the sample loop)."""
-    a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
-    b0, b1, b2 = b[:, 0], b[:, 1], b[:, 2]
-    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], -1)
-
-
-def _initial(acc: np.ndarray, mag: np.ndarray | None) -> np.ndarray:
+def initial_orientation(acc: np.ndarray, mag: np.ndarray | None = None) -> np.ndarray:
     """``(K, 4)`` xyzw from the first accelerometer (and magnetometer) sample, TRIAD."""
     z = _normalize(acc)
     ref = mag if mag is not None else np.broadcast_to([1.0, 0.0, 0.0], acc.shape)
@@ -62,99 +47,154 @@ def _initial(acc: np.ndarray, mag: np.ndarray | None) -> np.ndarray:
     return roma.rotmat_to_unitquat(torch.from_numpy(np.ascontiguousarray(R))).numpy()
 
 
-def mahony_filter(
+# ------------------------------------------------------------------ x-io's Fusion (imufusion)
+def fusion_ahrs(
     gyro: torch.Tensor,
     accel: torch.Tensor,
     times: torch.Tensor,
     mag: torch.Tensor | None = None,
-    kp: float = 1.0,
-    ki: float = 0.0,
-    accel_gate: float = 0.1,
-    mag_gate: float = 0.05,
-    q0: torch.Tensor | None = None,
+    gain: float = 0.5,
+    acceleration_rejection: float = 10.0,
+    magnetic_rejection: float = 10.0,
+    recovery_trigger_s: float = 5.0,
+    gyroscope_range: float = 2000.0,
+    gyro_bias: bool = True,
+    mag_gate: float | None = 0.05,
+    still_gate: float | None = None,
+    q0: torch.Tensor | str | None = "first",
 ) -> torch.Tensor:
-    """Orientation of ``K`` sensors from raw samples.
+    """Orientation of ``K`` sensors from raw samples through x-io's Fusion AHRS (``imufusion``).
+
+    Fusion is a revised Madgwick filter with gyroscope bias estimation while still
+    (``imufusion.Bias``), acceleration and magnetic rejection with recovery, and an initialisation
+    that ramps the gain down over its first 3 s (without a magnetometer the heading starts at 0).
+    The world is north-west-up (z up; with a magnetometer x is magnetic north's horizontal
+    component), the convention of :func:`initial_orientation`.
 
     Args:
         gyro: ``(N, K, 3)`` angular rate in rad/s, sensor frame.
-        accel: ``(N, K, 3)`` specific force (any unit: only its direction and its size relative to
-            the median size, taken as 1 g, are used).
-        times: ``(N,)`` seconds, increasing.
-        mag: optional ``(N, K, 3)`` magnetic field (any unit).
-        kp, ki: proportional and integral gains (rad/s per unit error); ``kp`` sets how fast tilt
-            (and heading) errors decay, ``ki`` learns a gyroscope bias.
-        accel_gate: skip the tilt correction where ``| |a| / g - 1 |`` exceeds this.
-        mag_gate: skip the heading correction where ``|m|`` is off its median by more than this
-            fraction (a magnetic disturbance: the real x-io recording drops from 44 to 38 uT).
-        q0: optional ``(K, 4)`` initial orientation; from the first sample when None.
+        accel: ``(N, K, 3)`` specific force, any unit (scaled to g by its median size per sensor).
+        times: ``(N,)`` seconds, increasing (each step uses its own interval).
+        mag: optional ``(N, K, 3)`` magnetic field, any unit.
+        gain: Fusion's gain (its default 0.5).
+        acceleration_rejection, magnetic_rejection: degrees of disagreement beyond which the
+            accelerometer / magnetometer is ignored (0 disables).
+        recovery_trigger_s: seconds of rejection after which the filter recovers (re-trusts).
+        gyroscope_range: deg/s; readings near it trigger the overrange recovery.
+        gyro_bias: remove the gyroscope bias learnt while still (``imufusion.Bias``).
+        mag_gate: a magnetometer sample whose size is off the median by more than this fraction
+            is not given to the filter (a magnetic disturbance: Fusion's own rejection compares
+            directions only, and after ``recovery_trigger_s`` trusts a disturbed field again;
+            on the x-io recording its heading then jumps by 150 degrees). None gives every sample.
+        still_gate: rad/s; where the gyroscope turns faster the accelerometer does not correct the
+            tilt (the filter is given its own gravity estimate instead): on a foot or a swinging
+            limb the centripetal acceleration biases the accelerometer in every stride, and only
+            the quasi-static stance phases show gravity. None corrects with every sample.
+        q0: the initial orientation: ``"first"`` (default) from the first accelerometer (and
+            magnetometer) sample, (:func:`initial_orientation`); a ``(K, 4)`` tensor (xyzw); both
+            skip Fusion's initialisation and give ``q0`` as the first output. None runs Fusion's
+            own initialisation, 3 s of a high gain ramping down, which assumes the sensor still
+            for those seconds (on the gaitmap foot recording, whose walk starts after 1.8 s, it
+            leaves 5-12 degrees of tilt error for 10 s).
 
     Returns:
         ``(N, K, 4)`` sensor-to-world unit quaternions (xyzw, ``w >= 0``), in ``gyro``'s dtype.
     """
+    import imufusion
+
     if gyro.ndim != 3 or gyro.shape[-1] != 3 or accel.shape != gyro.shape:
-        raise ValueError(f"gyro and accel must have the same shape (N, K, 3), got "
-                         f"{tuple(gyro.shape)} and {tuple(accel.shape)}")
+        raise ValueError(
+            f"gyro and accel must have the same shape (N, K, 3), got "
+            f"{tuple(gyro.shape)} and {tuple(accel.shape)}"
+        )
     if mag is not None and mag.shape != gyro.shape:
         raise ValueError(f"mag must have shape {tuple(gyro.shape)}, got {tuple(mag.shape)}")
     if times.shape != gyro.shape[:1]:
         raise ValueError(f"times must have shape ({gyro.shape[0]},), got {tuple(times.shape)}")
-    w_all = gyro.detach().to(torch.float64).cpu().numpy()
+    t = times.detach().to(torch.float64).cpu().numpy()
+    dts = np.diff(t)
+    if np.any(dts <= 0):
+        raise ValueError("times must increase")
+    N, K = gyro.shape[:2]
+    rate = 1.0 / float(np.median(dts)) if N > 1 else 100.0
+    w_all = np.degrees(gyro.detach().to(torch.float64).cpu().numpy())
     a_all = accel.detach().to(torch.float64).cpu().numpy()
+    a_all = a_all / np.median(np.linalg.norm(a_all, axis=-1), axis=0)[None, :, None]
     m_all = m_ok = None
     if mag is not None:
         m_all = mag.detach().to(torch.float64).cpu().numpy()
+    if isinstance(q0, str):
+        if q0 != "first":
+            raise ValueError(f"q0 must be 'first', None or a (K, 4) tensor, got {q0!r}")
+        q0 = torch.from_numpy(
+            initial_orientation(
+                _normalize(a_all[0]), None if m_all is None else _normalize(m_all[0])
+            )
+        )
+    if mag is not None:
         m_norm = np.linalg.norm(m_all, axis=-1)
-        m_ok = np.abs(m_norm / np.median(m_norm, axis=0) - 1.0) <= mag_gate  # (N, K)
-        m_all = _normalize(m_all)
-    t = times.detach().to(torch.float64).cpu().numpy()
-    if np.any(np.diff(t) <= 0):
-        raise ValueError("times must increase")
-    g = np.median(np.linalg.norm(a_all, axis=-1), axis=0)  # (K,) the unit of 1 g
-    quiet_ok = np.abs(np.linalg.norm(a_all, axis=-1) / g - 1.0) <= accel_gate  # (N, K)
-    a_all = _normalize(a_all)
-    N, K = w_all.shape[:2]
-    q = (_initial(a_all[0], None if m_all is None else m_all[0]) if q0 is None
-         else q0.detach().to(torch.float64).cpu().numpy().copy())
-    x, y, z, w = (q[:, i].copy() for i in range(4))
-    integral = np.zeros((K, 3))
+        m_ok = (
+            np.ones_like(m_norm, dtype=bool)
+            if mag_gate is None
+            else (np.abs(m_norm / np.median(m_norm, axis=0) - 1.0) <= mag_gate)
+        )
     out = np.empty((N, K, 4))
-    out[0] = np.stack([x, y, z, w], -1)
-    for n in range(1, N):
-        dt = t[n] - t[n - 1]
-        # the error at sample n-1, where q is: estimated up (third row of R) in the sensor frame
-        v = np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)
-        e = _cross(a_all[n - 1], v) * quiet_ok[n - 1][:, None]
-        if m_all is not None:
-            mm = m_all[n - 1]
-            r00, r01, r02 = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
-            r10, r11, r12 = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
-            r20, r21, r22 = v[:, 0], v[:, 1], v[:, 2]
-            h = np.stack([r00 * mm[:, 0] + r01 * mm[:, 1] + r02 * mm[:, 2],
-                          r10 * mm[:, 0] + r11 * mm[:, 1] + r12 * mm[:, 2],
-                          r20 * mm[:, 0] + r21 * mm[:, 1] + r22 * mm[:, 2]], -1)
-            bx, bz = np.hypot(h[:, 0], h[:, 1]), h[:, 2]
-            north = np.stack([r00 * bx + r20 * bz, r01 * bx + r21 * bz, r02 * bx + r22 * bz], -1)
-            e_mag = _cross(mm, north)
-            e_mag = (e_mag * v).sum(-1, keepdims=True) * v  # heading only: tilt is gravity's
-            e = e + e_mag * m_ok[n - 1][:, None]
-        integral += ki * e * dt
-        om = w_all[n - 1] * 0.5 + w_all[n] * 0.5 + kp * e + integral
-        hx, hy, hz = om[:, 0] * (0.5 * dt), om[:, 1] * (0.5 * dt), om[:, 2] * (0.5 * dt)
-        # q <- q (x) (h, 1), Hamilton product, xyzw
-        x, y, z, w = (w * hx + x + y * hz - z * hy, w * hy - x * hz + y + z * hx,
-                      w * hz + x * hy - y * hx + z, w - x * hx - y * hy - z * hz)
-        s = 1.0 / np.sqrt(x * x + y * y + z * z + w * w)
-        x, y, z, w = x * s, y * s, z * s, w * s
-        out[n] = np.stack([x, y, z, w], -1)
+    for k in range(K):
+        ahrs = imufusion.Ahrs()
+        ahrs.set_settings(
+            imufusion.AhrsSettings(
+                sample_rate=rate,
+                convention=imufusion.CONVENTION_NWU,
+                gain=gain,
+                gyroscope_range=gyroscope_range,
+                acceleration_rejection=acceleration_rejection,
+                magnetic_rejection=magnetic_rejection if mag is not None else 0.0,
+                rejection_timeout=recovery_trigger_s,  # seconds (measured: 1.0 at 100 Hz = 100 samples)
+            )
+        )
+        bias = None
+        if gyro_bias:
+            bias = imufusion.Bias()
+            bias.set_settings(imufusion.BiasSettings(sample_rate=rate))
+        start = 0
+        if q0 is not None:
+            x, y, z, w = q0[k].detach().to(torch.float64).cpu().tolist()
+            ahrs.set_quaternion(np.array([w, x, y, z]))
+            ahrs.skip_startup()
+            out[0, k] = [x, y, z, w]
+            start = 1
+        for n in range(start, N):
+            ahrs.set_sample_period(float(dts[n - 1]) if n > 0 else 1.0 / rate)
+            g = w_all[n, k] if bias is None else bias.update(w_all[n, k])
+            acc = a_all[n, k]
+            if (
+                still_gate is not None
+                and not ahrs.get_flags().startup
+                and (np.linalg.norm(w_all[n, k]) > math.degrees(still_gate))
+            ):
+                acc = ahrs.get_gravity()  # no tilt correction while turning fast
+            if m_all is None or not m_ok[n, k]:
+                ahrs.update_no_magnetometer(g, acc)
+            else:
+                ahrs.update(g, acc, m_all[n, k])
+            q = ahrs.get_quaternion()
+            out[n, k] = (q[1], q[2], q[3], q[0])
     out = np.where(out[..., 3:] < 0, -out, out)
     return torch.from_numpy(out).to(gyro.dtype).to(gyro.device)
 
 
 # ------------------------------------------------------------------ x-io sensor_data.csv
 XIO_COLUMNS = (
-    "Time (s)", "Gyroscope X (deg/s)", "Gyroscope Y (deg/s)", "Gyroscope Z (deg/s)",
-    "Accelerometer X (g)", "Accelerometer Y (g)", "Accelerometer Z (g)",
-    "Magnetometer X (uT)", "Magnetometer Y (uT)", "Magnetometer Z (uT)",
+    "Time (s)",
+    "Gyroscope X (deg/s)",
+    "Gyroscope Y (deg/s)",
+    "Gyroscope Z (deg/s)",
+    "Accelerometer X (g)",
+    "Accelerometer Y (g)",
+    "Accelerometer Z (g)",
+    "Magnetometer X (uT)",
+    "Magnetometer Y (uT)",
+    "Magnetometer Z (uT)",
 )
 
 
@@ -189,8 +229,10 @@ def read_xio_csv(path: str | PathLike[str], dtype: torch.dtype = torch.float64) 
             continue
         cells = line.split(",")
         if len(cells) != width:
-            raise FormatError(f"{path}:{n}:{min(len(cells), width) + 1}: expected {width} columns, "
-                              f"got {len(cells)}")
+            raise FormatError(
+                f"{path}:{n}:{min(len(cells), width) + 1}: expected {width} columns, "
+                f"got {len(cells)}"
+            )
         try:
             rows.append([float(c) for c in cells])
         except ValueError:

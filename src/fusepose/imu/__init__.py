@@ -23,7 +23,11 @@ from fusepose.imu.alignment import (
 from fusepose.imu.calibration import TWIST_SOURCES, ImuCalibration, default_rest_frames
 from fusepose.imu.resample import resample_orientations
 from fusepose.imu.time_sync import ClockDriftWarning, TimeOffset, estimate_time_offset
-from fusepose.imu.vision_calibration import calibrate_from_vision, fit_bone_axes
+from fusepose.imu.vision_calibration import (
+    calibrate_from_orientations,
+    calibrate_from_vision,
+    fit_bone_axes,
+)
 
 __all__ = [
     "IMU_SETS",
@@ -33,6 +37,7 @@ __all__ = [
     "TimeOffset",
     "average_quaternions",
     "calibrate",
+    "calibrate_from_orientations",
     "calibrate_from_vision",
     "default_rest_frames",
     "estimate_time_offset",
