@@ -217,7 +217,11 @@ class ImuCalibration:
                 tables = tomllib.loads(text)
             except tomllib.TOMLDecodeError as e:
                 m = re.search(r"line (\d+), column (\d+)", str(e))
-                where = f"{m.group(1)}:{m.group(2)}" if m else "1:1"
+                if m:
+                    where = f"{m.group(1)}:{m.group(2)}"
+                else:  # "(at end of document)"
+                    rows = text.rstrip("\n").split("\n")
+                    where = f"{len(rows)}:{len(rows[-1]) + 1}"
                 raise FormatError(f"{path}:{where}: not valid TOML: {e}") from None
             lines = _toml_lines(text)
         return _from_tables(tables, lines, path, dtype)
