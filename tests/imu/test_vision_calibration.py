@@ -12,9 +12,9 @@ from pathlib import Path
 
 import pytest
 import torch
-from imu_scene import FPS
 
 from fusepose.capture.imu_files import read_imu_calibration
+from fusepose.data.synthetic.imu_capture import CAMERA_FPS as FPS
 from fusepose.data.synthetic.imu_sim import ImuSuitConfig, bone_direction_error, simulate_imus
 from fusepose.data.synthetic.motion import generate_sequence, make_subjects
 from fusepose.fusion import kine_fuse
