@@ -5,6 +5,8 @@ offset from the capture itself.
 - :mod:`~fusepose.imu.calibration`: :class:`ImuCalibration` (offsets, ``apply``, TOML/JSON files).
 - :mod:`~fusepose.imu.vision_calibration`: :func:`calibrate_from_vision`, heading drift.
 - :mod:`~fusepose.imu.time_sync`: :func:`estimate_time_offset`, clock-rate check.
+- :mod:`~fusepose.imu.drift`: the heading-drift track.
+- :mod:`~fusepose.imu.orientation_calibration`: offsets from full orientations (markers).
 - :mod:`~fusepose.imu.resample`: orientation streams onto camera frames.
 """
 
@@ -21,13 +23,10 @@ from fusepose.imu.alignment import (
     sensor_to_bone_offsets,
 )
 from fusepose.imu.calibration import TWIST_SOURCES, ImuCalibration, default_rest_frames
+from fusepose.imu.orientation_calibration import calibrate_from_orientations
 from fusepose.imu.resample import resample_orientations
 from fusepose.imu.time_sync import ClockDriftWarning, TimeOffset, estimate_time_offset
-from fusepose.imu.vision_calibration import (
-    calibrate_from_orientations,
-    calibrate_from_vision,
-    fit_bone_axes,
-)
+from fusepose.imu.vision_calibration import calibrate_from_vision, fit_bone_axes
 
 __all__ = [
     "IMU_SETS",

@@ -39,13 +39,10 @@ import roma
 import torch
 
 from fusepose._checks import check_last_dims
+from fusepose.imu._frames import rotmat, rz
 from fusepose.imu.alignment import _bone_table, normalize_readings
-from fusepose.imu.calibration import (
-    ImuCalibration,
-    default_rest_frames,
-    heading_quat,
-    turn_heading,
-)
+from fusepose.imu.calibration import ImuCalibration, default_rest_frames, turn_heading
+from fusepose.imu.drift import heading_track
 from fusepose.rotations import (
     quat_apply,
     quat_between,
@@ -68,29 +65,6 @@ _SCALE = (
 _BENDS = {"right_thigh": -1.0, "left_thigh": -1.0, "right_upper_arm": 1.0, "left_upper_arm": 1.0}
 _MIN_BENT_FRAMES = 30
 _MIN_BEND_DEG = 15.0
-
-
-def _rotmat(q: torch.Tensor) -> torch.Tensor:
-    x, y, z, w = q.unbind(-1)
-    return torch.stack(
-        [
-            1 - 2 * (y * y + z * z),
-            2 * (x * y - w * z),
-            2 * (x * z + w * y),
-            2 * (x * y + w * z),
-            1 - 2 * (x * x + z * z),
-            2 * (y * z - w * x),
-            2 * (x * z - w * y),
-            2 * (y * z + w * x),
-            1 - 2 * (x * x + y * y),
-        ],
-        -1,
-    ).reshape(*q.shape[:-1], 3, 3)
-
-
-def _rz(psi: torch.Tensor) -> torch.Tensor:
-    c, s, o, i = torch.cos(psi), torch.sin(psi), torch.zeros_like(psi), torch.ones_like(psi)
-    return torch.stack([c, -s, o, s, c, o, o, o, i], -1).reshape(*psi.shape, 3, 3)
 
 
 def _cube_rotations(dtype) -> torch.Tensor:
@@ -152,7 +126,7 @@ def fit_bone_axes(
             wa = w[..., None] * d
             A = (wa[..., 0] * v[..., 0] + wa[..., 1] * v[..., 1]).sum(1)
             B = (wa[..., 1] * v[..., 0] - wa[..., 0] * v[..., 1]).sum(1)
-            return _rz(torch.atan2(B, A))
+            return rz(torch.atan2(B, A))
         M = torch.einsum("stk,tki,stkj->skij", w, d, v)
         U, _, Vh = torch.linalg.svd(M)
         sign = torch.sign(torch.det(U @ Vh))
@@ -161,7 +135,7 @@ def fit_bone_axes(
 
     K = d.shape[1]
     psi = torch.arange(_GRID, dtype=d.dtype) * (2 * math.pi / _GRID)
-    R = _rz(psi)[:, None].expand(_GRID, K, 3, 3)
+    R = rz(psi)[:, None].expand(_GRID, K, 3, 3)
     if not heading_only:
         R = torch.cat([R, _cube_rotations(d.dtype)[:, None].expand(24, K, 3, 3)])
     S = R.shape[0]
@@ -288,13 +262,13 @@ def calibrate_from_vision(
             f"sensors {few} have fewer than 10 frames with both a reading and a "
             "triangulated bone: cannot calibrate them"
         )
-    R_s = _rotmat(torch.where(ok[..., None], q_s, q_s.new_tensor([0.0, 0, 0, 1])))
+    R_s = rotmat(torch.where(ok[..., None], q_s, q_s.new_tensor([0.0, 0, 0, 1])))
     R_ref, u, err, w = fit_bone_axes(d, R_s, ok, heading_only)
     track = None
     if window_s is not None:  # alternate the heading track and the bone axis
         for _ in range(3):
-            track = _heading_track(R_ref, R_s, u, d, torch.where(w > 0.1, w, 0.0), window_s, fps)
-            Rt = _rz(track) @ R_ref
+            track = heading_track(R_ref, R_s, u, d, torch.where(w > 0.1, w, 0.0), window_s, fps)
+            Rt = rz(track) @ R_ref
             local = torch.einsum("tkji,tklj,tkl->tki", R_s, Rt, d)
             u = safe_normalize((w[..., None] * local).sum(0))
             err = vector_angle(torch.einsum("tkij,tkjl,kl->tki", Rt, R_s, u), d)
@@ -369,96 +343,4 @@ def _twists(G0, d, pose, ok, w, r_hat, joints, names, skeleton, rest, table):
     return tau, tuple(source)
 
 
-def _heading_track(R_ref, R_s, u, d, wt, window_s: float, fps: float) -> torch.Tensor:
-    """Heading ``(T, K)`` rad of the reference over sliding windows (module docstring)."""
-    T, K = wt.shape
-    v = torch.einsum("kij,tkjl,kl->tki", R_ref, R_s, u)  # predicted bone, world, no drift
-    t = torch.arange(T, dtype=d.dtype) / fps
-    step = window_s / 4
-    centres = torch.arange(0.0, float(t[-1]) + step, step, dtype=d.dtype)
-    member = ((t[None] - centres[:, None]).abs() <= window_s / 2).to(d.dtype)  # (C, T)
-    wd = wt[..., None] * d
-    A = member @ (wd[..., 0] * v[..., 0] + wd[..., 1] * v[..., 1])  # (C, K)
-    B = member @ (wd[..., 1] * v[..., 0] - wd[..., 0] * v[..., 1])
-    horiz = member @ (wt * torch.linalg.vector_norm(v[..., :2], dim=-1))
-    delta = torch.atan2(B, A)
-    enough = horiz > 5.0  # windows where the bone moved: else keep the neighbours' heading
-    delta = torch.where(enough, delta, torch.nan)
-    track = torch.zeros(T, K, dtype=d.dtype)
-    for k in range(K):
-        ok = torch.isfinite(delta[:, k])
-        if not bool(ok.any()):
-            continue
-        c, a = centres[ok], delta[ok, k]
-        a = a[0] + torch.cumsum(
-            torch.remainder(torch.diff(a, prepend=a[:1]) + math.pi, 2 * math.pi) - math.pi, 0
-        )  # unwrap
-        track[:, k] = _interp(t, c, a)
-    return track
-
-
-def _interp(x: torch.Tensor, xp: torch.Tensor, fp: torch.Tensor) -> torch.Tensor:
-    """Linear interpolation, constant beyond the ends (``numpy.interp``)."""
-    if xp.numel() == 1:
-        return fp.expand_as(x).clone()
-    i = torch.searchsorted(xp, x).clamp(1, xp.numel() - 1)
-    x0, x1, f0, f1 = xp[i - 1], xp[i], fp[i - 1], fp[i]
-    s = ((x - x0) / (x1 - x0)).clamp(0.0, 1.0)
-    return f0 + s * (f1 - f0)
-
-
-def calibrate_from_orientations(
-    q_sensor: torch.Tensor, q_world: torch.Tensor, heading_only: bool = True, iterations: int = 30
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """``q_ref`` and ``q_bone`` ``(K, 4)`` from full segment orientations (markers, a reference
-    system), least squares on ``q_world(t) = q_ref (x) q_sensor(t) (x) q_bone^-1`` (Eq. 5).
-
-    Alternates the two closed forms (``q_bone``: the chordal mean of
-    ``q_world^-1 q_ref q_sensor``; ``q_ref``: the heading, or the chordal mean, of
-    ``q_world q_bone q_sensor^-1``) from 8 starting headings, keeping the best.
-
-    Args:
-        q_sensor: ``(T, K, 4)`` xyzw readings in each sensor's reference frame (NaN: missing).
-        q_world: ``(T, K, 4)`` the segments' orientations in the world (NaN: missing).
-        heading_only: ``q_ref`` a heading about the vertical (gravity shared).
-    """
-    from fusepose.imu.alignment import average_quaternions
-
-    check_last_dims(q_sensor, "q_sensor", (None, 4))
-    if q_world.shape != q_sensor.shape or q_sensor.ndim != 3:
-        raise ValueError(
-            f"q_sensor and q_world must both be (T, K, 4), got "
-            f"{tuple(q_sensor.shape)} and {tuple(q_world.shape)}"
-        )
-    qs, qw = q_sensor.to(torch.float64), q_world.to(torch.float64)
-    ok = torch.isfinite(qs).all(-1) & torch.isfinite(qw).all(-1)
-    qs = torch.where(ok[..., None], qs, qs.new_tensor([0.0, 0, 0, 1]))
-    qw = torch.where(ok[..., None], qw, qw.new_tensor([0.0, 0, 0, 1]))
-    K = qs.shape[1]
-    best, best_cost = None, None
-    for h in range(8):
-        q_ref = heading_quat(torch.full((K,), h * math.pi / 4, dtype=torch.float64))
-        for _ in range(iterations):
-            per = quat_mul(quat_mul(quat_conj(qw), q_ref), qs)  # q_bone per frame
-            q_bone = average_quaternions(torch.where(ok[..., None], per, torch.nan), dim=0)
-            est = quat_mul(quat_mul(qw, q_bone), quat_conj(qs))  # q_ref per frame
-            if heading_only:
-                M = torch.where(ok[..., None, None], _rotmat(est), 0.0).sum(0)
-                q_ref = heading_quat(torch.atan2(M[:, 1, 0] - M[:, 0, 1], M[:, 0, 0] + M[:, 1, 1]))
-            else:
-                q_ref = average_quaternions(torch.where(ok[..., None], est, torch.nan), dim=0)
-        pred = quat_mul(quat_mul(q_ref, qs), quat_conj(q_bone))
-        cost = torch.where(ok, 1.0 - (pred * qw).sum(-1) ** 2, 0.0).sum(0)
-        if best is None:
-            best, best_cost = (q_ref, q_bone), cost
-        else:
-            better = cost < best_cost
-            best = tuple(
-                torch.where(better[:, None], new, old)
-                for new, old in zip((q_ref, q_bone), best, strict=True)
-            )
-            best_cost = torch.minimum(cost, best_cost)
-    return quat_canonical(best[0]), quat_canonical(best[1])
-
-
-__all__ = ["calibrate_from_orientations", "calibrate_from_vision", "fit_bone_axes"]
+__all__ = ["calibrate_from_vision", "fit_bone_axes"]
