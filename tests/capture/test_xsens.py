@@ -11,6 +11,7 @@ import torch
 from fusepose.capture.imu_files import read_imu_csv, write_imu_csv
 from fusepose.capture.xsens import read_sensor_map, read_xsens_export, read_xsens_folder
 from fusepose.io_formats import FormatError
+from fusepose.rotations import quat_apply, quat_conj, vector_angle
 from helpers import quat_equal_up_to_sign, random_quats
 
 HEADER = (
@@ -152,3 +153,18 @@ def test_plain_csv_quaternion_order(tmp_path: Path) -> None:
         read_imu_csv(tmp_path / "b.csv")
     with pytest.raises(ValueError, match="quat_order must be one of"):
         read_imu_csv(tmp_path / "b.csv", quat_order="zyxw")
+
+
+def test_raw_only_export_goes_through_the_ahrs(tmp_path: Path) -> None:
+    lines = ["// Update Rate: 100.0Hz", "PacketCounter\tAcc_X\tAcc_Y\tAcc_Z\tGyr_X\tGyr_Y\tGyr_Z"]
+    tilt = torch.tensor([0.0, 0.5, 0.5 * 3**0.5])  # gravity 30 deg off the sensor's z, still
+    for i in range(300):
+        lines.append("\t".join(str(x) for x in [i, *(9.81 * tilt).tolist(), 0.0, 0.0, 0.0]))
+    (tmp_path / "MT_X_00B4212C.txt").write_text("\n".join(lines) + "\n")
+    m = tmp_path / "map.csv"
+    m.write_text("00B4212C,left_thigh\n")
+    rec = read_xsens_folder(tmp_path, m)
+    assert rec.ahrs_bones == ("left_thigh",)
+    q = rec.stream.quaternions[:, 0]
+    up = quat_apply(quat_conj(q[-1]), torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64))
+    assert float(torch.rad2deg(vector_angle(up, tilt.to(up)))) < 0.5  # the filter's up: gravity

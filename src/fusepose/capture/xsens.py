@@ -10,7 +10,7 @@ cells separated by tabs, commas or semicolons (the header's choice)::
     1,100000,0.1,0.2,9.8,...
 
 - ``Quat_q0..q3`` is the sensor's orientation in its local earth frame, **scalar first** (converted
-  to fusepose's xyzw); ``Acc_*`` m/s^2, ``Gyr_*`` rad/s, ``Mag_*`` the normalised field (arbitrary
+  to fusepose's xyzw; an export with raw samples only goes through x-io's Fusion); ``Acc_*`` m/s^2, ``Gyr_*`` rad/s, ``Mag_*`` the normalised field (arbitrary
   units) -- MT Manager's default units; other columns are ignored and an empty cell is a missing
   value.
 - Time: ``SampleTimeFine`` (ticks of 100 us, wrapping at 2^32, shared by the sensors of one Awinda
@@ -39,7 +39,7 @@ from pathlib import Path
 
 import torch
 
-from fusepose.capture.ahrs import RawImu
+from fusepose.capture.ahrs import RawImu, fusion_ahrs
 from fusepose.capture.imu_files import ImuStream
 from fusepose.imu.resample import resample_orientations
 from fusepose.io_formats import FormatError
@@ -222,17 +222,25 @@ def read_sensor_map(path: str | PathLike[str]) -> dict[str, str]:
 @dataclass
 class XsensRecording:
     """A folder of exports read through a map: the orientation stream (on the union of the
-    sensors' sample times, each sensor slerped onto it within its own gaps) and the raw samples
-    per bone (``RawImu`` on each sensor's own times; None where the export has no Acc/Gyr)."""
+    sensors' sample times, each sensor slerped onto it within its own gaps), the raw samples
+    per bone (``RawImu`` on each sensor's own times; None where the export has no Acc/Gyr), and
+    the bones whose export had raw samples only, their orientations computed by
+    :func:`~fusepose.capture.ahrs.fusion_ahrs`."""
 
     stream: ImuStream
     raw: dict[str, RawImu | None]
+    ahrs_bones: tuple[str, ...] = ()
 
 
 def read_xsens_folder(
     folder: str | PathLike[str], sensor_map: str | PathLike[str], dtype: torch.dtype = torch.float64
 ) -> XsensRecording:
-    """Every export in ``folder`` (``*.txt``, ``*.csv``), named by sensor ID, through the map."""
+    """Every export in ``folder`` (``*.txt``, ``*.csv``), named by sensor ID, through the map.
+
+    An export without ``Quat_q0..q3`` but with ``Acc_*`` and ``Gyr_*`` (and optionally ``Mag_*``)
+    columns gets its orientations from x-io's Fusion (:func:`~fusepose.capture.ahrs.fusion_ahrs`,
+    in its own north-west-up reference: the calibration's ``q_ref`` absorbs that).
+    """
     folder, sensor_map = Path(folder), Path(sensor_map)
     mapping = read_sensor_map(sensor_map)
     files = sorted(
@@ -255,12 +263,18 @@ def read_xsens_folder(
     if absent:
         raise ValueError(f"{sensor_map}: no export in {folder} for sensors {absent}")
     exports = {mapping[s]: read_xsens_export(found[s], dtype) for s in mapping}
-    no_quat = [str(e.path) for e in exports.values() if e.quaternions is None]
-    if no_quat:
-        raise ValueError(
-            f"exports without Quat_q0..q3 columns: {no_quat} (export the orientation "
-            "as quaternions, or run the raw samples through fusepose.capture.ahrs)"
-        )
+    computed: list[str] = []
+    for bone, e in exports.items():
+        if e.quaternions is None:
+            if e.gyr is None or e.acc is None:
+                raise ValueError(
+                    f"{e.path}: neither Quat_q0..q3 nor Acc and Gyr columns: no "
+                    "orientation to read or to compute"
+                )
+            # raw samples only: orientations through x-io's Fusion (heading from Mag if present)
+            mag = None if e.mag is None else e.mag[:, None]
+            e.quaternions = fusion_ahrs(e.gyr[:, None], e.acc[:, None], e.times, mag)[:, 0]
+            computed.append(bone)
     start = min(float(e.times[0]) for e in exports.values())
     times = torch.unique(torch.cat([e.times.to(torch.float64) - start for e in exports.values()]))
     quats = [
@@ -278,4 +292,4 @@ def read_xsens_folder(
         )
         for b, e in exports.items()
     }
-    return XsensRecording(stream, raw)
+    return XsensRecording(stream, raw, tuple(computed))
