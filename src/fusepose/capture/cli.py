@@ -98,6 +98,8 @@ def _imu_lines(diagnostics: dict) -> list[str]:
                      f"{diagnostics['imu_clock_rate_ppm']:+.0f} ppm")
     if diagnostics.get("imu_calibration_source") == "auto":
         for bone, c in diagnostics["imu_calibration"].items():
+            drift = c.get("heading_drift_range_deg")
             lines.append(f"IMU calibration (auto) {bone}: residual {c['residual_deg']:.1f} deg, "
-                         f"{c['frames_used']} frames, twist from {c['twist']}")
+                         f"{c['frames_used']} frames, twist from {c['twist']}"
+                         + ("" if drift is None else f", heading drift {drift:.1f} deg"))
     return lines
