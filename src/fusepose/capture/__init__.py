@@ -4,7 +4,10 @@
   onto fusepose skeletons; OpenPose JSON folders read into arrays.
 - :mod:`~fusepose.capture.imu_files`: the IMU orientation CSV, the calibration offsets file,
   resampling onto camera frames.
-- :mod:`~fusepose.capture.ahrs`: orientation from raw gyro/accelerometer/magnetometer samples.
+- :mod:`~fusepose.capture.ahrs`: orientation from raw gyro/accelerometer/magnetometer samples
+  (x-io's Fusion).
+- :mod:`~fusepose.capture.xsens`: Xsens MT Manager exports and their sensor map.
+- :mod:`~fusepose.capture.imu_step`: the IMU step of the pipeline (``"auto"`` offsets and clock).
 - :mod:`~fusepose.capture.pipeline`: :func:`fuse_capture` and :class:`CaptureResult` exports.
 - :mod:`~fusepose.capture.checks`: camera order, layout, IMU and frame-rate checks.
 - :mod:`~fusepose.capture.gaps`, :mod:`~fusepose.capture.filtering`: gap filling, lost-root
@@ -12,7 +15,7 @@
 - :mod:`~fusepose.capture.streaming`: :class:`Fuser`, frame-by-frame fusion with a causal filter.
 """
 
-from fusepose.capture.ahrs import mahony_filter, read_xio_csv
+from fusepose.capture.ahrs import fusion_ahrs, read_xio_csv
 from fusepose.capture.imu_files import (
     ImuCalibration,
     ImuStream,
@@ -33,8 +36,21 @@ from fusepose.capture.pipeline import CaptureResult, fuse_capture
 from fusepose.capture.streaming import Fuser
 
 __all__ = [
-    "CaptureResult", "CaptureDetections", "Fuser", "ImuCalibration", "ImuStream", "KeypointMap", "fuse_capture",
-    "keypoint_map", "mahony_filter", "map_keypoints", "read_imu_calibration", "read_imu_csv",
-    "read_openpose_folders", "read_xio_csv", "resample_orientations", "write_imu_calibration",
+    "CaptureResult",
+    "Fuser",
+    "CaptureDetections",
+    "ImuCalibration",
+    "ImuStream",
+    "KeypointMap",
+    "fuse_capture",
+    "fusion_ahrs",
+    "keypoint_map",
+    "map_keypoints",
+    "read_imu_calibration",
+    "read_imu_csv",
+    "read_openpose_folders",
+    "read_xio_csv",
+    "resample_orientations",
+    "write_imu_calibration",
     "write_imu_csv",
 ]

@@ -1,7 +1,11 @@
 """Typer command ``fuse`` (registered by :mod:`fusepose.cli` as ``fusepose fuse``)::
 
     fusepose fuse calib.toml pose/cam1_json pose/cam2_json ... --imu imu.csv \\
-        --calibration imu_calib.toml --out results/ --method kinefuse --fps 60
+        --imu-calibration imu_calib.toml --out results/ --method kinefuse --fps 60
+
+``--imu-calibration auto`` and ``--imu-time-offset auto`` find the IMU offsets and the clock offset
+from the capture itself (:mod:`fusepose.capture.imu_step`); the offsets found are written as
+``capture_imu_calibration.toml`` for reuse.
 
 Every option can come from a ``fuse.toml`` (``--config``, :mod:`fusepose.capture.config`); the
 flags given override it. Writes ``capture_fused.csv``, ``capture_triangulated.csv``,
@@ -33,9 +37,12 @@ def fuse(
         Path | None, typer.Option("--config", help="fuse.toml holding any of these options")
     ] = None,
     out: Annotated[Path | None, typer.Option("--out", "-o", help="output folder")] = None,
-    imu: Annotated[Path | None, typer.Option("--imu", help="IMU orientation CSV")] = None,
-    calibration: Annotated[
-        Path | None, typer.Option("--calibration", help="IMU offsets (q_ref, q_bone), TOML/JSON")
+    imu: Annotated[Path | None, typer.Option(
+        "--imu", help="IMU orientation CSV, or a folder of Xsens MT Manager exports (--imu-map)")
+    ] = None,
+    calibration: Annotated[str | None, typer.Option(
+        "--imu-calibration", "--calibration",
+        help="IMU offsets (q_ref, q_bone) TOML/JSON, or 'auto': found from the capture")
     ] = None,
     skeleton: Annotated[str | None, typer.Option(help="totalcapture16 or human36m17")] = None,
     method: Annotated[str | None, typer.Option(help="kinefuse, naivefuse or none")] = None,
@@ -45,8 +52,15 @@ def fuse(
     ] = None,
     fps: Annotated[float | None, typer.Option(
         help="camera frame rate, required (frame n at n / fps s)")] = None,
-    imu_time_offset: Annotated[
-        float | None, typer.Option(help="IMU clock minus camera clock, s")] = None,
+    imu_time_offset: Annotated[str | None, typer.Option(
+        help="IMU clock minus camera clock, s, or 'auto': found from the motion")] = None,
+    quat_order: Annotated[str | None, typer.Option(
+        help="the IMU CSV's quaternion order: xyzw or wxyz")] = None,
+    imu_map: Annotated[Path | None, typer.Option(
+        help="sensor_id,bone map of a folder of Xsens exports")] = None,
+    imu_drift_window: Annotated[float | None, typer.Option(
+        help="with --imu-calibration auto: re-estimate each heading over windows of this many s")
+    ] = None,
     robust: Annotated[bool | None, typer.Option(help="robust triangulation")] = None,
     min_confidence: Annotated[
         float | None, typer.Option(help="detections below it are ignored")] = None,
@@ -85,6 +99,7 @@ def fuse(
     given["keypoints"] = [str(p) for p in keypoints] if keypoints else None
     given["imus"] = _names(imus)
     given["bone_lengths"] = _numbers(bone_lengths, "--bone-lengths")
+    given["imu_time_offset"] = _seconds_or_auto(imu_time_offset)
     try:
         opts = resolve_options(read_config(config) if config else {}, given)
     except ValueError as e:
@@ -94,8 +109,8 @@ def fuse(
         raise typer.BadParameter("give the rig file and the keypoint folders (or rig/keypoints "
                                  "in --config)")
     if opts["method"] != "none" and (opts["imu"] is None or opts["calibration"] is None):
-        raise typer.BadParameter(f"--method {opts['method']} needs --imu and --calibration "
-                                 "(or use --method none)")
+        raise typer.BadParameter(f"--method {opts['method']} needs --imu and --imu-calibration "
+                                 "(a file or 'auto'; or use --method none)")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
@@ -108,8 +123,10 @@ def fuse(
     written = result.save(opts["out"], fps=result.diagnostics["fps"])
     written["config"] = write_config(Path(opts["out"]) / "fuse.toml", opts)
     summary = {k: v for k, v in result.diagnostics.items()
-               if k not in ("frames_without_detection", "warnings")}
+               if k not in ("frames_without_detection", "warnings", "imu_calibration")}
     typer.echo(json.dumps(summary, indent=1))
+    for line in _imu_lines(result.diagnostics):
+        typer.echo(line)
     for kind, path in written.items():
         typer.echo(f"{kind}: {path}")
 
@@ -126,6 +143,8 @@ def _run(opts: dict[str, Any]):
         skeleton=opts["skeleton"], method=opts["method"], threshold=opts["threshold"],
         robust=opts["robust"], layout=opts["layout"], fps=opts["fps"],
         imu_time_offset=opts["imu_time_offset"], imus=opts["imus"],
+        quat_order=opts["quat_order"], imu_map=opts["imu_map"],
+        auto_window_s=opts["imu_drift_window"],
         min_confidence=opts["min_confidence"],
         max_reprojection_error=_off_if_inf(opts["max_reprojection_error"]),
         max_bone_deviation=_off_if_inf(opts["max_bone_deviation"]), select=opts["select"],
@@ -164,3 +183,32 @@ def _echo_warnings(caught: list[warnings.WarningMessage]) -> None:
         if text not in seen:
             seen.add(text)
             typer.echo(f"warning: {text}", err=True)
+
+
+def _seconds_or_auto(value: str | None) -> float | str | None:
+    """``--imu-time-offset``: seconds or ``auto`` (None: not given)."""
+    if value is None:
+        return None
+    if value.strip().lower() == "auto":
+        return "auto"
+    try:
+        return float(value)
+    except ValueError:
+        raise typer.BadParameter(f"--imu-time-offset must be seconds or 'auto', got {value!r}"
+                                 ) from None
+
+
+def _imu_lines(diagnostics: dict) -> list[str]:
+    """The IMU step on the console: the clock offset and each sensor's calibration fit."""
+    lines = []
+    if diagnostics.get("imu_time_offset_source") == "auto":
+        lines.append(f"IMU time offset (auto): {diagnostics['imu_time_offset_s']:+.4f} s, speed "
+                     f"correlation {diagnostics['imu_time_offset_correlation']:.2f}, clock rate "
+                     f"{diagnostics['imu_clock_rate_ppm']:+.0f} ppm")
+    if diagnostics.get("imu_calibration_source") == "auto":
+        for bone, c in diagnostics["imu_calibration"].items():
+            drift = c.get("heading_drift_range_deg")
+            lines.append(f"IMU calibration (auto) {bone}: residual {c['residual_deg']:.1f} deg, "
+                         f"{c['frames_used']} frames, twist from {c['twist']}"
+                         + ("" if drift is None else f", heading drift {drift:.1f} deg"))
+    return lines

@@ -34,13 +34,16 @@ OPTIONS: dict[str, tuple[str, Any]] = {
     "keypoints": ("paths", None),
     "out": ("path", "fusepose_out"),
     "imu": ("path", None),
-    "calibration": ("path", None),
+    "calibration": ("path_or_auto", None),
     "skeleton": ("str", "totalcapture16"),
     "method": ("str", "kinefuse"),
     "threshold": ("float", 0.25),
     "layout": ("str", "body25b"),
     "fps": ("float", None),
-    "imu_time_offset": ("float", 0.0),
+    "imu_time_offset": ("float_or_auto", 0.0),
+    "quat_order": ("str", "xyzw"),
+    "imu_map": ("path", None),
+    "imu_drift_window": ("float", None),
     "robust": ("bool", True),
     "min_confidence": ("float", 0.3),
     "max_reprojection_error": ("float", 40.0),
@@ -61,6 +64,9 @@ OPTIONS: dict[str, tuple[str, Any]] = {
 def _typed(kind: str, value: Any, where: str, base: Path) -> Any:
     ok = {
         "path": isinstance(value, str),
+        "path_or_auto": isinstance(value, str),
+        "float_or_auto": value == "auto"
+        or isinstance(value, int | float) and not isinstance(value, bool),
         "str": isinstance(value, str),
         "paths": isinstance(value, list) and all(isinstance(v, str) for v in value),
         "strs": isinstance(value, list) and all(isinstance(v, str) for v in value),
@@ -72,8 +78,10 @@ def _typed(kind: str, value: Any, where: str, base: Path) -> Any:
     }[kind]
     if not ok:
         raise FormatError(f"{where}: expected {kind_names[kind]}, got {value!r}")
-    if kind == "path":
+    if kind == "path" or kind == "path_or_auto" and value != "auto":
         return str(base / value)
+    if kind == "float_or_auto":
+        return value if value == "auto" else float(value)
     if kind == "paths":
         return [str(base / v) for v in value]
     if kind == "float":
@@ -85,6 +93,8 @@ def _typed(kind: str, value: Any, where: str, base: Path) -> Any:
 
 kind_names = {
     "path": "a path string",
+    "path_or_auto": "a path string or \"auto\"",
+    "float_or_auto": "a number or \"auto\"",
     "paths": "a list of path strings",
     "str": "a string",
     "strs": "a list of strings",
@@ -143,7 +153,7 @@ def write_config(path: str | PathLike[str], options: Mapping[str, Any]) -> Path:
         if v is None:
             continue
         kind = OPTIONS[key][0]
-        if kind == "path":
+        if kind == "path" or kind == "path_or_auto" and v != "auto":
             v = str(Path(v).resolve())
         elif kind == "paths":
             v = [str(Path(p).resolve()) for p in v]
