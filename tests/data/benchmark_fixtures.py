@@ -1,0 +1,244 @@
+"""Fixture trees in the exact on-disk formats of Total Capture and Human3.6M, written from FK
+motion by the tests themselves (never real dataset files).
+
+Total Capture: a 21-joint Vicon skeleton (y up, inches) moved by smooth random rotations of the
+hips, neck and limbs (trunk and clavicles held, so that every totalcapture16 bone is rigid and
+the BVH's rest lengths are exact); the ground-truth files, the IMU files (each reading the inverse
+of Eq. 5 for random offsets) and a BVH of the rest bones, spread over two capitalisations and
+trees as the official archives are.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from fusepose.rotations import quat_apply, quat_canonical, quat_conj, quat_mul, rotvec_to_quat
+
+VICON = [  # name, parent, offset (inches, y up, facing +z: the subject's right is -x)
+    ("Hips", None, (0.0, 0.0, 0.0)),
+    ("Spine", "Hips", (0.0, 3.5, 0.0)),
+    ("Spine1", "Spine", (0.0, 3.0, 0.2)),
+    ("Spine2", "Spine1", (0.0, 3.0, 0.0)),
+    ("Spine3", "Spine2", (0.0, 3.0, -0.2)),
+    ("Neck", "Spine3", (0.0, 3.5, 0.0)),
+    ("Head", "Neck", (0.0, 4.0, 0.5)),
+    ("RightShoulder", "Spine3", (-1.2, 2.5, 0.0)),
+    ("RightArm", "RightShoulder", (-5.5, 0.0, 0.0)),
+    ("RightForeArm", "RightArm", (-11.0, 0.0, 0.0)),
+    ("RightHand", "RightForeArm", (-9.5, 0.0, 0.0)),
+    ("LeftShoulder", "Spine3", (1.2, 2.5, 0.0)),
+    ("LeftArm", "LeftShoulder", (5.6, 0.0, 0.0)),
+    ("LeftForeArm", "LeftArm", (11.2, 0.0, 0.0)),
+    ("LeftHand", "LeftForeArm", (9.4, 0.0, 0.0)),
+    ("RightUpLeg", "Hips", (-3.6, -0.5, 0.0)),
+    ("RightLeg", "RightUpLeg", (0.0, -17.0, 0.0)),
+    ("RightFoot", "RightLeg", (0.0, -16.5, 0.0)),
+    ("LeftUpLeg", "Hips", (3.6, -0.5, 0.0)),
+    ("LeftLeg", "LeftUpLeg", (0.0, -17.2, 0.0)),
+    ("LeftFoot", "LeftLeg", (0.0, -16.4, 0.0)),
+]
+NAMES = [v[0] for v in VICON]
+MOVING = {"Hips", "Neck", "RightArm", "RightForeArm", "LeftArm", "LeftForeArm", "RightUpLeg",
+          "RightLeg", "LeftUpLeg", "LeftLeg", "RightHand", "LeftHand", "RightFoot", "LeftFoot"}
+SENSORS = {  # Xsens sensor -> the Vicon segment it sits on
+    "Head": "Head", "Sternum": "Spine3", "Pelvis": "Hips", "L_UpArm": "LeftArm",
+    "R_UpArm": "RightArm", "L_LowArm": "LeftForeArm", "R_LowArm": "RightForeArm",
+    "L_UpLeg": "LeftUpLeg", "R_UpLeg": "RightUpLeg", "L_LowLeg": "LeftLeg",
+    "R_LowLeg": "RightLeg", "L_Foot": "LeftFoot", "R_Foot": "RightFoot",
+}
+
+
+def _unit(q: torch.Tensor) -> torch.Tensor:
+    return q / q.norm(dim=-1, keepdim=True)
+
+
+@dataclass
+class TcMotion:
+    """The fixture's truth for one sequence (Vicon axes, inches; T frames)."""
+
+    positions: torch.Tensor  # (T, 21, 3)
+    orientations: torch.Tensor  # (T, 21, 4) xyzw local->world
+    q_sensor: torch.Tensor  # (T, 13, 4) xyzw
+    q_ref: torch.Tensor  # (13, 4)
+    q_bone: torch.Tensor  # (13, 4)
+    acc: torch.Tensor  # (T, 13, 3)
+
+
+def tc_motion(frames: int, seed: int) -> TcMotion:
+    """FK of smooth random motion on :data:`VICON` and the IMU readings of its 13 segments."""
+    g = torch.Generator().manual_seed(seed)
+    t = torch.arange(frames, dtype=torch.float64) / 60.0
+    J = len(VICON)
+    freq = 0.3 + 1.2 * torch.rand(J, 3, generator=g, dtype=torch.float64)
+    phase = 2 * math.pi * torch.rand(J, 3, generator=g, dtype=torch.float64)
+    amp = 0.5 * torch.rand(J, 3, generator=g, dtype=torch.float64)
+    rotvec = amp * torch.sin(2 * math.pi * freq * t[:, None, None] + phase)
+    moving = torch.tensor([n in MOVING for n in NAMES], dtype=torch.float64)
+    rotvec = rotvec * moving[:, None]
+    rotvec[:, 0, 1] += 0.8 * t  # the subject turns
+    L = rotvec_to_quat(rotvec)
+    offsets = torch.tensor([v[2] for v in VICON], dtype=torch.float64)
+    root = torch.stack([10 * torch.sin(t), 38.0 + torch.sin(3 * t), 20 * t], dim=-1)
+    G, P = [None] * J, [None] * J
+    for j, (name, parent, _) in enumerate(VICON):
+        if parent is None:
+            G[j], P[j] = L[:, j], root
+        else:
+            p = NAMES.index(parent)
+            G[j] = quat_mul(G[p], L[:, j])
+            P[j] = P[p] + quat_apply(G[p], offsets[j].expand(frames, 3))
+    G = quat_canonical(torch.stack(G, 1))
+    P = torch.stack(P, 1)
+    K = len(SENSORS)
+    q_ref = quat_canonical(_unit(torch.randn(K, 4, generator=g, dtype=torch.float64)))
+    q_bone = quat_canonical(_unit(torch.randn(K, 4, generator=g, dtype=torch.float64)))
+    seg = G[:, [NAMES.index(s) for s in SENSORS.values()]]
+    q_sensor = quat_canonical(quat_mul(quat_mul(quat_conj(q_ref), seg), q_bone))
+    acc = torch.randn(frames, K, 3, generator=g, dtype=torch.float64)
+    return TcMotion(P, G, q_sensor, q_ref, q_bone, acc)
+
+
+def _num(v: float, k: int) -> str:
+    """Numbers as the real files hold them: plain decimals, some integers and exponents."""
+    if k % 7 == 0 and float(v).is_integer():
+        return str(int(v))
+    if k % 5 == 0:
+        return f"{v:.12e}"
+    return f"{v:.12f}"
+
+
+def gt_text(names: list[str], values: np.ndarray) -> str:
+    """A ``gt_skel_gbl_*.txt``: tab-separated header with a trailing tab, cells of
+    space-separated numbers, each line ending with a tab, a final empty line."""
+    lines = ["\t".join(names) + "\t"]
+    k = 0
+    for row in values:
+        cells = []
+        for cell in row:
+            cells.append(" ".join(_num(float(v), k + i) for i, v in enumerate(cell)))
+            k += 1
+        lines.append("\t".join(cells) + "\t")
+    return "\n".join(lines) + "\n\n"
+
+
+def sensors_text(motion: TcMotion, aux: bool) -> str:
+    T, K = motion.q_sensor.shape[:2]
+    out = [f"{K}\t{T}"]
+    names = list(SENSORS)
+    for f in range(T):
+        out.append(str(f + 1))
+        for k in range(K):
+            x, y, z, w = (float(v) for v in motion.q_sensor[f, k])
+            vals = [w, x, y, z, *(float(v) for v in motion.acc[f, k])]
+            if aux:
+                vals += [0.01 * (f + k), -0.02, 0.03, 0.4, 0.1, -0.3]
+            out.append(names[k] + "\t" + "\t".join(f"{v:.12f}" for v in vals))
+    return "\n".join(out) + "\n"
+
+
+def offsets_text(q: torch.Tensor) -> str:
+    out = [str(q.shape[0])]
+    for name, row in zip(SENSORS, q, strict=True):
+        out.append(name + " " + " ".join(f"{float(v):.12f}" for v in row))
+    return "\n".join(out) + "\n"
+
+
+def bvh_rest_text() -> str:
+    """A BVH of the Vicon rest skeleton (inches), two frames."""
+    children: dict[str | None, list[int]] = {}
+    for i, (_, parent, _) in enumerate(VICON):
+        children.setdefault(parent, []).append(i)
+    out = ["HIERARCHY"]
+
+    def emit(i: int, depth: int) -> None:
+        name, parent, off = VICON[i]
+        pad = "\t" * depth
+        out.append(pad + ("ROOT " if parent is None else "JOINT ") + name)
+        out.append(pad + "{")
+        out.append(pad + "\tOFFSET " + " ".join(f"{v:.6f}" for v in off))
+        ch = "6 Xposition Yposition Zposition Zrotation Xrotation Yrotation" if parent is None \
+            else "3 Zrotation Xrotation Yrotation"
+        out.append(pad + "\tCHANNELS " + ch)
+        kids = children.get(name, [])
+        for c in kids:
+            emit(c, depth + 1)
+        if not kids:
+            out.extend([pad + "\tEnd Site", pad + "\t{", pad + "\t\tOFFSET 0.0 1.0 0.0", pad + "\t}"])
+        out.append(pad + "}")
+
+    emit(0, 0)
+    n = 3 + 3 * len(VICON)
+    out += ["MOTION", "Frames: 2", "Frame Time: 0.0166667"]
+    out += [" ".join(["0.000000"] * n)] * 2
+    return "\n".join(out) + "\n"
+
+
+def calibration_text(num_cameras: int = 8) -> str:
+    """``calibration.cal`` of a ring of cameras around the origin (Vicon axes, metres)."""
+    lines = [f"{num_cameras} 1"]
+    for i in range(num_cameras):
+        a = 2 * math.pi * i / num_cameras
+        eye = np.array([4.0 * math.sin(a), 1.8, 4.0 * math.cos(a)])  # y up
+        fwd = -eye + np.array([0.0, 1.0, 0.0])
+        fwd /= np.linalg.norm(fwd)
+        right = np.cross(fwd, [0.0, 1.0, 0.0])
+        right /= np.linalg.norm(right)
+        down = np.cross(fwd, right)
+        R = np.stack([right, down, fwd])
+        t = -R @ eye
+        lines += ["0 1079 0 1919", f"{1500 + 10 * i} {1500 + 10 * i} 959.5 539.5",
+                  f"{-0.01 * (i + 1):.6f}"]
+        lines += [" ".join(f"{v:.12f}" for v in row) for row in R]
+        lines.append(" ".join(f"{v:.12f}" for v in t))
+    return "\n".join(lines) + "\n"
+
+
+@dataclass
+class TcTree:
+    root: Path
+    truth: dict = field(default_factory=dict)  # (subject, sequence) -> TcMotion
+    gt_frames: dict = field(default_factory=dict)
+
+
+TEST_SEQUENCES = ("walking2", "acting3", "freestyle3")
+TRAIN_SEQUENCES = ("rom1", "rom2", "rom3", "walking1", "walking3", "freestyle1", "freestyle2",
+                   "acting1", "acting2", "running1")
+
+
+def write_tc_tree(root: Path, subjects=(1, 2, 3, 4, 5), sequences=TEST_SEQUENCES,
+                  train: bool = False, gt_frames: int = 40, imu_extra: int = 3) -> TcTree:
+    """A Total Capture tree: ``S<n>/<Seq>/gt_*.txt`` (Vicon tree, capitalised) and
+    ``s<n>/...`` (IMU tree, lower case); the IMU stream is ``imu_extra`` frames longer than
+    the ground truth (the two start together)."""
+    tree = TcTree(root)
+    root.mkdir(parents=True, exist_ok=True)
+    (root / "calibration.cal").write_text(calibration_text())
+    seqs = list(sequences) + (list(TRAIN_SEQUENCES) if train else [])
+    for s in subjects:
+        for i, seq in enumerate(seqs):
+            if seq in TRAIN_SEQUENCES and s > 3:
+                continue
+            m = tc_motion(gt_frames + imu_extra, seed=100 * s + i)
+            tree.truth[(s, seq)] = m
+            tree.gt_frames[(s, seq)] = gt_frames
+            cap = seq.capitalize()
+            vicon = root / "vicon" / f"S{s}" / cap
+            vicon.mkdir(parents=True, exist_ok=True)
+            pos = m.positions[:gt_frames].numpy()
+            ori = m.orientations[:gt_frames].numpy()
+            (vicon / "gt_skel_gbl_pos.txt").write_text(gt_text(NAMES, pos))
+            (vicon / "gt_skel_gbl_ori.txt").write_text(gt_text(NAMES, ori))
+            (vicon / f"{cap}_BlenderZXY_YmZ.bvh").write_text(bvh_rest_text())
+            imu = root / "imu" / f"s{s}"
+            imu.mkdir(parents=True, exist_ok=True)
+            aux = (s + i) % 2 == 0
+            name = f"{seq}_Xsens_AuxFields.sensors" if aux else f"s{s}_{seq}_Xsens.sensors"
+            (imu / name).write_text(sensors_text(m, aux))
+            (imu / f"s{s}_{seq}_calib_imu_ref.txt").write_text(offsets_text(m.q_ref))
+            (imu / f"s{s}_{seq}_calib_imu_bone.txt").write_text(offsets_text(m.q_bone))
+    return tree
