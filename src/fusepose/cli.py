@@ -60,11 +60,12 @@ def demo(
 def _register() -> None:
     """Subcommands whose options live with their packages."""
     from fusepose.capture.cli import fuse
-    from fusepose.engine.cli import evaluate, presets, train
+    from fusepose.engine.cli import evaluate, prepare, presets, train
 
     app.command("train")(train)
     app.command("eval")(evaluate)
     app.command("presets")(presets)
+    app.command("prepare")(prepare)
     app.command("fuse")(fuse)
 
 

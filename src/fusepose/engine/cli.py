@@ -1,5 +1,5 @@
-"""Typer commands ``train`` and ``evaluate`` (registered by :mod:`fusepose.cli` as
-``fusepose train`` and ``fusepose eval``). The same ``train`` runs under
+"""Typer commands ``train``, ``evaluate`` and ``prepare`` (registered by :mod:`fusepose.cli` as
+``fusepose train``, ``fusepose eval`` and ``fusepose prepare``). The same ``train`` runs under
 ``torchrun --nproc_per_node N $(which fusepose) train ...`` as DistributedDataParallel.
 """
 
@@ -59,14 +59,48 @@ def train(
 
 
 def evaluate(
-    checkpoint: Annotated[Path, typer.Argument(help="a checkpoint file (ckpt-*.pt)")],
+    checkpoint: Annotated[
+        Path | None, typer.Argument(help="a checkpoint file (ckpt-*.pt): its config's test split")
+    ] = None,
     overrides: Annotated[
         list[str] | None, typer.Option("--set", "-s", help="override the saved config's data")
     ] = None,
     device: Annotated[str, typer.Option(help="auto, cpu or cuda")] = "auto",
+    dataset: Annotated[
+        str | None, typer.Option(help="totalcapture or human36m: the paper's Tables I-V (DATASETS.md)")
+    ] = None,
+    root: Annotated[Path | None, typer.Option(help="the dataset folder (with --dataset)")] = None,
+    checkpoint_opt: Annotated[
+        Path | None,
+        typer.Option("--checkpoint", help="a fusion-mode checkpoint: adds AdaDeepFuse (with --dataset)"),
+    ] = None,
+    predictions: Annotated[
+        Path | None,
+        typer.Option(help="FILE.npz of baseline 3D poses: subject, sequence, frame, pose3d (mm)"),
+    ] = None,
+    methods: Annotated[str, typer.Option(help="fusions: naivefuse,kinefuse,adadeepfuse")] = "naivefuse,kinefuse",
+    imu_set: Annotated[str, typer.Option(help="limbs8, upper4 or lower4 (Table IV runs all)")] = "limbs8",
+    thresholds: Annotated[
+        str, typer.Option(help="screening angles (rad) of Table II; the others use 0.25 if listed, else the first")
+    ] = "0.1,0.2,0.25,0.3,0.4,0.5",
+    stride: Annotated[int | None, typer.Option(help="evaluate every N-th test frame (default 8)")] = None,
+    align: Annotated[str, typer.Option(help="Total Capture stream sync: start or end")] = "start",
+    lengths: Annotated[str, typer.Option(help="bone lengths: known (the dataset's) or estimated")] = "known",
+    imu_noise: Annotated[
+        bool, typer.Option("--imu-noise", help="Human3.6M: virtual IMUs with the studio's error model")
+    ] = False,
+    out: Annotated[Path | None, typer.Option(help="report folder (with --dataset)")] = None,
 ) -> None:
-    """Evaluate a checkpoint on its config's test split: MPJPE of AdaDeepFuse, of the vision
-    pose and (fusion mode) of KineFuse."""
+    """Evaluate a checkpoint on its config's test split (MPJPE of AdaDeepFuse, of the vision pose
+    and, in fusion mode, of KineFuse), or with --dataset the paper's Tables I-V on Total Capture
+    or Human3.6M from --predictions (writes metrics.json, tables.md and CSVs into --out)."""
+    if dataset is not None:
+        _evaluate_dataset(dataset, root, checkpoint_opt or checkpoint, predictions, methods, imu_set,
+                          thresholds, stride, align, lengths, imu_noise, out, device)
+        return
+    if checkpoint is None:
+        typer.echo("error: give a checkpoint, or --dataset with --root and --predictions", err=True)
+        raise typer.Exit(code=2)
     from fusepose.engine import distributed as D
     from fusepose.engine.checkpoint import CheckpointError, load_checkpoint
     from fusepose.engine.data import build_datasets
@@ -85,6 +119,45 @@ def evaluate(
         typer.echo(f"error: {err}", err=True)
         raise typer.Exit(code=2) from None
     typer.echo(json.dumps({"checkpoint": str(checkpoint), "step": state["step"], **metrics}, indent=2))
+
+
+def _evaluate_dataset(dataset, root, checkpoint, predictions, methods, imu_set, thresholds, stride,
+                      align, lengths, imu_noise, out, device) -> None:
+    from fusepose.engine.benchmark_cli import DatasetEvalOptions, run_dataset_eval
+    from fusepose.engine.checkpoint import CheckpointError
+
+    if root is None or out is None:
+        typer.echo("error: --dataset needs --root DIR and --out DIR", err=True)
+        raise typer.Exit(code=2)
+    opt = DatasetEvalOptions(
+        dataset=dataset, root=root, out=out, checkpoint=checkpoint, predictions=predictions,
+        methods=methods, imu_set=imu_set, thresholds=thresholds, stride=stride, align=align,
+        lengths=lengths, imu_noise=imu_noise, device=device,
+    )
+    try:
+        run_dataset_eval(opt)
+    except (CheckpointError, FileNotFoundError, ValueError) as err:
+        typer.echo(f"error: {err}", err=True)
+        raise typer.Exit(code=2) from None
+
+
+def prepare(
+    dataset: Annotated[str, typer.Argument(help="totalcapture or human36m")],
+    root: Annotated[Path, typer.Option(help="the dataset folder")],
+    out: Annotated[Path, typer.Option(help="the cache folder (resumable)")],
+    stride: Annotated[int, typer.Option(help="keep every N-th frame of the training sequences")] = 1,
+    crops: Annotated[bool, typer.Option(help="also cut the image crops (needs the videos/images)")] = False,
+    image_size: Annotated[int, typer.Option(help="crop side in pixels")] = 256,
+) -> None:
+    """Convert a dataset into a compact cache (annotations in one file per split, crops as JPEG),
+    with a progress bar; an interrupted run resumes, and what was written is verified."""
+    from fusepose.data.prepare import prepare_dataset
+
+    try:
+        prepare_dataset(dataset, root, out, stride=stride, crops=crops, image_size=image_size)
+    except (FileNotFoundError, ValueError, RuntimeError) as err:
+        typer.echo(f"error: {err}", err=True)
+        raise typer.Exit(code=2) from None
 
 
 def presets() -> None:
