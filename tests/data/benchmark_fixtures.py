@@ -242,3 +242,80 @@ def write_tc_tree(root: Path, subjects=(1, 2, 3, 4, 5), sequences=TEST_SEQUENCES
             (imu / f"s{s}_{seq}_calib_imu_ref.txt").write_text(offsets_text(m.q_ref))
             (imu / f"s{s}_{seq}_calib_imu_bone.txt").write_text(offsets_text(m.q_bone))
     return tree
+
+
+# ---------------------------------------------------------------------------- Human3.6M
+H36M_SUBJECTS = ("S1", "S5", "S6", "S7", "S8", "S9", "S11")
+H36M_CAMERAS = ("54138969", "55011271", "58860488", "60457274")
+H36M_ACTIONS = ("Directions-1", "Directions-2", "Greeting-2", "Walking-1")
+
+
+def h36m_motion(frames: int, seed: int) -> torch.Tensor:
+    """``(T, 17, 3)`` mm, z up: FK of smooth random rotations on ``human36m17``."""
+    from fusepose.kinematics import forward_kinematics
+    from fusepose.skeleton import Skeleton
+
+    sk = Skeleton.preset("human36m17")
+    g = torch.Generator().manual_seed(seed)
+    t = torch.arange(frames, dtype=torch.float64) / 50.0
+    J = sk.num_joints
+    freq = 0.3 + torch.rand(J, 3, generator=g, dtype=torch.float64)
+    phase = 2 * math.pi * torch.rand(J, 3, generator=g, dtype=torch.float64)
+    rotvec = 0.4 * torch.sin(2 * math.pi * freq * t[:, None, None] + phase)
+    rotvec[:, sk.root, 2] += 0.5 * t
+    lengths = sk.default_bone_lengths(torch.float64) * (0.95 + 0.1 * torch.rand(1, generator=g).double())
+    root = torch.stack([300 * torch.sin(t), 200 * torch.cos(t), 950 + 0 * t], dim=-1)
+    return forward_kinematics(rotvec_to_quat(rotvec), sk.rest_pose(lengths), sk, root)
+
+
+def h36m_labels(poses: dict, mpii_from_preset) -> dict:
+    """The learnable-triangulation labels dict of ``poses`` ((subject, action) -> (T, 17, 3))."""
+    rows = []
+    for (s, a), p in poses.items():
+        for f in range(p.shape[0]):
+            rows.append((H36M_SUBJECTS.index(s), H36M_ACTIONS.index(a), f,
+                         mpii_from_preset(p[f].numpy()),
+                         np.tile([[10, 20, 400, 300]], (4, 1))))
+    table = np.array(rows, dtype=[("subject_idx", np.int8), ("action_idx", np.int8),
+                                  ("frame_idx", np.int16), ("keypoints", np.float32, (17, 3)),
+                                  ("bbox_by_camera_tlbr", np.int16, (4, 4))])
+    cams = np.zeros((len(H36M_SUBJECTS), 4), dtype=[("R", np.float32, (3, 3)),
+                                                    ("t", np.float32, (3, 1)),
+                                                    ("K", np.float32, (3, 3)),
+                                                    ("dist", np.float32, (5,))])
+    for i in range(len(H36M_SUBJECTS)):
+        for k in range(4):
+            a = 2 * math.pi * k / 4
+            R = np.array([[math.cos(a), -math.sin(a), 0], [0, 0, -1],
+                          [math.sin(a), math.cos(a), 0]])
+            cams[i, k]["R"] = R
+            cams[i, k]["t"] = np.array([[0.0], [1000.0], [5000.0]])
+            cams[i, k]["K"] = np.array([[1145.0, 0, 512.0], [0, 1144.0, 515.0], [0, 0, 1]])
+            cams[i, k]["dist"] = np.array([-0.2, 0.24, -0.001, -0.0002, -0.002])
+    return {"subject_names": list(H36M_SUBJECTS), "camera_names": list(H36M_CAMERAS),
+            "action_names": list(H36M_ACTIONS), "cameras": cams, "table": table}
+
+
+def write_h36m_tree(root: Path, frames: int = 24, fmt: str = "labels") -> dict:
+    """A Human3.6M root holding the labels ``.npy`` (``fmt="labels"``) or VideoPose3D's
+    ``data_3d_h36m.npz`` (``fmt="npz"``); returns (subject, action) -> (T, 17, 3) mm truth."""
+    from fusepose.data.human36m import MPII_ORDER, MPII_TO_PRESET, VP3D_TO_PRESET
+    from fusepose.skeleton import Skeleton
+
+    names = Skeleton.preset("human36m17").names
+    poses = {(s, a): h36m_motion(frames, seed=10 * i + k)
+             for i, s in enumerate(H36M_SUBJECTS) for k, a in enumerate(H36M_ACTIONS)}
+    root.mkdir(parents=True, exist_ok=True)
+    if fmt == "labels":
+        order = [names.index(MPII_TO_PRESET[m]) for m in MPII_ORDER]
+        labels = h36m_labels(poses, lambda p: p[order])
+        np.save(root / "human36m-multiview-labels-GTbboxes.npy", labels, allow_pickle=True)
+    else:
+        positions: dict = {}
+        for (s, a), p in poses.items():
+            full = np.zeros((p.shape[0], 32, 3))
+            for j32, name in VP3D_TO_PRESET.items():
+                full[:, j32] = p[:, names.index(name)].numpy() / 1000.0
+            positions.setdefault(s, {})[a] = full
+        np.savez_compressed(root / "data_3d_h36m.npz", positions_3d=positions)
+    return poses

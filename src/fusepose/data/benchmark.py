@@ -11,7 +11,10 @@ from dataclasses import dataclass, field
 
 import torch
 
-__all__ = ["BenchmarkSequence", "index_frames"]
+from fusepose.imu import resolve_imu_joints
+from fusepose.skeleton import Skeleton
+
+__all__ = ["BenchmarkSequence", "index_frames", "samples_of"]
 
 
 @dataclass
@@ -66,3 +69,32 @@ def index_frames(frames: torch.Tensor, wanted: torch.Tensor) -> torch.Tensor:
         return torch.full_like(wanted, -1)
     found = sorted_frames[pos] == wanted
     return torch.where(found, order[pos], torch.full_like(pos, -1))
+
+
+def samples_of(sequences: list[BenchmarkSequence], skeleton: Skeleton, imu_set: str,
+               vision_noise_mm: float, occlusion: float, seed: int) -> dict[str, torch.Tensor]:
+    """Stacked float32 samples: ``pose_gt``, ``rest_pose``, ``imu_rotations``, ``imu_valid``,
+    ``pose_vis`` (ground truth with the synthetic source's vision errors)."""
+    from fusepose.engine.synthetic import corrupt
+
+    if not sequences:
+        raise ValueError("no sequences to make samples of")
+    joints = resolve_imu_joints(skeleton, imu_set)
+    all_joints = sequences[0].imu_joints
+    missing = [skeleton.names[j] for j in joints if j not in all_joints]
+    if missing:
+        raise ValueError(f"IMU set {imu_set!r} needs IMUs on {missing}, which the data lacks")
+    cols = [all_joints.index(j) for j in joints]
+    gt = torch.cat([s.gt for s in sequences]).double()
+    imu = torch.cat([s.imu_rotations[:, cols] for s in sequences]).double()
+    rest = torch.cat([s.rest_pose.double().expand(len(s.gt), -1, -1) for s in sequences])
+    keep = torch.isfinite(gt).all(-1).all(-1)
+    gt, imu, rest = gt[keep], imu[keep], rest[keep]
+    g = torch.Generator().manual_seed(seed)
+    dummy = torch.zeros(*gt.shape[:-1], 4, dtype=gt.dtype)
+    dummy[..., 3] = 1.0
+    noisy = corrupt({"pose_gt": gt.float(), "global_rotations": dummy.float()}, skeleton, g,
+                    imu_set, vision_noise_mm=vision_noise_mm, occlusion=occlusion)
+    valid = torch.isfinite(imu).all(-1)
+    return {"pose_gt": gt.float(), "rest_pose": rest.float(), "imu_rotations": imu.float(),
+            "imu_valid": valid, "pose_vis": noisy["pose_vis"]}

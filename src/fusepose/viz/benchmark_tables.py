@@ -19,7 +19,15 @@ from rich.console import Console
 
 from fusepose.io.atomic import atomic_write_text
 from fusepose.viz.report import json_ready
-from fusepose.viz.tables import Table, method_label, rich_table, summary_table, table1, table3, table5
+from fusepose.viz.tables import (
+    Table,
+    method_label,
+    rich_table,
+    summary_table,
+    table1,
+    table3,
+    table5,
+)
 
 __all__ = ["table2", "table4", "benchmark_tables", "print_benchmark_tables", "write_benchmark_report"]
 
