@@ -54,21 +54,21 @@ def dataset_sequences(opt: DatasetEvalOptions):
     from fusepose.evaluation.protocols import HUMAN36M, TOTALCAPTURE
 
     if opt.dataset == "totalcapture":
-        from fusepose.data.totalcapture import test_sequences, vicon_to_world
+        from fusepose.data.totalcapture import eval_sequences, vicon_to_world
 
         protocol = TOTALCAPTURE.with_options(opt.stride, opt.align)
         skeleton = Skeleton.preset("totalcapture16")
         rest = "bvh" if opt.lengths == "known" else "auto"
-        seqs = test_sequences(opt.root, protocol, skeleton, rest=rest)
+        seqs = eval_sequences(opt.root, protocol, skeleton, rest=rest)
         return skeleton, protocol, seqs, vicon_to_world
     if opt.dataset == "human36m":
-        from fusepose.data.human36m import test_sequences
+        from fusepose.data.human36m import eval_sequences
 
         if opt.align != "start":
             raise ValueError("--align applies to Total Capture only (Human3.6M's streams are one)")
         protocol = HUMAN36M.with_options(opt.stride, None)
         skeleton = Skeleton.preset("human36m17")
-        seqs = test_sequences(opt.root, protocol, skeleton, imu_noise=opt.imu_noise)
+        seqs = eval_sequences(opt.root, protocol, skeleton, imu_noise=opt.imu_noise)
         return skeleton, protocol, seqs, lambda x: x
     raise ValueError(f"unknown dataset {opt.dataset!r}; choose {' or '.join(DATASETS)}")
 

@@ -16,11 +16,11 @@ from fusepose.data.human36m.files import (
     read_labels,
     read_videopose3d,
 )
-from fusepose.data.human36m.sequences import load_split, test_sequences, virtual_imus
+from fusepose.data.human36m.sequences import eval_sequences, load_split, virtual_imus
 
 __all__ = [
     "MPII_ORDER", "MPII_TO_PRESET", "VP3D_SUBSET", "VP3D_TO_PRESET", "H36mLabels", "load_split",
-    "read_labels", "read_videopose3d", "test_sequences", "training_splits", "virtual_imus",
+    "read_labels", "read_videopose3d", "eval_sequences", "training_splits", "virtual_imus",
 ]
 
 

@@ -26,7 +26,7 @@ from fusepose.imu import resolve_imu_joints
 from fusepose.kinematics import inverse_kinematics
 from fusepose.skeleton import Skeleton
 
-__all__ = ["find_sources", "load_ground_truth", "load_split", "test_sequences", "virtual_imus"]
+__all__ = ["find_sources", "load_ground_truth", "eval_sequences", "load_split", "virtual_imus"]
 
 FPS = 50.0
 
@@ -135,7 +135,7 @@ def load_split(root, subjects, protocol: Protocol = HUMAN36M, skeleton: Skeleton
     return seqs, notes
 
 
-def test_sequences(root, protocol: Protocol = HUMAN36M, skeleton: Skeleton | None = None,
+def eval_sequences(root, protocol: Protocol = HUMAN36M, skeleton: Skeleton | None = None,
                    imu_noise: bool = False) -> list[BenchmarkSequence]:
     """The protocol's test sequences (S9, S11 less the damaged ones)."""
     seqs, _ = load_split(root, protocol.test_subjects, protocol, skeleton, imu_noise=imu_noise)

@@ -53,6 +53,8 @@ SENSOR_NAMES = (
     "L_UpLeg", "R_UpLeg", "L_LowLeg", "R_LowLeg", "L_Foot", "R_Foot",
 )
 
+_KNOWN_SENSORS = {n.lower() for n in SENSOR_NAMES}
+
 #: The 21 Vicon joints of the ground-truth files, in their column order.
 VICON_JOINTS = (
     "Hips", "Spine", "Spine1", "Spine2", "Spine3", "Neck", "Head", "RightShoulder", "RightArm",
@@ -192,6 +194,10 @@ def read_sensors(path: str | PathLike[str], dtype: torch.dtype = torch.float64) 
             if not words:
                 raise FormatError(f"{path}:{i + 1}: empty line inside frame {f + 1}")
             if f == 0:
+                if words[0].lower() not in _KNOWN_SENSORS or words[0] in names:
+                    raise FormatError(
+                        f"{path}:{i + 1}: sensor {words[0]!r} is not one of {list(SENSOR_NAMES)} "
+                        "or repeats")
                 names.append(words[0])
                 if s == 0:
                     width = len(words) - 1

@@ -40,9 +40,11 @@ class TotalCaptureTree:
         return {p.lower() for p in path.relative_to(self.root).parts[:-1]}
 
     def find(self, names: list[str], subject: int | None = None, sequence: str | None = None,
-             what: str = "file", required: bool = True) -> Path | None:
-        """The one file named any of ``names`` (case-insensitive), under folders named after
-        ``subject`` (``s1``) and ``sequence`` when given.
+             what: str = "file", required: bool = True, sequence_folder: bool = True
+             ) -> Path | None:
+        """The one file named any of ``names`` (case-insensitive), under a folder named after
+        ``subject`` (``s1``, unless the name holds it) and ``sequence`` (when
+        ``sequence_folder``).
 
         Raises:
             MissingFileError: none found (when ``required``), or several.
@@ -53,7 +55,7 @@ class TotalCaptureTree:
                 parts = self._parts(path)
                 if subject is not None and f"s{subject}" not in parts and f"s{subject}" not in name.lower():
                     continue
-                if sequence is not None and sequence.lower() not in parts:
+                if sequence_folder and sequence is not None and sequence.lower() not in parts:
                     continue
                 hits.append(path)
         hits = sorted(set(hits))
@@ -64,7 +66,8 @@ class TotalCaptureTree:
                 return None
             folders = " and ".join(
                 f"a folder named {x!r}" for x in
-                ([f"s{subject}"] if subject is not None else []) + ([sequence] if sequence else [])
+                ([f"s{subject}"] if subject is not None else [])
+                + ([sequence] if sequence and sequence_folder else [])
             )
             under = f" under {folders}" if folders else ""
             raise MissingFileError(
@@ -87,21 +90,23 @@ class TotalCaptureTree:
         return self.find(["gt_skel_gbl_ori.txt"], subject, sequence, "ground-truth orientations")
 
     def imu_ref(self, subject: int, sequence: str) -> Path:
-        return self.find([f"s{subject}_{sequence}_calib_imu_ref.txt"], subject, None,
-                         "IMU reference calibration")
+        return self.find([f"s{subject}_{sequence}_calib_imu_ref.txt"], subject, sequence,
+                         "IMU reference calibration", sequence_folder=False)
 
     def imu_bone(self, subject: int, sequence: str) -> Path:
-        return self.find([f"s{subject}_{sequence}_calib_imu_bone.txt"], subject, None,
-                         "IMU bone calibration")
+        return self.find([f"s{subject}_{sequence}_calib_imu_bone.txt"], subject, sequence,
+                         "IMU bone calibration", sequence_folder=False)
 
     def sensors(self, subject: int, sequence: str) -> Path:
         names = [f"s{subject}_{sequence}_Xsens.sensors", f"{sequence}_Xsens_AuxFields.sensors",
                  f"s{subject}_{sequence}_Xsens_AuxFields.sensors", f"{sequence}_Xsens.sensors"]
-        return self.find(names, subject, None, "IMU readings (.sensors)")
+        return self.find(names, subject, sequence, "IMU readings (.sensors)",
+                         sequence_folder=False)
 
     def bvh(self, subject: int, sequence: str, required: bool = True) -> Path | None:
         names = [f"{sequence}_BlenderZXY_YmZ.bvh", f"s{subject}_{sequence}_BlenderZXY_YmZ.bvh"]
-        return self.find(names, subject, None, "BVH (rest bones)", required)
+        return self.find(names, subject, sequence, "BVH (rest bones)", required,
+                         sequence_folder=False)
 
     def any_bvh(self, subject: int) -> Path | None:
         """A BVH of the subject, any sequence (they share the subject's rest bones)."""

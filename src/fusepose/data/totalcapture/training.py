@@ -16,14 +16,14 @@ from fusepose.data.totalcapture.sequences import load_sequence
 from fusepose.evaluation.protocols import TOTALCAPTURE, Protocol
 from fusepose.skeleton import Skeleton
 
-__all__ = ["training_splits", "test_sequences", "train_sequences"]
+__all__ = ["eval_sequences", "train_sequences", "training_splits"]
 
 
 def _subject_number(name: str) -> int:
     return int(name.lstrip("Ss"))
 
 
-def test_sequences(root, protocol: Protocol = TOTALCAPTURE, skeleton: Skeleton | None = None,
+def eval_sequences(root, protocol: Protocol = TOTALCAPTURE, skeleton: Skeleton | None = None,
                    rest: str = "bvh") -> list[BenchmarkSequence]:
     """Every test sequence of the protocol (every ``protocol.stride``-th frame)."""
     tree = TotalCaptureTree(root) if not isinstance(root, TotalCaptureTree) else root
@@ -47,7 +47,7 @@ def training_splits(cfg, mode: str, skeleton: Skeleton):
         raise ValueError("Total Capture is evaluated on totalcapture16; set data.skeleton=totalcapture16")
     tree = TotalCaptureTree(cfg.root)
     train = train_sequences(tree, skeleton=skeleton)
-    test = test_sequences(tree, skeleton=skeleton, rest="auto")
+    test = eval_sequences(tree, skeleton=skeleton, rest="auto")
     if mode == "fusion":
         return tuple(
             TensorSamples(samples_of(seqs, skeleton, cfg.imu_set, cfg.vision_noise_mm,
