@@ -250,8 +250,9 @@ H36M_CAMERAS = ("54138969", "55011271", "58860488", "60457274")
 H36M_ACTIONS = ("Directions-1", "Directions-2", "Greeting-2", "Walking-1")
 
 
-def h36m_motion(frames: int, seed: int) -> torch.Tensor:
-    """``(T, 17, 3)`` mm, z up: FK of smooth random rotations on ``human36m17``."""
+def h36m_motion(frames: int, seed: int, scale: float = 1.0) -> torch.Tensor:
+    """``(T, 17, 3)`` mm, z up: FK of smooth random rotations on ``human36m17``, the preset's
+    bone lengths times ``scale`` (one subject)."""
     from fusepose.kinematics import forward_kinematics
     from fusepose.skeleton import Skeleton
 
@@ -263,7 +264,7 @@ def h36m_motion(frames: int, seed: int) -> torch.Tensor:
     phase = 2 * math.pi * torch.rand(J, 3, generator=g, dtype=torch.float64)
     rotvec = 0.4 * torch.sin(2 * math.pi * freq * t[:, None, None] + phase)
     rotvec[:, sk.root, 2] += 0.5 * t
-    lengths = sk.default_bone_lengths(torch.float64) * (0.95 + 0.1 * torch.rand(1, generator=g).double())
+    lengths = sk.default_bone_lengths(torch.float64) * scale
     root = torch.stack([300 * torch.sin(t), 200 * torch.cos(t), 950 + 0 * t], dim=-1)
     return forward_kinematics(rotvec_to_quat(rotvec), sk.rest_pose(lengths), sk, root)
 
@@ -303,7 +304,7 @@ def write_h36m_tree(root: Path, frames: int = 24, fmt: str = "labels") -> dict:
     from fusepose.skeleton import Skeleton
 
     names = Skeleton.preset("human36m17").names
-    poses = {(s, a): h36m_motion(frames, seed=10 * i + k)
+    poses = {(s, a): h36m_motion(frames, seed=10 * i + k, scale=0.92 + 0.03 * i)
              for i, s in enumerate(H36M_SUBJECTS) for k, a in enumerate(H36M_ACTIONS)}
     root.mkdir(parents=True, exist_ok=True)
     if fmt == "labels":
@@ -319,3 +320,49 @@ def write_h36m_tree(root: Path, frames: int = 24, fmt: str = "labels") -> dict:
             positions.setdefault(s, {})[a] = full
         np.savez_compressed(root / "data_3d_h36m.npz", positions_3d=positions)
     return poses
+
+
+LIMB_NOISE_MM = 40.0
+
+
+def tc_predictions(tree: TcTree, path: Path, noise_mm: float = LIMB_NOISE_MM, seed: int = 0) -> Path:
+    """A ``--predictions`` file for every ground-truth frame of ``tree``: the truth (Vicon axes,
+    mm, totalcapture16 order) with Gaussian noise on the limb joints the IMUs can correct."""
+    from fusepose.data.totalcapture import JOINT_MAP
+    from fusepose.skeleton import Skeleton
+
+    sk = Skeleton.preset("totalcapture16")
+    idx = [NAMES.index(JOINT_MAP[n]) for n in sk.names]
+    limbs = np.isin(np.array(sk.names), ["rkne", "rank", "lkne", "lank", "relb", "rwri", "lelb", "lwri"])
+    rng = np.random.default_rng(seed)
+    subj, seqs, frames, poses = [], [], [], []
+    for (s, q), m in tree.truth.items():
+        T = tree.gt_frames[(s, q)]
+        p = m.positions[:T].numpy()[:, idx] * 25.4
+        p = p + rng.normal(0.0, noise_mm, p.shape) * limbs[None, :, None]
+        subj += [s] * T
+        seqs += [q] * T
+        frames += list(range(T))
+        poses.append(p)
+    np.savez(path, subject=np.array(subj), sequence=np.array(seqs), frame=np.array(frames),
+             pose3d=np.concatenate(poses))
+    return path
+
+
+def h36m_predictions(truth: dict, path: Path, noise_mm: float = LIMB_NOISE_MM, seed: int = 0) -> Path:
+    """A ``--predictions`` file of the Human3.6M fixture (world mm, human36m17 order)."""
+    from fusepose.skeleton import Skeleton
+
+    names = Skeleton.preset("human36m17").names
+    limbs = np.isin(np.array(names), ["RKnee", "RAnk", "LKnee", "LAnk", "RElb", "RWri", "LElb", "LWri"])
+    rng = np.random.default_rng(seed)
+    subj, seqs, frames, poses = [], [], [], []
+    for (s, a), p in truth.items():
+        p = p.numpy() + rng.normal(0.0, noise_mm, p.shape) * limbs[None, :, None]
+        subj += [int(s[1:])] * len(p)
+        seqs += [a] * len(p)
+        frames += list(range(len(p)))
+        poses.append(p)
+    np.savez(path, subject=np.array(subj), sequence=np.array(seqs), frame=np.array(frames),
+             pose3d=np.concatenate(poses))
+    return path
