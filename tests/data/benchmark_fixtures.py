@@ -366,3 +366,37 @@ def h36m_predictions(truth: dict, path: Path, noise_mm: float = LIMB_NOISE_MM, s
     np.savez(path, subject=np.array(subj), sequence=np.array(seqs), frame=np.array(frames),
              pose3d=np.concatenate(poses))
     return path
+
+
+def write_h36m_images(root: Path, truth: dict, size: tuple[int, int] = (80, 60)) -> None:
+    """``processed/<S>/<action>/imageSequence/<camera>/img_%06d.jpg`` for every fixture frame
+    (frame + 1 in the name), small grey images with a bright band."""
+    from fusepose.data.crops import encode_jpeg
+
+    w, h = size
+    image = torch.full((3, h, w), 90, dtype=torch.uint8)
+    image[:, h // 3: h // 2] = 230
+    data = encode_jpeg(image)
+    for (s, a), p in truth.items():
+        for cam in H36M_CAMERAS:
+            folder = root / "processed" / s / a / "imageSequence" / cam
+            folder.mkdir(parents=True, exist_ok=True)
+            for f in range(p.shape[0]):
+                (folder / f"img_{f + 1:06d}.jpg").write_bytes(data)
+
+
+def write_video(path: Path, frames: int, size: tuple[int, int] = (96, 54)) -> None:
+    """A small MPEG-4 video whose frame ``k`` has brightness ``8 k`` (PyAV)."""
+    import av
+
+    w, h = size
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with av.open(str(path), "w") as container:
+        stream = container.add_stream("mpeg4", rate=60)
+        stream.width, stream.height, stream.pix_fmt = w, h, "yuv420p"
+        for k in range(frames):
+            img = np.full((h, w, 3), min(8 * k, 255), dtype=np.uint8)
+            for packet in stream.encode(av.VideoFrame.from_ndarray(img, format="rgb24")):
+                container.mux(packet)
+        for packet in stream.encode():
+            container.mux(packet)

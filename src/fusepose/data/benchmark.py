@@ -14,7 +14,7 @@ import torch
 from fusepose.imu import resolve_imu_joints
 from fusepose.skeleton import Skeleton
 
-__all__ = ["BenchmarkSequence", "index_frames", "samples_of"]
+__all__ = ["BenchmarkSequence", "index_frames", "samples_of", "stack_samples"]
 
 
 @dataclass
@@ -73,28 +73,41 @@ def index_frames(frames: torch.Tensor, wanted: torch.Tensor) -> torch.Tensor:
 
 def samples_of(sequences: list[BenchmarkSequence], skeleton: Skeleton, imu_set: str,
                vision_noise_mm: float, occlusion: float, seed: int) -> dict[str, torch.Tensor]:
-    """Stacked float32 samples: ``pose_gt``, ``rest_pose``, ``imu_rotations``, ``imu_valid``,
-    ``pose_vis`` (ground truth with the synthetic source's vision errors)."""
-    from fusepose.engine.synthetic import corrupt
-
+    """Stacked float32 samples of ``sequences`` (see :func:`stack_samples`)."""
     if not sequences:
         raise ValueError("no sequences to make samples of")
+    return stack_samples(
+        torch.cat([s.gt for s in sequences]),
+        torch.cat([s.imu_rotations for s in sequences]),
+        torch.cat([s.rest_pose.double().expand(len(s.gt), -1, -1) for s in sequences]),
+        sequences[0].imu_joints, skeleton, imu_set, vision_noise_mm, occlusion, seed,
+    )
+
+
+def stack_samples(gt: torch.Tensor, imu: torch.Tensor, rest: torch.Tensor,
+                  imu_joints: tuple[int, ...], skeleton: Skeleton, imu_set: str,
+                  vision_noise_mm: float, occlusion: float, seed: int) -> dict[str, torch.Tensor]:
+    """The engine's float32 samples: ``pose_gt``, ``rest_pose``, ``imu_rotations`` and
+    ``imu_valid`` of ``imu_set``, and ``pose_vis``, the ground truth with the synthetic source's
+    vision errors (:func:`fusepose.engine.synthetic.corrupt`: noise, occluded limb joints).
+
+    Args:
+        gt: ``(N, J, 3)``; imu: ``(N, K, 4)`` for the bones ``imu_joints``; rest: ``(N, J, 3)``.
+    """
+    from fusepose.engine.synthetic import corrupt
+
     joints = resolve_imu_joints(skeleton, imu_set)
-    all_joints = sequences[0].imu_joints
-    missing = [skeleton.names[j] for j in joints if j not in all_joints]
+    missing = [skeleton.names[j] for j in joints if j not in imu_joints]
     if missing:
         raise ValueError(f"IMU set {imu_set!r} needs IMUs on {missing}, which the data lacks")
-    cols = [all_joints.index(j) for j in joints]
-    gt = torch.cat([s.gt for s in sequences]).double()
-    imu = torch.cat([s.imu_rotations[:, cols] for s in sequences]).double()
-    rest = torch.cat([s.rest_pose.double().expand(len(s.gt), -1, -1) for s in sequences])
+    cols = [list(imu_joints).index(j) for j in joints]
+    gt, imu, rest = gt.double(), imu[:, cols].double(), rest.double()
     keep = torch.isfinite(gt).all(-1).all(-1)
     gt, imu, rest = gt[keep], imu[keep], rest[keep]
     g = torch.Generator().manual_seed(seed)
-    dummy = torch.zeros(*gt.shape[:-1], 4, dtype=gt.dtype)
+    dummy = torch.zeros(*gt.shape[:-1], 4, dtype=torch.float32)
     dummy[..., 3] = 1.0
-    noisy = corrupt({"pose_gt": gt.float(), "global_rotations": dummy.float()}, skeleton, g,
-                    imu_set, vision_noise_mm=vision_noise_mm, occlusion=occlusion)
-    valid = torch.isfinite(imu).all(-1)
+    noisy = corrupt({"pose_gt": gt.float(), "global_rotations": dummy}, skeleton, g, imu_set,
+                    vision_noise_mm=vision_noise_mm, occlusion=occlusion)
     return {"pose_gt": gt.float(), "rest_pose": rest.float(), "imu_rotations": imu.float(),
-            "imu_valid": valid, "pose_vis": noisy["pose_vis"]}
+            "imu_valid": torch.isfinite(imu).all(-1), "pose_vis": noisy["pose_vis"]}

@@ -148,13 +148,16 @@ def prepare(
     stride: Annotated[int, typer.Option(help="keep every N-th frame of the training sequences")] = 1,
     crops: Annotated[bool, typer.Option(help="also cut the image crops (needs the videos/images)")] = False,
     image_size: Annotated[int, typer.Option(help="crop side in pixels")] = 256,
+    split: Annotated[str, typer.Option(help="train, test or all (the protocol's splits)")] = "all",
 ) -> None:
     """Convert a dataset into a compact cache (annotations in one file per split, crops as JPEG),
     with a progress bar; an interrupted run resumes, and what was written is verified."""
     from fusepose.data.prepare import prepare_dataset
 
     try:
-        prepare_dataset(dataset, root, out, stride=stride, crops=crops, image_size=image_size)
+        splits = ("train", "test") if split == "all" else (split,)
+        prepare_dataset(dataset, root, out, stride=stride, crops=crops, image_size=image_size,
+                        splits=splits)
     except (FileNotFoundError, ValueError, RuntimeError) as err:
         typer.echo(f"error: {err}", err=True)
         raise typer.Exit(code=2) from None

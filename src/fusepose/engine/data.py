@@ -65,6 +65,8 @@ def _external(cfg: DataConfig, mode: str, skeleton: Skeleton) -> tuple[Dataset, 
             f"unknown data source {cfg.source!r}; choose synthetic, studio, totalcapture, human36m"
         )
     name = modules[cfg.source]
+    if cfg.source != "studio" and _is_cache(cfg.root):  # a ``fusepose prepare`` folder
+        name = "fusepose.data.cache"
     try:
         module = importlib.import_module(name)
     except ImportError:
@@ -79,6 +81,12 @@ def _external(cfg: DataConfig, mode: str, skeleton: Skeleton) -> tuple[Dataset, 
     if cfg.source != "studio" and not cfg.root:
         raise ValueError(f"data source {cfg.source!r} needs data.root=<dataset folder>")
     return loader(cfg, mode, skeleton)
+
+
+def _is_cache(root: str | None) -> bool:
+    from fusepose.data.prepare import is_cache
+
+    return is_cache(root)
 
 
 def build_datasets(cfg: DataConfig, mode: str) -> tuple[Dataset, Dataset, Skeleton]:

@@ -27,7 +27,7 @@ __all__ = [
 def training_splits(cfg, mode: str, skeleton):
     """``(train, test)`` datasets of the Human3.6M protocol (S1, 5, 6, 7, 8 / S9, 11) for the
     engine; fusion mode: virtual IMUs (noisy when ``data.imu_noise_deg > 0``) and a vision pose
-    with the synthetic source's errors; end-to-end: the labels' image crops."""
+    with the synthetic source's errors; end-to-end: the crops of a ``fusepose prepare --crops`` cache."""
     from fusepose.data.benchmark import samples_of
     from fusepose.engine.data import TensorSamples
     from fusepose.evaluation.protocols import HUMAN36M
@@ -45,6 +45,7 @@ def training_splits(cfg, mode: str, skeleton):
                                      cfg.occlusion, cfg.seed + k))
             for k, seqs in enumerate((train, test))
         )
-    from fusepose.data.crops import image_crop_splits
-
-    return image_crop_splits(cfg.root, train, test, cfg, skeleton)
+    raise ValueError(
+        "end-to-end training on Human3.6M reads image crops from a cache: run "
+        f"'fusepose prepare human36m --root {cfg.root} --out CACHE --crops' and set "
+        "data.root=CACHE")

@@ -5,7 +5,7 @@ is a sample with the real IMUs (Eq. 5 on the ``.sensors`` files), the ground tru
 rest pose (the BVH's bone lengths, else the ground truth's median) and a vision pose made from the
 ground truth with the synthetic source's error model (``data.vision_noise_mm``, ``data.occlusion``:
 Gaussian noise and occluded limb joints), since the dataset ships no 3D estimate. End-to-end mode
-reads the videos' crops (:mod:`fusepose.data.crops`).
+reads the crops of a ``fusepose prepare --crops`` cache (:mod:`fusepose.data.cache`).
 """
 
 from __future__ import annotations
@@ -54,6 +54,7 @@ def training_splits(cfg, mode: str, skeleton: Skeleton):
                                      cfg.occlusion, cfg.seed + k))
             for k, seqs in enumerate((train, test))
         )
-    from fusepose.data.crops import video_crop_splits
-
-    return video_crop_splits("totalcapture", tree, train, test, cfg, skeleton)
+    raise ValueError(
+        "end-to-end training on Total Capture reads image crops from a cache: run "
+        f"'fusepose prepare totalcapture --root {cfg.root} --out CACHE --crops' and set "
+        "data.root=CACHE")

@@ -1,0 +1,119 @@
+"""``fusepose prepare``: the compact cache, its verification and resumption, crops with their
+cameras, and training from it."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+import typer
+from benchmark_fixtures import write_h36m_images, write_h36m_tree, write_tc_tree, write_video
+from helpers import assert_close
+from typer.testing import CliRunner
+
+import fusepose.data.prepare as prep
+from fusepose.data.crops import cut_crop, gt_box, video_frames
+from fusepose.data.prepare import MANIFEST, load_cache, prepare_dataset
+from fusepose.engine.cli import prepare, train
+from fusepose.geometry.cameras import Camera
+
+app = typer.Typer()
+app.command("train")(train)
+app.command("prepare")(prepare)
+
+
+def test_video_frames_and_crop_cameras(tmp_path):
+    write_video(tmp_path / "v.mp4", 6)
+    frames = list(video_frames(tmp_path / "v.mp4"))
+    assert len(frames) == 6 and tuple(frames[0].shape) == (3, 54, 96)
+    assert abs(float(frames[5].float().mean()) - 40.0) < 4.0  # frame order kept
+    K = torch.tensor([[100.0, 0, 47.5], [0, 100.0, 26.5], [0, 0, 1]], dtype=torch.float64)
+    cam = Camera(K=K, R=torch.eye(3, dtype=torch.float64), t=torch.tensor([0, 0, 3000.0]).double())
+    pose = torch.tensor([[-200.0, -300, 0], [250, 400, 100], [0, 0, 0]], dtype=torch.float64)
+    box = gt_box(cam, pose)
+    crop, crop_cam = cut_crop(frames[2], cam, box, 32)
+    assert tuple(crop.shape) == (3, 32, 32)
+    uv = crop_cam.project(pose)
+    assert bool(((uv > 0) & (uv < 32)).all())  # the joints lie in the crop, with a margin
+    left, top, side = box
+    expected = (cam.project(pose) - torch.tensor([left - 0.5, top - 0.5])) * 32 / side - 0.5
+    assert_close(uv, expected.double(), 1e-9, "crop pixels")
+
+
+def test_human36m_cache_with_crops_and_end2end_step(tmp_path):
+    truth = write_h36m_tree(tmp_path / "h36m", frames=9)
+    write_h36m_images(tmp_path / "h36m", truth)
+    out = tmp_path / "cache"
+    r = CliRunner().invoke(app, ["prepare", "human36m", "--root", str(tmp_path / "h36m"),
+                                 "--out", str(out), "--stride", "4", "--crops", "--image-size", "32"])
+    assert r.exit_code == 0, r.output
+    cache = load_cache(out)
+    train_, test = cache["train"], cache["test"]
+    assert train_["frame"].tolist()[:3] == [0, 4, 8] and set(train_["subject"]) == {"S1", "S5", "S6", "S7", "S8"}
+    assert test["crops"].shape == (len(test["frame"]), 4)
+    # The crops' cameras see the ground truth inside the crop.
+    P = torch.from_numpy(test["projections"]).double()
+    X = torch.cat([torch.from_numpy(test["pose_gt"]).double(), torch.ones(len(P), 17, 1)], -1)
+    x = torch.einsum("nvij,nkj->nvki", P, X)
+    uv = x[..., :2] / x[..., 2:]
+    assert bool(((uv > -1) & (uv < 33)).all())
+    sets = ["--set", "progress=false", "--set", "mode=end2end", "--set", f"data.root={out}",
+            "--set", "optim.steps=1", "--set", "optim.batch_size=2", "--set", "model.depth=18",
+            "--set", "model.pretrained=none", "--set", "model.deconv_layers=1",
+            "--set", "model.deconv_channels=16", "--set", "model.fuse_hidden=16",
+            "--set", "data.image_size=32", "--set", "checkpoint_every=1"]
+    r = CliRunner().invoke(app, ["train", "-p", "human36m", *sets, "-o", str(tmp_path / "run")])
+    assert r.exit_code == 0, r.output
+
+
+def test_interrupted_prepare_resumes(tmp_path, monkeypatch):
+    write_tc_tree(tmp_path / "tc", train=True, gt_frames=10)
+    out = tmp_path / "cache"
+    calls = {"n": 0}
+    real = prep._npz_bytes
+
+    def failing(arrays):
+        calls["n"] += 1
+        if calls["n"] == 4:
+            raise KeyboardInterrupt
+        return real(arrays)
+
+    monkeypatch.setattr(prep, "_npz_bytes", failing)
+    with pytest.raises(KeyboardInterrupt):
+        prepare_dataset("totalcapture", tmp_path / "tc", out)
+    manifest = json.loads((out / MANIFEST).read_text())
+    assert len(manifest["parts"]) == 3 and not manifest["complete"]
+    assert not (out / "annotations.npz").exists()
+    assert not list(out.rglob("*.tmp"))
+    done = {p: p.stat().st_mtime_ns for p in (out / "parts").rglob("*.npz")}
+    monkeypatch.setattr(prep, "_npz_bytes", real)
+    prepare_dataset("totalcapture", tmp_path / "tc", out)
+    assert all(p.stat().st_mtime_ns == t for p, t in done.items())  # not redone
+    cache = load_cache(out)
+    assert len(cache["train"]["frame"]) == 30 * 10 and len(cache["test"]["frame"]) == 15 * 2
+    # A damaged part is detected and redone; a damaged annotations file is refused.
+    part = next(iter(done))
+    part.write_bytes(b"junk")
+    prepare_dataset("totalcapture", tmp_path / "tc", out)
+    assert np.load(part, allow_pickle=False)["pose_gt"].shape[1:] == (16, 3)
+    (out / "annotations.npz").write_bytes(b"junk")
+    with pytest.raises(ValueError, match="checksum differs"):
+        load_cache(out)
+    with pytest.raises(ValueError, match="other options"):
+        prepare_dataset("totalcapture", tmp_path / "tc", out, stride=2)
+
+
+def test_totalcapture_cache_with_video_crops(tmp_path):
+    tree = write_tc_tree(tmp_path / "tc", gt_frames=9, imu_extra=0)
+    for s, q in tree.truth:
+        for cam in (1, 3, 5, 7):
+            write_video(tmp_path / "tc" / "video" / f"TC_S{s}_{q}_cam{cam}.mp4", 10)
+    out = tmp_path / "cache"
+    prepare_dataset("totalcapture", tmp_path / "tc", out, crops=True, image_size=16, splits=("test",))
+    cache = load_cache(out)
+    test = cache["test"]
+    assert not cache["train"]
+    assert test["crops"].shape == (15 * 2, 4) and test["projections"].shape == (30, 4, 3, 4)
+    assert test["crops"][0, 1].endswith("_cam3.jpg") and (out / test["crops"][0, 1]).is_file()
