@@ -43,13 +43,36 @@ VICON = [  # name, parent, offset (inches, y up, facing +z: the subject's right 
     ("LeftFoot", "LeftLeg", (0.0, -16.4, 0.0)),
 ]
 NAMES = [v[0] for v in VICON]
-MOVING = {"Hips", "Neck", "RightArm", "RightForeArm", "LeftArm", "LeftForeArm", "RightUpLeg",
-          "RightLeg", "LeftUpLeg", "LeftLeg", "RightHand", "LeftHand", "RightFoot", "LeftFoot"}
+MOVING = {
+    "Hips",
+    "Neck",
+    "RightArm",
+    "RightForeArm",
+    "LeftArm",
+    "LeftForeArm",
+    "RightUpLeg",
+    "RightLeg",
+    "LeftUpLeg",
+    "LeftLeg",
+    "RightHand",
+    "LeftHand",
+    "RightFoot",
+    "LeftFoot",
+}
 SENSORS = {  # Xsens sensor -> the Vicon segment it sits on
-    "Head": "Head", "Sternum": "Spine3", "Pelvis": "Hips", "L_UpArm": "LeftArm",
-    "R_UpArm": "RightArm", "L_LowArm": "LeftForeArm", "R_LowArm": "RightForeArm",
-    "L_UpLeg": "LeftUpLeg", "R_UpLeg": "RightUpLeg", "L_LowLeg": "LeftLeg",
-    "R_LowLeg": "RightLeg", "L_Foot": "LeftFoot", "R_Foot": "RightFoot",
+    "Head": "Head",
+    "Sternum": "Spine3",
+    "Pelvis": "Hips",
+    "L_UpArm": "LeftArm",
+    "R_UpArm": "RightArm",
+    "L_LowArm": "LeftForeArm",
+    "R_LowArm": "RightForeArm",
+    "L_UpLeg": "LeftUpLeg",
+    "R_UpLeg": "RightUpLeg",
+    "L_LowLeg": "LeftLeg",
+    "R_LowLeg": "RightLeg",
+    "L_Foot": "LeftFoot",
+    "R_Foot": "RightFoot",
 }
 
 
@@ -85,7 +108,7 @@ def tc_motion(frames: int, seed: int) -> TcMotion:
     offsets = torch.tensor([v[2] for v in VICON], dtype=torch.float64)
     root = torch.stack([10 * torch.sin(t), 38.0 + torch.sin(3 * t), 20 * t], dim=-1)
     G, P = [None] * J, [None] * J
-    for j, (name, parent, _) in enumerate(VICON):
+    for j, (_, parent, _) in enumerate(VICON):
         if parent is None:
             G[j], P[j] = L[:, j], root
         else:
@@ -161,14 +184,19 @@ def bvh_rest_text() -> str:
         out.append(pad + ("ROOT " if parent is None else "JOINT ") + name)
         out.append(pad + "{")
         out.append(pad + "\tOFFSET " + " ".join(f"{v:.6f}" for v in off))
-        ch = "6 Xposition Yposition Zposition Zrotation Xrotation Yrotation" if parent is None \
+        ch = (
+            "6 Xposition Yposition Zposition Zrotation Xrotation Yrotation"
+            if parent is None
             else "3 Zrotation Xrotation Yrotation"
+        )
         out.append(pad + "\tCHANNELS " + ch)
         kids = children.get(name, [])
         for c in kids:
             emit(c, depth + 1)
         if not kids:
-            out.extend([pad + "\tEnd Site", pad + "\t{", pad + "\t\tOFFSET 0.0 1.0 0.0", pad + "\t}"])
+            out.extend(
+                [pad + "\tEnd Site", pad + "\t{", pad + "\t\tOFFSET 0.0 1.0 0.0", pad + "\t}"]
+            )
         out.append(pad + "}")
 
     emit(0, 0)
@@ -191,8 +219,11 @@ def calibration_text(num_cameras: int = 8) -> str:
         down = np.cross(fwd, right)
         R = np.stack([right, down, fwd])
         t = -R @ eye
-        lines += ["0 1079 0 1919", f"{1500 + 10 * i} {1500 + 10 * i} 959.5 539.5",
-                  f"{-0.01 * (i + 1):.6f}"]
+        lines += [
+            "0 1079 0 1919",
+            f"{1500 + 10 * i} {1500 + 10 * i} 959.5 539.5",
+            f"{-0.01 * (i + 1):.6f}",
+        ]
         lines += [" ".join(f"{v:.12f}" for v in row) for row in R]
         lines.append(" ".join(f"{v:.12f}" for v in t))
     return "\n".join(lines) + "\n"
@@ -206,12 +237,28 @@ class TcTree:
 
 
 TEST_SEQUENCES = ("walking2", "acting3", "freestyle3")
-TRAIN_SEQUENCES = ("rom1", "rom2", "rom3", "walking1", "walking3", "freestyle1", "freestyle2",
-                   "acting1", "acting2", "running1")
+TRAIN_SEQUENCES = (
+    "rom1",
+    "rom2",
+    "rom3",
+    "walking1",
+    "walking3",
+    "freestyle1",
+    "freestyle2",
+    "acting1",
+    "acting2",
+    "running1",
+)
 
 
-def write_tc_tree(root: Path, subjects=(1, 2, 3, 4, 5), sequences=TEST_SEQUENCES,
-                  train: bool = False, gt_frames: int = 40, imu_extra: int = 3) -> TcTree:
+def write_tc_tree(
+    root: Path,
+    subjects=(1, 2, 3, 4, 5),
+    sequences=TEST_SEQUENCES,
+    train: bool = False,
+    gt_frames: int = 40,
+    imu_extra: int = 3,
+) -> TcTree:
     """A Total Capture tree: ``S<n>/<Seq>/gt_*.txt`` (Vicon tree, capitalised) and
     ``s<n>/...`` (IMU tree, lower case); the IMU stream is ``imu_extra`` frames longer than
     the ground truth (the two start together)."""
@@ -274,27 +321,51 @@ def h36m_labels(poses: dict, mpii_from_preset) -> dict:
     rows = []
     for (s, a), p in poses.items():
         for f in range(p.shape[0]):
-            rows.append((H36M_SUBJECTS.index(s), H36M_ACTIONS.index(a), f,
-                         mpii_from_preset(p[f].numpy()),
-                         np.tile([[10, 20, 400, 300]], (4, 1))))
-    table = np.array(rows, dtype=[("subject_idx", np.int8), ("action_idx", np.int8),
-                                  ("frame_idx", np.int16), ("keypoints", np.float32, (17, 3)),
-                                  ("bbox_by_camera_tlbr", np.int16, (4, 4))])
-    cams = np.zeros((len(H36M_SUBJECTS), 4), dtype=[("R", np.float32, (3, 3)),
-                                                    ("t", np.float32, (3, 1)),
-                                                    ("K", np.float32, (3, 3)),
-                                                    ("dist", np.float32, (5,))])
+            rows.append(
+                (
+                    H36M_SUBJECTS.index(s),
+                    H36M_ACTIONS.index(a),
+                    f,
+                    mpii_from_preset(p[f].numpy()),
+                    np.tile([[10, 20, 400, 300]], (4, 1)),
+                )
+            )
+    table = np.array(
+        rows,
+        dtype=[
+            ("subject_idx", np.int8),
+            ("action_idx", np.int8),
+            ("frame_idx", np.int16),
+            ("keypoints", np.float32, (17, 3)),
+            ("bbox_by_camera_tlbr", np.int16, (4, 4)),
+        ],
+    )
+    cams = np.zeros(
+        (len(H36M_SUBJECTS), 4),
+        dtype=[
+            ("R", np.float32, (3, 3)),
+            ("t", np.float32, (3, 1)),
+            ("K", np.float32, (3, 3)),
+            ("dist", np.float32, (5,)),
+        ],
+    )
     for i in range(len(H36M_SUBJECTS)):
         for k in range(4):
             a = 2 * math.pi * k / 4
-            R = np.array([[math.cos(a), -math.sin(a), 0], [0, 0, -1],
-                          [math.sin(a), math.cos(a), 0]])
+            R = np.array(
+                [[math.cos(a), -math.sin(a), 0], [0, 0, -1], [math.sin(a), math.cos(a), 0]]
+            )
             cams[i, k]["R"] = R
             cams[i, k]["t"] = np.array([[0.0], [1000.0], [5000.0]])
             cams[i, k]["K"] = np.array([[1145.0, 0, 512.0], [0, 1144.0, 515.0], [0, 0, 1]])
             cams[i, k]["dist"] = np.array([-0.2, 0.24, -0.001, -0.0002, -0.002])
-    return {"subject_names": list(H36M_SUBJECTS), "camera_names": list(H36M_CAMERAS),
-            "action_names": list(H36M_ACTIONS), "cameras": cams, "table": table}
+    return {
+        "subject_names": list(H36M_SUBJECTS),
+        "camera_names": list(H36M_CAMERAS),
+        "action_names": list(H36M_ACTIONS),
+        "cameras": cams,
+        "table": table,
+    }
 
 
 def write_h36m_tree(root: Path, frames: int = 24, fmt: str = "labels") -> dict:
@@ -304,8 +375,11 @@ def write_h36m_tree(root: Path, frames: int = 24, fmt: str = "labels") -> dict:
     from fusepose.skeleton import Skeleton
 
     names = Skeleton.preset("human36m17").names
-    poses = {(s, a): h36m_motion(frames, seed=10 * i + k, scale=0.92 + 0.03 * i)
-             for i, s in enumerate(H36M_SUBJECTS) for k, a in enumerate(H36M_ACTIONS)}
+    poses = {
+        (s, a): h36m_motion(frames, seed=10 * i + k, scale=0.92 + 0.03 * i)
+        for i, s in enumerate(H36M_SUBJECTS)
+        for k, a in enumerate(H36M_ACTIONS)
+    }
     root.mkdir(parents=True, exist_ok=True)
     if fmt == "labels":
         order = [names.index(MPII_TO_PRESET[m]) for m in MPII_ORDER]
@@ -325,7 +399,9 @@ def write_h36m_tree(root: Path, frames: int = 24, fmt: str = "labels") -> dict:
 LIMB_NOISE_MM = 40.0
 
 
-def tc_predictions(tree: TcTree, path: Path, noise_mm: float = LIMB_NOISE_MM, seed: int = 0) -> Path:
+def tc_predictions(
+    tree: TcTree, path: Path, noise_mm: float = LIMB_NOISE_MM, seed: int = 0
+) -> Path:
     """A ``--predictions`` file for every ground-truth frame of ``tree``: the truth (Vicon axes,
     mm, totalcapture16 order) with Gaussian noise on the limb joints the IMUs can correct."""
     from fusepose.data.totalcapture import JOINT_MAP
@@ -333,7 +409,9 @@ def tc_predictions(tree: TcTree, path: Path, noise_mm: float = LIMB_NOISE_MM, se
 
     sk = Skeleton.preset("totalcapture16")
     idx = [NAMES.index(JOINT_MAP[n]) for n in sk.names]
-    limbs = np.isin(np.array(sk.names), ["rkne", "rank", "lkne", "lank", "relb", "rwri", "lelb", "lwri"])
+    limbs = np.isin(
+        np.array(sk.names), ["rkne", "rank", "lkne", "lank", "relb", "rwri", "lelb", "lwri"]
+    )
     rng = np.random.default_rng(seed)
     subj, seqs, frames, poses = [], [], [], []
     for (s, q), m in tree.truth.items():
@@ -344,17 +422,26 @@ def tc_predictions(tree: TcTree, path: Path, noise_mm: float = LIMB_NOISE_MM, se
         seqs += [q] * T
         frames += list(range(T))
         poses.append(p)
-    np.savez(path, subject=np.array(subj), sequence=np.array(seqs), frame=np.array(frames),
-             pose3d=np.concatenate(poses))
+    np.savez(
+        path,
+        subject=np.array(subj),
+        sequence=np.array(seqs),
+        frame=np.array(frames),
+        pose3d=np.concatenate(poses),
+    )
     return path
 
 
-def h36m_predictions(truth: dict, path: Path, noise_mm: float = LIMB_NOISE_MM, seed: int = 0) -> Path:
+def h36m_predictions(
+    truth: dict, path: Path, noise_mm: float = LIMB_NOISE_MM, seed: int = 0
+) -> Path:
     """A ``--predictions`` file of the Human3.6M fixture (world mm, human36m17 order)."""
     from fusepose.skeleton import Skeleton
 
     names = Skeleton.preset("human36m17").names
-    limbs = np.isin(np.array(names), ["RKnee", "RAnk", "LKnee", "LAnk", "RElb", "RWri", "LElb", "LWri"])
+    limbs = np.isin(
+        np.array(names), ["RKnee", "RAnk", "LKnee", "LAnk", "RElb", "RWri", "LElb", "LWri"]
+    )
     rng = np.random.default_rng(seed)
     subj, seqs, frames, poses = [], [], [], []
     for (s, a), p in truth.items():
@@ -363,8 +450,13 @@ def h36m_predictions(truth: dict, path: Path, noise_mm: float = LIMB_NOISE_MM, s
         seqs += [a] * len(p)
         frames += list(range(len(p)))
         poses.append(p)
-    np.savez(path, subject=np.array(subj), sequence=np.array(seqs), frame=np.array(frames),
-             pose3d=np.concatenate(poses))
+    np.savez(
+        path,
+        subject=np.array(subj),
+        sequence=np.array(seqs),
+        frame=np.array(frames),
+        pose3d=np.concatenate(poses),
+    )
     return path
 
 
@@ -375,7 +467,7 @@ def write_h36m_images(root: Path, truth: dict, size: tuple[int, int] = (80, 60))
 
     w, h = size
     image = torch.full((3, h, w), 90, dtype=torch.uint8)
-    image[:, h // 3: h // 2] = 230
+    image[:, h // 3 : h // 2] = 230
     data = encode_jpeg(image)
     for (s, a), p in truth.items():
         for cam in H36M_CAMERAS:

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 import torch
 from benchmark_fixtures import H36M_CAMERAS, write_h36m_tree
-from helpers import assert_close
 
 from fusepose.data.human36m import (
     MPII_ORDER,
@@ -25,6 +24,7 @@ from fusepose.io.errors import FormatError
 from fusepose.io.safe_pickle import UnsafePickleError
 from fusepose.rotations import quat_apply
 from fusepose.skeleton import Skeleton
+from helpers import assert_close
 
 SK = Skeleton.preset("human36m17")
 
@@ -72,8 +72,14 @@ def test_virtual_imus_exact_and_noisy(tmp_path):
     b = quat_apply(seq.imu_rotations, rest.expand_as(bones))
     cos = (b * bones).sum(-1) / (b.norm(dim=-1) * bones.norm(dim=-1))
     assert float((1 - cos).abs().max()) < 1e-9  # exact directions
-    out = kine_fuse(seq.gt + 30.0 * (torch.arange(17) % 3 == 0)[:, None], seq.imu_rotations,
-                    "limbs8", seq.rest_pose, SK, 0.0).pose
+    out = kine_fuse(
+        seq.gt + 30.0 * (torch.arange(17) % 3 == 0)[:, None],
+        seq.imu_rotations,
+        "limbs8",
+        seq.rest_pose,
+        SK,
+        0.0,
+    ).pose
     assert torch.isfinite(out).all()
     noisy = eval_sequences(tmp_path, imu_noise=True)[0]
     diff = (noisy.imu_rotations - seq.imu_rotations).abs().max()

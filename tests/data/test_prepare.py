@@ -10,7 +10,6 @@ import pytest
 import torch
 import typer
 from benchmark_fixtures import write_h36m_images, write_h36m_tree, write_tc_tree, write_video
-from helpers import assert_close
 from typer.testing import CliRunner
 
 import fusepose.data.prepare as prep
@@ -18,6 +17,7 @@ from fusepose.data.crops import cut_crop, gt_box, video_frames
 from fusepose.data.prepare import MANIFEST, load_cache, prepare_dataset
 from fusepose.engine.cli import prepare, train
 from fusepose.geometry.cameras import Camera
+from helpers import assert_close
 
 app = typer.Typer()
 app.command("train")(train)
@@ -46,12 +46,32 @@ def test_human36m_cache_with_crops_and_end2end_step(tmp_path):
     truth = write_h36m_tree(tmp_path / "h36m", frames=9)
     write_h36m_images(tmp_path / "h36m", truth)
     out = tmp_path / "cache"
-    r = CliRunner().invoke(app, ["prepare", "human36m", "--root", str(tmp_path / "h36m"),
-                                 "--out", str(out), "--stride", "4", "--crops", "--image-size", "32"])
+    r = CliRunner().invoke(
+        app,
+        [
+            "prepare",
+            "human36m",
+            "--root",
+            str(tmp_path / "h36m"),
+            "--out",
+            str(out),
+            "--stride",
+            "4",
+            "--crops",
+            "--image-size",
+            "32",
+        ],
+    )
     assert r.exit_code == 0, r.output
     cache = load_cache(out)
     train_, test = cache["train"], cache["test"]
-    assert train_["frame"].tolist()[:3] == [0, 4, 8] and set(train_["subject"]) == {"S1", "S5", "S6", "S7", "S8"}
+    assert train_["frame"].tolist()[:3] == [0, 4, 8] and set(train_["subject"]) == {
+        "S1",
+        "S5",
+        "S6",
+        "S7",
+        "S8",
+    }
     assert test["crops"].shape == (len(test["frame"]), 4)
     # The crops' cameras see the ground truth inside the crop.
     P = torch.from_numpy(test["projections"]).double()
@@ -59,11 +79,32 @@ def test_human36m_cache_with_crops_and_end2end_step(tmp_path):
     x = torch.einsum("nvij,nkj->nvki", P, X)
     uv = x[..., :2] / x[..., 2:]
     assert bool(((uv > -1) & (uv < 33)).all())
-    sets = ["--set", "progress=false", "--set", "mode=end2end", "--set", f"data.root={out}",
-            "--set", "optim.steps=1", "--set", "optim.batch_size=2", "--set", "model.depth=18",
-            "--set", "model.pretrained=none", "--set", "model.deconv_layers=1",
-            "--set", "model.deconv_channels=16", "--set", "model.fuse_hidden=16",
-            "--set", "data.image_size=32", "--set", "checkpoint_every=1"]
+    sets = [
+        "--set",
+        "progress=false",
+        "--set",
+        "mode=end2end",
+        "--set",
+        f"data.root={out}",
+        "--set",
+        "optim.steps=1",
+        "--set",
+        "optim.batch_size=2",
+        "--set",
+        "model.depth=18",
+        "--set",
+        "model.pretrained=none",
+        "--set",
+        "model.deconv_layers=1",
+        "--set",
+        "model.deconv_channels=16",
+        "--set",
+        "model.fuse_hidden=16",
+        "--set",
+        "data.image_size=32",
+        "--set",
+        "checkpoint_every=1",
+    ]
     r = CliRunner().invoke(app, ["train", "-p", "human36m", *sets, "-o", str(tmp_path / "run")])
     assert r.exit_code == 0, r.output
 
@@ -111,7 +152,9 @@ def test_totalcapture_cache_with_video_crops(tmp_path):
         for cam in (1, 3, 5, 7):
             write_video(tmp_path / "tc" / "video" / f"TC_S{s}_{q}_cam{cam}.mp4", 10)
     out = tmp_path / "cache"
-    prepare_dataset("totalcapture", tmp_path / "tc", out, crops=True, image_size=16, splits=("test",))
+    prepare_dataset(
+        "totalcapture", tmp_path / "tc", out, crops=True, image_size=16, splits=("test",)
+    )
     cache = load_cache(out)
     test = cache["test"]
     assert not cache["train"]

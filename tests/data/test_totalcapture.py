@@ -66,8 +66,9 @@ def test_orientations_scalar_last_to_world(tc):
     truth = tc.truth[(2, "acting3")].orientations[: ori.shape[0]]
     v = torch.tensor([0.3, -1.0, 2.0], dtype=torch.float64).expand(*truth.shape[:-1], 3)
     # Local to world: a joint-frame vector v lands at A R_vicon v (scalar-last read as xyzw).
-    assert_close(quat_apply(ori, v), vicon_to_world(quat_apply(truth, v)), 1e-9,
-                 "orientation action")
+    assert_close(
+        quat_apply(ori, v), vicon_to_world(quat_apply(truth, v)), 1e-9, "orientation action"
+    )
 
 
 def test_sensors_one_based_scalar_first_both_variants(tc):
@@ -94,8 +95,11 @@ def test_eq5_reproduces_the_segment_orientations(tc):
     for to_world, expected in ((False, seg), (True, rotation_to_world(seg))):
         ref = read_imu_offsets(tree.imu_ref(3, "freestyle3"), to_world=to_world)
         bone = read_imu_offsets(tree.imu_bone(3, "freestyle3"))
-        q = calibrate(stream.select(names), torch.stack([ref[n] for n in names]),
-                      torch.stack([bone[n] for n in names]))
+        q = calibrate(
+            stream.select(names),
+            torch.stack([ref[n] for n in names]),
+            torch.stack([bone[n] for n in names]),
+        )
         assert float(quat_equal_up_to_sign(q, expected).max()) < 1e-6
 
 
@@ -103,7 +107,7 @@ def test_cameras_project_like_the_vicon_calibration(tc):
     cams = load_cameras(tc.root)
     assert [c.name for c in cams] == ["cam1", "cam3", "cam5", "cam7"]
     text = (tc.root / "calibration.cal").read_text().split("\n")
-    rows = [[float(v) for v in line.split()] for line in text[1 + 7 * 2: 1 + 7 * 3]]  # camera 3
+    rows = [[float(v) for v in line.split()] for line in text[1 + 7 * 2 : 1 + 7 * 3]]  # camera 3
     R = torch.tensor(rows[3:6], dtype=torch.float64)
     t = torch.tensor(rows[6], dtype=torch.float64)
     X_vicon_m = torch.tensor([[0.2, 1.1, -0.3]], dtype=torch.float64)
@@ -123,8 +127,12 @@ def test_sequence_joints_imus_and_rest(tc):
     assert_close(seq.gt, vicon_to_world(truth.positions[seq.frames][:, idx] * 25.4), 1e-6, "gt")
     assert seq.seen is False and seq.name == "W2" and seq.subject == "S4"
     # BVH rest bones = the (rigid) ground-truth bones.
-    assert_close(SK.bone_lengths(seq.rest_pose).expand(len(seq.gt), -1), SK.bone_lengths(seq.gt),
-                 1e-6, "bone lengths")
+    assert_close(
+        SK.bone_lengths(seq.rest_pose).expand(len(seq.gt), -1),
+        SK.bone_lengths(seq.gt),
+        1e-6,
+        "bone lengths",
+    )
     # IMU bones follow the true bones: G_j r_j parallel to p_j - p_pa(j).
     rest = SK.bone_vectors(seq.rest_pose)[list(seq.imu_joints)]
     bones = SK.bone_vectors(seq.gt)[:, list(seq.imu_joints)]
@@ -137,7 +145,9 @@ def test_kinefuse_threshold_zero_with_perfect_imus_is_the_ground_truth(tc):
     g = torch.Generator().manual_seed(0)
     noisy = seq.gt.clone()
     limbs = list(seq.imu_joints)
-    noisy[:, limbs] += 40 * torch.randn(len(seq.gt), len(limbs), 3, generator=g, dtype=torch.float64)
+    noisy[:, limbs] += 40 * torch.randn(
+        len(seq.gt), len(limbs), 3, generator=g, dtype=torch.float64
+    )
     out = kine_fuse(noisy, seq.imu_rotations, "limbs8", seq.rest_pose, SK, 0.0).pose
     assert float((out - seq.gt).norm(dim=-1).max()) < 1e-3
 
@@ -145,7 +155,8 @@ def test_kinefuse_threshold_zero_with_perfect_imus_is_the_ground_truth(tc):
 def test_protocol_selects_sequences_frames_and_alignment(tc):
     seqs = eval_sequences(tc.root)
     assert [(s.subject, s.sequence) for s in seqs] == [
-        (f"S{n}", q) for n in range(1, 6) for q in ("walking2", "acting3", "freestyle3")]
+        (f"S{n}", q) for n in range(1, 6) for q in ("walking2", "acting3", "freestyle3")
+    ]
     assert [s.seen for s in seqs[::3]] == [True, True, True, False, False]
     end = load_sequence(tc.root, 1, "walking2", protocol=TOTALCAPTURE.with_options(align="end"))
     start = load_sequence(tc.root, 1, "walking2")
@@ -158,20 +169,27 @@ def test_protocol_selects_sequences_frames_and_alignment(tc):
 
 def test_missing_file_names_the_file_and_sequence(tc_copy):
     (tc_copy / "imu" / "s2" / "s2_acting3_calib_imu_bone.txt").unlink()
-    with pytest.raises(MissingFileError, match=r"IMU bone calibration of S2 acting3.*s2_acting3_calib_imu_bone"):
+    with pytest.raises(
+        MissingFileError, match=r"IMU bone calibration of S2 acting3.*s2_acting3_calib_imu_bone"
+    ):
         load_sequence(tc_copy, 2, "acting3")
 
 
 def _line_of(path, startswith: str) -> int:
-    return next(i for i, line in enumerate(path.read_text().split("\n"), start=1)
-                if line.startswith(startswith))
+    return next(
+        i
+        for i, line in enumerate(path.read_text().split("\n"), start=1)
+        if line.startswith(startswith)
+    )
 
 
 def test_truncated_sensors_names_file_and_line(tc_copy):
     path = TotalCaptureTree(tc_copy).sensors(1, "walking2")
     lines = path.read_text().split("\n")
     path.write_text("\n".join(lines[: 1 + 14 * 5 + 3]) + "\n")  # 5 frames and 2 sensors of a 6th
-    with pytest.raises(FormatError, match=rf"{path.name}:{1 + 14 * 5 + 4}: file ends inside frame 6"):
+    with pytest.raises(
+        FormatError, match=rf"{path.name}:{1 + 14 * 5 + 4}: file ends inside frame 6"
+    ):
         read_sensors(path)
 
 

@@ -27,8 +27,16 @@ app = typer.Typer()
 app.command("train")(train)
 app.command("eval")(evaluate)
 
-FILES = {"metrics.json", "tables.md", "summary.csv", "table1.csv", "table2.csv", "table3.csv",
-         "table4.csv", "table5.csv"}
+FILES = {
+    "metrics.json",
+    "tables.md",
+    "summary.csv",
+    "table1.csv",
+    "table2.csv",
+    "table3.csv",
+    "table4.csv",
+    "table5.csv",
+}
 
 
 @pytest.fixture(scope="module")
@@ -52,8 +60,18 @@ def _eval(*args: str):
 def test_totalcapture_end_to_end(tc, tmp_path):
     tree, pred = tc
     out = tmp_path / "out"
-    r = _eval("--dataset", "totalcapture", "--root", str(tree.root), "--predictions", str(pred),
-              "--thresholds", "0,0.25", "--out", str(out))
+    r = _eval(
+        "--dataset",
+        "totalcapture",
+        "--root",
+        str(tree.root),
+        "--predictions",
+        str(pred),
+        "--thresholds",
+        "0,0.25",
+        "--out",
+        str(out),
+    )
     assert r.exit_code == 0, r.output
     for title in ("Table I", "Table II", "Table III", "Table IV", "Table V"):
         assert title in r.output
@@ -75,8 +93,20 @@ def test_align_end_differs_where_streams_differ(tc, tmp_path):
     tree, pred = tc
     results = {}
     for align in ("start", "end"):
-        r = _eval("--dataset", "totalcapture", "--root", str(tree.root), "--predictions",
-                  str(pred), "--thresholds", "0", "--align", align, "--out", str(tmp_path / align))
+        r = _eval(
+            "--dataset",
+            "totalcapture",
+            "--root",
+            str(tree.root),
+            "--predictions",
+            str(pred),
+            "--thresholds",
+            "0",
+            "--align",
+            align,
+            "--out",
+            str(tmp_path / align),
+        )
         assert r.exit_code == 0, r.output
         results[align] = json.loads((tmp_path / align / "metrics.json").read_text())
     assert results["end"]["info"]["align"] == "end"
@@ -87,8 +117,18 @@ def test_align_end_differs_where_streams_differ(tc, tmp_path):
 def test_human36m_end_to_end(h36m, tmp_path):
     root, pred = h36m
     out = tmp_path / "out"
-    r = _eval("--dataset", "human36m", "--root", str(root), "--predictions", str(pred),
-              "--thresholds", "0", "--out", str(out))
+    r = _eval(
+        "--dataset",
+        "human36m",
+        "--root",
+        str(root),
+        "--predictions",
+        str(pred),
+        "--thresholds",
+        "0",
+        "--out",
+        str(out),
+    )
     assert r.exit_code == 0, r.output
     m = json.loads((out / "metrics.json").read_text())
     assert m["kinefuse"]["mpjpe_mm"] < 1e-3
@@ -107,8 +147,16 @@ def test_malformed_sensors_leave_nothing_in_out(tc, tmp_path):
     lines = path.read_text().split("\n")
     path.write_text("\n".join(lines[:40]))
     out = tmp_path / "out"
-    r = _eval("--dataset", "totalcapture", "--root", str(root), "--predictions", str(pred),
-              "--out", str(out))
+    r = _eval(
+        "--dataset",
+        "totalcapture",
+        "--root",
+        str(root),
+        "--predictions",
+        str(pred),
+        "--out",
+        str(out),
+    )
     assert r.exit_code == 2
     assert f"{path}:41: file ends inside frame 3" in " ".join(r.output.split())
     assert not out.exists() or not any(out.iterdir())
@@ -125,7 +173,9 @@ def test_pickle_with_an_object_leaves_nothing_in_out(h36m, tmp_path):
 
     np.save(bad / "human36m-multiview-labels-GTbboxes.npy", {"table": Evil()}, allow_pickle=True)
     out = tmp_path / "out"
-    r = _eval("--dataset", "human36m", "--root", str(bad), "--predictions", str(pred), "--out", str(out))
+    r = _eval(
+        "--dataset", "human36m", "--root", str(bad), "--predictions", str(pred), "--out", str(out)
+    )
     assert r.exit_code == 2 and "refusing to load it" in r.output
     assert not out.exists()
 
@@ -135,31 +185,85 @@ def test_missing_predictions_are_named(tc, tmp_path):
     data = dict(np.load(pred))
     keep = data["frame"] != 16
     np.savez(tmp_path / "p.npz", **{k: v[keep] for k, v in data.items()})
-    r = _eval("--dataset", "totalcapture", "--root", str(tree.root), "--predictions",
-              str(tmp_path / "p.npz"), "--out", str(tmp_path / "out"))
+    r = _eval(
+        "--dataset",
+        "totalcapture",
+        "--root",
+        str(tree.root),
+        "--predictions",
+        str(tmp_path / "p.npz"),
+        "--out",
+        str(tmp_path / "out"),
+    )
     assert r.exit_code == 2 and "first frame 16" in r.output
 
 
-SETS = ["--set", "progress=false", "--set", "mode=fusion", "--set", "optim.steps=2",
-        "--set", "optim.batch_size=16", "--set", "model.fuse_hidden=16", "--set", "checkpoint_every=2"]
+SETS = [
+    "--set",
+    "progress=false",
+    "--set",
+    "mode=fusion",
+    "--set",
+    "optim.steps=2",
+    "--set",
+    "optim.batch_size=16",
+    "--set",
+    "model.fuse_hidden=16",
+    "--set",
+    "checkpoint_every=2",
+]
 
 
 def test_train_fusion_on_totalcapture_and_human36m_trees(tmp_path):
     tc_root = tmp_path / "tc"
     write_tc_tree(tc_root, train=True, gt_frames=12)
-    r = CliRunner().invoke(app, ["train", "-p", "totalcapture", "--set", f"data.root={tc_root}",
-                                 *SETS, "-o", str(tmp_path / "run_tc")])
+    r = CliRunner().invoke(
+        app,
+        [
+            "train",
+            "-p",
+            "totalcapture",
+            "--set",
+            f"data.root={tc_root}",
+            *SETS,
+            "-o",
+            str(tmp_path / "run_tc"),
+        ],
+    )
     assert r.exit_code == 0, r.output
     assert "mpjpe_kinefuse" in r.output
     h_root = tmp_path / "h36m"
     write_h36m_tree(h_root, fmt="npz", frames=16)
-    r = CliRunner().invoke(app, ["train", "-p", "human36m", "--set", f"data.root={h_root}",
-                                 *SETS, "-o", str(tmp_path / "run_h36m")])
+    r = CliRunner().invoke(
+        app,
+        [
+            "train",
+            "-p",
+            "human36m",
+            "--set",
+            f"data.root={h_root}",
+            *SETS,
+            "-o",
+            str(tmp_path / "run_h36m"),
+        ],
+    )
     assert r.exit_code == 0, r.output
     ckpt = next((tmp_path / "run_tc" / "checkpoints").glob("ckpt-*.pt"))
     pred = tc_predictions(write_tc_tree(tmp_path / "tc_eval", gt_frames=12), tmp_path / "p.npz")
-    r = _eval("--dataset", "totalcapture", "--root", str(tmp_path / "tc_eval"), "--predictions",
-              str(pred), "--checkpoint", str(ckpt), "--out", str(tmp_path / "out"), "--device", "cpu")
+    r = _eval(
+        "--dataset",
+        "totalcapture",
+        "--root",
+        str(tmp_path / "tc_eval"),
+        "--predictions",
+        str(pred),
+        "--checkpoint",
+        str(ckpt),
+        "--out",
+        str(tmp_path / "out"),
+        "--device",
+        "cpu",
+    )
     assert r.exit_code == 0, r.output
     m = json.loads((tmp_path / "out" / "metrics.json").read_text())
     assert "adadeepfuse" in m["methods"] and m["adadeepfuse"]["mpjpe_mm"] > 0

@@ -23,15 +23,22 @@ class Payload:
 def test_dicts_of_arrays_records_and_scalars_round_trip(tmp_path):
     rec = np.zeros((2, 3), dtype=[("R", np.float32, (3, 3)), ("dist", np.float64, (5,))])
     rec["dist"] = 1.5
-    value = {"names": ["S1", "S9"], "cams": rec, "n": np.int64(3), "x": np.float32(2.5),
-             "nested": {"a": (1, 2.0, "b"), "s": {1, 2}}, "od": collections.OrderedDict(k=1)}
+    value = {
+        "names": ["S1", "S9"],
+        "cams": rec,
+        "n": np.int64(3),
+        "x": np.float32(2.5),
+        "nested": {"a": (1, 2.0, "b"), "s": {1, 2}},
+        "od": collections.OrderedDict(k=1),
+    }
     np.save(tmp_path / "d.npy", value, allow_pickle=True)
     got = load_npy(tmp_path / "d.npy")
     assert got["names"] == ["S1", "S9"] and got["n"] == 3 and got["x"] == np.float32(2.5)
     assert got["cams"].dtype == rec.dtype and np.array_equal(got["cams"], rec)
     assert got["nested"] == {"a": (1, 2.0, "b"), "s": {1, 2}} and got["od"] == {"k": 1}
-    np.savez_compressed(tmp_path / "z.npz", positions_3d={"S1": {"Walk": np.ones((4, 32, 3))}},
-                        plain=np.arange(5))
+    np.savez_compressed(
+        tmp_path / "z.npz", positions_3d={"S1": {"Walk": np.ones((4, 32, 3))}}, plain=np.arange(5)
+    )
     z = load_npz(tmp_path / "z.npz")
     assert z["positions_3d"]["S1"]["Walk"].shape == (4, 32, 3)
     assert z["plain"].tolist() == [0, 1, 2, 3, 4]

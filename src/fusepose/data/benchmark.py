@@ -54,9 +54,19 @@ class BenchmarkSequence:
     def take(self, index: torch.Tensor) -> BenchmarkSequence:
         """The frames at positions ``index`` ``(N,)``."""
         return BenchmarkSequence(
-            self.dataset, self.subject, self.sequence, self.name, self.seen, self.fps,
-            self.frames[index], self.gt[index], self.imu_rotations[index], self.imu_joints,
-            self.rest_pose, self.cameras, dict(self.info),
+            self.dataset,
+            self.subject,
+            self.sequence,
+            self.name,
+            self.seen,
+            self.fps,
+            self.frames[index],
+            self.gt[index],
+            self.imu_rotations[index],
+            self.imu_joints,
+            self.rest_pose,
+            self.cameras,
+            dict(self.info),
         )
 
 
@@ -71,8 +81,14 @@ def index_frames(frames: torch.Tensor, wanted: torch.Tensor) -> torch.Tensor:
     return torch.where(found, order[pos], torch.full_like(pos, -1))
 
 
-def samples_of(sequences: list[BenchmarkSequence], skeleton: Skeleton, imu_set: str,
-               vision_noise_mm: float, occlusion: float, seed: int) -> dict[str, torch.Tensor]:
+def samples_of(
+    sequences: list[BenchmarkSequence],
+    skeleton: Skeleton,
+    imu_set: str,
+    vision_noise_mm: float,
+    occlusion: float,
+    seed: int,
+) -> dict[str, torch.Tensor]:
     """Stacked float32 samples of ``sequences`` (see :func:`stack_samples`)."""
     if not sequences:
         raise ValueError("no sequences to make samples of")
@@ -80,13 +96,26 @@ def samples_of(sequences: list[BenchmarkSequence], skeleton: Skeleton, imu_set: 
         torch.cat([s.gt for s in sequences]),
         torch.cat([s.imu_rotations for s in sequences]),
         torch.cat([s.rest_pose.double().expand(len(s.gt), -1, -1) for s in sequences]),
-        sequences[0].imu_joints, skeleton, imu_set, vision_noise_mm, occlusion, seed,
+        sequences[0].imu_joints,
+        skeleton,
+        imu_set,
+        vision_noise_mm,
+        occlusion,
+        seed,
     )
 
 
-def stack_samples(gt: torch.Tensor, imu: torch.Tensor, rest: torch.Tensor,
-                  imu_joints: tuple[int, ...], skeleton: Skeleton, imu_set: str,
-                  vision_noise_mm: float, occlusion: float, seed: int) -> dict[str, torch.Tensor]:
+def stack_samples(
+    gt: torch.Tensor,
+    imu: torch.Tensor,
+    rest: torch.Tensor,
+    imu_joints: tuple[int, ...],
+    skeleton: Skeleton,
+    imu_set: str,
+    vision_noise_mm: float,
+    occlusion: float,
+    seed: int,
+) -> dict[str, torch.Tensor]:
     """The engine's float32 samples: ``pose_gt``, ``rest_pose``, ``imu_rotations`` and
     ``imu_valid`` of ``imu_set``, and ``pose_vis``, the ground truth with the synthetic source's
     vision errors (:func:`fusepose.engine.synthetic.corrupt`: noise, occluded limb joints).
@@ -107,7 +136,18 @@ def stack_samples(gt: torch.Tensor, imu: torch.Tensor, rest: torch.Tensor,
     g = torch.Generator().manual_seed(seed)
     dummy = torch.zeros(*gt.shape[:-1], 4, dtype=torch.float32)
     dummy[..., 3] = 1.0
-    noisy = corrupt({"pose_gt": gt.float(), "global_rotations": dummy}, skeleton, g, imu_set,
-                    vision_noise_mm=vision_noise_mm, occlusion=occlusion)
-    return {"pose_gt": gt.float(), "rest_pose": rest.float(), "imu_rotations": imu.float(),
-            "imu_valid": torch.isfinite(imu).all(-1), "pose_vis": noisy["pose_vis"]}
+    noisy = corrupt(
+        {"pose_gt": gt.float(), "global_rotations": dummy},
+        skeleton,
+        g,
+        imu_set,
+        vision_noise_mm=vision_noise_mm,
+        occlusion=occlusion,
+    )
+    return {
+        "pose_gt": gt.float(),
+        "rest_pose": rest.float(),
+        "imu_rotations": imu.float(),
+        "imu_valid": torch.isfinite(imu).all(-1),
+        "pose_vis": noisy["pose_vis"],
+    }

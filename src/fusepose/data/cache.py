@@ -34,18 +34,28 @@ def training_splits(cfg, mode: str, skeleton: Skeleton):
     for k, split in enumerate(("train", "test")):
         a = cache[split]
         if "pose_gt" not in a:
-            raise ValueError(f"{cfg.root}: the cache has no {split} frames (prepared with "
-                             f"--split {cache['options']['splits']}); prepare both splits to train")
+            raise ValueError(
+                f"{cfg.root}: the cache has no {split} frames (prepared with "
+                f"--split {cache['options']['splits']}); prepare both splits to train"
+            )
         samples = stack_samples(
-            torch.from_numpy(a["pose_gt"]), torch.from_numpy(a["imu_rotations"]),
-            torch.from_numpy(a["rest_pose"]), limbs, skeleton, cfg.imu_set, cfg.vision_noise_mm,
-            cfg.occlusion, cfg.seed + k)
+            torch.from_numpy(a["pose_gt"]),
+            torch.from_numpy(a["imu_rotations"]),
+            torch.from_numpy(a["rest_pose"]),
+            limbs,
+            skeleton,
+            cfg.imu_set,
+            cfg.vision_noise_mm,
+            cfg.occlusion,
+            cfg.seed + k,
+        )
         if mode == "fusion":
             out.append(TensorSamples(samples))
             continue
         if "crops" not in a:
-            raise ValueError(f"{cfg.root}: end-to-end training needs crops: fusepose prepare "
-                             f"{dataset} --crops")
+            raise ValueError(
+                f"{cfg.root}: end-to-end training needs crops: fusepose prepare {dataset} --crops"
+            )
         samples.pop("pose_vis")
         samples["projections"] = torch.from_numpy(a["projections"])
         root = Path(cfg.root)

@@ -40,8 +40,9 @@ def gt_box(camera: Camera, pose: torch.Tensor, margin: float = 1.25) -> tuple[in
     return left, top, int(math.ceil(side))
 
 
-def cut_crop(image: torch.Tensor, camera: Camera, box: tuple[int, int, int], size: int
-             ) -> tuple[torch.Tensor, Camera]:
+def cut_crop(
+    image: torch.Tensor, camera: Camera, box: tuple[int, int, int], size: int
+) -> tuple[torch.Tensor, Camera]:
     """Crop ``image`` ``(3, H, W)`` uint8 to the square ``box = (left, top, side)`` resized to
     ``size``; returns ``(crop (3, size, size) uint8, camera of the crop)``."""
     from torchvision.transforms.v2 import functional as F

@@ -60,7 +60,7 @@ def _verify_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
                 raise RuntimeError(f"{path}: verification failed for {k!r} (disk full?)")
 
 
-def _units(dataset: str, root: Path, stride: int, splits: tuple[str, ...]):
+def _units(dataset: str, root: Path, stride: int, splits: tuple[str, ...], align: str):
     """``[(split, key, loader)]``: every sequence to convert, loaded lazily."""
     from fusepose.evaluation.protocols import HUMAN36M, TOTALCAPTURE
 
@@ -68,6 +68,7 @@ def _units(dataset: str, root: Path, stride: int, splits: tuple[str, ...]):
         from fusepose.data.totalcapture import TotalCaptureTree, load_sequence
 
         tree = TotalCaptureTree(root)
+        protocol = TOTALCAPTURE.with_options(align=align)
         out = []
         for split, subjects, seqs, step in (
             ("train", TOTALCAPTURE.train_subjects, TOTALCAPTURE.train_sequences, stride),
@@ -77,16 +78,26 @@ def _units(dataset: str, root: Path, stride: int, splits: tuple[str, ...]):
                 continue
             for s in subjects:
                 for q in seqs:
-                    out.append((split, f"{s}_{q}",
-                                lambda s=s, q=q, step=step: load_sequence(tree, int(s[1:]), q,
-                                                                          stride=step, rest="auto")))
+                    out.append(
+                        (
+                            split,
+                            f"{s}_{q}",
+                            lambda s=s, q=q, step=step: load_sequence(
+                                tree, int(s[1:]), q, protocol=protocol, stride=step, rest="auto"
+                            ),
+                        )
+                    )
         return out, tree
     if dataset == "human36m":
         from fusepose.data.human36m import load_split
 
+        if align != "start":
+            raise ValueError("--align applies to Total Capture only")
         out = []
-        for split, subjects, step in (("train", HUMAN36M.train_subjects, stride),
-                                      ("test", HUMAN36M.test_subjects, None)):
+        for split, subjects, step in (
+            ("train", HUMAN36M.train_subjects, stride),
+            ("test", HUMAN36M.test_subjects, None),
+        ):
             if split not in splits:
                 continue
             seqs, _ = load_split(root, subjects, HUMAN36M, stride=step)
@@ -98,17 +109,27 @@ def _units(dataset: str, root: Path, stride: int, splits: tuple[str, ...]):
 
 def _h36m_image(root: Path, seq: BenchmarkSequence, camera: str, frame: int) -> Path:
     for folder in ("imageSequence-undistorted", "imageSequence"):
-        path = root / "processed" / seq.subject / seq.sequence / folder / camera / f"img_{frame + 1:06d}.jpg"
+        path = (
+            root
+            / "processed"
+            / seq.subject
+            / seq.sequence
+            / folder
+            / camera
+            / f"img_{frame + 1:06d}.jpg"
+        )
         if path.is_file():
             return path
     raise FileNotFoundError(
         f"Human3.6M {root}: no image of {seq.subject} {seq.sequence} camera {camera} frame "
         f"{frame}: looked for processed/{seq.subject}/{seq.sequence}/imageSequence[-undistorted]/"
-        f"{camera}/img_{frame + 1:06d}.jpg")
+        f"{camera}/img_{frame + 1:06d}.jpg"
+    )
 
 
-def _crops(dataset, root, tree, seq: BenchmarkSequence, out: Path, rel: str, size: int,
-           align: str) -> tuple[np.ndarray, np.ndarray]:
+def _crops(
+    dataset, root, tree, seq: BenchmarkSequence, out: Path, rel: str, size: int, align: str
+) -> tuple[np.ndarray, np.ndarray]:
     """Cut and verify the crops of ``seq``: ``(projections (N, V, 3, 4), paths (N, V))``."""
     from fusepose.data.crops import cut_crop, encode_jpeg, gt_box, read_jpeg, video_frames
 
@@ -119,7 +140,9 @@ def _crops(dataset, root, tree, seq: BenchmarkSequence, out: Path, rel: str, siz
     else:
         cameras = seq.cameras
         if cameras is None:
-            raise ValueError("Human3.6M crops need the cameras of the learnable-triangulation labels")
+            raise ValueError(
+                "Human3.6M crops need the cameras of the learnable-triangulation labels"
+            )
     N, V = len(seq.frames), len(cameras)
     proj = np.zeros((N, V, 3, 4), dtype=np.float32)
     paths = np.empty((N, V), dtype=object)
@@ -143,8 +166,10 @@ def _crops(dataset, root, tree, seq: BenchmarkSequence, out: Path, rel: str, siz
             for n, f in enumerate(seq.frames.tolist()):
                 k = f + shift
                 if not 0 <= k < len(frames):
-                    raise ValueError(f"{video}: has {len(frames)} frames, ground-truth frame {f} "
-                                     f"needs frame {k} (align={align})")
+                    raise ValueError(
+                        f"{video}: has {len(frames)} frames, ground-truth frame {f} "
+                        f"needs frame {k} (align={align})"
+                    )
                 store(n, v, frames[k], cam)
         else:
             for n, f in enumerate(seq.frames.tolist()):
@@ -152,12 +177,21 @@ def _crops(dataset, root, tree, seq: BenchmarkSequence, out: Path, rel: str, siz
     return proj, paths.astype(str)
 
 
-def prepare_dataset(dataset: str, root: str | PathLike[str], out: str | PathLike[str],
-                    stride: int = 1, crops: bool = False, image_size: int = 256,
-                    splits: tuple[str, ...] = ("train", "test"), console=None) -> Path:
+def prepare_dataset(
+    dataset: str,
+    root: str | PathLike[str],
+    out: str | PathLike[str],
+    stride: int = 1,
+    crops: bool = False,
+    image_size: int = 256,
+    splits: tuple[str, ...] = ("train", "test"),
+    align: str = "start",
+    console=None,
+) -> Path:
     """Convert ``dataset`` under ``root`` into the cache folder ``out`` (module docstring).
 
-    ``splits``: which of the protocol's splits to convert (``("test",)`` for evaluation only).
+    ``splits``: which of the protocol's splits to convert (``("test",)`` for evaluation only);
+    ``align``: Total Capture's stream synchronisation (``"start"`` or ``"end"``, recorded).
 
     Returns:
         the path of ``annotations.npz``.
@@ -171,26 +205,44 @@ def prepare_dataset(dataset: str, root: str | PathLike[str], out: str | PathLike
     bad = [x for x in splits if x not in ("train", "test")] or ([] if splits else ["(none)"])
     if bad:
         raise ValueError(f"splits must be among train, test; got {bad}")
-    options = {"dataset": dataset, "stride": stride, "crops": crops, "image_size": image_size,
-               "align": "start", "splits": sorted(splits)}
+    options = {
+        "dataset": dataset,
+        "stride": stride,
+        "crops": crops,
+        "image_size": image_size,
+        "align": align,
+        "splits": sorted(splits),
+    }
     manifest_path = out / MANIFEST
     manifest = {"format": FORMAT, "options": options, "parts": {}, "complete": False}
     if manifest_path.is_file():
         old = json.loads(manifest_path.read_text())
         if old.get("options") != options:
-            raise ValueError(f"{out} holds a cache made with other options {old.get('options')}; "
-                             "use another folder or the same options")
+            raise ValueError(
+                f"{out} holds a cache made with other options {old.get('options')}; "
+                "use another folder or the same options"
+            )
         manifest["parts"] = old.get("parts", {})
-    units, tree = _units(dataset, root, stride, splits)
+    units, tree = _units(dataset, root, stride, splits, align)
     console = console or Console()
-    progress = Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-                        TextColumn("{task.fields[item]}"), TimeElapsedColumn(), console=console)
+    progress = Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[item]}"),
+        TimeElapsedColumn(),
+        console=console,
+    )
     with progress:
         task = progress.add_task(f"Preparing {dataset}", total=len(units), item="")
         for split, key, load in units:
             part = out / "parts" / split / f"{key}.npz"
             name = f"{split}/{key}"
-            if name in manifest["parts"] and part.is_file() and _sha(part) == manifest["parts"][name]:
+            if (
+                name in manifest["parts"]
+                and part.is_file()
+                and _sha(part) == manifest["parts"][name]
+            ):
                 progress.update(task, advance=1, item=f"{key} (done before)")
                 continue
             seq = load()
@@ -204,8 +256,15 @@ def prepare_dataset(dataset: str, root: str | PathLike[str], out: str | PathLike
             }
             if crops:
                 arrays["projections"], arrays["crops"] = _crops(
-                    dataset, root, tree, seq, out, f"crops/{split}/{key}", image_size,
-                    options["align"])
+                    dataset,
+                    root,
+                    tree,
+                    seq,
+                    out,
+                    f"crops/{split}/{key}",
+                    image_size,
+                    options["align"],
+                )
             atomic_write_bytes(part, _npz_bytes(arrays))
             _verify_npz(part, arrays)
             manifest["parts"][name] = _sha(part)
@@ -223,8 +282,10 @@ def prepare_dataset(dataset: str, root: str | PathLike[str], out: str | PathLike
     manifest["complete"] = True
     manifest["annotations"] = _sha(path)
     atomic_write_text(manifest_path, json.dumps(manifest, indent=1) + "\n")
-    console.print(f"Cache written to [bold]{out}[/]: "
-                  + ", ".join(f"{s} {len(merged.get(f'{s}_frame', []))} frames" for s in ("train", "test")))
+    console.print(
+        f"Cache written to [bold]{out}[/]: "
+        + ", ".join(f"{s} {len(merged.get(f'{s}_frame', []))} frames" for s in ("train", "test"))
+    )
     return path
 
 
@@ -237,7 +298,11 @@ def load_cache(root: str | PathLike[str]) -> dict[str, dict[str, np.ndarray]]:
         raise ValueError(f"{root}: the cache is unfinished; rerun fusepose prepare to complete it")
     if _sha(path) != manifest.get("annotations"):
         raise ValueError(f"{path}: checksum differs from the manifest (modified or damaged)")
-    out: dict[str, dict[str, np.ndarray]] = {"train": {}, "test": {}, "options": manifest["options"]}
+    out: dict[str, dict[str, np.ndarray]] = {
+        "train": {},
+        "test": {},
+        "options": manifest["options"],
+    }
     with np.load(path, allow_pickle=False) as data:
         for k in data.files:
             split, name = k.split("_", 1)

@@ -50,31 +50,39 @@ def _floats(text: str, what: str) -> list[float]:
 
 
 def dataset_sequences(opt: DatasetEvalOptions):
-    """``(skeleton, protocol, test sequences, predictions-to-world map)`` of ``opt.dataset``."""
+    """``(skeleton, protocol, test sequences, predictions-to-world map, notes)`` of
+    ``opt.dataset``; ``notes`` say which sequences were skipped and why."""
     from fusepose.evaluation.protocols import HUMAN36M, TOTALCAPTURE
 
     if opt.dataset == "totalcapture":
         from fusepose.data.totalcapture import eval_sequences, vicon_to_world
 
+        if opt.imu_noise:
+            raise ValueError(
+                "--imu-noise applies to Human3.6M's virtual IMUs; Total Capture has real ones"
+            )
         protocol = TOTALCAPTURE.with_options(opt.stride, opt.align)
         skeleton = Skeleton.preset("totalcapture16")
         rest = "bvh" if opt.lengths == "known" else "auto"
         seqs = eval_sequences(opt.root, protocol, skeleton, rest=rest)
-        return skeleton, protocol, seqs, vicon_to_world
+        return skeleton, protocol, seqs, vicon_to_world, []
     if opt.dataset == "human36m":
-        from fusepose.data.human36m import eval_sequences
+        from fusepose.data.human36m import load_split
 
         if opt.align != "start":
             raise ValueError("--align applies to Total Capture only (Human3.6M's streams are one)")
         protocol = HUMAN36M.with_options(opt.stride, None)
         skeleton = Skeleton.preset("human36m17")
-        seqs = eval_sequences(opt.root, protocol, skeleton, imu_noise=opt.imu_noise)
-        return skeleton, protocol, seqs, lambda x: x
+        seqs, notes = load_split(
+            opt.root, protocol.test_subjects, protocol, skeleton, imu_noise=opt.imu_noise
+        )
+        return skeleton, protocol, seqs, lambda x: x, notes
     raise ValueError(f"unknown dataset {opt.dataset!r}; choose {' or '.join(DATASETS)}")
 
 
-def adadeepfuse_from_checkpoint(path: Path, skeleton: Skeleton, device: str = "auto"
-                                ) -> tuple[Callable, str]:
+def adadeepfuse_from_checkpoint(
+    path: Path, skeleton: Skeleton, device: str = "auto"
+) -> tuple[Callable, str]:
     """A fusion-mode checkpoint as ``fn(pose_vis, imu_rotations, rest_pose) -> pose``, and the
     IMU set it was trained with."""
     from fusepose.engine import distributed as D
@@ -88,9 +96,12 @@ def adadeepfuse_from_checkpoint(path: Path, skeleton: Skeleton, device: str = "a
         raise ValueError(
             f"{path}: an end-to-end checkpoint needs the images; evaluate it with its own "
             "vision output (fusepose eval CKPT --set data.root=...) or give --predictions with a "
-            "fusion-mode checkpoint")
+            "fusion-mode checkpoint"
+        )
     if cfg.data.skeleton != "" and Skeleton.preset(cfg.data.skeleton).names != skeleton.names:
-        raise ValueError(f"{path}: trained on {cfg.data.skeleton}, the dataset uses another skeleton")
+        raise ValueError(
+            f"{path}: trained on {cfg.data.skeleton}, the dataset uses another skeleton"
+        )
     info = D.setup(device)
     model = build_model(cfg, skeleton).to(info.device)
     model.load_state_dict(state["model"])
@@ -98,8 +109,12 @@ def adadeepfuse_from_checkpoint(path: Path, skeleton: Skeleton, device: str = "a
 
     def fuse(pose_vis: torch.Tensor, imu: torch.Tensor, rest: torch.Tensor) -> torch.Tensor:
         dev = info.device
-        out = model(pose_vis.float().to(dev), imu.float().to(dev),
-                    torch.isfinite(imu).all(-1).to(dev), rest.float().to(dev))
+        out = model(
+            pose_vis.float().to(dev),
+            imu.float().to(dev),
+            torch.isfinite(imu).all(-1).to(dev),
+            rest.float().to(dev),
+        )
         return out.pose.double().cpu()
 
     return fuse, cfg.data.imu_set
@@ -117,7 +132,8 @@ def run_dataset_eval(opt: DatasetEvalOptions, console=None) -> dict:
     if opt.predictions is None:
         raise ValueError(
             "--predictions FILE.npz is needed: the baseline 3D poses the IMUs are fused with "
-            "(DATASETS.md says how to make them); --checkpoint adds AdaDeepFuse on top")
+            "(DATASETS.md says how to make them); --checkpoint adds AdaDeepFuse on top"
+        )
     methods = [m.strip().lower() for m in opt.methods.split(",") if m.strip()]
     bad = [m for m in methods if m not in FUSIONS]
     if bad:
@@ -127,20 +143,30 @@ def run_dataset_eval(opt: DatasetEvalOptions, console=None) -> dict:
     thresholds = _floats(opt.thresholds, "--thresholds")
     if opt.lengths not in ("known", "estimated"):
         raise ValueError(f"--lengths must be known or estimated, got {opt.lengths!r}")
-    skeleton, protocol, seqs, to_world = dataset_sequences(opt)
+    skeleton, protocol, seqs, to_world, notes = dataset_sequences(opt)
+    for note in notes:
+        console.print(f"[yellow]note:[/] {note}")
     preds = load_predictions(opt.predictions, skeleton, to_world)
     ada, ada_set = (None, None)
     if "adadeepfuse" in methods:
         if opt.checkpoint is None:
             raise ValueError("--methods adadeepfuse needs --checkpoint (a fusion-mode checkpoint)")
         ada, ada_set = adadeepfuse_from_checkpoint(opt.checkpoint, skeleton, opt.device)
-    info = {"dataset": opt.dataset, "root": str(opt.root), "predictions": str(opt.predictions),
-            "align": protocol.align, "stride": protocol.stride, "imu_noise": opt.imu_noise,
-            "protocol": protocol.describe()}
+    info = {
+        "dataset": opt.dataset,
+        "root": str(opt.root),
+        "predictions": str(opt.predictions),
+        "align": protocol.align,
+        "stride": protocol.stride,
+        "imu_noise": opt.imu_noise,
+        "protocol": protocol.describe(),
+        "skipped": notes,
+    }
     if opt.checkpoint is not None:
         info["checkpoint"] = str(opt.checkpoint)
-    metrics, _ = run_benchmark(seqs, preds, skeleton, methods, opt.imu_set, thresholds,
-                               opt.lengths, ada, ada_set, info)
+    metrics, _ = run_benchmark(
+        seqs, preds, skeleton, methods, opt.imu_set, thresholds, opt.lengths, ada, ada_set, info
+    )
     metrics["info"]["seconds"] = round(time.perf_counter() - started, 2)
     print_benchmark_tables(metrics, console)
     paths = write_benchmark_report(metrics, opt.out)

@@ -149,6 +149,7 @@ def prepare(
     crops: Annotated[bool, typer.Option(help="also cut the image crops (needs the videos/images)")] = False,
     image_size: Annotated[int, typer.Option(help="crop side in pixels")] = 256,
     split: Annotated[str, typer.Option(help="train, test or all (the protocol's splits)")] = "all",
+    align: Annotated[str, typer.Option(help="Total Capture stream sync: start or end")] = "start",
 ) -> None:
     """Convert a dataset into a compact cache (annotations in one file per split, crops as JPEG),
     with a progress bar; an interrupted run resumes, and what was written is verified."""
@@ -157,7 +158,7 @@ def prepare(
     try:
         splits = ("train", "test") if split == "all" else (split,)
         prepare_dataset(dataset, root, out, stride=stride, crops=crops, image_size=image_size,
-                        splits=splits)
+                        splits=splits, align=align)
     except (FileNotFoundError, ValueError, RuntimeError) as err:
         typer.echo(f"error: {err}", err=True)
         raise typer.Exit(code=2) from None

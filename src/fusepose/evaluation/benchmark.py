@@ -54,7 +54,8 @@ class Predictions:
 
 
 def load_predictions(
-    path: str | PathLike[str], skeleton: Skeleton,
+    path: str | PathLike[str],
+    skeleton: Skeleton,
     to_world: Callable[[torch.Tensor], torch.Tensor] = lambda x: x,
 ) -> Predictions:
     """Read a predictions ``.npz`` (module docstring); ``to_world`` maps its axes to fusepose's.
@@ -70,11 +71,15 @@ def load_predictions(
     pose = np.asarray(data["pose3d"], dtype=np.float64)
     n, J = pose.shape[0], skeleton.num_joints
     if pose.shape != (n, J, 3):
-        raise FormatError(f"{path}[pose3d]: shape {pose.shape}, expected (N, {J}, 3) for "
-                          f"{J} joints of the evaluation skeleton")
+        raise FormatError(
+            f"{path}[pose3d]: shape {pose.shape}, expected (N, {J}, 3) for "
+            f"{J} joints of the evaluation skeleton"
+        )
     for key in ("subject", "sequence", "frame"):
         if np.asarray(data[key]).shape != (n,):
-            raise FormatError(f"{path}[{key}]: shape {np.asarray(data[key]).shape}, expected ({n},)")
+            raise FormatError(
+                f"{path}[{key}]: shape {np.asarray(data[key]).shape}, expected ({n},)"
+            )
     try:
         subjects = np.asarray(data["subject"]).astype(np.int64)
         frames = np.asarray(data["frame"]).astype(np.int64)
@@ -104,7 +109,8 @@ def _match(seq: BenchmarkSequence, preds: Predictions) -> torch.Tensor:
     if key not in preds.by_sequence:
         raise FormatError(
             f"{preds.path}: no predictions for {seq.subject} {seq.sequence} (the protocol "
-            f"evaluates its frames {_frames_text(seq.frames)})")
+            f"evaluates its frames {_frames_text(seq.frames)})"
+        )
     frames, poses = preds.by_sequence[key]
     where = index_frames(frames, seq.frames)
     missing = seq.frames[where < 0]
@@ -112,7 +118,8 @@ def _match(seq: BenchmarkSequence, preds: Predictions) -> torch.Tensor:
         raise FormatError(
             f"{preds.path}: {seq.subject} {seq.sequence}: no prediction for {len(missing)} of the "
             f"{len(seq.frames)} evaluated frames, first frame {int(missing[0])} (the protocol "
-            f"evaluates {_frames_text(seq.frames)}, align={seq.info.get('align', 'start')})")
+            f"evaluates {_frames_text(seq.frames)}, align={seq.info.get('align', 'start')})"
+        )
     pose = poses[where]
     if not bool(torch.isfinite(pose).all()):
         raise FormatError(f"{preds.path}: {seq.subject} {seq.sequence}: non-finite predictions")
@@ -132,7 +139,9 @@ def _rest_poses(sequences, preds_by_seq, skeleton, lengths, predictions) -> dict
             continue
         if lengths == "known":
             if seq.rest_pose is None:
-                raise ValueError(f"{seq.subject}: no known bone lengths (BVH); use --lengths estimated")
+                raise ValueError(
+                    f"{seq.subject}: no known bone lengths (BVH); use --lengths estimated"
+                )
             out[seq.subject] = seq.rest_pose.double()
         else:
             poses = predictions.of_subject(seq.subject).double()
@@ -210,16 +219,32 @@ def run_benchmark(
                 if m == "adadeepfuse" and spec != adadeepfuse_imu_set:
                     continue
                 poses[m] = _fuse(m, vis, imu, joints, rest, skeleton, threshold, adadeepfuse)
-            results.append(SequenceResult(
-                name=seq.name, subject=seq.subject, seen=seq.seen, fps=seq.fps, gt=seq.gt.double(),
-                poses=poses, imu_rotations=imu, rest_pose=rest, cameras=seq.cameras))
+            results.append(
+                SequenceResult(
+                    name=seq.name,
+                    subject=seq.subject,
+                    seen=seq.seen,
+                    fps=seq.fps,
+                    gt=seq.gt.double(),
+                    poses=poses,
+                    imu_rotations=imu,
+                    rest_pose=rest,
+                    cameras=seq.cameras,
+                )
+            )
         return ExperimentResult(skeleton=skeleton, imu_joints=joints, sequences=results)
 
     result = evaluate(imu_set, main, methods)
     result.info.update(info or {})
-    result.info.update({"threshold_rad": main, "bone_lengths": lengths, "imu_set": imu_set,
-                        "test_frames": sum(int(s.gt.shape[0]) for s in sequences),
-                        "test_sequences": len(sequences)})
+    result.info.update(
+        {
+            "threshold_rad": main,
+            "bone_lengths": lengths,
+            "imu_set": imu_set,
+            "test_frames": sum(int(s.gt.shape[0]) for s in sequences),
+            "test_sequences": len(sequences),
+        }
+    )
     metrics = compute_metrics(result)
     sweep_methods = [m for m in methods if m in ("naivefuse", "kinefuse")]
     sweep: dict[str, dict[str, float]] = {}
@@ -231,8 +256,11 @@ def run_benchmark(
     for spec in IMU_SETS:
         r = result if spec == imu_set else evaluate(spec, main, methods)
         m_s = compute_metrics(r)
-        sets[spec] = {m: {k: m_s[m][k] for k in ("mpjpe_mm", "seen", "unseen") if k in m_s[m]}
-                      for m in m_s["methods"] if m in m_s}
+        sets[spec] = {
+            m: {k: m_s[m][k] for k in ("mpjpe_mm", "seen", "unseen") if k in m_s[m]}
+            for m in m_s["methods"]
+            if m in m_s
+        }
     metrics["threshold_sweep"] = sweep
     metrics["imu_sets"] = sets
     metrics["info"] = dict(result.info)

@@ -59,8 +59,11 @@ class Protocol:
 
     def with_options(self, stride: int | None = None, align: str | None = None) -> Protocol:
         """A copy with ``stride`` / ``align`` changed where given."""
-        return replace(self, stride=self.stride if stride is None else int(stride),
-                       align=self.align if align is None else align)
+        return replace(
+            self,
+            stride=self.stride if stride is None else int(stride),
+            align=self.align if align is None else align,
+        )
 
     def is_seen(self, subject: str) -> bool:
         return subject in self.seen_subjects
@@ -71,10 +74,14 @@ class Protocol:
     def describe(self) -> dict:
         """The protocol's choices, JSON-ready (copied into ``metrics.json``)."""
         return {
-            "dataset": self.dataset, "train_subjects": list(self.train_subjects),
-            "test_subjects": list(self.test_subjects), "seen_subjects": list(self.seen_subjects),
-            "test_sequences": list(self.test_sequences), "cameras": list(self.cameras),
-            "stride": self.stride, "align": self.align,
+            "dataset": self.dataset,
+            "train_subjects": list(self.train_subjects),
+            "test_subjects": list(self.test_subjects),
+            "seen_subjects": list(self.seen_subjects),
+            "test_sequences": list(self.test_sequences),
+            "cameras": list(self.cameras),
+            "stride": self.stride,
+            "align": self.align,
             "skipped": {f"{s}/{q}": why for (s, q), why in self.skipped.items()},
         }
 
@@ -84,8 +91,18 @@ TOTALCAPTURE = Protocol(
     train_subjects=("S1", "S2", "S3"),
     test_subjects=("S1", "S2", "S3", "S4", "S5"),
     seen_subjects=("S1", "S2", "S3"),
-    train_sequences=("rom1", "rom2", "rom3", "walking1", "walking3", "freestyle1", "freestyle2",
-                     "acting1", "acting2", "running1"),
+    train_sequences=(
+        "rom1",
+        "rom2",
+        "rom3",
+        "walking1",
+        "walking3",
+        "freestyle1",
+        "freestyle2",
+        "acting1",
+        "acting2",
+        "running1",
+    ),
     test_sequences=("walking2", "acting3", "freestyle3"),
     cameras=("1", "3", "5", "7"),
 )
@@ -113,7 +130,7 @@ def tc_short_name(sequence: str) -> str:
     """The paper's name of a Total Capture sequence: ``walking2 -> W2``, ``freestyle3 -> FS3``."""
     low = sequence.lower()
     kind = low.rstrip("0123456789")
-    return _TC_KINDS.get(kind, kind.upper()) + low[len(kind):]
+    return _TC_KINDS.get(kind, kind.upper()) + low[len(kind) :]
 
 
 def align_streams(lengths: Mapping[str, int], align: str = "start") -> tuple[int, dict[str, int]]:

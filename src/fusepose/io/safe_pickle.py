@@ -58,9 +58,26 @@ def _allowed() -> dict[tuple[str, str], Any]:
     # Python 2-style bytes in protocol 2 pickles: ``_codecs.encode(text, "latin1")`` only.
     table[("_codecs", "encode")] = _latin1_encode
     # Numpy scalar types by name (``numpy.float64`` ...), used by dtype reconstruction.
-    for name in ("bool_", "int8", "int16", "int32", "int64", "uint8", "uint16", "uint32",
-                 "uint64", "float16", "float32", "float64", "complex64", "complex128",
-                 "str_", "bytes_", "void", "object_"):
+    for name in (
+        "bool_",
+        "int8",
+        "int16",
+        "int32",
+        "int64",
+        "uint8",
+        "uint16",
+        "uint32",
+        "uint64",
+        "float16",
+        "float32",
+        "float64",
+        "complex64",
+        "complex128",
+        "str_",
+        "bytes_",
+        "void",
+        "object_",
+    ):
         table[("numpy", name)] = getattr(np, name)
     return table
 

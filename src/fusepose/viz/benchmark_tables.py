@@ -29,17 +29,27 @@ from fusepose.viz.tables import (
     table5,
 )
 
-__all__ = ["table2", "table4", "benchmark_tables", "print_benchmark_tables", "write_benchmark_report"]
+__all__ = [
+    "table2",
+    "table4",
+    "benchmark_tables",
+    "print_benchmark_tables",
+    "write_benchmark_report",
+]
 
-_SET_LABELS = {"limbs8": "8 IMUs (limbs)", "upper4": "4 IMUs (upper limbs)",
-               "lower4": "4 IMUs (lower limbs)"}
+_SET_LABELS = {
+    "limbs8": "8 IMUs (limbs)",
+    "upper4": "4 IMUs (upper limbs)",
+    "lower4": "4 IMUs (lower limbs)",
+}
 
 
 def table2(metrics: dict) -> Table:
     """Table II: MPJPE (mm) against the screening threshold (radians), one row per threshold."""
     sweep = metrics.get("threshold_sweep", {})
-    methods = [m for m in ("baseline", "naivefuse", "kinefuse")
-               if any(m in row for row in sweep.values())]
+    methods = [
+        m for m in ("baseline", "naivefuse", "kinefuse") if any(m in row for row in sweep.values())
+    ]
     thresholds = sorted(sweep, key=float)
     return Table(
         title="Table II: MPJPE (mm) against the screening threshold (rad)",
@@ -59,8 +69,12 @@ def table4(metrics: dict) -> Table:
         base = sets[spec].get("baseline", {}).get("mpjpe_mm")
         row = [sets[spec].get(m, {}).get("mpjpe_mm") for m in methods]
         values.append(row)
-        changes.append([None if m == "baseline" or v is None or base is None else v - base
-                        for m, v in zip(methods, row, strict=True)])
+        changes.append(
+            [
+                None if m == "baseline" or v is None or base is None else v - base
+                for m, v in zip(methods, row, strict=True)
+            ]
+        )
     return Table(
         title="Table IV: MPJPE (mm) with fewer IMUs, change against the baseline in parentheses",
         index_name="IMU set",
@@ -73,8 +87,14 @@ def table4(metrics: dict) -> Table:
 
 def benchmark_tables(metrics: dict) -> dict[str, Table]:
     """``summary``, ``table1`` ... ``table5`` -> :class:`~fusepose.viz.tables.Table`."""
-    return {"summary": summary_table(metrics), "table1": table1(metrics), "table2": table2(metrics),
-            "table3": table3(metrics), "table4": table4(metrics), "table5": table5(metrics)}
+    return {
+        "summary": summary_table(metrics),
+        "table1": table1(metrics),
+        "table2": table2(metrics),
+        "table3": table3(metrics),
+        "table4": table4(metrics),
+        "table5": table5(metrics),
+    }
 
 
 def print_benchmark_tables(metrics: dict, console: Console | None = None) -> None:
@@ -82,9 +102,19 @@ def print_benchmark_tables(metrics: dict, console: Console | None = None) -> Non
     console = console or Console()
     info = metrics.get("info", {})
     if info:
-        keys = ("dataset", "test_sequences", "test_frames", "imu_set", "threshold_rad",
-                "bone_lengths", "align", "stride")
-        console.print("Evaluated: " + ", ".join(f"{k} = {info[k]}" for k in keys if k in info) + "\n")
+        keys = (
+            "dataset",
+            "test_sequences",
+            "test_frames",
+            "imu_set",
+            "threshold_rad",
+            "bone_lengths",
+            "align",
+            "stride",
+        )
+        console.print(
+            "Evaluated: " + ", ".join(f"{k} = {info[k]}" for k in keys if k in info) + "\n"
+        )
     for table in benchmark_tables(metrics).values():
         console.print(rich_table(table))
         console.print()
@@ -97,8 +127,10 @@ def write_benchmark_report(metrics: dict, out_dir: str | PathLike[str]) -> dict[
     atomically: on error ``out_dir`` holds no partial file.
     """
     tables = benchmark_tables(metrics)
-    texts = {"metrics.json": json.dumps(json_ready(metrics), indent=2, allow_nan=False) + "\n",
-             "tables.md": "\n".join(t.to_markdown() for t in tables.values())}
+    texts = {
+        "metrics.json": json.dumps(json_ready(metrics), indent=2, allow_nan=False) + "\n",
+        "tables.md": "\n".join(t.to_markdown() for t in tables.values()),
+    }
     texts.update({f"{k}.csv": t.to_csv() for k, t in tables.items()})
     out = Path(out_dir)
     return {name: atomic_write_text(out / name, text) for name, text in texts.items()}

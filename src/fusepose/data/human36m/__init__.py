@@ -19,8 +19,17 @@ from fusepose.data.human36m.files import (
 from fusepose.data.human36m.sequences import eval_sequences, load_split, virtual_imus
 
 __all__ = [
-    "MPII_ORDER", "MPII_TO_PRESET", "VP3D_SUBSET", "VP3D_TO_PRESET", "H36mLabels", "load_split",
-    "read_labels", "read_videopose3d", "eval_sequences", "training_splits", "virtual_imus",
+    "MPII_ORDER",
+    "MPII_TO_PRESET",
+    "VP3D_SUBSET",
+    "VP3D_TO_PRESET",
+    "H36mLabels",
+    "load_split",
+    "read_labels",
+    "read_videopose3d",
+    "eval_sequences",
+    "training_splits",
+    "virtual_imus",
 ]
 
 
@@ -35,17 +44,29 @@ def training_splits(cfg, mode: str, skeleton):
     if cfg.skeleton != "human36m17":
         raise ValueError("Human3.6M is evaluated on human36m17; set data.skeleton=human36m17")
     noise = cfg.imu_noise_deg > 0
-    train, _ = load_split(cfg.root, HUMAN36M.train_subjects, HUMAN36M, skeleton, stride=1,
-                          imu_noise=noise, seed=cfg.seed)
-    test, _ = load_split(cfg.root, HUMAN36M.test_subjects, HUMAN36M, skeleton, imu_noise=noise,
-                         seed=cfg.seed + 1)
+    train, _ = load_split(
+        cfg.root,
+        HUMAN36M.train_subjects,
+        HUMAN36M,
+        skeleton,
+        stride=1,
+        imu_noise=noise,
+        seed=cfg.seed,
+    )
+    test, _ = load_split(
+        cfg.root, HUMAN36M.test_subjects, HUMAN36M, skeleton, imu_noise=noise, seed=cfg.seed + 1
+    )
     if mode == "fusion":
         return tuple(
-            TensorSamples(samples_of(seqs, skeleton, cfg.imu_set, cfg.vision_noise_mm,
-                                     cfg.occlusion, cfg.seed + k))
+            TensorSamples(
+                samples_of(
+                    seqs, skeleton, cfg.imu_set, cfg.vision_noise_mm, cfg.occlusion, cfg.seed + k
+                )
+            )
             for k, seqs in enumerate((train, test))
         )
     raise ValueError(
         "end-to-end training on Human3.6M reads image crops from a cache: run "
         f"'fusepose prepare human36m --root {cfg.root} --out CACHE --crops' and set "
-        "data.root=CACHE")
+        "data.root=CACHE"
+    )

@@ -34,19 +34,57 @@ from fusepose.io.rigs import camera_from_h36m
 from fusepose.io.safe_pickle import load_npy, load_npz
 from fusepose.skeleton import Skeleton
 
-__all__ = ["MPII_ORDER", "MPII_TO_PRESET", "VP3D_SUBSET", "VP3D_TO_PRESET", "H36mLabels",
-           "read_labels", "read_videopose3d", "to_preset_order"]
+__all__ = [
+    "MPII_ORDER",
+    "MPII_TO_PRESET",
+    "VP3D_SUBSET",
+    "VP3D_TO_PRESET",
+    "H36mLabels",
+    "read_labels",
+    "read_videopose3d",
+    "to_preset_order",
+]
 
 #: The 17 keypoints of the learnable-triangulation labels, in their order (MPII style).
-MPII_ORDER = ("rank", "rkne", "rhip", "lhip", "lkne", "lank", "pelvis", "thorax", "neck",
-              "head_top", "rwri", "relb", "rsho", "lsho", "lelb", "lwri", "nose")
+MPII_ORDER = (
+    "rank",
+    "rkne",
+    "rhip",
+    "lhip",
+    "lkne",
+    "lank",
+    "pelvis",
+    "thorax",
+    "neck",
+    "head_top",
+    "rwri",
+    "relb",
+    "rsho",
+    "lsho",
+    "lelb",
+    "lwri",
+    "nose",
+)
 
 #: MPII keypoint -> ``human36m17`` joint (see the module docstring for the source joints).
 MPII_TO_PRESET = {
-    "rank": "RAnk", "rkne": "RKnee", "rhip": "RHip", "lhip": "LHip", "lkne": "LKnee",
-    "lank": "LAnk", "pelvis": "Pelvis", "thorax": "Spine", "neck": "Thorax", "head_top": "Head",
-    "rwri": "RWri", "relb": "RElb", "rsho": "RSho", "lsho": "LSho", "lelb": "LElb",
-    "lwri": "LWri", "nose": "Neck/Nose",
+    "rank": "RAnk",
+    "rkne": "RKnee",
+    "rhip": "RHip",
+    "lhip": "LHip",
+    "lkne": "LKnee",
+    "lank": "LAnk",
+    "pelvis": "Pelvis",
+    "thorax": "Spine",
+    "neck": "Thorax",
+    "head_top": "Head",
+    "rwri": "RWri",
+    "relb": "RElb",
+    "rsho": "RSho",
+    "lsho": "LSho",
+    "lelb": "LElb",
+    "lwri": "LWri",
+    "nose": "Neck/Nose",
 }
 
 #: VideoPose3D's 17 of the 32 Human3.6M joints.
@@ -54,14 +92,29 @@ VP3D_SUBSET = (0, 1, 2, 3, 6, 7, 8, 12, 13, 14, 15, 17, 18, 19, 25, 26, 27)
 
 #: Human3.6M 32-joint index -> ``human36m17`` joint.
 VP3D_TO_PRESET = {
-    0: "Pelvis", 1: "RHip", 2: "RKnee", 3: "RAnk", 6: "LHip", 7: "LKnee", 8: "LAnk",
-    12: "Spine", 13: "Thorax", 14: "Neck/Nose", 15: "Head", 17: "LSho", 18: "LElb", 19: "LWri",
-    25: "RSho", 26: "RElb", 27: "RWri",
+    0: "Pelvis",
+    1: "RHip",
+    2: "RKnee",
+    3: "RAnk",
+    6: "LHip",
+    7: "LKnee",
+    8: "LAnk",
+    12: "Spine",
+    13: "Thorax",
+    14: "Neck/Nose",
+    15: "Head",
+    17: "LSho",
+    18: "LElb",
+    19: "LWri",
+    25: "RSho",
+    26: "RElb",
+    27: "RWri",
 }
 
 
-def to_preset_order(keypoints: np.ndarray, sources: list, mapping: dict,
-                    skeleton: Skeleton | None = None) -> np.ndarray:
+def to_preset_order(
+    keypoints: np.ndarray, sources: list, mapping: dict, skeleton: Skeleton | None = None
+) -> np.ndarray:
     """``(..., len(sources), 3)`` keypoints named ``sources`` -> ``(..., J, 3)`` in the preset's
     order, through ``mapping`` (source name -> preset joint)."""
     skeleton = skeleton or Skeleton.preset("human36m17")
@@ -118,8 +171,10 @@ def read_labels(path: str | PathLike[str]) -> H36mLabels:
     actions = tuple(str(a) for a in _field(data, "action_names", path))
     cams = np.asarray(_field(data, "cameras", path))
     if cams.shape != (len(subjects), len(cam_names)):
-        raise FormatError(f"{path}[cameras]: shape {cams.shape}, expected "
-                          f"({len(subjects)}, {len(cam_names)}) (subjects x cameras)")
+        raise FormatError(
+            f"{path}[cameras]: shape {cams.shape}, expected "
+            f"({len(subjects)}, {len(cam_names)}) (subjects x cameras)"
+        )
     cameras = {}
     for i, s in enumerate(subjects):
         try:
@@ -133,19 +188,32 @@ def read_labels(path: str | PathLike[str]) -> H36mLabels:
         raise FormatError(f"{path}[table][keypoints]: shape {kp.shape}, expected ({n}, 17, 3)")
     boxes = np.asarray(_field(table, "bbox_by_camera_tlbr", path), dtype=np.float64)
     if boxes.shape != (n, len(cam_names), 4):
-        raise FormatError(f"{path}[table][bbox_by_camera_tlbr]: shape {boxes.shape}, expected "
-                          f"({n}, {len(cam_names)}, 4)")
-    idx = {k: np.asarray(_field(table, k, path)).astype(np.int64)
-           for k in ("subject_idx", "action_idx", "frame_idx")}
+        raise FormatError(
+            f"{path}[table][bbox_by_camera_tlbr]: shape {boxes.shape}, expected "
+            f"({n}, {len(cam_names)}, 4)"
+        )
+    idx = {
+        k: np.asarray(_field(table, k, path)).astype(np.int64)
+        for k in ("subject_idx", "action_idx", "frame_idx")
+    }
     for k, limit in (("subject_idx", len(subjects)), ("action_idx", len(actions))):
         bad = np.nonzero((idx[k] < 0) | (idx[k] >= limit))[0]
         if len(bad):
-            raise FormatError(f"{path}[table][{k}]: row {int(bad[0])} holds {int(idx[k][bad[0]])}, "
-                              f"outside 0..{limit - 1}")
+            raise FormatError(
+                f"{path}[table][{k}]: row {int(bad[0])} holds {int(idx[k][bad[0]])}, "
+                f"outside 0..{limit - 1}"
+            )
     return H36mLabels(
-        path=path, subjects=subjects, camera_names=cam_names, actions=actions, cameras=cameras,
-        subject_idx=idx["subject_idx"], action_idx=idx["action_idx"], frame_idx=idx["frame_idx"],
-        keypoints=to_preset_order(kp, list(MPII_ORDER), MPII_TO_PRESET), boxes=boxes,
+        path=path,
+        subjects=subjects,
+        camera_names=cam_names,
+        actions=actions,
+        cameras=cameras,
+        subject_idx=idx["subject_idx"],
+        action_idx=idx["action_idx"],
+        frame_idx=idx["frame_idx"],
+        keypoints=to_preset_order(kp, list(MPII_ORDER), MPII_TO_PRESET),
+        boxes=boxes,
     )
 
 
@@ -155,8 +223,10 @@ def read_videopose3d(path: str | PathLike[str]) -> dict[str, dict[str, torch.Ten
     path = Path(path)
     data = load_npz(path)
     if "positions_3d" not in data or not isinstance(data["positions_3d"], dict):
-        raise FormatError(f"{path}: expected an array 'positions_3d' holding a dict "
-                          "subject -> action -> (N, 32, 3)")
+        raise FormatError(
+            f"{path}: expected an array 'positions_3d' holding a dict "
+            "subject -> action -> (N, 32, 3)"
+        )
     out: dict[str, dict[str, torch.Tensor]] = {}
     for subject, actions in data["positions_3d"].items():
         if not isinstance(actions, dict):
@@ -165,9 +235,12 @@ def read_videopose3d(path: str | PathLike[str]) -> dict[str, dict[str, torch.Ten
         for action, pos in actions.items():
             pos = np.asarray(pos, dtype=np.float64)
             if pos.ndim != 3 or pos.shape[1:] != (32, 3):
-                raise FormatError(f"{path}[positions_3d][{subject}][{action}]: shape {pos.shape}, "
-                                  "expected (N, 32, 3)")
-            sub = to_preset_order(pos[:, list(VP3D_SUBSET)] * 1000.0, list(VP3D_SUBSET),
-                                  VP3D_TO_PRESET)
+                raise FormatError(
+                    f"{path}[positions_3d][{subject}][{action}]: shape {pos.shape}, "
+                    "expected (N, 32, 3)"
+                )
+            sub = to_preset_order(
+                pos[:, list(VP3D_SUBSET)] * 1000.0, list(VP3D_SUBSET), VP3D_TO_PRESET
+            )
             out[str(subject)][str(action)] = torch.from_numpy(np.ascontiguousarray(sub))
     return out

@@ -52,15 +52,19 @@ def find_sources(root: str | os.PathLike) -> tuple[Path | None, Path | None]:
         raise FileNotFoundError(
             f"Human3.6M {root}: no ground truth: looked for the learnable-triangulation labels "
             "(a '*labels*.npy', e.g. human36m-multiview-labels-GTbboxes.npy) or VideoPose3D's "
-            "'data_3d_h36m.npz' (any capitalisation); see DATASETS.md")
+            "'data_3d_h36m.npz' (any capitalisation); see DATASETS.md"
+        )
     for found, what in ((labels, "labels files"), (npz, "data_3d_h36m.npz files")):
         if len(found) > 1:
-            raise FileNotFoundError(f"Human3.6M {root}: several {what}: "
-                                    + ", ".join(str(p) for p in sorted(found)[:4]))
+            raise FileNotFoundError(
+                f"Human3.6M {root}: several {what}: " + ", ".join(str(p) for p in sorted(found)[:4])
+            )
     return (labels[0] if labels else None), (npz[0] if npz else None)
 
 
-def load_ground_truth(root) -> tuple[dict[tuple[str, str], tuple[torch.Tensor, torch.Tensor]], dict]:
+def load_ground_truth(
+    root,
+) -> tuple[dict[tuple[str, str], tuple[torch.Tensor, torch.Tensor]], dict]:
     """``(subject, action) -> (frames (N,), poses (N, 17, 3) mm)``, sorted by frame, and the
     provenance (which file, the cameras when the labels hold them)."""
     labels_path, npz_path = find_sources(root)
@@ -72,18 +76,29 @@ def load_ground_truth(root) -> tuple[dict[tuple[str, str], tuple[torch.Tensor, t
             rows = np.nonzero(keys == key)[0]
             rows = rows[np.argsort(lab.frame_idx[rows], kind="stable")]
             s, a = lab.subjects[key // len(lab.actions)], lab.actions[key % len(lab.actions)]
-            out[(s, a)] = (torch.from_numpy(lab.frame_idx[rows]),
-                           torch.from_numpy(np.ascontiguousarray(lab.keypoints[rows])))
-        return out, {"source": str(labels_path), "cameras": lab.cameras,
-                     "camera_names": lab.camera_names}
+            out[(s, a)] = (
+                torch.from_numpy(lab.frame_idx[rows]),
+                torch.from_numpy(np.ascontiguousarray(lab.keypoints[rows])),
+            )
+        return out, {
+            "source": str(labels_path),
+            "cameras": lab.cameras,
+            "camera_names": lab.camera_names,
+        }
     for s, actions in read_videopose3d(npz_path).items():
         for a, pos in actions.items():
             out[(s, a)] = (torch.arange(pos.shape[0]), pos)
     return out, {"source": str(npz_path), "cameras": None}
 
 
-def virtual_imus(gt: torch.Tensor, rest_pose: torch.Tensor, skeleton: Skeleton,
-                 noise: bool = False, seed: int = 0, fps: float = FPS) -> torch.Tensor:
+def virtual_imus(
+    gt: torch.Tensor,
+    rest_pose: torch.Tensor,
+    skeleton: Skeleton,
+    noise: bool = False,
+    seed: int = 0,
+    fps: float = FPS,
+) -> torch.Tensor:
     """``(T, 8, 4)`` the limb IMUs' ``G_j`` from the ground truth ``(T, J, 3)``: exact (canonical
     IK), or through the studio's simulated suit when ``noise``."""
     joints = resolve_imu_joints(skeleton, "limbs8")
@@ -98,9 +113,15 @@ def virtual_imus(gt: torch.Tensor, rest_pose: torch.Tensor, skeleton: Skeleton,
     return simulate_imus(motion, "limbs8", seed=seed).read()
 
 
-def load_split(root, subjects, protocol: Protocol = HUMAN36M, skeleton: Skeleton | None = None,
-               stride: int | None = None, imu_noise: bool = False, seed: int = 0,
-               ) -> tuple[list[BenchmarkSequence], list[str]]:
+def load_split(
+    root,
+    subjects,
+    protocol: Protocol = HUMAN36M,
+    skeleton: Skeleton | None = None,
+    stride: int | None = None,
+    imu_noise: bool = False,
+    seed: int = 0,
+) -> tuple[list[BenchmarkSequence], list[str]]:
     """The sequences of ``subjects`` (every ``stride``-th frame), and notes on skipped ones."""
     skeleton = skeleton or Skeleton.preset("human36m17")
     gt_all, source = load_ground_truth(root)
@@ -110,8 +131,10 @@ def load_split(root, subjects, protocol: Protocol = HUMAN36M, skeleton: Skeleton
     available = {s for s, _ in gt_all}
     missing = [s for s in subjects if s not in available]
     if missing:
-        raise FileNotFoundError(f"{source['source']}: no ground truth for the subjects {missing}; "
-                                f"it has {sorted(available)}")
+        raise FileNotFoundError(
+            f"{source['source']}: no ground truth for the subjects {missing}; "
+            f"it has {sorted(available)}"
+        )
     for k, subject in enumerate(subjects):
         keys = sorted(a for s, a in gt_all if s == subject)
         all_poses = torch.cat([gt_all[(subject, a)][1] for a in keys]).double()
@@ -126,17 +149,29 @@ def load_split(root, subjects, protocol: Protocol = HUMAN36M, skeleton: Skeleton
             sel = torch.arange(0, len(frames), step)
             gt = poses[sel].double()
             imu = virtual_imus(gt, rest, skeleton, imu_noise, seed=seed + 1000 * k + i)
-            seqs.append(BenchmarkSequence(
-                dataset="human36m", subject=subject, sequence=action,
-                name=action.split("-")[0].split(" ")[0], seen=protocol.is_seen(subject), fps=FPS,
-                frames=frames[sel], gt=gt, imu_rotations=imu, imu_joints=joints, rest_pose=rest,
-                cameras=cams, info={"source": source["source"], "imu_noise": imu_noise},
-            ))
+            seqs.append(
+                BenchmarkSequence(
+                    dataset="human36m",
+                    subject=subject,
+                    sequence=action,
+                    name=action.split("-")[0].split(" ")[0],
+                    seen=protocol.is_seen(subject),
+                    fps=FPS,
+                    frames=frames[sel],
+                    gt=gt,
+                    imu_rotations=imu,
+                    imu_joints=joints,
+                    rest_pose=rest,
+                    cameras=cams,
+                    info={"source": source["source"], "imu_noise": imu_noise},
+                )
+            )
     return seqs, notes
 
 
-def eval_sequences(root, protocol: Protocol = HUMAN36M, skeleton: Skeleton | None = None,
-                   imu_noise: bool = False) -> list[BenchmarkSequence]:
+def eval_sequences(
+    root, protocol: Protocol = HUMAN36M, skeleton: Skeleton | None = None, imu_noise: bool = False
+) -> list[BenchmarkSequence]:
     """The protocol's test sequences (S9, S11 less the damaged ones)."""
     seqs, _ = load_split(root, protocol.test_subjects, protocol, skeleton, imu_noise=imu_noise)
     return seqs

@@ -25,8 +25,21 @@ from fusepose.data.totalcapture.sequences import JOINT_MAP, load_cameras, load_s
 from fusepose.data.totalcapture.training import eval_sequences, training_splits
 
 __all__ = [
-    "JOINT_MAP", "SENSOR_NAMES", "VICON_JOINTS", "MissingFileError", "SensorStream",
-    "TotalCaptureTree", "load_cameras", "load_sequence", "read_cameras", "read_gt_orientations",
-    "read_gt_positions", "read_imu_offsets", "read_sensors", "eval_sequences", "training_splits",
-    "vicon_to_world", "world_to_vicon",
+    "JOINT_MAP",
+    "SENSOR_NAMES",
+    "VICON_JOINTS",
+    "MissingFileError",
+    "SensorStream",
+    "TotalCaptureTree",
+    "load_cameras",
+    "load_sequence",
+    "read_cameras",
+    "read_gt_orientations",
+    "read_gt_positions",
+    "read_imu_offsets",
+    "read_sensors",
+    "eval_sequences",
+    "training_splits",
+    "vicon_to_world",
+    "world_to_vicon",
 ]

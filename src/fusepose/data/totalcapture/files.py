@@ -40,26 +40,65 @@ from fusepose.io.rigs import read_totalcapture_rig
 from fusepose.rotations import quat_canonical, quat_mul
 
 __all__ = [
-    "INCH_MM", "SENSOR_NAMES", "VICON_JOINTS", "WORLD_FROM_VICON", "SensorStream",
-    "read_sensors", "read_imu_offsets", "read_gt_positions", "read_gt_orientations",
-    "read_cameras", "vicon_to_world", "world_to_vicon", "rotation_to_world",
+    "INCH_MM",
+    "SENSOR_NAMES",
+    "VICON_JOINTS",
+    "WORLD_FROM_VICON",
+    "SensorStream",
+    "read_sensors",
+    "read_imu_offsets",
+    "read_gt_positions",
+    "read_gt_orientations",
+    "read_cameras",
+    "vicon_to_world",
+    "world_to_vicon",
+    "rotation_to_world",
 ]
 
 INCH_MM = 25.4
 
 #: The 13 Xsens sensors in the order of the ``.sensors`` files.
 SENSOR_NAMES = (
-    "Head", "Sternum", "Pelvis", "L_UpArm", "R_UpArm", "L_LowArm", "R_LowArm",
-    "L_UpLeg", "R_UpLeg", "L_LowLeg", "R_LowLeg", "L_Foot", "R_Foot",
+    "Head",
+    "Sternum",
+    "Pelvis",
+    "L_UpArm",
+    "R_UpArm",
+    "L_LowArm",
+    "R_LowArm",
+    "L_UpLeg",
+    "R_UpLeg",
+    "L_LowLeg",
+    "R_LowLeg",
+    "L_Foot",
+    "R_Foot",
 )
 
 _KNOWN_SENSORS = {n.lower() for n in SENSOR_NAMES}
 
 #: The 21 Vicon joints of the ground-truth files, in their column order.
 VICON_JOINTS = (
-    "Hips", "Spine", "Spine1", "Spine2", "Spine3", "Neck", "Head", "RightShoulder", "RightArm",
-    "RightForeArm", "RightHand", "LeftShoulder", "LeftArm", "LeftForeArm", "LeftHand",
-    "RightUpLeg", "RightLeg", "RightFoot", "LeftUpLeg", "LeftLeg", "LeftFoot",
+    "Hips",
+    "Spine",
+    "Spine1",
+    "Spine2",
+    "Spine3",
+    "Neck",
+    "Head",
+    "RightShoulder",
+    "RightArm",
+    "RightForeArm",
+    "RightHand",
+    "LeftShoulder",
+    "LeftArm",
+    "LeftForeArm",
+    "LeftHand",
+    "RightUpLeg",
+    "RightLeg",
+    "RightFoot",
+    "LeftUpLeg",
+    "LeftLeg",
+    "LeftFoot",
 )
 
 _S = math.sqrt(0.5)
@@ -179,7 +218,9 @@ def read_sensors(path: str | PathLike[str], dtype: torch.dtype = torch.float64) 
             )
         words = lines[i].split()
         if len(words) != 1 or not words[0].lstrip("-").isdigit():
-            raise FormatError(f"{path}:{i + 1}: expected the frame number {f + 1}, got {lines[i]!r}")
+            raise FormatError(
+                f"{path}:{i + 1}: expected the frame number {f + 1}, got {lines[i]!r}"
+            )
         if int(words[0]) != f + 1:
             raise FormatError(f"{path}:{i + 1}: frame number {words[0]} where {f + 1} was expected")
         frames.append(int(words[0]))
@@ -197,7 +238,8 @@ def read_sensors(path: str | PathLike[str], dtype: torch.dtype = torch.float64) 
                 if words[0].lower() not in _KNOWN_SENSORS or words[0] in names:
                     raise FormatError(
                         f"{path}:{i + 1}: sensor {words[0]!r} is not one of {list(SENSOR_NAMES)} "
-                        "or repeats")
+                        "or repeats"
+                    )
                 names.append(words[0])
                 if s == 0:
                     width = len(words) - 1
@@ -208,16 +250,19 @@ def read_sensors(path: str | PathLike[str], dtype: torch.dtype = torch.float64) 
                         )
             elif words[0] != names[s]:
                 raise FormatError(
-                    f"{path}:{i + 1}: sensor {words[0]!r} where {names[s]!r} was expected")
+                    f"{path}:{i + 1}: sensor {words[0]!r} where {names[s]!r} was expected"
+                )
             if len(words) - 1 != width:
                 raise FormatError(
-                    f"{path}:{i + 1}: sensor {words[0]} has {len(words) - 1} values, expected {width}")
+                    f"{path}:{i + 1}: sensor {words[0]} has {len(words) - 1} values, expected {width}"
+                )
             values.append(_numbers(words[1:], path, i + 1, f"sensor {words[0]}"))
             i += 1
     rest = [k for k in range(i, len(lines)) if lines[k].strip()]
     if rest:
         raise FormatError(
-            f"{path}:{rest[0] + 1}: content after the {n_frames} frames the header announces")
+            f"{path}:{rest[0] + 1}: content after the {n_frames} frames the header announces"
+        )
     data = torch.tensor(values, dtype=torch.float64).reshape(n_frames, n_sensors, width)
     quats = quat_canonical(data[..., [1, 2, 3, 0]])  # wxyz -> xyzw
     aux = width == 13
@@ -250,8 +295,10 @@ def read_imu_offsets(
     count = int(rows[0][1][0])
     if len(rows) - 1 != count:
         last = rows[-1][0]
-        raise FormatError(f"{path}:{last}: the header announces {count} sensors, the file has "
-                          f"{len(rows) - 1} (truncated?)")
+        raise FormatError(
+            f"{path}:{last}: the header announces {count} sensors, the file has "
+            f"{len(rows) - 1} (truncated?)"
+        )
     out: dict[str, torch.Tensor] = {}
     for n, words in rows[1:]:
         if len(words) != 5:
@@ -259,7 +306,9 @@ def read_imu_offsets(
         q = torch.tensor(_numbers(words[1:], path, n, f"sensor {words[0]}"), dtype=torch.float64)
         norm = float(q.norm())
         if abs(norm - 1.0) > 1e-2:
-            raise FormatError(f"{path}:{n}: sensor {words[0]}: |q| = {norm:.4g}, not a unit quaternion")
+            raise FormatError(
+                f"{path}:{n}: sensor {words[0]}: |q| = {norm:.4g}, not a unit quaternion"
+            )
         q = q / norm
         out[words[0]] = (rotation_to_world(q) if to_world else quat_canonical(q)).to(dtype)
     return out
@@ -281,13 +330,15 @@ def _read_table(path: Path, width: int, what: str) -> tuple[tuple[str, ...], tor
             cells.pop()  # the trailing tab
         if len(cells) != len(names):
             raise FormatError(
-                f"{path}:{n}: {len(cells)} cells, the header names {len(names)} joints")
+                f"{path}:{n}: {len(cells)} cells, the header names {len(names)} joints"
+            )
         row: list[float] = []
         for name, cell in zip(names, cells, strict=True):
             words = cell.split()
             if len(words) != width:
                 raise FormatError(
-                    f"{path}:{n}: joint {name}: {len(words)} values, expected {width} ({what})")
+                    f"{path}:{n}: joint {name}: {len(words)} values, expected {width} ({what})"
+                )
             row += _numbers(words, path, n, f"joint {name}")
         values.append(row)
     data = torch.tensor(values, dtype=torch.float64).reshape(len(values), len(names), width)
@@ -314,8 +365,10 @@ def read_gt_orientations(
     bad = (norm - 1.0).abs() > 1e-2
     if bool(bad.any()):
         t, j = (int(v) for v in bad.squeeze(-1).nonzero()[0])
-        raise FormatError(f"{path}:{t + 2}: joint {names[j]}: |q| = {float(norm[t, j]):.4g}, "
-                          "not a unit quaternion")
+        raise FormatError(
+            f"{path}:{t + 2}: joint {names[j]}: |q| = {float(norm[t, j]):.4g}, "
+            "not a unit quaternion"
+        )
     return names, rotation_to_world(data / norm).to(dtype)
 
 
@@ -325,6 +378,14 @@ def read_cameras(path: str | PathLike[str], dtype: torch.dtype = torch.float64) 
     A = torch.tensor(_A, dtype=torch.float64)
     out = []
     for cam in read_totalcapture_rig(path, dtype=torch.float64):
-        out.append(Camera(K=cam.K, R=cam.R @ A.T, t=cam.t, dist=cam.dist,
-                          image_size=cam.image_size, name=cam.name).to(dtype))
+        out.append(
+            Camera(
+                K=cam.K,
+                R=cam.R @ A.T,
+                t=cam.t,
+                dist=cam.dist,
+                image_size=cam.image_size,
+                name=cam.name,
+            ).to(dtype)
+        )
     return out

@@ -39,9 +39,15 @@ class TotalCaptureTree:
     def _parts(self, path: Path) -> set[str]:
         return {p.lower() for p in path.relative_to(self.root).parts[:-1]}
 
-    def find(self, names: list[str], subject: int | None = None, sequence: str | None = None,
-             what: str = "file", required: bool = True, sequence_folder: bool = True
-             ) -> Path | None:
+    def find(
+        self,
+        names: list[str],
+        subject: int | None = None,
+        sequence: str | None = None,
+        what: str = "file",
+        required: bool = True,
+        sequence_folder: bool = True,
+    ) -> Path | None:
         """The one file named any of ``names`` (case-insensitive), under a folder named after
         ``subject`` (``s1``, unless the name holds it) and ``sequence`` (when
         ``sequence_folder``).
@@ -53,7 +59,11 @@ class TotalCaptureTree:
         for name in names:
             for path in self._by_name.get(name.lower(), []):
                 parts = self._parts(path)
-                if subject is not None and f"s{subject}" not in parts and f"s{subject}" not in name.lower():
+                if (
+                    subject is not None
+                    and f"s{subject}" not in parts
+                    and f"s{subject}" not in name.lower()
+                ):
                     continue
                 if sequence_folder and sequence is not None and sequence.lower() not in parts:
                     continue
@@ -65,8 +75,8 @@ class TotalCaptureTree:
             if not required:
                 return None
             folders = " and ".join(
-                f"a folder named {x!r}" for x in
-                ([f"s{subject}"] if subject is not None else [])
+                f"a folder named {x!r}"
+                for x in ([f"s{subject}"] if subject is not None else [])
                 + ([sequence] if sequence and sequence_folder else [])
             )
             under = f" under {folders}" if folders else ""
@@ -90,33 +100,57 @@ class TotalCaptureTree:
         return self.find(["gt_skel_gbl_ori.txt"], subject, sequence, "ground-truth orientations")
 
     def imu_ref(self, subject: int, sequence: str) -> Path:
-        return self.find([f"s{subject}_{sequence}_calib_imu_ref.txt"], subject, sequence,
-                         "IMU reference calibration", sequence_folder=False)
+        return self.find(
+            [f"s{subject}_{sequence}_calib_imu_ref.txt"],
+            subject,
+            sequence,
+            "IMU reference calibration",
+            sequence_folder=False,
+        )
 
     def imu_bone(self, subject: int, sequence: str) -> Path:
-        return self.find([f"s{subject}_{sequence}_calib_imu_bone.txt"], subject, sequence,
-                         "IMU bone calibration", sequence_folder=False)
+        return self.find(
+            [f"s{subject}_{sequence}_calib_imu_bone.txt"],
+            subject,
+            sequence,
+            "IMU bone calibration",
+            sequence_folder=False,
+        )
 
     def sensors(self, subject: int, sequence: str) -> Path:
-        names = [f"s{subject}_{sequence}_Xsens.sensors", f"{sequence}_Xsens_AuxFields.sensors",
-                 f"s{subject}_{sequence}_Xsens_AuxFields.sensors", f"{sequence}_Xsens.sensors"]
-        return self.find(names, subject, sequence, "IMU readings (.sensors)",
-                         sequence_folder=False)
+        names = [
+            f"s{subject}_{sequence}_Xsens.sensors",
+            f"{sequence}_Xsens_AuxFields.sensors",
+            f"s{subject}_{sequence}_Xsens_AuxFields.sensors",
+            f"{sequence}_Xsens.sensors",
+        ]
+        return self.find(names, subject, sequence, "IMU readings (.sensors)", sequence_folder=False)
 
     def bvh(self, subject: int, sequence: str, required: bool = True) -> Path | None:
         names = [f"{sequence}_BlenderZXY_YmZ.bvh", f"s{subject}_{sequence}_BlenderZXY_YmZ.bvh"]
-        return self.find(names, subject, sequence, "BVH (rest bones)", required,
-                         sequence_folder=False)
+        return self.find(
+            names, subject, sequence, "BVH (rest bones)", required, sequence_folder=False
+        )
 
     def any_bvh(self, subject: int) -> Path | None:
         """A BVH of the subject, any sequence (they share the subject's rest bones)."""
-        hits = sorted(p for n, ps in self._by_name.items() if n.endswith("_blenderzxy_ymz.bvh")
-                      for p in ps if f"s{subject}" in self._parts(p) or n.startswith(f"s{subject}_"))
+        hits = sorted(
+            p
+            for n, ps in self._by_name.items()
+            if n.endswith("_blenderzxy_ymz.bvh")
+            for p in ps
+            if f"s{subject}" in self._parts(p) or n.startswith(f"s{subject}_")
+        )
         return hits[0] if hits else None
 
     def video(self, subject: int, sequence: str, camera: int, required: bool = True) -> Path | None:
-        return self.find([f"TC_S{subject}_{sequence}_cam{camera}.mp4"], None, None,
-                         f"video of camera {camera} for S{subject} {sequence}", required)
+        return self.find(
+            [f"TC_S{subject}_{sequence}_cam{camera}.mp4"],
+            None,
+            None,
+            f"video of camera {camera} for S{subject} {sequence}",
+            required,
+        )
 
     def calibration(self) -> Path:
         return self.find(["calibration.cal"], None, None, "camera calibration")

@@ -39,18 +39,34 @@ __all__ = ["JOINT_MAP", "IMU_SENSORS", "load_sequence", "bvh_rest_pose", "imu_re
 
 #: totalcapture16 joint -> Vicon joint.
 JOINT_MAP = {
-    "root": "Hips", "rhip": "RightUpLeg", "rkne": "RightLeg", "rank": "RightFoot",
-    "lhip": "LeftUpLeg", "lkne": "LeftLeg", "lank": "LeftFoot", "belly": "Spine", "neck": "Neck",
-    "nose": "Head", "lsho": "LeftArm", "lelb": "LeftForeArm", "lwri": "LeftHand",
-    "rsho": "RightArm", "relb": "RightForeArm", "rwri": "RightHand",
+    "root": "Hips",
+    "rhip": "RightUpLeg",
+    "rkne": "RightLeg",
+    "rank": "RightFoot",
+    "lhip": "LeftUpLeg",
+    "lkne": "LeftLeg",
+    "lank": "LeftFoot",
+    "belly": "Spine",
+    "neck": "Neck",
+    "nose": "Head",
+    "lsho": "LeftArm",
+    "lelb": "LeftForeArm",
+    "lwri": "LeftHand",
+    "rsho": "RightArm",
+    "relb": "RightForeArm",
+    "rwri": "RightHand",
 }
 
 #: Joint owning an IMU bone -> (Xsens sensor, Vicon joint whose frame is the bone's segment).
 IMU_SENSORS = {
-    "rkne": ("R_UpLeg", "RightUpLeg"), "rank": ("R_LowLeg", "RightLeg"),
-    "lkne": ("L_UpLeg", "LeftUpLeg"), "lank": ("L_LowLeg", "LeftLeg"),
-    "relb": ("R_UpArm", "RightArm"), "rwri": ("R_LowArm", "RightForeArm"),
-    "lelb": ("L_UpArm", "LeftArm"), "lwri": ("L_LowArm", "LeftForeArm"),
+    "rkne": ("R_UpLeg", "RightUpLeg"),
+    "rank": ("R_LowLeg", "RightLeg"),
+    "lkne": ("L_UpLeg", "LeftUpLeg"),
+    "lank": ("L_LowLeg", "LeftLeg"),
+    "relb": ("R_UpArm", "RightArm"),
+    "rwri": ("R_LowArm", "RightForeArm"),
+    "lelb": ("L_UpArm", "LeftArm"),
+    "lwri": ("L_LowArm", "LeftForeArm"),
 }
 
 FPS = 60.0
@@ -65,8 +81,12 @@ def _columns(names: tuple[str, ...], wanted: list[str], path) -> list[int]:
 
 
 def imu_rest_alignment(
-    skeleton: Skeleton, joints: tuple[int, ...], positions: torch.Tensor,
-    orientations: torch.Tensor, names: tuple[str, ...], path="ground truth",
+    skeleton: Skeleton,
+    joints: tuple[int, ...],
+    positions: torch.Tensor,
+    orientations: torch.Tensor,
+    names: tuple[str, ...],
+    path="ground truth",
 ) -> torch.Tensor:
     """``(K, 4)`` ``S_j``: the least rotation taking fusepose's rest direction of each IMU bone onto
     the bone's direction in its segment frame (mean over the ground-truth frames).
@@ -79,7 +99,9 @@ def imu_rest_alignment(
     for j, d in zip(joints, rest_dirs, strict=True):
         name = skeleton.names[j]
         parent = skeleton.names[skeleton.parents[j]]
-        seg, child, par = _columns(names, [IMU_SENSORS[name][1], JOINT_MAP[name], JOINT_MAP[parent]], path)
+        seg, child, par = _columns(
+            names, [IMU_SENSORS[name][1], JOINT_MAP[name], JOINT_MAP[parent]], path
+        )
         bone = positions[:, child] - positions[:, par]
         local = quat_apply(quat_conj(orientations[:, seg]), bone)
         local = local / local.norm(dim=-1, keepdim=True).clamp_min(1e-9)
@@ -103,8 +125,9 @@ def bvh_rest_pose(path, skeleton: Skeleton) -> torch.Tensor:
     return skeleton.rest_pose(lengths)
 
 
-def _imu_rotations(tree: TotalCaptureTree, subject: int, sequence: str, skeleton: Skeleton,
-                   joints: tuple[int, ...]) -> tuple[torch.Tensor, dict]:
+def _imu_rotations(
+    tree: TotalCaptureTree, subject: int, sequence: str, skeleton: Skeleton, joints: tuple[int, ...]
+) -> tuple[torch.Tensor, dict]:
     """``(Ti, K, 4)`` world bone orientations ``q_bw`` of the IMU bones (Eq. 5)."""
     sensors_path = tree.sensors(subject, sequence)
     stream = read_sensors(sensors_path)
@@ -146,7 +169,11 @@ def load_sequence(
         :class:`~fusepose.data.benchmark.BenchmarkSequence` with the 8 limb IMUs; ``frames`` index
         the ground-truth file.
     """
-    tree = root_or_tree if isinstance(root_or_tree, TotalCaptureTree) else TotalCaptureTree(root_or_tree)
+    tree = (
+        root_or_tree
+        if isinstance(root_or_tree, TotalCaptureTree)
+        else TotalCaptureTree(root_or_tree)
+    )
     skeleton = skeleton or Skeleton.preset("totalcapture16")
     sequence = sequence.lower()
     joints = resolve_imu_joints(skeleton, "limbs8")
@@ -157,7 +184,8 @@ def load_sequence(
     if len(names_o) != len(names) or positions.shape[0] != orientations.shape[0]:
         raise FormatError(
             f"{ori_path}:1: {orientations.shape[0]} frames of {len(names_o)} joints, but "
-            f"{pos_path} has {positions.shape[0]} frames of {len(names)} joints")
+            f"{pos_path} has {positions.shape[0]} frames of {len(names)} joints"
+        )
     # Reorder the orientation columns like the positions'.
     orientations = orientations[:, _columns(names_o, list(names), ori_path)]
     q_bw, imu_info = _imu_rotations(tree, subject, sequence, skeleton, joints)
@@ -179,19 +207,37 @@ def load_sequence(
         rest_pose = skeleton.rest_pose(skeleton.estimate_bone_lengths(positions[:, cols]))
         rest_source = "ground-truth median"
     subject_name = f"S{subject}"
-    info = {"gt_frames": int(positions.shape[0]), **imu_info, "align": protocol.align,
-            "common_frames": n, "offsets": offsets, "rest": rest_source}
+    info = {
+        "gt_frames": int(positions.shape[0]),
+        **imu_info,
+        "align": protocol.align,
+        "common_frames": n,
+        "offsets": offsets,
+        "rest": rest_source,
+    }
     return BenchmarkSequence(
-        dataset="totalcapture", subject=subject_name, sequence=sequence,
-        name=tc_short_name(sequence), seen=protocol.is_seen(subject_name), fps=FPS,
-        frames=gt_frames, gt=gt, imu_rotations=G, imu_joints=joints, rest_pose=rest_pose,
+        dataset="totalcapture",
+        subject=subject_name,
+        sequence=sequence,
+        name=tc_short_name(sequence),
+        seen=protocol.is_seen(subject_name),
+        fps=FPS,
+        frames=gt_frames,
+        gt=gt,
+        imu_rotations=G,
+        imu_joints=joints,
+        rest_pose=rest_pose,
         info=info,
     )
 
 
 def load_cameras(root_or_tree, protocol: Protocol = TOTALCAPTURE) -> list:
     """The protocol's cameras (``cam1``, ``cam3``...) of ``calibration.cal``, fusepose world."""
-    tree = root_or_tree if isinstance(root_or_tree, TotalCaptureTree) else TotalCaptureTree(root_or_tree)
+    tree = (
+        root_or_tree
+        if isinstance(root_or_tree, TotalCaptureTree)
+        else TotalCaptureTree(root_or_tree)
+    )
     path = tree.calibration()
     cams = read_cameras(path)
     out = []

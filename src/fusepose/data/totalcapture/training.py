@@ -23,20 +23,28 @@ def _subject_number(name: str) -> int:
     return int(name.lstrip("Ss"))
 
 
-def eval_sequences(root, protocol: Protocol = TOTALCAPTURE, skeleton: Skeleton | None = None,
-                   rest: str = "bvh") -> list[BenchmarkSequence]:
+def eval_sequences(
+    root, protocol: Protocol = TOTALCAPTURE, skeleton: Skeleton | None = None, rest: str = "bvh"
+) -> list[BenchmarkSequence]:
     """Every test sequence of the protocol (every ``protocol.stride``-th frame)."""
     tree = TotalCaptureTree(root) if not isinstance(root, TotalCaptureTree) else root
-    return [load_sequence(tree, _subject_number(s), q, skeleton, protocol, rest=rest)
-            for s in protocol.test_subjects for q in protocol.test_sequences]
+    return [
+        load_sequence(tree, _subject_number(s), q, skeleton, protocol, rest=rest)
+        for s in protocol.test_subjects
+        for q in protocol.test_sequences
+    ]
 
 
-def train_sequences(root, protocol: Protocol = TOTALCAPTURE, skeleton: Skeleton | None = None,
-                    rest: str = "auto") -> list[BenchmarkSequence]:
+def train_sequences(
+    root, protocol: Protocol = TOTALCAPTURE, skeleton: Skeleton | None = None, rest: str = "auto"
+) -> list[BenchmarkSequence]:
     """Every training sequence of the protocol, all frames."""
     tree = TotalCaptureTree(root) if not isinstance(root, TotalCaptureTree) else root
-    return [load_sequence(tree, _subject_number(s), q, skeleton, protocol, stride=1, rest=rest)
-            for s in protocol.train_subjects for q in protocol.train_sequences]
+    return [
+        load_sequence(tree, _subject_number(s), q, skeleton, protocol, stride=1, rest=rest)
+        for s in protocol.train_subjects
+        for q in protocol.train_sequences
+    ]
 
 
 def training_splits(cfg, mode: str, skeleton: Skeleton):
@@ -44,17 +52,23 @@ def training_splits(cfg, mode: str, skeleton: Skeleton):
     from fusepose.engine.data import TensorSamples
 
     if cfg.skeleton != "totalcapture16":
-        raise ValueError("Total Capture is evaluated on totalcapture16; set data.skeleton=totalcapture16")
+        raise ValueError(
+            "Total Capture is evaluated on totalcapture16; set data.skeleton=totalcapture16"
+        )
     tree = TotalCaptureTree(cfg.root)
     train = train_sequences(tree, skeleton=skeleton)
     test = eval_sequences(tree, skeleton=skeleton, rest="auto")
     if mode == "fusion":
         return tuple(
-            TensorSamples(samples_of(seqs, skeleton, cfg.imu_set, cfg.vision_noise_mm,
-                                     cfg.occlusion, cfg.seed + k))
+            TensorSamples(
+                samples_of(
+                    seqs, skeleton, cfg.imu_set, cfg.vision_noise_mm, cfg.occlusion, cfg.seed + k
+                )
+            )
             for k, seqs in enumerate((train, test))
         )
     raise ValueError(
         "end-to-end training on Total Capture reads image crops from a cache: run "
         f"'fusepose prepare totalcapture --root {cfg.root} --out CACHE --crops' and set "
-        "data.root=CACHE")
+        "data.root=CACHE"
+    )
