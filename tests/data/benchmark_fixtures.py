@@ -316,30 +316,7 @@ def h36m_motion(frames: int, seed: int, scale: float = 1.0) -> torch.Tensor:
     return forward_kinematics(rotvec_to_quat(rotvec), sk.rest_pose(lengths), sk, root)
 
 
-def h36m_labels(poses: dict, mpii_from_preset) -> dict:
-    """The learnable-triangulation labels dict of ``poses`` ((subject, action) -> (T, 17, 3))."""
-    rows = []
-    for (s, a), p in poses.items():
-        for f in range(p.shape[0]):
-            rows.append(
-                (
-                    H36M_SUBJECTS.index(s),
-                    H36M_ACTIONS.index(a),
-                    f,
-                    mpii_from_preset(p[f].numpy()),
-                    np.tile([[10, 20, 400, 300]], (4, 1)),
-                )
-            )
-    table = np.array(
-        rows,
-        dtype=[
-            ("subject_idx", np.int8),
-            ("action_idx", np.int8),
-            ("frame_idx", np.int16),
-            ("keypoints", np.float32, (17, 3)),
-            ("bbox_by_camera_tlbr", np.int16, (4, 4)),
-        ],
-    )
+def _h36m_cameras() -> np.ndarray:
     cams = np.zeros(
         (len(H36M_SUBJECTS), 4),
         dtype=[
@@ -359,6 +336,46 @@ def h36m_labels(poses: dict, mpii_from_preset) -> dict:
             cams[i, k]["t"] = np.array([[0.0], [1000.0], [5000.0]])
             cams[i, k]["K"] = np.array([[1145.0, 0, 512.0], [0, 1144.0, 515.0], [0, 0, 1]])
             cams[i, k]["dist"] = np.array([-0.2, 0.24, -0.001, -0.0002, -0.002])
+    return cams
+
+
+def h36m_labels(poses: dict, mpii_from_preset) -> dict:
+    """The learnable-triangulation labels dict of ``poses`` ((subject, action) -> (T, 17, 3)):
+    boxes around the projected joints (margin 1.2), camera 0's box zero (missing) at frame 0."""
+    from fusepose.io.rigs import camera_from_h36m
+
+    cams = _h36m_cameras()
+    rows = []
+    for (s, a), p in poses.items():
+        views = [camera_from_h36m(cams[H36M_SUBJECTS.index(s), k]) for k in range(4)]
+        for f in range(p.shape[0]):
+            boxes = np.zeros((4, 4))
+            for k, cam in enumerate(views):
+                uv = cam.project(p[f].double()).numpy()
+                lo, hi = uv.min(0), uv.max(0)
+                c, half = (lo + hi) / 2, (hi - lo) * 0.6
+                boxes[k] = [c[1] - half[1], c[0] - half[0], c[1] + half[1], c[0] + half[0]]
+            if f == 0:
+                boxes[0] = 0
+            rows.append(
+                (
+                    H36M_SUBJECTS.index(s),
+                    H36M_ACTIONS.index(a),
+                    f,
+                    mpii_from_preset(p[f].numpy()),
+                    np.round(boxes),
+                )
+            )
+    table = np.array(
+        rows,
+        dtype=[
+            ("subject_idx", np.int8),
+            ("action_idx", np.int8),
+            ("frame_idx", np.int16),
+            ("keypoints", np.float32, (17, 3)),
+            ("bbox_by_camera_tlbr", np.int16, (4, 4)),
+        ],
+    )
     return {
         "subject_names": list(H36M_SUBJECTS),
         "camera_names": list(H36M_CAMERAS),

@@ -79,6 +79,11 @@ def test_human36m_cache_with_crops_and_end2end_step(tmp_path):
     x = torch.einsum("nvij,nkj->nvki", P, X)
     uv = x[..., :2] / x[..., 2:]
     assert bool(((uv > -1) & (uv < 33)).all())
+    # The labels' boxes were used (a tight box: the joints fill the crop), except where a view's
+    # box is all zero (frame 0 of camera 0: the margin-1.25 box around the projected joints).
+    span = (uv.amax(2) - uv.amin(2)).amax(-1)  # (N, V) longer side of the joints in the crop
+    first = torch.from_numpy(test["frame"]) == 0
+    assert float(span[~first].min()) > 32 / 1.25 and float(span[first, 0].max()) < 32 / 1.2
     sets = [
         "--set",
         "progress=false",

@@ -1,7 +1,8 @@
 """Image crops of the benchmark datasets and the cameras that see them.
 
 - :func:`gt_box`: a square crop box around the ground truth projected into a view (a margin
-  around the joints, as the learnable-triangulation preprocessing does with its boxes).
+  around the joints); :func:`tlbr_box`: a square box around a given one (the Human3.6M labels'
+  boxes).
 - :func:`cut_crop`: the crop of an image, resized, and the camera updated for crop and resize
   (:meth:`fusepose.geometry.cameras.Camera.crop_and_resize`); parts of the box outside the image
   are black.
@@ -25,7 +26,15 @@ from fusepose.engine.data import TensorSamples
 from fusepose.engine.synthetic import IMAGENET_MEAN, IMAGENET_STD
 from fusepose.geometry.cameras import Camera
 
-__all__ = ["gt_box", "cut_crop", "video_frames", "encode_jpeg", "read_jpeg", "CropSamples"]
+__all__ = [
+    "gt_box",
+    "tlbr_box",
+    "cut_crop",
+    "video_frames",
+    "encode_jpeg",
+    "read_jpeg",
+    "CropSamples",
+]
 
 
 def gt_box(camera: Camera, pose: torch.Tensor, margin: float = 1.25) -> tuple[int, int, int]:
@@ -38,6 +47,22 @@ def gt_box(camera: Camera, pose: torch.Tensor, margin: float = 1.25) -> tuple[in
     left = math.floor(float(centre[0]) - side / 2 + 0.5)
     top = math.floor(float(centre[1]) - side / 2 + 0.5)
     return left, top, int(math.ceil(side))
+
+
+def tlbr_box(tlbr, margin: float = 1.0) -> tuple[int, int, int] | None:
+    """``(left, top, side)`` square box around a given ``top, left, bottom, right`` box (the
+    learnable-triangulation labels' ``bbox_by_camera_tlbr``), its longer side times ``margin``;
+    None for an all-zero box (the view is missing)."""
+    top, left, bottom, right = (float(v) for v in tlbr)
+    if top == left == bottom == right == 0.0:
+        return None
+    side = max(bottom - top, right - left) * margin
+    cx, cy = (left + right) / 2, (top + bottom) / 2
+    return (
+        math.floor(cx - side / 2 + 0.5),
+        math.floor(cy - side / 2 + 0.5),
+        max(int(math.ceil(side)), 1),
+    )
 
 
 def cut_crop(

@@ -130,8 +130,10 @@ def _h36m_image(root: Path, seq: BenchmarkSequence, camera: str, frame: int) -> 
 def _crops(
     dataset, root, tree, seq: BenchmarkSequence, out: Path, rel: str, size: int, align: str
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Cut and verify the crops of ``seq``: ``(projections (N, V, 3, 4), paths (N, V))``."""
-    from fusepose.data.crops import cut_crop, encode_jpeg, gt_box, read_jpeg, video_frames
+    """Cut and verify the crops of ``seq``: ``(projections (N, V, 3, 4), paths (N, V))``; the
+    boxes are the dataset's where it gives them (Human3.6M labels), else around the projected
+    ground truth."""
+    from fusepose.data.crops import cut_crop, encode_jpeg, gt_box, read_jpeg, tlbr_box, video_frames
 
     if dataset == "totalcapture":
         from fusepose.data.totalcapture import load_cameras
@@ -148,7 +150,9 @@ def _crops(
     paths = np.empty((N, V), dtype=object)
 
     def store(n: int, v: int, image: torch.Tensor, cam) -> None:
-        crop, crop_cam = cut_crop(image, cam, gt_box(cam, seq.gt[n]), size)
+        given = seq.info.get("boxes")
+        box = tlbr_box(given[n, v]) if given is not None else None
+        crop, crop_cam = cut_crop(image, cam, box or gt_box(cam, seq.gt[n]), size)
         name = f"{rel}/{int(seq.frames[n]):06d}_{cam.name}.jpg"
         data = encode_jpeg(crop)
         atomic_write_bytes(out / name, data)

@@ -132,7 +132,7 @@ def _frames_text(frames: torch.Tensor) -> str:
     return f"frames {int(frames[0])}, {int(frames[1])}, ... {int(frames[-1])}"
 
 
-def _rest_poses(sequences, preds_by_seq, skeleton, lengths, predictions) -> dict[str, torch.Tensor]:
+def _rest_poses(sequences, skeleton, lengths, predictions) -> dict[str, torch.Tensor]:
     out = {}
     for seq in sequences:
         if seq.subject in out:
@@ -201,7 +201,7 @@ def run_benchmark(
         raise ValueError("no test sequences")
     main = main_threshold(thresholds)
     vision = [_match(s, predictions) for s in sequences]
-    rests = _rest_poses(sequences, None, skeleton, lengths, predictions)
+    rests = _rest_poses(sequences, skeleton, lengths, predictions)
     all_joints = sequences[0].imu_joints
 
     def columns(spec: str) -> tuple[tuple[int, ...], list[int]]:

@@ -66,9 +66,11 @@ def load_ground_truth(
     root,
 ) -> tuple[dict[tuple[str, str], tuple[torch.Tensor, torch.Tensor]], dict]:
     """``(subject, action) -> (frames (N,), poses (N, 17, 3) mm)``, sorted by frame, and the
-    provenance (which file, the cameras when the labels hold them)."""
+    provenance (which file; the cameras and the ``(N, V, 4)`` top-left-bottom-right boxes when
+    the labels hold them)."""
     labels_path, npz_path = find_sources(root)
     out: dict[tuple[str, str], tuple[torch.Tensor, torch.Tensor]] = {}
+    boxes: dict[tuple[str, str], torch.Tensor] = {}
     if labels_path is not None:
         lab = read_labels(labels_path)
         keys = lab.subject_idx * len(lab.actions) + lab.action_idx
@@ -80,7 +82,9 @@ def load_ground_truth(
                 torch.from_numpy(lab.frame_idx[rows]),
                 torch.from_numpy(np.ascontiguousarray(lab.keypoints[rows])),
             )
+            boxes[(s, a)] = torch.from_numpy(np.ascontiguousarray(lab.boxes[rows]))
         return out, {
+            "boxes": boxes,
             "source": str(labels_path),
             "cameras": lab.cameras,
             "camera_names": lab.camera_names,
@@ -88,7 +92,7 @@ def load_ground_truth(
     for s, actions in read_videopose3d(npz_path).items():
         for a, pos in actions.items():
             out[(s, a)] = (torch.arange(pos.shape[0]), pos)
-    return out, {"source": str(npz_path), "cameras": None}
+    return out, {"source": str(npz_path), "cameras": None, "boxes": {}}
 
 
 def virtual_imus(
@@ -163,7 +167,13 @@ def load_split(
                     imu_joints=joints,
                     rest_pose=rest,
                     cameras=cams,
-                    info={"source": source["source"], "imu_noise": imu_noise},
+                    info={
+                        "source": source["source"],
+                        "imu_noise": imu_noise,
+                        "boxes": source["boxes"][(subject, action)][sel]
+                        if (subject, action) in source["boxes"]
+                        else None,
+                    },
                 )
             )
     return seqs, notes
