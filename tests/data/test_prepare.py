@@ -42,6 +42,21 @@ def test_video_frames_and_crop_cameras(tmp_path):
     assert_close(uv, expected.double(), 1e-9, "crop pixels")
 
 
+E2E = [
+    *("--set", "progress=false", "--set", "mode=end2end", "--set", "optim.steps=1"),
+    *("--set", "optim.batch_size=2", "--set", "model.depth=18", "--set", "model.pretrained=none"),
+    *("--set", "model.deconv_layers=1", "--set", "model.deconv_channels=16"),
+    *(
+        "--set",
+        "model.fuse_hidden=16",
+        "--set",
+        "data.image_size=32",
+        "--set",
+        "checkpoint_every=1",
+    ),
+]
+
+
 def test_human36m_cache_with_crops_and_end2end_step(tmp_path):
     truth = write_h36m_tree(tmp_path / "h36m", frames=9)
     write_h36m_images(tmp_path / "h36m", truth)
@@ -84,33 +99,29 @@ def test_human36m_cache_with_crops_and_end2end_step(tmp_path):
     span = (uv.amax(2) - uv.amin(2)).amax(-1)  # (N, V) longer side of the joints in the crop
     first = torch.from_numpy(test["frame"]) == 0
     assert float(span[~first].min()) > 32 / 1.25 and float(span[first, 0].max()) < 32 / 1.2
-    sets = [
-        "--set",
-        "progress=false",
-        "--set",
-        "mode=end2end",
-        "--set",
-        f"data.root={out}",
-        "--set",
-        "optim.steps=1",
-        "--set",
-        "optim.batch_size=2",
-        "--set",
-        "model.depth=18",
-        "--set",
-        "model.pretrained=none",
-        "--set",
-        "model.deconv_layers=1",
-        "--set",
-        "model.deconv_channels=16",
-        "--set",
-        "model.fuse_hidden=16",
-        "--set",
-        "data.image_size=32",
-        "--set",
-        "checkpoint_every=1",
-    ]
+    sets = [*E2E, "--set", f"data.root={out}"]
     r = CliRunner().invoke(app, ["train", "-p", "human36m", *sets, "-o", str(tmp_path / "run")])
+    assert r.exit_code == 0, r.output
+
+
+def test_human36m_end2end_from_the_raw_images(tmp_path):
+    from fusepose.data.human36m import training_splits
+    from fusepose.engine.config import override, preset
+    from fusepose.skeleton import Skeleton
+
+    root = tmp_path / "h36m"
+    truth = write_h36m_tree(root, frames=5)
+    write_h36m_images(root, truth)
+    cfg = override(preset("human36m"), ["data.image_size=32", f"data.root={root}"]).data
+    _, test = training_splits(cfg, "end2end", Skeleton.preset("human36m17"))
+    batch = test.__getitems__([0, len(test) - 1])
+    assert tuple(batch["images"].shape) == (2, 4, 3, 32, 32)
+    X = torch.cat([batch["pose_gt"].double(), torch.ones(2, 17, 1, dtype=torch.float64)], -1)
+    x = torch.einsum("bvij,bkj->bvki", batch["projections"].double(), X)
+    uv = x[..., :2] / x[..., 2:]
+    assert bool(((uv > -1) & (uv < 33)).all())  # the crop cameras see the joints in the crop
+    args = ["train", "-p", "human36m", *E2E, "--set", f"data.root={root}"]
+    r = CliRunner().invoke(app, [*args, "-o", str(tmp_path / "run")])
     assert r.exit_code == 0, r.output
 
 

@@ -8,7 +8,8 @@
   are black.
 - :func:`video_frames`: the frames of a video through PyAV (the ``video`` extra).
 - :class:`CropSamples`: end-to-end samples read from JPEG crops (a ``fusepose prepare --crops``
-  cache): ``images (V, 3, S, S)`` ImageNet-normalised and ``projections (V, 3, 4)``.
+  cache): ``images (V, 3, S, S)`` ImageNet-normalised and ``projections (V, 3, 4)``;
+  :class:`LiveCrops`: the same cut on the fly from full images (Human3.6M's ``processed/``).
 
 The projection matrices ignore lens distortion (Total Capture's single radial term, Human3.6M's
 distorted ``imageSequence`` frames): use undistorted images where they exist.
@@ -34,6 +35,7 @@ __all__ = [
     "encode_jpeg",
     "read_jpeg",
     "CropSamples",
+    "LiveCrops",
 ]
 
 
@@ -141,4 +143,51 @@ class CropSamples(TensorSamples):
             views = [read_jpeg(p).float() / 255.0 for p in self.files[i]]
             images.append((torch.stack(views) - mean) / std)
         batch["images"] = torch.stack(images)
+        return batch
+
+
+class LiveCrops(TensorSamples):
+    """End-to-end samples whose crops are cut when a batch is drawn, from full images.
+
+    Args:
+        tensors: the stacked samples of ``sequences`` in order (``pose_gt`` ...; ``pose_vis`` is
+            dropped), one per frame.
+        sequences: the :class:`~fusepose.data.benchmark.BenchmarkSequence` objects, each with
+            its ``cameras`` and optionally ``info["boxes"]`` ``(T, V, 4)`` tlbr.
+        image: ``fn(sequence, camera, frame) -> path`` of a full image.
+        size: crop side.
+    """
+
+    def __init__(self, tensors: dict[str, torch.Tensor], sequences, image, size: int) -> None:
+        tensors = {k: v for k, v in tensors.items() if k != "pose_vis"}
+        super().__init__(tensors)
+        counts = [len(s.frames) for s in sequences]
+        if sum(counts) != len(self):
+            raise ValueError(f"{sum(counts)} frames in the sequences for {len(self)} samples")
+        self.sequences, self.image, self.size = list(sequences), image, size
+        self.owner = torch.repeat_interleave(torch.arange(len(counts)), torch.tensor(counts))
+        self.start = torch.cumsum(torch.tensor([0, *counts[:-1]]), 0)
+
+    def __getitems__(self, indices: list[int]) -> dict[str, torch.Tensor]:
+        batch = super().__getitems__(indices)
+        mean = torch.tensor(IMAGENET_MEAN).view(3, 1, 1)
+        std = torch.tensor(IMAGENET_STD).view(3, 1, 1)
+        images, projections = [], []
+        for i in indices:
+            s = int(self.owner[i])
+            seq, k = self.sequences[s], i - int(self.start[s])
+            boxes = seq.info.get("boxes")
+            views, proj = [], []
+            for v, cam in enumerate(seq.cameras):
+                box = tlbr_box(boxes[k, v]) if boxes is not None else None
+                box = box or gt_box(cam, seq.gt[k])
+                crop, crop_cam = cut_crop(
+                    read_jpeg(self.image(seq, cam, int(seq.frames[k]))), cam, box, self.size
+                )
+                views.append((crop.float() / 255.0 - mean) / std)
+                proj.append(crop_cam.projection_matrix().float())
+            images.append(torch.stack(views))
+            projections.append(torch.stack(proj))
+        batch["images"] = torch.stack(images)
+        batch["projections"] = torch.stack(projections)
         return batch

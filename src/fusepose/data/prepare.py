@@ -107,26 +107,6 @@ def _units(dataset: str, root: Path, stride: int, splits: tuple[str, ...], align
     raise ValueError(f"unknown dataset {dataset!r}; choose totalcapture or human36m")
 
 
-def _h36m_image(root: Path, seq: BenchmarkSequence, camera: str, frame: int) -> Path:
-    for folder in ("imageSequence-undistorted", "imageSequence"):
-        path = (
-            root
-            / "processed"
-            / seq.subject
-            / seq.sequence
-            / folder
-            / camera
-            / f"img_{frame + 1:06d}.jpg"
-        )
-        if path.is_file():
-            return path
-    raise FileNotFoundError(
-        f"Human3.6M {root}: no image of {seq.subject} {seq.sequence} camera {camera} frame "
-        f"{frame}: looked for processed/{seq.subject}/{seq.sequence}/imageSequence[-undistorted]/"
-        f"{camera}/img_{frame + 1:06d}.jpg"
-    )
-
-
 def _crops(
     dataset, root, tree, seq: BenchmarkSequence, out: Path, rel: str, size: int, align: str
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -140,6 +120,8 @@ def _crops(
 
         cameras = load_cameras(tree)
     else:
+        from fusepose.data.human36m import image_path
+
         cameras = seq.cameras
         if cameras is None:
             raise ValueError(
@@ -177,7 +159,9 @@ def _crops(
                 store(n, v, frames[k], cam)
         else:
             for n, f in enumerate(seq.frames.tolist()):
-                store(n, v, read_jpeg(_h36m_image(root, seq, cam.name, f)), cam)
+                store(
+                    n, v, read_jpeg(image_path(root, seq.subject, seq.sequence, cam.name, f)), cam
+                )
     return proj, paths.astype(str)
 
 

@@ -16,7 +16,7 @@ from fusepose.data.human36m.files import (
     read_labels,
     read_videopose3d,
 )
-from fusepose.data.human36m.sequences import eval_sequences, load_split, virtual_imus
+from fusepose.data.human36m.sequences import eval_sequences, image_path, load_split, virtual_imus
 
 __all__ = [
     "MPII_ORDER",
@@ -24,6 +24,7 @@ __all__ = [
     "VP3D_SUBSET",
     "VP3D_TO_PRESET",
     "H36mLabels",
+    "image_path",
     "load_split",
     "read_labels",
     "read_videopose3d",
@@ -36,7 +37,8 @@ __all__ = [
 def training_splits(cfg, mode: str, skeleton):
     """``(train, test)`` datasets of the Human3.6M protocol (S1, 5, 6, 7, 8 / S9, 11) for the
     engine; fusion mode: virtual IMUs (noisy when ``data.imu_noise_deg > 0``) and a vision pose
-    with the synthetic source's errors; end-to-end: the crops of a ``fusepose prepare --crops`` cache."""
+    with the synthetic source's errors; end-to-end: crops cut on the fly from the
+    labels' images (or a ``fusepose prepare --crops`` cache, faster)."""
     from fusepose.data.benchmark import samples_of
     from fusepose.engine.data import TensorSamples
     from fusepose.evaluation.protocols import HUMAN36M
@@ -65,8 +67,21 @@ def training_splits(cfg, mode: str, skeleton):
             )
             for k, seqs in enumerate((train, test))
         )
-    raise ValueError(
-        "end-to-end training on Human3.6M reads image crops from a cache: run "
-        f"'fusepose prepare human36m --root {cfg.root} --out CACHE --crops' and set "
-        "data.root=CACHE"
+    from fusepose.data.crops import LiveCrops
+
+    if train[0].cameras is None:
+        raise ValueError(
+            f"{cfg.root}: end-to-end training needs the cameras and images of the "
+            "learnable-triangulation preprocessing (its labels .npy and processed/ images)"
+        )
+    return tuple(
+        LiveCrops(
+            samples_of(seqs, skeleton, cfg.imu_set, cfg.vision_noise_mm, cfg.occlusion, cfg.seed),
+            seqs,
+            lambda seq, cam, frame: image_path(
+                cfg.root, seq.subject, seq.sequence, cam.name, frame
+            ),
+            cfg.image_size,
+        )
+        for seqs in (train, test)
     )

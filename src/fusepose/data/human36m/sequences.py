@@ -26,9 +26,36 @@ from fusepose.imu import resolve_imu_joints
 from fusepose.kinematics import inverse_kinematics
 from fusepose.skeleton import Skeleton
 
-__all__ = ["find_sources", "load_ground_truth", "eval_sequences", "load_split", "virtual_imus"]
+__all__ = [
+    "image_path",
+    "find_sources",
+    "load_ground_truth",
+    "eval_sequences",
+    "load_split",
+    "virtual_imus",
+]
 
 FPS = 50.0
+
+
+def image_path(root, subject: str, action: str, camera: str, frame: int) -> Path:
+    """The image of ``frame`` (0-based) of a view:
+    ``processed/<S>/<action>/imageSequence[-undistorted]/<camera>/img_%06d.jpg`` numbered
+    ``frame + 1``, the undistorted one when both exist.
+
+    Raises:
+        FileNotFoundError: neither exists, naming both.
+    """
+    base = Path(root) / "processed" / subject / action
+    name = f"img_{frame + 1:06d}.jpg"
+    for folder in ("imageSequence-undistorted", "imageSequence"):
+        path = base / folder / camera / name
+        if path.is_file():
+            return path
+    raise FileNotFoundError(
+        f"Human3.6M {root}: no image of {subject} {action} camera {camera} frame {frame}: looked "
+        f"for processed/{subject}/{action}/imageSequence[-undistorted]/{camera}/{name}"
+    )
 
 
 def find_sources(root: str | os.PathLike) -> tuple[Path | None, Path | None]:
