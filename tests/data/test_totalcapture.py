@@ -211,3 +211,14 @@ def test_bad_sensor_line(tc_copy):
     path.write_text("\n".join(lines))
     with pytest.raises(FormatError, match=rf"{path.name}:4: "):
         read_sensors(path)
+
+
+def test_file_preference_and_ambiguity(tc_copy):
+    aux = tc_copy / "imu" / "s1" / "acting3_Xsens_AuxFields.sensors"
+    (tc_copy / "imu" / "s1" / "S1_Acting3_Xsens.sensors").write_text(aux.read_text())
+    assert TotalCaptureTree(tc_copy).sensors(1, "acting3").name == "S1_Acting3_Xsens.sensors"
+    twin = tc_copy / "other" / "S1" / "acting3"
+    twin.mkdir(parents=True)
+    (twin / "GT_SKEL_GBL_POS.TXT").write_text("x")
+    with pytest.raises(MissingFileError, match="several ground-truth positions of S1 acting3"):
+        TotalCaptureTree(tc_copy).gt_positions(1, "acting3")

@@ -27,6 +27,8 @@ def training_splits(cfg, mode: str, skeleton: Skeleton):
     """``(train, test)`` datasets of the cache at ``cfg.root``."""
     cache = load_cache(cfg.root)
     dataset = cache["options"]["dataset"]
+    if cfg.source != dataset:
+        raise ValueError(f"{cfg.root} is a {dataset} cache; data.source is {cfg.source!r}")
     if cfg.skeleton != _SKELETONS[dataset]:
         raise ValueError(f"{cfg.root}: a {dataset} cache needs data.skeleton={_SKELETONS[dataset]}")
     limbs = resolve_imu_joints(skeleton, "limbs8")

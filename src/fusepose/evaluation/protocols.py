@@ -4,7 +4,8 @@
   Freestyle1,2, Acting1,2, Running1, all frames; test on Walking2, Acting3, Freestyle3 of S1-S5,
   every 8th frame; S1-S3 are the *seen* subjects, S4-S5 the *unseen* ones; MPJPE in mm in the
   world frame, no alignment.
-- Human3.6M (:data:`HUMAN36M`): train S1, S5, S6, S7, S8, test S9, S11 (all unseen); the damaged
+- Human3.6M (:data:`HUMAN36M`): train S1, S5, S6, S7, S8, test S9, S11 (all unseen), every 8th
+  frame of the ground truth (of the labelled frames, when a labels file holds a subset); the damaged
   sequences S9 Greeting-2, SittingDown-2, Waiting-1 and S11 Directions-2 (no camera 54138969) are
   skipped with a note.
 

@@ -48,26 +48,28 @@ class TotalCaptureTree:
         required: bool = True,
         sequence_folder: bool = True,
     ) -> Path | None:
-        """The one file named any of ``names`` (case-insensitive), under a folder named after
-        ``subject`` (``s1``, unless the name holds it) and ``sequence`` (when
-        ``sequence_folder``).
+        """The file named ``names[0]``, else ``names[1]``... (case-insensitive, first name found
+        wins), under a folder named after ``subject`` (``s1``, unless the name holds it) and
+        ``sequence`` (when ``sequence_folder``).
 
         Raises:
-            MissingFileError: none found (when ``required``), or several.
+            MissingFileError: none found (when ``required``), or several of one name.
         """
         hits: list[Path] = []
         for name in names:
-            for path in self._by_name.get(name.lower(), []):
+            low = name.lower()
+            named = subject is not None and (
+                low.startswith(f"s{subject}_") or f"_s{subject}_" in low
+            )
+            for path in self._by_name.get(low, []):
                 parts = self._parts(path)
-                if (
-                    subject is not None
-                    and f"s{subject}" not in parts
-                    and f"s{subject}" not in name.lower()
-                ):
+                if subject is not None and not named and f"s{subject}" not in parts:
                     continue
                 if sequence_folder and sequence is not None and sequence.lower() not in parts:
                     continue
                 hits.append(path)
+            if hits:
+                break
         hits = sorted(set(hits))
         where = f" of S{subject}" if subject is not None else ""
         where += f" {sequence}" if sequence is not None else ""
