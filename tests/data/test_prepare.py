@@ -15,13 +15,14 @@ from typer.testing import CliRunner
 import fusepose.data.prepare as prep
 from fusepose.data.crops import cut_crop, gt_box, video_frames
 from fusepose.data.prepare import MANIFEST, load_cache, prepare_dataset
-from fusepose.engine.cli import prepare, train
+from fusepose.engine.cli import evaluate, prepare, train
 from fusepose.geometry.cameras import Camera
 from helpers import assert_close
 
 app = typer.Typer()
 app.command("train")(train)
 app.command("prepare")(prepare)
+app.command("eval")(evaluate)
 
 
 def test_video_frames_and_crop_cameras(tmp_path):
@@ -102,6 +103,14 @@ def test_human36m_cache_with_crops_and_end2end_step(tmp_path):
     sets = [*E2E, "--set", f"data.root={out}"]
     r = CliRunner().invoke(app, ["train", "-p", "human36m", *sets, "-o", str(tmp_path / "run")])
     assert r.exit_code == 0, r.output
+    # The end-to-end checkpoint evaluated on the cache's crops: its own vision is the baseline.
+    ckpt = next((tmp_path / "run" / "checkpoints").glob("ckpt-*.pt"))
+    args = ["--dataset", "human36m", "--root", str(out), "--checkpoint", str(ckpt)]
+    r = CliRunner().invoke(app, ["eval", *args, "--out", str(tmp_path / "rep"), "--device", "cpu"])
+    assert r.exit_code == 0, r.output
+    m = json.loads((tmp_path / "rep" / "metrics.json").read_text())
+    assert m["methods"] == ["baseline", "naivefuse", "kinefuse", "adadeepfuse"]
+    assert m["info"]["test_frames"] == len(test["frame"])
 
 
 def test_human36m_end2end_from_the_raw_images(tmp_path):
@@ -160,6 +169,39 @@ def test_interrupted_prepare_resumes(tmp_path, monkeypatch):
         load_cache(out)
     with pytest.raises(ValueError, match="other options"):
         prepare_dataset("totalcapture", tmp_path / "tc", out, stride=2)
+
+
+def test_eval_from_a_cache_equals_eval_from_the_raw_tree(tmp_path):
+    from benchmark_fixtures import tc_predictions
+
+    tree = write_tc_tree(tmp_path / "tc", gt_frames=17)
+    pred = tc_predictions(tree, tmp_path / "p.npz")
+    prepare_dataset("totalcapture", tmp_path / "tc", tmp_path / "cache", splits=("test",))
+    metrics = []
+    for root in ("tc", "cache"):
+        args = ["--dataset", "totalcapture", "--root", str(tmp_path / root), "--predictions"]
+        r = CliRunner().invoke(app, ["eval", *args, str(pred), "--out", str(tmp_path / f"o{root}")])
+        assert r.exit_code == 0, r.output
+        metrics.append(json.loads((tmp_path / f"o{root}" / "metrics.json").read_text()))
+    for method in ("baseline", "naivefuse", "kinefuse"):
+        assert abs(metrics[0][method]["mpjpe_mm"] - metrics[1][method]["mpjpe_mm"]) < 1e-3
+    r = CliRunner().invoke(
+        app,
+        [
+            "eval",
+            "--dataset",
+            "totalcapture",
+            "--root",
+            str(tmp_path / "cache"),
+            "--predictions",
+            str(pred),
+            "--align",
+            "end",
+            "--out",
+            str(tmp_path / "x"),
+        ],
+    )
+    assert r.exit_code == 2 and "prepared with --align start" in r.output
 
 
 def test_totalcapture_cache_with_video_crops(tmp_path):

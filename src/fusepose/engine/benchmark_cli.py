@@ -54,6 +54,22 @@ def dataset_sequences(opt: DatasetEvalOptions):
     ``opt.dataset``; ``notes`` say which sequences were skipped and why."""
     from fusepose.evaluation.protocols import HUMAN36M, TOTALCAPTURE
 
+    from fusepose.data.prepare import is_cache
+
+    if opt.dataset in DATASETS and is_cache(opt.root):
+        from fusepose.data.cache import cache_sequences
+        from fusepose.data.totalcapture import vicon_to_world
+
+        base = TOTALCAPTURE if opt.dataset == "totalcapture" else HUMAN36M
+        protocol = base.with_options(
+            opt.stride, opt.align if opt.dataset == "totalcapture" else None
+        )
+        skeleton = Skeleton.preset(
+            "totalcapture16" if opt.dataset == "totalcapture" else "human36m17"
+        )
+        seqs = cache_sequences(opt.root, opt.dataset, protocol)
+        to_world = vicon_to_world if opt.dataset == "totalcapture" else (lambda x: x)
+        return skeleton, protocol, seqs, to_world, []
     if opt.dataset == "totalcapture":
         from fusepose.data.totalcapture import eval_sequences, vicon_to_world
 
@@ -120,6 +136,87 @@ def adadeepfuse_from_checkpoint(
     return fuse, cfg.data.imu_set
 
 
+def end2end_outputs(opt: DatasetEvalOptions, skeleton: Skeleton, protocol):
+    """Run an end-to-end checkpoint over the test crops: ``(vision poses, fused poses, IMU
+    set)`` as :class:`~fusepose.evaluation.benchmark.Predictions` (fusepose world).
+
+    The crops come from a ``fusepose prepare --crops`` cache given as ``--root``, or (Human3.6M)
+    straight from the labels' images.
+    """
+    from dataclasses import replace
+
+    import numpy as np
+
+    from fusepose.data.prepare import is_cache, load_cache
+    from fusepose.engine import distributed as D
+    from fusepose.engine.checkpoint import load_checkpoint
+    from fusepose.engine.config import from_dict
+    from fusepose.engine.evaluate import forward_batch
+    from fusepose.engine.trainer import build_model
+    from fusepose.evaluation.benchmark import Predictions
+
+    state = load_checkpoint(opt.checkpoint)
+    cfg = from_dict(state["config"])
+    if cfg.mode != "end2end":
+        raise ValueError(
+            f"{opt.checkpoint}: a fusion-mode checkpoint fuses given poses; add "
+            "--predictions FILE.npz"
+        )
+    data_cfg = replace(cfg.data, root=str(opt.root), source=opt.dataset)
+    if is_cache(opt.root):
+        from fusepose.data.cache import split_dataset
+
+        cache = load_cache(opt.root)
+        dataset, keys = split_dataset(cache, opt.root, "test", data_cfg, skeleton, "end2end", 0)
+        subjects, sequences, frames = (np.asarray(k) for k in keys)
+    elif opt.dataset == "human36m":
+        from fusepose.data.benchmark import samples_of
+        from fusepose.data.crops import LiveCrops
+        from fusepose.data.human36m import image_path, load_split
+
+        seqs, _ = load_split(opt.root, protocol.test_subjects, protocol, skeleton)
+        samples = samples_of(seqs, skeleton, cfg.data.imu_set, 0.0, 0.0, 0)
+        dataset = LiveCrops(
+            samples,
+            seqs,
+            lambda q, c, f: image_path(opt.root, q.subject, q.sequence, c.name, f),
+            cfg.data.image_size,
+        )
+        subjects = np.concatenate([[q.subject] * len(q.frames) for q in seqs])
+        sequences = np.concatenate([[q.sequence] * len(q.frames) for q in seqs])
+        frames = np.concatenate([q.frames.numpy() for q in seqs])
+    else:
+        raise ValueError(
+            "end-to-end evaluation on Total Capture reads the crops of a cache: "
+            "fusepose prepare totalcapture --crops, then --root CACHE"
+        )
+    info = D.setup(opt.device)
+    model = build_model(cfg, skeleton).to(info.device)
+    model.load_state_dict(state["model"])
+    model.eval()
+    vis_all, fused_all = [], []
+    with torch.no_grad():
+        for start in range(0, len(dataset), 8):
+            idx = list(range(start, min(start + 8, len(dataset))))
+            batch = {k: v.to(info.device) for k, v in dataset.__getitems__(idx).items()}
+            fused, _, vis = forward_batch(model, batch, "end2end")
+            vis_all.append(vis.double().cpu())
+            fused_all.append(fused.double().cpu())
+    vis, fused = torch.cat(vis_all), torch.cat(fused_all)
+    out = []
+    for poses in (vis, fused):
+        by: dict = {}
+        keys = np.char.add(
+            np.char.add(subjects.astype(str), "/"), np.char.lower(sequences.astype(str))
+        )
+        for key in np.unique(keys):
+            rows = torch.from_numpy(np.nonzero(keys == key)[0])
+            s, q = key.split("/", 1)
+            by[(s, q)] = (torch.from_numpy(frames.astype(np.int64))[rows], poses[rows])
+        out.append(Predictions(opt.checkpoint, by))
+    return out[0], out[1], cfg.data.imu_set
+
+
 def run_dataset_eval(opt: DatasetEvalOptions, console=None) -> dict:
     """Evaluate, print Tables I-V, write the report; returns the metrics."""
     from rich.console import Console
@@ -129,10 +226,10 @@ def run_dataset_eval(opt: DatasetEvalOptions, console=None) -> dict:
 
     console = console or Console()
     started = time.perf_counter()
-    if opt.predictions is None:
+    if opt.predictions is None and opt.checkpoint is None:
         raise ValueError(
-            "--predictions FILE.npz is needed: the baseline 3D poses the IMUs are fused with "
-            "(DATASETS.md says how to make them); --checkpoint adds AdaDeepFuse on top"
+            "give --predictions FILE.npz (the baseline 3D poses the IMUs are fused with; "
+            "DATASETS.md says how to make them) or --checkpoint of an end-to-end model"
         )
     methods = [m.strip().lower() for m in opt.methods.split(",") if m.strip()]
     bad = [m for m in methods if m not in FUSIONS]
@@ -146,16 +243,19 @@ def run_dataset_eval(opt: DatasetEvalOptions, console=None) -> dict:
     skeleton, protocol, seqs, to_world, notes = dataset_sequences(opt)
     for note in notes:
         console.print(f"[yellow]note:[/] {note}")
-    preds = load_predictions(opt.predictions, skeleton, to_world)
     ada, ada_set = (None, None)
-    if "adadeepfuse" in methods:
+    if opt.predictions is None:  # an end-to-end model: its own vision and fused poses
+        preds, ada, ada_set = end2end_outputs(opt, skeleton, protocol)
+    else:
+        preds = load_predictions(opt.predictions, skeleton, to_world)
+    if "adadeepfuse" in methods and ada is None:
         if opt.checkpoint is None:
             raise ValueError("--methods adadeepfuse needs --checkpoint (a fusion-mode checkpoint)")
         ada, ada_set = adadeepfuse_from_checkpoint(opt.checkpoint, skeleton, opt.device)
     info = {
         "dataset": opt.dataset,
         "root": str(opt.root),
-        "predictions": str(opt.predictions),
+        "predictions": str(opt.predictions) if opt.predictions else "the checkpoint's own vision",
         "align": protocol.align,
         "stride": protocol.stride,
         "imu_noise": opt.imu_noise,

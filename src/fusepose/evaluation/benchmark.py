@@ -166,7 +166,7 @@ def run_benchmark(
     imu_set: str = "limbs8",
     thresholds: Sequence[float] = (0.25,),
     lengths: str = "known",
-    adadeepfuse: PoseFusion | None = None,
+    adadeepfuse: PoseFusion | Predictions | None = None,
     adadeepfuse_imu_set: str | None = None,
     info: dict | None = None,
 ) -> tuple[dict, ExperimentResult]:
@@ -175,7 +175,9 @@ def run_benchmark(
     Args:
         sequences: the protocol's test sequences (ground truth, IMUs, frames).
         predictions: the baseline's poses (:func:`load_predictions`).
-        methods: fusions among :data:`FUSIONS`; ``adadeepfuse`` needs ``adadeepfuse``.
+        methods: fusions among :data:`FUSIONS`; ``adadeepfuse`` needs ``adadeepfuse``: a
+            fusion-mode model ``fn(pose_vis, imu_rotations, rest_pose)``, or the poses an
+            end-to-end model fused (:class:`Predictions`), for ``adadeepfuse_imu_set``.
         imu_set: the IMU set of Tables I, II, III and V; Table IV runs every set of
             :data:`fusepose.imu.IMU_SETS`.
         thresholds: the screening angles of Table II (radians); :func:`main_threshold` is used
@@ -217,6 +219,9 @@ def run_benchmark(
             poses = {"baseline": vis}
             for m in names:
                 if m == "adadeepfuse" and spec != adadeepfuse_imu_set:
+                    continue
+                if m == "adadeepfuse" and isinstance(adadeepfuse, Predictions):
+                    poses[m] = _match(seq, adadeepfuse)  # an end-to-end model's own output
                     continue
                 poses[m] = _fuse(m, vis, imu, joints, rest, skeleton, threshold, adadeepfuse)
             results.append(
