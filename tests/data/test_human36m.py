@@ -1,5 +1,5 @@
 """Human3.6M readers on fixtures in the exact formats: the learnable-triangulation labels and
-VideoPose3D's npz (tests/data/benchmark_fixtures)."""
+VideoPose3D's npz (tests/benchmark_fixtures.py)."""
 
 from __future__ import annotations
 

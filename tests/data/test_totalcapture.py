@@ -1,4 +1,4 @@
-"""Total Capture readers on fixture trees written in the exact formats (tests/data/benchmark_fixtures)."""
+"""Total Capture readers on fixture trees written in the exact formats (tests/benchmark_fixtures.py)."""
 
 from __future__ import annotations
 

@@ -5,23 +5,19 @@ from __future__ import annotations
 
 import json
 import os
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 import typer
 from typer.testing import CliRunner
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "data"))
-from benchmark_fixtures import (  # noqa: E402
+from benchmark_fixtures import (
     h36m_predictions,
     tc_predictions,
     write_h36m_tree,
     write_tc_tree,
 )
-
-from fusepose.engine.cli import evaluate, train  # noqa: E402
+from fusepose.engine.cli import evaluate, train
 
 app = typer.Typer()
 app.command("train")(train)
