@@ -8,8 +8,8 @@ import os
 import numpy as np
 import pytest
 import torch
-from benchmark_fixtures import H36M_CAMERAS, write_h36m_tree
 
+from benchmark_fixtures import H36M_CAMERAS, write_h36m_tree
 from fusepose.data.human36m import (
     MPII_ORDER,
     MPII_TO_PRESET,

@@ -6,8 +6,8 @@ import shutil
 
 import pytest
 import torch
-from benchmark_fixtures import NAMES, SENSORS, write_tc_tree
 
+from benchmark_fixtures import NAMES, SENSORS, write_tc_tree
 from fusepose.data.totalcapture import (
     JOINT_MAP,
     MissingFileError,
