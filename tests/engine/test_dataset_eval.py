@@ -133,29 +133,39 @@ def test_human36m_end_to_end(h36m, tmp_path):
     assert {p.name for p in out.iterdir()} == FILES
 
 
-def test_malformed_sensors_leave_nothing_in_out(tc, tmp_path):
+def _truncate_sensors(root):
+    path = next((root / "imu" / "s3").glob("*freestyle3*.sensors"))
+    path.write_text("\n".join(path.read_text().split("\n")[:40]))
+    return f"{path}:41: file ends inside frame 3"
+
+
+def _non_numeric_cell(root):
+    path = root / "vicon" / "S4" / "Acting3" / "gt_skel_gbl_ori.txt"
+    lines = path.read_text().split("\n")
+    cells = lines[7].split("\t")
+    cells[16] = "0.1 0.2 nan? 0.9"
+    lines[7] = "\t".join(cells)
+    path.write_text("\n".join(lines))
+    return f"{path}:8: joint RightLeg: 'nan?' is not a number"
+
+
+@pytest.mark.parametrize("damage", [_truncate_sensors, _non_numeric_cell])
+def test_a_malformed_file_leaves_out_as_it_was(tc, tmp_path, damage):
     import shutil
 
     tree, pred = tc
     root = tmp_path / "root"
     shutil.copytree(tree.root, root)
-    path = next((root / "imu" / "s3").glob("*freestyle3*.sensors"))
-    lines = path.read_text().split("\n")
-    path.write_text("\n".join(lines[:40]))
+    message = damage(root)
     out = tmp_path / "out"
-    r = _eval(
-        "--dataset",
-        "totalcapture",
-        "--root",
-        str(root),
-        "--predictions",
-        str(pred),
-        "--out",
-        str(out),
-    )
+    out.mkdir()
+    (out / "metrics.json").write_text("an earlier report")
+    args = ["--dataset", "totalcapture", "--root", str(root), "--predictions", str(pred)]
+    r = _eval(*args, "--out", str(out))
     assert r.exit_code == 2
-    assert f"{path}:41: file ends inside frame 3" in " ".join(r.output.split())
-    assert not out.exists() or not any(out.iterdir())
+    assert message in " ".join(r.output.split())
+    assert [p.name for p in out.iterdir()] == ["metrics.json"]
+    assert (out / "metrics.json").read_text() == "an earlier report"
 
 
 def test_pickle_with_an_object_leaves_nothing_in_out(h36m, tmp_path):
