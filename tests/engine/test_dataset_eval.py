@@ -273,3 +273,17 @@ def test_train_fusion_on_totalcapture_and_human36m_trees(tmp_path):
     assert r.exit_code == 0, r.output
     m = json.loads((tmp_path / "out" / "metrics.json").read_text())
     assert "adadeepfuse" in m["methods"] and m["adadeepfuse"]["mpjpe_mm"] > 0
+
+
+def test_paper_sequence_names_in_predictions(tc, tmp_path):
+    tree, pred = tc
+    data = dict(np.load(pred))
+    short = {"walking2": "W2", "acting3": "A3", "freestyle3": "FS3"}
+    data["sequence"] = np.array([short[q] for q in data["sequence"]])
+    np.savez(tmp_path / "p.npz", **data)
+    args = ["--dataset", "totalcapture", "--root", str(tree.root), "--thresholds", "0"]
+    r = _eval(*args, "--predictions", str(tmp_path / "p.npz"), "--out", str(tmp_path / "out"))
+    assert r.exit_code == 0, r.output
+    assert (
+        json.loads((tmp_path / "out" / "metrics.json").read_text())["kinefuse"]["mpjpe_mm"] < 1e-3
+    )

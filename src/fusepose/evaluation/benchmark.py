@@ -8,7 +8,7 @@ I, III and V, plus the threshold sweep of Table II and the IMU sets of Table IV)
 :class:`~fusepose.evaluation.results.ExperimentResult` of the main setting.
 
 Predictions file (``.npz``): ``subject`` ``(N,)`` int, ``sequence`` ``(N,)`` str (``walking2``,
-``Directions-1``), ``frame`` ``(N,)`` int (0-based index into the ground-truth file) and
+``Directions-1``; Total Capture also the paper's ``W2``), ``frame`` ``(N,)`` int (0-based index into the ground-truth file) and
 ``pose3d`` ``(N, J, 3)`` mm, in the dataset's own world axes (Total Capture: Vicon, y up;
 Human3.6M: its world, z up), joints in the evaluation skeleton's order.
 """
@@ -106,6 +106,8 @@ def main_threshold(thresholds: Sequence[float]) -> float:
 
 def _match(seq: BenchmarkSequence, preds: Predictions) -> torch.Tensor:
     key = (seq.subject, seq.sequence.lower())
+    if key not in preds.by_sequence and seq.dataset == "totalcapture":
+        key = (seq.subject, seq.name.lower())  # the paper's name, ``W2``
     if key not in preds.by_sequence:
         raise FormatError(
             f"{preds.path}: no predictions for {seq.subject} {seq.sequence} (the protocol "
