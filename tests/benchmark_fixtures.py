@@ -6,6 +6,11 @@ hips, neck and limbs (trunk and clavicles held, so that every totalcapture16 bon
 the BVH's rest lengths are exact); the ground-truth files, the IMU files (each reading the inverse
 of Eq. 5 for random offsets) and a BVH of the rest bones, spread over two capitalisations and
 trees as the official archives are.
+
+Human3.6M: FK motion on ``human36m17`` per subject, written as the learnable-triangulation labels
+``.npy`` (keypoints in MPII order, cameras, boxes from those cameras) or as VideoPose3D's
+``data_3d_h36m.npz`` (32 joints, metres), and optionally the ``processed/`` JPEG images.
+Predictions files (``--predictions``) of both are the truth with noise on the limb joints.
 """
 
 from __future__ import annotations
