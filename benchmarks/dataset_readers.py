@@ -63,8 +63,14 @@ def main() -> None:
         ):
             t_ours = seconds_per_call(ours, min_time=0.2, repeats=3)
             t_plain = seconds_per_call(plain, min_time=0.2, repeats=3)
-            rows.append([name, f"{args.frames / t_ours:,.0f}", f"{args.frames / t_plain:,.0f}",
-                         f"{t_plain / t_ours:.2f}"])
+            rows.append(
+                [
+                    name,
+                    f"{args.frames / t_ours:,.0f}",
+                    f"{args.frames / t_plain:,.0f}",
+                    f"{t_plain / t_ours:.2f}",
+                ]
+            )
         print_table(["file", "fusepose frames/s", "plain parse frames/s", "ratio"], rows)
 
 

@@ -23,13 +23,19 @@ def test_human36m_protocol_and_skips():
     assert "54138969" in HUMAN36M.skip_reason("S11", "Directions-2")
     assert HUMAN36M.skip_reason("S9", "Directions-1") is None
     assert set(HUMAN36M.describe()["skipped"]) == {
-        "S9/Greeting-2", "S9/SittingDown-2", "S9/Waiting-1", "S11/Directions-2"}
+        "S9/Greeting-2",
+        "S9/SittingDown-2",
+        "S9/Waiting-1",
+        "S11/Directions-2",
+    }
 
 
 def test_align_streams_start_and_end():
     assert align_streams({"gt": 100, "imu": 103}, "start") == (100, {"gt": 0, "imu": 0})
     assert align_streams({"gt": 100, "imu": 103, "video": 101}, "end") == (
-        100, {"gt": 0, "imu": 3, "video": 1})
+        100,
+        {"gt": 0, "imu": 3, "video": 1},
+    )
     with pytest.raises(ValueError, match="align"):
         align_streams({"gt": 1}, "middle")
     with pytest.raises(ValueError, match="stride"):
