@@ -22,6 +22,7 @@ import warnings
 import torch
 
 from fusepose.data.synthetic.imu_capture import CAMERA_FPS, swap_left_right, unsynced_capture
+from fusepose.evaluation.metrics import mpjpe
 from fusepose.fusion import kine_fuse
 from fusepose.imu import (
     calibrate,
@@ -30,7 +31,6 @@ from fusepose.imu import (
     relative_to_rest,
     resample_orientations,
 )
-from fusepose.evaluation.metrics import mpjpe
 from fusepose.rotations import quat_apply, vector_angle
 
 LEGS = ("right_thigh", "right_calf", "left_thigh", "left_calf")

@@ -19,9 +19,9 @@ import time
 
 import torch
 
+from fusepose.data.samples import CropSamples
 from fusepose.data.synthetic.random_poses import corrupt, synthetic_poses
 from fusepose.data.synthetic.rig import studio_rig
-from fusepose.engine.data import CropSamples
 from fusepose.models import AdaDeepFuse, FusePoseNet
 from fusepose.models.losses import adadeepfuse_loss
 from fusepose.skeleton import Skeleton

@@ -18,7 +18,7 @@ from fusepose.data.human36m import (
     read_labels,
     read_videopose3d,
 )
-from fusepose.evaluation.protocols import HUMAN36M
+from fusepose.data.protocols import HUMAN36M
 from fusepose.fusion import kine_fuse
 from fusepose.io.errors import FormatError
 from fusepose.io.safe_pickle import UnsafePickleError

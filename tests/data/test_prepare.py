@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 import torch
 import typer
-from benchmark_fixtures import write_h36m_images, write_h36m_tree, write_tc_tree, write_video
 from typer.testing import CliRunner
 
 import fusepose.data.prepare as prep
+from benchmark_fixtures import write_h36m_images, write_h36m_tree, write_tc_tree, write_video
 from fusepose.data.crops import cut_crop, gt_box, video_frames
 from fusepose.data.prepare import MANIFEST, load_cache, prepare_dataset
 from fusepose.engine.cli import evaluate, prepare, train

@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from benchmark_fixtures import NAMES, SENSORS, write_tc_tree
+from fusepose.data.protocols import TOTALCAPTURE
 from fusepose.data.totalcapture import (
     JOINT_MAP,
     MissingFileError,
@@ -23,7 +24,6 @@ from fusepose.data.totalcapture import (
     world_to_vicon,
 )
 from fusepose.data.totalcapture.files import rotation_to_world
-from fusepose.evaluation.protocols import TOTALCAPTURE
 from fusepose.fusion import kine_fuse
 from fusepose.imu import calibrate
 from fusepose.io.errors import FormatError

@@ -17,6 +17,7 @@ from fusepose.capture.imu_files import read_imu_calibration
 from fusepose.data.synthetic.imu_capture import CAMERA_FPS as FPS
 from fusepose.data.synthetic.imu_sim import ImuSuitConfig, bone_direction_error, simulate_imus
 from fusepose.data.synthetic.procedural import generate_sequence, make_subjects
+from fusepose.evaluation.metrics import mpjpe
 from fusepose.fusion import kine_fuse
 from fusepose.imu import (
     ImuCalibration,
@@ -26,7 +27,6 @@ from fusepose.imu import (
     relative_to_rest,
     resample_orientations,
 )
-from fusepose.evaluation.metrics import mpjpe
 from fusepose.rotations import quat_apply, quat_geodesic, vector_angle
 
 LEGS = ("right_thigh", "right_calf", "left_thigh", "left_calf")

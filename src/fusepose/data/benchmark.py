@@ -118,12 +118,12 @@ def stack_samples(
 ) -> dict[str, torch.Tensor]:
     """The engine's float32 samples: ``pose_gt``, ``rest_pose``, ``imu_rotations`` and
     ``imu_valid`` of ``imu_set``, and ``pose_vis``, the ground truth with the synthetic source's
-    vision errors (:func:`fusepose.engine.synthetic.corrupt`: noise, occluded limb joints).
+    vision errors (:func:`fusepose.data.synthetic.random_poses.corrupt`: noise, occluded limb joints).
 
     Args:
         gt: ``(N, J, 3)``; imu: ``(N, K, 4)`` for the bones ``imu_joints``; rest: ``(N, J, 3)``.
     """
-    from fusepose.engine.synthetic import corrupt
+    from fusepose.data.synthetic.random_poses import corrupt
 
     joints = resolve_imu_joints(skeleton, imu_set)
     missing = [skeleton.names[j] for j in joints if j not in imu_joints]

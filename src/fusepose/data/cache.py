@@ -16,7 +16,7 @@ import torch
 from fusepose.data.benchmark import BenchmarkSequence, stack_samples
 from fusepose.data.crops import CropSamples
 from fusepose.data.prepare import load_cache
-from fusepose.engine.data import TensorSamples
+from fusepose.data.samples import TensorSamples
 from fusepose.imu import resolve_imu_joints
 from fusepose.skeleton import Skeleton
 
@@ -87,7 +87,7 @@ def cache_sequences(root, dataset: str, protocol) -> list[BenchmarkSequence]:
     Raises:
         ValueError: the cache is of another dataset, or its alignment is not ``protocol``'s.
     """
-    from fusepose.evaluation.protocols import tc_short_name
+    from fusepose.data.protocols import tc_short_name
 
     cache = load_cache(root)
     _check(cache, root, dataset, SKELETONS[dataset])

@@ -23,8 +23,7 @@ from pathlib import Path
 
 import torch
 
-from fusepose.engine.data import TensorSamples
-from fusepose.engine.synthetic import IMAGENET_MEAN, IMAGENET_STD
+from fusepose.data.samples import TensorSamples, imagenet_normalize
 from fusepose.geometry.cameras import Camera
 
 __all__ = [
@@ -136,12 +135,10 @@ class CropSamples(TensorSamples):
 
     def __getitems__(self, indices: list[int]) -> dict[str, torch.Tensor]:
         batch = super().__getitems__(indices)
-        mean = torch.tensor(IMAGENET_MEAN).view(3, 1, 1)
-        std = torch.tensor(IMAGENET_STD).view(3, 1, 1)
         images = []
         for i in indices:
             views = [read_jpeg(p).float() / 255.0 for p in self.files[i]]
-            images.append((torch.stack(views) - mean) / std)
+            images.append(imagenet_normalize(torch.stack(views)))
         batch["images"] = torch.stack(images)
         return batch
 
@@ -170,8 +167,6 @@ class LiveCrops(TensorSamples):
 
     def __getitems__(self, indices: list[int]) -> dict[str, torch.Tensor]:
         batch = super().__getitems__(indices)
-        mean = torch.tensor(IMAGENET_MEAN).view(3, 1, 1)
-        std = torch.tensor(IMAGENET_STD).view(3, 1, 1)
         images, projections = [], []
         for i in indices:
             s = int(self.owner[i])
@@ -184,7 +179,7 @@ class LiveCrops(TensorSamples):
                 crop, crop_cam = cut_crop(
                     read_jpeg(self.image(seq, cam, int(seq.frames[k]))), cam, box, self.size
                 )
-                views.append((crop.float() / 255.0 - mean) / std)
+                views.append(imagenet_normalize(crop.float() / 255.0))
                 proj.append(crop_cam.projection_matrix().float())
             images.append(torch.stack(views))
             projections.append(torch.stack(proj))

@@ -62,7 +62,7 @@ def _verify_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
 
 def _units(dataset: str, root: Path, stride: int, splits: tuple[str, ...], align: str):
     """``[(split, key, loader)]``: every sequence to convert, loaded lazily."""
-    from fusepose.evaluation.protocols import HUMAN36M, TOTALCAPTURE
+    from fusepose.data.protocols import HUMAN36M, TOTALCAPTURE
 
     if dataset == "totalcapture":
         from fusepose.data.totalcapture import TotalCaptureTree, load_sequence

@@ -53,7 +53,7 @@ def dataset_sequences(opt: DatasetEvalOptions):
     """``(skeleton, protocol, test sequences, predictions-to-world map, notes)`` of
     ``opt.dataset``; ``notes`` say which sequences were skipped and why."""
     from fusepose.data.prepare import is_cache
-    from fusepose.evaluation.protocols import HUMAN36M, TOTALCAPTURE
+    from fusepose.data.protocols import HUMAN36M, TOTALCAPTURE
 
     if opt.dataset in DATASETS and is_cache(opt.root):
         from fusepose.data.cache import cache_sequences

@@ -14,68 +14,11 @@ from collections.abc import Iterator
 import torch
 from torch.utils.data import Dataset, DistributedSampler
 
+from fusepose.data.samples import CropSamples, TensorSamples
 from fusepose.data.synthetic.random_poses import corrupt, synthetic_poses
 from fusepose.data.synthetic.rig import studio_rig
 from fusepose.engine.config import DataConfig
-from fusepose.models.backbone import imagenet_normalize
 from fusepose.skeleton import Skeleton
-
-
-class TensorSamples(Dataset):
-    """Samples held as stacked tensors ``{name: (N, ...)}``; ``render`` adds ``images`` lazily.
-
-    Args:
-        tensors: equal-length tensors.
-    """
-
-    def __init__(self, tensors: dict[str, torch.Tensor]) -> None:
-        sizes = {k: v.shape[0] for k, v in tensors.items()}
-        if len(set(sizes.values())) != 1:
-            raise ValueError(f"tensors must share their first dim, got {sizes}")
-        self.tensors = tensors
-
-    def __len__(self) -> int:
-        return next(iter(self.tensors.values())).shape[0]
-
-    def __getitems__(self, indices: list[int]) -> dict[str, torch.Tensor]:
-        idx = torch.as_tensor(indices, dtype=torch.long)
-        return {k: v[idx] for k, v in self.tensors.items()}
-
-    def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
-        return {k: v[0] for k, v in self.__getitems__([index]).items()}
-
-
-class CropSamples(TensorSamples):
-    """End-to-end samples: each batch's crops rendered from its ground truth by the studio
-    renderer (:func:`fusepose.data.synthetic.render.render_crops`), ImageNet-normalised, with
-    their crop cameras as ``projections (B, V, 3, 4)`` (crop pixels, mm).
-
-    Args:
-        tensors: equal-length tensors holding at least ``pose_gt (N, J, 3)``.
-        cameras: the ``V`` source cameras filming the samples.
-        image_size: crop side in pixels.
-        skeleton: the joint tree (for the capsule body).
-    """
-
-    def __init__(
-        self, tensors: dict[str, torch.Tensor], cameras, image_size: int, skeleton: Skeleton
-    ) -> None:
-        super().__init__(tensors)
-        self.cameras, self.size, self.skeleton = list(cameras), image_size, skeleton
-
-    def __getitems__(self, indices: list[int]) -> dict[str, torch.Tensor]:
-        from fusepose.data.synthetic.render import render_crops
-        from fusepose.geometry.cameras import stack_projections
-
-        batch = super().__getitems__(indices)
-        crops = render_crops(batch["pose_gt"].double(), self.skeleton, self.cameras, self.size,
-                             as_float=True, seed=int(indices[0]))
-        src = stack_projections(self.cameras).to(torch.float64)  # (V, 3, 4) = K [R | t]
-        K_src = torch.stack([c.K.to(torch.float64) for c in self.cameras])
-        P = crops.K @ torch.linalg.inv(K_src) @ src  # crop K [R | t]
-        batch["images"] = imagenet_normalize(crops.images.float())
-        batch["projections"] = P.float()
-        return batch
 
 
 def _external(cfg: DataConfig, mode: str, skeleton: Skeleton) -> tuple[Dataset, Dataset]:

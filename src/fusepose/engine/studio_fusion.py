@@ -17,8 +17,8 @@ from dataclasses import replace
 
 import torch
 
+from fusepose.data.samples import CropSamples, TensorSamples
 from fusepose.engine.config import DataConfig, TrainConfig, override, preset
-from fusepose.engine.data import CropSamples, TensorSamples
 from fusepose.skeleton import Skeleton
 
 

@@ -19,17 +19,6 @@ from pathlib import Path
 import torch
 from torch import nn
 
-#: The ImageNet statistics the pretrained encoders expect images normalised with.
-IMAGENET_MEAN = (0.485, 0.456, 0.406)
-IMAGENET_STD = (0.229, 0.224, 0.225)
-
-
-def imagenet_normalize(images: torch.Tensor) -> torch.Tensor:
-    """``(..., 3, H, W)`` RGB in [0, 1] -> normalised with :data:`IMAGENET_MEAN` / ``_STD``."""
-    mean = images.new_tensor(IMAGENET_MEAN).view(3, 1, 1)
-    std = images.new_tensor(IMAGENET_STD).view(3, 1, 1)
-    return (images - mean) / std
-
 DEPTHS = (18, 34, 50, 101, 152)
 
 

@@ -40,8 +40,8 @@ def training_splits(cfg, mode: str, skeleton):
     with the synthetic source's errors; end-to-end: crops cut on the fly from the
     labels' images (or a ``fusepose prepare --crops`` cache, faster)."""
     from fusepose.data.benchmark import samples_of
-    from fusepose.engine.data import TensorSamples
-    from fusepose.evaluation.protocols import HUMAN36M
+    from fusepose.data.protocols import HUMAN36M
+    from fusepose.data.samples import TensorSamples
 
     if cfg.skeleton != "human36m17":
         raise ValueError("Human3.6M is evaluated on human36m17; set data.skeleton=human36m17")

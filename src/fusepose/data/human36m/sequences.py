@@ -21,7 +21,7 @@ import torch
 
 from fusepose.data.benchmark import BenchmarkSequence
 from fusepose.data.human36m.files import read_labels, read_videopose3d
-from fusepose.evaluation.protocols import HUMAN36M, Protocol
+from fusepose.data.protocols import HUMAN36M, Protocol
 from fusepose.imu import resolve_imu_joints
 from fusepose.kinematics import inverse_kinematics
 from fusepose.skeleton import Skeleton

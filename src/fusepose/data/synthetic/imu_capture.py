@@ -11,14 +11,14 @@ from dataclasses import dataclass
 
 import torch
 
-from fusepose.geometry.cameras import stack_projections
 from fusepose.data.motion import MotionSequence
 from fusepose.data.synthetic.detections import simulate_detections
 from fusepose.data.synthetic.imu_sim import ImuRecording, ImuSuitConfig, simulate_imus
 from fusepose.data.synthetic.procedural import generate_sequence, make_subjects
 from fusepose.data.synthetic.rig import studio_rig
-from fusepose.skeleton import Skeleton
+from fusepose.geometry.cameras import stack_projections
 from fusepose.geometry.triangulation import triangulate
+from fusepose.skeleton import Skeleton
 
 CAMERA_FPS, IMU_RATE, _FINE = 60.0, 120.0, 240.0
 

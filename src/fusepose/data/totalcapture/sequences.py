@@ -13,7 +13,7 @@
 - Rest pose: the subject's bone lengths from the BVH's OFFSETs (inches; the paper's known
   lengths), the distance between the two Vicon joints of each bone in the BVH rest pose.
 - Synchronisation: ground truth and IMU streams are cut to a common length by
-  :func:`fusepose.evaluation.protocols.align_streams` (``align="start"`` or ``"end"``).
+  :func:`fusepose.data.protocols.align_streams` (``align="start"`` or ``"end"``).
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ from __future__ import annotations
 import torch
 
 from fusepose.data.benchmark import BenchmarkSequence
+from fusepose.data.protocols import TOTALCAPTURE, Protocol, align_streams, tc_short_name
 from fusepose.data.totalcapture.files import (
     read_cameras,
     read_gt_orientations,
@@ -29,7 +30,6 @@ from fusepose.data.totalcapture.files import (
     read_sensors,
 )
 from fusepose.data.totalcapture.layout import TotalCaptureTree
-from fusepose.evaluation.protocols import TOTALCAPTURE, Protocol, align_streams, tc_short_name
 from fusepose.imu import calibrate, relative_to_rest, resolve_imu_joints
 from fusepose.io.errors import FormatError
 from fusepose.rotations import quat_apply, quat_between, quat_conj

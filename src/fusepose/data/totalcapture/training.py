@@ -11,9 +11,9 @@ reads the crops of a ``fusepose prepare --crops`` cache (:mod:`fusepose.data.cac
 from __future__ import annotations
 
 from fusepose.data.benchmark import BenchmarkSequence, samples_of
+from fusepose.data.protocols import TOTALCAPTURE, Protocol
 from fusepose.data.totalcapture.layout import TotalCaptureTree
 from fusepose.data.totalcapture.sequences import load_sequence
-from fusepose.evaluation.protocols import TOTALCAPTURE, Protocol
 from fusepose.skeleton import Skeleton
 
 __all__ = ["eval_sequences", "train_sequences", "training_splits"]
@@ -49,7 +49,7 @@ def train_sequences(
 
 def training_splits(cfg, mode: str, skeleton: Skeleton):
     """``(train, test)`` datasets of the paper's Total Capture protocol for the engine."""
-    from fusepose.engine.data import TensorSamples
+    from fusepose.data.samples import TensorSamples
 
     if cfg.skeleton != "totalcapture16":
         raise ValueError(

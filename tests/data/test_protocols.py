@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from fusepose.evaluation.protocols import HUMAN36M, TOTALCAPTURE, align_streams, tc_short_name
+from fusepose.data.protocols import HUMAN36M, TOTALCAPTURE, align_streams, tc_short_name
 
 
 def test_totalcapture_protocol_is_the_papers():
