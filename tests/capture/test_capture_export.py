@@ -11,6 +11,7 @@ from fusepose.capture.export import read_pose_csv, write_pose_csv, write_trc
 from fusepose.io.atomic import atomic_write
 from fusepose.io.errors import FormatError
 from fusepose.io.trc import read_trc
+from fusepose.skeleton import Skeleton
 from helpers import assert_close
 
 NAMES = ("root", "a", "b")
@@ -42,8 +43,9 @@ def test_trc_world_and_pose2sim_axes(tmp_path: Path) -> None:
     for y_up, order in ((True, [2, 0, 1]), (False, [0, 1, 2])):
         trc = read_trc(write_trc(tmp_path / f"{y_up}.trc", p, NAMES, frames, rate=50.0, y_up=y_up))
         assert trc.names == list(NAMES) and trc.units == "m" and trc.rate == 50.0
-        assert trc.frames.tolist() == frames.tolist()
-        assert_close(trc.times, torch.arange(4, dtype=torch.float64) / 50.0, 1e-15, "times")
+        # Pose2Sim's numbering: Frame# from 1 at the first frame, Time = Frame# / rate
+        assert trc.frames.tolist() == [1, 2, 3, 4]
+        assert_close(trc.times, torch.arange(1, 5, dtype=torch.float64) / 50.0, 1e-15, "times")
         back = trc.positions[..., order] * 1000.0
         assert torch.equal(torch.isnan(back), torch.isnan(p))
         assert_close(back.nan_to_num(), p.nan_to_num(), 1e-9, "positions")
@@ -51,6 +53,69 @@ def test_trc_world_and_pose2sim_axes(tmp_path: Path) -> None:
         write_trc(tmp_path / "x.trc", p, NAMES, frames, rate=0.0)
     with pytest.raises(ValueError, match="poses must have shape"):
         write_trc(tmp_path / "x.trc", p[..., :2], NAMES, frames, rate=1.0)
+
+
+def test_trc_header_numbering_and_marker_sets(tmp_path: Path) -> None:
+    p = poses()
+    path = write_trc(tmp_path / "a.trc", p, NAMES, torch.arange(10, 14), rate=50.0)
+    lines = path.read_text().splitlines()
+    # Pose2Sim's header: its third line, marker line with trailing tabs, data right after line 5
+    assert lines[2] == "50\t50\t4\t3\tm\t50\t10\t14"
+    assert lines[3] == "Frame#\tTime\troot\t\t\ta\t\t\tb\t\t"
+    assert lines[4] == "\t\tX1\tY1\tZ1\tX2\tY2\tZ2\tX3\tY3\tZ3"
+    assert lines[5].split("\t")[:2] == ["1", repr(1 / 50.0)]
+    trc = read_trc(
+        write_trc(tmp_path / "f.trc", p, NAMES, torch.arange(10, 14), 50.0, numbering="frames")
+    )
+    assert trc.frames.tolist() == [10, 11, 12, 13]
+    assert_close(trc.times, torch.arange(10, 14, dtype=torch.float64) / 50.0, 1e-15, "times")
+    # a marker mapping writes the joints it names, in skeleton order, under the new names
+    trc = read_trc(
+        write_trc(
+            tmp_path / "m.trc",
+            p,
+            NAMES,
+            torch.arange(4),
+            50.0,
+            markers={"b": "RAnkle", "root": "Hip"},
+        )
+    )
+    assert trc.names == ["Hip", "RAnkle"]
+    assert_close(
+        trc.positions[:, 1, [2, 0, 1]].nan_to_num() * 1000.0,
+        p[:, 2].nan_to_num(),
+        1e-9,
+        "renamed marker",
+    )
+    skel = Skeleton.preset("human36m17")
+    pose = torch.zeros(2, 17, 3, dtype=torch.float64)
+    trc = read_trc(
+        write_trc(tmp_path / "h.trc", pose, skel.names, torch.arange(2), 30.0, markers="pose2sim")
+    )
+    assert (
+        "Spine" not in trc.names
+        and {"Hip", "RAnkle", "Neck", "Head", "LWrist"} <= set(trc.names)
+        and len(trc.names) == 16
+    )
+    for bad, msg in (
+        ("opensim", "markers must be None"),
+        ({"zz": "Z"}, "not joints"),
+        ({"a": "X", "b": "X"}, "repeat"),
+    ):
+        with pytest.raises(ValueError, match=msg):
+            write_trc(tmp_path / "x.trc", p, NAMES, torch.arange(4), 50.0, markers=bad)
+    with pytest.raises(ValueError, match="numbering must be"):
+        write_trc(tmp_path / "x.trc", p, NAMES, torch.arange(4), 50.0, numbering="zero")
+
+
+def test_pose_csv_states_unit_and_axes(tmp_path: Path) -> None:
+    path = write_pose_csv(tmp_path / "p.csv", poses(), NAMES, torch.arange(4))
+    first, header = path.read_text().splitlines()[:2]
+    assert first.startswith("#") and "mm" in first and "world frame" in first
+    assert header == "frame,joint,x_mm,y_mm,z_mm"
+    path.write_text("frame,joint,x,y,z\n0,root,1,2,3\n")  # the older header still reads
+    back, names, _ = read_pose_csv(path)
+    assert names == ("root",) and back.tolist() == [[[1.0, 2.0, 3.0]]]
 
 
 def test_pose_csv_round_trip_and_errors(tmp_path: Path) -> None:
@@ -64,4 +129,7 @@ def test_pose_csv_round_trip_and_errors(tmp_path: Path) -> None:
         read_pose_csv(path)
     path.write_text("frame,joint,x,y,z\n0,root,1,2\n")
     with pytest.raises(FormatError, match=r"p\.csv:2:5: expected 5 columns"):
+        read_pose_csv(path)
+    path.write_text("# units: mm\nframe,joint,x_mm,y_mm,z_mm\n0,root,1,2\n")
+    with pytest.raises(FormatError, match=r"p\.csv:3:5: expected 5 columns"):
         read_pose_csv(path)

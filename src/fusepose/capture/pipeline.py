@@ -46,6 +46,7 @@ from fusepose.capture.keypoints import (
     map_keypoints,
     read_openpose_folders,
 )
+from fusepose.capture.outputs import OUTPUT_FORMATS, rotation_arrays, write_outputs
 from fusepose.evaluation.metrics import bone_length_std
 from fusepose.fusion import kine_fuse, naive_fuse
 from fusepose.geometry.cameras import Camera, stack_projections
@@ -92,12 +93,16 @@ class CaptureResult:
     angles: torch.Tensor | None = None
     diagnostics: dict[str, Any] = field(default_factory=dict)
 
-    def save(self, out_dir: str | PathLike[str], formats: Sequence[str] = ("csv", "npz", "json", "trc"),
-             fps: float | None = None, stem: str = "capture") -> dict[str, Path]:
+    def save(self, out_dir: str | PathLike[str],
+             formats: Sequence[str] = ("csv", "npz", "json", "trc", *OUTPUT_FORMATS),
+             fps: float | None = None, stem: str = "capture", trc_markers: str | None = None,
+             bvh_unit: str = "cm") -> dict[str, Path]:
         """Write the exports into ``out_dir`` (each file atomically); returns ``{kind: path}``.
 
         ``csv``: ``<stem>_fused.csv`` and ``<stem>_triangulated.csv``; ``npz``, ``json``: every
-        array and the diagnostics; ``trc``: the fused pose (metres, Pose2Sim axes).
+        array (joint rotations and angles included) and the diagnostics; ``trc``: the fused pose
+        (metres, Pose2Sim axes and numbering, ``trc_markers="pose2sim"`` for its marker names);
+        ``mot``, ``bvh``, ``html``: :func:`fusepose.capture.outputs.write_outputs`.
         """
         out = Path(out_dir)
         names = self.skeleton.names
@@ -107,15 +112,16 @@ class CaptureResult:
             "times": self.times, "triangulated": self.triangulated, "fused": self.fused,
             "joint_valid": self.joint_valid, "valid": self.valid, "bone_lengths": self.bone_lengths,
             "rest_pose": self.rest_pose, "imu_bones": list(self.imu_bones),
-            "imu_joints": list(self.imu_joints),
+            "imu_joints": list(self.imu_joints), **rotation_arrays(self),
         }
         for key in ("imu_rotations", "replaced", "angles"):
             if getattr(self, key) is not None:
                 arrays[key] = getattr(self, key)
         written: dict[str, Path] = {}
-        unknown = set(formats) - {"csv", "npz", "json", "trc"}
+        unknown = set(formats) - {"csv", "npz", "json", "trc", *OUTPUT_FORMATS}
         if unknown:
-            raise ValueError(f"unknown export formats {sorted(unknown)}; choose csv, npz, json, trc")
+            raise ValueError(f"unknown export formats {sorted(unknown)}; choose csv, npz, json, "
+                             f"trc, {', '.join(OUTPUT_FORMATS)}")
         if "csv" in formats:
             written["csv"] = export.write_pose_csv(out / f"{stem}_fused.csv", self.fused, names,
                                                    self.frames)
@@ -129,7 +135,8 @@ class CaptureResult:
             written["json"] = export.write_json(out / f"{stem}.json", {**meta, **arrays})
         if "trc" in formats:
             written["trc"] = export.write_trc(out / f"{stem}_fused.trc", self.fused, names,
-                                              self.frames, rate=fps)
+                                              self.frames, rate=fps, markers=trc_markers)
+        written.update(write_outputs(self, out, formats, fps, stem, bvh_unit))
         return written
 
 
