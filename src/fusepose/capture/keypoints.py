@@ -1,8 +1,10 @@
 """Detector keypoint layouts -> fusepose skeletons, and OpenPose JSON folders -> arrays.
 
 Layouts (:data:`LAYOUTS`): OpenPose ``"body25"``, ``"body25b"`` (the experimental model Pose2Sim
-uses, :data:`fusepose.io.openpose.BODY_25B`) and ``"coco17"``; any other tuple of names works with a
-user map. A target joint is the mean of one or more source keypoints (:func:`keypoint_map`):
+uses, :data:`fusepose.io.openpose.BODY_25B`), ``"coco17"``, ``"halpe26"`` and ``"wholebody"``
+(COCO-WholeBody's 23 body keypoints; these three in :mod:`fusepose.io.mmpose`); any other tuple
+of names works with a user map. A target joint is the mean of one or more source keypoints
+(:func:`keypoint_map`):
 
 - ``totalcapture16``: ``root`` the hip midpoint (BODY_25's own ``MidHip``), ``belly`` the mean of
   hips and shoulders (half way from pelvis to shoulder centre), ``neck`` the detector's ``Neck`` where
@@ -30,6 +32,7 @@ from pathlib import Path
 import torch
 
 from fusepose.io.errors import FormatError
+from fusepose.io.mmpose import COCO_17, COCO_WHOLEBODY_BODY, HALPE_26
 from fusepose.io.openpose import BODY_25B, read_openpose_json
 from fusepose.skeleton import Skeleton
 
@@ -38,12 +41,9 @@ BODY_25 = (
     "RHip", "RKnee", "RAnkle", "LHip", "LKnee", "LAnkle", "REye", "LEye", "REar", "LEar",
     "LBigToe", "LSmallToe", "LHeel", "RBigToe", "RSmallToe", "RHeel",
 )
-COCO_17 = (
-    "Nose", "LEye", "REye", "LEar", "REar", "LShoulder", "RShoulder", "LElbow", "RElbow", "LWrist",
-    "RWrist", "LHip", "RHip", "LKnee", "RKnee", "LAnkle", "RAnkle",
-)
 #: Detector keypoint orders by name.
-LAYOUTS: dict[str, tuple[str, ...]] = {"body25": BODY_25, "body25b": BODY_25B, "coco17": COCO_17}
+LAYOUTS: dict[str, tuple[str, ...]] = {"body25": BODY_25, "body25b": BODY_25B, "coco17": COCO_17,
+                                       "halpe26": HALPE_26, "wholebody": COCO_WHOLEBODY_BODY}
 
 _HIPS, _SHOULDERS = ("LHip", "RHip"), ("LShoulder", "RShoulder")
 _LIMBS = {
@@ -53,7 +53,7 @@ _LIMBS = {
 
 def _default_map(skeleton: str, layout: Sequence[str]) -> dict[str, tuple[str, ...]]:
     has = set(layout)
-    root = ("MidHip",) if "MidHip" in has else _HIPS
+    root = ("MidHip",) if "MidHip" in has else ("Hip",) if "Hip" in has else _HIPS
     neck = ("Neck",) if "Neck" in has else _SHOULDERS
     if skeleton == "totalcapture16":
         out = {"root": root, "belly": _HIPS + _SHOULDERS, "neck": neck, "nose": ("Nose",)}

@@ -213,7 +213,7 @@ def imu_rotations_on_frames(
 
 def fuse_capture(
     rig_file: str | PathLike[str],
-    keypoints_dirs: str | PathLike[str] | Sequence[str | PathLike[str]],
+    keypoints_dirs: str | PathLike[str] | Sequence[str | PathLike[str]] | CaptureDetections,
     imu_csv: str | PathLike[str] | None = None,
     calibration: str | PathLike[str] | None = None,
     skeleton: str | Skeleton = "totalcapture16",
@@ -237,7 +237,9 @@ def fuse_capture(
     Args:
         rig_file: camera calibration (``.toml`` or ``.cal``).
         keypoints_dirs: one OpenPose JSON folder per camera, in the rig's camera order (a single
-            folder holding one sub-folder per camera is accepted too).
+            folder holding one sub-folder per camera is accepted too), or detections read already
+            (:class:`CaptureDetections`, e.g. one person of :mod:`fusepose.capture.sources`;
+            their own layout is used).
         imu_csv, calibration: the IMU orientation CSV and its offsets file
             (:mod:`fusepose.capture.imu_files`); required unless ``method="none"``.
         skeleton: ``"totalcapture16"``, ``"human36m17"`` or a :class:`Skeleton` (with ``layout``
@@ -270,11 +272,15 @@ def fuse_capture(
         raise ValueError(f"method={method!r} needs imu_csv and calibration (or use method='none')")
     skel = Skeleton.preset(skeleton) if isinstance(skeleton, str) else skeleton
     cameras = read_rig(rig_file)
-    dirs = [keypoints_dirs] if isinstance(keypoints_dirs, str | PathLike) else list(keypoints_dirs)
-    if len(dirs) == 1 and not list(Path(dirs[0]).glob("*.json")):
-        dirs = sorted(p for p in Path(dirs[0]).iterdir() if p.is_dir())
-    kmap = keypoint_map(layout, skel, keypoints_map)
-    det = read_openpose_folders(dirs, kmap.layout, select=select)
+    if isinstance(keypoints_dirs, CaptureDetections):  # read already (fusepose.capture.sources)
+        det = keypoints_dirs
+        kmap = keypoint_map(det.layout, skel, keypoints_map)
+    else:
+        dirs = [keypoints_dirs] if isinstance(keypoints_dirs, str | PathLike) else list(keypoints_dirs)
+        if len(dirs) == 1 and not list(Path(dirs[0]).glob("*.json")):
+            dirs = sorted(p for p in Path(dirs[0]).iterdir() if p.is_dir())
+        kmap = keypoint_map(layout, skel, keypoints_map)
+        det = read_openpose_folders(dirs, kmap.layout, select=select)
     points, ok, reproj = triangulate_detections(det, cameras, min_confidence, robust,
                                                   max_reprojection_error)
     tri, conf = map_keypoints(points, ok.to(points.dtype), kmap)

@@ -1,0 +1,285 @@
+"""Several people per frame: detections matched across the cameras, then tracked over time.
+
+:func:`associate_people` takes one :class:`~fusepose.io.people.PeopleFrames` per camera (any
+number of people per frame) and returns :class:`PeopleDetections`, ``N`` people tracked through
+the capture, each with its detection in each camera (or none).
+
+1. **Across views, per frame.** Every pair of detections in two different cameras gets a cost:
+   the median, over the keypoints both see (at least ``min_common``), of the symmetric epipolar
+   distance in pixels (undistorted points, the fundamental matrix of the two calibrated cameras).
+   Detections are then grouped by average linkage: the two groups of least mean cost are merged
+   while it is under ``max_epipolar_px`` and they share no camera. A group seen by at least two
+   cameras is a person in this frame; it is triangulated (:func:`fusepose.triangulate`) for its
+   3D centre (the mean of its keypoints).
+2. **Over time.** A frame's people continue the tracks whose last centre is nearest (greedy, in
+   order of distance), if within ``max_jump_mm`` and last seen at most ``max_gap`` frames ago;
+   the others start new tracks.
+
+Tracks are numbered by the number of frames they cover, most first (person 0 is the one seen
+longest), ties by first appearance.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import torch
+
+from fusepose.capture.keypoints import CaptureDetections
+from fusepose.geometry.cameras import Camera, stack_projections
+from fusepose.geometry.triangulation import triangulate
+from fusepose.io.people import PeopleFrames
+
+
+@dataclass
+class PeopleDetections:
+    """``N`` tracked people over ``T`` frames and ``V`` cameras, ``K`` keypoints.
+
+    Attributes:
+        points: ``(T, N, V, K, 2)`` pixels as detected (distorted), NaN where missing.
+        confidences: ``(T, N, V, K)``, 0 where missing.
+        frames: ``(T,)`` frame numbers.
+        num_people: ``(T, V)`` detections in each camera's frame.
+        centres: ``(T, N, 3)`` world mm, each person's triangulated centre (NaN: not seen).
+        layout: the keypoint names; ``cameras`` the camera (source) names.
+    """
+
+    points: torch.Tensor
+    confidences: torch.Tensor
+    frames: torch.Tensor
+    num_people: torch.Tensor
+    centres: torch.Tensor
+    layout: tuple[str, ...]
+    cameras: tuple[str, ...]
+
+    @property
+    def num_tracks(self) -> int:
+        return self.points.shape[1]
+
+    def person(self, n: int) -> CaptureDetections:
+        """Person ``n``'s detections, for :func:`fusepose.capture.fuse_capture`."""
+        if not 0 <= n < self.num_tracks:
+            raise ValueError(
+                f"person {n} does not exist: {self.num_tracks} people were tracked "
+                f"(0 to {self.num_tracks - 1})"
+            )
+        conf = self.confidences[:, n]
+        return CaptureDetections(
+            self.points[:, n],
+            conf,
+            self.frames,
+            ~(conf > 0).any(-1),
+            self.num_people,
+            self.layout,
+            self.cameras,
+        )
+
+
+def fundamental_matrix(a: Camera, b: Camera) -> torch.Tensor:
+    """``(3, 3)`` F with ``x_b^T F x_a = 0`` for undistorted homogeneous pixels of one point."""
+    a, b = a.to(torch.float64), b.to(torch.float64)
+    R = b.R @ a.R.T
+    t = b.t - R @ a.t
+    tx = torch.zeros(3, 3, dtype=torch.float64)
+    tx[0, 1], tx[0, 2], tx[1, 2] = -t[2], t[1], -t[0]
+    tx = tx - tx.T
+    return torch.linalg.inv(b.K).T @ tx @ R @ torch.linalg.inv(a.K)
+
+
+def epipolar_costs(
+    xa: torch.Tensor,
+    ca: torch.Tensor,
+    xb: torch.Tensor,
+    cb: torch.Tensor,
+    F: torch.Tensor,
+    min_common: int = 3,
+) -> torch.Tensor:
+    """Costs ``(Pa, Pb)``: median symmetric epipolar distance (px) over the keypoints both see.
+
+    Args:
+        xa, xb: ``(Pa, K, 2)``, ``(Pb, K, 2)`` undistorted pixels; ``ca``, ``cb`` ``(P, K)`` > 0
+            where seen. Pairs with fewer than ``min_common`` common keypoints cost inf.
+    """
+    ha = torch.cat([xa, torch.ones_like(xa[..., :1])], -1)  # (Pa, K, 3)
+    hb = torch.cat([xb, torch.ones_like(xb[..., :1])], -1)
+    lb = ha @ F.T  # epipolar lines in b of a's points (Pa, K, 3)
+    la = hb @ F  # lines in a of b's points (Pb, K, 3)
+    num = torch.einsum("bkc,akc->abk", hb, lb).abs()  # (Pa, Pb, K)
+    da = num / la[None, :, :, :2].norm(dim=-1).clamp_min(1e-12)
+    db = num / lb[:, None, :, :2].norm(dim=-1).clamp_min(1e-12)
+    d = 0.5 * (da + db)
+    both = (ca > 0)[:, None] & (cb > 0)[None] & torch.isfinite(d)
+    d = torch.where(both, d, torch.nan)
+    med = d.nanmedian(dim=-1).values
+    return torch.where(both.sum(-1) >= min_common, med, torch.inf)
+
+
+def _groups(nodes: list[tuple[int, int]], cost: torch.Tensor, limit: float) -> list[list[int]]:
+    """Average-linkage grouping of detections ``nodes = [(view, person)]`` with pairwise
+    ``cost`` ``(n, n)`` (inf within a view); groups never hold two detections of one view."""
+    groups = [[i] for i in range(len(nodes))]
+    while len(groups) > 1:
+        best, pair = limit, None
+        for gi in range(len(groups)):
+            for gj in range(gi + 1, len(groups)):
+                a, b = groups[gi], groups[gj]
+                if {nodes[i][0] for i in a} & {nodes[j][0] for j in b}:
+                    continue
+                c = cost[a][:, b]
+                if not bool(torch.isfinite(c).all()):
+                    continue
+                m = float(c.mean())
+                if m < best:
+                    best, pair = m, (gi, gj)
+        if pair is None:
+            break
+        gi, gj = pair
+        groups[gi] = groups[gi] + groups.pop(gj)
+    return groups
+
+
+def associate_people(
+    views: Sequence[PeopleFrames],
+    cameras: Sequence[Camera],
+    layout: Sequence[str],
+    *,
+    min_confidence: float = 0.3,
+    max_epipolar_px: float = 40.0,
+    min_common: int = 3,
+    max_jump_mm: float = 500.0,
+    max_gap: int = 10,
+    max_people: int | None = None,
+) -> PeopleDetections:
+    """Match detections across cameras and track people over time (module docstring).
+
+    Args:
+        views: one per camera, in the rig's order; their ``K`` keypoints in the order of
+            ``layout``.
+        cameras: the ``V`` calibrated cameras.
+        layout: the ``K`` keypoint names.
+        min_confidence: keypoints below it take no part in the matching.
+        max_epipolar_px: the largest mean epipolar cost of two merged groups.
+        min_common: keypoints two detections must share to be compared.
+        max_jump_mm, max_gap: how far (mm) and how many frames later a track may continue.
+        max_people: keep only this many tracks (the longest).
+
+    Returns:
+        :class:`PeopleDetections` over the union of the views' frame numbers.
+    """
+    V, K = len(views), len(layout)
+    if V != len(cameras):
+        raise ValueError(
+            f"{V} detection sources for {len(cameras)} cameras in the rig; give one "
+            "per camera, in the rig's order"
+        )
+    if V < 2:
+        raise ValueError("associating people needs at least two cameras")
+    for v in views:
+        k = v.num_keypoints
+        if k is not None and k != K:
+            raise ValueError(f"{v.source}: {k} keypoints per person, the layout has {K}")
+    cams = [c.to(torch.float64) for c in cameras]
+    F = {(a, b): fundamental_matrix(cams[a], cams[b]) for a in range(V) for b in range(a + 1, V)}
+    P = stack_projections(cams)
+    frames = sorted(set().union(*(v.frames for v in views)))
+    index = [dict(zip(v.frames, v.people, strict=True)) for v in views]
+    empty = torch.zeros(0, K, 3, dtype=torch.float64)
+    per_frame: list[list[torch.Tensor]] = []  # per frame: per person (V, K, 3) raw or NaN rows
+    centres: list[torch.Tensor] = []
+    counts = torch.zeros(len(frames), V, dtype=torch.long)
+    for t, n in enumerate(frames):
+        dets = [index[v].get(n, empty) for v in range(V)]
+        raw, und, conf, nodes = [], [], [], []
+        for v, d in enumerate(dets):
+            counts[t, v] = d.shape[0]
+            ok = (d[..., 2] >= min_confidence) & torch.isfinite(d).all(-1)
+            raw.append(d)
+            und.append(cams[v].undistort_points(torch.where(ok[..., None], d[..., :2], 0.0)))
+            conf.append(torch.where(ok, d[..., 2], 0.0))
+            nodes += [(v, p) for p in range(d.shape[0])]
+        cost = torch.full((len(nodes), len(nodes)), torch.inf, dtype=torch.float64)
+        start = [0]
+        for d in dets:
+            start.append(start[-1] + d.shape[0])
+        for (a, b), Fab in F.items():
+            if dets[a].shape[0] and dets[b].shape[0]:
+                c = epipolar_costs(und[a], conf[a], und[b], conf[b], Fab, min_common)
+                cost[start[a] : start[a + 1], start[b] : start[b + 1]] = c
+                cost[start[b] : start[b + 1], start[a] : start[a + 1]] = c.T
+        people = [g for g in _groups(nodes, cost, max_epipolar_px) if len(g) >= 2]
+        frame_people = []
+        for g in people:
+            full = torch.full((V, K, 3), torch.nan, dtype=torch.float64)
+            full[..., 2] = 0.0
+            for i in g:
+                v, p = nodes[i]
+                full[v] = raw[v][p]
+            frame_people.append(full)
+        if frame_people:
+            stack = torch.stack(frame_people)  # (G, V, K, 3)
+            ok = (stack[..., 2] >= min_confidence) & torch.isfinite(stack).all(-1)
+            uv = torch.stack(
+                [
+                    cams[v].undistort_points(
+                        torch.where(ok[:, v, :, None], stack[:, v, :, :2], 0.0)
+                    )
+                    for v in range(V)
+                ],
+                dim=1,
+            )
+            X = triangulate(uv, P, torch.where(ok, stack[..., 2], 0.0))
+            centres.append(X.nanmean(dim=-2))
+        else:
+            centres.append(torch.zeros(0, 3, dtype=torch.float64))
+        per_frame.append(frame_people)
+    # tracking: greedy nearest continuation
+    track_of: list[list[int]] = []
+    last: list[tuple[int, torch.Tensor]] = []  # per track: (frame index, centre)
+    for t, cs in enumerate(centres):
+        pairs = []
+        for i in range(len(cs)):
+            if not bool(torch.isfinite(cs[i]).all()):
+                continue
+            for k, (tk, ck) in enumerate(last):
+                d = float((cs[i] - ck).norm())
+                if t - tk <= max_gap and d <= max_jump_mm:
+                    pairs.append((d, i, k))
+        ids = [-1] * len(cs)
+        used: set[int] = set()
+        for _, i, k in sorted(pairs):
+            if ids[i] < 0 and k not in used:
+                ids[i] = k
+                used.add(k)
+        for i in range(len(cs)):
+            if ids[i] < 0:
+                ids[i] = len(last)
+                last.append((t, cs[i]))
+            elif bool(torch.isfinite(cs[i]).all()):
+                last[ids[i]] = (t, cs[i])
+        track_of.append(ids)
+    N = len(last)
+    seen = torch.zeros(N, dtype=torch.long)
+    first = torch.full((N,), len(frames), dtype=torch.long)
+    for t, ids in enumerate(track_of):
+        for k in ids:
+            seen[k] += 1
+            first[k] = min(int(first[k]), t)
+    order = sorted(range(N), key=lambda k: (-int(seen[k]), int(first[k])))
+    if max_people is not None:
+        order = order[:max_people]
+    rank = {k: r for r, k in enumerate(order)}
+    T, M = len(frames), len(order)
+    pts = torch.full((T, M, V, K, 2), torch.nan, dtype=torch.float64)
+    cf = torch.zeros(T, M, V, K, dtype=torch.float64)
+    ctr = torch.full((T, M, 3), torch.nan, dtype=torch.float64)
+    for t, ids in enumerate(track_of):
+        for i, k in enumerate(ids):
+            if k in rank:
+                d = per_frame[t][i]
+                ok = (d[..., 2] > 0) & torch.isfinite(d).all(-1) & (d[..., :2] != 0).all(-1)
+                pts[t, rank[k]] = torch.where(ok[..., None], d[..., :2], torch.nan)
+                cf[t, rank[k]] = torch.where(ok, d[..., 2], 0.0)
+                ctr[t, rank[k]] = centres[t][i]
+    names = tuple(c.name or f"cam{v + 1}" for v, c in enumerate(cameras))
+    return PeopleDetections(pts, cf, torch.tensor(frames), counts, ctr, tuple(layout), names)

@@ -1,0 +1,156 @@
+"""Detection sources of a capture: OpenPose, MMPose/RTMPose or DeepLabCut files, one person or all.
+
+:func:`read_views` reads one source per camera (:data:`INPUT_FORMATS`, or ``"auto"``: a folder
+of JSON files holding OpenPose's ``people`` key is OpenPose, other JSON is MMPose, ``.csv`` is
+DeepLabCut). :func:`resolve_layout_of` names their keypoints: a layout given by name or names,
+or ``"auto"``: the names a file states (DeepLabCut body parts through
+:func:`fusepose.io.deeplabcut.canonical_names`, MMPose ``meta_info``), else MMPose's set by its
+keypoint count (COCO-17, HALPE-26, COCO-WholeBody 133 read as its 23 body keypoints).
+:func:`read_people` associates the people across views and over time
+(:func:`fusepose.capture.association.associate_people`), and :func:`fuse_people` fuses one of them
+(``person=N``) or each (``person="all"``).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from os import PathLike
+from pathlib import Path
+from typing import Any
+
+from fusepose.capture.association import PeopleDetections, associate_people
+from fusepose.capture.keypoints import resolve_layout
+from fusepose.io.deeplabcut import canonical_names, read_deeplabcut_csv
+from fusepose.io.mmpose import COCO_WHOLEBODY_BODY, layout_for, read_mmpose
+from fusepose.io.people import PeopleFrames, read_openpose_people
+
+#: The detection file formats :func:`read_views` reads.
+INPUT_FORMATS = ("openpose", "mmpose", "deeplabcut")
+
+
+def detect_format(path: str | PathLike[str]) -> str:
+    """The format of one camera's source (module docstring)."""
+    path = Path(path)
+    if path.suffix.lower() == ".csv":
+        return "deeplabcut"
+    if path.is_dir():
+        first = next(iter(sorted(path.glob("*.json"))), None)
+        if first is None:
+            raise ValueError(f"keypoints folder {path} holds no .json files")
+        try:
+            data = json.loads(first.read_text(encoding="utf-8"))
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            return "openpose"  # its reader names the line
+        return "openpose" if isinstance(data, dict) and "people" in data else "mmpose"
+    if path.suffix.lower() == ".json":
+        return "mmpose"
+    raise ValueError(
+        f"{path}: cannot tell the detection format; give the format ({', '.join(INPUT_FORMATS)})"
+    )
+
+
+def read_views(
+    sources: Sequence[str | PathLike[str]], input_format: str = "auto"
+) -> list[PeopleFrames]:
+    """One :class:`PeopleFrames` per camera source, in the rig's order."""
+    if input_format not in ("auto", *INPUT_FORMATS):
+        raise ValueError(
+            f"input format must be 'auto' or one of {INPUT_FORMATS}, got {input_format!r}"
+        )
+    readers = {
+        "openpose": read_openpose_people,
+        "mmpose": read_mmpose,
+        "deeplabcut": read_deeplabcut_csv,
+    }
+    out = []
+    for s in sources:
+        fmt = detect_format(s) if input_format == "auto" else input_format
+        out.append(readers[fmt](s))
+    return out
+
+
+def resolve_layout_of(
+    views: Sequence[PeopleFrames], layout: str | Sequence[str] = "auto"
+) -> tuple[tuple[str, ...], list[PeopleFrames]]:
+    """The keypoint names of the views and the views cut to them (a COCO-WholeBody file of 133
+    keypoints read with the 23-keypoint body layout keeps its first 23)."""
+    counts = {v.num_keypoints for v in views} - {None}
+    if len(counts) > 1:
+        raise ValueError(
+            f"the cameras' files have different keypoint counts {sorted(counts)}: "
+            f"{[(v.source, v.num_keypoints) for v in views]}"
+        )
+    K = counts.pop() if counts else None
+    if isinstance(layout, str) and layout == "auto":
+        stated = next((v.keypoints for v in views if v.keypoints is not None), None)
+        if stated is not None:
+            names = canonical_names(stated)
+        elif K is None:
+            raise ValueError("nobody was detected in any camera: no layout to read")
+        else:
+            names = layout_for(K)
+    else:
+        names = resolve_layout(layout)
+    if K is not None and K != len(names):
+        if not (K == 133 and names == COCO_WHOLEBODY_BODY):
+            raise ValueError(
+                f"the files have {K} keypoints per person, the layout {len(names)}; "
+                "give the detector's layout"
+            )
+        views = [
+            PeopleFrames(v.frames, [p[:, : len(names)] for p in v.people], None, v.source)
+            for v in views
+        ]
+    return names, list(views)
+
+
+def read_people(
+    rig_file: str | PathLike[str],
+    sources: Sequence[str | PathLike[str]],
+    layout: str | Sequence[str] = "auto",
+    input_format: str = "auto",
+    **association: Any,
+) -> PeopleDetections:
+    """Read the cameras' sources and associate their people (see the module docstring);
+    ``association`` goes to :func:`~fusepose.capture.association.associate_people`."""
+    from fusepose.capture.pipeline import read_rig
+
+    cameras = read_rig(rig_file)
+    views = read_views(sources, input_format)
+    names, views = resolve_layout_of(views, layout)
+    return associate_people(views, cameras, names, **association)
+
+
+def fuse_people(
+    rig_file: str | PathLike[str],
+    sources: Sequence[str | PathLike[str]],
+    person: int | str = 0,
+    layout: str | Sequence[str] = "auto",
+    input_format: str = "auto",
+    **fuse_options: Any,
+) -> dict[int, Any]:
+    """Fuse person ``person`` (``"all"``: each tracked person) of a capture's sources.
+
+    ``fuse_options`` go to :func:`fusepose.capture.fuse_capture` (its ``min_confidence`` also to
+    the association). Returns ``{person: CaptureResult}``.
+    """
+    from fusepose.capture.pipeline import fuse_capture
+
+    extra = (
+        {"min_confidence": fuse_options["min_confidence"]}
+        if ("min_confidence" in fuse_options)
+        else {}
+    )
+    people = read_people(rig_file, sources, layout, input_format, **extra)
+    if people.num_tracks == 0:
+        raise ValueError("no person was seen by two cameras in any frame")
+    if person == "all":
+        chosen = list(range(people.num_tracks))
+    else:
+        try:
+            chosen = [int(person)]
+        except ValueError:
+            raise ValueError(f"person must be a number or 'all', got {person!r}") from None
+    fuse_options.pop("layout", None)
+    return {n: fuse_capture(rig_file, people.person(n), **fuse_options) for n in chosen}

@@ -1,0 +1,138 @@
+"""DeepLabCut CSV predictions -> :class:`~fusepose.io.people.PeopleFrames`.
+
+The CSV's header is several rows: ``scorer``, then ``individuals`` (multi-animal projects
+only), ``bodyparts`` and ``coords`` (``x, y, likelihood``; labelled data has ``x, y`` only, read
+as likelihood 1). The first columns index the frames: a frame number, or an image path (one or
+three columns, ``labeled-data/<video>/img0042.png``) whose last number is the frame. Empty or
+``NaN`` cells are missing keypoints. Body part names are kept as written; :func:`canonical_names`
+turns the usual ones (``left_shoulder``, ``LShoulder``, ``r_knee``...) into the OpenPose-style
+names of :mod:`fusepose.capture.keypoints`.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import re
+from collections.abc import Sequence
+from os import PathLike
+from pathlib import Path
+
+import torch
+
+from fusepose.io.errors import FormatError
+from fusepose.io.people import PeopleFrames
+
+_LAST_NUMBER = re.compile(r"(\d+)(?!.*\d)")
+_PARTS = {
+    "shoulder": "Shoulder", "elbow": "Elbow", "wrist": "Wrist", "hip": "Hip", "knee": "Knee",
+    "ankle": "Ankle", "eye": "Eye", "ear": "Ear", "heel": "Heel", "bigtoe": "BigToe",
+    "smalltoe": "SmallToe",
+}  # fmt: skip
+_SINGLE = {"nose": "Nose", "neck": "Neck", "head": "Head", "midhip": "MidHip", "pelvis": "MidHip"}
+
+
+def canonical_names(names: Sequence[str]) -> tuple[str, ...]:
+    """Body part names -> OpenPose-style (``left_shoulder`` -> ``LShoulder``); a name that is not
+    a usual one is kept as it is."""
+    out = []
+    for name in names:
+        key = re.sub(r"[^a-z]", "", name.lower())
+        side = ""
+        for prefix, s in (("left", "L"), ("right", "R"), ("l", "L"), ("r", "R")):
+            if key.startswith(prefix) and key[len(prefix) :] in _PARTS:
+                side, key = s, key[len(prefix) :]
+                break
+        if side:
+            out.append(side + _PARTS[key])
+        else:
+            out.append(_SINGLE.get(key, name))
+    return tuple(out)
+
+
+def read_deeplabcut_csv(path: str | PathLike[str], individual: str | None = None) -> PeopleFrames:
+    """A DeepLabCut CSV -> :class:`PeopleFrames` (one person per individual of the file).
+
+    Args:
+        individual: keep only this individual of a multi-animal file.
+    """
+    path = Path(path)
+    try:
+        rows = list(csv.reader(io.StringIO(path.read_text(encoding="utf-8-sig"))))
+    except UnicodeDecodeError:
+        raise FormatError(f"{path}:1: not UTF-8 text") from None
+    heads = {}
+    for n, row in enumerate(rows[:4]):
+        if row and row[0].strip().lower() in ("scorer", "individuals", "bodyparts", "coords"):
+            heads[row[0].strip().lower()] = n
+    for key in ("scorer", "bodyparts", "coords"):
+        if key not in heads:
+            raise FormatError(
+                f"{path}:{len(heads) + 1}:1: expected the header row '{key}' "
+                "(DeepLabCut: scorer, [individuals,] bodyparts, coords)"
+            )
+    coords = rows[heads["coords"]]
+    first = next((k for k, c in enumerate(coords) if c.strip() in ("x", "y", "likelihood")), None)
+    if first is None:
+        raise FormatError(f"{path}:{heads['coords'] + 1}: the coords row names no x, y")
+    width = len(coords)
+    parts_row = rows[heads["bodyparts"]]
+    ind_row = rows[heads["individuals"]] if "individuals" in heads else ["single"] * width
+    columns: dict[tuple[str, str], dict[str, int]] = {}
+    for k in range(first, width):
+        what = coords[k].strip()
+        if what not in ("x", "y", "likelihood"):
+            raise FormatError(
+                f"{path}:{heads['coords'] + 1}:{k + 1}: coords must be x, y or "
+                f"likelihood, got {what!r}"
+            )
+        if k >= len(parts_row) or k >= len(ind_row):
+            raise FormatError(f"{path}:{heads['bodyparts'] + 1}:{k + 1}: header rows are short")
+        key = (ind_row[k].strip(), parts_row[k].strip())
+        if what in columns.setdefault(key, {}):
+            raise FormatError(f"{path}:{heads['coords'] + 1}:{k + 1}: {what} of {key[1]!r} repeats")
+        columns[key][what] = k
+    individuals = list(dict.fromkeys(i for i, _ in columns))
+    parts = list(dict.fromkeys(p for _, p in columns))
+    if individual is not None:
+        if individual not in individuals:
+            raise ValueError(f"{path}: no individual {individual!r}; the file has {individuals}")
+        individuals = [individual]
+    for key, have in columns.items():
+        if "x" not in have or "y" not in have:
+            raise FormatError(f"{path}:{heads['coords'] + 1}: body part {key[1]!r} lacks x or y")
+    top = max(heads.values()) + 1
+    frames, people = [], []
+    for n, row in enumerate(rows[top:], start=top + 1):
+        if not any(c.strip() for c in row):
+            continue
+        if len(row) != width:
+            raise FormatError(f"{path}:{n}: {len(row)} columns, the header has {width}")
+        m = _LAST_NUMBER.search(" ".join(row[:first]))
+        if m is None:
+            raise FormatError(f"{path}:{n}:1: no frame number in {row[:first]}")
+        frame = int(m.group(1))
+        if frames and frame <= frames[-1]:
+            raise FormatError(f"{path}:{n}:1: frame {frame} after frame {frames[-1]}")
+        kp = torch.zeros(len(individuals), len(parts), 3, dtype=torch.float64)
+        for i, ind in enumerate(individuals):
+            for j, part in enumerate(parts):
+                have = columns.get((ind, part))
+                if have is None:
+                    continue
+                vals = []
+                for what in ("x", "y", "likelihood"):
+                    k = have.get(what)
+                    cell = row[k].strip() if k is not None else "1"
+                    try:
+                        vals.append(float(cell) if cell else math.nan)
+                    except ValueError:
+                        raise FormatError(
+                            f"{path}:{n}:{k + 1}: {what} of {part!r} is not a number: {cell!r}"
+                        ) from None
+                ok = all(math.isfinite(v) for v in vals)
+                kp[i, j] = torch.tensor(vals if ok else [0.0, 0.0, 0.0], dtype=torch.float64)
+        frames.append(frame)
+        people.append(kp[(kp[..., 2] > 0).any(-1)])  # individuals not seen in the frame: nobody
+    return PeopleFrames(frames, people, tuple(parts), str(path))
