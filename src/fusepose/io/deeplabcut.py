@@ -66,10 +66,15 @@ def read_deeplabcut_csv(path: str | PathLike[str], individual: str | None = None
     for n, row in enumerate(rows[:4]):
         if row and row[0].strip().lower() in ("scorer", "individuals", "bodyparts", "coords"):
             heads[row[0].strip().lower()] = n
-    for key in ("scorer", "bodyparts", "coords"):
+    expected = {
+        "scorer": 1,
+        "bodyparts": heads.get("individuals", heads.get("scorer", 0)) + 2,
+        "coords": heads.get("bodyparts", 1) + 2,
+    }
+    for key, line in expected.items():
         if key not in heads:
             raise FormatError(
-                f"{path}:{len(heads) + 1}:1: expected the header row '{key}' "
+                f"{path}:{line}:1: expected the header row '{key}' "
                 "(DeepLabCut: scorer, [individuals,] bodyparts, coords)"
             )
     coords = rows[heads["coords"]]

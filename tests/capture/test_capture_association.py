@@ -1,0 +1,161 @@
+"""Several people: detections matched across views by epipolar cost and tracked over time, on a
+synthetic two-person scene (4 cameras, people listed in a random order per camera, a person
+missing from a camera, a false detection, a person who leaves for three frames) and on the real
+Pose2Sim demo (a bystander seen by two of its cameras)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from fusepose.capture.association import associate_people, fundamental_matrix
+from fusepose.capture.sources import fuse_people, read_people, read_views, resolve_layout_of
+from fusepose.io.people import PeopleFrames
+from fusepose.io.rigs import write_toml_rig
+from fusepose.kinematics import forward_kinematics
+from fusepose.rotations import quat_identity
+from fusepose.skeleton import Skeleton
+from helpers import assert_close, studio_camera
+
+T = 16
+SKEL = Skeleton.preset("totalcapture16")
+LAYOUT = SKEL.names  # the detector "sees" the skeleton's own joints
+
+
+def cameras():
+    return [
+        studio_camera(e)
+        for e in ((4500, 0, 1500), (0, 4500, 1600), (-4500, 300, 1400), (200, -4500, 1500))
+    ]
+
+
+def people() -> torch.Tensor:
+    """``(2, T, 16, 3)``: A walks along +x, B stands 1.6 m away and turns his arm."""
+    rest = SKEL.rest_pose(torch.tensor(SKEL.default_lengths, dtype=torch.float64))
+    t = torch.arange(T, dtype=torch.float64)
+    L = quat_identity((T, 16), dtype=torch.float64).clone()
+    a = forward_kinematics(L, rest, SKEL, torch.stack([-900 + 30 * t, 0 * t, 950 + 0 * t], -1))
+    half = 0.4 * torch.sin(t / 3)
+    L[:, SKEL.index("lelb"), 1], L[:, SKEL.index("lelb"), 3] = torch.sin(half), torch.cos(half)
+    b = forward_kinematics(L, rest, SKEL, torch.tensor([700.0, 900.0, 950.0]).expand(T, 3))
+    return torch.stack([a, b])
+
+
+def views(truth: torch.Tensor, cams) -> list[PeopleFrames]:
+    g = torch.Generator().manual_seed(4)
+    out = []
+    for v, cam in enumerate(cams):
+        frames, dets = [], []
+        for t in range(T):
+            ps = []
+            for p in range(2):
+                if p == 1 and (v == 2 or 6 <= t < 9):  # B: never in camera 2, away 3 frames
+                    continue
+                uv = cam.project(truth[p, t]) + torch.randn(16, 2, generator=g, dtype=torch.float64)
+                ps.append(torch.cat([uv, torch.full((16, 1), 0.9, dtype=torch.float64)], -1))
+            if v == 0 and t % 4 == 1:  # a false detection somewhere in camera 0
+                junk = torch.rand(16, 2, generator=g, dtype=torch.float64) * 600 + 300
+                ps.append(torch.cat([junk, torch.full((16, 1), 0.8, dtype=torch.float64)], -1))
+            order = torch.randperm(len(ps), generator=g).tolist()
+            frames.append(t + 10)
+            dets.append(torch.stack([ps[i] for i in order]))
+        out.append(PeopleFrames(frames, dets, None, f"cam{v}"))
+    return out
+
+
+def test_fundamental_matrix_holds_for_projected_points() -> None:
+    a, b = cameras()[:2]
+    X = torch.tensor([[100.0, -200.0, 900.0], [-300.0, 50.0, 1500.0]], dtype=torch.float64)
+    xa = torch.cat([a.project(X, distort=False), torch.ones(2, 1, dtype=torch.float64)], -1)
+    xb = torch.cat([b.project(X, distort=False), torch.ones(2, 1, dtype=torch.float64)], -1)
+    assert float(torch.einsum("ni,ij,nj->n", xb, fundamental_matrix(a, b), xa).abs().max()) < 1e-9
+
+
+def test_two_people_are_matched_across_views_and_tracked() -> None:
+    truth, cams = people(), cameras()
+    got = associate_people(views(truth, cams), cams, LAYOUT)
+    assert got.num_tracks == 2  # the false detections are seen by one camera only: nobody
+    assert got.frames.tolist() == list(range(10, 10 + T))
+    centre = truth.mean(-2)  # (2, T, 3)
+    # person 0 is A (seen in every frame), person 1 is B through his absence
+    assert_close(got.centres[:, 0], centre[0], 5.0, "A's centre")
+    back = [t for t in range(T) if not 6 <= t < 9]
+    assert_close(got.centres[back, 1], centre[1, back], 5.0, "B's centre")
+    assert bool(torch.isnan(got.centres[6:9, 1]).all())
+    # each person's detections are his own in every camera
+    for n in range(2):
+        for v, cam in enumerate(cams):
+            seen = (got.confidences[:, n, v] > 0).all(-1)
+            want = [t for t in range(T) if not (n == 1 and (v == 2 or 6 <= t < 9))]
+            assert seen.nonzero()[:, 0].tolist() == want, (n, v)
+            if not want:
+                continue
+            err = (got.points[want, n, v] - cam.project(truth[n, want])).norm(dim=-1)
+            assert float(err.max()) < 10.0
+    one = got.person(1)
+    assert one.points.shape == (T, 4, 16, 2) and bool(one.missing[:, 2].all())
+    with pytest.raises(ValueError, match="person 2 does not exist: 2 people"):
+        got.person(2)
+    assert associate_people(views(truth, cams), cams, LAYOUT, max_people=1).num_tracks == 1
+
+
+def test_every_person_fused_from_files(tmp_path: Path) -> None:
+    truth, cams = people(), cameras()
+    write_toml_rig(cams, tmp_path / "rig.toml")
+    dirs = []
+    for v, view in enumerate(views(truth, cams)):  # as MMPose per-image files
+        d = tmp_path / f"cam{v}"
+        d.mkdir()
+        for n, p in zip(view.frames, view.people, strict=True):
+            inst = [
+                {"keypoints": q[:, :2].tolist(), "keypoint_scores": q[:, 2].tolist()} for q in p
+            ]
+            (d / f"{n:06d}.json").write_text(json.dumps(inst))
+        dirs.append(d)
+    assert read_people(tmp_path / "rig.toml", dirs, layout=LAYOUT).num_tracks == 2
+    results = fuse_people(
+        tmp_path / "rig.toml", dirs, person="all", layout=LAYOUT, method="none", fps=30.0
+    )
+    assert sorted(results) == [0, 1]
+    for n in range(2):
+        r = results[n]
+        ok = r.valid
+        assert int(ok.sum()) == (T if n == 0 else T - 3)
+        err = (r.triangulated[ok] - truth[n][ok]).norm(dim=-1)
+        assert float(err.median()) < 10.0, n
+    with pytest.raises(ValueError, match="person must be a number or 'all'"):
+        fuse_people(tmp_path / "rig.toml", dirs, person="first", layout=LAYOUT, method="none")
+
+
+def test_layout_resolution() -> None:
+    whole = PeopleFrames([0], [torch.zeros(1, 133, 3)], None, "w")
+    names, cut = resolve_layout_of([whole, whole], "auto")
+    assert len(names) == 23 and names[-1] == "RHeel" and cut[0].people[0].shape == (1, 23, 3)
+    dlc = PeopleFrames([0], [torch.zeros(1, 2, 3)], ("left_knee", "nose"), "d")
+    assert resolve_layout_of([dlc], "auto")[0] == ("LKnee", "Nose")
+    with pytest.raises(ValueError, match="17 keypoints per person, the layout 25"):
+        resolve_layout_of([PeopleFrames([0], [torch.zeros(1, 17, 3)], None, "c")], "body25b")
+    with pytest.raises(ValueError, match="different keypoint counts"):
+        resolve_layout_of([whole, dlc], "auto")
+
+
+def test_pose2sim_demo_main_subject_and_a_bystander(pose2sim_demo: Path) -> None:
+    from fusepose.capture.pipeline import fuse_capture
+
+    rig = pose2sim_demo / "calibration" / "Calib_qualisys.toml"
+    dirs = [pose2sim_demo / "pose" / f"cam{v}_json" for v in range(1, 5)]
+    assert [max(p.shape[0] for p in v.people) for v in read_views(dirs)] == [3, 2, 1, 1]
+    got = read_people(rig, dirs, layout="body25b")
+    seen = (got.confidences > 0).any(-1)  # (T, N, V)
+    # person 0 is the subject, in all four cameras; person 1 a bystander 4.5 m off, in two
+    assert seen[:, 0].sum(0).tolist()[:3] == [100, 100, 100]
+    assert seen[:, 1, 2:].sum() == 0 and int(seen[:, 1, :2].all(-1).sum()) > 80
+    print(f"\nPose2Sim demo: {got.num_tracks} tracks; frames per camera {seen.sum(0).tolist()}")
+    # the subject's fusion is the one-person pipeline's (most confident person per file)
+    ours = fuse_capture(rig, got.person(0), method="none", fps=60.0)
+    plain = fuse_capture(rig, dirs, method="none", fps=60.0)
+    assert torch.equal(torch.isnan(ours.triangulated), torch.isnan(plain.triangulated))
+    assert_close(ours.triangulated.nan_to_num(), plain.triangulated.nan_to_num(), 1e-9, "same")
