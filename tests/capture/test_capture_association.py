@@ -154,8 +154,19 @@ def test_pose2sim_demo_main_subject_and_a_bystander(pose2sim_demo: Path) -> None
     assert seen[:, 0].sum(0).tolist()[:3] == [100, 100, 100]
     assert seen[:, 1, 2:].sum() == 0 and int(seen[:, 1, :2].all(-1).sum()) > 80
     print(f"\nPose2Sim demo: {got.num_tracks} tracks; frames per camera {seen.sum(0).tolist()}")
-    # the subject's fusion is the one-person pipeline's (most confident person per file)
-    ours = fuse_capture(rig, got.person(0), method="none", fps=60.0)
+    # OpenPose split the subject in two in camera 1's frame 37 (upper body, lower body); the
+    # most confident detection there is the bystander. The association joins the two parts:
+    kp = read_views(dirs[:1])[0].people[37]
+    subject = got.person(0)
+    conf = subject.confidences[37, 0]
+    upper, lower = kp[0, :, 2] >= 0.3, kp[1, :, 2] >= 0.3
+    assert not bool((upper & lower).any()) and bool((conf[upper | lower] > 0).all())
+    assert_close(subject.points[37, 0][upper], kp[0, upper, :2], 0.0, "upper body")
+    assert_close(subject.points[37, 0][lower], kp[1, lower, :2], 0.0, "lower body")
+    # every other frame: the one-person pipeline's result (the most confident person per file)
+    ours = fuse_capture(rig, subject, method="none", fps=60.0)
     plain = fuse_capture(rig, dirs, method="none", fps=60.0)
-    assert torch.equal(torch.isnan(ours.triangulated), torch.isnan(plain.triangulated))
-    assert_close(ours.triangulated.nan_to_num(), plain.triangulated.nan_to_num(), 1e-9, "same")
+    other = torch.arange(100) != 37
+    a, b = ours.triangulated[other], plain.triangulated[other]
+    assert torch.equal(torch.isnan(a), torch.isnan(b))
+    assert_close(a.nan_to_num(), b.nan_to_num(), 1e-9, "same as the one-person pipeline")

@@ -7,9 +7,12 @@ the capture, each with its detection in each camera (or none).
 1. **Across views, per frame.** Every pair of detections in two different cameras gets a cost:
    the median, over the keypoints both see (at least ``min_common``), of the symmetric epipolar
    distance in pixels (undistorted points, the fundamental matrix of the two calibrated cameras).
-   Detections are then grouped by average linkage: the two groups of least mean cost are merged
-   while it is under ``max_epipolar_px`` and they share no camera. A group seen by at least two
-   cameras is a person in this frame; it is triangulated (:func:`fusepose.triangulate`) for its
+   Detections are then grouped by average linkage: the two groups of least mean cost (over
+   their pairs in different cameras) are merged while it is under ``max_epipolar_px`` and
+   every two detections of one camera they would hold are disjoint parts of a person (no
+   confident keypoint in common: a detector may split a person in two, as OpenPose does on the
+   Pose2Sim demo; each keypoint then comes from the more confident part). A group seen by at
+   least two cameras is a person in this frame; it is triangulated (:func:`fusepose.triangulate`) for its
    3D centre (the mean of its keypoints).
 2. **Over time.** A frame's people continue the tracks whose last centre is nearest (greedy, in
    order of distance), if within ``max_jump_mm`` and last seen at most ``max_gap`` frames ago;
@@ -115,23 +118,36 @@ def epipolar_costs(
     return torch.where(both.sum(-1) >= min_common, med, torch.inf)
 
 
-def _groups(nodes: list[tuple[int, int]], cost: torch.Tensor, limit: float) -> list[list[int]]:
+def _groups(
+    nodes: list[tuple[int, int]], cost: torch.Tensor, seen: list[torch.Tensor], limit: float
+) -> list[list[int]]:
     """Average-linkage grouping of detections ``nodes = [(view, person)]`` with pairwise
-    ``cost`` ``(n, n)`` (inf within a view); groups never hold two detections of one view."""
+    ``cost`` ``(n, n)``; ``seen[view]`` ``(P, K)`` the confident keypoints. Two detections of one
+    view only share a group as parts of one person: no confident keypoint in common (a detector
+    may split a person in two, as OpenPose does on the Pose2Sim demo)."""
     groups = [[i] for i in range(len(nodes))]
+
+    def parts(a: list[int], b: list[int]) -> bool:
+        for i in a:
+            for j in b:
+                (v, p), (w, q) = nodes[i], nodes[j]
+                if v == w and bool((seen[v][p] & seen[v][q]).any()):
+                    return False
+        return True
+
     while len(groups) > 1:
         best, pair = limit, None
         for gi in range(len(groups)):
             for gj in range(gi + 1, len(groups)):
                 a, b = groups[gi], groups[gj]
-                if {nodes[i][0] for i in a} & {nodes[j][0] for j in b}:
+                pairs = [(i, j) for i in a for j in b if nodes[i][0] != nodes[j][0]]
+                if not pairs:
                     continue
-                c = cost[a][:, b]
-                if not bool(torch.isfinite(c).all()):
+                c = cost[[i for i, _ in pairs], [j for _, j in pairs]]
+                if not bool(torch.isfinite(c).all()) or float(c.mean()) >= best:
                     continue
-                m = float(c.mean())
-                if m < best:
-                    best, pair = m, (gi, gj)
+                if parts(a, b):
+                    best, pair = float(c.mean()), (gi, gj)
         if pair is None:
             break
         gi, gj = pair
@@ -207,14 +223,20 @@ def associate_people(
                 c = epipolar_costs(und[a], conf[a], und[b], conf[b], Fab, min_common)
                 cost[start[a] : start[a + 1], start[b] : start[b + 1]] = c
                 cost[start[b] : start[b + 1], start[a] : start[a + 1]] = c.T
-        people = [g for g in _groups(nodes, cost, max_epipolar_px) if len(g) >= 2]
+        seen = [c > 0 for c in conf]
+        people = [
+            g
+            for g in _groups(nodes, cost, seen, max_epipolar_px)
+            if len({nodes[i][0] for i in g}) >= 2
+        ]
         frame_people = []
         for g in people:
             full = torch.full((V, K, 3), torch.nan, dtype=torch.float64)
             full[..., 2] = 0.0
-            for i in g:
+            for i in g:  # parts of one person in a view: each keypoint from the more confident
                 v, p = nodes[i]
-                full[v] = raw[v][p]
+                take = conf[v][p] > torch.where(torch.isfinite(full[v, :, 2]), full[v, :, 2], 0.0)
+                full[v] = torch.where(take[:, None], raw[v][p], full[v])
             frame_people.append(full)
         if frame_people:
             stack = torch.stack(frame_people)  # (G, V, K, 3)
