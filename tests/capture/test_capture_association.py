@@ -12,6 +12,7 @@ import pytest
 import torch
 
 from fusepose.capture.association import associate_people, fundamental_matrix
+from fusepose.capture.keypoints import keypoint_map
 from fusepose.capture.sources import fuse_people, read_people, read_views, resolve_layout_of
 from fusepose.io.people import PeopleFrames
 from fusepose.io.rigs import write_toml_rig
@@ -128,6 +129,52 @@ def test_every_person_fused_from_files(tmp_path: Path) -> None:
         assert float(err.median()) < 10.0, n
     with pytest.raises(ValueError, match="person must be a number or 'all'"):
         fuse_people(tmp_path / "rig.toml", dirs, person="first", layout=LAYOUT, method="none")
+    # the command line: --person all writes one folder per person
+    from typer.testing import CliRunner
+
+    from fusepose.cli import app
+
+    args = [
+        "fuse",
+        str(tmp_path / "rig.toml"),
+        *map(str, dirs),
+        "--method",
+        "none",
+        "--fps",
+        "30",
+        "--layout",
+        ",".join(LAYOUT),
+        "--out",
+        str(tmp_path / "out"),
+    ]
+    run = CliRunner().invoke(app, [*args, "--person", "all"])
+    assert run.exit_code == 0, run.output
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["person_0", "person_1"]
+    assert (tmp_path / "out" / "person_1" / "capture_fused.bvh").is_file()
+    run = CliRunner().invoke(app, [*args, "--person", "7"])
+    assert run.exit_code == 1 and "person 7 does not exist: 2 people" in run.output
+
+
+def test_deeplabcut_files_of_several_animals(tmp_path: Path) -> None:
+    truth, cams = people(), cameras()
+    write_toml_rig(cams, tmp_path / "rig.toml")
+    files = []
+    for v, view in enumerate(views(truth, cams)):  # slots "ind1".."ind3", filled in file order
+        head = ["scorer"] + ["DLC"] * 3 * 16 * 3
+        inds = ["individuals"] + [f"ind{i}" for i in range(1, 4) for _ in range(16 * 3)]
+        parts = ["bodyparts"] + [n for _ in range(3) for n in LAYOUT for _ in range(3)]
+        coords = ["coords"] + ["x", "y", "likelihood"] * 16 * 3
+        rows = [head, inds, parts, coords]
+        for n, p in zip(view.frames, view.people, strict=True):
+            cells = [f"{x:.4f}" for q in p for x in q.reshape(-1).tolist()]
+            rows.append([str(n), *cells, *[""] * (3 * 16 * 3 - len(cells))])
+        path = tmp_path / f"cam{v}DLC_resnet50.csv"
+        path.write_text("\n".join(",".join(r) for r in rows) + "\n")
+        files.append(path)
+    result = fuse_people(tmp_path / "rig.toml", files, person=1, method="none", fps=30.0)[1]
+    ok = result.valid
+    assert int(ok.sum()) == T - 3
+    assert float((result.triangulated[ok] - truth[1][ok]).norm(dim=-1).median()) < 10.0
 
 
 def test_layout_resolution() -> None:
@@ -140,6 +187,11 @@ def test_layout_resolution() -> None:
         resolve_layout_of([PeopleFrames([0], [torch.zeros(1, 17, 3)], None, "c")], "body25b")
     with pytest.raises(ValueError, match="different keypoint counts"):
         resolve_layout_of([whole, dlc], "auto")
+    # HALPE-26 names its hip midpoint and neck: the skeleton's root and neck are those keypoints
+    kmap = keypoint_map("halpe26", "totalcapture16")
+    for joint, source in (("root", ("Hip",)), ("neck", ("Neck",)), ("lkne", ("LKnee",))):
+        assert tuple(kmap.layout[i] for i in kmap.sources[SKEL.index(joint)]) == source
+    assert len(keypoint_map("wholebody", "human36m17").layout) == 23
 
 
 def test_pose2sim_demo_main_subject_and_a_bystander(pose2sim_demo: Path) -> None:

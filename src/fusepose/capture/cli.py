@@ -21,7 +21,8 @@ def fuse(
     keypoints: Annotated[
         list[Path],
         typer.Argument(help="OpenPose JSON folders, one per camera in the rig's order (or one "
-                            "folder holding one sub-folder per camera)"),
+                            "folder holding one sub-folder per camera); MMPose JSON files or "
+                            "folders, DeepLabCut CSV files"),
     ],
     out: Annotated[Path, typer.Option("--out", "-o", help="output folder")] = Path("fusepose_out"),
     imu: Annotated[Path | None, typer.Option("--imu", help="IMU orientation CSV")] = None,
@@ -37,17 +38,36 @@ def fuse(
     fps: Annotated[float, typer.Option(help="camera frame rate (frame n at n / fps s)")] = 30.0,
     imu_time_offset: Annotated[float, typer.Option(help="IMU clock minus camera clock, s")] = 0.0,
     robust: Annotated[bool, typer.Option(help="robust triangulation")] = True,
+    person: Annotated[str | None, typer.Option(
+        help="several people: associate them across views and over time, fuse person N (0: the "
+             "one seen longest) or 'all' (each into OUT/person_N)")] = None,
+    input_format: Annotated[str, typer.Option(
+        "--format", help="detections: auto, openpose, mmpose or deeplabcut (layout: the file's "
+                         "own unless --layout is given)")] = "auto",
 ) -> None:
     """Fuse a capture: 2D detections + camera rig (+ IMU files) -> 3D poses and exports."""
     from fusepose.capture.pipeline import fuse_capture
+    from fusepose.capture.sources import detect_format, fuse_people
 
     if method != "none" and (imu is None or calibration is None):
         raise typer.BadParameter(f"--method {method} needs --imu and --calibration "
                                  "(or use --method none)")
     try:
-        result = fuse_capture(rig, keypoints, imu, calibration, skeleton=skeleton, method=method,
-                              threshold=threshold, robust=robust, layout=layout, fps=fps,
-                              imu_time_offset=imu_time_offset)
+        if person is not None or input_format != "auto" or detect_format(keypoints[0]) != "openpose":
+            results = fuse_people(
+                rig, keypoints, person if person is not None else 0, input_format=input_format,
+                layout=layout if layout != "body25b" or input_format == "openpose" else "auto",
+                imu_csv=imu, calibration=calibration, skeleton=skeleton, method=method,
+                threshold=threshold, robust=robust, fps=fps, imu_time_offset=imu_time_offset)
+            if person == "all":
+                for n, r in results.items():
+                    typer.echo(f"person {n}: {r.save(out / f'person_{n}', fps=fps)['npz']}")
+                return
+            result = next(iter(results.values()))
+        else:
+            result = fuse_capture(rig, keypoints, imu, calibration, skeleton=skeleton,
+                                  method=method, threshold=threshold, robust=robust,
+                                  layout=layout, fps=fps, imu_time_offset=imu_time_offset)
     except ValueError as e:
         typer.echo(f"error: {e}", err=True)
         raise typer.Exit(code=1) from None

@@ -36,6 +36,9 @@ def detect_format(path: str | PathLike[str]) -> str:
         return "deeplabcut"
     if path.is_dir():
         first = next(iter(sorted(path.glob("*.json"))), None)
+        subs = sorted(p for p in path.iterdir() if p.is_dir())
+        if first is None and subs:  # one folder per camera inside
+            return detect_format(subs[0])
         if first is None:
             raise ValueError(f"keypoints folder {path} holds no .json files")
         try:
