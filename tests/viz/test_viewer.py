@@ -89,10 +89,10 @@ FLAGS = [
 ]
 
 
-def run_chromium(page: Path, *args: str) -> subprocess.CompletedProcess:
+def run_chromium(page: Path, *args: str, hash: str = "") -> subprocess.CompletedProcess:
     with tempfile.TemporaryDirectory() as profile:
         return subprocess.run(
-            [CHROMIUM, *FLAGS, f"--user-data-dir={profile}", *args, page.resolve().as_uri()],
+            [CHROMIUM, *FLAGS, f"--user-data-dir={profile}", *args, page.resolve().as_uri() + hash],
             capture_output=True,
             text=True,
             timeout=120,
@@ -133,6 +133,9 @@ def test_headless_chromium_draws_both_skeletons_without_errors(tmp_path: Path) -
     assert count((74, 168, 255)) > 1500
     assert count((240, 160, 48)) > 200
     assert count((255, 59, 107)) > 100
+    # viewer.html#frame=N opens at frame N (the label says so, and that it is an IMU frame)
+    dom = run_chromium(page, "--dump-dom", hash="#frame=7").stdout
+    assert re.search(r'<span id="label">frame 7  \(0\.233 s\)  8 / 40  IMU</span>', dom), dom[-3000:]
     # a broken script is caught: the same page with a typo reports an error
     broken = tmp_path / "broken.html"
     broken.write_text(page.read_text().replace("drawGrid(W, H);", "drawGrd(W, H);"))

@@ -4,7 +4,8 @@
 no network fetch, no library; the page draws with a 2D canvas and its own perspective projection.
 It has play/pause (and space), a timeline slider, orbit (drag) and zoom (wheel), the triangulated
 skeleton under the fused one, the bones the IMUs replaced drawn in red and the frames where any
-did marked on a timeline strip (frames without a fused joint are marked grey below it). The page
+did marked on a timeline strip (frames without a fused joint are marked grey below it);
+``viewer.html#frame=N`` opens at frame number ``N``. The page
 sets ``document.title`` to ``ERROR: ...`` on any script error and ``body[data-status]`` to
 ``"ok"`` once drawn (what the headless-browser test reads).
 """
