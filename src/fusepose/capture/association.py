@@ -204,23 +204,30 @@ def associate_people(
     per_frame: list[list[torch.Tensor]] = []  # per frame: per person (V, K, 3) raw or NaN rows
     centres: list[torch.Tensor] = []
     counts = torch.zeros(len(frames), V, dtype=torch.long)
+    # every detection of a camera undistorted at once: (x, y) undistorted, confidence (or 0)
+    clean: list[dict[int, torch.Tensor]] = []
+    for v in range(V):
+        dets = [index[v].get(n, empty) for n in frames]
+        flat = torch.cat([empty, *dets])
+        ok = (flat[..., 2] >= min_confidence) & torch.isfinite(flat).all(-1)
+        uv = cams[v].undistort_points(torch.where(ok[..., None], flat[..., :2], 0.0))
+        und = torch.cat([uv, torch.where(ok, flat[..., 2], 0.0)[..., None]], -1)
+        clean.append(dict(zip(frames, und.split([d.shape[0] for d in dets]), strict=True)))
     for t, n in enumerate(frames):
         dets = [index[v].get(n, empty) for v in range(V)]
-        raw, und, conf, nodes = [], [], [], []
-        for v, d in enumerate(dets):
-            counts[t, v] = d.shape[0]
-            ok = (d[..., 2] >= min_confidence) & torch.isfinite(d).all(-1)
-            raw.append(d)
-            und.append(cams[v].undistort_points(torch.where(ok[..., None], d[..., :2], 0.0)))
-            conf.append(torch.where(ok, d[..., 2], 0.0))
-            nodes += [(v, p) for p in range(d.shape[0])]
+        und = [clean[v][n] for v in range(V)]
+        conf = [u[..., 2] for u in und]
+        nodes = [(v, p) for v, d in enumerate(dets) for p in range(d.shape[0])]
+        counts[t] = torch.tensor([d.shape[0] for d in dets])
         cost = torch.full((len(nodes), len(nodes)), torch.inf, dtype=torch.float64)
         start = [0]
         for d in dets:
             start.append(start[-1] + d.shape[0])
         for (a, b), Fab in F.items():
             if dets[a].shape[0] and dets[b].shape[0]:
-                c = epipolar_costs(und[a], conf[a], und[b], conf[b], Fab, min_common)
+                c = epipolar_costs(
+                    und[a][..., :2], conf[a], und[b][..., :2], conf[b], Fab, min_common
+                )
                 cost[start[a] : start[a + 1], start[b] : start[b + 1]] = c
                 cost[start[b] : start[b + 1], start[a] : start[a + 1]] = c.T
         seen = [c > 0 for c in conf]
@@ -229,28 +236,21 @@ def associate_people(
             for g in _groups(nodes, cost, seen, max_epipolar_px)
             if len({nodes[i][0] for i in g}) >= 2
         ]
-        frame_people = []
+        frame_people, frame_clean = [], []
         for g in people:
             full = torch.full((V, K, 3), torch.nan, dtype=torch.float64)
             full[..., 2] = 0.0
+            good = torch.zeros(V, K, 3, dtype=torch.float64)
             for i in g:  # parts of one person in a view: each keypoint from the more confident
                 v, p = nodes[i]
-                take = conf[v][p] > torch.where(torch.isfinite(full[v, :, 2]), full[v, :, 2], 0.0)
-                full[v] = torch.where(take[:, None], raw[v][p], full[v])
+                take = conf[v][p] > good[v, :, 2]
+                full[v] = torch.where(take[:, None], dets[v][p], full[v])
+                good[v] = torch.where(take[:, None], und[v][p], good[v])
             frame_people.append(full)
+            frame_clean.append(good)
         if frame_people:
-            stack = torch.stack(frame_people)  # (G, V, K, 3)
-            ok = (stack[..., 2] >= min_confidence) & torch.isfinite(stack).all(-1)
-            uv = torch.stack(
-                [
-                    cams[v].undistort_points(
-                        torch.where(ok[:, v, :, None], stack[:, v, :, :2], 0.0)
-                    )
-                    for v in range(V)
-                ],
-                dim=1,
-            )
-            X = triangulate(uv, P, torch.where(ok, stack[..., 2], 0.0))
+            good = torch.stack(frame_clean)  # (G, V, K, 3)
+            X = triangulate(good[..., :2], P, good[..., 2])
             centres.append(X.nanmean(dim=-2))
         else:
             centres.append(torch.zeros(0, 3, dtype=torch.float64))

@@ -70,7 +70,7 @@ def write_outputs(
             name=f"{stem}_angles",
             comments=[
                 f"fusepose joint angles: {root}_tx/ty/tz the root position in metres "
-                "(world axes of the camera calibration, z up); <joint>_x/_y/_z the "
+                "(world axes of the camera calibration); <joint>_x/_y/_z the "
                 f"intrinsic {EULER_ORDER} Euler angles in degrees of each bone's local "
                 "rotation L_j (rest T-pose axes: x right, y forward, z up)"
             ],
