@@ -14,8 +14,10 @@ import torch
 from fusepose.capture.association import associate_people, fundamental_matrix
 from fusepose.capture.keypoints import keypoint_map
 from fusepose.capture.sources import fuse_people, read_people, read_views, resolve_layout_of
+from fusepose.data.bvh import read_bvh
 from fusepose.io.people import PeopleFrames
 from fusepose.io.rigs import write_toml_rig
+from fusepose.io.trc import read_trc
 from fusepose.kinematics import forward_kinematics
 from fusepose.rotations import quat_identity
 from fusepose.skeleton import Skeleton
@@ -147,10 +149,17 @@ def test_every_person_fused_from_files(tmp_path: Path) -> None:
         "--out",
         str(tmp_path / "out"),
     ]
-    run = CliRunner().invoke(app, [*args, "--person", "all"])
+    run = CliRunner().invoke(
+        app, [*args, "--person", "all", "--trc-markers", "pose2sim", "--bvh-unit", "m"]
+    )
     assert run.exit_code == 0, run.output
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["person_0", "person_1"]
-    assert (tmp_path / "out" / "person_1" / "capture_fused.bvh").is_file()
+    one = tmp_path / "out" / "person_1"
+    assert "RKnee" in read_trc(one / "capture_fused.trc").names
+    bvh = read_bvh(one / "capture_fused.bvh", scale_to_mm="m", up="+y", forward="-z")
+    assert float((bvh.positions[0, 0].double() - results[1].fused[0, 0]).norm()) < 1e-3
+    run = CliRunner().invoke(app, [*args, "--bvh-unit", "inch"])
+    assert run.exit_code != 0 and "--bvh-unit must be cm, m or mm" in run.output
     run = CliRunner().invoke(app, [*args, "--person", "7"])
     assert run.exit_code == 1 and "person 7 does not exist: 2 people" in run.output
 

@@ -3,8 +3,9 @@
     fusepose fuse calib.toml pose/cam1_json pose/cam2_json ... --imu imu.csv \\
         --calibration imu_calib.toml --out results/ --method kinefuse --fps 60
 
-Writes ``capture_fused.csv``, ``capture_triangulated.csv``, ``capture.npz``, ``capture.json`` and
-``capture_fused.trc`` into the output folder and prints the diagnostics.
+Writes ``capture_fused.csv``, ``capture_triangulated.csv``, ``capture.npz``, ``capture.json``,
+``capture_fused.trc``, ``capture_angles.mot``, ``capture_fused.bvh`` and ``capture_viewer.html``
+into the output folder (docs/capture-formats.md) and prints the diagnostics.
 """
 
 from __future__ import annotations
@@ -44,6 +45,10 @@ def fuse(
     input_format: Annotated[str, typer.Option(
         "--format", help="detections: auto, openpose, mmpose or deeplabcut (layout: the file's "
                          "own unless --layout is given)")] = "auto",
+    trc_markers: Annotated[str, typer.Option(
+        help="TRC marker names: joints (the skeleton's) or pose2sim (Pose2Sim's marker set)")
+    ] = "joints",
+    bvh_unit: Annotated[str, typer.Option(help="BVH length unit: cm, m or mm")] = "cm",
 ) -> None:
     """Fuse a capture: 2D detections + camera rig (+ IMU files) -> 3D poses and exports."""
     from fusepose.capture.pipeline import fuse_capture
@@ -52,6 +57,12 @@ def fuse(
     if method != "none" and (imu is None or calibration is None):
         raise typer.BadParameter(f"--method {method} needs --imu and --calibration "
                                  "(or use --method none)")
+    if trc_markers not in ("joints", "pose2sim"):
+        raise typer.BadParameter(f"--trc-markers must be joints or pose2sim, got {trc_markers!r}")
+    if bvh_unit not in ("cm", "m", "mm"):
+        raise typer.BadParameter(f"--bvh-unit must be cm, m or mm, got {bvh_unit!r}")
+    saving = {"fps": fps, "trc_markers": None if trc_markers == "joints" else trc_markers,
+              "bvh_unit": bvh_unit}
     try:
         if person is not None or input_format != "auto" or detect_format(keypoints[0]) != "openpose":
             results = fuse_people(
@@ -61,17 +72,17 @@ def fuse(
                 threshold=threshold, robust=robust, fps=fps, imu_time_offset=imu_time_offset)
             if person == "all":
                 for n, r in results.items():
-                    typer.echo(f"person {n}: {r.save(out / f'person_{n}', fps=fps)['npz']}")
+                    typer.echo(f"person {n}: {r.save(out / f'person_{n}', **saving)['npz']}")
                 return
             result = next(iter(results.values()))
         else:
             result = fuse_capture(rig, keypoints, imu, calibration, skeleton=skeleton,
                                   method=method, threshold=threshold, robust=robust,
                                   layout=layout, fps=fps, imu_time_offset=imu_time_offset)
+        written = result.save(out, **saving)
     except ValueError as e:
         typer.echo(f"error: {e}", err=True)
         raise typer.Exit(code=1) from None
-    written = result.save(out, fps=fps)
     summary = {k: v for k, v in result.diagnostics.items() if k != "frames_without_detection"}
     typer.echo(json.dumps(summary, indent=1))
     for kind, path in written.items():
