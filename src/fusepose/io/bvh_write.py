@@ -25,6 +25,7 @@ import roma
 import torch
 
 from fusepose.io.atomic import atomic_write_text
+from fusepose.kinematics import inverse_kinematics
 from fusepose.rotations import quat_apply, quat_conj, quat_mul
 from fusepose.skeleton import Skeleton
 
@@ -115,8 +116,6 @@ def write_bvh(
     A rotation or root position missing in a frame (NaN) is held from the last frame that had
     it (the first such frame before it); one never seen is the identity (root at the origin).
     """
-    from fusepose.kinematics import inverse_kinematics
-
     if unit not in BVH_UNITS:
         raise ValueError(f"unit must be one of {sorted(BVH_UNITS)}, got {unit!r}")
     if not fps > 0:
