@@ -3,6 +3,8 @@ marker names), BVH and MOT round trips, the viewer page. Run with ``-s`` for the
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -17,20 +19,21 @@ from helpers import assert_close
 FPS = 60.0
 
 
-@pytest.fixture(scope="module")
-def saved(tmp_path_factory: pytest.TempPathFactory):
-    """The demo fused once (``method="none"``) and saved with every export."""
-    from conftest import SHARED_DATA
+_SAVED: dict[Path, tuple] = {}
 
-    root = SHARED_DATA / "multiview" / "pose2sim_demo"
-    if not root.is_dir():
-        pytest.skip(f"{root} is absent (fresh clone)")
-    dirs = [root / "pose" / f"cam{v}_json" for v in range(1, 5)]
-    result = fuse_capture(
-        root / "calibration" / "Calib_qualisys.toml", dirs, method="none", fps=FPS
-    )
-    out = tmp_path_factory.mktemp("demo_out")
-    return root, result, result.save(out, fps=FPS, trc_markers="pose2sim", bvh_unit="m")
+
+@pytest.fixture
+def saved(pose2sim_demo: Path, tmp_path_factory: pytest.TempPathFactory):
+    """The demo fused once (``method="none"``) and saved with every export (cached: the tests
+    share it)."""
+    if pose2sim_demo not in _SAVED:
+        dirs = [pose2sim_demo / "pose" / f"cam{v}_json" for v in range(1, 5)]
+        rig = pose2sim_demo / "calibration" / "Calib_qualisys.toml"
+        result = fuse_capture(rig, dirs, method="none", fps=FPS)
+        out = tmp_path_factory.mktemp("demo_out")
+        written = result.save(out, fps=FPS, trc_markers="pose2sim", bvh_unit="m")
+        _SAVED[pose2sim_demo] = (pose2sim_demo, result, written)
+    return _SAVED[pose2sim_demo]
 
 
 def test_trc_matches_pose2sims_own_file(saved) -> None:
