@@ -7,7 +7,6 @@ import json
 from pathlib import Path
 
 import pytest
-import torch
 
 from fusepose.io.deeplabcut import canonical_names, read_deeplabcut_csv
 from fusepose.io.errors import FormatError
