@@ -135,7 +135,8 @@ def test_headless_chromium_draws_both_skeletons_without_errors(tmp_path: Path) -
     assert count((255, 59, 107)) > 100
     # viewer.html#frame=N opens at frame N (the label says so, and that it is an IMU frame)
     dom = run_chromium(page, "--dump-dom", hash="#frame=7").stdout
-    assert re.search(r'<span id="label">frame 7  \(0\.233 s\)  8 / 40  IMU</span>', dom), dom[-3000:]
+    label = re.search(r'<span id="label">(.*?)</span>', dom)
+    assert label is not None and label.group(1) == "frame 7  (0.233 s)  8 / 40  IMU", dom[-3000:]
     # a broken script is caught: the same page with a typo reports an error
     broken = tmp_path / "broken.html"
     broken.write_text(page.read_text().replace("drawGrid(W, H);", "drawGrd(W, H);"))
