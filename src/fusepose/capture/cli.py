@@ -9,8 +9,9 @@ from the capture itself (:mod:`fusepose.capture.imu_step`); the offsets found ar
 
 Every option can come from a ``fuse.toml`` (``--config``, :mod:`fusepose.capture.config`); the
 flags given override it. Writes ``capture_fused.csv``, ``capture_triangulated.csv``,
-``capture.npz``, ``capture.json``, ``capture_fused.trc`` and the resolved ``fuse.toml`` into the
-output folder and prints the diagnostics. Warnings print as one ``warning: ...`` line each.
+``capture.npz``, ``capture.json``, ``capture_fused.trc``, ``capture_angles.mot``,
+``capture_fused.bvh``, ``capture_viewer.html`` (docs/capture-formats.md) and the resolved
+``fuse.toml`` into the output folder and prints the diagnostics. Warnings print as one ``warning: ...`` line each.
 """
 
 from __future__ import annotations
@@ -31,7 +32,8 @@ def fuse(
     keypoints: Annotated[
         list[Path] | None,
         typer.Argument(help="OpenPose JSON folders, one per camera in the rig's order (or one "
-                            "folder holding one sub-folder per camera)"),
+                            "folder holding one sub-folder per camera); MMPose JSON files or "
+                            "folders, DeepLabCut CSV files"),
     ] = None,
     config: Annotated[
         Path | None, typer.Option("--config", help="fuse.toml holding any of these options")
@@ -91,6 +93,16 @@ def fuse(
     fit: Annotated[str | None, typer.Option(
         help="skeleton fit to the vision joints: ik (canonical, the paper's) or lsq (least "
              "squares)")] = None,
+    person: Annotated[str | None, typer.Option(
+        help="several people: associate them across views and over time, fuse person N (0: the "
+             "one seen longest) or 'all' (each into OUT/person_N)")] = None,
+    input_format: Annotated[str | None, typer.Option(
+        "--format", help="detections: auto, openpose, mmpose or deeplabcut (layout: the file's "
+                         "own unless --layout is given)")] = None,
+    trc_markers: Annotated[str | None, typer.Option(
+        help="TRC marker names: joints (the skeleton's) or pose2sim (Pose2Sim's marker set)")
+    ] = None,
+    bvh_unit: Annotated[str | None, typer.Option(help="BVH length unit: cm, m or mm")] = None,
 ) -> None:
     """Fuse a capture: 2D detections + camera rig (+ IMU files) -> 3D poses and exports."""
     from fusepose.capture.config import read_config, resolve_options, write_config
@@ -111,17 +123,30 @@ def fuse(
     if opts["method"] != "none" and (opts["imu"] is None or opts["calibration"] is None):
         raise typer.BadParameter(f"--method {opts['method']} needs --imu and --imu-calibration "
                                  "(a file or 'auto'; or use --method none)")
+    if opts["trc_markers"] not in ("joints", "pose2sim"):
+        raise typer.BadParameter(f"--trc-markers must be joints or pose2sim, got {opts['trc_markers']!r}")
+    if opts["bvh_unit"] not in ("cm", "m", "mm"):
+        raise typer.BadParameter(f"--bvh-unit must be cm, m or mm, got {opts['bvh_unit']!r}")
+    out = Path(opts["out"])
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            result = _run(opts)
+            results = _run(opts)
+            if opts["person"] == "all":
+                for n, r in results.items():
+                    saved = r.save(out / f"person_{n}", **_saving(opts, r))
+                    typer.echo(f"person {n}: {saved['npz']}")
+                write_config(out / "fuse.toml", opts)
+                _echo_warnings(caught)
+                return
+            result = next(iter(results.values()))
+            written = result.save(out, **_saving(opts, result))
         except ValueError as e:
             _echo_warnings(caught)
             typer.echo(f"error: {e}", err=True)
             raise typer.Exit(code=1) from None
     _echo_warnings(caught)
-    written = result.save(opts["out"], fps=result.diagnostics["fps"])
-    written["config"] = write_config(Path(opts["out"]) / "fuse.toml", opts)
+    written["config"] = write_config(out / "fuse.toml", opts)
     summary = {k: v for k, v in result.diagnostics.items()
                if k not in ("frames_without_detection", "warnings", "imu_calibration")}
     typer.echo(json.dumps(summary, indent=1))
@@ -131,15 +156,23 @@ def fuse(
         typer.echo(f"{kind}: {path}")
 
 
-def _run(opts: dict[str, Any]):
-    """``fuse_capture`` with the resolved options."""
+def _saving(opts: dict[str, Any], result) -> dict[str, Any]:
+    """The export options of :meth:`CaptureResult.save`."""
+    markers = None if opts["trc_markers"] == "joints" else opts["trc_markers"]
+    return {"fps": result.diagnostics["fps"], "trc_markers": markers, "bvh_unit": opts["bvh_unit"]}
+
+
+def _run(opts: dict[str, Any]) -> dict[int, Any]:
+    """``{person: CaptureResult}`` of the resolved options: ``fuse_capture`` of the one person
+    of OpenPose folders, or :func:`fusepose.capture.sources.fuse_people` of several people or
+    other formats."""
     import torch
 
     from fusepose.capture.pipeline import fuse_capture
+    from fusepose.capture.sources import detect_format, fuse_people
 
     lengths = opts["bone_lengths"]
-    return fuse_capture(
-        opts["rig"], opts["keypoints"], opts["imu"], opts["calibration"],
+    options = dict(
         skeleton=opts["skeleton"], method=opts["method"], threshold=opts["threshold"],
         robust=opts["robust"], layout=opts["layout"], fps=opts["fps"],
         imu_time_offset=opts["imu_time_offset"], imus=opts["imus"],
@@ -153,6 +186,15 @@ def _run(opts: dict[str, Any]):
         max_gap=opts["max_gap"], pelvis_imu=opts["pelvis_imu"], check_order=opts["check_order"],
         fit=opts["fit"],
     )
+    person, fmt, keypoints = opts["person"], opts["input_format"], opts["keypoints"]
+    if person is None and fmt == "auto" and detect_format(keypoints[0]) == "openpose":
+        return {0: fuse_capture(opts["rig"], keypoints, opts["imu"], opts["calibration"], **options)}
+    layout = options.pop("layout")
+    if layout == "body25b" and fmt != "openpose":
+        layout = "auto"
+    return fuse_people(opts["rig"], keypoints, person if person is not None else 0,
+                       layout=layout, input_format=fmt, imu_csv=opts["imu"],
+                       calibration=opts["calibration"], **options)
 
 
 def _off_if_inf(x: float | None) -> float | None:

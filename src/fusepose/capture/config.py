@@ -58,6 +58,10 @@ OPTIONS: dict[str, tuple[str, Any]] = {
     "pelvis_imu": ("str", None),
     "check_order": ("bool", True),
     "fit": ("str", "ik"),
+    "person": ("str", None),
+    "input_format": ("str", "auto"),
+    "trc_markers": ("str", "joints"),
+    "bvh_unit": ("str", "cm"),
 }
 
 

@@ -68,6 +68,7 @@ from fusepose.capture.keypoints import (
     map_keypoints,
     read_openpose_folders,
 )
+from fusepose.capture.outputs import OUTPUT_FORMATS, rotation_arrays, write_outputs
 from fusepose.evaluation.metrics import bone_length_std
 from fusepose.fusion import kine_fuse, naive_fuse
 from fusepose.geometry.cameras import Camera, stack_projections
@@ -132,12 +133,16 @@ class CaptureResult:
     unfiltered: torch.Tensor | None = None
     imu_calibration: ImuCalibration | None = None
 
-    def save(self, out_dir: str | PathLike[str], formats: Sequence[str] = ("csv", "npz", "json", "trc"),
-             fps: float | None = None, stem: str = "capture") -> dict[str, Path]:
+    def save(self, out_dir: str | PathLike[str],
+             formats: Sequence[str] = ("csv", "npz", "json", "trc", *OUTPUT_FORMATS),
+             fps: float | None = None, stem: str = "capture", trc_markers: str | None = None,
+             bvh_unit: str = "cm") -> dict[str, Path]:
         """Write the exports into ``out_dir`` (each file atomically); returns ``{kind: path}``.
 
         ``csv``: ``<stem>_fused.csv`` and ``<stem>_triangulated.csv``; ``npz``, ``json``: every
-        array and the diagnostics; ``trc``: the fused pose (metres, Pose2Sim axes).
+        array (joint rotations and angles included) and the diagnostics; ``trc``: the fused pose
+        (metres, Pose2Sim axes and numbering, ``trc_markers="pose2sim"`` for its marker names);
+        ``mot``, ``bvh``, ``html``: :func:`fusepose.capture.outputs.write_outputs`.
         """
         out = Path(out_dir)
         names = self.skeleton.names
@@ -147,15 +152,16 @@ class CaptureResult:
             "times": self.times, "triangulated": self.triangulated, "fused": self.fused,
             "joint_valid": self.joint_valid, "valid": self.valid, "bone_lengths": self.bone_lengths,
             "rest_pose": self.rest_pose, "imu_bones": list(self.imu_bones),
-            "imu_joints": list(self.imu_joints),
+            "imu_joints": list(self.imu_joints), **rotation_arrays(self),
         }
         for key in ("imu_rotations", "replaced", "angles", *KINEMATIC_ARRAYS):
             if getattr(self, key) is not None:
                 arrays[key] = getattr(self, key)
         written: dict[str, Path] = {}
-        unknown = set(formats) - {"csv", "npz", "json", "trc"}
+        unknown = set(formats) - {"csv", "npz", "json", "trc", *OUTPUT_FORMATS}
         if unknown:
-            raise ValueError(f"unknown export formats {sorted(unknown)}; choose csv, npz, json, trc")
+            raise ValueError(f"unknown export formats {sorted(unknown)}; choose csv, npz, json, "
+                             f"trc, {', '.join(OUTPUT_FORMATS)}")
         if "csv" in formats:
             written["csv"] = export.write_pose_csv(out / f"{stem}_fused.csv", self.fused, names,
                                                    self.frames)
@@ -169,8 +175,9 @@ class CaptureResult:
             written["json"] = export.write_json(out / f"{stem}.json", {**meta, **arrays})
         if "trc" in formats:
             written["trc"] = export.write_trc(out / f"{stem}_fused.trc", self.fused, names,
-                                              self.frames, rate=fps)
+                                              self.frames, rate=fps, markers=trc_markers)
         written.update(self._save_imu_calibration(out, stem))
+        written.update(write_outputs(self, out, formats, fps, stem, bvh_unit))
         return written
 
     def _save_imu_calibration(self, out: Path, stem: str) -> dict[str, Path]:
@@ -261,7 +268,7 @@ def run_imu_step(
 
 def fuse_capture(
     rig_file: str | PathLike[str],
-    keypoints_dirs: str | PathLike[str] | Sequence[str | PathLike[str]],
+    keypoints_dirs: str | PathLike[str] | Sequence[str | PathLike[str]] | CaptureDetections,
     imu_csv: str | PathLike[str] | None = None,
     calibration: str | PathLike[str] | None = None,
     skeleton: str | Skeleton = "totalcapture16",
@@ -296,7 +303,9 @@ def fuse_capture(
     Args:
         rig_file: camera calibration (``.toml`` or ``.cal``).
         keypoints_dirs: one OpenPose JSON folder per camera, in the rig's camera order (a single
-            folder holding one sub-folder per camera is accepted too).
+            folder holding one sub-folder per camera is accepted too), or detections read already
+            (:class:`CaptureDetections`, e.g. one person of :mod:`fusepose.capture.sources`;
+            their own layout is used).
         imu_csv, calibration: the IMU orientations (a CSV, :mod:`fusepose.capture.imu_files`, or
             a folder of Xsens exports with ``imu_map``) and their offsets file, or
             ``calibration="auto"`` to find the offsets from the capture
@@ -357,11 +366,16 @@ def fuse_capture(
         raise ValueError(f"method={method!r} needs imu_csv and calibration (or use method='none')")
     skel = Skeleton.preset(skeleton) if isinstance(skeleton, str) else skeleton
     cameras = read_rig(rig_file)
-    dirs = [keypoints_dirs] if isinstance(keypoints_dirs, str | PathLike) else list(keypoints_dirs)
-    if len(dirs) == 1 and not list(Path(dirs[0]).glob("*.json")):
-        dirs = sorted(p for p in Path(dirs[0]).iterdir() if p.is_dir())
-    kmap = keypoint_map(layout, skel, keypoints_map)
-    det = read_openpose_folders(dirs, kmap.layout, select=select)
+    if isinstance(keypoints_dirs, CaptureDetections):  # read already (fusepose.capture.sources)
+        det = keypoints_dirs
+        kmap = keypoint_map(det.layout, skel, keypoints_map)
+        dirs = list(det.cameras)
+    else:
+        dirs = [keypoints_dirs] if isinstance(keypoints_dirs, str | PathLike) else list(keypoints_dirs)
+        if len(dirs) == 1 and not list(Path(dirs[0]).glob("*.json")):
+            dirs = sorted(p for p in Path(dirs[0]).iterdir() if p.is_dir())
+        kmap = keypoint_map(layout, skel, keypoints_map)
+        det = read_openpose_folders(dirs, kmap.layout, select=select)
     if frame_times is None:  # detections read from files that carry timestamps
         frame_times = getattr(det, "times", None)
     fps = resolve_fps(fps, frame_times)
