@@ -1,10 +1,13 @@
 """Shared test fixtures."""
 
+import os
 from pathlib import Path
 
 import pytest
 
-SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+#: ``../shared/data`` next to the repository, or ``$FUSEPOSE_SHARED_DATA`` (a worktree elsewhere).
+SHARED_DATA = Path(os.environ.get("FUSEPOSE_SHARED_DATA")
+                   or Path(__file__).resolve().parents[1].parent / "shared" / "data")
 
 
 @pytest.fixture

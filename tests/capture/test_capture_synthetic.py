@@ -182,4 +182,4 @@ def test_cli_fuse_writes_the_exports(capture, tmp_path: Path) -> None:
     res = CliRunner().invoke(app, args)  # kinefuse without IMU files
     assert res.exit_code != 0 and "--imu" in res.output
     res = CliRunner().invoke(app, [*args[:-4], "--method", "none"])  # BODY_25B is not 16 keypoints
-    assert res.exit_code == 1 and "16 keypoints per person, layout has 25" in res.output
+    assert res.exit_code == 2 and "16 keypoints per person, layout has 25" in res.output

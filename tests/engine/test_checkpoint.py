@@ -46,7 +46,7 @@ def test_damaged_checkpoint_is_refused(tmp_path, damage):
         load_checkpoint(tmp_path / "nope.pt")
 
 
-def test_resume_refuses_a_corrupted_latest_and_keeps_the_previous(tmp_path):
+def test_resume_refuses_a_corrupted_named_checkpoint_and_keeps_the_previous(tmp_path):
     cfg = override(preset("studio-quick"), [
         "progress=false", "data.source=synthetic", "optim.steps=6", "data.num_train=128", "data.num_test=32",
         "optim.batch_size=32", "checkpoint_every=2", "model.fuse_hidden=16",
@@ -56,7 +56,11 @@ def test_resume_refuses_a_corrupted_latest_and_keeps_the_previous(tmp_path):
     previous, latest = list_checkpoints(tmp_path / "checkpoints")
     latest.write_bytes(latest.read_bytes()[:-100])
     with pytest.raises(CheckpointError, match="truncated"):
-        run_training(cfg, resume="auto")
+        run_training(cfg, resume=latest)  # an explicit checkpoint is never replaced
     assert load_checkpoint(previous)["step"] == 2
     resumed = run_training(cfg, resume=previous)  # the good one still works
     assert resumed.step == 6
+    for p in list_checkpoints(tmp_path / "checkpoints"):
+        p.write_bytes(b"garbage")
+    with pytest.raises(CheckpointError, match="verifies"):
+        run_training(cfg, resume="auto")  # nothing to fall back on

@@ -37,21 +37,27 @@ def fuse(
     fps: Annotated[float, typer.Option(help="camera frame rate (frame n at n / fps s)")] = 30.0,
     imu_time_offset: Annotated[float, typer.Option(help="IMU clock minus camera clock, s")] = 0.0,
     robust: Annotated[bool, typer.Option(help="robust triangulation")] = True,
+    imu_time_unit: Annotated[str, typer.Option(
+        help="unit of the IMU CSV's time column: s, ms or us")] = "s",
+    overwrite: Annotated[bool, typer.Option(
+        "--overwrite", help="write into a non-empty --out folder fusepose did not write")] = False,
 ) -> None:
     """Fuse a capture: 2D detections + camera rig (+ IMU files) -> 3D poses and exports."""
+    from fusepose._cli_errors import user_errors
     from fusepose.capture.pipeline import fuse_capture
+    from fusepose.io.folders import check_output_folder
 
     if method != "none" and (imu is None or calibration is None):
         raise typer.BadParameter(f"--method {method} needs --imu and --calibration "
                                  "(or use --method none)")
-    try:
+    with user_errors():
+        if not fps > 0 or fps == float("inf"):
+            raise ValueError(f"--fps {fps}: the camera frame rate must be a positive number")
+        check_output_folder(out, overwrite, "--out")
         result = fuse_capture(rig, keypoints, imu, calibration, skeleton=skeleton, method=method,
                               threshold=threshold, robust=robust, layout=layout, fps=fps,
-                              imu_time_offset=imu_time_offset)
-    except ValueError as e:
-        typer.echo(f"error: {e}", err=True)
-        raise typer.Exit(code=1) from None
-    written = result.save(out, fps=fps)
+                              imu_time_offset=imu_time_offset, imu_time_unit=imu_time_unit)
+        written = result.save(out, fps=fps)
     summary = {k: v for k, v in result.diagnostics.items() if k != "frames_without_detection"}
     typer.echo(json.dumps(summary, indent=1))
     for kind, path in written.items():

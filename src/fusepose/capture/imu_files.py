@@ -43,6 +43,7 @@ import torch
 from fusepose._checks import check_last_dims
 from fusepose.io.atomic import atomic_write_text
 from fusepose.io.errors import FormatError
+from fusepose.io.text import read_text
 from fusepose.io.toml import parse_toml
 from fusepose.rotations import quat_slerp
 from fusepose.skeleton import Skeleton
@@ -80,15 +81,24 @@ def _bones_from_header(header: list[str], path: Path) -> tuple[str, ...]:
     return tuple(bones)
 
 
-def read_imu_csv(path: str | PathLike[str], dtype: torch.dtype = torch.float64) -> ImuStream:
+#: Seconds per unit of the ``time`` column (``time_unit`` of :func:`read_imu_csv`).
+TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6}
+
+
+def read_imu_csv(path: str | PathLike[str], dtype: torch.dtype = torch.float64,
+                 time_unit: str = "s") -> ImuStream:
     """Read an orientation CSV (module docstring) -> :class:`ImuStream`.
 
     Readings are unit-normalised; a reading whose norm is off by more than 10 % is an error (not
-    a quaternion), as are a zero quaternion, a partly empty group, non-numbers and times that do
-    not increase.
+    a quaternion), as are a zero quaternion, a partly empty group, non-numbers, times that do
+    not increase and a file without readings. ``time_unit`` (``"s"``, ``"ms"``, ``"us"``) is the
+    unit of the ``time`` column; the stream's times are in seconds. A UTF-8 byte-order mark is
+    ignored.
     """
+    if time_unit not in TIME_UNITS:
+        raise ValueError(f"time_unit must be one of {sorted(TIME_UNITS)}, got {time_unit!r}")
     path = Path(path)
-    text = path.read_text(encoding="utf-8")
+    text = read_text(path, "IMU orientation CSV")
     rows = [(n, r) for n, r in enumerate(csv.reader(io.StringIO(text)), start=1)
             if r and not r[0].lstrip().startswith("#") and any(c.strip() for c in r)]
     if not rows:
@@ -134,7 +144,9 @@ def read_imu_csv(path: str | PathLike[str], dtype: torch.dtype = torch.float64) 
                     raise FormatError(f"{path}:{n}:{col}: sensor {bones[k]!r} quaternion has norm "
                                       f"{norm:.3g}, not a unit quaternion (x, y, z, w)")
         quats.append(q)
-    t = torch.tensor([x for x, _ in times], dtype=torch.float64).to(dtype)
+    if not times:
+        raise FormatError(f"{path}:{head_line + 1}:1: no readings after the header")
+    t = (torch.tensor([x for x, _ in times], dtype=torch.float64) * TIME_UNITS[time_unit]).to(dtype)
     q = torch.tensor(quats, dtype=torch.float64).reshape(len(quats), len(bones), 4)
     q = q / torch.linalg.vector_norm(q, dim=-1, keepdim=True)
     return ImuStream(t, bones, q.to(dtype))
@@ -190,7 +202,7 @@ def read_imu_calibration(path: str | PathLike[str],
                          dtype: torch.dtype = torch.float64) -> ImuCalibration:
     """Read a TOML or JSON calibration file (module docstring) -> :class:`ImuCalibration`."""
     path = Path(path)
-    text = path.read_text(encoding="utf-8")
+    text = read_text(path, "IMU calibration file")
     if path.suffix.lower() == ".json":
         try:
             tables = json.loads(text)
@@ -214,7 +226,8 @@ def read_imu_calibration(path: str | PathLike[str],
                 raise FormatError(f"{path}:{lines.get(bone, 1)}:1: sensor {bone!r} has no {key!r}")
             value = table[key]
             if (not isinstance(value, list) or len(value) != 4
-                    or not all(isinstance(v, int | float) and math.isfinite(v) for v in value)):
+                    or not all(isinstance(v, int | float) and not isinstance(v, bool)
+                               and math.isfinite(v) for v in value)):
                 raise FormatError(f"{path}:{line}:1: {bone}.{key} must be 4 numbers [x, y, z, w]")
             norm = math.sqrt(sum(v * v for v in value))
             if abs(norm - 1.0) > 0.1:
@@ -263,6 +276,46 @@ def default_rest_frames(skeleton: Skeleton, rest_pose: torch.Tensor,
     x = torch.zeros_like(bones)
     x[:, 0] = 1.0
     return quat_between(x, bones)
+
+
+# ------------------------------------------------------------------ clocks
+#: Plausible IMU reading rates, Hz: outside, the ``time`` column is in another unit.
+IMU_RATE_RANGE = (1.0, 20000.0)
+
+
+def check_imu_timing(path: str | PathLike[str], times: torch.Tensor,
+                     frame_times: torch.Tensor) -> None:
+    """Refuse IMU readings whose clock cannot be the camera's (``time`` in ms or us read as s).
+
+    Checks: the readings' own rate (the median interval) lies in :data:`IMU_RATE_RANGE`, and
+    at least two readings fall inside the camera frames' time span ``frame_times (T,)`` s (with
+    the clock offset applied) when it has more than two frames: otherwise every frame would be
+    an interpolation between the same two readings.
+
+    Raises:
+        ValueError: naming the file, both rates and the ``--imu-time-unit`` option.
+    """
+    t = times.to(torch.float64)
+    f = frame_times.to(torch.float64).reshape(-1)
+    if t.numel() > 1:
+        dt = float(t.diff().median())
+        rate = 1.0 / dt
+        lo, hi = IMU_RATE_RANGE
+        if not lo <= rate <= hi:
+            guess = "ms" if rate < lo and rate * 1e3 >= lo else "us" if rate < lo else "s"
+            raise ValueError(
+                f"{path}: IMU readings at {rate:.3g} Hz (median interval {dt:.3g} s) is not an "
+                f"IMU rate ({lo:g} to {hi:g} Hz): is the time column in another unit? Try "
+                f"--imu-time-unit {guess} (time_unit={guess!r})")
+    if f.numel() > 2 and t.numel():
+        inside = int(((t >= f.min()) & (t <= f.max())).sum())
+        if inside < 2:
+            fps = (f.numel() - 1) / max(float(f.max() - f.min()), 1e-300)
+            raise ValueError(
+                f"{path}: only {inside} IMU reading(s) at {float(t[0]):.6g}-{float(t[-1]):.6g} s "
+                f"fall inside the camera's {float(f.min()):.6g}-{float(f.max()):.6g} s "
+                f"({f.numel()} frames at {fps:.3g} fps): check --fps, --imu-time-offset and "
+                "--imu-time-unit")
 
 
 # ------------------------------------------------------------------ resampling

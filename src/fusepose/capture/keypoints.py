@@ -241,39 +241,57 @@ def _frame_files(folder: Path) -> dict[int, Path]:
     return out
 
 
-def _choose_people(kp: list[torch.Tensor], select: str) -> torch.Tensor:
-    """One camera's files ``P_t x (P, J, 3)`` -> ``(T, J, 3)`` (NaN rows where nobody).
+def _choose_people(kp: list[torch.Tensor], select: str) -> tuple[torch.Tensor, list[int]]:
+    """One camera's files ``P_t x (P, J, 3)`` -> ``(T, J, 3)`` (NaN rows where nobody), and the
+    frames where the choice switched people.
 
-    ``"confidence"``: the person of highest mean confidence in each file (vectorised over frames).
-    ``"track"``: the first frame's most confident person, then in each frame the person closest
-    (mean pixel distance over keypoints seen in both) to the previous choice; a sequential
-    dependency, so a loop over frames (files are read one by one anyway).
+    A keypoint is seen when its x, y and confidence are finite and the confidence is > 0; a
+    keypoint that is not (NaN, Infinity) counts as missing: it lowers its person's score by its
+    share, it never disqualifies the person or makes them win.
+    ``"confidence"``: the person of highest mean confidence in each file (vectorised over frames);
+    a frame where that person is not the one closest to the previous frame's choice is reported
+    as a switch. ``"track"``: the first frame's most confident person, then in each frame the
+    person closest (mean pixel distance over keypoints seen in both) to the previous choice; a
+    sequential dependency, so a loop over frames (files are read one by one anyway).
     """
     T = len(kp)
     J = max((k.shape[1] for k in kp if k.numel()), default=0)
     Pm = max((k.shape[0] for k in kp), default=0)
     full = torch.full((T, max(Pm, 1), J, 3), torch.nan, dtype=torch.float64)
+    exists = torch.zeros(T, max(Pm, 1), dtype=torch.bool)
     for t, k in enumerate(kp):
         if k.numel():
             full[t, : k.shape[0]] = k
-    seen = full[..., 2] > 0
-    score = torch.where(seen, full[..., 2], 0.0).sum(-1) / J
-    score = torch.where(torch.isfinite(full[..., 2]).all(-1), score, -1.0)
+            exists[t, : k.shape[0]] = True
+    seen = torch.isfinite(full).all(-1) & (full[..., 2] > 0)
+    score = torch.where(seen, full[..., 2], 0.0).sum(-1) / max(J, 1)
+    score = torch.where(exists, score, -1.0)
     best = score.argmax(-1)
+
+    def nearest(t: int | slice, prev: torch.Tensor, prev_seen: torch.Tensor) -> torch.Tensor:
+        """``(..., P)`` mean pixel distance of each person at ``t`` to ``prev (..., J, 3)``."""
+        both = seen[t] & prev_seen[..., None, :]
+        d = (full[t, ..., :2] - prev[..., None, :, :2]).norm(dim=-1)
+        d = torch.where(both, d, 0.0).sum(-1) / both.sum(-1).clamp_min(1)
+        return torch.where(exists[t] & both.any(-1), d, torch.inf)
+
+    switched: list[int] = []
     if select == "track" and Pm > 1:
-        prev = None
+        prev = prev_seen = None
         for t in range(T):
-            real = score[t] >= 0
-            if prev is not None and bool(real.any()):
-                both = seen[t] & (prev[:, 2] > 0)
-                d = (full[t, :, :, :2] - prev[:, :2]).norm(dim=-1)
-                d = torch.where(both, d, 0.0).sum(-1) / both.sum(-1).clamp_min(1)
-                d = torch.where(real & both.any(-1), d, torch.inf)
+            if prev is not None and bool(exists[t].any()):
+                d = nearest(t, prev, prev_seen)
                 if bool(torch.isfinite(d).any()):
                     best[t] = d.argmin()
-            if bool(real.any()):
-                prev = full[t, best[t]]
-    return full[torch.arange(T), best]
+            if bool(exists[t].any()):
+                prev, prev_seen = full[t, best[t]], seen[t, best[t]]
+    elif Pm > 1 and T > 1:
+        steps = torch.arange(T - 1)
+        d = nearest(slice(1, None), full[steps, best[:-1]], seen[steps, best[:-1]])
+        crowd = exists[1:].sum(-1) >= 2
+        moved = crowd & torch.isfinite(d).any(-1) & (d.argmin(-1) != best[1:])
+        switched = (moved.nonzero()[:, 0] + 1).tolist()
+    return full[torch.arange(T), best], switched
 
 
 def read_openpose_folders(
@@ -287,7 +305,9 @@ def read_openpose_folders(
     Frames are matched across cameras by the last number in each file name (``cam01.0042.json``,
     ``name_000000000042_keypoints.json``); the union of the frame numbers is returned. A frame a
     camera lacks, or where it detected nobody, is NaN with confidence 0 and flagged in ``missing``
-    (and, with ``warn``, reported in a warning): no frame is dropped. A keypoint with a
+    (and, with ``warn``, reported in a warning): no frame is dropped. A non-finite value (NaN,
+    Infinity) makes its keypoint missing, not its person; with ``warn``, a frame where the most
+    confident person is not the one closest to the previous choice is reported (a switch). A keypoint with a
     coordinate exactly 0 is missing too: OpenPose writes ``(0, 0, 0)`` for undetected keypoints and
     sometimes ``(0, y, c)`` with ``c > 0`` (seen in the Pose2Sim demo: a nose at ``x = 0``).
 
@@ -311,6 +331,7 @@ def read_openpose_folders(
     points = torch.full((T, V, J, 2), torch.nan, dtype=torch.float64)
     conf = torch.zeros(T, V, J, dtype=torch.float64)
     people = torch.zeros(T, V, dtype=torch.long)
+    switched: dict[str, list[int]] = {}
     for v, by_frame in enumerate(files):
         kp = []
         for t, n in enumerate(frames):
@@ -320,13 +341,22 @@ def read_openpose_folders(
                                   f"has {J}")
             people[t, v] = k.shape[0]
             kp.append(k)
-        chosen = _choose_people(kp, select)
+        chosen, moved = _choose_people(kp, select)
+        if moved:
+            switched[Path(folders[v]).name] = moved
         if chosen.shape[1] == J:
             ok = (torch.isfinite(chosen).all(-1) & (chosen[..., 2] > 0)
                   & (chosen[..., :2] != 0).all(-1))
             points[:, v] = torch.where(ok[..., None], chosen[..., :2], torch.nan)
             conf[:, v] = torch.where(ok, chosen[..., 2], 0.0)
     missing = people == 0
+    if warn and switched:
+        where = "; ".join(f"{cam}: frames {[frames[t] for t in ts[:10]]}"
+                          + (f" and {len(ts) - 10} more" if len(ts) > 10 else "")
+                          for cam, ts in switched.items())
+        warnings.warn(f"the most confident person is not the one closest to the previous "
+                      f"frame's choice (the selection switched people) in {where}; "
+                      "select='track' follows one person", stacklevel=2)
     if warn and bool(missing.any()):
         lost = {Path(folders[v]).name: [frames[t] for t in missing[:, v].nonzero()[:, 0].tolist()]
                 for v in range(V) if bool(missing[:, v].any())}

@@ -25,6 +25,7 @@ the other frames are produced all the same.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from os import PathLike
@@ -35,6 +36,7 @@ import torch
 
 from fusepose.capture import export
 from fusepose.capture.imu_files import (
+    check_imu_timing,
     default_rest_frames,
     read_imu_calibration,
     read_imu_csv,
@@ -51,6 +53,7 @@ from fusepose.fusion import kine_fuse, naive_fuse
 from fusepose.geometry.cameras import Camera, stack_projections
 from fusepose.geometry.triangulation import triangulate
 from fusepose.imu import calibrate, relative_to_rest, resolve_imu_joints
+from fusepose.io.folders import folder_transaction, relocate
 from fusepose.io.rigs import read_toml_rig, read_totalcapture_rig
 from fusepose.skeleton import Skeleton
 
@@ -94,14 +97,25 @@ class CaptureResult:
 
     def save(self, out_dir: str | PathLike[str], formats: Sequence[str] = ("csv", "npz", "json", "trc"),
              fps: float | None = None, stem: str = "capture") -> dict[str, Path]:
-        """Write the exports into ``out_dir`` (each file atomically); returns ``{kind: path}``.
+        """Write the exports into ``out_dir`` as one set; returns ``{kind: path}``.
 
         ``csv``: ``<stem>_fused.csv`` and ``<stem>_triangulated.csv``; ``npz``, ``json``: every
-        array and the diagnostics; ``trc``: the fused pose (metres, Pose2Sim axes).
+        array and the diagnostics; ``trc``: the fused pose (metres, Pose2Sim axes). The set is
+        one transaction (:func:`fusepose.io.folders.folder_transaction`): written into a staging
+        folder that then replaces ``out_dir``'s previous set, so a failure leaves the folder as
+        it was; files of the folder that are not exports are kept.
         """
-        out = Path(out_dir)
-        names = self.skeleton.names
         fps = fps or float(self.diagnostics.get("fps", 30.0))
+        if not math.isfinite(fps) or fps <= 0:
+            raise ValueError(f"fps must be a positive number of frames per second, got {fps}")
+        with folder_transaction(out_dir) as stage:
+            written = self._write_exports(stage, formats, fps, stem)
+        return relocate(written, stage, out_dir)
+
+    def _write_exports(self, out: Path, formats: Sequence[str], fps: float,
+                       stem: str) -> dict[str, Path]:
+        """The files of :meth:`save`, each written atomically into ``out``."""
+        names = self.skeleton.names
         arrays = {
             "joint_names": list(names), "parents": list(self.skeleton.parents), "frames": self.frames,
             "times": self.times, "triangulated": self.triangulated, "fused": self.fused,
@@ -183,14 +197,17 @@ def triangulate_detections(
 def imu_rotations_on_frames(
     imu_csv: str | PathLike[str], calibration: str | PathLike[str], skeleton: Skeleton,
     rest_pose: torch.Tensor, times: torch.Tensor, imus: Sequence[str] | None = None,
-    max_gap: float | None = None,
+    max_gap: float | None = None, time_unit: str = "s",
 ) -> tuple[torch.Tensor, tuple[str, ...], tuple[int, ...]]:
     """``G^imu`` ``(T, K, 4)`` on the frame times ``(T,)`` s from an IMU CSV and its calibration.
 
     ``imus`` selects sensors of the CSV (all by default); each needs offsets in ``calibration``.
+    ``time_unit`` is the unit of the CSV's time column; its clock is checked against the frames
+    (:func:`~fusepose.capture.imu_files.check_imu_timing`).
     Returns the rotations, the sensor names and the joints owning their bones.
     """
-    stream = read_imu_csv(imu_csv)
+    stream = read_imu_csv(imu_csv, time_unit=time_unit)
+    check_imu_timing(imu_csv, stream.times, times)
     bones = tuple(imus) if imus is not None else stream.bones
     missing = [b for b in bones if b not in stream.bones]
     if missing:
@@ -224,6 +241,7 @@ def fuse_capture(
     max_reprojection_error: float | None = 40.0,
     max_bone_deviation: float | None = 0.5,
     select: str = "confidence",
+    imu_time_unit: str = "s",
 ) -> CaptureResult:
     """Fuse a user's capture (module docstring for the steps).
 
@@ -250,6 +268,7 @@ def fuse_capture(
             this fraction is dropped (NaN): two views agreeing on a wrong detection (the other
             person, an OpenPose artefact) cannot be caught otherwise. None keeps every joint.
         select: person choice per file, ``"confidence"`` or ``"track"``.
+        imu_time_unit: unit of the IMU CSV's time column, ``"s"``, ``"ms"`` or ``"us"``.
 
     Returns:
         :class:`CaptureResult`; ``diagnostics`` holds the fps, the frames without any detection
@@ -259,6 +278,8 @@ def fuse_capture(
     """
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    if not math.isfinite(fps) or fps <= 0:
+        raise ValueError(f"fps must be a positive number of frames per second, got {fps}")
     if method != "none" and (imu_csv is None or calibration is None):
         raise ValueError(f"method={method!r} needs imu_csv and calibration (or use method='none')")
     skel = Skeleton.preset(skeleton) if isinstance(skeleton, str) else skeleton
@@ -290,7 +311,8 @@ def fuse_capture(
                            joint_valid.all(-1), bone_lengths, rest)
     if method != "none":
         G, bones, joints = imu_rotations_on_frames(imu_csv, calibration, skel, rest,
-                                                   times + imu_time_offset, imus)
+                                                   times + imu_time_offset, imus,
+                                                   time_unit=imu_time_unit)
         fuse = kine_fuse if method == "kinefuse" else naive_fuse
         fr = fuse(tri, G, joints, rest, skel, threshold=threshold)
         result.fused, result.imu_rotations = fr.pose, G

@@ -85,6 +85,27 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
     return torch.load(io.BytesIO(payload), map_location=map_location, weights_only=False)
 
 
+def latest_valid_checkpoint(
+    folder: str | Path, map_location: str | torch.device = "cpu"
+) -> tuple[Path, dict[str, Any], list[str]]:
+    """The newest checkpoint of ``folder`` that verifies: ``(path, state, skipped)``, where
+    ``skipped`` holds the reasons (:class:`CheckpointError` messages) of the newer ones refused.
+
+    Raises:
+        CheckpointError: ``folder`` holds no checkpoint, or none verifies (each reason listed).
+    """
+    found = list_checkpoints(folder)
+    if not found:
+        raise CheckpointError(f"no checkpoint in {folder}")
+    skipped: list[str] = []
+    for path in reversed(found):
+        try:
+            return path, load_checkpoint(path, map_location), skipped
+        except CheckpointError as err:
+            skipped.append(str(err))
+    raise CheckpointError(f"no checkpoint in {folder} verifies: " + "; ".join(skipped))
+
+
 def latest_checkpoint(folder: str | Path) -> Path | None:
     """The newest ``ckpt-*.pt`` in ``folder`` (not verified), or None."""
     found = list_checkpoints(folder)

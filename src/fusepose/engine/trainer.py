@@ -14,7 +14,9 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from collections.abc import Callable
+from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,11 +26,17 @@ from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader, Dataset
 
 from fusepose.engine import distributed as D
-from fusepose.engine.checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
+from fusepose.engine.checkpoint import (
+    latest_checkpoint,
+    latest_valid_checkpoint,
+    load_checkpoint,
+    save_checkpoint,
+)
 from fusepose.engine.config import TrainConfig, save_config, to_dict
 from fusepose.engine.data import ResumableBatches, build_datasets
 from fusepose.engine.evaluate import evaluate_model, forward_batch
 from fusepose.engine.logger import MetricLogger, Progress
+from fusepose.engine.run_folder import check_resumed_config, claim_run_folder, lock_run_folder
 from fusepose.models import AdaDeepFuse, FusePoseNet
 from fusepose.models.losses import adadeepfuse_loss, pose_loss
 from fusepose.skeleton import Skeleton
@@ -98,15 +106,22 @@ def _set_rng_state(state: dict) -> None:
         torch.cuda.set_rng_state_all(state["cuda"])
 
 
-def _resolve_resume(resume: str | bool | None, out: Path) -> Path | None:
+def _resume_state(resume: str | bool | None, out: Path) -> tuple[Path, dict] | None:
+    """The checkpoint to resume and its state: ``"auto"`` takes the newest one that verifies and
+    warns about the newer ones it skipped."""
     if resume in (None, False, ""):
         return None
     if resume is True or resume == "auto":
-        found = latest_checkpoint(out / "checkpoints")
-        if found is None:
-            raise FileNotFoundError(f"--resume: no checkpoint in {out / 'checkpoints'}")
-        return found
-    return Path(str(resume))
+        folder = out / "checkpoints"
+        if latest_checkpoint(folder) is None:
+            raise FileNotFoundError(f"--resume: no checkpoint in {folder}")
+        path, state, skipped = latest_valid_checkpoint(folder, map_location="cpu")
+        if skipped:
+            warnings.warn(f"--resume auto: skipped {len(skipped)} newer checkpoint(s) that do not "
+                          f"verify ({'; '.join(skipped)}); resuming from {path}", stacklevel=3)
+        return path, state
+    path = Path(str(resume))
+    return path, load_checkpoint(path, map_location="cpu")  # RNG states must stay CPU tensors
 
 
 def run_training(
@@ -115,6 +130,7 @@ def run_training(
     stop_after: int | None = None,
     datasets: tuple[Dataset, Dataset | None, Skeleton] | None = None,
     on_step: Callable[[int], None] | None = None,
+    overwrite: bool = False,
 ) -> TrainResult:
     """Train ``cfg`` (see the module docstring).
 
@@ -128,10 +144,21 @@ def run_training(
         datasets: ``(train, test or None, skeleton)`` instead of ``cfg.data`` (e.g. an already
             built studio); no evaluation when test is None.
         on_step: called with the global step after each optimiser step (rank 0 only).
+        overwrite: replace an earlier run in ``cfg.output_dir``.
+
+    Raises:
+        RunFolderError: ``cfg.output_dir`` holds another run or other files (without ``resume``
+            or ``overwrite``), is in use by a live run, or ``resume`` names a checkpoint of
+            another config (:mod:`fusepose.engine.run_folder`).
     """
     info = D.setup(cfg.device)
     try:
-        return _train(cfg, info, resume, stop_after, datasets, on_step)
+        with ExitStack() as stack:
+            if info.is_main:  # the folder is checked and locked before anything is written
+                stack.enter_context(lock_run_folder(cfg.output_dir))
+                claim_run_folder(cfg.output_dir, resume not in (None, False, ""), overwrite)
+            D.barrier(info)
+            return _train(cfg, info, resume, stop_after, datasets, on_step)
     finally:
         D.teardown(info)
 
@@ -153,9 +180,11 @@ def _train(cfg, info: D.DistInfo, resume, stop_after, datasets, on_step) -> Trai
         len(train_set), cfg.optim.batch_size // info.world_size, cfg.seed, info.rank, info.world_size
     )
     step = 0
-    ckpt = _resolve_resume(resume, out)
-    if ckpt is not None:
-        state = load_checkpoint(ckpt, map_location="cpu")  # RNG states must stay CPU tensors
+    found = _resume_state(resume, out)
+    ckpt = None
+    if found is not None:
+        ckpt, state = found
+        check_resumed_config(cfg, state["config"], ckpt)
         model.load_state_dict(state["model"])
         optimizer.load_state_dict(state["optimizer"])
         schedule.load_state_dict(state["schedule"])

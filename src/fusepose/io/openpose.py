@@ -1,6 +1,7 @@
 """OpenPose JSON: one ``*_keypoints.json`` file -> ``(P, K, 3)`` (x, y, confidence) per person.
 
-Undetected keypoints are ``(0, 0, 0)`` as OpenPose writes them. Malformed files raise
+Undetected keypoints are ``(0, 0, 0)`` as OpenPose writes them; ``NaN`` and ``Infinity`` (which
+Python's ``json`` writes) are read as they are and treated as missing by the capture pipeline. Malformed files raise
 :class:`~fusepose.io.errors.FormatError` naming the file and the line.
 """
 
@@ -13,6 +14,7 @@ from pathlib import Path
 import torch
 
 from fusepose.io.errors import FormatError
+from fusepose.io.text import read_text
 
 #: OpenPose BODY_25B keypoint order (the experimental model Pose2Sim uses).
 BODY_25B = (
@@ -27,7 +29,7 @@ def read_openpose_json(path: str | PathLike[str], key: str = "pose_keypoints_2d"
     """``(P, K, 3)`` keypoints (x px, y px, confidence) of the ``P`` people in one OpenPose file."""
     path = Path(path)
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
+        data = json.loads(read_text(path, "OpenPose JSON file"))
     except json.JSONDecodeError as e:
         raise FormatError(f"{path}:{e.lineno}: not valid JSON: {e.msg}") from None
     people = data.get("people") if isinstance(data, dict) else None
@@ -38,6 +40,11 @@ def read_openpose_json(path: str | PathLike[str], key: str = "pose_keypoints_2d"
         values = person.get(key) if isinstance(person, dict) else None
         if not isinstance(values, list) or len(values) % 3:
             raise FormatError(f"{path}:1: person {i} '{key}' must be a list of x, y, c triples")
+        bad = next((k for k, v in enumerate(values)
+                    if isinstance(v, bool) or not isinstance(v, int | float)), None)
+        if bad is not None:
+            raise FormatError(f"{path}:1: person {i} '{key}' value {bad} (keypoint {bad // 3}) "
+                              f"is {json.dumps(values[bad])}, not a number")
         rows.append(torch.tensor(values, dtype=dtype).reshape(-1, 3))
     if not rows:
         return torch.zeros(0, 0, 3, dtype=dtype)
