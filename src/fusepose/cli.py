@@ -39,6 +39,7 @@ def demo(
     no_adadeepfuse: Annotated[bool, typer.Option("--no-adadeepfuse", help="Skip training AdaDeepFuse.")] = False,
     bvh_height_mm: Annotated[float | None, typer.Option(help="Rescale every BVH clip to this standing height (mm) instead of trusting the file's units.")] = None,
     bvh_headings: Annotated[int, typer.Option(min=1, help="Film each BVH clip at this many headings over a quarter turn (1: the file's own heading).")] = 4,
+    overwrite: Annotated[bool, typer.Option("--overwrite", help="Write into a non-empty --out folder fusepose did not write.")] = False,
 ) -> None:
     """Run the paper's experiment end to end on the built-in synthetic capture studio."""
     from fusepose.demo import DemoOptions, run_demo
@@ -48,13 +49,15 @@ def demo(
             f"{more_bvh[0]}: BVH files go after --bvh (fusepose demo --bvh A.bvh B.bvh)",
             param_hint="BVH files",
         )
-    run_demo(
-        DemoOptions(
-            quick=quick, seed=seed, bvh=(*(bvh or ()), *(more_bvh or ())), out=out, threshold=threshold,
-            lengths="known" if known_lengths else "estimated", adadeepfuse=not no_adadeepfuse,
-            bvh_height_mm=bvh_height_mm, bvh_headings=bvh_headings,
-        )
+    from fusepose._cli_errors import user_errors
+
+    options = DemoOptions(
+        quick=quick, seed=seed, bvh=(*(bvh or ()), *(more_bvh or ())), out=out, threshold=threshold,
+        lengths="known" if known_lengths else "estimated", adadeepfuse=not no_adadeepfuse,
+        bvh_height_mm=bvh_height_mm, bvh_headings=bvh_headings, overwrite=overwrite,
     )
+    with user_errors():  # a bad BVH file, a used --out folder: one line, exit 2
+        run_demo(options)
 
 
 def _register() -> None:

@@ -7,7 +7,9 @@
 3. NaiveFuse and KineFuse on the test split; AdaDeepFuse (fusion-only) trained on the training
    split, when the models are installed.
 4. Tables in the layout of the paper (I, III, V) on the console, and a report folder with the
-   tables (Markdown, CSV), ``metrics.json`` and the plots.
+   tables (Markdown, CSV), ``metrics.json`` and the plots, written as one set
+   (:func:`fusepose.io.folders.folder_transaction`); a non-empty folder that fusepose did not
+   write is refused before any work unless ``overwrite``.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from fusepose.data.synthetic.studio import StudioConfig, build_studio, studio_size
 from fusepose.evaluation.results import compute_metrics
 from fusepose.evaluation.studio import evaluate_studio
+from fusepose.io.folders import check_output_folder, folder_transaction
 
 
 @dataclass
@@ -38,6 +41,7 @@ class DemoOptions:
     adadeepfuse: bool = True
     bvh_height_mm: float | None = None
     bvh_headings: int = 4
+    overwrite: bool = False
 
 
 def _progress(console: Console) -> Progress:
@@ -58,6 +62,7 @@ def _load_clips(paths: tuple[Path, ...], height_mm: float | None):
 def run_demo(options: DemoOptions | None = None, console: Console | None = None) -> dict:
     """Run the demo; returns the metrics dict also written to ``<out>/metrics.json``."""
     opt = options or DemoOptions()
+    check_output_folder(opt.out, opt.overwrite, "--out")  # before any work
     console = console or Console()
     torch.manual_seed(opt.seed)
     # One heading is the file's own; several are spread over a quarter turn from a seeded start.
@@ -89,7 +94,8 @@ def run_demo(options: DemoOptions | None = None, console: Console | None = None)
 
     metrics = compute_metrics(result)
     print_tables(metrics, result, console)
-    paths = write_report(result, opt.out, metrics=metrics)
+    with folder_transaction(opt.out) as stage:  # the report is one set: all new or all old
+        paths = write_report(result, stage, metrics=metrics)
     console.print(f"\nReport written to [bold]{opt.out}[/] ({len(paths)} files), in {result.info['seconds']} s.")
     return metrics
 

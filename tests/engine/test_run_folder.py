@@ -104,3 +104,64 @@ def test_resume_auto_skips_a_corrupt_newest_checkpoint_and_says_so(tmp_path):
 def test_checkpoint_every_beyond_the_budget_still_saves_the_end(tmp_path):
     run_training(_cfg(tmp_path, ["checkpoint_every=1000"]))
     assert [p.name for p in list_checkpoints(tmp_path / "checkpoints")] == ["ckpt-00000004.pt"]
+
+
+# ------------------------------------------------------------------ the train command's errors
+def _train_cli(*args: str):
+    import typer
+    from typer.testing import CliRunner
+
+    from fusepose.engine.cli import train
+
+    app = typer.Typer()
+    app.command("train")(train)
+    app.command("noop")(lambda: None)
+    sets = [a for s in TINY for a in ("--set", s)]
+    return CliRunner().invoke(app, ["train", *sets, *args])
+
+
+def _one_line_error(r, *names: str) -> str:
+    assert r.exit_code == 2, r.output
+    errors = [x for x in r.output.splitlines() if x.startswith("error: ")]
+    assert len(errors) == 1 and "Traceback" not in r.output, r.output
+    for name in names:
+        assert name in errors[0], errors[0]
+    return errors[0]
+
+
+def test_train_cli_refuses_a_used_folder_and_overwrites_on_request(tmp_path):
+    assert _train_cli("-o", str(tmp_path)).exit_code == 0
+    _one_line_error(_train_cli("-o", str(tmp_path)), str(tmp_path), "--overwrite")
+    r = _train_cli("-o", str(tmp_path), "--overwrite")
+    assert r.exit_code == 0, r.output
+    _one_line_error(_train_cli("-o", str(tmp_path), "--resume", "auto", "--set", "seed=5"), "seed")
+
+
+@pytest.mark.parametrize("bad, named", [
+    (["--set", "optim.steps=abc"], "optim.steps"),
+    (["--set", "optim.lr=fast"], "optim.lr"),
+    (["--set", "nonsense=1"], "nonsense"),
+])
+def test_train_cli_bad_overrides_are_one_line(tmp_path, bad, named):
+    _one_line_error(_train_cli("-o", str(tmp_path / "r"), *bad), named)
+    assert not (tmp_path / "r").exists()
+
+
+def test_train_cli_bad_config_files_are_named(tmp_path):
+    binary = tmp_path / "config.json"
+    binary.write_bytes(b"\x00\xff\xfe binary")
+    _one_line_error(_train_cli("-c", str(binary), "-o", str(tmp_path / "r")), str(binary))
+    _one_line_error(_train_cli("-c", str(tmp_path / "nope.json")), "nope.json")
+    folder = tmp_path / "dir.json"
+    folder.mkdir()
+    _one_line_error(_train_cli("-c", str(folder)), str(folder))
+    listed = tmp_path / "list.json"
+    listed.write_text("[1, 2]")
+    _one_line_error(_train_cli("-c", str(listed)), str(listed))
+
+
+def test_train_cli_output_pointing_at_a_file(tmp_path):
+    target = tmp_path / "file.txt"
+    target.write_text("x")
+    _one_line_error(_train_cli("-o", str(target)), str(target))
+    assert target.read_text() == "x"

@@ -42,18 +42,20 @@ def train(
     stop_after: Annotated[
         int | None, typer.Option(help="stop after this step, as a killed run would (testing)")
     ] = None,
+    overwrite: Annotated[
+        bool, typer.Option("--overwrite", help="replace an earlier run in the output folder")
+    ] = False,
 ) -> None:
     """Train AdaDeepFuse (fusion-only or end-to-end); writes config.json, metrics.csv,
-    checkpoints/ and eval.json into the output folder."""
+    checkpoints/ and eval.json into the output folder (which must be new or empty, unless
+    --resume or --overwrite)."""
+    from fusepose._cli_errors import user_errors
     from fusepose.engine.checkpoint import CheckpointError
     from fusepose.engine.trainer import run_training
 
-    cfg = _resolve(preset_name, config, overrides, output)
-    try:
-        result = run_training(cfg, resume=resume, stop_after=stop_after)
-    except (CheckpointError, RuntimeError, ValueError, FileNotFoundError) as err:
-        typer.echo(f"error: {err}", err=True)
-        raise typer.Exit(code=2) from None
+    with user_errors(CheckpointError, RuntimeError):
+        cfg = _resolve(preset_name, config, overrides, output)
+        result = run_training(cfg, resume=resume, stop_after=stop_after, overwrite=overwrite)
     if result.metrics and os.environ.get("RANK", "0") == "0":  # rank 0 speaks under torchrun
         typer.echo(json.dumps({"step": result.step, **result.metrics}, indent=2))
 

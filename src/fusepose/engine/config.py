@@ -132,14 +132,16 @@ def preset(name: str) -> TrainConfig:
 def _convert(text: str, current: Any, name: str) -> Any:
     if isinstance(current, bool):
         if text.lower() not in ("true", "false", "1", "0", "yes", "no"):
-            raise ValueError(f"{name} expects a boolean, got {text!r}")
+            raise ValueError(f"--set {name}={text}: {name} expects a boolean, got {text!r}")
         return text.lower() in ("true", "1", "yes")
     if text.lower() in ("none", "null"):
         return None
-    if isinstance(current, int):
-        return int(text)
-    if isinstance(current, float):
-        return float(text)
+    for kind, convert, what in ((int, int, "an integer"), (float, float, "a number")):
+        if isinstance(current, kind):
+            try:
+                return convert(text)
+            except ValueError:
+                raise ValueError(f"--set {name}={text}: {name} expects {what}, got {text!r}") from None
     return text
 
 
@@ -153,7 +155,8 @@ def override(config: TrainConfig, assignments: list[str]) -> TrainConfig:
         if len(parts) == 1:
             names = {f.name for f in fields(config)}
             if parts[0] not in names:
-                raise ValueError(f"unknown config field {parts[0]!r}; fields: {sorted(names)}")
+                raise ValueError(f"--set {item}: unknown config field {parts[0]!r}; fields: "
+                             f"{sorted(names)}")
             config = replace(config, **{parts[0]: _convert(value, getattr(config, parts[0]), key)})
             continue
         if len(parts) != 2 or parts[0] not in ("data", "model", "optim"):
@@ -191,8 +194,16 @@ def save_config(config: TrainConfig, path: str | Path) -> None:
 
 
 def load_config(path: str | Path) -> TrainConfig:
-    """Read a config written by :func:`save_config`."""
+    """Read a config written by :func:`save_config`; a bad file raises ``ValueError`` naming it."""
+    from fusepose.io.text import read_text
+
     try:
-        return from_dict(json.loads(Path(path).read_text()))
+        data = json.loads(read_text(path, "JSON config"))
     except json.JSONDecodeError as err:
-        raise ValueError(f"{path}: not a JSON config ({err})") from None
+        raise ValueError(f"{path}:{err.lineno}: not a JSON config ({err.msg})") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}:1: a config must be a JSON object, got {type(data).__name__}")
+    try:
+        return from_dict(data)
+    except ValueError as err:
+        raise ValueError(f"{path}: {err}") from None
