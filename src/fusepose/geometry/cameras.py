@@ -157,6 +157,49 @@ class Camera:
         return replace(self, K=A @ self.K, image_size=(int(out_size[0]), int(out_size[1])))
 
 
+#: Largest ``|R R^T - I|`` entry of a valid rotation (rig files print 6 digits or more).
+ORTHONORMAL_ATOL = 1e-4
+
+
+def camera_problems(camera: Camera, atol: float = ORTHONORMAL_ATOL) -> list[str]:
+    """What is wrong with a camera, one ``"<field>: <problem>"`` string per field (``K``, ``R``,
+    ``t``, ``dist``); empty for a usable camera.
+
+    Checked: every value finite; ``R`` orthonormal (``|R R^T - I| <= atol``) with determinant
+    +1; ``K`` with non-zero focal lengths and invertible.
+    """
+    K, R, t, dist = (getattr(camera, k).detach().to(torch.float64).cpu()
+                     for k in ("K", "R", "t", "dist"))
+    out = []
+    if not bool(torch.isfinite(K).all()):
+        out.append(f"K: not finite ({K.flatten().tolist()})")
+    elif float(K[0, 0]) == 0 or float(K[1, 1]) == 0:
+        out.append(f"K: a focal length is 0 (fx {float(K[0, 0])}, fy {float(K[1, 1])})")
+    elif float(torch.linalg.det(K)) == 0:
+        out.append(f"K: singular ({K.tolist()})")
+    if not bool(torch.isfinite(R).all()):
+        out.append(f"R: not finite ({R.flatten().tolist()})")
+    else:
+        err = float((R @ R.T - torch.eye(3, dtype=R.dtype)).abs().max())
+        det = float(torch.linalg.det(R))
+        if err > atol or det < 0:
+            out.append(f"R: not a rotation (|R R^T - I| = {err:.3g}, determinant {det:.3g})")
+    if not bool(torch.isfinite(t).all()):
+        out.append(f"t: not finite ({t.tolist()})")
+    if not bool(torch.isfinite(dist).all()):
+        out.append(f"dist: not finite ({dist.tolist()})")
+    return out
+
+
+def validate_camera(camera: Camera, atol: float = ORTHONORMAL_ATOL) -> Camera:
+    """Return ``camera`` if :func:`camera_problems` finds nothing, else raise ``ValueError``
+    naming the camera and each problem."""
+    problems = camera_problems(camera, atol)
+    if problems:
+        raise ValueError(f"camera {camera.name!r}: " + "; ".join(problems))
+    return camera
+
+
 def stack_projections(cameras: Sequence[Camera]) -> torch.Tensor:
     """``(V, 3, 4)`` projection matrices of ``cameras`` (in the first camera's dtype/device)."""
     if len(cameras) == 0:

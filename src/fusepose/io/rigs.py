@@ -12,11 +12,14 @@
   npz, numpy record) with ``R`` (3x3), ``t`` (3 or 3x1, mm), ``K`` (3x3) and ``dist``
   (``k1, k2, p1, p2, k3``).
 
-Malformed files raise :class:`RigFormatError` (a ``ValueError``) naming the file and the line.
+Malformed files raise :class:`RigFormatError` (a ``ValueError``) naming the file and the line;
+every camera is validated as it is read (:func:`fusepose.geometry.cameras.camera_problems`: finite
+values, an orthonormal R of determinant +1, non-zero focal lengths), the error naming the camera.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from os import PathLike
 from pathlib import Path
@@ -25,8 +28,9 @@ from typing import Any
 import roma
 import torch
 
-from fusepose.geometry.cameras import Camera
+from fusepose.geometry.cameras import Camera, camera_problems, validate_camera
 from fusepose.io.errors import FormatError as RigFormatError
+from fusepose.io.text import read_text
 from fusepose.io.toml import read_toml
 
 __all__ = [
@@ -53,6 +57,20 @@ def _field(table: dict[str, Any], key: str, shape: tuple[int, ...], path: Path,
     return value
 
 
+_TOML_KEYS = {"K": "matrix", "R": "rotation", "t": "translation", "dist": "distortions"}
+_CAL_KEYS = {"K": "fx fy cx cy", "R": "rotation", "t": "translation", "dist": "distortion"}
+
+
+def _validate(cam: Camera, path: Path, line_of: dict[str, int], names: dict[str, str]) -> None:
+    """Raise :class:`RigFormatError` at the line of the first field
+    :func:`~fusepose.geometry.cameras.camera_problems` finds wrong, naming the camera."""
+    problems = camera_problems(cam)
+    if problems:
+        field, _, what = problems[0].partition(": ")
+        raise RigFormatError(f"{path}:{line_of[field]}: camera {cam.name!r}: '{names[field]}' "
+                             f"{what}" + ("".join(f"; {p}" for p in problems[1:])))
+
+
 def read_toml_rig(path: str | PathLike[str], dtype: torch.dtype = torch.float64) -> list[Camera]:
     """Cameras of an aniposelib/Pose2Sim calibration TOML, translations converted to mm."""
     path = Path(path)
@@ -66,14 +84,27 @@ def read_toml_rig(path: str | PathLike[str], dtype: torch.dtype = torch.float64)
             line = lines.get(f"{key}.fisheye", lines[key])
             raise RigFormatError(f"{path}:{line}: fisheye camera '{key}' is not supported")
         size = _field(table, "size", (2,), path, at)
-        cams.append(Camera(
+        name = str(table.get("name", key))
+        rotation = _field(table, "rotation", (3,), path, at)
+        if not bool(torch.isfinite(rotation).all()):  # before the Rodrigues formula hides it
+            line = lines.get(f"{key}.rotation", lines[key])
+            raise RigFormatError(f"{path}:{line}: camera {name!r}: 'rotation' is not finite "
+                                 f"({rotation.tolist()})")
+        if not bool(torch.isfinite(size).all()) or bool((size <= 0).any()):
+            line = lines.get(f"{key}.size", lines[key])
+            raise RigFormatError(f"{path}:{line}: camera {name!r}: 'size' must be two positive "
+                                 f"numbers, got {size.tolist()}")
+        cam = Camera(
             K=_field(table, "matrix", (3, 3), path, at).to(dtype),
-            R=roma.rotvec_to_rotmat(_field(table, "rotation", (3,), path, at)).to(dtype),
+            R=roma.rotvec_to_rotmat(rotation).to(dtype),
             t=(_field(table, "translation", (3,), path, at) * 1000.0).to(dtype),
             dist=_field(table, "distortions", (), path, at, lengths=(0, 1, 4, 5)).to(dtype),
             image_size=(int(size[0]), int(size[1])),
-            name=str(table.get("name", key)),
-        ))
+            name=name,
+        )
+        _validate(cam, path, {f: lines.get(f"{key}.{k}", lines[key]) for f, k in _TOML_KEYS.items()},
+                  _TOML_KEYS)
+        cams.append(cam)
     if not cams:
         raise RigFormatError(f"{path}:1: no camera table found")
     return cams
@@ -109,7 +140,8 @@ def read_totalcapture_rig(path: str | PathLike[str],
     """Cameras of a Total Capture ``calibration.cal`` (t converted from metres to mm)."""
     path = Path(path)
     rows = [(n, line.split()) for n, line in
-            enumerate(path.read_text(encoding="utf-8").splitlines(), start=1) if line.strip()]
+            enumerate(read_text(path, "Total Capture calibration").splitlines(), start=1)
+            if line.strip()]
     pos = 0
 
     def take(count: int, what: str) -> tuple[list[float], int]:
@@ -134,22 +166,30 @@ def read_totalcapture_rig(path: str | PathLike[str],
             f"{path}:{n}: bad header: {int(ncams)} cameras, distortion order {order}")
     cams = []
     for i in range(int(ncams)):
-        (r0, r1, c0, c1), _ = take(4, f"camera {i} 'min_row max_row min_col max_col'")
-        (fx, fy, cx, cy), _ = take(4, f"camera {i} 'fx fy cx cy'")
-        dist, _ = take(int(order), f"camera {i} distortion") if order else ([], 0)
-        R = [take(3, f"camera {i} rotation row {k}")[0] for k in range(3)]
-        t, _ = take(3, f"camera {i} translation")
+        (r0, r1, c0, c1), n_size = take(4, f"camera {i} 'min_row max_row min_col max_col'")
+        (fx, fy, cx, cy), n_k = take(4, f"camera {i} 'fx fy cx cy'")
+        dist, n_dist = take(int(order), f"camera {i} distortion") if order else ([], n_k)
+        rot_rows = [take(3, f"camera {i} rotation row {k}") for k in range(3)]
+        R = [r for r, _ in rot_rows]
+        t, n_t = take(3, f"camera {i} translation")
+        if not all(math.isfinite(v) for v in (r0, r1, c0, c1)) or r1 < r0 or c1 < c0:
+            raise RigFormatError(f"{path}:{n_size}: camera 'cam{i + 1}': bad image bounds "
+                                 f"{[r0, r1, c0, c1]}")
         d = (dist + [0.0] * 5)[:5] if dist else []
         if len(d) == 5 and order == 3:  # three radial terms: k1, k2, k3
             d = [dist[0], dist[1], 0.0, 0.0, dist[2]]
-        cams.append(Camera(
+        cam = Camera(
             K=torch.tensor([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]], dtype=dtype),
             R=torch.tensor(R, dtype=dtype),
             t=torch.tensor(t, dtype=torch.float64).mul(1000.0).to(dtype),
             dist=torch.tensor(d, dtype=dtype),
             image_size=(int(c1 - c0 + 1), int(r1 - r0 + 1)),
             name=f"cam{i + 1}",
-        ))
+        )
+        bad_row = next((n for r, n in rot_rows if not all(math.isfinite(v) for v in r)),
+                       rot_rows[0][1])
+        _validate(cam, path, {"K": n_k, "R": bad_row, "t": n_t, "dist": n_dist}, _CAL_KEYS)
+        cams.append(cam)
     if pos != len(rows):
         line = rows[pos][0]
         raise RigFormatError(f"{path}:{line}: unexpected content after {int(ncams)} cameras")
@@ -161,6 +201,7 @@ def camera_from_h36m(params: Mapping[str, Any] | Any, name: str = "",
     """A :class:`Camera` from learnable-triangulation Human3.6M parameters (R, t mm, K, dist).
 
     ``params`` is anything indexable by those keys (dict, ``np.load`` result, numpy record).
+    The camera is validated (:func:`~fusepose.geometry.cameras.validate_camera`).
     """
     def get(key: str, shape: tuple[int, ...]) -> torch.Tensor:
         try:
@@ -172,8 +213,8 @@ def camera_from_h36m(params: Mapping[str, Any] | Any, name: str = "",
             raise ValueError(f"camera {name!r}: '{key}' must have shape {shape}, got {got}")
         return value.reshape(shape).to(dtype)
 
-    return Camera(K=get("K", (3, 3)), R=get("R", (3, 3)), t=get("t", (3,)), dist=get("dist", (5,)),
-                  name=name)
+    return validate_camera(Camera(K=get("K", (3, 3)), R=get("R", (3, 3)), t=get("t", (3,)),
+                                  dist=get("dist", (5,)), name=name))
 
 
 def cameras_from_h36m(params: Mapping[str, Any] | Sequence[Any],
