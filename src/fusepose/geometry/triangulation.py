@@ -24,6 +24,7 @@ the points, the confidences and the projections.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -35,6 +36,12 @@ from fusepose._checks import check_floating, check_last_dims
 _UNIQUE = [0, 5, 10, 15, 1, 2, 6, 3, 7, 11]
 _FULL = [0, 4, 5, 7, 4, 1, 6, 8, 5, 6, 2, 9, 7, 8, 9, 3]
 CHUNK_POINTS = 32768  # points per block: intermediates stay in cache (float64, 256 KiB)
+#: A view's confidence counts at most this many times the second most confident view's (of the
+#: same point); beyond, the weights only cost precision (``w^2`` ratios of 1e12 put a point
+#: 1.5 m off its two rays in float64).
+MAX_CONFIDENCE_RATIO = 1e3
+#: Default ``min_ray_angle`` (degrees) of :func:`triangulate`.
+MIN_RAY_ANGLE = 1.0
 
 
 @dataclass
@@ -83,6 +90,9 @@ def _normalizers(P: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Ten
     centres = -torch.linalg.solve(Pn[..., :3], Pn[..., 3:])[..., 0]  # (..., V, 3)
     c0 = centres.mean(dim=-2)
     s = (centres - c0[..., None, :]).norm(dim=-1).mean(dim=-1)
+    # every camera at one place (up to rounding): the scene's distance to the world origin
+    far = c0.norm(dim=-1)
+    s = torch.where(s > 1e-9 * far, s, torch.where(far > 0, far, 1.0))
     H = torch.zeros(*c0.shape[:-1], 4, 4, dtype=P.dtype, device=P.device)
     H[..., :3, :3] = torch.eye(3, dtype=P.dtype, device=P.device) * s[..., None, None]
     H[..., :3, 3] = c0
@@ -169,8 +179,10 @@ def _check_inputs(points2d, projections, confidences) -> tuple[int, int]:
             raise ValueError(
                 f"confidences must have shape (..., V={V}, J={J}), got {tuple(confidences.shape)}"
             )
-        if confidences.numel() and not bool(confidences.min() >= 0):  # NaN fails this too
-            raise ValueError("confidences must be >= 0 and not NaN (0 ignores a view)")
+        if confidences.numel() and not (bool(torch.isfinite(confidences).all())
+                                        and bool(confidences.min() >= 0)):
+            raise ValueError("confidences must be finite and >= 0 (0 ignores a view), got "
+                             f"values in [{float(confidences.min())}, {float(confidences.max())}]")
     return V, J
 
 
@@ -184,6 +196,7 @@ def triangulate(
     robust_ratio: float = 3.0,
     robust_min_error: float = 40.0,
     method: str = "newton",
+    min_ray_angle: float = MIN_RAY_ANGLE,
 ) -> torch.Tensor | TriangulationResult:
     """Triangulate 2D joints seen by calibrated views.
 
@@ -191,8 +204,10 @@ def triangulate(
         points2d: ``(..., V, J, 2)`` pixels (undistorted: see ``Camera.undistort_points``).
             Non-finite points are missing detections: their view is ignored for that joint.
         projections: ``(..., V, 3, 4)`` or one rig ``(V, 3, 4)`` for the whole batch, world mm.
-        confidences: ``(..., V, J)`` non-negative weights of the DLT rows (``None``: all 1); a view
-            with confidence 0 has no influence. Scaling all confidences of a point changes nothing.
+        confidences: ``(..., V, J)`` finite non-negative weights of the DLT rows (``None``: all
+            1); a view with confidence 0 has no influence. Scaling all confidences of a point
+            changes nothing. A view's weight is clipped to :data:`MAX_CONFIDENCE_RATIO` times the
+            second largest of the point (a detector's scores in ``[0, 1]`` never reach it).
         return_details: return a :class:`TriangulationResult` instead of the points.
         robust: iteratively exclude, per point, the view that is an outlier: leaving each used
             view out in turn, the one whose removal fits the others best is dropped when its own
@@ -201,11 +216,16 @@ def triangulate(
             suit 1-2 kpx images: on Pose2Sim's demo (1920 px, OpenPose) they drop 9 % of the
             views and bring the result closest to Pose2Sim's own (13.9 mm median, 18.8 without).
         method: ``"newton"`` (fast, default), ``"eigh"`` or ``"svd"`` (see the module docstring).
+        min_ray_angle: degrees; a point whose rays (from the centres of the views it uses) all
+            lie within half this angle of their mean direction is invalid: two cameras at one
+            place, or a baseline too short for the distance, cannot fix the depth (with a 1 mm
+            baseline at 3 m, half a pixel of noise moves the point by metres). 0 disables it.
 
     Returns:
         ``(..., J, 3)`` points in world mm, in the dtype of ``points2d``; NaN where fewer than two
         usable views remain, where the point lies behind a view it uses, or where the geometry is
-        degenerate. With ``return_details=True``, a :class:`TriangulationResult`.
+        degenerate (rays closer than ``min_ray_angle``). With ``return_details=True``, a
+        :class:`TriangulationResult`.
 
     Raises:
         ValueError: on mismatched shapes, non-finite or degenerate projections, negative or NaN
@@ -213,7 +233,9 @@ def triangulate(
 
     Gradients flow to the points, the confidences and the projections of valid points; a view
     with confidence 0 gets a zero gradient (its rows enter as ``w^2``), and the robust option's
-    choice of views is not differentiated.
+    choice of views is not differentiated. Invalid points send exactly zero gradients (not NaN):
+    where some point is invalid and a gradient is needed, the block is solved again with those
+    points' systems replaced by a constant one.
     """
     V, J = _check_inputs(points2d, projections, confidences)
     if method not in ("newton", "eigh", "svd"):
@@ -231,7 +253,8 @@ def triangulate(
     if not shared:
         P = P.expand(*batch, V, 3, 4).reshape(nb, V, 3, 4)
     rig = (P, *_normalizers(P))
-    opts = (robust, robust_ratio, robust_min_error, method, return_details)
+    opts = (robust, robust_ratio, robust_min_error, method, return_details,
+            math.cos(math.radians(min_ray_angle) / 2))
     # CPU: blocks that stay in cache (not a loop over points); GPU: one block, kernels are wide.
     # Each block is converted to float64 on its own, so no full-size float64 copy is made.
     step = max(1, (CHUNK_POINTS if points2d.device.type == "cpu" else 1 << 24) // max(J, 1))
@@ -253,7 +276,21 @@ def triangulate(
     )
 
 
-def _triangulate_flat(x, w, P, Pn, pp, f, sim, robust, ratio, min_error, method, details):
+def _clip_confidences(w: torch.Tensor) -> torch.Tensor:
+    """``w (B, V, J)`` with each weight at most :data:`MAX_CONFIDENCE_RATIO` times the second
+    largest of its point (``V >= 2``)."""
+    if w.shape[1] < 2 or w.numel() == 0:
+        return w
+    smallest = torch.where(w > 0, w, torch.inf).amin()
+    if not bool(w.amax() > MAX_CONFIDENCE_RATIO * smallest):  # the common case: nothing to clip
+        return w
+    second = w.detach().topk(2, dim=1).values[:, 1:2]  # (B, 1, J)
+    cap = MAX_CONFIDENCE_RATIO * second
+    return torch.where((w > cap) & (second > 0), cap, w)
+
+
+def _triangulate_flat(x, w, P, Pn, pp, f, sim, robust, ratio, min_error, method, details,
+                      cos_half_angle):
     """One block: ``x (B, V, J, 2)``, ``w (B, V, J)``, rig tensors shared or with a leading B."""
     if bool(torch.isfinite(x.sum())):  # one reduction instead of a mask in the common case
         finite = torch.ones_like(w, dtype=torch.bool)
@@ -261,18 +298,21 @@ def _triangulate_flat(x, w, P, Pn, pp, f, sim, robust, ratio, min_error, method,
         finite = torch.isfinite(x).all(dim=-1)
         w = torch.where(finite, w, 0.0)
         x = torch.where(finite[..., None], x, 0.0)
+    w = _clip_confidences(w)
     xn = (x - pp[..., None, :]) / f[..., None, None]
     used = w > 0
     w_used = w
     while True:
-        X, ok = _solve(xn, w_used, Pn, sim, used, method)
+        X, ok = _solve(xn, w_used, Pn, sim, used, method, cos_half_angle)
         if not robust:
             break
-        drop = _view_to_drop(x, xn, w, used, P, Pn, sim, method, ratio, min_error)
+        drop = _view_to_drop(x, xn, w, used, P, Pn, sim, method, ratio, min_error, cos_half_angle)
         if not bool(drop.any()):
             break
         used = used & ~drop
         w_used = torch.where(used, w, 0.0)
+    if X.requires_grad and not bool(ok.all()):  # no NaN may reach the invalid points' graph
+        X, _ = _solve(xn, w_used, Pn, sim, used, method, cos_half_angle, keep=ok)
     if not details:
         return X, ok, None, used
     Xe = torch.where(ok[..., None], X, sim[..., None, :3])  # keep NaN out of the graph
@@ -309,13 +349,16 @@ def _to_point_frame(M: torch.Tensor, c: torch.Tensor, s: torch.Tensor) -> torch.
                         s * (Bc0 + g0), s * (Bc1 + g1), s * (Bc2 + g2)])
 
 
-def _solve(xn, w, Pn, sim, used, method) -> tuple[torch.Tensor, torch.Tensor]:
+def _solve(xn, w, Pn, sim, used, method, cos_half_angle=1.0, keep=None):
     """World points ``(B, J, 3)`` and validity ``(B, J)`` from one normal-matrix solve.
 
     The system is written in the frame of the cameras each point uses (origin at their mean
     centre, unit their mean distance to it), so views that are not used have no influence at all.
+    ``keep (B, J)``: points whose system is replaced by a constant one (a second solve that keeps
+    NaN out of the gradients of points found invalid by the first).
     """
     M = _normal_matrix(xn, w, Pn)
+    safe = M.new_tensor([1.0, 1, 1, 0, 0, 0, 0, 0, 0, 0])[:, None, None]
     if bool(used.all()):  # every view used everywhere: the point frames are the rig frame
         enough = torch.ones(used.shape[::2], dtype=torch.bool, device=used.device)
         c, s = M.new_zeros(3), M.new_ones(())
@@ -324,8 +367,9 @@ def _solve(xn, w, Pn, sim, used, method) -> tuple[torch.Tensor, torch.Tensor]:
         c, s = _point_frames(used, Pn)
         M = _to_point_frame(M, c, s)
         # Points with < 2 views get a harmless placeholder system so no NaN enters the graph.
-        safe = M.new_tensor([1.0, 1, 1, 0, 0, 0, 0, 0, 0, 0])[:, None, None]
         M = torch.where(enough, M, safe)
+    if keep is not None:
+        M = torch.where(keep, M, safe)
     if method == "newton":
         Xp = _solve_newton(M)
     else:
@@ -339,8 +383,31 @@ def _solve(xn, w, Pn, sim, used, method) -> tuple[torch.Tensor, torch.Tensor]:
     Xn = Xp if s.ndim == 0 else Xp * s[..., None] + c  # conditioned rig frame
     depth = _apply(Xn, Pn[..., 2:3, :])[..., 0]  # (B, V, J), > 0 in front
     ok = enough & torch.isfinite(Xn.sum(-1)) & ((depth > 0) | ~used).all(dim=-2)
+    if cos_half_angle < 1.0:
+        ok = ok & _rays_apart(Xn.detach(), Pn, used, cos_half_angle)
     X = Xn * sim[..., None, 3:] + sim[..., None, :3]
     return X, ok
+
+
+@torch.no_grad()
+def _rays_apart(Xn: torch.Tensor, Pn: torch.Tensor, used: torch.Tensor, cos_half: float):
+    """``(B, J)``: some used view's ray (centre to ``Xn (B, J, 3)``) is more than the half angle
+    (given by its cosine) away from the mean ray direction. Angles do not change under the
+    rig's conditioning (a translation and a uniform scale); float32 resolves 0.03 degrees."""
+    centres = -torch.linalg.solve(Pn[..., :3], Pn[..., 3:])[..., 0]  # (V, 3) or (B, V, 3)
+    if centres.ndim == 2:
+        centres = centres[None]
+    f32 = torch.float32
+    d = [Xn[:, None, :, k].to(f32) - centres[..., k, None].to(f32) for k in range(3)]  # (B, V, J)
+    length = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
+    # A point on a camera centre (the algebraic answer of cameras sharing one) has no ray.
+    counts = used & (length > 1e-9)  # conditioned units: the rig's size
+    scale = torch.where(counts, 1.0 / length.clamp_min(1e-30), 0.0)
+    u = [dk * scale for dk in d]
+    m = [uk.sum(dim=1, keepdim=True) for uk in u]  # (B, 1, J): the mean direction, unnormalised
+    norm = (m[0] * m[0] + m[1] * m[1] + m[2] * m[2]).sqrt()
+    cos_norm = u[0] * m[0] + u[1] * m[1] + u[2] * m[2]  # cos * |m|
+    return (counts & (cos_norm < cos_half * norm)).any(dim=1)
 
 
 def _apply(X: torch.Tensor, P: torch.Tensor) -> torch.Tensor:
@@ -359,7 +426,8 @@ def _reprojection_error(X: torch.Tensor, P: torch.Tensor, x: torch.Tensor) -> to
 
 
 @torch.no_grad()
-def _view_to_drop(x, xn, w, used, P, Pn, sim, method, ratio: float, min_error: float):
+def _view_to_drop(x, xn, w, used, P, Pn, sim, method, ratio: float, min_error: float,
+                  cos_half_angle: float = 1.0):
     """``(B, V, J)`` mask of the one view per point that the robust option removes now.
 
     Each used view ``k`` is left out in turn (all ``V`` problems in one batched solve); the
@@ -376,7 +444,8 @@ def _view_to_drop(x, xn, w, used, P, Pn, sim, method, ratio: float, min_error: f
     eye = torch.eye(V, dtype=torch.bool, device=used.device)
     cand = (used.unsqueeze(0) & ~eye[:, None, :, None]).reshape(V * B, V, J)
     rig = (P, Pn, sim) if Pn.ndim == 3 else tuple(rep(t) for t in (P, Pn, sim))
-    Xk, okk = _solve(rep(xn), torch.where(cand, rep(w), 0.0), rig[1], rig[2], cand, method)
+    Xk, okk = _solve(rep(xn), torch.where(cand, rep(w), 0.0), rig[1], rig[2], cand, method,
+                     cos_half_angle)
     errk = _reprojection_error(Xk, rig[0], rep(x)).reshape(V, B, V, J)
     k = torch.arange(V, device=used.device)
     e_self = errk[k, :, k, :]  # (V, B, J): error of the left-out view
