@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -118,19 +119,30 @@ def parse_hierarchy(lines: list[str], stop: int, path: str) -> list[Joint]:
 
 
 def parse_motion(
-    lines: list[str], start: int, n_channels: int, path: str
+    lines: Iterable[str], first_line: int, n_channels: int, path: str,
+    max_bytes: int | None = None, chunk: int = 4096,
 ) -> tuple[np.ndarray, str]:
-    """Frames ``(T, C)`` and the frame time as written, from the line after ``MOTION``."""
-    body = [(i, t) for i, t in enumerate(lines[start:], start) if t.strip()]
+    """Frames ``(T, C)`` float64 and the frame time as written, streaming the lines after
+    ``MOTION`` (``first_line`` is the 1-based number of the first of them).
+
+    Every frame line must hold exactly ``n_channels`` numbers; the ``Frames:`` count must match
+    the frame lines. ``max_bytes`` (what is left of the file) bounds the frame count a file can
+    hold (two bytes per value at least), so the array is allocated once, at its size, and a
+    corrupted count is refused before any allocation. Lines are converted ``chunk`` at a time:
+    the text of the whole motion is never in memory.
+    """
+    numbered = ((n, t) for n, t in enumerate(lines, first_line) if t.strip())
     header = {}
+    last = first_line - 1
     for key in ("Frames", "Frame Time"):
-        if not body:
-            raise BvhFormatError(path, len(lines), f"missing '{key}:' in MOTION")
-        i, text = body.pop(0)
+        n, text = next(numbered, (None, None))
+        if n is None:
+            raise BvhFormatError(path, last, f"missing '{key}:' in MOTION")
         label, _, value = text.partition(":")
         if label.strip() != key or not value.strip():
-            raise BvhFormatError(path, i + 1, f"expected '{key}: <value>', got {text.strip()!r}")
-        header[key] = (value.strip(), i + 1)
+            raise BvhFormatError(path, n, f"expected '{key}: <value>', got {text.strip()!r}")
+        header[key] = (value.strip(), n)
+        last = n
     frames_text, frames_line = header["Frames"]
     if not frames_text.isdigit():
         raise BvhFormatError(path, frames_line, f"Frames must be an integer, got {frames_text!r}")
@@ -140,28 +152,49 @@ def parse_motion(
             raise ValueError
     except ValueError:
         raise BvhFormatError(path, header["Frame Time"][1], "Frame Time must be positive") from None
-    if len(body) != n_frames:
-        where = body[n_frames][0] + 1 if len(body) > n_frames else len(lines)
-        raise BvhFormatError(path, where, f"Frames: {n_frames} but {len(body)} frame lines")
+    if max_bytes is not None and n_frames > max_bytes // max(2 * n_channels, 1) + 1:
+        raise BvhFormatError(path, frames_line, f"Frames: {n_frames} but the file can hold at "
+                             f"most {max_bytes // max(2 * n_channels, 1) + 1} frame lines")
+    data = np.empty((n_frames, n_channels), dtype=np.float64)
+    count, block, extra, first_extra = 0, [], 0, 0
+    for n, text in numbered:
+        last = n
+        if count + len(block) >= n_frames:  # lines beyond the count: only counted
+            extra += 1
+            first_extra = first_extra or n
+            continue
+        block.append((n, text))
+        if len(block) == chunk:
+            count, block = _fill(data, count, block, n_channels, path), []
+    if block:
+        count = _fill(data, count, block, n_channels, path)
+    if extra:
+        raise BvhFormatError(path, first_extra, f"Frames: {n_frames} but {n_frames + extra} "
+                             "frame lines")
+    if count != n_frames:
+        raise BvhFormatError(path, last, f"Frames: {n_frames} but {count} frame lines")
+    return data, header["Frame Time"][0]
+
+
+def _fill(data: np.ndarray, start: int, block: list[tuple[int, str]], n_channels: int,
+          path: str) -> int:
+    """Convert ``block`` (line number, text) into ``data[start:]``; returns the new count."""
+    rows = [t.split() for _, t in block]
+    for (n, _), toks in zip(block, rows, strict=True):
+        if len(toks) != n_channels:
+            raise BvhFormatError(path, n, f"{len(toks)} values, expected {n_channels}")
     try:
-        data = np.array(" ".join(t for _, t in body).split(), dtype=np.float64)
+        values = np.array(rows, dtype=np.float64)
     except ValueError:
-        data = None
-    if data is None or data.size != n_frames * n_channels:
-        for i, text in body:  # slow path, only to name the bad line
-            toks = text.split()
-            if len(toks) != n_channels:
-                raise BvhFormatError(path, i + 1, f"{len(toks)} values, expected {n_channels}")
+        for (n, _), toks in zip(block, rows, strict=True):  # slow path, only to name the line
             for tok in toks:
                 try:
                     float(tok)
                 except ValueError:
-                    raise BvhFormatError(path, i + 1, f"not a number: {tok!r}") from None
-        raise BvhFormatError(path, body[0][0] + 1, "cannot read the frame values")
-    data = data.reshape(n_frames, n_channels)
-    bad = np.flatnonzero(~np.isfinite(data).all(axis=1))
+                    raise BvhFormatError(path, n, f"not a number: {tok!r}") from None
+        raise BvhFormatError(path, block[0][0], "cannot read the frame values") from None
+    bad = np.flatnonzero(~np.isfinite(values).all(axis=1))
     if bad.size:
-        raise BvhFormatError(path, body[bad[0]][0] + 1, "non-finite value (nan or inf)")
-    return data, header["Frame Time"][0]
-
-
+        raise BvhFormatError(path, block[bad[0]][0], "non-finite value (nan or inf)")
+    data[start: start + len(block)] = values.reshape(len(block), n_channels)
+    return start + len(block)

@@ -36,6 +36,7 @@ Conventions of the result (DESIGN.md):
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -285,6 +286,59 @@ def _translations(joints: list[Joint], frames: torch.Tensor, scale: float) -> li
     return out
 
 
+#: Frames whose forward kinematics run at once (float64 intermediates of a few MB each).
+FRAME_CHUNK = 8192
+
+
+def _read_file(path: str) -> tuple[list[Joint], np.ndarray, str]:
+    """The joints, the frames ``(T, C)`` and the frame time of a BVH file, streamed: only the
+    HIERARCHY lines are kept as text, the frame lines are converted as they are read."""
+    try:
+        size = os.path.getsize(path)
+        fh = open(path, encoding="utf-8", errors="replace")  # noqa: SIM115 - closed below
+    except FileNotFoundError:
+        raise BvhFormatError(path, 0, "no such file") from None
+    except IsADirectoryError:
+        raise BvhFormatError(path, 0, "is a directory, not a BVH file") from None
+    with fh:
+        head: list[str] = []
+        read = 0
+        for line in fh:
+            read += len(line)
+            head.append(line.rstrip("\n"))
+            if line.strip() == "MOTION":
+                break
+        else:
+            raise BvhFormatError(path, len(head), "no MOTION section")
+        joints = parse_hierarchy(head, len(head) - 1, path)
+        n_channels = sum(len(j.channels) for j in joints)
+        lines = (t.rstrip("\n") for t in fh)
+        data, frame_time = parse_motion(lines, len(head) + 1, n_channels, path,
+                                        max_bytes=max(size - read, 0))
+    return joints, data, frame_time
+
+
+def _forward(joints: list[Joint], frames: torch.Tensor, w: torch.Tensor,
+             scale: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """The file's forward kinematics of ``frames (T, C)``: positions ``(T, J, 3)`` mm and global
+    rotations ``(T, J, 4)``, in the world frame ``w``."""
+    local = _local_rotations(joints, frames)
+    trans = _translations(joints, frames, scale)
+    glob: list[torch.Tensor] = []
+    pos: list[torch.Tensor] = []
+    for k, (q, t) in enumerate(zip(local, trans, strict=True)):
+        parent = joints[k].parent
+        if parent < 0:
+            qw = w.expand(frames.shape[0], 4)
+            glob.append(qw if q is None else quat_mul(qw, q))
+            pos.append(quat_apply(qw, t))
+        else:
+            qp = glob[parent]
+            glob.append(qp if q is None else quat_mul(qp, q))
+            pos.append(pos[parent] + quat_apply(qp, t))
+    return torch.stack(pos, dim=1), torch.stack(glob, dim=1)
+
+
 def read_bvh(
     path: str | Path,
     scale_to_mm: float | str = "auto",
@@ -317,13 +371,7 @@ def read_bvh(
     path = str(path)
     if fps is not None and not fps > 0:
         raise ValueError(f"fps must be positive, got {fps}")
-    lines = Path(path).read_text(encoding="utf-8", errors="replace").splitlines()
-    motion = next((i for i, t in enumerate(lines) if t.strip() == "MOTION"), None)
-    if motion is None:
-        raise BvhFormatError(path, len(lines), "no MOTION section")
-    joints = parse_hierarchy(lines, motion, path)
-    n_channels = sum(len(j.channels) for j in joints)
-    data, frame_time = parse_motion(lines, motion + 1, n_channels, path)
+    joints, data, frame_time = _read_file(path)
     parents = [j.parent for j in joints]
     offsets = np.array([j.offset for j in joints], dtype=np.float64)
     rest = offsets.copy()
@@ -334,21 +382,16 @@ def read_bvh(
     height = float(np.ptp(rest @ world[2]))
     scale, unit = _scale(scale_to_mm, height, [j.name for j in joints], height_mm, path)
 
-    frames = torch.from_numpy(data)
     w = rotmat_to_quat(torch.from_numpy(world))
-    local = _local_rotations(joints, frames)
-    trans = _translations(joints, frames, scale)
-    glob: list[torch.Tensor] = []
-    pos: list[torch.Tensor] = []
-    for k, (q, t) in enumerate(zip(local, trans, strict=True)):
-        if parents[k] < 0:
-            qw = w.expand(frames.shape[0], 4)
-            glob.append(qw if q is None else quat_mul(qw, q))
-            pos.append(quat_apply(qw, t))
-        else:
-            qp = glob[parents[k]]
-            glob.append(qp if q is None else quat_mul(qp, q))
-            pos.append(pos[parents[k]] + quat_apply(qp, t))
+    T, J = data.shape[0], len(joints)
+    positions = torch.empty(T, J, 3, dtype=dtype)
+    rotations = torch.empty(T, J, 4, dtype=dtype)
+    for start in range(0, T, FRAME_CHUNK):  # float64 kinematics a chunk at a time
+        frames = torch.from_numpy(data[start: start + FRAME_CHUNK])
+        pos, glob = _forward(joints, frames, w, scale)
+        positions[start: start + FRAME_CHUNK] = pos.to(dtype)
+        rotations[start: start + FRAME_CHUNK] = quat_canonical(glob).to(dtype)
+    del data
     return BvhMotion(
         path=path,
         names=tuple(j.name for j in joints),
@@ -356,8 +399,8 @@ def read_bvh(
         end_site=tuple(j.end_site for j in joints),
         channels=tuple(j.channels for j in joints),
         offsets=torch.from_numpy(offsets * scale).to(dtype),
-        positions=torch.stack(pos, dim=1).to(dtype),
-        rotations=quat_canonical(torch.stack(glob, dim=1)).to(dtype),
+        positions=positions,
+        rotations=rotations,
         fps=float(fps) if fps is not None else _rate(frame_time),
         scale_to_mm=scale,
         unit=unit,
