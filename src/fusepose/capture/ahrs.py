@@ -26,6 +26,7 @@ the 13,500-sample real recording take about a second instead of many.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from os import PathLike
 from pathlib import Path
@@ -35,6 +36,7 @@ import roma
 import torch
 
 from fusepose.io.errors import FormatError
+from fusepose.io.text import read_text
 
 
 def _normalize(v: np.ndarray) -> np.ndarray:
@@ -173,7 +175,7 @@ def read_xio_csv(path: str | PathLike[str], dtype: torch.dtype = torch.float64) 
     """Read an x-io Technologies ``sensor_data.csv`` (header :data:`XIO_COLUMNS`; the magnetometer
     columns are optional). Gyroscope degrees/s are converted to rad/s."""
     path = Path(path)
-    lines = path.read_text(encoding="utf-8").splitlines()
+    lines = read_text(path, "x-io sensor CSV").splitlines()
     if not lines:
         raise FormatError(f"{path}:1:1: empty file")
     header = [h.strip() for h in lines[0].split(",")]
@@ -196,6 +198,9 @@ def read_xio_csv(path: str | PathLike[str], dtype: torch.dtype = torch.float64) 
         except ValueError:
             c = next(i for i, x in enumerate(cells, start=1) if not _is_float(x))
             raise FormatError(f"{path}:{n}:{c}: not a number: {cells[c - 1]!r}") from None
+        if not all(math.isfinite(v) for v in rows[-1]):
+            c = next(i for i, v in enumerate(rows[-1], start=1) if not math.isfinite(v))
+            raise FormatError(f"{path}:{n}:{c}: not finite: {cells[c - 1]!r}")
     data = torch.tensor(rows, dtype=torch.float64)
     if data.shape[0] < 2 or not bool((data[1:, 0] > data[:-1, 0]).all()):
         bad = int((data[1:, 0] <= data[:-1, 0]).nonzero()[0, 0]) + 3 if data.shape[0] > 1 else 2

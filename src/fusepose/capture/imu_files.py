@@ -99,8 +99,12 @@ def read_imu_csv(path: str | PathLike[str], dtype: torch.dtype = torch.float64,
         raise ValueError(f"time_unit must be one of {sorted(TIME_UNITS)}, got {time_unit!r}")
     path = Path(path)
     text = read_text(path, "IMU orientation CSV")
-    rows = [(n, r) for n, r in enumerate(csv.reader(io.StringIO(text)), start=1)
-            if r and not r[0].lstrip().startswith("#") and any(c.strip() for c in r)]
+    reader = csv.reader(io.StringIO(text))
+    try:
+        rows = [(n, r) for n, r in enumerate(reader, start=1)
+                if r and not r[0].lstrip().startswith("#") and any(c.strip() for c in r)]
+    except csv.Error as e:
+        raise FormatError(f"{path}:{reader.line_num}:1: not a CSV row: {e}") from None
     if not rows:
         raise FormatError(f"{path}:1:1: empty file, expected a 'time,...' header")
     head_line, header = rows[0]

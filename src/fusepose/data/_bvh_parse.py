@@ -2,16 +2,20 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
 
+from fusepose.io.errors import FormatError
+
 _CHANNELS = {f"{a}{kind}" for a in "XYZ" for kind in ("position", "rotation")}
 
 
-class BvhFormatError(ValueError):
-    """Malformed BVH input; the message starts with ``file:line:``."""
+class BvhFormatError(FormatError):
+    """Malformed BVH input (a :class:`~fusepose.io.errors.FormatError`); the message starts
+    with ``file:line:``."""
 
     def __init__(self, path: str, line: int, message: str) -> None:
         super().__init__(f"{path}:{line}: {message}")
@@ -55,9 +59,12 @@ def parse_hierarchy(lines: list[str], stop: int, path: str) -> list[Joint]:
     def number(what: str) -> float:
         tok, line = take(what)
         try:
-            return float(tok)
+            value = float(tok)
         except ValueError:
             raise BvhFormatError(path, line, f"expected a number for {what}, got {tok!r}") from None
+        if not math.isfinite(value):
+            raise BvhFormatError(path, line, f"expected a finite number for {what}, got {tok!r}")
+        return value
 
     tok, line = take("HIERARCHY")
     if tok != "HIERARCHY":
@@ -121,9 +128,10 @@ def parse_hierarchy(lines: list[str], stop: int, path: str) -> list[Joint]:
 def parse_motion(
     lines: Iterable[str], first_line: int, n_channels: int, path: str,
     max_bytes: int | None = None, chunk: int = 4096,
-) -> tuple[np.ndarray, str]:
-    """Frames ``(T, C)`` float64 and the frame time as written, streaming the lines after
-    ``MOTION`` (``first_line`` is the 1-based number of the first of them).
+) -> tuple[np.ndarray, str, np.ndarray]:
+    """Frames ``(T, C)`` float64, the frame time as written and the frames' line numbers
+    ``(T,)``, streaming the lines after ``MOTION`` (``first_line`` is the 1-based number of the
+    first of them).
 
     Every frame line must hold exactly ``n_channels`` numbers; the ``Frames:`` count must match
     the frame lines. ``max_bytes`` (what is left of the file) bounds the frame count a file can
@@ -148,14 +156,17 @@ def parse_motion(
         raise BvhFormatError(path, frames_line, f"Frames must be an integer, got {frames_text!r}")
     n_frames = int(frames_text)
     try:
-        if not float(header["Frame Time"][0]) > 0:
+        frame_time = float(header["Frame Time"][0])
+        if not (0 < frame_time < math.inf and math.isfinite(1.0 / frame_time)):
             raise ValueError
-    except ValueError:
-        raise BvhFormatError(path, header["Frame Time"][1], "Frame Time must be positive") from None
+    except (ValueError, OverflowError):
+        raise BvhFormatError(path, header["Frame Time"][1],
+                             "Frame Time must be positive (a finite frame rate)") from None
     if max_bytes is not None and n_frames > max_bytes // max(2 * n_channels, 1) + 1:
         raise BvhFormatError(path, frames_line, f"Frames: {n_frames} but the file can hold at "
                              f"most {max_bytes // max(2 * n_channels, 1) + 1} frame lines")
     data = np.empty((n_frames, n_channels), dtype=np.float64)
+    line_of = np.empty(n_frames, dtype=np.int64)
     count, block, extra, first_extra = 0, [], 0, 0
     for n, text in numbered:
         last = n
@@ -165,20 +176,21 @@ def parse_motion(
             continue
         block.append((n, text))
         if len(block) == chunk:
-            count, block = _fill(data, count, block, n_channels, path), []
+            count, block = _fill(data, line_of, count, block, n_channels, path), []
     if block:
-        count = _fill(data, count, block, n_channels, path)
+        count = _fill(data, line_of, count, block, n_channels, path)
     if extra:
         raise BvhFormatError(path, first_extra, f"Frames: {n_frames} but {n_frames + extra} "
                              "frame lines")
     if count != n_frames:
         raise BvhFormatError(path, last, f"Frames: {n_frames} but {count} frame lines")
-    return data, header["Frame Time"][0]
+    return data, header["Frame Time"][0], line_of
 
 
-def _fill(data: np.ndarray, start: int, block: list[tuple[int, str]], n_channels: int,
-          path: str) -> int:
-    """Convert ``block`` (line number, text) into ``data[start:]``; returns the new count."""
+def _fill(data: np.ndarray, line_of: np.ndarray, start: int, block: list[tuple[int, str]],
+          n_channels: int, path: str) -> int:
+    """Convert ``block`` (line number, text) into ``data[start:]`` (their line numbers into
+    ``line_of``); returns the new count."""
     rows = [t.split() for _, t in block]
     for (n, _), toks in zip(block, rows, strict=True):
         if len(toks) != n_channels:
@@ -197,4 +209,5 @@ def _fill(data: np.ndarray, start: int, block: list[tuple[int, str]], n_channels
     if bad.size:
         raise BvhFormatError(path, block[bad[0]][0], "non-finite value (nan or inf)")
     data[start: start + len(block)] = values.reshape(len(block), n_channels)
+    line_of[start: start + len(block)] = [n for n, _ in block]
     return start + len(block)

@@ -290,7 +290,7 @@ def _translations(joints: list[Joint], frames: torch.Tensor, scale: float) -> li
 FRAME_CHUNK = 8192
 
 
-def _read_file(path: str) -> tuple[list[Joint], np.ndarray, str]:
+def _read_file(path: str) -> tuple[list[Joint], np.ndarray, str, np.ndarray]:
     """The joints, the frames ``(T, C)`` and the frame time of a BVH file, streamed: only the
     HIERARCHY lines are kept as text, the frame lines are converted as they are read."""
     try:
@@ -313,9 +313,9 @@ def _read_file(path: str) -> tuple[list[Joint], np.ndarray, str]:
         joints = parse_hierarchy(head, len(head) - 1, path)
         n_channels = sum(len(j.channels) for j in joints)
         lines = (t.rstrip("\n") for t in fh)
-        data, frame_time = parse_motion(lines, len(head) + 1, n_channels, path,
-                                        max_bytes=max(size - read, 0))
-    return joints, data, frame_time
+        data, frame_time, line_of = parse_motion(lines, len(head) + 1, n_channels, path,
+                                                 max_bytes=max(size - read, 0))
+    return joints, data, frame_time, line_of
 
 
 def _forward(joints: list[Joint], frames: torch.Tensor, w: torch.Tensor,
@@ -371,17 +371,24 @@ def read_bvh(
     path = str(path)
     if fps is not None and not fps > 0:
         raise ValueError(f"fps must be positive, got {fps}")
-    joints, data, frame_time = _read_file(path)
+    joints, data, frame_time, line_of = _read_file(path)
     parents = [j.parent for j in joints]
     offsets = np.array([j.offset for j in joints], dtype=np.float64)
     rest = offsets.copy()
     rest[0] = 0.0
-    for k in range(1, len(joints)):
-        rest[k] += rest[parents[k]]
-    world = _world_from_file(joints, rest, up, forward)
-    height = float(np.ptp(rest @ world[2]))
+    with np.errstate(over="ignore", invalid="ignore"):  # absurd offsets: refused below
+        for k in range(1, len(joints)):
+            rest[k] += rest[parents[k]]
+        world = _world_from_file(joints, rest, up, forward)
+        height = float(np.ptp(rest @ world[2]))
     scale, unit = _scale(scale_to_mm, height, [j.name for j in joints], height_mm, path)
 
+    with np.errstate(over="ignore"):
+        offsets_mm = torch.from_numpy(offsets * scale).to(dtype)
+    huge = (~torch.isfinite(offsets_mm).all(-1)).nonzero()
+    if len(huge):
+        raise BvhFormatError(path, joints[int(huge[0, 0])].line, "OFFSET too large: it "
+                             "overflows once in millimetres")
     w = rotmat_to_quat(torch.from_numpy(world))
     T, J = data.shape[0], len(joints)
     positions = torch.empty(T, J, 3, dtype=dtype)
@@ -389,6 +396,10 @@ def read_bvh(
     for start in range(0, T, FRAME_CHUNK):  # float64 kinematics a chunk at a time
         frames = torch.from_numpy(data[start: start + FRAME_CHUNK])
         pos, glob = _forward(joints, frames, w, scale)
+        bad = (~torch.isfinite(pos.to(dtype)).all(-1).all(-1)).nonzero()
+        if len(bad):  # finite values whose kinematics overflow (1e308 in a position channel)
+            raise BvhFormatError(path, int(line_of[start + int(bad[0, 0])]),
+                                 "values too large: the joint positions overflow")
         positions[start: start + FRAME_CHUNK] = pos.to(dtype)
         rotations[start: start + FRAME_CHUNK] = quat_canonical(glob).to(dtype)
     del data
@@ -398,7 +409,7 @@ def read_bvh(
         parents=tuple(parents),
         end_site=tuple(j.end_site for j in joints),
         channels=tuple(j.channels for j in joints),
-        offsets=torch.from_numpy(offsets * scale).to(dtype),
+        offsets=offsets_mm,
         positions=positions,
         rotations=rotations,
         fps=float(fps) if fps is not None else _rate(frame_time),

@@ -79,6 +79,8 @@ def read_toml_rig(path: str | PathLike[str], dtype: torch.dtype = torch.float64)
     for key, table in tables.items():
         if key == "metadata" or not isinstance(table, dict):
             continue
+        if key not in lines:  # a dotted header ([cam.1]): the line of its first sub-table
+            lines[key] = next((v for k, v in lines.items() if k.startswith(f"{key}.")), 1)
         at = (key, lines)
         if table.get("fisheye", False):
             line = lines.get(f"{key}.fisheye", lines[key])
@@ -161,9 +163,9 @@ def read_totalcapture_rig(path: str | PathLike[str],
         return values, n
 
     (ncams, order), n = take(2, "'<ncams> <dist_order>'")
-    if ncams != int(ncams) or ncams < 1 or order not in (0, 1, 2, 3):
+    if not math.isfinite(ncams) or ncams != int(ncams) or ncams < 1 or order not in (0, 1, 2, 3):
         raise RigFormatError(
-            f"{path}:{n}: bad header: {int(ncams)} cameras, distortion order {order}")
+            f"{path}:{n}: bad header: {ncams:g} cameras, distortion order {order:g}")
     cams = []
     for i in range(int(ncams)):
         (r0, r1, c0, c1), n_size = take(4, f"camera {i} 'min_row max_row min_col max_col'")
