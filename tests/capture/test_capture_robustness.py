@@ -320,3 +320,12 @@ def test_imu_readings_that_barely_overlap_the_camera_span_are_refused(capture, t
         str(capture / "calib.toml"),
     ]
     _one_line_error(_invoke(args), str(slow), "camera")
+
+
+def test_a_binary_rig_and_a_method_without_imus(capture, tmp_path) -> None:
+    rig = tmp_path / "rig.toml"
+    rig.write_bytes(b"\x00\x01\xfe\xff binary")
+    args = _args(capture, tmp_path / "o", "--method", "none")
+    args[0] = str(rig)
+    _one_line_error(_invoke(args), str(rig), "UTF-8")
+    _one_line_error(_invoke(_args(capture, tmp_path / "o")), "--imu", "--calibration")

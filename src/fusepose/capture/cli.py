@@ -4,7 +4,9 @@
         --calibration imu_calib.toml --out results/ --method kinefuse --fps 60
 
 Writes ``capture_fused.csv``, ``capture_triangulated.csv``, ``capture.npz``, ``capture.json`` and
-``capture_fused.trc`` into the output folder and prints the diagnostics.
+``capture_fused.trc`` into the output folder (one set, replacing the previous one; a non-empty
+folder fusepose did not write needs ``--overwrite``) and prints the diagnostics. A user error
+(a bad file or option) is one line, ``error: ...`` naming the file, with exit code 2.
 """
 
 from __future__ import annotations
@@ -47,10 +49,10 @@ def fuse(
     from fusepose.capture.pipeline import fuse_capture
     from fusepose.io.folders import check_output_folder
 
-    if method != "none" and (imu is None or calibration is None):
-        raise typer.BadParameter(f"--method {method} needs --imu and --calibration "
-                                 "(or use --method none)")
     with user_errors():
+        if method != "none" and (imu is None or calibration is None):
+            raise ValueError(f"--method {method} needs --imu and --calibration "
+                             "(or use --method none)")
         if not fps > 0 or fps == float("inf"):
             raise ValueError(f"--fps {fps}: the camera frame rate must be a positive number")
         check_output_folder(out, overwrite, "--out")
