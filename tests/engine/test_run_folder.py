@@ -106,6 +106,15 @@ def test_checkpoint_every_beyond_the_budget_still_saves_the_end(tmp_path):
     assert [p.name for p in list_checkpoints(tmp_path / "checkpoints")] == ["ckpt-00000004.pt"]
 
 
+def test_a_killed_checkpoint_write_leaves_no_tmp_after_the_resume(tmp_path):
+    run_training(_cfg(tmp_path), stop_after=2)
+    stale = tmp_path / "checkpoints" / ".ckpt-00000004.pt.x1y2.tmp"  # SIGKILL during the write
+    stale.write_bytes(b"half")
+    run_training(_cfg(tmp_path), resume="auto")
+    assert sorted(p.name for p in (tmp_path / "checkpoints").iterdir()) == [
+        "ckpt-00000002.pt", "ckpt-00000004.pt"]
+
+
 # ------------------------------------------------------------------ the train command's errors
 def _train_cli(*args: str):
     import typer

@@ -43,9 +43,12 @@ def list_checkpoints(folder: str | Path) -> list[Path]:
 
 
 def save_checkpoint(state: dict[str, Any], folder: str | Path, step: int, keep: int = 2) -> Path:
-    """Write ``state`` atomically as ``ckpt-<step>.pt`` and prune all but the newest ``keep``."""
+    """Write ``state`` atomically as ``ckpt-<step>.pt`` and prune all but the newest ``keep``;
+    temporary files of a write that was killed are removed first."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
+    for stale in folder.glob(".ckpt-*.pt.*.tmp"):  # a killed write's (the run folder is locked)
+        stale.unlink(missing_ok=True)
     buffer = io.BytesIO()
     torch.save(state, buffer)
     payload = buffer.getvalue()
