@@ -112,7 +112,9 @@ def test_a_killed_checkpoint_write_leaves_no_tmp_after_the_resume(tmp_path):
     stale.write_bytes(b"half")
     run_training(_cfg(tmp_path), resume="auto")
     assert sorted(p.name for p in (tmp_path / "checkpoints").iterdir()) == [
-        "ckpt-00000002.pt", "ckpt-00000004.pt"]
+        "ckpt-00000002.pt",
+        "ckpt-00000004.pt",
+    ]
 
 
 # ------------------------------------------------------------------ the train command's errors
@@ -146,11 +148,14 @@ def test_train_cli_refuses_a_used_folder_and_overwrites_on_request(tmp_path):
     _one_line_error(_train_cli("-o", str(tmp_path), "--resume", "auto", "--set", "seed=5"), "seed")
 
 
-@pytest.mark.parametrize("bad, named", [
-    (["--set", "optim.steps=abc"], "optim.steps"),
-    (["--set", "optim.lr=fast"], "optim.lr"),
-    (["--set", "nonsense=1"], "nonsense"),
-])
+@pytest.mark.parametrize(
+    "bad, named",
+    [
+        (["--set", "optim.steps=abc"], "optim.steps"),
+        (["--set", "optim.lr=fast"], "optim.lr"),
+        (["--set", "nonsense=1"], "nonsense"),
+    ],
+)
 def test_train_cli_bad_overrides_are_one_line(tmp_path, bad, named):
     _one_line_error(_train_cli("-o", str(tmp_path / "r"), *bad), named)
     assert not (tmp_path / "r").exists()
