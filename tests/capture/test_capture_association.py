@@ -153,7 +153,8 @@ def test_every_person_fused_from_files(tmp_path: Path) -> None:
         app, [*args, "--person", "all", "--trc-markers", "pose2sim", "--bvh-unit", "m"]
     )
     assert run.exit_code == 0, run.output
-    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["fuse.toml", "person_0", "person_1"]
+    names = sorted(p.name for p in (tmp_path / "out").iterdir())
+    assert names == [".fusepose-output", "fuse.toml", "person_0", "person_1"]  # one set
     one = tmp_path / "out" / "person_1"
     assert "RKnee" in read_trc(one / "capture_fused.trc").names
     bvh = read_bvh(one / "capture_fused.bvh", scale_to_mm="m", up="+y", forward="-z")
@@ -161,7 +162,7 @@ def test_every_person_fused_from_files(tmp_path: Path) -> None:
     run = CliRunner().invoke(app, [*args, "--bvh-unit", "inch"])
     assert run.exit_code != 0 and "--bvh-unit must be cm, m or mm" in run.output
     run = CliRunner().invoke(app, [*args, "--person", "7"])
-    assert run.exit_code == 1 and "person 7 does not exist: 2 people" in run.output
+    assert run.exit_code == 2 and "person 7 does not exist: 2 people" in run.output
 
 
 def test_deeplabcut_files_of_several_animals(tmp_path: Path) -> None:

@@ -11,7 +11,10 @@ Every option can come from a ``fuse.toml`` (``--config``, :mod:`fusepose.capture
 flags given override it. Writes ``capture_fused.csv``, ``capture_triangulated.csv``,
 ``capture.npz``, ``capture.json``, ``capture_fused.trc``, ``capture_angles.mot``,
 ``capture_fused.bvh``, ``capture_viewer.html`` (docs/capture-formats.md) and the resolved
-``fuse.toml`` into the output folder and prints the diagnostics. Warnings print as one ``warning: ...`` line each.
+``fuse.toml`` into the output folder (one set, replacing the previous one; a non-empty folder
+fusepose did not write needs ``--overwrite``) and prints the diagnostics. Warnings print as one
+``warning: ...`` line each; a user error (a bad file or option) is one line, ``error: ...``
+naming the file, with exit code 2.
 """
 
 from __future__ import annotations
@@ -103,50 +106,46 @@ def fuse(
         help="TRC marker names: joints (the skeleton's) or pose2sim (Pose2Sim's marker set)")
     ] = None,
     bvh_unit: Annotated[str | None, typer.Option(help="BVH length unit: cm, m or mm")] = None,
+    imu_time_unit: Annotated[str | None, typer.Option(
+        help="unit of the IMU CSV's time column: s, ms or us")] = None,
+    overwrite: Annotated[bool, typer.Option(
+        "--overwrite", help="write into a non-empty --out folder fusepose did not write")] = False,
 ) -> None:
     """Fuse a capture: 2D detections + camera rig (+ IMU files) -> 3D poses and exports."""
+    from fusepose._cli_errors import user_errors
     from fusepose.capture.config import read_config, resolve_options, write_config
+    from fusepose.io.folders import check_output_folder, folder_transaction, relocate
 
-    given: dict[str, Any] = {k: v for k, v in locals().items() if k not in ("config",)}
+    given: dict[str, Any] = {k: v for k, v in locals().items() if k not in ("config", "overwrite")}
     given["keypoints"] = [str(p) for p in keypoints] if keypoints else None
     given["imus"] = _names(imus)
     given["bone_lengths"] = _numbers(bone_lengths, "--bone-lengths")
     given["imu_time_offset"] = _seconds_or_auto(imu_time_offset)
-    try:
+    with user_errors():
         opts = resolve_options(read_config(config) if config else {}, given)
-    except ValueError as e:
-        typer.echo(f"error: {e}", err=True)
-        raise typer.Exit(code=1) from None
-    if opts["rig"] is None or not opts["keypoints"]:
-        raise typer.BadParameter("give the rig file and the keypoint folders (or rig/keypoints "
-                                 "in --config)")
-    if opts["method"] != "none" and (opts["imu"] is None or opts["calibration"] is None):
-        raise typer.BadParameter(f"--method {opts['method']} needs --imu and --imu-calibration "
-                                 "(a file or 'auto'; or use --method none)")
-    if opts["trc_markers"] not in ("joints", "pose2sim"):
-        raise typer.BadParameter(f"--trc-markers must be joints or pose2sim, got {opts['trc_markers']!r}")
-    if opts["bvh_unit"] not in ("cm", "m", "mm"):
-        raise typer.BadParameter(f"--bvh-unit must be cm, m or mm, got {opts['bvh_unit']!r}")
+    with user_errors():
+        _check_options(opts)
     out = Path(opts["out"])
-    with warnings.catch_warnings(record=True) as caught:
+    with warnings.catch_warnings(record=True) as caught, user_errors():
         warnings.simplefilter("always")
         try:
+            check_output_folder(out, overwrite, "--out")
             results = _run(opts)
-            if opts["person"] == "all":
-                for n, r in results.items():
-                    saved = r.save(out / f"person_{n}", **_saving(opts, r))
-                    typer.echo(f"person {n}: {saved['npz']}")
-                write_config(out / "fuse.toml", opts)
-                _echo_warnings(caught)
-                return
-            result = next(iter(results.values()))
-            written = result.save(out, **_saving(opts, result))
-        except ValueError as e:
+            with folder_transaction(out) as stage:  # the exports and fuse.toml: one set
+                if opts["person"] == "all":
+                    written = {f"person {n}": r.save(stage / f"person_{n}", **_saving(opts, r))["npz"]
+                               for n, r in results.items()}
+                else:
+                    result = next(iter(results.values()))
+                    written = result.save(stage, **_saving(opts, result))
+                written["config"] = write_config(stage / "fuse.toml", opts)
+            written = relocate(written, stage, out)
+        finally:
             _echo_warnings(caught)
-            typer.echo(f"error: {e}", err=True)
-            raise typer.Exit(code=1) from None
-    _echo_warnings(caught)
-    written["config"] = write_config(out / "fuse.toml", opts)
+    if opts["person"] == "all":
+        for kind, path in written.items():
+            typer.echo(f"{kind}: {path}")
+        return
     summary = {k: v for k, v in result.diagnostics.items()
                if k not in ("frames_without_detection", "warnings", "imu_calibration")}
     typer.echo(json.dumps(summary, indent=1))
@@ -154,6 +153,19 @@ def fuse(
         typer.echo(line)
     for kind, path in written.items():
         typer.echo(f"{kind}: {path}")
+
+
+def _check_options(opts: dict[str, Any]) -> None:
+    """The resolved options' own consistency (ValueError naming the option)."""
+    if opts["rig"] is None or not opts["keypoints"]:
+        raise ValueError("give the rig file and the keypoint folders (or rig/keypoints in --config)")
+    if opts["method"] != "none" and (opts["imu"] is None or opts["calibration"] is None):
+        raise ValueError(f"--method {opts['method']} needs --imu and --imu-calibration (or "
+                         "--calibration): a file or 'auto'; or use --method none")
+    if opts["trc_markers"] not in ("joints", "pose2sim"):
+        raise ValueError(f"--trc-markers must be joints or pose2sim, got {opts['trc_markers']!r}")
+    if opts["bvh_unit"] not in ("cm", "m", "mm"):
+        raise ValueError(f"--bvh-unit must be cm, m or mm, got {opts['bvh_unit']!r}")
 
 
 def _saving(opts: dict[str, Any], result) -> dict[str, Any]:
@@ -184,7 +196,7 @@ def _run(opts: dict[str, Any]) -> dict[int, Any]:
         bone_lengths=None if lengths is None else torch.tensor(lengths, dtype=torch.float64),
         filter=opts["filter"], cutoff=opts["cutoff"], filter_space=opts["filter_space"],
         max_gap=opts["max_gap"], pelvis_imu=opts["pelvis_imu"], check_order=opts["check_order"],
-        fit=opts["fit"],
+        fit=opts["fit"], imu_time_unit=opts["imu_time_unit"],
     )
     person, fmt, keypoints = opts["person"], opts["input_format"], opts["keypoints"]
     if person is None and fmt == "auto" and detect_format(keypoints[0]) == "openpose":

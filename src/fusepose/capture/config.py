@@ -62,6 +62,7 @@ OPTIONS: dict[str, tuple[str, Any]] = {
     "input_format": ("str", "auto"),
     "trc_markers": ("str", "joints"),
     "bvh_unit": ("str", "cm"),
+    "imu_time_unit": ("str", "s"),
 }
 
 

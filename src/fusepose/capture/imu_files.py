@@ -45,6 +45,7 @@ from fusepose.imu.calibration import ImuCalibration, default_rest_frames
 from fusepose.imu.resample import resample_orientations
 from fusepose.io.atomic import atomic_write_text
 from fusepose.io.errors import FormatError
+from fusepose.io.text import read_text
 
 __all__ = [
     "QUAT_ORDERS", "ImuCalibration", "ImuStream", "default_rest_frames", "read_imu_calibration", "read_imu_csv",
@@ -94,8 +95,12 @@ def _bones_from_header(header: list[str], path: Path, order: str = "xyzw") -> tu
     return tuple(bones)
 
 
+#: Seconds per unit of the ``time`` column (``time_unit`` of :func:`read_imu_csv`).
+TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6}
+
+
 def read_imu_csv(path: str | PathLike[str], dtype: torch.dtype = torch.float64,
-                 quat_order: str = "xyzw") -> ImuStream:
+                 quat_order: str = "xyzw", time_unit: str = "s") -> ImuStream:
     """Read an orientation CSV (module docstring) -> :class:`ImuStream` (xyzw).
 
     ``quat_order`` is the order of each sensor's four columns: ``"xyzw"`` (columns ``<bone>_qx,
@@ -103,13 +108,21 @@ def read_imu_csv(path: str | PathLike[str], dtype: torch.dtype = torch.float64,
     ``<bone>_q0 .. _q3`` are read in that order too.
 
     Readings are unit-normalised; a reading whose norm is off by more than 10 % is an error (not
-    a quaternion), as are a zero quaternion, a partly empty group, non-numbers and times that do
-    not increase.
+    a quaternion), as are a zero quaternion, a partly empty group, non-numbers, times that do
+    not increase and a file without readings. ``time_unit`` (``"s"``, ``"ms"``, ``"us"``) is the
+    unit of the ``time`` column; the stream's times are in seconds. A UTF-8 byte-order mark is
+    ignored.
     """
+    if time_unit not in TIME_UNITS:
+        raise ValueError(f"time_unit must be one of {sorted(TIME_UNITS)}, got {time_unit!r}")
     path = Path(path)
-    text = path.read_text(encoding="utf-8")
-    rows = [(n, r) for n, r in enumerate(csv.reader(io.StringIO(text)), start=1)
-            if r and not r[0].lstrip().startswith("#") and any(c.strip() for c in r)]
+    text = read_text(path, "IMU orientation CSV")
+    reader = csv.reader(io.StringIO(text))
+    try:
+        rows = [(n, r) for n, r in enumerate(reader, start=1)
+                if r and not r[0].lstrip().startswith("#") and any(c.strip() for c in r)]
+    except csv.Error as e:
+        raise FormatError(f"{path}:{reader.line_num}:1: not a CSV row: {e}") from None
     if not rows:
         raise FormatError(f"{path}:1:1: empty file, expected a 'time,...' header")
     if quat_order not in QUAT_ORDERS:
@@ -155,7 +168,9 @@ def read_imu_csv(path: str | PathLike[str], dtype: torch.dtype = torch.float64,
                     raise FormatError(f"{path}:{n}:{col}: sensor {bones[k]!r} quaternion has norm "
                                       f"{norm:.3g}, not a unit quaternion")
         quats.append(q)
-    t = torch.tensor([x for x, _ in times], dtype=torch.float64).to(dtype)
+    if not times:
+        raise FormatError(f"{path}:{head_line + 1}:1: no readings after the header")
+    t = (torch.tensor([x for x, _ in times], dtype=torch.float64) * TIME_UNITS[time_unit]).to(dtype)
     q = torch.tensor(quats, dtype=torch.float64).reshape(len(quats), len(bones), 4)
     if quat_order == "wxyz":
         q = q[..., [1, 2, 3, 0]]
@@ -197,3 +212,45 @@ def read_imu_calibration(path: str | PathLike[str],
 def write_imu_calibration(path: str | PathLike[str], calibration: ImuCalibration) -> Path:
     """Write ``calibration`` as TOML (or JSON when ``path`` ends in ``.json``), atomically."""
     return calibration.write(path)
+
+
+# ------------------------------------------------------------------ clocks
+#: Plausible IMU reading rates, Hz: outside, the ``time`` column is in another unit.
+IMU_RATE_RANGE = (1.0, 20000.0)
+
+
+def check_imu_timing(path: str | PathLike[str], times: torch.Tensor,
+                     frame_times: torch.Tensor) -> None:
+    """Refuse IMU readings whose clock cannot be the camera's (``time`` in ms or us read as s).
+
+    Checks: the readings' own rate (the median interval) lies in :data:`IMU_RATE_RANGE`, and,
+    where the readings overlap the camera frames' time span ``frame_times (T,)`` s (with the
+    clock offset applied) and it has more than two frames, at least two readings fall inside it:
+    otherwise every frame would be an interpolation between the same two readings. Readings that
+    miss the frames altogether are not an error here: the pipeline warns of the time overlap
+    (:func:`fusepose.capture.checks.imu_warnings`).
+
+    Raises:
+        ValueError: naming the file, both rates and the ``--imu-time-unit`` option.
+    """
+    t = times.to(torch.float64)
+    f = frame_times.to(torch.float64).reshape(-1)
+    if t.numel() > 1:
+        dt = float(t.diff().median())
+        rate = 1.0 / dt
+        lo, hi = IMU_RATE_RANGE
+        if not lo <= rate <= hi:
+            guess = "ms" if rate < lo and rate * 1e3 >= lo else "us" if rate < lo else "s"
+            raise ValueError(
+                f"{path}: IMU readings at {rate:.3g} Hz (median interval {dt:.3g} s) is not an "
+                f"IMU rate ({lo:g} to {hi:g} Hz): is the time column in another unit? Try "
+                f"--imu-time-unit {guess} (time_unit={guess!r})")
+    if f.numel() > 2 and t.numel() and t.min() <= f.max() and t.max() >= f.min():
+        inside = int(((t >= f.min()) & (t <= f.max())).sum())
+        if inside < 2:
+            fps = (f.numel() - 1) / max(float(f.max() - f.min()), 1e-300)
+            raise ValueError(
+                f"{path}: only {inside} IMU reading(s) at {float(t[0]):.6g}-{float(t[-1]):.6g} s "
+                f"fall inside the camera's {float(f.min()):.6g}-{float(f.max()):.6g} s "
+                f"({f.numel()} frames at {fps:.3g} fps): check --fps, --imu-time-offset and "
+                "--imu-time-unit")

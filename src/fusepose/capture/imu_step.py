@@ -72,10 +72,11 @@ def read_imu_stream(
     path: str | PathLike[str],
     quat_order: str = "xyzw",
     sensor_map: str | PathLike[str] | None = None,
+    time_unit: str = "s",
 ) -> ImuStream:
     """Orientation readings from a plain CSV (:func:`~fusepose.capture.imu_files.read_imu_csv`,
-    ``quat_order``) or a folder of Xsens MT Manager exports with ``sensor_map``
-    (:func:`~fusepose.capture.xsens.read_xsens_folder`)."""
+    ``quat_order``, ``time_unit`` of its time column) or a folder of Xsens MT Manager exports
+    with ``sensor_map`` (:func:`~fusepose.capture.xsens.read_xsens_folder`)."""
     path = Path(path)
     if path.is_dir():
         if sensor_map is None:
@@ -86,7 +87,7 @@ def read_imu_stream(
         from fusepose.capture.xsens import read_xsens_folder
 
         return read_xsens_folder(path, sensor_map).stream
-    return read_imu_csv(path, quat_order=quat_order)
+    return read_imu_csv(path, quat_order=quat_order, time_unit=time_unit)
 
 
 def imu_step(

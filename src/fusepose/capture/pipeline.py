@@ -33,6 +33,7 @@ Frames where triangulation fails keep NaN joints in ``triangulated`` and are fla
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from os import PathLike
@@ -55,6 +56,7 @@ from fusepose.capture.filtering import jitter, local_from_global, smooth_kinemat
 from fusepose.capture.fitting import fit_skeleton
 from fusepose.capture.gaps import fill_gaps, recover_root
 from fusepose.capture.imu_files import (
+    check_imu_timing,
     read_imu_calibration,
     read_imu_csv,
     resample_orientations,
@@ -74,6 +76,7 @@ from fusepose.fusion import kine_fuse, naive_fuse
 from fusepose.geometry.cameras import Camera, stack_projections
 from fusepose.geometry.triangulation import triangulate
 from fusepose.imu import IMU_SETS, ImuCalibration, calibrate, relative_to_rest
+from fusepose.io.folders import folder_transaction, relocate
 from fusepose.io.rigs import read_toml_rig, read_totalcapture_rig
 from fusepose.kinematics import forward_kinematics
 from fusepose.skeleton import Skeleton
@@ -137,16 +140,27 @@ class CaptureResult:
              formats: Sequence[str] = ("csv", "npz", "json", "trc", *OUTPUT_FORMATS),
              fps: float | None = None, stem: str = "capture", trc_markers: str | None = None,
              bvh_unit: str = "cm") -> dict[str, Path]:
-        """Write the exports into ``out_dir`` (each file atomically); returns ``{kind: path}``.
+        """Write the exports into ``out_dir`` as one set; returns ``{kind: path}``.
 
         ``csv``: ``<stem>_fused.csv`` and ``<stem>_triangulated.csv``; ``npz``, ``json``: every
         array (joint rotations and angles included) and the diagnostics; ``trc``: the fused pose
         (metres, Pose2Sim axes and numbering, ``trc_markers="pose2sim"`` for its marker names);
-        ``mot``, ``bvh``, ``html``: :func:`fusepose.capture.outputs.write_outputs`.
+        ``mot``, ``bvh``, ``html``: :func:`fusepose.capture.outputs.write_outputs`. The set is
+        one transaction (:func:`fusepose.io.folders.folder_transaction`): written into a staging
+        folder that then replaces ``out_dir``'s previous set, so a failure leaves the folder as
+        it was; files of the folder that are not exports are kept.
         """
-        out = Path(out_dir)
+        fps = fps or float(self.diagnostics.get("fps") or 30.0)
+        if not math.isfinite(fps) or fps <= 0:
+            raise ValueError(f"fps must be a positive number of frames per second, got {fps}")
+        with folder_transaction(out_dir) as stage:
+            written = self._write_exports(stage, formats, fps, stem, trc_markers, bvh_unit)
+        return relocate(written, stage, out_dir)
+
+    def _write_exports(self, out: Path, formats: Sequence[str], fps: float, stem: str,
+                       trc_markers: str | None, bvh_unit: str) -> dict[str, Path]:
+        """The files of :meth:`save`, each written atomically into ``out``."""
         names = self.skeleton.names
-        fps = fps or float(self.diagnostics.get("fps", 30.0))
         arrays = {
             "joint_names": list(names), "parents": list(self.skeleton.parents), "frames": self.frames,
             "times": self.times, "triangulated": self.triangulated, "fused": self.fused,
@@ -238,15 +252,19 @@ def triangulate_detections(
 def imu_rotations_on_frames(
     imu_csv: str | PathLike[str], calibration: str | PathLike[str], skeleton: Skeleton,
     rest_pose: torch.Tensor, times: torch.Tensor, imus: Sequence[str] | None = None,
-    max_gap: float | None = None,
+    max_gap: float | None = None, time_unit: str = "s",
 ) -> tuple[torch.Tensor, tuple[str, ...], tuple[int, ...]]:
     """``G^imu`` ``(T, K, 4)`` on the frame times ``(T,)`` s from an IMU CSV and its calibration.
 
     ``imus`` selects sensors of the CSV (all by default); each needs offsets in ``calibration``.
     Returns the rotations, the sensor names and the joints owning their bones. (The full step,
     with ``"auto"`` offsets and clocks: :func:`fusepose.capture.imu_step.imu_step`.)
+    ``time_unit`` is the unit of the CSV's time column; its clock is checked against the frames
+    (:func:`~fusepose.capture.imu_files.check_imu_timing`).
     """
-    step = imu_step(read_imu_csv(imu_csv), calibration, skeleton, rest_pose, times,
+    stream = read_imu_csv(imu_csv, time_unit=time_unit)
+    check_imu_timing(imu_csv, stream.times, times)
+    step = imu_step(stream, calibration, skeleton, rest_pose, times,
                     torch.full((times.numel(), skeleton.num_joints, 3), torch.nan), imus,
                     max_gap=max_gap)
     return step.rotations, step.bones, step.joints
@@ -255,12 +273,16 @@ def imu_rotations_on_frames(
 def run_imu_step(
     result: CaptureResult, imu: str | PathLike[str], calibration, times: torch.Tensor,
     imus: Sequence[str] | None, imu_time_offset: float | str, quat_order: str,
-    imu_map: str | PathLike[str] | None, auto_window_s: float | None,
+    imu_map: str | PathLike[str] | None, auto_window_s: float | None, time_unit: str = "s",
 ) -> ImuStep:
-    """Step 5 of :func:`fuse_capture` on ``result`` (its triangulated poses and rest pose)."""
-    stream = read_imu_stream(imu, quat_order, imu_map)
+    """Step 5 of :func:`fuse_capture` on ``result`` (its triangulated poses and rest pose); the
+    IMU clock is checked (:func:`~fusepose.capture.imu_files.check_imu_timing`): its rate before
+    an ``"auto"`` offset is searched, its overlap with the frames at the offset used."""
+    stream = read_imu_stream(imu, quat_order, imu_map, time_unit)
+    check_imu_timing(imu, stream.times, times[:0])
     step = imu_step(stream, calibration, result.skeleton, result.rest_pose, times,
                     result.triangulated, imus, imu_time_offset, auto_window_s=auto_window_s)
+    check_imu_timing(imu, stream.times, times + step.time_offset_s)
     result.imu_rotations, result.imu_bones, result.imu_joints = step.rotations, step.bones, step.joints
     result.imu_calibration = step.calibration
     return step
@@ -297,6 +319,7 @@ def fuse_capture(
     frame_times: torch.Tensor | None = None,
     check_order: bool = True,
     fit: str = "ik",
+    imu_time_unit: str = "s",
 ) -> CaptureResult:
     """Fuse a user's capture (module docstring for the steps).
 
@@ -351,6 +374,7 @@ def fuse_capture(
             (:func:`fusepose.capture.fitting.fit_skeleton`: least squares over all joints, errors
             do not add up along the chains); ``"lsq"`` needs a kinematic pass (a fusion method or
             a filter).
+        imu_time_unit: unit of the IMU CSV's time column, ``"s"``, ``"ms"`` or ``"us"``.
 
     Returns:
         :class:`CaptureResult`; ``diagnostics`` holds the fps, the frames without any detection
@@ -362,6 +386,8 @@ def fuse_capture(
     """
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    if fps is not None and (not math.isfinite(fps) or fps <= 0):
+        raise ValueError(f"fps must be a positive number of frames per second, got {fps}")
     if method != "none" and (imu_csv is None or calibration is None):
         raise ValueError(f"method={method!r} needs imu_csv and calibration (or use method='none')")
     skel = Skeleton.preset(skeleton) if isinstance(skeleton, str) else skeleton
@@ -396,7 +422,8 @@ def fuse_capture(
         if isinstance(imu_time_offset, str) or isinstance(calibration, str) and calibration == "auto":
             raise ValueError("pelvis_imu needs a calibration file and a time offset in seconds "
                              "(not 'auto')")
-        pelvis = pelvis_rotations(imu_csv, calibration, pelvis_imu, times + imu_time_offset)
+        pelvis = pelvis_rotations(imu_csv, calibration, pelvis_imu, times + imu_time_offset,
+                                  imu_time_unit)
     kinematic = method != "none" or filter != "none"
     vis = tri
     if kinematic:
@@ -406,11 +433,13 @@ def fuse_capture(
     if method != "none":
         if pelvis is None:
             step = run_imu_step(result, imu_csv, calibration, times, _imu_names(imus),
-                                imu_time_offset, quat_order, imu_map, auto_window_s)
+                                imu_time_offset, quat_order, imu_map, auto_window_s,
+                                imu_time_unit)
             G, joints = result.imu_rotations, result.imu_joints
         else:
             G, bones, joints = _limb_imu_rotations(imu_csv, calibration, skel, rest,
-                                                   times + imu_time_offset, imus, pelvis_imu)
+                                                   times + imu_time_offset, imus, pelvis_imu,
+                                                   imu_time_unit)
             G, bones, joints = _with_pelvis(G, bones, joints, pelvis, pelvis_imu, skel)
             result.imu_rotations, result.imu_bones, result.imu_joints = G, bones, joints
         fuse = kine_fuse if method == "kinefuse" else naive_fuse
@@ -442,7 +471,7 @@ def fuse_capture(
         result.diagnostics.update(step.diagnostics())
     if method != "none":
         offset = step.time_offset_s if step is not None else float(imu_time_offset)
-        stream = read_imu_stream(imu_csv, quat_order, imu_map)
+        stream = read_imu_stream(imu_csv, quat_order, imu_map, imu_time_unit)
         _report_imu(result.diagnostics, stream.times, times + offset)
     if result.diagnostics["joint_valid_fraction"] < MIN_JOINT_VALID_FRACTION:
         warn(result.diagnostics, f"only {result.diagnostics['joint_valid_fraction']:.0%} of the "
@@ -547,12 +576,12 @@ def _rate_of(times: torch.Tensor) -> float:
 
 
 def pelvis_rotations(imu_csv: Any, calibration: Any, sensor: str,
-                     times: torch.Tensor) -> torch.Tensor:
+                     times: torch.Tensor, time_unit: str = "s") -> torch.Tensor:
     """``(T, 4)`` the pelvis sensor's rotation relative to rest on the frame times (Eq. 5; the
     calibration's ``q_rest`` or the identity)."""
     if imu_csv is None or calibration is None:
         raise ValueError("pelvis_imu needs imu_csv and calibration")
-    stream = read_imu_csv(imu_csv)
+    stream = read_imu_csv(imu_csv, time_unit=time_unit)
     if sensor not in stream.bones:
         raise ValueError(f"{imu_csv}: no columns for the pelvis sensor {sensor!r}; it has "
                          f"{list(stream.bones)}")
@@ -573,16 +602,18 @@ def _imu_names(imus: Sequence[str] | str | None) -> list[str] | None:
 
 
 def _limb_imu_rotations(imu_csv: Any, calibration: Any, skel: Skeleton, rest: torch.Tensor,
-                        times: torch.Tensor, imus: Sequence[str] | None, pelvis_imu: str | None):
+                        times: torch.Tensor, imus: Sequence[str] | None, pelvis_imu: str | None,
+                        time_unit: str = "s"):
     """:func:`imu_rotations_on_frames` of the bone sensors: with a pelvis sensor, the CSV's
     other sensors by default (possibly none: ``(T, 0, 4)``); ``imus`` may name an IMU set
     (:data:`fusepose.imu.IMU_SETS`, e.g. ``"limbs8"``)."""
     imus = _imu_names(imus)
     if pelvis_imu is not None and imus is None:
-        imus = [b for b in read_imu_csv(imu_csv).bones if b != pelvis_imu]
+        imus = [b for b in read_imu_csv(imu_csv, time_unit=time_unit).bones if b != pelvis_imu]
     if imus is not None and len(imus) == 0:
         return torch.zeros(len(times), 0, 4, dtype=torch.float64), (), ()
-    return imu_rotations_on_frames(imu_csv, calibration, skel, rest, times, imus)
+    return imu_rotations_on_frames(imu_csv, calibration, skel, rest, times, imus,
+                                   time_unit=time_unit)
 
 
 def pelvis_joints(skeleton: Skeleton) -> tuple[int, ...]:

@@ -43,9 +43,12 @@ def list_checkpoints(folder: str | Path) -> list[Path]:
 
 
 def save_checkpoint(state: dict[str, Any], folder: str | Path, step: int, keep: int = 2) -> Path:
-    """Write ``state`` atomically as ``ckpt-<step>.pt`` and prune all but the newest ``keep``."""
+    """Write ``state`` atomically as ``ckpt-<step>.pt`` and prune all but the newest ``keep``;
+    temporary files of a write that was killed are removed first."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
+    for stale in folder.glob(".ckpt-*.pt.*.tmp"):  # a killed write's (the run folder is locked)
+        stale.unlink(missing_ok=True)
     buffer = io.BytesIO()
     torch.save(state, buffer)
     payload = buffer.getvalue()
@@ -83,6 +86,27 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
     if hashlib.sha256(payload).hexdigest() != digest:
         raise CheckpointError(f"checkpoint {path} is corrupted: its SHA-256 does not match the header")
     return torch.load(io.BytesIO(payload), map_location=map_location, weights_only=False)
+
+
+def latest_valid_checkpoint(
+    folder: str | Path, map_location: str | torch.device = "cpu"
+) -> tuple[Path, dict[str, Any], list[str]]:
+    """The newest checkpoint of ``folder`` that verifies: ``(path, state, skipped)``, where
+    ``skipped`` holds the reasons (:class:`CheckpointError` messages) of the newer ones refused.
+
+    Raises:
+        CheckpointError: ``folder`` holds no checkpoint, or none verifies (each reason listed).
+    """
+    found = list_checkpoints(folder)
+    if not found:
+        raise CheckpointError(f"no checkpoint in {folder}")
+    skipped: list[str] = []
+    for path in reversed(found):
+        try:
+            return path, load_checkpoint(path, map_location), skipped
+        except CheckpointError as err:
+            skipped.append(str(err))
+    raise CheckpointError(f"no checkpoint in {folder} verifies: " + "; ".join(skipped))
 
 
 def latest_checkpoint(folder: str | Path) -> Path | None:

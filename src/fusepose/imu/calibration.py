@@ -30,6 +30,7 @@ import torch
 from fusepose._checks import check_last_dims
 from fusepose.imu.alignment import calibrate, relative_to_rest
 from fusepose.io.errors import FormatError
+from fusepose.io.text import read_text
 from fusepose.rotations import quat_between, quat_mul
 from fusepose.skeleton import Skeleton
 
@@ -203,7 +204,7 @@ class ImuCalibration:
     def read(cls, path: str | PathLike[str], dtype: torch.dtype = torch.float64) -> ImuCalibration:
         """Read a TOML or JSON calibration file (module docstring)."""
         path = Path(path)
-        text = path.read_text(encoding="utf-8")
+        text = read_text(path, "IMU calibration file")
         if path.suffix.lower() == ".json":
             try:
                 tables = json.loads(text)
@@ -265,7 +266,8 @@ def _from_tables(tables: dict, lines: dict[str, int], path: Path, dtype) -> ImuC
             if (
                 not isinstance(value, list)
                 or len(value) != 4
-                or not all(isinstance(v, int | float) and math.isfinite(v) for v in value)
+                or not all(isinstance(v, int | float) and not isinstance(v, bool)
+                           and math.isfinite(v) for v in value)
             ):
                 raise FormatError(f"{path}:{line}:1: {bone}.{key} must be 4 numbers [x, y, z, w]")
             norm = math.sqrt(sum(v * v for v in value))

@@ -97,4 +97,4 @@ def test_cli_config_flags_and_one_line_warnings(tmp_path: Path) -> None:
         app,
         ["fuse", "--config", str(cfg), "--out", str(out), "--fps", "25", "--bone-lengths", "1,2,3"],
     )
-    assert res.exit_code == 1 and "bone_lengths must hold one length per joint" in res.output
+    assert res.exit_code == 2 and "bone_lengths must hold one length per joint" in res.output
