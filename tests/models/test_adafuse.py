@@ -29,7 +29,9 @@ def test_shapes_and_unit_rotations(sample):
     r = model(d["pose_vis"][:5], d["imu_rotations"][:5], d["imu_valid"][:5], d["rest_pose"][:5])
     assert r.pose.shape == (5, 16, 3) and r.pose.dtype == torch.float64
     assert r.local_rotations.shape == (5, 16, 4) and r.weights.shape == (5, 8)
-    torch.testing.assert_close(r.local_rotations.norm(dim=-1), torch.ones(5, 16, dtype=torch.float64))
+    torch.testing.assert_close(
+        r.local_rotations.norm(dim=-1), torch.ones(5, 16, dtype=torch.float64)
+    )
     # rest bone lengths are kept
     torch.testing.assert_close(sk.bone_lengths(r.pose), sk.bone_lengths(d["rest_pose"][:5]))
 
@@ -77,3 +79,72 @@ def test_gradients_reach_every_parameter(sample):
 def test_adafuse_rejects_bad_layers():
     with pytest.raises(ValueError, match="layers"):
         AdaFuse(16, (2, 3), layers=0)
+
+
+def test_untrained_module_equals_kinefuse_exactly(sample):
+    sk, d = sample
+    model = AdaDeepFuse(sk, sk.rest_pose(), "limbs8", hidden=32).double()
+    imu, valid = d["imu_rotations"].clone(), d["imu_valid"].clone()
+    valid[::7, 2] = False  # some readings missing
+    with torch.no_grad():
+        r = model(d["pose_vis"], imu, valid, d["rest_pose"])
+    kf = kine_fuse(d["pose_vis"], imu, "limbs8", d["rest_pose"], sk, imu_valid=valid)
+    assert bool((r.replaced == kf.replaced).all())
+    torch.testing.assert_close(r.pose, kf.pose, rtol=0, atol=1e-9)
+
+
+def _randomised(model: AdaDeepFuse, seed: int) -> AdaDeepFuse:
+    """Every parameter moved away from its KineFuse start (as a trained module's)."""
+    g = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for p in model.parameters():
+            p.add_(0.3 * torch.randn(p.shape, generator=g, dtype=p.dtype))
+        model.adafuse.soft_mix.fill_(0.6)
+    return model
+
+
+@pytest.mark.parametrize("angle", [0.7, -2.4, 3.14159])
+def test_turning_and_moving_the_capture_turns_and_moves_the_output(sample, angle):
+    from fusepose.rotations import quat_apply, quat_mul, rotvec_to_quat
+
+    sk, d = sample
+    model = _randomised(AdaDeepFuse(sk, sk.rest_pose(), "limbs8", hidden=32).double(), 1)
+    pose, imu, rest = d["pose_vis"][:64], d["imu_rotations"][:64], d["rest_pose"][:64]
+    q = rotvec_to_quat(torch.tensor([0.0, 0.0, angle], dtype=torch.float64))
+    shift = torch.tensor([1234.5, -876.0, 0.0], dtype=torch.float64)  # on the floor
+    with torch.no_grad():
+        r = model(pose, imu, None, rest)
+        t = model(
+            quat_apply(q.expand(*pose.shape[:-1], 4), pose) + shift,
+            quat_mul(q.expand_as(imu), imu),
+            None,
+            rest,
+        )
+    assert (r.pose - pose).abs().amax() > 1.0  # the module does correct
+    expected = quat_apply(q.expand(*r.pose.shape[:-1], 4), r.pose) + shift
+    torch.testing.assert_close(t.pose, expected, rtol=0, atol=1e-4)
+    torch.testing.assert_close(t.weights, r.weights, rtol=0, atol=1e-9)
+
+
+def test_body_heading_turns_with_the_pose(sample):
+    from fusepose.models.adafuse import body_heading
+    from fusepose.rotations import quat_apply, quat_mul, rotvec_to_quat
+
+    sk, d = sample
+    pose, rest = d["pose_gt"][:50], d["rest_pose"][:50]
+    H = body_heading(pose, rest, sk)
+    assert (H[..., :2] == 0).all()
+    torch.testing.assert_close(
+        body_heading(rest, rest, sk), torch.tensor([0.0, 0, 0, 1]).double().expand(50, 4)
+    )
+    R = rotvec_to_quat(torch.tensor([0.0, 0.0, 1.1], dtype=torch.float64))
+    turned = quat_apply(R.expand(*pose.shape[:-1], 4), pose) + 300.0
+    torch.testing.assert_close(
+        body_heading(turned, rest, sk), quat_canonical_(quat_mul(R.expand_as(H), H))
+    )
+
+
+def quat_canonical_(q):
+    from fusepose.rotations import quat_canonical
+
+    return quat_canonical(q)

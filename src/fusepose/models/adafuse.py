@@ -1,26 +1,39 @@
 """AdaDeepFuse (paper III-C): an MLP fuses vision and IMU rotations, then the FK layer.
 
-Design (a choice beyond the paper, which only says "an MLP on the concatenated quaternions"):
-the module is *residual around its inputs* so that an untrained one already behaves like
-KineFuse and training only has to learn corrections.
+Design (choices beyond the paper, which only says "an MLP on the concatenated quaternions"):
 
+- **Residual around KineFuse.** An untrained module *is* KineFuse (to rounding): the same hard
+  screening at the same threshold, no residual. Training only learns departures from it, each
+  behind a zero-initialised gate, so where the training data does not justify one the module
+  stays KineFuse.
+- **Heading-invariant.** Every rotation the MLP sees, and the correction it outputs, is
+  expressed in a body frame that removes the root's heading ``H``: the turn about the world up
+  axis (z) that best takes the rest pose's root bones (the hips), seen from above, onto the
+  vision pose's (:func:`body_heading`; canonical IK gives the root no rotation of its own). The
+  vision rotations are those of the canonical IK of the pose turned by ``H^-1`` about its root,
+  the IMU ones ``H^-1 G^imu``; the corrections act as ``H C H^-1``, the vision-IMU blend as
+  ``H nlerp(.)``. Turning the whole capture about the up axis turns ``H`` with it, so the output
+  turns alike; positions are never inputs, so moving the capture on the floor moves the output
+  with it (bone directions; the root's position is the vision one, as in KineFuse).
 - Parameters fused: the bones' rotations relative to rest ``G_j`` (what an IMU measures, Eq. 5);
-  the paper's local parameters ``Q = L_j = G_pa(j)^-1 G_j`` (Eq. 6) follow from them in one gather
-  and are what the FK layer and the parameter loss see.
-- Input of the MLP: the vision rotations ``G^vis`` of every joint (canonical, ``w >= 0``), the IMU
-  rotations ``G^imu`` of the K IMU bones (sign-aligned with the vision ones, zero where missing)
-  and the K-entry mask of readings present, plus what they imply and an MLP would otherwise have
-  to learn: the relative rotations ``G^vis^-1 G^imu`` of the IMU bones (heading-invariant) and
-  their angles: ``J*4 + K*10`` numbers.
-- Output: K gate logits and ``J*4`` quaternion residuals. The IMU weight of bone k is a learnable
-  soft version of KineFuse's screening plus the MLP's say,
-  ``w = f_k + (1 - f_k) sigmoid((angle - theta_k) / s_k + gate_k)`` with ``angle`` the vision-IMU
-  bone angle, ``theta_k`` (init 0.25 rad), ``s_k`` (init 0.03 rad) and the floor ``f_k`` (init 0.0025)
-  learnable per bone. The base rotation of an IMU bone is ``nlerp(G^vis, G^imu, w)`` (vision
-  alone where the reading is missing), of any other bone ``G^vis``; the fused rotation is
-  ``normalize(base + residual)``. The last layer starts at zero, so an untrained module is a soft
-  KineFuse (same switch at 0.25 rad, a 0.03 rad ramp); training moves the screening, mixes in
-  the IMU below it (the floor) and learns the corrections.
+  the paper's local parameters ``Q = L_j = G_pa(j)^-1 G_j`` (Eq. 6) follow from them and are what
+  the FK layer and the parameter loss see.
+- Input of the MLP (all in the heading frame): the vision rotations ``G^vis`` of every joint
+  (canonical, ``w >= 0``), the IMU rotations ``G^imu`` of the K IMU bones (sign-aligned with the
+  vision ones, zero where missing), the K-entry mask of readings present, the relative rotations
+  ``G^vis^-1 G^imu`` of the IMU bones and their angles: ``J*4 + K*9`` numbers.
+- IMU weight of bone k: KineFuse's hard switch ``h = [(angle - theta_k) / s_k + gate_k > 0]``
+  mixed by a learnable, zero-initialised ``m_k in [0, 1]`` with a soft version of it,
+  ``w = h + m_k (f_k + (1 - f_k) sigmoid((angle - theta_k) / s_k + gate_k) - h)``, with ``angle``
+  the vision-IMU bone angle, ``gate_k`` the MLP's say (zero-initialised head), ``theta_k`` (init
+  KineFuse's threshold), ``s_k`` (init 0.03 rad) and the floor ``f_k`` (init 0.0025) learnable
+  per bone. The base rotation of an IMU bone is ``nlerp(G^vis, G^imu, w)`` (the IMU where the
+  vision bone is missing, vision alone where the reading is), of any other bone ``G^vis``.
+- Correction of bone j: the rotation vector ``c_j = limit * tanh(a_j * r_j)`` (per component,
+  so at most ``limit`` radians about each body axis) with ``r_j`` the MLP's output and ``a_j`` a
+  per-bone gate initialised at zero; the fused rotation is ``H exp(c_j) H^-1 base_j``. Bones with
+  and without an IMU have gates of their own: a bone the IMUs say nothing about is corrected only
+  as far as its gate, learnt on held-out-validated training, allows.
 """
 
 from __future__ import annotations
@@ -40,6 +53,7 @@ from fusepose.rotations import (
     quat_canonical,
     quat_conj,
     quat_mul,
+    rotvec_to_quat,
     vector_angle,
 )
 from fusepose.skeleton import Skeleton
@@ -52,6 +66,27 @@ def _nlerp(p: torch.Tensor, q: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
     return out * torch.rsqrt((out * out).sum(-1, keepdim=True).clamp_min(1e-12))
 
 
+def body_heading(pose: torch.Tensor, rest_pose: torch.Tensor, skeleton: Skeleton) -> torch.Tensor:
+    """The heading of a pose: the turn about the world up axis (z) that best takes the rest pose's
+    root bones (the hips of ``totalcapture16``), seen from above, onto the pose's.
+
+    ``pose (..., J, 3)``, ``rest_pose (..., J, 3)`` -> unit quaternions ``(..., 4)``, a rotation
+    about z by ``atan2(sum cross_z(r, b), sum r . b)`` over the root's child bones projected on
+    the floor (missing bones left out; the identity when none is left). Turning the pose by ``R``
+    about z gives ``R heading``; moving it changes nothing.
+    """
+    kids = list(skeleton.children[skeleton.root])
+    b = skeleton.bone_vectors(pose)[..., kids, :2]
+    r = skeleton.bone_vectors(rest_pose.to(pose.dtype))[..., kids, :2].expand_as(b)
+    ok = torch.isfinite(b).all(-1, keepdim=True)
+    b = torch.where(ok, b, 0.0)
+    cross = (r[..., 0] * b[..., 1] - r[..., 1] * b[..., 0]).sum(-1)
+    dot = (r * b).sum((-1, -2))
+    half = 0.5 * torch.atan2(cross, dot)  # atan2(0, 0) = 0: the identity
+    zeros = torch.zeros_like(half)
+    return torch.stack([zeros, zeros, torch.sin(half), torch.cos(half)], dim=-1)
+
+
 class AdaFuse(nn.Module):
     """The AdaFuse MLP: vision and IMU rotations -> fused unit rotations (see the module docstring).
 
@@ -60,13 +95,16 @@ class AdaFuse(nn.Module):
         imu_joints: the K joint indices owning IMU bones.
         hidden: width of the hidden layers.
         layers: number of hidden layers (>= 1).
-        threshold: initial screening angle of the IMU gate (radians, KineFuse's 0.25).
+        threshold: KineFuse's screening angle (radians, 0.25), where the learnt one starts.
         width: initial width of the gate's logistic ramp (radians).
         dropout: dropout after each hidden layer.
+        root: index of the root joint (whose heading defines the body frame).
+        limit: bound of each component of a bone's correction (radians).
 
     ``forward(G_vis (..., J, 4), G_imu (..., K, 4), imu_valid (..., K) bool, angles (..., K)) ->
     (G_fused (..., J, 4), imu_weights (..., K))``, ``angles`` the vision-IMU bone angles in
-    radians (KineFuse's screening quantity); missing readings may hold anything (NaN too).
+    radians (KineFuse's screening quantity, NaN where the vision bone is missing); missing readings
+    may hold anything (NaN too).
     """
 
     def __init__(
@@ -78,11 +116,16 @@ class AdaFuse(nn.Module):
         threshold: float = 0.25,
         width: float = 0.03,
         dropout: float = 0.0,
+        root: int = 0,
+        limit: float = 0.3,
     ) -> None:
         super().__init__()
         if layers < 1:
             raise ValueError(f"layers must be >= 1, got {layers}")
+        if not 0 <= root < num_joints:
+            raise ValueError(f"root must be a joint index in [0, {num_joints}), got {root}")
         self.num_joints, self.imu_joints = num_joints, tuple(int(j) for j in imu_joints)
+        self.root, self.limit = int(root), float(limit)
         K = len(self.imu_joints)
         self.register_buffer("imu_index", torch.tensor(self.imu_joints, dtype=torch.long))
         blocks: list[nn.Module] = []
@@ -93,32 +136,56 @@ class AdaFuse(nn.Module):
                 blocks.append(nn.Dropout(dropout))
             size = hidden
         self.body = nn.Sequential(*blocks)
-        self.head = nn.Linear(hidden, K + num_joints * 4)
-        nn.init.zeros_(self.head.weight)
-        nn.init.zeros_(self.head.bias)
+        self.head = nn.Linear(hidden, K + num_joints * 3)
+        with torch.no_grad():  # the gate logits start at zero; the corrections are gated below
+            self.head.weight[:K].zero_()
+            self.head.bias.zero_()
         self.threshold = nn.Parameter(torch.full((K,), float(threshold)))
         self.log_width = nn.Parameter(torch.full((K,), math.log(width)))
         self.floor_logit = nn.Parameter(torch.full((K,), -6.0))  # floor sigmoid(-6) = 0.0025
+        self.soft_mix = nn.Parameter(torch.zeros(K))  # 0: KineFuse's hard switch
+        self.correction_gate = nn.Parameter(torch.zeros(num_joints))  # 0: no correction
 
     def forward(
-        self, G_vis: torch.Tensor, G_imu: torch.Tensor, imu_valid: torch.Tensor,
+        self,
+        G_vis: torch.Tensor,
+        G_imu: torch.Tensor,
+        imu_valid: torch.Tensor,
         angles: torch.Tensor,
+        heading: torch.Tensor | None = None,
+        G_vis_body: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         J, K = self.num_joints, len(self.imu_joints)
         check_last_dims(G_vis, "G_vis", (J, 4))
         check_last_dims(G_imu, "G_imu", (K, 4))
-        batch = torch.broadcast_shapes(G_vis.shape[:-2], G_imu.shape[:-2], imu_valid.shape[:-1])
+        shapes = [G_vis.shape[:-2], G_imu.shape[:-2], imu_valid.shape[:-1], angles.shape[:-1]]
+        if heading is not None:
+            check_last_dims(heading, "heading", (4,))
+            shapes.append(heading.shape[:-1])
+        if G_vis_body is not None:
+            check_last_dims(G_vis_body, "G_vis_body", (J, 4))
+            shapes.append(G_vis_body.shape[:-2])
+        batch = torch.broadcast_shapes(*shapes)
         G_vis, G_imu = G_vis.expand(*batch, J, 4), G_imu.expand(*batch, K, 4)
+        H = G_vis.new_tensor([0.0, 0.0, 0.0, 1.0]) if heading is None else heading.to(G_vis)
+        H = H.expand(*batch, 4)
+        H_inv = quat_conj(H)
+        vis_c = G_vis if G_vis_body is None else G_vis_body.to(G_vis).expand(*batch, J, 4)
         valid = imu_valid.expand(*batch, K) & torch.isfinite(G_imu).all(-1)
-        angle = torch.where(valid & torch.isfinite(angles), angles, 0.0).expand(*batch, K)
+        angles = angles.expand(*batch, K)
+        seen = torch.isfinite(angles)  # the vision bone is there
+        angle = torch.where(valid & seen, angles, 0.0)
         G_vis_k = G_vis.index_select(-2, self.imu_index)
         G_imu = torch.where(valid[..., None], G_imu, G_vis_k)
-        G_imu = torch.where((G_imu * G_vis_k).sum(-1, keepdim=True) < 0, -G_imu, G_imu)
-        rel = quat_canonical(quat_mul(quat_conj(G_vis_k), G_imu))  # identity where missing
+        vis_c_k = vis_c.index_select(-2, self.imu_index)
+        imu_c = quat_mul(H_inv[..., None, :].expand_as(G_imu), G_imu)  # the body frame
+        imu_c = torch.where(valid[..., None], imu_c, vis_c_k)
+        imu_c = torch.where((imu_c * vis_c_k).sum(-1, keepdim=True) < 0, -imu_c, imu_c)
+        rel = quat_canonical(quat_mul(quat_conj(vis_c_k), imu_c))  # identity where missing
         features = torch.cat(
             [
-                quat_canonical(G_vis).flatten(-2),
-                torch.where(valid[..., None], G_imu, 0.0).flatten(-2),
+                quat_canonical(vis_c).flatten(-2),
+                torch.where(valid[..., None], imu_c, 0.0).flatten(-2),
                 valid.to(G_vis.dtype),
                 10.0 * rel[..., :3].flatten(-2),  # small angles: scaled to order 1
                 10.0 * angle,
@@ -126,12 +193,27 @@ class AdaFuse(nn.Module):
             dim=-1,
         )
         out = self.head(self.body(features.to(self.head.weight.dtype))).to(G_vis.dtype)
-        gate, residual = out[..., :K], out[..., K:].unflatten(-1, (J, 4))
+        gate, raw = out[..., :K], out[..., K:].unflatten(-1, (J, 3))
+        # IMU weights: KineFuse's hard switch, mixed with a learnt soft one.
+        logit = (angle - self.threshold.to(gate)) / self.log_width.to(gate).exp() + gate
+        hard = (logit > 0).to(gate.dtype)
         floor = torch.sigmoid(self.floor_logit.to(gate))
-        ramp = torch.sigmoid((angle - self.threshold.to(gate)) / self.log_width.to(gate).exp() + gate)
-        weights = torch.where(valid, floor + (1 - floor) * ramp, 0.0)
-        base = G_vis.index_copy(-2, self.imu_index, _nlerp(G_vis_k, G_imu, weights))
-        fused = base + residual
+        soft = floor + (1 - floor) * torch.sigmoid(logit)
+        mix = self.soft_mix.to(gate).clamp(0.0, 1.0)
+        weights = hard + mix * (soft - hard)
+        weights = torch.where(seen, weights, 1.0)  # no vision bone: the IMU (as KineFuse)
+        weights = torch.where(valid, weights, 0.0)
+        # Base rotations: KineFuse's choice (world frame) where the weight is 0 or 1, the blend
+        # in the body frame (so that it turns with the capture) in between.
+        blend = quat_mul(H[..., None, :].expand_as(G_imu), _nlerp(vis_c_k, imu_c, weights))
+        fused_k = torch.where((weights == 1.0)[..., None], G_imu, blend)
+        fused_k = torch.where((weights == 0.0)[..., None], G_vis_k, fused_k)
+        base = G_vis.index_copy(-2, self.imu_index, fused_k)
+        # Gated, bounded corrections in the body frame, turned back to the world.
+        c = self.limit * torch.tanh(self.correction_gate.to(raw)[:, None] * raw)
+        Hj = H[..., None, :].expand_as(base)
+        C = quat_mul(quat_mul(Hj, rotvec_to_quat(c)), quat_conj(Hj))
+        fused = quat_mul(C, base)
         fused = fused * torch.rsqrt((fused * fused).sum(-1, keepdim=True).clamp_min(1e-12))
         return fused, weights
 
@@ -147,7 +229,8 @@ class AdaDeepFuse(nn.Module):
     """Fusion-only AdaDeepFuse: vision pose + IMU rotations -> fused pose (IK, AdaFuse, FK).
 
     Usable on top of any 3D pose estimator. Holds the skeleton, the default rest pose and the IMU
-    set; a per-sample rest pose can be given at call time.
+    set; a per-sample rest pose can be given at call time. Untrained, it is KineFuse at
+    ``threshold``; turning and moving the capture on the floor turns and moves its output alike.
 
     ``forward(pose_vis (..., J, 3), imu_rotations (..., K, 4), imu_valid (..., K) | None,
     rest_pose (..., J, 3) | None) -> FusionResult`` with ``pose``, ``local_rotations`` (the
@@ -165,6 +248,7 @@ class AdaDeepFuse(nn.Module):
         threshold: float = 0.25,
         width: float = 0.03,
         dropout: float = 0.0,
+        limit: float = 0.3,
     ) -> None:
         super().__init__()
         check_last_dims(rest_pose, "rest_pose", (skeleton.num_joints, 3))
@@ -172,7 +256,15 @@ class AdaDeepFuse(nn.Module):
         self.imu_joints = resolve_imu_joints(skeleton, imu_joints)
         self.register_buffer("rest_pose", rest_pose.detach().clone().float())
         self.adafuse = AdaFuse(
-            skeleton.num_joints, self.imu_joints, hidden, layers, threshold, width, dropout
+            skeleton.num_joints,
+            self.imu_joints,
+            hidden,
+            layers,
+            threshold,
+            width,
+            dropout,
+            root=skeleton.root,
+            limit=limit,
         )
 
     def forward(
@@ -191,21 +283,37 @@ class AdaDeepFuse(nn.Module):
         valid = torch.isfinite(q_imu).all(-1)
         if imu_valid is not None:
             if imu_valid.shape[-1] != K:
-                raise ValueError(f"imu_valid must have shape (..., {K}), got {tuple(imu_valid.shape)}")
+                raise ValueError(
+                    f"imu_valid must have shape (..., {K}), got {tuple(imu_valid.shape)}"
+                )
             valid = valid & imu_valid.to(torch.bool)
         norm = torch.linalg.vector_norm(q_imu, dim=-1, keepdim=True)
         q_imu = torch.where(valid[..., None], q_imu / norm.clamp_min(1e-12), 0.0)
+        identity = pose_vis.new_tensor([0.0, 0.0, 0.0, 1.0])
         _, G_vis = inverse_kinematics(pose_vis, rest, self.skeleton, return_global=True)
-        G_vis = torch.where(torch.isfinite(G_vis), G_vis, G_vis.new_tensor([0.0, 0.0, 0.0, 1.0]))
+        G_vis = torch.where(torch.isfinite(G_vis), G_vis, identity)
+        # The body frame: the vision pose turned by minus its heading (about its root).
+        H = body_heading(pose_vis, rest, self.skeleton)
+        root = pose_vis[..., self.skeleton.root : self.skeleton.root + 1, :]
+        H_inv = quat_conj(H)[..., None, :].expand(*pose_vis.shape[:-1], 4)
+        _, G_body = inverse_kinematics(
+            quat_apply(H_inv, pose_vis - root), rest, self.skeleton, return_global=True
+        )
+        G_body = torch.where(torch.isfinite(G_body), G_body, identity)
         index = self.adafuse.imu_index
         rest_bones = self.skeleton.bone_vectors(rest)[..., index, :]
         b_vis = self.skeleton.bone_vectors(pose_vis)[..., index, :]
         angles = vector_angle(quat_apply(q_imu, rest_bones.expand_as(q_imu[..., :3])), b_vis)
         angles = torch.where(valid, angles, torch.nan)
-        G, weights = self.adafuse(G_vis, q_imu, valid, angles)
+        G, weights = self.adafuse(G_vis, q_imu, valid, angles, H, G_body)
         L = global_to_local(G, self.skeleton)
         pose = forward_kinematics(L, rest, self.skeleton, pose_vis[..., self.skeleton.root, :])
         return FusionResult(
-            pose=pose, replaced=weights > 0.5, angles=angles, weights=weights,
-            imu_joints=self.imu_joints, local_rotations=L, global_rotations=G,
+            pose=pose,
+            replaced=weights > 0.5,
+            angles=angles,
+            weights=weights,
+            imu_joints=self.imu_joints,
+            local_rotations=L,
+            global_rotations=G,
         )
