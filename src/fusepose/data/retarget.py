@@ -3,9 +3,14 @@
 A map sends each target joint to one source joint of the file, or to the midpoint of two (a
 ``(name_a, name_b)`` tuple), e.g. the head centre between ``Head`` and its End Site. Built-in maps
 (:data:`RIG_MAPS`) cover the cgspeed CMU conversions (MotionBuilder- and 3dsMax-friendly), the Meta
-FAIR rig and the Xsens MVN segment names; they are written once per rig in terms of semantic
-points and translated to each preset by :data:`PRESET_POINTS`. The rig is auto-detected from the
-file's joint names; any other rig takes a user map.
+FAIR rig, the Xsens MVN segment names, Mixamo (``mixamorig:`` and other namespace prefixes are
+ignored), Daz / Second Life (``hip``, ``abdomen``, ``lThigh``...) and Daz Genesis
+(``lThighBend``...), the Unreal mannequin (``thigh_l``...), Rokoko, Perception Neuron and Blender
+Rigify's deform bones (``DEF-thigh.L``); they are written once per rig in terms of semantic points
+and translated to each preset by :data:`PRESET_POINTS`. The rig is auto-detected from the file's
+joint names; a rig none of them fits is matched by name (:func:`match_by_name`: left/right markers
+and segment words, any case and separator), which refuses an ambiguous match; any other takes a
+user map (:func:`read_joint_map` reads one from TOML).
 
 Rotations with twist: a bone ``pa(j) -> j`` is carried by the BVH segment in which both of its
 end points are fixed (a point is fixed in its own segment, its parent's, and through zero-length
@@ -28,7 +33,7 @@ rotation that best fits the rest bones of its children onto those of the file's 
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import roma
@@ -36,6 +41,7 @@ import torch
 
 from fusepose.data.bvh import BvhMotion, read_bvh
 from fusepose.data.motion import MotionSequence
+from fusepose.data.rig_names import JointMapError, match_by_name
 from fusepose.rotations import (
     quat_apply,
     quat_between,
@@ -87,12 +93,60 @@ RIG_MAPS: dict[str, dict[str, Source]] = {
     },
 }
 
+
+def _sided(names: tuple[str, ...], sides: tuple[str, str], pattern: str) -> dict[str, str]:
+    """Limb points from a pattern with ``{s}`` for the side marker, ``names`` in _LIMBS' order."""
+    return {f"{s}{p}": pattern.format(s=side, n=n) for s, side in zip("lr", sides, strict=True)
+            for p, n in zip(_LIMBS, names, strict=True)}
+
+
+_HEAD = {"nose": ("Head", "Head_end"), "headtop": "Head_end"}
+RIG_MAPS.update({
+    "mixamo": {  # names as exported, less their "mixamorig:" (or other) namespace
+        "pelvis": "Hips", "spine": "Spine1", "thorax": "Neck",
+        "nose": ("Head", "HeadTop_End"), "headtop": "HeadTop_End",
+        **_sided(_MB_LIMBS, ("Left", "Right"), "{s}{n}"),
+    },
+    "daz_secondlife": {
+        "pelvis": "hip", "spine": "abdomen", "thorax": "neck",
+        "nose": ("head", "head_end"), "headtop": "head_end",
+        **_sided(("Thigh", "Shin", "Foot", "Shldr", "ForeArm", "Hand"), ("l", "r"), "{s}{n}"),
+    },
+    "daz_genesis": {
+        "pelvis": "hip", "spine": "abdomenUpper", "thorax": "neckLower",
+        "nose": ("head", "head_end"), "headtop": "head_end",
+        **_sided(("ThighBend", "Shin", "Foot", "ShldrBend", "ForearmBend", "Hand"), ("l", "r"),
+                 "{s}{n}"),
+    },
+    "unreal_mannequin": {
+        "pelvis": "pelvis", "spine": "spine_02", "thorax": "neck_01",
+        "nose": ("head", "head_end"), "headtop": "head_end",
+        **_sided(("thigh", "calf", "foot", "upperarm", "lowerarm", "hand"), ("l", "r"), "{n}_{s}"),
+    },
+    "rokoko": {
+        "pelvis": "Hips", "spine": "Spine2", "thorax": "Neck", **_HEAD,
+        **_sided(("Thigh", "Shin", "Foot", "Arm", "ForeArm", "Hand"), ("Left", "Right"), "{s}{n}"),
+    },
+    "perception_neuron": {
+        "pelvis": "Hips", "spine": "Spine1", "thorax": "Neck", **_HEAD,
+        **_sided(_MB_LIMBS, ("Left", "Right"), "{s}{n}"),
+    },
+    "rigify": {  # the deform bones; a bone's BVH joint sits at its head
+        "pelvis": "DEF-spine", "spine": "DEF-spine.002", "thorax": "DEF-spine.004",
+        "nose": ("DEF-spine.006", "DEF-spine.006_end"), "headtop": "DEF-spine.006_end",
+        **_sided(("thigh", "shin", "foot", "upper_arm", "forearm", "hand"), ("L", "R"),
+                 "DEF-{n}.{s}"),
+    },
+})
+
 #: Joints that tell the built-in rigs apart, beyond those their maps use (the cgspeed
 #: MotionBuilder conversion and the FAIR rig share every mapped name).
 RIG_SIGNATURES: dict[str, tuple[str, ...]] = {
     "cmu_motionbuilder": ("LHipJoint", "RHipJoint", "Neck1"),
     "cmu_3dsmax": ("LHipJoint", "RHipJoint"),
     "fair": ("Spine3",),
+    "rokoko": ("Spine3", "Spine4"),
+    "perception_neuron": ("Spine3", "LeftInHandIndex", "RightInHandIndex"),
 }
 
 #: Preset joint -> semantic point of :data:`RIG_MAPS`.
@@ -123,15 +177,24 @@ def _names_of(source: Source) -> tuple[str, ...]:
     return (source,) if isinstance(source, str) else tuple(source)
 
 
+def bare_name(name: str) -> str:
+    """A joint name less its namespace (``mixamorig:Hips`` -> ``hips``), lower case."""
+    return name.rsplit(":", 1)[-1].lower()
+
+
 def detect_rig(names: tuple[str, ...] | list[str]) -> str:
     """The built-in rig all of whose source joints and :data:`RIG_SIGNATURES` are among
-    ``names`` (case-insensitive)."""
-    low = {n.lower() for n in names}
+    ``names`` (case- and namespace-insensitive); of several, the one with the most signature
+    joints (a Perception Neuron rig has every FAIR name, and hand joints besides)."""
+    low = {bare_name(n) for n in names}
     found = [
         rig for rig, points in RIG_MAPS.items()
         if all(n.lower() in low for s in points.values() for n in _names_of(s))
         and all(n.lower() in low for n in RIG_SIGNATURES.get(rig, ()))
     ]
+    if len(found) > 1:
+        most = max(len(RIG_SIGNATURES.get(r, ())) for r in found)
+        found = [r for r in found if len(RIG_SIGNATURES.get(r, ())) == most]
     if len(found) != 1:
         what = "no built-in rig matches" if not found else f"several rigs match ({found})"
         raise ValueError(
@@ -139,6 +202,20 @@ def detect_rig(names: tuple[str, ...] | list[str]) -> str:
             f"or (name_a, name_b) for a midpoint), or one of {sorted(RIG_MAPS)}"
         )
     return found[0]
+
+
+def resolve_sources(mapping: Mapping[str, Source], names: Sequence[str]) -> dict[str, Source]:
+    """``mapping`` with every source name replaced by the file's own spelling of it (exact,
+    else case-insensitive, else less the namespace: ``Hips`` -> ``mixamorig:Hips``); names
+    found nowhere are kept (the retargeting then names them in its error)."""
+    exact, low, bare = set(names), {n.lower(): n for n in names}, {}
+    for n in names:
+        bare.setdefault(bare_name(n), n)
+
+    def one(n: str) -> str:
+        return n if n in exact else low.get(n.lower(), bare.get(bare_name(n), n))
+
+    return {t: one(v) if isinstance(v, str) else tuple(one(x) for x in v) for t, v in mapping.items()}
 
 
 class _Rig:
@@ -182,6 +259,27 @@ class _Rig:
         return min(child_set, key=lambda s: (self.depth[s], s))
 
 
+SEMANTIC_POINTS = frozenset(p for m in PRESET_POINTS.values() for p in m.values())
+
+
+def _to_target(
+    joint_map: Mapping[str, Source], skeleton: Skeleton, target: str | Skeleton
+) -> Mapping[str, Source]:
+    """A user map onto the target's joint names: as given, or translated from semantic points
+    (``pelvis``, ``thorax``, ``lhip``...) when it names some that are not target joints."""
+    names = set(skeleton.names)
+    foreign = set(joint_map) - names
+    if not foreign or not isinstance(target, str) or target not in PRESET_POINTS:
+        return joint_map
+    unknown = sorted(foreign - SEMANTIC_POINTS)
+    if unknown:
+        raise JointMapError(
+            f"joint_map names {unknown}: neither joints of the target ({sorted(names)}) nor "
+            f"semantic points ({sorted(SEMANTIC_POINTS)})"
+        )
+    return {t: joint_map[p] for t, p in PRESET_POINTS[target].items() if p in joint_map}
+
+
 def _gather(motion: BvhMotion, sources: list[Source]) -> torch.Tensor:
     """Positions ``(T, J, 3)`` of each target joint's source (mean of a midpoint's two)."""
     cols = []
@@ -211,7 +309,8 @@ def retarget(
         motion: from :func:`fusepose.data.read_bvh`.
         target: a preset name (``"totalcapture16"``, ``"human36m17"``) or a :class:`Skeleton`
             with ``rest_directions``.
-        joint_map: None (auto-detect a built-in rig), a rig name of :data:`RIG_MAPS`, or a dict
+        joint_map: None (auto-detect a built-in rig, else :func:`match_by_name`), a rig name of
+            :data:`RIG_MAPS`, or a dict
             target joint name -> source joint name or a tuple of names (their midpoint or
             centroid; ``"<joint>_end"`` names an End Site), covering every target joint.
         name, subject: the sequence's labels (default name: the file stem).
@@ -230,10 +329,23 @@ def retarget(
     if joint_map is None or isinstance(joint_map, str):
         if not isinstance(target, str):
             raise ValueError("a custom target skeleton needs an explicit joint_map dict")
-        rig = detect_rig(motion.names) if joint_map is None else joint_map
-        mapping: Mapping[str, Source] = builtin_joint_map(rig, target)
+        if joint_map is None:
+            try:
+                rig = detect_rig(motion.names)
+            except ValueError as err:
+                if not str(err).startswith("no built-in rig"):
+                    raise
+                rig = "matched by name"
+        else:
+            rig = joint_map
+        if rig == "matched by name":
+            points = match_by_name(motion)
+            mapping: Mapping[str, Source] = {t: points[p] for t, p in PRESET_POINTS[target].items()}
+        else:
+            mapping = builtin_joint_map(rig, target)
     else:
-        rig, mapping = "custom", joint_map
+        rig, mapping = "custom", _to_target(joint_map, skeleton, target)
+    mapping = resolve_sources(mapping, motion.names)
     missing = [n for n in skeleton.names if n not in mapping]
     if missing:
         raise ValueError(f"joint_map has no source for the target joints {missing}")
