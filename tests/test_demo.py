@@ -101,7 +101,7 @@ def test_bvh_headings_reach_the_studio(tmp_path, monkeypatch, flag, headings, fi
         raise Filmed
 
     seen = {}
-    monkeypatch.setattr(fusepose.demo, "_load_clips", lambda paths, height: ["clip"])
+    monkeypatch.setattr(fusepose.demo, "_load_clips", lambda *args, **kwargs: ["clip"])
     monkeypatch.setattr(fusepose.demo, "studio_size", capture)
     clip = tmp_path / "a.bvh"
     clip.write_text("HIERARCHY\n")

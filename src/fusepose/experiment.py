@@ -95,3 +95,83 @@ def evaluate_studio(
         "test_frames": sum(int(s.gt.shape[0]) for s in results),
     }
     return ExperimentResult(skeleton=skeleton, imu_joints=joints, sequences=results, info=info)
+
+
+def film_whole_clips(config, clips, progress: Callable[[str], None] | None = None) -> Studio:
+    """A studio of real clips, each filmed whole (not halved) at ``config.clip_headings``
+    headings: a ``train`` sequence (every ``clip_train_stride``-th frame) and a ``test`` one
+    (every ``test_stride``-th) per heading, named after the clip (the subject: the clip too).
+    What :func:`leave_one_clip_out` trains on (the other clips) and tests on (the held-out one).
+    """
+    from fusepose.data.synthetic.rig import studio_rig
+    from fusepose.data.synthetic.studio import centred, observe, turned
+    from fusepose.imu import resolve_imu_joints
+
+    cameras = studio_rig(seed=config.seed)
+    headings = torch.Generator().manual_seed(config.seed * 1000 + 899)
+    period, n = 360.0 / len(cameras), config.clip_headings
+    sequences = []
+    for k, clip in enumerate(clips):
+        clip = centred(clip.resample(config.fps) if clip.fps != config.fps else clip)
+        name = clip.name or f"clip{k}"
+        drawn = float(torch.rand((), generator=headings, dtype=torch.float64)) * period
+        first = drawn if config.clip_heading_deg is None else config.clip_heading_deg
+        for h in range(n):
+            heading = first + period * h / n
+            placed = turned(clip, heading)
+            parts = (("train", placed.slice(0, None, config.clip_train_stride)),
+                     ("test", placed.slice(0, None, config.test_stride)))
+            for j, (split, part) in enumerate(parts):
+                seed = config.seed * 1000 + 900 + 2 * (k * n + h) + j
+                seq = observe(part, cameras, config, seed, name, name, False, split)
+                seq.part = f"heading {heading:.0f} deg" if n > 1 else ""
+                sequences.append(seq)
+        if progress:
+            progress(name)
+    joints = resolve_imu_joints(sequences[0].motion.skeleton, config.imus)
+    return Studio(config, cameras, [], sequences, joints)
+
+
+def leave_one_clip_out(
+    clip_studio: Studio,
+    train_fold: Callable[[Studio, list[str]], PoseFusion],
+    threshold: float = 0.25,
+    lengths: str = "estimated",
+    progress: Callable[[str], None] | None = None,
+) -> tuple[ExperimentResult, dict[str, dict]]:
+    """Each clip in turn held out: ``train_fold(clip_studio, training clip names)`` gives the
+    fold's AdaDeepFuse, evaluated (with the baseline and the fusions) on the held-out clip only.
+
+    Returns:
+        ``(result, per_clip)``: every clip's test sequences, each fused by its own fold's model,
+        as one :class:`ExperimentResult`, and per clip name the :func:`compute_metrics` dict of
+        that clip alone.
+    """
+    from fusepose.evaluation import compute_metrics
+
+    names = list(dict.fromkeys(s.name for s in clip_studio.sequences))
+    if len(names) < 2:
+        raise ValueError(f"leave-one-clip-out needs at least 2 clips, got {len(names)}")
+    sequences, per_clip = [], {}
+    for name in names:
+        others = [n for n in names if n != name]
+        fusion = train_fold(clip_studio, others)
+        fold = evaluate_studio(_only(clip_studio, name), threshold, lengths, fusion)
+        per_clip[name] = compute_metrics(fold)
+        sequences.extend(fold.sequences)
+        if progress:
+            progress(name)
+    info = dict(fold.info, test_frames=sum(int(s.gt.shape[0]) for s in sequences),
+                protocol="leave-one-clip-out")
+    return ExperimentResult(fold.skeleton, fold.imu_joints, sequences, info=info), per_clip
+
+
+def _only(studio: Studio, name: str) -> Studio:
+    return clips_of(studio, [name])
+
+
+def clips_of(studio: Studio, names: list[str]) -> Studio:
+    """The studio with only the sequences of clips ``names`` (rest poses pooled from them)."""
+    from dataclasses import replace
+
+    return replace(studio, sequences=[s for s in studio.sequences if s.name in names])

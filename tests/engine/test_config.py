@@ -9,7 +9,7 @@ from fusepose.engine.config import from_dict, load_config, override, save_config
 
 
 def test_presets_exist_and_round_trip(tmp_path):
-    assert set(PRESETS) == {"studio-quick", "studio", "totalcapture", "human36m"}
+    assert set(PRESETS) == {"studio-quick", "studio", "totalcapture", "human36m", "adafuse-pretrain"}
     for cfg in PRESETS.values():
         save_config(cfg, tmp_path / "c.json")
         assert load_config(tmp_path / "c.json") == cfg

@@ -29,7 +29,7 @@ def fuse(
         Path | None, typer.Option("--calibration", help="IMU offsets (q_ref, q_bone), TOML/JSON")
     ] = None,
     skeleton: Annotated[str, typer.Option(help="totalcapture16 or human36m17")] = "totalcapture16",
-    method: Annotated[str, typer.Option(help="kinefuse, naivefuse or none")] = "kinefuse",
+    method: Annotated[str, typer.Option(help="kinefuse, naivefuse, adadeepfuse (shipped weights) or none")] = "kinefuse",
     threshold: Annotated[float, typer.Option(help="screening angle, radians")] = 0.25,
     layout: Annotated[str, typer.Option(
         help="keypoint layout: body25b, body25, coco17, or the names in order, comma-separated")

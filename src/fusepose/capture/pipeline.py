@@ -54,7 +54,7 @@ from fusepose.rigs import read_toml_rig, read_totalcapture_rig
 from fusepose.skeleton import Skeleton
 from fusepose.triangulation import triangulate
 
-METHODS = ("kinefuse", "naivefuse", "none")
+METHODS = ("kinefuse", "naivefuse", "adadeepfuse", "none")
 
 
 @dataclass
@@ -236,7 +236,8 @@ def fuse_capture(
         skeleton: ``"totalcapture16"``, ``"human36m17"`` or a :class:`Skeleton` (with ``layout``
             and ``keypoints_map`` covering it).
         bone_lengths: ``(J,)`` mm; estimated from the triangulated capture when None.
-        method: ``"kinefuse"``, ``"naivefuse"`` or ``"none"``.
+        method: ``"kinefuse"``, ``"naivefuse"``, ``"adadeepfuse"`` (the shipped weights) or
+            ``"none"``.
         threshold: the screening angle (rad, paper 0.25).
         robust: robust triangulation (outlier views excluded).
         layout, keypoints_map: the detector's layout and an optional map override.
@@ -291,8 +292,11 @@ def fuse_capture(
     if method != "none":
         G, bones, joints = imu_rotations_on_frames(imu_csv, calibration, skel, rest,
                                                    times + imu_time_offset, imus)
-        fuse = kine_fuse if method == "kinefuse" else naive_fuse
-        fr = fuse(tri, G, joints, rest, skel, threshold=threshold)
+        if method == "adadeepfuse":
+            fr = _adadeepfuse(tri, G, joints, rest, skel)
+        else:
+            fuse = kine_fuse if method == "kinefuse" else naive_fuse
+            fr = fuse(tri, G, joints, rest, skel, threshold=threshold)
         result.fused, result.imu_rotations = fr.pose, G
         result.imu_bones, result.imu_joints = bones, joints
         result.replaced, result.angles = fr.replaced, fr.angles
@@ -314,6 +318,27 @@ def fuse_capture(
                          if result.imu_rotations is not None else 0.0),
     }
     return result
+
+
+def _adadeepfuse(tri, G, joints, rest, skel):
+    """AdaDeepFuse with the shipped weights; readings of the model's IMU bones that the capture
+    lacks are missing (NaN), a capture IMU on a bone the model has no input for is an error."""
+    from fusepose.models.pretrained import load_fusion_weights
+
+    model = load_fusion_weights(rest_pose=rest.float())
+    if tuple(model.skeleton.names) != tuple(skel.names):
+        raise ValueError(f"the shipped AdaDeepFuse weights fuse the {model.skeleton.names} "
+                         "skeleton; use --skeleton totalcapture16 or --method kinefuse")
+    q = torch.full((*G.shape[:-2], len(model.imu_joints), 4), float("nan"), dtype=torch.float32)
+    for k, j in enumerate(joints):
+        if j not in model.imu_joints:
+            raise ValueError(f"the shipped AdaDeepFuse weights have no input for an IMU on "
+                             f"{skel.names[j]}'s bone; use --method kinefuse")
+        q[..., model.imu_joints.index(j), :] = G[..., k, :].float()
+    with torch.no_grad():
+        fr = model(tri.float(), q, None, rest.float())
+    fr.pose = fr.pose.to(tri.dtype)
+    return fr
 
 
 def _mean_bone_std(poses: torch.Tensor, skeleton: Skeleton) -> float:

@@ -23,6 +23,16 @@ class DataConfig:
     ``source``: ``"synthetic"`` (built-in FK poses with simulated vision/IMU errors, blob crops),
     ``"studio"`` (the synthetic studio of ``fusepose.data.synthetic``), ``"totalcapture"`` or
     ``"human36m"`` (loaders in ``fusepose.data``; ``root`` is the dataset folder).
+
+    The studio as a training corpus (``corpus_seeds > 0``): that many studios (default size,
+    quick when ``num_train <= 4000``) of
+    other seeds (other subjects, performances and rig jitter; their seeds start at
+    :data:`fusepose.engine.studio_fusion.CORPUS_SEED`, away from the demo's), every performance of
+    both splits, half of them with estimated bone lengths and half with known ones, plus
+    ``clips`` (BVH files, ``os.pathsep``-separated, or a folder of them) filmed whole at several
+    headings; ``val_seeds`` more studios are the validation split (held out by performance,
+    subject and rig, never by time). ``augment``: each batch's samples turned to a random
+    heading, moved on the floor and half of them mirrored left/right.
     """
 
     source: str = "synthetic"
@@ -37,6 +47,10 @@ class DataConfig:
     occlusion: float = 0.2
     imu_noise_deg: float = 2.0
     seed: int = 1234
+    corpus_seeds: int = 0
+    val_seeds: int = 2
+    clips: str | None = None
+    augment: bool = False
 
 
 @dataclass(frozen=True)
@@ -50,6 +64,8 @@ class ModelConfig:
     temperature: float = 0.05
     fuse_hidden: int = 256
     fuse_layers: int = 2
+    fuse_limit: float = 0.3  # bound of a bone's correction per body axis, radians
+    init_weights: str | None = None  # start fusion training from these weights ("default": shipped)
 
 
 @dataclass(frozen=True)
@@ -80,7 +96,8 @@ class TrainConfig:
     log_every: int = 20
     checkpoint_every: int = 500
     keep_checkpoints: int = 2
-    eval_every: int = 0  # 0: only at the end
+    eval_every: int = 0  # 0: only at the end; else validate and keep the best model
+    patience: int = 0  # stop after this many validations without improvement (0: never)
     num_workers: int = 0
     progress: bool = True
     data: DataConfig = field(default_factory=DataConfig)
@@ -116,14 +133,22 @@ def _presets() -> dict[str, TrainConfig]:
         optim=OptimConfig(steps=100000, batch_size=4, lr=1e-4),
         checkpoint_every=2000,
     )
-    return {c.name: c for c in (quick, studio, tc, h36m)}
+    pretrain = TrainConfig(
+        name="adafuse-pretrain", mode="fusion", output_dir="runs/adafuse-pretrain", seed=0,
+        data=DataConfig(source="studio", num_train=20000, corpus_seeds=10, val_seeds=2,
+                        augment=True, seed=0),
+        optim=OptimConfig(steps=6000, batch_size=256, lr=2e-3, warmup_steps=100),
+        eval_every=500, patience=4, checkpoint_every=1000, progress=True,
+    )
+    return {c.name: c for c in (quick, studio, tc, h36m, pretrain)}
 
 
 PRESETS: dict[str, TrainConfig] = _presets()
 
 
 def preset(name: str) -> TrainConfig:
-    """A named preset: ``studio-quick``, ``studio``, ``totalcapture``, ``human36m``."""
+    """A named preset: ``studio-quick``, ``studio``, ``totalcapture``, ``human36m``,
+    ``adafuse-pretrain`` (the shipped fusion weights: ``docs/adadeepfuse.md``)."""
     if name not in PRESETS:
         raise ValueError(f"unknown preset {name!r}; choose one of {sorted(PRESETS)}")
     return PRESETS[name]

@@ -5,22 +5,36 @@
 - :func:`training_splits`: the ``studio`` data source of the engine (``data.source=studio``):
   fusion mode on those tensors; end-to-end mode on capsule-body crops rendered on the fly by
   :func:`fusepose.data.synthetic.render.render_crops` with their crop cameras.
-- :func:`train_on_studio`: what ``fusepose demo`` calls: train on the training split and return
+- :func:`corpus_splits`: the pretraining corpus (``data.corpus_seeds > 0``): many studios of
+  other seeds plus optional BVH clips, and a validation split of held-out studios.
+- :func:`mirror_samples`, :func:`turn_samples`, :class:`AugmentedSamples`: left/right mirror and
+  random-heading augmentation of sample tensors.
+- :func:`train_on_studio`: what ``fusepose demo --train-adadeepfuse`` calls: train on the
+  training split and return
   ``fn(pose_vis (T, J, 3), imu_rotations (T, K, 4), rest_pose (J, 3)) -> (T, J, 3)``.
+- :func:`pretrained_fusion`: the same function for the shipped weights (no training).
 """
 
 from __future__ import annotations
 
+import math
+import os
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import replace
+from pathlib import Path
 
 import torch
 
 from fusepose.engine.config import DataConfig, TrainConfig, override, preset
 from fusepose.engine.data import TensorSamples
 from fusepose.engine.synthetic import IMAGENET_MEAN, IMAGENET_STD
+from fusepose.imu import resolve_imu_joints
+from fusepose.rotations import quat_apply, quat_mul, rotvec_to_quat
 from fusepose.skeleton import Skeleton
+
+#: First seed of the corpus studios (the demo's studios use seeds from 0: kept apart).
+CORPUS_SEED = 100_000
 
 
 def studio_samples(studio, split: str, lengths: str = "estimated", finite_only: bool = False) -> dict[str, torch.Tensor]:
@@ -75,6 +89,140 @@ class StudioCrops(TensorSamples):
         return batch
 
 
+def mirror_samples(
+    samples: dict[str, torch.Tensor], skeleton: Skeleton, imu_joints: Sequence[int]
+) -> dict[str, torch.Tensor]:
+    """The samples mirrored left/right: ``x -> -x`` (the rest T-pose's lateral axis), left and
+    right joints (and IMUs) swapped; a rotation ``q`` becomes ``(q_x, -q_y, -q_z, q_w)``
+    (``M R M`` for the mirror ``M``), so that ``G' r' = M G r`` on the mirrored rest pose.
+
+    ``samples``: ``pose_vis``/``pose_gt``/``rest_pose`` ``(N, J, 3)``, ``imu_rotations``
+    ``(N, K, 4)``, ``imu_valid`` ``(N, K)`` (those present are mirrored, others kept).
+    """
+    perm = list(range(skeleton.num_joints))
+    for a, b in skeleton.bone_pairs:
+        perm[a], perm[b] = b, a
+    joints = list(imu_joints)
+    try:
+        imu_perm = [joints.index(perm[j]) for j in joints]
+    except ValueError:
+        raise ValueError("the IMU set is not left/right symmetric: it cannot be mirrored") from None
+    flip = torch.tensor([-1.0, 1.0, 1.0])
+    qflip = torch.tensor([1.0, -1.0, -1.0, 1.0])
+    out = dict(samples)
+    for key in ("pose_vis", "pose_gt", "rest_pose"):
+        if key in samples:
+            out[key] = samples[key][..., perm, :] * flip.to(samples[key])
+    if "imu_rotations" in samples:
+        q = samples["imu_rotations"]
+        out["imu_rotations"] = q[..., imu_perm, :] * qflip.to(q)
+    if "imu_valid" in samples:
+        out["imu_valid"] = samples["imu_valid"][..., imu_perm]
+    return out
+
+
+def turn_samples(
+    samples: dict[str, torch.Tensor], yaw: torch.Tensor, shift: torch.Tensor
+) -> dict[str, torch.Tensor]:
+    """The samples turned by ``yaw (N,)`` radians about the up axis (z) and moved by
+    ``shift (N, 3)`` (vision pose and ground truth moved, IMU rotations turned)."""
+    out = dict(samples)
+    q = rotvec_to_quat(torch.stack([torch.zeros_like(yaw), torch.zeros_like(yaw), yaw], -1))
+    for key in ("pose_vis", "pose_gt"):
+        if key in samples:
+            x = samples[key]
+            qq = q.to(x)[:, None, :].expand(*x.shape[:-1], 4)
+            out[key] = quat_apply(qq, x) + shift.to(x)[:, None, :]
+    if "imu_rotations" in samples:
+        x = samples["imu_rotations"]
+        out["imu_rotations"] = quat_mul(q.to(x)[:, None, :].expand_as(x), x)
+    return out
+
+
+class AugmentedSamples(TensorSamples):
+    """Samples whose batches are turned to random headings, moved on the floor (up to 2 m) and
+    half mirrored left/right; the draw is seeded by ``seed`` and the batch's first index, so a
+    resumed run sees the same batches."""
+
+    def __init__(
+        self, tensors: dict[str, torch.Tensor], skeleton: Skeleton, imu_joints: Sequence[int],
+        seed: int = 0,
+    ) -> None:
+        super().__init__(tensors)
+        self.skeleton, self.imu_joints, self.seed = skeleton, tuple(imu_joints), int(seed)
+
+    def __getitems__(self, indices: list[int]) -> dict[str, torch.Tensor]:
+        batch = super().__getitems__(indices)
+        n = len(indices)
+        g = torch.Generator().manual_seed(self.seed * 1_000_003 + int(indices[0]))
+        mirror = torch.rand(n, generator=g) < 0.5
+        if mirror.any():
+            flipped = mirror_samples(batch, self.skeleton, self.imu_joints)
+            batch = {k: torch.where(mirror.view(-1, *[1] * (v.ndim - 1)), flipped[k], v)
+                     for k, v in batch.items()}
+        yaw = torch.rand(n, generator=g) * (2 * math.pi)
+        shift = torch.zeros(n, 3)
+        shift[:, :2] = (torch.rand(n, 2, generator=g) - 0.5) * 4000.0
+        return turn_samples(batch, yaw, shift)
+
+
+def _clip_paths(spec: str) -> list[Path]:
+    paths: list[Path] = []
+    for part in spec.split(os.pathsep):
+        if not part:
+            continue
+        p = Path(part)
+        if p.is_dir():
+            paths.extend(sorted(p.glob("*.bvh")))
+        elif p.is_file():
+            paths.append(p)
+        else:
+            raise FileNotFoundError(f"data.clips: {p} is neither a BVH file nor a folder")
+    if not paths:
+        raise ValueError(f"data.clips={spec!r} names no BVH file")
+    return paths
+
+
+def whole_clip_samples(studio, lengths: str = "estimated") -> dict[str, torch.Tensor]:
+    """Every filmed frame of a studio (both splits) as sample tensors (training material)."""
+    parts = [studio_samples(studio, split, lengths, finite_only=True)
+             for split in ("train", "test") if studio.split(split)]
+    return {k: torch.cat([p[k] for p in parts]) for k in parts[0]}
+
+
+def corpus_splits(cfg: DataConfig, progress: Callable[[str], None] | None = None):
+    """The pretraining corpus of ``cfg`` (``corpus_seeds > 0``): ``(train, validation)`` tensors.
+
+    Training: ``cfg.corpus_seeds`` studios (default size; quick when ``num_train <= 4000``) (seeds ``CORPUS_SEED + 100 * cfg.seed +
+    i``), every performance of both splits, estimated bone lengths for even ``i`` and known ones
+    for odd; plus ``cfg.clips`` filmed whole (both halves) at 4 headings in a studio of its own.
+    Validation: ``cfg.val_seeds`` further studios (other subjects, performances and rig), with
+    estimated lengths as the demo.
+    """
+    from fusepose.data.synthetic.studio import StudioConfig, build_studio
+
+    first = CORPUS_SEED + 100 * cfg.seed
+    size = StudioConfig.quick if cfg.num_train <= 4000 else StudioConfig
+    train, val = [], []
+    for i in range(cfg.corpus_seeds + cfg.val_seeds):
+        studio = build_studio(size(seed=first + i, imus=cfg.imu_set))
+        held_out = i >= cfg.corpus_seeds
+        lengths = "estimated" if held_out or i % 2 == 0 else "known"
+        (val if held_out else train).append(whole_clip_samples(studio, lengths))
+        if progress:
+            progress(f"studio {first + i}")
+    if cfg.clips:
+        from fusepose.data import load_bvh
+
+        clips = [load_bvh(p, cfg.skeleton, subject=p.stem) for p in _clip_paths(cfg.clips)]
+        studio = build_studio(size(seed=first + 99, imus=cfg.imu_set), clips)
+        train.append(whole_clip_samples(studio))
+        if progress:
+            progress("clips")
+    join = lambda parts: {k: torch.cat([p[k] for p in parts]) for k in parts[0]}  # noqa: E731
+    return join(train), (join(val) if val else None)
+
+
 def _build(cfg: DataConfig):
     from fusepose.data.synthetic.studio import StudioConfig, build_studio
 
@@ -88,6 +236,13 @@ def training_splits(cfg: DataConfig, mode: str, skeleton: Skeleton):
     when ``data.num_train <= 4000``)."""
     if cfg.skeleton != "totalcapture16":
         raise ValueError("the studio films the totalcapture16 skeleton; set data.skeleton=totalcapture16")
+    if cfg.corpus_seeds > 0:
+        if mode != "fusion":
+            raise ValueError("data.corpus_seeds is a fusion-only corpus; set mode=fusion")
+        train, val = corpus_splits(cfg)
+        joints = resolve_imu_joints(skeleton, cfg.imu_set)
+        train_set = AugmentedSamples(train, skeleton, joints, cfg.seed) if cfg.augment else TensorSamples(train)
+        return train_set, (TensorSamples(val) if val is not None else None)
     studio = _build(cfg)
     train = studio_samples(studio, "train", finite_only=True)
     test = studio_samples(studio, "test", finite_only=True)
@@ -103,9 +258,31 @@ def training_splits(cfg: DataConfig, mode: str, skeleton: Skeleton):
 PAPER_EPOCHS = 15  # "we train ... for 15 epochs using Adam" (paper, Sec. IV, Total Capture)
 
 
+def as_pose_fusion(model) -> Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]:
+    """``fn(pose_vis (T, J, 3), imu_rotations (T, K, 4), rest_pose (J, 3)) -> (T, J, 3)`` of a
+    fusion-only AdaDeepFuse (evaluated without gradients, in float32)."""
+    model = model.eval()
+
+    def fuse(pose_vis: torch.Tensor, imu_rotations: torch.Tensor, rest_pose: torch.Tensor) -> torch.Tensor:
+        with torch.no_grad():
+            out = model(pose_vis.float(), imu_rotations.float(), None, rest_pose.float())
+        return out.pose.to(pose_vis.dtype)
+
+    return fuse
+
+
+def pretrained_fusion(path: str | Path | None = None):
+    """The shipped (or ``path``'s) fusion weights as a pose fusion function, no training."""
+    from fusepose.models.pretrained import DEFAULT_WEIGHTS, load_fusion_weights
+
+    return as_pose_fusion(load_fusion_weights(DEFAULT_WEIGHTS if path is None else path))
+
+
 def train_on_studio(
     studio, seed: int = 0, lengths: str = "estimated", progress=None,
     config: TrainConfig | None = None, epochs: float = PAPER_EPOCHS,
+    samples: dict[str, torch.Tensor] | None = None, init_weights: str | None = None,
+    augment: bool = False,
 ) -> Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]:
     """Train fusion-only AdaDeepFuse on ``studio``'s training split (for ``fusepose demo``).
 
@@ -121,13 +298,20 @@ def train_on_studio(
         config: the training config (default: the ``studio-quick`` preset, outputs in a temp dir,
             ``epochs`` over the training split); its own ``optim.steps`` when given.
         epochs: passes over the training split when ``config`` is None.
+        samples: train on these sample tensors instead of ``studio``'s training split.
+        init_weights: start from these fusion weights (``"default"``: the shipped ones) instead
+            of an untrained (KineFuse) module.
+        augment: random headings and left/right mirrors (:class:`AugmentedSamples`).
 
     Returns:
         ``fn(pose_vis (T, J, 3), imu_rotations (T, K, 4), rest_pose (J, 3)) -> (T, J, 3)``.
     """
     from fusepose.engine.trainer import run_training
 
-    train = TensorSamples(studio_samples(studio, "train", lengths, finite_only=True))
+    tensors = samples if samples is not None else studio_samples(studio, "train", lengths, finite_only=True)
+    skeleton = studio.sequences[0].motion.skeleton
+    train = (AugmentedSamples(tensors, skeleton, studio.imu_joints, seed) if augment
+             else TensorSamples(tensors))
     if config is None:
         base = preset("studio-quick")
         steps = max(1, round(epochs * len(train) / base.optim.batch_size))
@@ -136,8 +320,9 @@ def train_on_studio(
             f"optim.steps={steps}", "optim.lr=2e-3",
             f"output_dir={tempfile.mkdtemp(prefix='fusepose-adf-')}",
         ])
+    if init_weights is not None:
+        config = replace(config, model=replace(config.model, init_weights=init_weights))
     cfg = replace(config, data=replace(config.data, source="studio"))
-    skeleton = studio.sequences[0].motion.skeleton
     task = progress.add_task("Training AdaDeepFuse", total=cfg.optim.steps, item="") if progress else None
 
     def on_step(step: int) -> None:
@@ -145,11 +330,4 @@ def train_on_studio(
             progress.update(task, completed=step)
 
     result = run_training(cfg, datasets=(train, None, skeleton), on_step=on_step)
-    model = result.model.eval()
-
-    def fuse(pose_vis: torch.Tensor, imu_rotations: torch.Tensor, rest_pose: torch.Tensor) -> torch.Tensor:
-        with torch.no_grad():
-            out = model(pose_vis.float(), imu_rotations.float(), None, rest_pose.float())
-        return out.pose.to(pose_vis.dtype)
-
-    return fuse
+    return as_pose_fusion(result.model)

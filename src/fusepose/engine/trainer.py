@@ -50,11 +50,31 @@ def build_model(cfg: TrainConfig, skeleton: Skeleton, amp: bool = False) -> nn.M
     rest = skeleton.rest_pose()
     m = cfg.model
     if cfg.mode == "fusion":
-        return AdaDeepFuse(skeleton, rest, cfg.data.imu_set, m.fuse_hidden, m.fuse_layers)
+        if m.init_weights:
+            from fusepose.models.pretrained import DEFAULT_WEIGHTS, load_fusion_weights
+
+            path = DEFAULT_WEIGHTS if m.init_weights == "default" else m.init_weights
+            return load_fusion_weights(path, rest).train()
+        return AdaDeepFuse(
+            skeleton, rest, cfg.data.imu_set, m.fuse_hidden, m.fuse_layers, limit=m.fuse_limit
+        )
     return FusePoseNet(
         skeleton, rest, cfg.data.imu_set, m.depth, m.deconv_layers, m.deconv_channels,
         m.pretrained, m.temperature, m.fuse_hidden, m.fuse_layers, amp=amp,
     )
+
+
+def _export_fusion(model: nn.Module, cfg: TrainConfig, out: Path, metrics: dict) -> None:
+    """``<output_dir>/fusion_weights.pt`` (+ ``.json``): the fusion-only weights as shipped."""
+    import shlex
+    import sys
+
+    from fusepose.models.pretrained import save_fusion_weights
+
+    command = "fusepose " + shlex.join(sys.argv[1:]) if sys.argv[1:2] == ["train"] else None
+    save_fusion_weights(model, out / "fusion_weights.pt", cfg.data.skeleton, cfg.data.imu_set, {
+        "command": command, "seed": cfg.seed, "config": to_dict(cfg), "validation": metrics,
+    })
 
 
 def lr_factor(step: int, cfg: TrainConfig) -> float:
@@ -187,6 +207,9 @@ def _train(cfg, info: D.DistInfo, resume, stop_after, datasets, on_step) -> Trai
 
     sums = {"loss": 0.0, "loss_pose": 0.0, "loss_params": 0.0, "mpjpe": 0.0, "n": 0.0}
     tick, stopped = time.perf_counter(), False
+    # Model selection on the held-out split (eval_every > 0): the best state is kept, and the run
+    # stops after `patience` validations without improvement.
+    best: dict = {"mpjpe": math.inf, "step": 0, "state": None, "stale": 0}
     model.train()
     stream = _stream(train_set, batches, cfg.num_workers)
     while step < cfg.optim.steps:
@@ -230,15 +253,33 @@ def _train(cfg, info: D.DistInfo, resume, stop_after, datasets, on_step) -> Trai
         if stop_after is not None and step >= stop_after:
             stopped = True
             break
+        if cfg.eval_every and test_set is not None and step % cfg.eval_every == 0:
+            val = evaluate_model(model, test_set, cfg, skeleton, info)["mpjpe_adadeepfuse"]
+            if info.is_main:
+                with open(out / "validation.csv", "a") as fh:
+                    fh.write(("step,val_mpjpe\n" if best["state"] is None else "") + f"{step},{val:.4f}\n")
+            if val < best["mpjpe"]:
+                best.update(mpjpe=val, step=step, stale=0,
+                            state={k: v.detach().clone() for k, v in model.state_dict().items()})
+            else:
+                best["stale"] += 1
+                if cfg.patience and best["stale"] >= cfg.patience:
+                    break
     progress.close()
+    if best["state"] is not None and not stopped:
+        model.load_state_dict(best["state"])
     metrics: dict[str, float] = {}
     if not stopped:
         if not (cfg.checkpoint_every and step % cfg.checkpoint_every == 0):
             checkpoint()
         metrics = evaluate_model(model, test_set, cfg, skeleton, info) if test_set is not None else {}
+        if best["state"] is not None:
+            metrics.update(best_step=best["step"], last_step=step)
         if info.is_main and metrics:
             import json
 
             (out / "eval.json").write_text(json.dumps(metrics, indent=2) + "\n")
+        if info.is_main and cfg.mode == "fusion":
+            _export_fusion(model, cfg, out, metrics)
     logger.close()
     return TrainResult(model=model, step=step, metrics=metrics, output_dir=out)

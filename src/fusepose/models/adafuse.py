@@ -199,15 +199,17 @@ class AdaFuse(nn.Module):
         hard = (logit > 0).to(gate.dtype)
         floor = torch.sigmoid(self.floor_logit.to(gate))
         soft = floor + (1 - floor) * torch.sigmoid(logit)
-        mix = self.soft_mix.to(gate).clamp(0.0, 1.0)
+        mix = self.soft_mix.to(gate)
+        mix = mix - (mix - mix.clamp(0.0, 1.0)).detach()  # in [0, 1], a gradient at the ends too
         weights = hard + mix * (soft - hard)
         weights = torch.where(seen, weights, 1.0)  # no vision bone: the IMU (as KineFuse)
         weights = torch.where(valid, weights, 0.0)
         # Base rotations: KineFuse's choice (world frame) where the weight is 0 or 1, the blend
         # in the body frame (so that it turns with the capture) in between.
         blend = quat_mul(H[..., None, :].expand_as(G_imu), _nlerp(vis_c_k, imu_c, weights))
-        fused_k = torch.where((weights == 1.0)[..., None], G_imu, blend)
-        fused_k = torch.where((weights == 0.0)[..., None], G_vis_k, fused_k)
+        exact = torch.where((weights == 1.0)[..., None], G_imu, blend)
+        exact = torch.where((weights == 0.0)[..., None], G_vis_k, exact)
+        fused_k = blend + (exact - blend).detach()  # KineFuse's values, the blend's gradients
         base = G_vis.index_copy(-2, self.imu_index, fused_k)
         # Gated, bounded corrections in the body frame, turned back to the world.
         c = self.limit * torch.tanh(self.correction_gate.to(raw)[:, None] * raw)
