@@ -108,7 +108,9 @@ def test_turning_and_moving_the_capture_turns_and_moves_the_output(sample, angle
     from fusepose.rotations import quat_apply, quat_mul, rotvec_to_quat
 
     sk, d = sample
-    model = _randomised(AdaDeepFuse(sk, sk.rest_pose(), "limbs8", hidden=32).double(), 1)
+    model = _randomised(
+        AdaDeepFuse(sk, sk.rest_pose(), "limbs8", hidden=32, corrections="all").double(), 1
+    )
     pose, imu, rest = d["pose_vis"][:64], d["imu_rotations"][:64], d["rest_pose"][:64]
     q = rotvec_to_quat(torch.tensor([0.0, 0.0, angle], dtype=torch.float64))
     shift = torch.tensor([1234.5, -876.0, 0.0], dtype=torch.float64)  # on the floor
@@ -148,3 +150,19 @@ def quat_canonical_(q):
     from fusepose.rotations import quat_canonical
 
     return quat_canonical(q)
+
+
+def test_bones_without_imu_stay_kinefuse_by_default(sample):
+    sk, d = sample
+    model = _randomised(AdaDeepFuse(sk, sk.rest_pose(), "limbs8", hidden=32).double(), 2)
+    with torch.no_grad():
+        r = model(d["pose_vis"], d["imu_rotations"], d["imu_valid"], d["rest_pose"])
+    kf = kine_fuse(d["pose_vis"], d["imu_rotations"], "limbs8", d["rest_pose"], sk)
+    imu = set(model.imu_joints)
+    others = [j for j in range(sk.num_joints) if j not in imu]  # no IMU bone above them either
+    torch.testing.assert_close(
+        r.pose[:, others], kf.pose[:, others], rtol=0, atol=1e-9, equal_nan=True
+    )
+    assert (r.pose - kf.pose).nan_to_num().abs().amax() > 1.0  # the IMU bones are corrected
+    with pytest.raises(ValueError, match="corrections"):
+        AdaFuse(16, (2, 3), corrections="some")

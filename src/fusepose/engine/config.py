@@ -32,7 +32,9 @@ class DataConfig:
     ``clips`` (BVH files, ``os.pathsep``-separated, or a folder of them) filmed whole at several
     headings; ``val_seeds`` more studios are the validation split (held out by performance,
     subject and rig, never by time). ``augment``: each batch's samples turned to a random
-    heading, moved on the floor and half of them mirrored left/right.
+    heading, moved on the floor and half of them mirrored left/right. ``corpus_cache``: a file
+    the built corpus is saved to and, when it was built from the same data fields, read back
+    from (building a dozen studios takes minutes).
     """
 
     source: str = "synthetic"
@@ -51,6 +53,7 @@ class DataConfig:
     val_seeds: int = 2
     clips: str | None = None
     augment: bool = False
+    corpus_cache: str | None = None
 
 
 @dataclass(frozen=True)
@@ -65,6 +68,7 @@ class ModelConfig:
     fuse_hidden: int = 256
     fuse_layers: int = 2
     fuse_limit: float = 0.3  # bound of a bone's correction per body axis, radians
+    fuse_corrections: str = "imu"  # bones AdaFuse may correct: imu, all or none
     init_weights: str | None = None  # start fusion training from these weights ("default": shipped)
 
 
@@ -135,10 +139,10 @@ def _presets() -> dict[str, TrainConfig]:
     )
     pretrain = TrainConfig(
         name="adafuse-pretrain", mode="fusion", output_dir="runs/adafuse-pretrain", seed=0,
-        data=DataConfig(source="studio", num_train=20000, corpus_seeds=10, val_seeds=2,
-                        augment=True, seed=0),
-        optim=OptimConfig(steps=6000, batch_size=256, lr=2e-3, warmup_steps=100),
-        eval_every=500, patience=4, checkpoint_every=1000, progress=True,
+        data=DataConfig(source="studio", num_train=20000, corpus_seeds=8, val_seeds=2,
+                        augment=True, seed=0, corpus_cache="runs/adafuse-corpus.pt"),
+        optim=OptimConfig(steps=4000, batch_size=256, lr=2e-3, warmup_steps=100),
+        eval_every=500, patience=3, checkpoint_every=1000, progress=True,
     )
     return {c.name: c for c in (quick, studio, tc, h36m, pretrain)}
 

@@ -190,6 +190,29 @@ def whole_clip_samples(studio, lengths: str = "estimated") -> dict[str, torch.Te
     return {k: torch.cat([p[k] for p in parts]) for k in parts[0]}
 
 
+def _corpus_key(cfg: DataConfig) -> dict:
+    keep = ("skeleton", "imu_set", "num_train", "seed", "corpus_seeds", "val_seeds", "clips")
+    return {k: getattr(cfg, k) for k in keep}
+
+
+def cached_corpus_splits(cfg: DataConfig, progress: Callable[[str], None] | None = None):
+    """:func:`corpus_splits`, saved to / read from ``cfg.corpus_cache`` when set (read only
+    when the cache was built from the same corpus fields; tensors only, ``weights_only``)."""
+    if not cfg.corpus_cache:
+        return corpus_splits(cfg, progress)
+    path = Path(cfg.corpus_cache)
+    if path.is_file():
+        cached = torch.load(path, map_location="cpu", weights_only=True)
+        if cached.get("key") == repr(_corpus_key(cfg)):
+            return cached["train"], cached.get("val")
+    train, val = corpus_splits(cfg, progress)
+    from fusepose.capture._atomic import atomic_write
+
+    blob = {"key": repr(_corpus_key(cfg)), "train": train, **({"val": val} if val else {})}
+    atomic_write(path, lambda f: torch.save(blob, f), binary=True)
+    return train, val
+
+
 def corpus_splits(cfg: DataConfig, progress: Callable[[str], None] | None = None):
     """The pretraining corpus of ``cfg`` (``corpus_seeds > 0``): ``(train, validation)`` tensors.
 
@@ -239,7 +262,7 @@ def training_splits(cfg: DataConfig, mode: str, skeleton: Skeleton):
     if cfg.corpus_seeds > 0:
         if mode != "fusion":
             raise ValueError("data.corpus_seeds is a fusion-only corpus; set mode=fusion")
-        train, val = corpus_splits(cfg)
+        train, val = cached_corpus_splits(cfg, lambda label: print(f"corpus: {label}", flush=True))
         joints = resolve_imu_joints(skeleton, cfg.imu_set)
         train_set = AugmentedSamples(train, skeleton, joints, cfg.seed) if cfg.augment else TensorSamples(train)
         return train_set, (TensorSamples(val) if val is not None else None)

@@ -56,7 +56,8 @@ def build_model(cfg: TrainConfig, skeleton: Skeleton, amp: bool = False) -> nn.M
             path = DEFAULT_WEIGHTS if m.init_weights == "default" else m.init_weights
             return load_fusion_weights(path, rest).train()
         return AdaDeepFuse(
-            skeleton, rest, cfg.data.imu_set, m.fuse_hidden, m.fuse_layers, limit=m.fuse_limit
+            skeleton, rest, cfg.data.imu_set, m.fuse_hidden, m.fuse_layers, limit=m.fuse_limit,
+            corrections=m.fuse_corrections,
         )
     return FusePoseNet(
         skeleton, rest, cfg.data.imu_set, m.depth, m.deconv_layers, m.deconv_channels,

@@ -31,9 +31,12 @@ Design (choices beyond the paper, which only says "an MLP on the concatenated qu
   vision bone is missing, vision alone where the reading is), of any other bone ``G^vis``.
 - Correction of bone j: the rotation vector ``c_j = limit * tanh(a_j * r_j)`` (per component,
   so at most ``limit`` radians about each body axis) with ``r_j`` the MLP's output and ``a_j`` a
-  per-bone gate initialised at zero; the fused rotation is ``H exp(c_j) H^-1 base_j``. Bones with
-  and without an IMU have gates of their own: a bone the IMUs say nothing about is corrected only
-  as far as its gate, learnt on held-out-validated training, allows.
+  per-bone gate initialised at zero; the fused rotation is ``H exp(c_j) H^-1 base_j``. By default
+  (``corrections="imu"``) only the IMU bones are corrected: a bone the IMUs say nothing about has
+  no evidence beyond the vision pose, and a correction there can only come from the training
+  motion's statistics, which procedural motion does not share with real motion (the shipped
+  weights with corrections on every bone moved the real clips' shoulders by 35 mm:
+  ``docs/adadeepfuse.md``). Those bones stay KineFuse's.
 """
 
 from __future__ import annotations
@@ -57,6 +60,10 @@ from fusepose.rotations import (
     vector_angle,
 )
 from fusepose.skeleton import Skeleton
+
+
+#: Which bones AdaFuse may correct (see :class:`AdaFuse`).
+CORRECTIONS = ("imu", "all", "none")
 
 
 def _nlerp(p: torch.Tensor, q: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
@@ -100,6 +107,8 @@ class AdaFuse(nn.Module):
         dropout: dropout after each hidden layer.
         root: index of the root joint (whose heading defines the body frame).
         limit: bound of each component of a bone's correction (radians).
+        corrections: which bones may be corrected: ``"imu"`` (the IMU bones only; the others stay
+            KineFuse's whatever the training), ``"all"`` or ``"none"``.
 
     ``forward(G_vis (..., J, 4), G_imu (..., K, 4), imu_valid (..., K) bool, angles (..., K)) ->
     (G_fused (..., J, 4), imu_weights (..., K))``, ``angles`` the vision-IMU bone angles in
@@ -118,8 +127,11 @@ class AdaFuse(nn.Module):
         dropout: float = 0.0,
         root: int = 0,
         limit: float = 0.3,
+        corrections: str = "imu",
     ) -> None:
         super().__init__()
+        if corrections not in CORRECTIONS:
+            raise ValueError(f"corrections must be one of {CORRECTIONS}, got {corrections!r}")
         if layers < 1:
             raise ValueError(f"layers must be >= 1, got {layers}")
         if not 0 <= root < num_joints:
@@ -145,6 +157,13 @@ class AdaFuse(nn.Module):
         self.floor_logit = nn.Parameter(torch.full((K,), -6.0))  # floor sigmoid(-6) = 0.0025
         self.soft_mix = nn.Parameter(torch.zeros(K))  # 0: KineFuse's hard switch
         self.correction_gate = nn.Parameter(torch.zeros(num_joints))  # 0: no correction
+        self.corrections = corrections
+        mask = torch.zeros(num_joints)
+        if corrections == "all":
+            mask[:] = 1.0
+        elif corrections == "imu":
+            mask[list(self.imu_joints)] = 1.0
+        self.register_buffer("correction_mask", mask, persistent=False)
 
     def forward(
         self,
@@ -212,7 +231,8 @@ class AdaFuse(nn.Module):
         fused_k = blend + (exact - blend).detach()  # KineFuse's values, the blend's gradients
         base = G_vis.index_copy(-2, self.imu_index, fused_k)
         # Gated, bounded corrections in the body frame, turned back to the world.
-        c = self.limit * torch.tanh(self.correction_gate.to(raw)[:, None] * raw)
+        gate_j = (self.correction_mask * self.correction_gate).to(raw)
+        c = self.limit * torch.tanh(gate_j[:, None] * raw)
         Hj = H[..., None, :].expand_as(base)
         C = quat_mul(quat_mul(Hj, rotvec_to_quat(c)), quat_conj(Hj))
         fused = quat_mul(C, base)
@@ -251,6 +271,7 @@ class AdaDeepFuse(nn.Module):
         width: float = 0.03,
         dropout: float = 0.0,
         limit: float = 0.3,
+        corrections: str = "imu",
     ) -> None:
         super().__init__()
         check_last_dims(rest_pose, "rest_pose", (skeleton.num_joints, 3))
@@ -267,6 +288,7 @@ class AdaDeepFuse(nn.Module):
             dropout,
             root=skeleton.root,
             limit=limit,
+            corrections=corrections,
         )
 
     def forward(

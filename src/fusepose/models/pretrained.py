@@ -82,6 +82,7 @@ def save_fusion_weights(
         "hidden": first.out_features,
         "layers": sum(isinstance(m, torch.nn.Linear) for m in fuse.body),
         "limit": fuse.limit,
+        "corrections": fuse.corrections,
         **info,
     }
     atomic_write_text(path.with_suffix(".json"), json.dumps(meta, indent=2) + "\n")
@@ -145,7 +146,7 @@ def load_fusion_weights(
         meta["imu_set"],
         int(meta["hidden"]),
         int(meta["layers"]),
-        limit=float(meta["limit"]),
+        limit=float(meta["limit"]), corrections=str(meta.get("corrections", "all")),
     )
     own = model.adafuse.state_dict()
     state = {**{k: v for k, v in own.items() if not v.is_floating_point()}, **state}
