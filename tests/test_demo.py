@@ -110,3 +110,81 @@ def test_bvh_headings_reach_the_studio(tmp_path, monkeypatch, flag, headings, fi
     assert (seen["config"].clip_headings, seen["config"].clip_heading_deg) == (headings, first)
     result = CliRunner().invoke(app, ["demo", "--bvh", str(clip), "--bvh-headings", "0"])
     assert result.exit_code != 0 and "--bvh-headings" in result.output
+
+
+def _clip(path: Path, names: dict[str, str] | None = None, frames: int = 60, seed: int = 0) -> Path:
+    """A small BVH clip of the Xsens-named test rig (tests/data/conftest.py), joints renamed."""
+    from data.conftest import bvh_text, mvn_rig, random_frames
+
+    rig = mvn_rig()
+    motion = random_frames(rig, frames, seed=seed, degrees=15.0)
+    if names:
+        rig = [((names.get(n, n) if n else n), p, o, c) for n, p, o, c in rig]
+    path.write_text(bvh_text(rig, motion))
+    return path
+
+
+def test_protocol_errors(tmp_path):
+    clip = _clip(tmp_path / "a.bvh")
+    result = CliRunner().invoke(app, ["demo", "--protocol", "thirds"])
+    assert result.exit_code != 0 and "thirds" in result.output
+    result = CliRunner().invoke(app, ["demo", "--bvh", str(clip), "--protocol", "leave-one-clip-out"])
+    assert result.exit_code != 0 and "at least 2 clips" in result.output
+    with pytest.raises(ValueError, match="protocol"):
+        DemoOptions(protocol="thirds")
+
+
+def test_leave_one_clip_out_reports_each_clip(tmp_path):
+    clips = [_clip(tmp_path / f"{n}.bvh", seed=k) for k, n in enumerate(("hop", "wave"))]
+    m = run_demo(DemoOptions(quick=True, bvh=tuple(clips), bvh_headings=1, out=tmp_path / "r",
+                             protocol="leave-one-clip-out"))
+    assert set(m["per_clip"]) == {"hop", "wave"} and m["info"]["protocol"] == "leave-one-clip-out"
+    for row in m["per_clip"].values():
+        assert set(row) == {"baseline", "naivefuse", "kinefuse", "adadeepfuse"}
+    # each whole clip is the test split of its own fold: 2 s at 60 Hz, every 8th frame
+    assert m["info"]["test_frames"] == 2 * 15
+    assert "fine-tuned per fold" in m["info"]["adadeepfuse"]
+
+
+def test_train_adadeepfuse_retrains_on_the_run(tmp_path):
+    m = run_demo(DemoOptions(quick=True, out=tmp_path, train_adadeepfuse=True))
+    assert m["info"]["adadeepfuse"] == "trained on this run's training split"
+    err = {k: m[k]["mpjpe_mm"] for k in m["methods"]}
+    assert err["adadeepfuse"] < err["kinefuse"], err
+
+
+def test_bvh_map_reaches_the_clips(tmp_path, monkeypatch):
+    import fusepose.demo
+
+    class Filmed(Exception):
+        pass
+
+    seen = {}
+
+    def capture(config, clips):
+        seen["clips"] = clips
+        raise Filmed
+
+    monkeypatch.setattr(fusepose.demo, "studio_size", capture)
+    # both legs' upper segments renamed so that matching by name is ambiguous (two "hips")
+    rename = {"LeftUpperLeg": "L_thigh", "RightUpperLeg": "R_thigh", "LeftLowerLeg": "L_upleg",
+              "RightLowerLeg": "R_upleg", "Pelvis": "Base"}
+    clip = _clip(tmp_path / "odd.bvh", rename)
+    result = CliRunner().invoke(app, ["demo", "--bvh", str(clip)])
+    assert result.exit_code == 2 and "cannot match" in result.output and "--bvh-map" in result.output
+    lines = ["[joints]", 'pelvis = "Base"', 'spine = "T12"', 'thorax = "Neck"',
+             'nose = ["Head", "Head_end"]', 'headtop = "Head_end"']
+    for s, side in (("l", "Left"), ("r", "Right")):
+        lines += [f'{s}hip = "{s.upper()}_thigh"', f'{s}kne = "{s.upper()}_upleg"',
+                  f'{s}ank = "{side}Foot"', f'{s}sho = "{side}UpperArm"',
+                  f'{s}elb = "{side}ForeArm"', f'{s}wri = "{side}Hand"']
+    good = tmp_path / "map.toml"
+    good.write_text("\n".join(lines) + "\n")
+    result = CliRunner().invoke(app, ["demo", "--bvh", str(clip), "--bvh-map", str(good)])
+    assert isinstance(result.exception, Filmed), result.output
+    assert seen["clips"][0].meta["rig"] == "custom"
+    assert seen["clips"][0].meta["joint_map"]["lkne"] == "L_upleg"
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[joints]\npelvis = "Base"\nlkne = 7\n')
+    result = CliRunner().invoke(app, ["demo", "--bvh", str(clip), "--bvh-map", str(bad)])
+    assert result.exit_code == 2 and "bad.toml:3" in result.output

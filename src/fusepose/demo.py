@@ -197,12 +197,15 @@ def _print_loco(per_clip: dict, console: Console) -> None:
     from rich.table import Table
 
     methods = list(next(iter(per_clip.values())))
-    table = Table(title="Leave one clip out: MPJPE on each held-out clip, mm (others: joints without IMU)")
-    table.add_column("held-out clip")
+    labels = {"baseline": "AlgTri", "naivefuse": "NaiveFuse", "kinefuse": "KineFuse",
+              "adadeepfuse": "AdaDeepFuse"}
+    table = Table(title="Leave one clip out: MPJPE of each held-out clip (mm); others: the "
+                  "joints without IMU, baseline / KineFuse / AdaDeepFuse")
+    table.add_column("held-out clip", no_wrap=True)
     for m in methods:
-        table.add_column(m)
+        table.add_column(labels.get(m, m), justify="right")
     if "adadeepfuse" in methods:
-        table.add_column("others: baseline / KineFuse / AdaDeepFuse")
+        table.add_column("others", justify="right", no_wrap=True)
     for name, row in per_clip.items():
         cells = [f"{row[m]['mpjpe_mm']:.1f}" for m in methods]
         if "adadeepfuse" in methods:

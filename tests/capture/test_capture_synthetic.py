@@ -129,6 +129,22 @@ def test_fusion_lowers_the_error_of_the_triangulated_pose(capture, method) -> No
         assert float((lengths - r.bone_lengths).abs().max()) < 1e-6
 
 
+def test_adadeepfuse_with_the_shipped_weights(capture) -> None:
+    # This capture's IMUs are exact and its motion random rotations of every joint, unlike the
+    # studio the weights learnt from: AdaDeepFuse mends the swung forearms as KineFuse does,
+    # less well than KineFuse (docs/adadeepfuse.md: what the weights learnt does not carry over
+    # to exact IMUs), and keeps every bone's length.
+    r = run(capture, "adadeepfuse")
+    truth, bad, ok = capture["truth"], capture["bad"], r.valid
+    wrists = [SKEL.index("lwri"), SKEL.index("rwri")]
+    tri_w = mpjpe(r.triangulated[ok & bad][:, wrists], truth[ok & bad][:, wrists])
+    fused_w = mpjpe(r.fused[ok & bad][:, wrists], truth[ok & bad][:, wrists])
+    assert fused_w < 0.3 * tri_w
+    assert torch.isnan(r.fused[BLIND]).all() and torch.isfinite(r.fused[ok]).all()
+    lengths = SKEL.bone_lengths(r.fused[ok])
+    assert float((lengths - r.bone_lengths).abs().max()) < 1e-3  # float32 FK
+
+
 def test_exports_parse_back(capture, tmp_path: Path) -> None:
     r = run(capture, "kinefuse")
     written = r.save(tmp_path, fps=FPS)
