@@ -27,15 +27,28 @@ def crops():
 
 def _net(skeleton) -> FusePoseNet:
     torch.manual_seed(0)
-    return FusePoseNet(skeleton, skeleton.rest_pose(), depth=18, deconv_layers=2, deconv_channels=32,
-                       pretrained=None, fuse_hidden=32)
+    return FusePoseNet(
+        skeleton,
+        skeleton.rest_pose(),
+        depth=18,
+        deconv_layers=2,
+        deconv_channels=32,
+        pretrained=None,
+        fuse_hidden=32,
+    )
 
 
 def _loss(net, batch, skeleton):
-    out = net(batch["images"], batch["projections"], batch["imu_rotations"], batch["imu_valid"],
-              batch["rest_pose"])
-    return out, adadeepfuse_loss(out.pose, out.local_rotations, batch["pose_gt"], batch["rest_pose"],
-                                 skeleton).total
+    out = net(
+        batch["images"],
+        batch["projections"],
+        batch["imu_rotations"],
+        batch["imu_valid"],
+        batch["rest_pose"],
+    )
+    return out, adadeepfuse_loss(
+        out.pose, out.local_rotations, batch["pose_gt"], batch["rest_pose"], skeleton
+    ).total
 
 
 def test_output_shapes(crops):
@@ -89,7 +102,9 @@ def test_imagenet_weights_missing_warns_and_file_loads(tmp_path, monkeypatch):
 
     ref = torchvision.models.resnet18(weights=None)
     torch.save(ref.state_dict(), tmp_path / "r18.pth")
-    bb = PoseBackbone(16, depth=18, deconv_layers=1, deconv_channels=8, pretrained=tmp_path / "r18.pth")
+    bb = PoseBackbone(
+        16, depth=18, deconv_layers=1, deconv_channels=8, pretrained=tmp_path / "r18.pth"
+    )
     assert bb.pretrained_loaded
     torch.testing.assert_close(bb.encoder[0].weight, ref.conv1.weight)
     with pytest.raises(ValueError, match="depth"):

@@ -61,7 +61,6 @@ from fusepose.rotations import (
 )
 from fusepose.skeleton import Skeleton
 
-
 #: Which bones AdaFuse may correct (see :class:`AdaFuse`).
 CORRECTIONS = ("imu", "all", "none")
 

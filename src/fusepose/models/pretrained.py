@@ -146,7 +146,8 @@ def load_fusion_weights(
         meta["imu_set"],
         int(meta["hidden"]),
         int(meta["layers"]),
-        limit=float(meta["limit"]), corrections=str(meta.get("corrections", "all")),
+        limit=float(meta["limit"]),
+        corrections=str(meta.get("corrections", "all")),
     )
     own = model.adafuse.state_dict()
     state = {**{k: v for k, v in own.items() if not v.is_floating_point()}, **state}
