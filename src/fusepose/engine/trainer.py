@@ -187,6 +187,8 @@ def _train(cfg, info: D.DistInfo, resume, stop_after, datasets, on_step) -> Trai
     if info.is_main:
         out.mkdir(parents=True, exist_ok=True)
         save_config(cfg, out / "config.json")
+        if ckpt is None:
+            (out / "validation.csv").unlink(missing_ok=True)  # a fresh run's own validations
     logger = MetricLogger(out, step if ckpt is not None else None, info.is_main)
     progress = Progress(cfg.optim.steps, step, info.is_main and cfg.progress)
     net = DistributedDataParallel(model, device_ids=[info.local_rank] if info.device.type == "cuda" else None) if info.distributed else model
@@ -257,8 +259,10 @@ def _train(cfg, info: D.DistInfo, resume, stop_after, datasets, on_step) -> Trai
         if cfg.eval_every and test_set is not None and step % cfg.eval_every == 0:
             val = evaluate_model(model, test_set, cfg, skeleton, info)["mpjpe_adadeepfuse"]
             if info.is_main:
-                with open(out / "validation.csv", "a") as fh:
-                    fh.write(("step,val_mpjpe\n" if best["state"] is None else "") + f"{step},{val:.4f}\n")
+                log = out / "validation.csv"
+                head = "" if log.is_file() else "step,val_mpjpe\n"
+                with open(log, "a") as fh:
+                    fh.write(f"{head}{step},{val:.4f}\n")
             if val < best["mpjpe"]:
                 best.update(mpjpe=val, step=step, stale=0,
                             state={k: v.detach().clone() for k, v in model.state_dict().items()})
