@@ -51,6 +51,8 @@ class DemoOptions:
             raise ValueError(f"protocol must be one of {PROTOCOLS}, got {self.protocol!r}")
         if self.protocol == "leave-one-clip-out" and len(self.bvh) < 2:
             raise ValueError("--protocol leave-one-clip-out needs at least 2 clips (--bvh A.bvh B.bvh ...)")
+        if self.protocol == "leave-one-clip-out" and self.train_adadeepfuse:
+            raise ValueError("train_adadeepfuse goes with the halves protocol (leave-one-clip-out trains per fold)")
 
 
 #: ``halves``: train on each performance's first half, test on the second (the paper's split of
