@@ -50,7 +50,7 @@ def fuse(
         help="IMU offsets (q_ref, q_bone) TOML/JSON, or 'auto': found from the capture")
     ] = None,
     skeleton: Annotated[str | None, typer.Option(help="totalcapture16 or human36m17")] = None,
-    method: Annotated[str | None, typer.Option(help="kinefuse, naivefuse or none")] = None,
+    method: Annotated[str | None, typer.Option(help="kinefuse, naivefuse, adadeepfuse (shipped weights) or none")] = None,
     threshold: Annotated[float | None, typer.Option(help="screening angle, radians")] = None,
     layout: Annotated[str | None, typer.Option(
         help="keypoint layout: body25b, body25, coco17, or the names in order, comma-separated")

@@ -81,7 +81,7 @@ from fusepose.io.rigs import read_toml_rig, read_totalcapture_rig
 from fusepose.kinematics import forward_kinematics
 from fusepose.skeleton import Skeleton
 
-METHODS = ("kinefuse", "naivefuse", "none")
+METHODS = ("kinefuse", "naivefuse", "adadeepfuse", "none")
 #: The optional arrays of a kinematic pass, exported when present.
 KINEMATIC_ARRAYS = ("root_recovered", "filled", "root_positions", "local_rotations", "unfiltered")
 
@@ -336,7 +336,8 @@ def fuse_capture(
         skeleton: ``"totalcapture16"``, ``"human36m17"`` or a :class:`Skeleton` (with ``layout``
             and ``keypoints_map`` covering it).
         bone_lengths: ``(J,)`` mm; estimated from the triangulated capture when None.
-        method: ``"kinefuse"``, ``"naivefuse"`` or ``"none"``.
+        method: ``"kinefuse"``, ``"naivefuse"``, ``"adadeepfuse"`` (the shipped weights) or
+            ``"none"``.
         threshold: the screening angle (rad, paper 0.25).
         robust: robust triangulation (outlier views excluded).
         layout, keypoints_map: the detector's layout and an optional map override.
@@ -442,8 +443,11 @@ def fuse_capture(
                                                    imu_time_unit)
             G, bones, joints = _with_pelvis(G, bones, joints, pelvis, pelvis_imu, skel)
             result.imu_rotations, result.imu_bones, result.imu_joints = G, bones, joints
-        fuse = kine_fuse if method == "kinefuse" else naive_fuse
-        fr = fuse(vis, G, joints, rest, skel, threshold=threshold)
+        if method == "adadeepfuse":
+            fr = _adadeepfuse(vis, G, joints, rest, skel)
+        else:
+            fuse = kine_fuse if method == "kinefuse" else naive_fuse
+            fr = fuse(vis, G, joints, rest, skel, threshold=threshold)
         result.fused, result.replaced, result.angles = fr.pose, fr.replaced, fr.angles
     else:
         result.fused = vis.clone()
@@ -477,6 +481,27 @@ def fuse_capture(
         warn(result.diagnostics, f"only {result.diagnostics['joint_valid_fraction']:.0%} of the "
              "joints were triangulated: check the layout, the camera order and min_confidence")
     return result
+
+
+def _adadeepfuse(tri, G, joints, rest, skel):
+    """AdaDeepFuse with the shipped weights; readings of the model's IMU bones that the capture
+    lacks are missing (NaN), a capture IMU on a bone the model has no input for is an error."""
+    from fusepose.models.pretrained import load_fusion_weights
+
+    model = load_fusion_weights(rest_pose=rest.float())
+    if tuple(model.skeleton.names) != tuple(skel.names):
+        raise ValueError(f"the shipped AdaDeepFuse weights fuse the {model.skeleton.names} "
+                         "skeleton; use --skeleton totalcapture16 or --method kinefuse")
+    q = torch.full((*G.shape[:-2], len(model.imu_joints), 4), float("nan"), dtype=torch.float32)
+    for k, j in enumerate(joints):
+        if j not in model.imu_joints:
+            raise ValueError(f"the shipped AdaDeepFuse weights have no input for an IMU on "
+                             f"{skel.names[j]}'s bone; use --method kinefuse")
+        q[..., model.imu_joints.index(j), :] = G[..., k, :].float()
+    with torch.no_grad():
+        fr = model(tri.float(), q, None, rest.float())
+    fr.pose = fr.pose.to(tri.dtype)
+    return fr
 
 
 def _mean_bone_std(poses: torch.Tensor, skeleton: Skeleton) -> float:
