@@ -1,7 +1,8 @@
 """``fuse.toml``: every option of ``fusepose fuse`` in one file.
 
 Keys at the top level (or in a ``[fuse]`` table), named like the command's options with
-underscores (``imu_time_offset``, ``max_gap``)::
+underscores (``imu_time_offset``, ``max_gap``, ``imu_calibration``, ``format``; the last two may
+also be written ``calibration`` and ``input_format``, the names :func:`write_config` uses)::
 
     rig = "calibration/Calib.toml"
     keypoints = ["pose/cam1_json", "pose/cam2_json", "pose/cam3_json", "pose/cam4_json"]
@@ -65,6 +66,10 @@ OPTIONS: dict[str, tuple[str, Any]] = {
 }
 
 
+#: Other names of options: the command's flag (``--imu-calibration``, ``--format``) -> the key.
+ALIASES: dict[str, str] = {"imu_calibration": "calibration", "format": "input_format"}
+
+
 def _typed(kind: str, value: Any, where: str, base: Path) -> Any:
     ok = {
         "path": isinstance(value, str),
@@ -122,11 +127,14 @@ def read_config(path: str | PathLike[str]) -> dict[str, Any]:
             "options go at the top level or in [fuse]"
         )
     out: dict[str, Any] = {}
-    for key, value in (table or {}).items():
-        where = f"{path}:{lines.get(prefix + key, 1)}"
+    for name, value in (table or {}).items():
+        where = f"{path}:{lines.get(prefix + name, 1)}"
+        key = ALIASES.get(name, name)
         if key not in OPTIONS:
-            raise FormatError(f"{where}: unknown option {key!r}; known: {', '.join(OPTIONS)}")
-        out[key] = _typed(OPTIONS[key][0], value, f"{where}: {key}", path.parent)
+            raise FormatError(f"{where}: unknown option {name!r}; known: {', '.join(OPTIONS)}")
+        if key in out:
+            raise FormatError(f"{where}: {name!r} repeats {key!r}; give one of them")
+        out[key] = _typed(OPTIONS[key][0], value, f"{where}: {name}", path.parent)
     return out
 
 
