@@ -199,8 +199,10 @@ def associate_people(
     F = {(a, b): fundamental_matrix(cams[a], cams[b]) for a in range(V) for b in range(a + 1, V)}
     P = stack_projections(cams)
     frames = sorted(set().union(*(v.frames for v in views)))
-    index = [dict(zip(v.frames, v.people, strict=True)) for v in views]
     empty = torch.zeros(0, K, 3, dtype=torch.float64)
+    # a frame where a camera saw nobody may come as (0, 0, 3) (OpenPose's empty "people")
+    index = [{n: p if p.shape[0] else empty for n, p in zip(v.frames, v.people, strict=True)}
+             for v in views]
     per_frame: list[list[torch.Tensor]] = []  # per frame: per person (V, K, 3) raw or NaN rows
     centres: list[torch.Tensor] = []
     counts = torch.zeros(len(frames), V, dtype=torch.long)
