@@ -51,12 +51,18 @@ from fusepose.capture.checks import (
     time_overlap,
     warn,
 )
-from fusepose.capture.filtering import jitter, local_from_global, smooth_kinematic, to_kinematic
+from fusepose.capture.filtering import (
+    FILTERS,
+    SPACES,
+    jitter,
+    local_from_global,
+    smooth_kinematic,
+    to_kinematic,
+)
 from fusepose.capture.fitting import fit_skeleton
 from fusepose.capture.gaps import fill_gaps, recover_root
 from fusepose.capture.imu_files import (
     read_imu_calibration,
-    read_imu_csv,
     resample_orientations,
 )
 from fusepose.capture.imu_step import ImuStep, imu_step, read_imu_stream
@@ -79,6 +85,7 @@ from fusepose.kinematics import forward_kinematics
 from fusepose.skeleton import Skeleton
 
 METHODS = ("kinefuse", "naivefuse", "none")
+FITS = ("ik", "lsq")
 #: The optional arrays of a kinematic pass, exported when present.
 KINEMATIC_ARRAYS = ("root_recovered", "filled", "root_positions", "local_rotations", "unfiltered")
 
@@ -148,7 +155,8 @@ class CaptureResult:
         names = self.skeleton.names
         fps = fps or float(self.diagnostics.get("fps", 30.0))
         arrays = {
-            "joint_names": list(names), "parents": list(self.skeleton.parents), "frames": self.frames,
+            "joint_names": list(names), "parents": list(self.skeleton.parents),
+            "frames": self.frames,
             "times": self.times, "triangulated": self.triangulated, "fused": self.fused,
             "joint_valid": self.joint_valid, "valid": self.valid, "bone_lengths": self.bone_lengths,
             "rest_pose": self.rest_pose, "imu_bones": list(self.imu_bones),
@@ -189,7 +197,8 @@ class CaptureResult:
 
 
 def read_rig(path: str | PathLike[str]) -> list[Camera]:
-    """Cameras of a rig file by suffix: ``.toml`` (aniposelib/Pose2Sim), ``.cal`` (Total Capture)."""
+    """Cameras of a rig file by suffix: ``.toml`` (aniposelib/Pose2Sim), ``.cal`` (Total
+    Capture)."""
     path = Path(path)
     if path.suffix.lower() == ".toml":
         return read_toml_rig(path)
@@ -238,15 +247,18 @@ def triangulate_detections(
 def imu_rotations_on_frames(
     imu_csv: str | PathLike[str], calibration: str | PathLike[str], skeleton: Skeleton,
     rest_pose: torch.Tensor, times: torch.Tensor, imus: Sequence[str] | None = None,
-    max_gap: float | None = None,
+    max_gap: float | None = None, quat_order: str = "xyzw",
+    imu_map: str | PathLike[str] | None = None,
 ) -> tuple[torch.Tensor, tuple[str, ...], tuple[int, ...]]:
     """``G^imu`` ``(T, K, 4)`` on the frame times ``(T,)`` s from an IMU CSV and its calibration.
 
     ``imus`` selects sensors of the CSV (all by default); each needs offsets in ``calibration``.
+    ``quat_order`` and ``imu_map`` as in :func:`fuse_capture` (a folder of Xsens exports).
     Returns the rotations, the sensor names and the joints owning their bones. (The full step,
     with ``"auto"`` offsets and clocks: :func:`fusepose.capture.imu_step.imu_step`.)
     """
-    step = imu_step(read_imu_csv(imu_csv), calibration, skeleton, rest_pose, times,
+    step = imu_step(read_imu_stream(imu_csv, quat_order, imu_map), calibration, skeleton,
+                    rest_pose, times,
                     torch.full((times.numel(), skeleton.num_joints, 3), torch.nan), imus,
                     max_gap=max_gap)
     return step.rotations, step.bones, step.joints
@@ -261,7 +273,8 @@ def run_imu_step(
     stream = read_imu_stream(imu, quat_order, imu_map)
     step = imu_step(stream, calibration, result.skeleton, result.rest_pose, times,
                     result.triangulated, imus, imu_time_offset, auto_window_s=auto_window_s)
-    result.imu_rotations, result.imu_bones, result.imu_joints = step.rotations, step.bones, step.joints
+    result.imu_rotations, result.imu_bones = step.rotations, step.bones
+    result.imu_joints = step.joints
     result.imu_calibration = step.calibration
     return step
 
@@ -364,6 +377,11 @@ def fuse_capture(
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     if method != "none" and (imu_csv is None or calibration is None):
         raise ValueError(f"method={method!r} needs imu_csv and calibration (or use method='none')")
+    choices = (("filter", filter, FILTERS), ("filter_space", filter_space, SPACES),
+               ("fit", fit, FITS))
+    for name, value, allowed in choices:
+        if value not in allowed:  # checked before reading anything, used or not
+            raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
     skel = Skeleton.preset(skeleton) if isinstance(skeleton, str) else skeleton
     cameras = read_rig(rig_file)
     if isinstance(keypoints_dirs, CaptureDetections):  # read already (fusepose.capture.sources)
@@ -371,7 +389,8 @@ def fuse_capture(
         kmap = keypoint_map(det.layout, skel, keypoints_map)
         dirs = list(det.cameras)
     else:
-        dirs = [keypoints_dirs] if isinstance(keypoints_dirs, str | PathLike) else list(keypoints_dirs)
+        one = isinstance(keypoints_dirs, str | PathLike)
+        dirs = [keypoints_dirs] if one else list(keypoints_dirs)
         if len(dirs) == 1 and not list(Path(dirs[0]).glob("*.json")):
             dirs = sorted(p for p in Path(dirs[0]).iterdir() if p.is_dir())
         kmap = keypoint_map(layout, skel, keypoints_map)
@@ -393,10 +412,12 @@ def fuse_capture(
                            joint_valid.all(-1), bone_lengths, rest)
     pelvis = None
     if pelvis_imu is not None:
-        if isinstance(imu_time_offset, str) or isinstance(calibration, str) and calibration == "auto":
+        auto_cal = isinstance(calibration, str) and calibration == "auto"
+        if isinstance(imu_time_offset, str) or auto_cal:
             raise ValueError("pelvis_imu needs a calibration file and a time offset in seconds "
                              "(not 'auto')")
-        pelvis = pelvis_rotations(imu_csv, calibration, pelvis_imu, times + imu_time_offset)
+        pelvis = pelvis_rotations(imu_csv, calibration, pelvis_imu, times + imu_time_offset,
+                                  quat_order, imu_map)
     kinematic = method != "none" or filter != "none"
     vis = tri
     if kinematic:
@@ -410,7 +431,8 @@ def fuse_capture(
             G, joints = result.imu_rotations, result.imu_joints
         else:
             G, bones, joints = _limb_imu_rotations(imu_csv, calibration, skel, rest,
-                                                   times + imu_time_offset, imus, pelvis_imu)
+                                                   times + imu_time_offset, imus, pelvis_imu,
+                                                   quat_order, imu_map)
             G, bones, joints = _with_pelvis(G, bones, joints, pelvis, pelvis_imu, skel)
             result.imu_rotations, result.imu_bones, result.imu_joints = G, bones, joints
         fuse = kine_fuse if method == "kinefuse" else naive_fuse
@@ -428,7 +450,8 @@ def fuse_capture(
                                      for v, c in enumerate(det.cameras)},
         "valid_fraction": float(result.valid.float().mean()),
         "joint_valid_fraction": float(joint_valid.float().mean()),
-        "reprojection_median_px": float(reproj[kept].median()) if bool(kept.any()) else float("nan"),
+        "reprojection_median_px": (float(reproj[kept].median()) if bool(kept.any())
+                                   else float("nan")),
         "bone_length_std_triangulated_mm": _mean_bone_std(tri, skel),
         "bone_length_std_fused_mm": _mean_bone_std(result.fused, skel),
         "imu_replaced_fraction": (float(result.replaced.float().mean())
@@ -546,13 +569,14 @@ def _rate_of(times: torch.Tensor) -> float:
     return float(1.0 / dt.median())
 
 
-def pelvis_rotations(imu_csv: Any, calibration: Any, sensor: str,
-                     times: torch.Tensor) -> torch.Tensor:
+def pelvis_rotations(imu_csv: Any, calibration: Any, sensor: str, times: torch.Tensor,
+                     quat_order: str = "xyzw", imu_map: Any = None) -> torch.Tensor:
     """``(T, 4)`` the pelvis sensor's rotation relative to rest on the frame times (Eq. 5; the
-    calibration's ``q_rest`` or the identity)."""
+    calibration's ``q_rest`` or the identity); ``quat_order``, ``imu_map`` as in
+    :func:`fuse_capture`."""
     if imu_csv is None or calibration is None:
         raise ValueError("pelvis_imu needs imu_csv and calibration")
-    stream = read_imu_csv(imu_csv)
+    stream = read_imu_stream(imu_csv, quat_order, imu_map)
     if sensor not in stream.bones:
         raise ValueError(f"{imu_csv}: no columns for the pelvis sensor {sensor!r}; it has "
                          f"{list(stream.bones)}")
@@ -573,16 +597,18 @@ def _imu_names(imus: Sequence[str] | str | None) -> list[str] | None:
 
 
 def _limb_imu_rotations(imu_csv: Any, calibration: Any, skel: Skeleton, rest: torch.Tensor,
-                        times: torch.Tensor, imus: Sequence[str] | None, pelvis_imu: str | None):
+                        times: torch.Tensor, imus: Sequence[str] | None, pelvis_imu: str | None,
+                        quat_order: str = "xyzw", imu_map: Any = None):
     """:func:`imu_rotations_on_frames` of the bone sensors: with a pelvis sensor, the CSV's
     other sensors by default (possibly none: ``(T, 0, 4)``); ``imus`` may name an IMU set
     (:data:`fusepose.imu.IMU_SETS`, e.g. ``"limbs8"``)."""
     imus = _imu_names(imus)
     if pelvis_imu is not None and imus is None:
-        imus = [b for b in read_imu_csv(imu_csv).bones if b != pelvis_imu]
+        imus = [b for b in read_imu_stream(imu_csv, quat_order, imu_map).bones if b != pelvis_imu]
     if imus is not None and len(imus) == 0:
         return torch.zeros(len(times), 0, 4, dtype=torch.float64), (), ()
-    return imu_rotations_on_frames(imu_csv, calibration, skel, rest, times, imus)
+    return imu_rotations_on_frames(imu_csv, calibration, skel, rest, times, imus,
+                                   quat_order=quat_order, imu_map=imu_map)
 
 
 def pelvis_joints(skeleton: Skeleton) -> tuple[int, ...]:
