@@ -11,7 +11,8 @@ Every option can come from a ``fuse.toml`` (``--config``, :mod:`fusepose.capture
 flags given override it. Writes ``capture_fused.csv``, ``capture_triangulated.csv``,
 ``capture.npz``, ``capture.json``, ``capture_fused.trc``, ``capture_angles.mot``,
 ``capture_fused.bvh``, ``capture_viewer.html`` (docs/capture-formats.md) and the resolved
-``fuse.toml`` into the output folder and prints the diagnostics. Warnings print as one ``warning: ...`` line each.
+``fuse.toml`` into the output folder and prints the diagnostics. Warnings print as one
+``warning: ...`` line each, an error as one ``error: ...`` line (exit code 1).
 """
 
 from __future__ import annotations
@@ -108,25 +109,15 @@ def fuse(
     from fusepose.capture.config import read_config, resolve_options, write_config
 
     given: dict[str, Any] = {k: v for k, v in locals().items() if k not in ("config",)}
-    given["keypoints"] = [str(p) for p in keypoints] if keypoints else None
-    given["imus"] = _names(imus)
-    given["bone_lengths"] = _numbers(bone_lengths, "--bone-lengths")
-    given["imu_time_offset"] = _seconds_or_auto(imu_time_offset)
     try:
+        given["keypoints"] = [str(p) for p in keypoints] if keypoints else None
+        given["imus"] = _names(imus)
+        given["bone_lengths"] = _numbers(bone_lengths, "--bone-lengths")
+        given["imu_time_offset"] = _seconds_or_auto(imu_time_offset)
         opts = resolve_options(read_config(config) if config else {}, given)
-    except ValueError as e:
-        typer.echo(f"error: {e}", err=True)
-        raise typer.Exit(code=1) from None
-    if opts["rig"] is None or not opts["keypoints"]:
-        raise typer.BadParameter("give the rig file and the keypoint folders (or rig/keypoints "
-                                 "in --config)")
-    if opts["method"] != "none" and (opts["imu"] is None or opts["calibration"] is None):
-        raise typer.BadParameter(f"--method {opts['method']} needs --imu and --imu-calibration "
-                                 "(a file or 'auto'; or use --method none)")
-    if opts["trc_markers"] not in ("joints", "pose2sim"):
-        raise typer.BadParameter(f"--trc-markers must be joints or pose2sim, got {opts['trc_markers']!r}")
-    if opts["bvh_unit"] not in ("cm", "m", "mm"):
-        raise typer.BadParameter(f"--bvh-unit must be cm, m or mm, got {opts['bvh_unit']!r}")
+        _check_options(opts)
+    except (ValueError, OSError) as e:
+        _fail(e)
     out = Path(opts["out"])
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -136,15 +127,16 @@ def fuse(
                 for n, r in results.items():
                     saved = r.save(out / f"person_{n}", **_saving(opts, r))
                     typer.echo(f"person {n}: {saved['npz']}")
+                    for line in _imu_lines(r.diagnostics):
+                        typer.echo(f"person {n}: {line}")
                 write_config(out / "fuse.toml", opts)
                 _echo_warnings(caught)
                 return
             result = next(iter(results.values()))
             written = result.save(out, **_saving(opts, result))
-        except ValueError as e:
+        except (ValueError, OSError) as e:
             _echo_warnings(caught)
-            typer.echo(f"error: {e}", err=True)
-            raise typer.Exit(code=1) from None
+            _fail(e)
     _echo_warnings(caught)
     written["config"] = write_config(out / "fuse.toml", opts)
     summary = {k: v for k, v in result.diagnostics.items()
@@ -154,6 +146,30 @@ def fuse(
         typer.echo(line)
     for kind, path in written.items():
         typer.echo(f"{kind}: {path}")
+
+
+def _check_options(opts: dict[str, Any]) -> None:
+    """The resolved options the run cannot start without: ValueError naming the option."""
+    if opts["rig"] is None or not opts["keypoints"]:
+        raise ValueError("give the rig file and the keypoint folders (or rig/keypoints in "
+                         "--config)")
+    if opts["method"] != "none" and (opts["imu"] is None or opts["calibration"] is None):
+        raise ValueError(f"--method {opts['method']} needs --imu and --imu-calibration (a file "
+                         "or 'auto'; or use --method none)")
+    if opts["trc_markers"] not in ("joints", "pose2sim"):
+        raise ValueError(f"--trc-markers must be joints or pose2sim, got {opts['trc_markers']!r}")
+    if opts["bvh_unit"] not in ("cm", "m", "mm"):
+        raise ValueError(f"--bvh-unit must be cm, m or mm, got {opts['bvh_unit']!r}")
+
+
+def _fail(e: Exception) -> None:
+    """An error as one ``error: ...`` line on stderr (a missing file named), exit code 1."""
+    if isinstance(e, OSError) and e.filename is not None:
+        text = f"{e.filename}: {e.strerror or e}"
+    else:
+        text = " ".join(str(e).split())
+    typer.echo(f"error: {text}", err=True)
+    raise typer.Exit(code=1) from None
 
 
 def _saving(opts: dict[str, Any], result) -> dict[str, Any]:
@@ -187,10 +203,12 @@ def _run(opts: dict[str, Any]) -> dict[int, Any]:
         fit=opts["fit"],
     )
     person, fmt, keypoints = opts["person"], opts["input_format"], opts["keypoints"]
-    if person is None and fmt == "auto" and detect_format(keypoints[0]) == "openpose":
-        return {0: fuse_capture(opts["rig"], keypoints, opts["imu"], opts["calibration"], **options)}
+    found = detect_format(keypoints[0]) if fmt == "auto" else fmt
+    if person is None and found == "openpose":
+        return {0: fuse_capture(opts["rig"], keypoints, opts["imu"], opts["calibration"],
+                                **options)}
     layout = options.pop("layout")
-    if layout == "body25b" and fmt != "openpose":
+    if layout == "body25b" and found != "openpose":  # the default: other formats name their own
         layout = "auto"
     return fuse_people(opts["rig"], keypoints, person if person is not None else 0,
                        layout=layout, input_format=fmt, imu_csv=opts["imu"],
@@ -211,7 +229,7 @@ def _numbers(text: str | None, option: str) -> list[float] | None:
     try:
         return [float(t) for t in text.split(",")]
     except ValueError:
-        raise typer.BadParameter(f"{option}: numbers separated by commas, got {text!r}") from None
+        raise ValueError(f"{option}: numbers separated by commas, got {text!r}") from None
 
 
 def _echo_warnings(caught: list[warnings.WarningMessage]) -> None:
@@ -236,8 +254,7 @@ def _seconds_or_auto(value: str | None) -> float | str | None:
     try:
         return float(value)
     except ValueError:
-        raise typer.BadParameter(f"--imu-time-offset must be seconds or 'auto', got {value!r}"
-                                 ) from None
+        raise ValueError(f"--imu-time-offset must be seconds or 'auto', got {value!r}") from None
 
 
 def _imu_lines(diagnostics: dict) -> list[str]:
