@@ -189,3 +189,12 @@ def test_person_on_the_pose2sim_demo_keeps_the_openpose_layout(
     assert res.exit_code == 0, res.output
     fused = np.load(tmp_path / "capture.npz")["fused"]
     assert fused.shape == (100, SKEL.num_joints, 3) and np.isfinite(fused).all()
+
+
+def test_config_person_as_a_number(tmp_path: Path) -> None:
+    from fusepose.capture.config import read_config
+
+    (tmp_path / "fuse.toml").write_text("person = 1\n")
+    assert read_config(tmp_path / "fuse.toml")["person"] == "1"
+    (tmp_path / "fuse.toml").write_text('person = "all"\n')
+    assert read_config(tmp_path / "fuse.toml")["person"] == "all"

@@ -29,7 +29,8 @@ from fusepose.io.atomic import atomic_write_text
 from fusepose.io.errors import FormatError
 from fusepose.io.toml import read_toml
 
-#: Option -> (kind, default). Kinds: path, paths, str, strs, float, floats, int, bool.
+#: Option -> (kind, default). Kinds: path, paths, str, strs, float, floats, int, bool, and
+#: path_or_auto, float_or_auto, person (a number or "all").
 OPTIONS: dict[str, tuple[str, Any]] = {
     "rig": ("path", None),
     "keypoints": ("paths", None),
@@ -59,7 +60,7 @@ OPTIONS: dict[str, tuple[str, Any]] = {
     "pelvis_imu": ("str", None),
     "check_order": ("bool", True),
     "fit": ("str", "ik"),
-    "person": ("str", None),
+    "person": ("person", None),
     "input_format": ("str", "auto"),
     "trc_markers": ("str", "joints"),
     "bvh_unit": ("str", "cm"),
@@ -84,6 +85,7 @@ def _typed(kind: str, value: Any, where: str, base: Path) -> Any:
         and all(isinstance(v, int | float) and not isinstance(v, bool) for v in value),
         "int": isinstance(value, int) and not isinstance(value, bool),
         "bool": isinstance(value, bool),
+        "person": isinstance(value, str) or isinstance(value, int) and not isinstance(value, bool),
     }[kind]
     if not ok:
         raise FormatError(f"{where}: expected {kind_names[kind]}, got {value!r}")
@@ -97,6 +99,8 @@ def _typed(kind: str, value: Any, where: str, base: Path) -> Any:
         return float(value)
     if kind == "floats":
         return [float(v) for v in value]
+    if kind == "person":  # as the flag gives it: "all" or a number's text
+        return str(value)
     return value
 
 
@@ -111,6 +115,7 @@ kind_names = {
     "floats": "a list of numbers",
     "int": "an integer",
     "bool": "true or false",
+    "person": "a person number or \"all\"",
 }
 
 
