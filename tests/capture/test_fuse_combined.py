@@ -14,6 +14,7 @@ from typer.testing import CliRunner
 
 from fusepose.capture.imu_files import read_imu_csv
 from fusepose.capture.pipeline import fuse_capture
+from fusepose.capture.sources import fuse_people
 from fusepose.cli import app
 
 
@@ -198,3 +199,13 @@ def test_config_person_as_a_number(tmp_path: Path) -> None:
     assert read_config(tmp_path / "fuse.toml")["person"] == "1"
     (tmp_path / "fuse.toml").write_text('person = "all"\n')
     assert read_config(tmp_path / "fuse.toml")["person"] == "all"
+
+
+def test_several_people_path_checks_the_camera_order(capture, tmp_path: Path) -> None:
+    """The associated detections keep their sources' names, so the order check sees them (it
+    compared the rig's names with themselves and passed any order)."""
+    root = capture["root"]
+    dirs = sorted((root / "pose").iterdir())
+    dirs[0], dirs[1] = dirs[1], dirs[0]
+    with pytest.raises(ValueError, match="not in the rig's camera order"):
+        fuse_people(root / "rig.toml", dirs, 0, layout=SKEL.names, method="none", fps=FPS)

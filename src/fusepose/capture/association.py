@@ -201,8 +201,10 @@ def associate_people(
     frames = sorted(set().union(*(v.frames for v in views)))
     empty = torch.zeros(0, K, 3, dtype=torch.float64)
     # a frame where a camera saw nobody may come as (0, 0, 3) (OpenPose's empty "people")
-    index = [{n: p if p.shape[0] else empty for n, p in zip(v.frames, v.people, strict=True)}
-             for v in views]
+    index = [
+        {n: p if p.shape[0] else empty for n, p in zip(v.frames, v.people, strict=True)}
+        for v in views
+    ]
     per_frame: list[list[torch.Tensor]] = []  # per frame: per person (V, K, 3) raw or NaN rows
     centres: list[torch.Tensor] = []
     counts = torch.zeros(len(frames), V, dtype=torch.long)
@@ -305,5 +307,9 @@ def associate_people(
                 pts[t, rank[k]] = torch.where(ok[..., None], d[..., :2], torch.nan)
                 cf[t, rank[k]] = torch.where(ok, d[..., 2], 0.0)
                 ctr[t, rank[k]] = centres[t][i]
-    names = tuple(c.name or f"cam{v + 1}" for v, c in enumerate(cameras))
+    # the sources, not the rig's names: fuse_capture checks the camera order against them
+    names = tuple(
+        view.source or c.name or f"cam{v + 1}"
+        for v, (view, c) in enumerate(zip(views, cameras, strict=True))
+    )
     return PeopleDetections(pts, cf, torch.tensor(frames), counts, ctr, tuple(layout), names)

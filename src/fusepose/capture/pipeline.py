@@ -446,7 +446,7 @@ def fuse_capture(
     result.diagnostics = {
         "fps": fps,
         "frames": int(len(det.frames)),
-        "frames_without_detection": {c: det.frames[det.missing[:, v]].tolist()
+        "frames_without_detection": {Path(c).name: det.frames[det.missing[:, v]].tolist()
                                      for v, c in enumerate(det.cameras)},
         "valid_fraction": float(result.valid.float().mean()),
         "joint_valid_fraction": float(joint_valid.float().mean()),
