@@ -209,3 +209,18 @@ def test_several_people_path_checks_the_camera_order(capture, tmp_path: Path) ->
     dirs[0], dirs[1] = dirs[1], dirs[0]
     with pytest.raises(ValueError, match="not in the rig's camera order"):
         fuse_people(root / "rig.toml", dirs, 0, layout=SKEL.names, method="none", fps=FPS)
+
+
+def test_imu_options_this_run_does_not_use_are_warnings(capture, tmp_path: Path) -> None:
+    root = capture["root"]
+    imu = ["--imu", str(root / "imu.csv"), "--imu-calibration", str(root / "imu_calibration.toml")]
+    res = CliRunner().invoke(
+        app,
+        args(
+            capture, tmp_path, *imu, "--imu-map", str(root / "map.csv"), "--imu-drift-window", "5"
+        ),
+    )
+    assert res.exit_code == 0, res.output
+    assert "warning: imu_map " in res.output and "warning: imu_drift_window" in res.output
+    res = CliRunner().invoke(app, args(capture, tmp_path, *imu, "--method", "none"))
+    assert res.exit_code == 0 and "warning: method 'none' fuses no IMU" in res.output

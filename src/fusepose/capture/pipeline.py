@@ -470,7 +470,26 @@ def fuse_capture(
     if result.diagnostics["joint_valid_fraction"] < MIN_JOINT_VALID_FRACTION:
         warn(result.diagnostics, f"only {result.diagnostics['joint_valid_fraction']:.0%} of the "
              "joints were triangulated: check the layout, the camera order and min_confidence")
+    for message in _unused_imu_options(method, imu_csv, calibration, imu_map, auto_window_s):
+        warn(result.diagnostics, message)
     return result
+
+
+def _unused_imu_options(method: str, imu_csv: Any, calibration: Any, imu_map: Any,
+                        auto_window_s: float | None) -> list[str]:
+    """IMU options given that this run does not use (a silently ignored option is a surprise)."""
+    out = []
+    if method == "none" and imu_csv is not None:
+        out.append(f"method 'none' fuses no IMU: {imu_csv} is not used (method='kinefuse')")
+    elif imu_map is not None and imu_csv is not None and not Path(imu_csv).is_dir():
+        out.append(f"imu_map {imu_map} is not used: {imu_csv} is a CSV file, not a folder of "
+                   "Xsens exports")
+    if method != "none" and auto_window_s is not None and not (
+        isinstance(calibration, str) and calibration == "auto"
+    ):
+        out.append("imu_drift_window (auto_window_s) is not used: it re-estimates the headings "
+                   "of calibration='auto' only")
+    return out
 
 
 def _mean_bone_std(poses: torch.Tensor, skeleton: Skeleton) -> float:
