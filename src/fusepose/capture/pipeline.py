@@ -5,7 +5,9 @@
 1. cameras from the rig file (:func:`fusepose.io.rigs.read_toml_rig` for ``.toml``,
    :func:`fusepose.io.rigs.read_totalcapture_rig` for ``.cal``);
 2. OpenPose JSON folders, one per camera in the rig's order
-   (:func:`fusepose.capture.keypoints.read_openpose_folders`), undistorted
+   (:func:`fusepose.capture.keypoints.read_openpose_folders`), or one person's detections read
+   and associated across views already (MMPose, DeepLabCut, several people:
+   :func:`fusepose.capture.sources.fuse_people`), undistorted
    (:meth:`fusepose.Camera.undistort_points`), keypoints under ``min_confidence`` dropped;
 3. triangulation of every detector keypoint (:func:`fusepose.triangulate`, robust by default), then
    the skeleton's joints as means of triangulated keypoints
@@ -190,7 +192,7 @@ class CaptureResult:
 
     def _save_imu_calibration(self, out: Path, stem: str) -> dict[str, Path]:
         """A calibration found from the capture (``"auto"``) is written for reuse as
-        ``<stem>_imu_calibration.toml`` (``--calibration`` reads it)."""
+        ``<stem>_imu_calibration.toml`` (``--imu-calibration`` reads it)."""
         if self.imu_calibration is None or self.diagnostics.get("imu_calibration_source") != "auto":
             return {}
         return {"imu_calibration": self.imu_calibration.write(out / f"{stem}_imu_calibration.toml")}
