@@ -224,3 +224,12 @@ def test_imu_options_this_run_does_not_use_are_warnings(capture, tmp_path: Path)
     assert "warning: imu_map " in res.output and "warning: imu_drift_window" in res.output
     res = CliRunner().invoke(app, args(capture, tmp_path, *imu, "--method", "none"))
     assert res.exit_code == 0 and "warning: method 'none' fuses no IMU" in res.output
+
+
+def test_several_people_path_takes_one_folder_of_camera_folders(capture) -> None:
+    root = capture["root"]
+    kw = dict(layout=SKEL.names, method="none", fps=FPS)
+    whole = fuse_people(root / "rig.toml", [root / "pose"], 0, **kw)[0]
+    each = fuse_people(root / "rig.toml", sorted((root / "pose").iterdir()), 0, **kw)[0]
+    assert torch.equal(whole.triangulated.isnan(), each.triangulated.isnan())
+    assert whole.diagnostics["camera_order"] == "verified by names"

@@ -53,10 +53,23 @@ def detect_format(path: str | PathLike[str]) -> str:
     )
 
 
+def camera_sources(sources: Sequence[str | PathLike[str]]) -> list[str | PathLike[str]]:
+    """The per-camera sources: one folder holding no JSON file but one sub-folder per camera
+    stands for its sub-folders (sorted), as in :func:`fusepose.capture.fuse_capture`."""
+    if len(sources) == 1 and Path(sources[0]).is_dir():
+        folder = Path(sources[0])
+        subs = sorted(p for p in folder.iterdir() if p.is_dir())
+        if subs and not any(folder.glob("*.json")):
+            return list(subs)
+    return list(sources)
+
+
 def read_views(
     sources: Sequence[str | PathLike[str]], input_format: str = "auto"
 ) -> list[PeopleFrames]:
-    """One :class:`PeopleFrames` per camera source, in the rig's order."""
+    """One :class:`PeopleFrames` per camera source, in the rig's order (one folder of camera
+    sub-folders: :func:`camera_sources`)."""
+    sources = camera_sources(sources)
     if input_format not in ("auto", *INPUT_FORMATS):
         raise ValueError(
             f"input format must be 'auto' or one of {INPUT_FORMATS}, got {input_format!r}"
