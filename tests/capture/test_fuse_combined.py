@@ -233,3 +233,15 @@ def test_several_people_path_takes_one_folder_of_camera_folders(capture) -> None
     each = fuse_people(root / "rig.toml", sorted((root / "pose").iterdir()), 0, **kw)[0]
     assert torch.equal(whole.triangulated.isnan(), each.triangulated.isnan())
     assert whole.diagnostics["camera_order"] == "verified by names"
+
+
+def test_fit_lsq_without_fusion_or_filter_is_the_least_squares_fit(capture) -> None:
+    root = capture["root"]
+    kw = dict(layout=SKEL.names, method="none", fps=FPS)
+    dirs = sorted((root / "pose").iterdir())
+    with pytest.warns(UserWarning):
+        ik = fuse_capture(root / "rig.toml", dirs, **kw)
+        lsq = fuse_capture(root / "rig.toml", dirs, fit="lsq", **kw)
+    assert lsq.diagnostics["fit"] == "lsq" and lsq.local_rotations is not None
+    std = lsq.diagnostics["bone_length_std_fused_mm"]
+    assert std < 1e-6 < ik.diagnostics["bone_length_std_fused_mm"]  # rest lengths kept

@@ -353,8 +353,8 @@ def fuse_capture(
             ``filter_space`` ``"global"`` (bone rotations relative to rest) or ``"local"``.
         max_gap: a joint or root lost for at most this many frames is filled in kinematic space
             (:mod:`fusepose.capture.gaps`; ``filled`` marks it); a lost root is put back from the
-            seen hips. 0 fills nothing. With ``method="none"`` and no filter, the triangulated
-            pose is returned as is (no gap filling).
+            seen hips. 0 fills nothing. With ``method="none"``, no filter and ``fit="ik"``, the
+            triangulated pose is returned as is (no gap filling).
         pelvis_imu: a sensor of the CSV on the pelvis: the root's orientation (it turns the hip
             bones, screened like any IMU bone, and puts a lost root back from one seen hip). Its
             calibration's ``q_rest`` defaults to the identity (pelvis frame = world at rest).
@@ -364,8 +364,8 @@ def fuse_capture(
         fit: how the rest-length skeleton follows the vision joints before fusion: ``"ik"``
             (canonical IK, the paper's: each bone along its observed direction) or ``"lsq"``
             (:func:`fusepose.capture.fitting.fit_skeleton`: least squares over all joints, errors
-            do not add up along the chains); ``"lsq"`` needs a kinematic pass (a fusion method or
-            a filter).
+            do not add up along the chains); ``"lsq"`` runs the kinematic pass (gap filling)
+            even with ``method="none"`` and no filter.
 
     Returns:
         :class:`CaptureResult`; ``diagnostics`` holds the fps, the frames without any detection
@@ -420,7 +420,7 @@ def fuse_capture(
                              "(not 'auto')")
         pelvis = pelvis_rotations(imu_csv, calibration, pelvis_imu, times + imu_time_offset,
                                   quat_order, imu_map)
-    kinematic = method != "none" or filter != "none"
+    kinematic = method != "none" or filter != "none" or fit != "ik"
     vis = tri
     if kinematic:
         vis, result.root_recovered = recover_root(tri, rest, skel, pelvis, max_gap)
