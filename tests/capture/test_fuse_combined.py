@@ -119,6 +119,8 @@ def test_option_values_checked_even_where_unused(capture) -> None:
 
 def test_errors_are_one_line_naming_the_file_or_option(capture, tmp_path: Path) -> None:
     root = capture["root"]
+    text = (root / "imu_calibration.toml").read_text()
+    (tmp_path / "one.toml").write_text(text[: text.index("\n\n[")] + "\n")  # one sensor
     for more, expected in (
         (
             ["--imu", str(root / "imu.csv"), "--imu-calibration", str(tmp_path / "nope.toml")],
@@ -130,6 +132,25 @@ def test_errors_are_one_line_naming_the_file_or_option(capture, tmp_path: Path) 
         (["--method", "kinefuse"], "--imu-calibration"),
         (["--method", "none", "--imu-time-offset", "soon"], "--imu-time-offset"),
         (["--method", "none", "--fit", "lqs"], "fit"),
+        (
+            ["--imu", str(root / "imu.csv"), "--imu-calibration", str(tmp_path / "one.toml")],
+            "one.toml: calibration has no offsets for sensors",
+        ),
+        (
+            [
+                "--imu",
+                str(root / "imu.csv"),
+                "--imu-calibration",
+                str(tmp_path / "one.toml"),
+                "--pelvis-imu",
+                "left_thigh",
+            ],
+            "one.toml: calibration has no offsets",
+        ),
+        (
+            ["--imu", str(root / "imu.csv"), "--imu-calibration", "auto", "--imus", "spleen"],
+            "imu.csv: no sensors ['spleen']",
+        ),
     ):
         res = CliRunner().invoke(app, args(capture, tmp_path / "out", *more))
         errors = [ln for ln in res.output.splitlines() if not ln.startswith("warning: ")]

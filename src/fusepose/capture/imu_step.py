@@ -161,7 +161,13 @@ def imu_step(
             if isinstance(calibration, ImuCalibration)
             else read_imu_calibration(calibration)
         )
-        cal = cal.select(bones).with_rest(skeleton, rest_pose, joints)
+        try:
+            cal = cal.select(bones)
+        except ValueError as e:  # name the file the offsets are missing from
+            raise ValueError(
+                f"{calibration}: {e}" if isinstance(calibration, str | PathLike) else str(e)
+            ) from None
+        cal = cal.with_rest(skeleton, rest_pose, joints)
         source = "file"
     G = cal.apply(q_frames.to(cal.q_ref.dtype)).to(q_frames)
     return ImuStep(G, bones, joints, offset, found, cal, source)

@@ -273,6 +273,9 @@ def run_imu_step(
 ) -> ImuStep:
     """Step 5 of :func:`fuse_capture` on ``result`` (its triangulated poses and rest pose)."""
     stream = read_imu_stream(imu, quat_order, imu_map)
+    missing = [b for b in imus or () if b not in stream.bones]
+    if missing:  # named here, where the file is known
+        raise ValueError(f"{imu}: no sensors {missing}; it has {list(stream.bones)}")
     step = imu_step(stream, calibration, result.skeleton, result.rest_pose, times,
                     result.triangulated, imus, imu_time_offset, auto_window_s=auto_window_s)
     result.imu_rotations, result.imu_bones = step.rotations, step.bones
@@ -601,7 +604,10 @@ def pelvis_rotations(imu_csv: Any, calibration: Any, sensor: str, times: torch.T
     if sensor not in stream.bones:
         raise ValueError(f"{imu_csv}: no columns for the pelvis sensor {sensor!r}; it has "
                          f"{list(stream.bones)}")
-    cal = read_imu_calibration(calibration).select([sensor])
+    try:
+        cal = read_imu_calibration(calibration).select([sensor])
+    except ValueError as e:
+        raise ValueError(f"{calibration}: {e}") from None
     k = stream.bones.index(sensor)
     q = resample_orientations(stream.times, stream.quaternions[:, k: k + 1], times)
     q_rest = cal.q_rest if cal.q_rest is not None else torch.tensor([[0.0, 0.0, 0.0, 1.0]])
