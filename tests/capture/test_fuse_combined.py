@@ -266,3 +266,94 @@ def test_fit_lsq_without_fusion_or_filter_is_the_least_squares_fit(capture) -> N
     assert lsq.diagnostics["fit"] == "lsq" and lsq.local_rotations is not None
     std = lsq.diagnostics["bone_length_std_fused_mm"]
     assert std < 1e-6 < ik.diagnostics["bone_length_std_fused_mm"]  # rest lengths kept
+
+
+class Reached(Exception):
+    """Raised by the stand-ins of fuse_capture / fuse_people with what they were called with."""
+
+
+#: A value other than the default for each option of fuse_capture the CLI has, and the keyword
+#: it reaches fuse_capture as.
+VALUES = {
+    "skeleton": ("human36m17", "skeleton"),
+    "method": ("naivefuse", "method"),
+    "threshold": (0.5, "threshold"),
+    "layout": ("coco17", "layout"),
+    "fps": (50.0, "fps"),
+    "imu_time_offset": (0.25, "imu_time_offset"),
+    "quat_order": ("wxyz", "quat_order"),
+    "imu_drift_window": (7.0, "auto_window_s"),
+    "robust": (False, "robust"),
+    "min_confidence": (0.5, "min_confidence"),
+    "max_reprojection_error": (20.0, "max_reprojection_error"),
+    "max_bone_deviation": (0.3, "max_bone_deviation"),
+    "select": ("track", "select"),
+    "imus": (["left_forearm", "right_forearm"], "imus"),
+    "filter": ("kalman", "filter"),
+    "cutoff": (3.0, "cutoff"),
+    "filter_space": ("local", "filter_space"),
+    "max_gap": (4, "max_gap"),
+    "pelvis_imu": ("pelvis", "pelvis_imu"),
+    "check_order": (False, "check_order"),
+    "fit": ("lsq", "fit"),
+}
+
+
+def _flags(key: str, value) -> list[str]:
+    if isinstance(value, bool):
+        return [f"--{'' if value else 'no-'}{key.replace('_', '-')}"]
+    if isinstance(value, list):
+        value = ",".join(value)
+    return [f"--{key.replace('_', '-')}", str(value)]
+
+
+@pytest.mark.parametrize("branch", ["one person", "people"])
+@pytest.mark.parametrize("given", ["flags", "fuse.toml"])
+def test_every_option_reaches_fuse_capture(monkeypatch, tmp_path: Path, branch, given) -> None:
+    import fusepose.capture.pipeline as pipeline
+    import fusepose.capture.sources as sources
+
+    def stand_in(*a, **kw):
+        raise Reached(a, kw)
+
+    monkeypatch.setattr(pipeline, "fuse_capture", stand_in)
+    monkeypatch.setattr(sources, "fuse_people", stand_in)
+    cam = tmp_path / "cam1_json"
+    cam.mkdir()
+    (cam / "cam01.0000.json").write_text('{"people": []}')
+    for name in ("rig.toml", "imu.csv", "cal.toml", "map.csv"):
+        (tmp_path / name).write_text("")
+    values = {k: v for k, (v, _) in VALUES.items()}
+    values.update(
+        imu=str(tmp_path / "imu.csv"),
+        imu_calibration=str(tmp_path / "cal.toml"),
+        imu_map=str(tmp_path / "map.csv"),
+        bone_lengths=[float(i) for i in range(16)],
+    )
+    if branch == "people":
+        values["person"] = "1"
+    argv = ["fuse", str(tmp_path / "rig.toml"), str(cam)]
+    if given == "flags":
+        for key, value in values.items():
+            argv += _flags(key, [str(x) for x in value] if key == "bone_lengths" else value)
+    else:
+        toml = []
+        for key, value in values.items():
+            text = repr(value).replace("'", '"')
+            toml.append(f"{key} = {text.lower() if isinstance(value, bool) else text}")
+        (tmp_path / "fuse.toml").write_text("\n".join(toml) + "\n")
+        argv += ["--config", str(tmp_path / "fuse.toml")]
+    res = CliRunner().invoke(app, argv)
+    assert isinstance(res.exception, Reached), res.output
+    args, kw = res.exception.args
+    if branch == "people":
+        assert args[2] == "1" and kw.pop("input_format") == "auto"
+        imu, cal = kw.pop("imu_csv"), kw.pop("calibration")
+    else:
+        imu, cal = args[2], args[3]
+    assert (str(imu), str(cal)) == (str(tmp_path / "imu.csv"), str(tmp_path / "cal.toml"))
+    assert str(kw.pop("imu_map")) == str(tmp_path / "map.csv")
+    assert kw.pop("bone_lengths").tolist() == values["bone_lengths"]
+    for key, (value, keyword) in VALUES.items():
+        assert kw.pop(keyword) == value, key
+    assert kw == {}, f"options that reach fuse_capture untested: {sorted(kw)}"

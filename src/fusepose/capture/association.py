@@ -12,8 +12,8 @@ the capture, each with its detection in each camera (or none).
    every two detections of one camera they would hold are disjoint parts of a person (no
    confident keypoint in common: a detector may split a person in two, as OpenPose does on the
    Pose2Sim demo; each keypoint then comes from the more confident part). A group seen by at
-   least two cameras is a person in this frame; it is triangulated (:func:`fusepose.triangulate`) for its
-   3D centre (the mean of its keypoints).
+   least two cameras is a person in this frame; it is triangulated
+   (:func:`fusepose.triangulate`) for its 3D centre (the mean of its keypoints).
 2. **Over time.** A frame's people continue the tracks whose last centre is nearest (greedy, in
    order of distance), if within ``max_jump_mm`` and last seen at most ``max_gap`` frames ago;
    the others start new tracks.
