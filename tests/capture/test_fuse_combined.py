@@ -357,3 +357,12 @@ def test_every_option_reaches_fuse_capture(monkeypatch, tmp_path: Path, branch, 
     for key, (value, keyword) in VALUES.items():
         assert kw.pop(keyword) == value, key
     assert kw == {}, f"options that reach fuse_capture untested: {sorted(kw)}"
+
+
+def test_config_keys_outside_the_fuse_table_are_an_error(tmp_path: Path) -> None:
+    from fusepose.capture.config import read_config
+    from fusepose.io.errors import FormatError
+
+    (tmp_path / "fuse.toml").write_text('fps = 60\n\n[fuse]\nmethod = "none"\n')
+    with pytest.raises(FormatError, match=r"fuse.toml:1: 'fps' outside the \[fuse\] table"):
+        read_config(tmp_path / "fuse.toml")

@@ -124,6 +124,12 @@ def read_config(path: str | PathLike[str]) -> dict[str, Any]:
     unknown key or a value of the wrong type."""
     path = Path(path)
     tables, lines = read_toml(path)
+    if "fuse" in tables and "" in tables:  # one place, or the top-level keys go unread
+        first = next(iter(tables[""]))
+        raise FormatError(
+            f"{path}:{lines.get(first, 1)}: {first!r} outside the [fuse] table; put every option "
+            "at the top level or every one in [fuse]"
+        )
     table, prefix = (tables.get("fuse"), "fuse.") if "fuse" in tables else (tables.get(""), "")
     others = sorted(set(tables) - {"", "fuse"})
     if others:
