@@ -126,3 +126,24 @@ def test_cli_auto_reports_and_writes_the_calibration(capture, tmp_path: Path) ->
     assert js["imu_calibration"]["right_thigh"]["twist"] == "child"
     res = CliRunner().invoke(app, [*args, "--imu-time-offset", "soon"])
     assert res.exit_code != 0 and "seconds or 'auto'" in res.output
+
+
+def test_clock_rate_mismatch_is_a_warning_in_capture_json_too(capture, tmp_path: Path) -> None:
+    from fusepose.capture.imu_files import read_imu_csv
+    from fusepose.imu import ClockDriftWarning
+
+    root = capture["root"]
+    s = read_imu_csv(root / "imu.csv")
+    write_imu_csv(tmp_path / "fast.csv", s.times * 1.003, s.bones, s.quaternions)
+    with pytest.warns(ClockDriftWarning):
+        r = fuse_capture(
+            root / "rig.toml",
+            sorted((root / "pose").iterdir()),
+            tmp_path / "fast.csv",
+            "auto",
+            layout=SKEL.names,
+            fps=FPS,
+            imu_time_offset="auto",
+            bone_lengths=capture["bone_lengths"],
+        )
+    assert any("clocks run at different rates" in w for w in r.diagnostics["warnings"])

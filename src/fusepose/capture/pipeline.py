@@ -35,6 +35,7 @@ Frames where triangulation fails keep NaN joints in ``triangulated`` and are fla
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from os import PathLike
@@ -431,8 +432,10 @@ def fuse_capture(
     step = None
     if method != "none":
         if pelvis is None:
-            step = run_imu_step(result, imu_csv, calibration, times, _imu_names(imus),
-                                imu_time_offset, quat_order, imu_map, auto_window_s)
+            with warnings.catch_warnings(record=True) as imu_warned:  # into capture.json too
+                warnings.simplefilter("always")
+                step = run_imu_step(result, imu_csv, calibration, times, _imu_names(imus),
+                                    imu_time_offset, quat_order, imu_map, auto_window_s)
             G, joints = result.imu_rotations, result.imu_joints
         else:
             G, bones, joints = _limb_imu_rotations(imu_csv, calibration, skel, rest,
@@ -468,6 +471,10 @@ def fuse_capture(
     result.diagnostics.update(_quality_report(result, fit, filter, cutoff, max_gap, checks_done))
     if step is not None:
         result.diagnostics.update(step.diagnostics())
+        for w in imu_warned:  # the IMU step's (a clock-rate mismatch), issued again
+            if issubclass(w.category, UserWarning):
+                result.diagnostics.setdefault("warnings", []).append(str(w.message))
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     if method != "none":
         offset = step.time_offset_s if step is not None else float(imu_time_offset)
         stream = read_imu_stream(imu_csv, quat_order, imu_map)
