@@ -12,8 +12,8 @@ the capture, each with its detection in each camera (or none).
    every two detections of one camera they would hold are disjoint parts of a person (no
    confident keypoint in common: a detector may split a person in two, as OpenPose does on the
    Pose2Sim demo; each keypoint then comes from the more confident part). A group seen by at
-   least two cameras is a person in this frame; it is triangulated (:func:`fusepose.triangulate`) for its
-   3D centre (the mean of its keypoints).
+   least two cameras is a person in this frame; it is triangulated
+   (:func:`fusepose.triangulate`) for its 3D centre (the mean of its keypoints).
 2. **Over time.** A frame's people continue the tracks whose last centre is nearest (greedy, in
    order of distance), if within ``max_jump_mm`` and last seen at most ``max_gap`` frames ago;
    the others start new tracks.
@@ -199,8 +199,12 @@ def associate_people(
     F = {(a, b): fundamental_matrix(cams[a], cams[b]) for a in range(V) for b in range(a + 1, V)}
     P = stack_projections(cams)
     frames = sorted(set().union(*(v.frames for v in views)))
-    index = [dict(zip(v.frames, v.people, strict=True)) for v in views]
     empty = torch.zeros(0, K, 3, dtype=torch.float64)
+    # a frame where a camera saw nobody may come as (0, 0, 3) (OpenPose's empty "people")
+    index = [
+        {n: p if p.shape[0] else empty for n, p in zip(v.frames, v.people, strict=True)}
+        for v in views
+    ]
     per_frame: list[list[torch.Tensor]] = []  # per frame: per person (V, K, 3) raw or NaN rows
     centres: list[torch.Tensor] = []
     counts = torch.zeros(len(frames), V, dtype=torch.long)
@@ -303,5 +307,9 @@ def associate_people(
                 pts[t, rank[k]] = torch.where(ok[..., None], d[..., :2], torch.nan)
                 cf[t, rank[k]] = torch.where(ok, d[..., 2], 0.0)
                 ctr[t, rank[k]] = centres[t][i]
-    names = tuple(c.name or f"cam{v + 1}" for v, c in enumerate(cameras))
+    # the sources, not the rig's names: fuse_capture checks the camera order against them
+    names = tuple(
+        view.source or c.name or f"cam{v + 1}"
+        for v, (view, c) in enumerate(zip(views, cameras, strict=True))
+    )
     return PeopleDetections(pts, cf, torch.tensor(frames), counts, ctr, tuple(layout), names)

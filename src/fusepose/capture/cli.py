@@ -117,13 +117,12 @@ def fuse(
     from fusepose.io.folders import check_output_folder, folder_transaction, relocate
 
     given: dict[str, Any] = {k: v for k, v in locals().items() if k not in ("config", "overwrite")}
-    given["keypoints"] = [str(p) for p in keypoints] if keypoints else None
-    given["imus"] = _names(imus)
-    given["bone_lengths"] = _numbers(bone_lengths, "--bone-lengths")
-    given["imu_time_offset"] = _seconds_or_auto(imu_time_offset)
     with user_errors():
+        given["keypoints"] = [str(p) for p in keypoints] if keypoints else None
+        given["imus"] = _names(imus)
+        given["bone_lengths"] = _numbers(bone_lengths, "--bone-lengths")
+        given["imu_time_offset"] = _seconds_or_auto(imu_time_offset)
         opts = resolve_options(read_config(config) if config else {}, given)
-    with user_errors():
         _check_options(opts)
     out = Path(opts["out"])
     with warnings.catch_warnings(record=True) as caught, user_errors():
@@ -145,6 +144,9 @@ def fuse(
     if opts["person"] == "all":
         for kind, path in written.items():
             typer.echo(f"{kind}: {path}")
+        for n, r in results.items():
+            for line in _imu_lines(r.diagnostics):
+                typer.echo(f"person {n}: {line}")
         return
     summary = {k: v for k, v in result.diagnostics.items()
                if k not in ("frames_without_detection", "warnings", "imu_calibration")}
@@ -156,9 +158,10 @@ def fuse(
 
 
 def _check_options(opts: dict[str, Any]) -> None:
-    """The resolved options' own consistency (ValueError naming the option)."""
+    """The resolved options the run cannot start without: ValueError naming the option."""
     if opts["rig"] is None or not opts["keypoints"]:
-        raise ValueError("give the rig file and the keypoint folders (or rig/keypoints in --config)")
+        raise ValueError("give the rig file and the keypoint folders (or rig/keypoints in "
+                         "--config)")
     if opts["method"] != "none" and (opts["imu"] is None or opts["calibration"] is None):
         raise ValueError(f"--method {opts['method']} needs --imu and --imu-calibration (or "
                          "--calibration): a file or 'auto'; or use --method none")
@@ -199,10 +202,12 @@ def _run(opts: dict[str, Any]) -> dict[int, Any]:
         fit=opts["fit"], imu_time_unit=opts["imu_time_unit"],
     )
     person, fmt, keypoints = opts["person"], opts["input_format"], opts["keypoints"]
-    if person is None and fmt == "auto" and detect_format(keypoints[0]) == "openpose":
-        return {0: fuse_capture(opts["rig"], keypoints, opts["imu"], opts["calibration"], **options)}
+    found = detect_format(keypoints[0]) if fmt == "auto" else fmt
+    if person is None and found == "openpose":
+        return {0: fuse_capture(opts["rig"], keypoints, opts["imu"], opts["calibration"],
+                                **options)}
     layout = options.pop("layout")
-    if layout == "body25b" and fmt != "openpose":
+    if layout == "body25b" and found != "openpose":  # the default: other formats name their own
         layout = "auto"
     return fuse_people(opts["rig"], keypoints, person if person is not None else 0,
                        layout=layout, input_format=fmt, imu_csv=opts["imu"],
@@ -223,7 +228,7 @@ def _numbers(text: str | None, option: str) -> list[float] | None:
     try:
         return [float(t) for t in text.split(",")]
     except ValueError:
-        raise typer.BadParameter(f"{option}: numbers separated by commas, got {text!r}") from None
+        raise ValueError(f"{option}: numbers separated by commas, got {text!r}") from None
 
 
 def _echo_warnings(caught: list[warnings.WarningMessage]) -> None:
@@ -248,8 +253,7 @@ def _seconds_or_auto(value: str | None) -> float | str | None:
     try:
         return float(value)
     except ValueError:
-        raise typer.BadParameter(f"--imu-time-offset must be seconds or 'auto', got {value!r}"
-                                 ) from None
+        raise ValueError(f"--imu-time-offset must be seconds or 'auto', got {value!r}") from None
 
 
 def _imu_lines(diagnostics: dict) -> list[str]:

@@ -1,7 +1,8 @@
 """``fuse.toml``: every option of ``fusepose fuse`` in one file.
 
 Keys at the top level (or in a ``[fuse]`` table), named like the command's options with
-underscores (``imu_time_offset``, ``max_gap``)::
+underscores (``imu_time_offset``, ``max_gap``, ``imu_calibration``, ``format``; the last two may
+also be written ``calibration`` and ``input_format``, the names :func:`write_config` uses)::
 
     rig = "calibration/Calib.toml"
     keypoints = ["pose/cam1_json", "pose/cam2_json", "pose/cam3_json", "pose/cam4_json"]
@@ -28,7 +29,8 @@ from fusepose.io.atomic import atomic_write_text
 from fusepose.io.errors import FormatError
 from fusepose.io.toml import read_toml
 
-#: Option -> (kind, default). Kinds: path, paths, str, strs, float, floats, int, bool.
+#: Option -> (kind, default). Kinds: path, paths, str, strs, float, floats, int, bool, and
+#: path_or_auto, float_or_auto, person (a number or "all").
 OPTIONS: dict[str, tuple[str, Any]] = {
     "rig": ("path", None),
     "keypoints": ("paths", None),
@@ -58,12 +60,16 @@ OPTIONS: dict[str, tuple[str, Any]] = {
     "pelvis_imu": ("str", None),
     "check_order": ("bool", True),
     "fit": ("str", "ik"),
-    "person": ("str", None),
+    "person": ("person", None),
     "input_format": ("str", "auto"),
     "trc_markers": ("str", "joints"),
     "bvh_unit": ("str", "cm"),
     "imu_time_unit": ("str", "s"),
 }
+
+
+#: Other names of options: the command's flag (``--imu-calibration``, ``--format``) -> the key.
+ALIASES: dict[str, str] = {"imu_calibration": "calibration", "format": "input_format"}
 
 
 def _typed(kind: str, value: Any, where: str, base: Path) -> Any:
@@ -80,6 +86,7 @@ def _typed(kind: str, value: Any, where: str, base: Path) -> Any:
         and all(isinstance(v, int | float) and not isinstance(v, bool) for v in value),
         "int": isinstance(value, int) and not isinstance(value, bool),
         "bool": isinstance(value, bool),
+        "person": isinstance(value, str) or isinstance(value, int) and not isinstance(value, bool),
     }[kind]
     if not ok:
         raise FormatError(f"{where}: expected {kind_names[kind]}, got {value!r}")
@@ -93,6 +100,8 @@ def _typed(kind: str, value: Any, where: str, base: Path) -> Any:
         return float(value)
     if kind == "floats":
         return [float(v) for v in value]
+    if kind == "person":  # as the flag gives it: "all" or a number's text
+        return str(value)
     return value
 
 
@@ -107,6 +116,7 @@ kind_names = {
     "floats": "a list of numbers",
     "int": "an integer",
     "bool": "true or false",
+    "person": "a person number or \"all\"",
 }
 
 
@@ -115,6 +125,12 @@ def read_config(path: str | PathLike[str]) -> dict[str, Any]:
     unknown key or a value of the wrong type."""
     path = Path(path)
     tables, lines = read_toml(path)
+    if "fuse" in tables and "" in tables:  # one place, or the top-level keys go unread
+        first = next(iter(tables[""]))
+        raise FormatError(
+            f"{path}:{lines.get(first, 1)}: {first!r} outside the [fuse] table; put every option "
+            "at the top level or every one in [fuse]"
+        )
     table, prefix = (tables.get("fuse"), "fuse.") if "fuse" in tables else (tables.get(""), "")
     others = sorted(set(tables) - {"", "fuse"})
     if others:
@@ -123,11 +139,14 @@ def read_config(path: str | PathLike[str]) -> dict[str, Any]:
             "options go at the top level or in [fuse]"
         )
     out: dict[str, Any] = {}
-    for key, value in (table or {}).items():
-        where = f"{path}:{lines.get(prefix + key, 1)}"
+    for name, value in (table or {}).items():
+        where = f"{path}:{lines.get(prefix + name, 1)}"
+        key = ALIASES.get(name, name)
         if key not in OPTIONS:
-            raise FormatError(f"{where}: unknown option {key!r}; known: {', '.join(OPTIONS)}")
-        out[key] = _typed(OPTIONS[key][0], value, f"{where}: {key}", path.parent)
+            raise FormatError(f"{where}: unknown option {name!r}; known: {', '.join(OPTIONS)}")
+        if key in out:
+            raise FormatError(f"{where}: {name!r} repeats {key!r}; give one of them")
+        out[key] = _typed(OPTIONS[key][0], value, f"{where}: {name}", path.parent)
     return out
 
 

@@ -5,7 +5,9 @@
 1. cameras from the rig file (:func:`fusepose.io.rigs.read_toml_rig` for ``.toml``,
    :func:`fusepose.io.rigs.read_totalcapture_rig` for ``.cal``);
 2. OpenPose JSON folders, one per camera in the rig's order
-   (:func:`fusepose.capture.keypoints.read_openpose_folders`), undistorted
+   (:func:`fusepose.capture.keypoints.read_openpose_folders`), or one person's detections read
+   and associated across views already (MMPose, DeepLabCut, several people:
+   :func:`fusepose.capture.sources.fuse_people`), undistorted
    (:meth:`fusepose.Camera.undistort_points`), keypoints under ``min_confidence`` dropped;
 3. triangulation of every detector keypoint (:func:`fusepose.triangulate`, robust by default), then
    the skeleton's joints as means of triangulated keypoints
@@ -34,6 +36,7 @@ Frames where triangulation fails keep NaN joints in ``triangulated`` and are fla
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from os import PathLike
@@ -52,13 +55,19 @@ from fusepose.capture.checks import (
     time_overlap,
     warn,
 )
-from fusepose.capture.filtering import jitter, local_from_global, smooth_kinematic, to_kinematic
+from fusepose.capture.filtering import (
+    FILTERS,
+    SPACES,
+    jitter,
+    local_from_global,
+    smooth_kinematic,
+    to_kinematic,
+)
 from fusepose.capture.fitting import fit_skeleton
 from fusepose.capture.gaps import fill_gaps, recover_root
 from fusepose.capture.imu_files import (
     check_imu_timing,
     read_imu_calibration,
-    read_imu_csv,
     resample_orientations,
 )
 from fusepose.capture.imu_step import ImuStep, imu_step, read_imu_stream
@@ -82,6 +91,7 @@ from fusepose.kinematics import forward_kinematics
 from fusepose.skeleton import Skeleton
 
 METHODS = ("kinefuse", "naivefuse", "adadeepfuse", "none")
+FITS = ("ik", "lsq")
 #: The optional arrays of a kinematic pass, exported when present.
 KINEMATIC_ARRAYS = ("root_recovered", "filled", "root_positions", "local_rotations", "unfiltered")
 
@@ -162,7 +172,8 @@ class CaptureResult:
         """The files of :meth:`save`, each written atomically into ``out``."""
         names = self.skeleton.names
         arrays = {
-            "joint_names": list(names), "parents": list(self.skeleton.parents), "frames": self.frames,
+            "joint_names": list(names), "parents": list(self.skeleton.parents),
+            "frames": self.frames,
             "times": self.times, "triangulated": self.triangulated, "fused": self.fused,
             "joint_valid": self.joint_valid, "valid": self.valid, "bone_lengths": self.bone_lengths,
             "rest_pose": self.rest_pose, "imu_bones": list(self.imu_bones),
@@ -196,14 +207,15 @@ class CaptureResult:
 
     def _save_imu_calibration(self, out: Path, stem: str) -> dict[str, Path]:
         """A calibration found from the capture (``"auto"``) is written for reuse as
-        ``<stem>_imu_calibration.toml`` (``--calibration`` reads it)."""
+        ``<stem>_imu_calibration.toml`` (``--imu-calibration`` reads it)."""
         if self.imu_calibration is None or self.diagnostics.get("imu_calibration_source") != "auto":
             return {}
         return {"imu_calibration": self.imu_calibration.write(out / f"{stem}_imu_calibration.toml")}
 
 
 def read_rig(path: str | PathLike[str]) -> list[Camera]:
-    """Cameras of a rig file by suffix: ``.toml`` (aniposelib/Pose2Sim), ``.cal`` (Total Capture)."""
+    """Cameras of a rig file by suffix: ``.toml`` (aniposelib/Pose2Sim), ``.cal`` (Total
+    Capture)."""
     path = Path(path)
     if path.suffix.lower() == ".toml":
         return read_toml_rig(path)
@@ -252,17 +264,19 @@ def triangulate_detections(
 def imu_rotations_on_frames(
     imu_csv: str | PathLike[str], calibration: str | PathLike[str], skeleton: Skeleton,
     rest_pose: torch.Tensor, times: torch.Tensor, imus: Sequence[str] | None = None,
-    max_gap: float | None = None, time_unit: str = "s",
+    max_gap: float | None = None, quat_order: str = "xyzw",
+    imu_map: str | PathLike[str] | None = None, time_unit: str = "s",
 ) -> tuple[torch.Tensor, tuple[str, ...], tuple[int, ...]]:
     """``G^imu`` ``(T, K, 4)`` on the frame times ``(T,)`` s from an IMU CSV and its calibration.
 
     ``imus`` selects sensors of the CSV (all by default); each needs offsets in ``calibration``.
+    ``quat_order`` and ``imu_map`` as in :func:`fuse_capture` (a folder of Xsens exports).
     Returns the rotations, the sensor names and the joints owning their bones. (The full step,
     with ``"auto"`` offsets and clocks: :func:`fusepose.capture.imu_step.imu_step`.)
     ``time_unit`` is the unit of the CSV's time column; its clock is checked against the frames
     (:func:`~fusepose.capture.imu_files.check_imu_timing`).
     """
-    stream = read_imu_csv(imu_csv, time_unit=time_unit)
+    stream = read_imu_stream(imu_csv, quat_order, imu_map, time_unit)
     check_imu_timing(imu_csv, stream.times, times)
     step = imu_step(stream, calibration, skeleton, rest_pose, times,
                     torch.full((times.numel(), skeleton.num_joints, 3), torch.nan), imus,
@@ -279,11 +293,15 @@ def run_imu_step(
     IMU clock is checked (:func:`~fusepose.capture.imu_files.check_imu_timing`): its rate before
     an ``"auto"`` offset is searched, its overlap with the frames at the offset used."""
     stream = read_imu_stream(imu, quat_order, imu_map, time_unit)
+    missing = [b for b in imus or () if b not in stream.bones]
+    if missing:  # named here, where the file is known
+        raise ValueError(f"{imu}: no sensors {missing}; it has {list(stream.bones)}")
     check_imu_timing(imu, stream.times, times[:0])
     step = imu_step(stream, calibration, result.skeleton, result.rest_pose, times,
                     result.triangulated, imus, imu_time_offset, auto_window_s=auto_window_s)
     check_imu_timing(imu, stream.times, times + step.time_offset_s)
-    result.imu_rotations, result.imu_bones, result.imu_joints = step.rotations, step.bones, step.joints
+    result.imu_rotations, result.imu_bones = step.rotations, step.bones
+    result.imu_joints = step.joints
     result.imu_calibration = step.calibration
     return step
 
@@ -362,8 +380,8 @@ def fuse_capture(
             ``filter_space`` ``"global"`` (bone rotations relative to rest) or ``"local"``.
         max_gap: a joint or root lost for at most this many frames is filled in kinematic space
             (:mod:`fusepose.capture.gaps`; ``filled`` marks it); a lost root is put back from the
-            seen hips. 0 fills nothing. With ``method="none"`` and no filter, the triangulated
-            pose is returned as is (no gap filling).
+            seen hips. 0 fills nothing. With ``method="none"``, no filter and ``fit="ik"``, the
+            triangulated pose is returned as is (no gap filling).
         pelvis_imu: a sensor of the CSV on the pelvis: the root's orientation (it turns the hip
             bones, screened like any IMU bone, and puts a lost root back from one seen hip). Its
             calibration's ``q_rest`` defaults to the identity (pelvis frame = world at rest).
@@ -373,8 +391,8 @@ def fuse_capture(
         fit: how the rest-length skeleton follows the vision joints before fusion: ``"ik"``
             (canonical IK, the paper's: each bone along its observed direction) or ``"lsq"``
             (:func:`fusepose.capture.fitting.fit_skeleton`: least squares over all joints, errors
-            do not add up along the chains); ``"lsq"`` needs a kinematic pass (a fusion method or
-            a filter).
+            do not add up along the chains); ``"lsq"`` runs the kinematic pass (gap filling)
+            even with ``method="none"`` and no filter.
         imu_time_unit: unit of the IMU CSV's time column, ``"s"``, ``"ms"`` or ``"us"``.
 
     Returns:
@@ -391,6 +409,11 @@ def fuse_capture(
         raise ValueError(f"fps must be a positive number of frames per second, got {fps}")
     if method != "none" and (imu_csv is None or calibration is None):
         raise ValueError(f"method={method!r} needs imu_csv and calibration (or use method='none')")
+    choices = (("filter", filter, FILTERS), ("filter_space", filter_space, SPACES),
+               ("fit", fit, FITS))
+    for name, value, allowed in choices:
+        if value not in allowed:  # checked before reading anything, used or not
+            raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
     skel = Skeleton.preset(skeleton) if isinstance(skeleton, str) else skeleton
     cameras = read_rig(rig_file)
     if isinstance(keypoints_dirs, CaptureDetections):  # read already (fusepose.capture.sources)
@@ -398,7 +421,8 @@ def fuse_capture(
         kmap = keypoint_map(det.layout, skel, keypoints_map)
         dirs = list(det.cameras)
     else:
-        dirs = [keypoints_dirs] if isinstance(keypoints_dirs, str | PathLike) else list(keypoints_dirs)
+        one = isinstance(keypoints_dirs, str | PathLike)
+        dirs = [keypoints_dirs] if one else list(keypoints_dirs)
         if len(dirs) == 1 and not list(Path(dirs[0]).glob("*.json")):
             dirs = sorted(p for p in Path(dirs[0]).iterdir() if p.is_dir())
         kmap = keypoint_map(layout, skel, keypoints_map)
@@ -420,12 +444,13 @@ def fuse_capture(
                            joint_valid.all(-1), bone_lengths, rest)
     pelvis = None
     if pelvis_imu is not None:
-        if isinstance(imu_time_offset, str) or isinstance(calibration, str) and calibration == "auto":
+        auto_cal = isinstance(calibration, str) and calibration == "auto"
+        if isinstance(imu_time_offset, str) or auto_cal:
             raise ValueError("pelvis_imu needs a calibration file and a time offset in seconds "
                              "(not 'auto')")
         pelvis = pelvis_rotations(imu_csv, calibration, pelvis_imu, times + imu_time_offset,
-                                  imu_time_unit)
-    kinematic = method != "none" or filter != "none"
+                                  quat_order, imu_map, imu_time_unit)
+    kinematic = method != "none" or filter != "none" or fit != "ik"
     vis = tri
     if kinematic:
         vis, result.root_recovered = recover_root(tri, rest, skel, pelvis, max_gap)
@@ -433,14 +458,16 @@ def fuse_capture(
     step = None
     if method != "none":
         if pelvis is None:
-            step = run_imu_step(result, imu_csv, calibration, times, _imu_names(imus),
-                                imu_time_offset, quat_order, imu_map, auto_window_s,
-                                imu_time_unit)
+            with warnings.catch_warnings(record=True) as imu_warned:  # into capture.json too
+                warnings.simplefilter("always")
+                step = run_imu_step(result, imu_csv, calibration, times, _imu_names(imus),
+                                    imu_time_offset, quat_order, imu_map, auto_window_s,
+                                    imu_time_unit)
             G, joints = result.imu_rotations, result.imu_joints
         else:
             G, bones, joints = _limb_imu_rotations(imu_csv, calibration, skel, rest,
                                                    times + imu_time_offset, imus, pelvis_imu,
-                                                   imu_time_unit)
+                                                   quat_order, imu_map, imu_time_unit)
             G, bones, joints = _with_pelvis(G, bones, joints, pelvis, pelvis_imu, skel)
             result.imu_rotations, result.imu_bones, result.imu_joints = G, bones, joints
         if method == "adadeepfuse":
@@ -457,11 +484,12 @@ def fuse_capture(
     result.diagnostics = {
         "fps": fps,
         "frames": int(len(det.frames)),
-        "frames_without_detection": {c: det.frames[det.missing[:, v]].tolist()
+        "frames_without_detection": {Path(c).name: det.frames[det.missing[:, v]].tolist()
                                      for v, c in enumerate(det.cameras)},
         "valid_fraction": float(result.valid.float().mean()),
         "joint_valid_fraction": float(joint_valid.float().mean()),
-        "reprojection_median_px": float(reproj[kept].median()) if bool(kept.any()) else float("nan"),
+        "reprojection_median_px": (float(reproj[kept].median()) if bool(kept.any())
+                                   else float("nan")),
         "bone_length_std_triangulated_mm": _mean_bone_std(tri, skel),
         "bone_length_std_fused_mm": _mean_bone_std(result.fused, skel),
         "imu_replaced_fraction": (float(result.replaced.float().mean())
@@ -473,6 +501,10 @@ def fuse_capture(
     result.diagnostics.update(_quality_report(result, fit, filter, cutoff, max_gap, checks_done))
     if step is not None:
         result.diagnostics.update(step.diagnostics())
+        for w in imu_warned:  # the IMU step's (a clock-rate mismatch), issued again
+            if issubclass(w.category, UserWarning):
+                result.diagnostics.setdefault("warnings", []).append(str(w.message))
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     if method != "none":
         offset = step.time_offset_s if step is not None else float(imu_time_offset)
         stream = read_imu_stream(imu_csv, quat_order, imu_map, imu_time_unit)
@@ -480,6 +512,8 @@ def fuse_capture(
     if result.diagnostics["joint_valid_fraction"] < MIN_JOINT_VALID_FRACTION:
         warn(result.diagnostics, f"only {result.diagnostics['joint_valid_fraction']:.0%} of the "
              "joints were triangulated: check the layout, the camera order and min_confidence")
+    for message in _unused_imu_options(method, imu_csv, calibration, imu_map, auto_window_s):
+        warn(result.diagnostics, message)
     return result
 
 
@@ -502,6 +536,23 @@ def _adadeepfuse(tri, G, joints, rest, skel):
         fr = model(tri.float(), q, None, rest.float())
     fr.pose = fr.pose.to(tri.dtype)
     return fr
+
+
+def _unused_imu_options(method: str, imu_csv: Any, calibration: Any, imu_map: Any,
+                        auto_window_s: float | None) -> list[str]:
+    """IMU options given that this run does not use (a silently ignored option is a surprise)."""
+    out = []
+    if method == "none" and imu_csv is not None:
+        out.append(f"method 'none' fuses no IMU: {imu_csv} is not used (method='kinefuse')")
+    elif imu_map is not None and imu_csv is not None and not Path(imu_csv).is_dir():
+        out.append(f"imu_map {imu_map} is not used: {imu_csv} is a CSV file, not a folder of "
+                   "Xsens exports")
+    if method != "none" and auto_window_s is not None and not (
+        isinstance(calibration, str) and calibration == "auto"
+    ):
+        out.append("imu_drift_window (auto_window_s) is not used: it re-estimates the headings "
+                   "of calibration='auto' only")
+    return out
 
 
 def _mean_bone_std(poses: torch.Tensor, skeleton: Skeleton) -> float:
@@ -600,17 +651,22 @@ def _rate_of(times: torch.Tensor) -> float:
     return float(1.0 / dt.median())
 
 
-def pelvis_rotations(imu_csv: Any, calibration: Any, sensor: str,
-                     times: torch.Tensor, time_unit: str = "s") -> torch.Tensor:
+def pelvis_rotations(imu_csv: Any, calibration: Any, sensor: str, times: torch.Tensor,
+                     quat_order: str = "xyzw", imu_map: Any = None,
+                     time_unit: str = "s") -> torch.Tensor:
     """``(T, 4)`` the pelvis sensor's rotation relative to rest on the frame times (Eq. 5; the
-    calibration's ``q_rest`` or the identity)."""
+    calibration's ``q_rest`` or the identity); ``quat_order``, ``imu_map`` as in
+    :func:`fuse_capture`."""
     if imu_csv is None or calibration is None:
         raise ValueError("pelvis_imu needs imu_csv and calibration")
-    stream = read_imu_csv(imu_csv, time_unit=time_unit)
+    stream = read_imu_stream(imu_csv, quat_order, imu_map, time_unit)
     if sensor not in stream.bones:
         raise ValueError(f"{imu_csv}: no columns for the pelvis sensor {sensor!r}; it has "
                          f"{list(stream.bones)}")
-    cal = read_imu_calibration(calibration).select([sensor])
+    try:
+        cal = read_imu_calibration(calibration).select([sensor])
+    except ValueError as e:
+        raise ValueError(f"{calibration}: {e}") from None
     k = stream.bones.index(sensor)
     q = resample_orientations(stream.times, stream.quaternions[:, k: k + 1], times)
     q_rest = cal.q_rest if cal.q_rest is not None else torch.tensor([[0.0, 0.0, 0.0, 1.0]])
@@ -628,17 +684,18 @@ def _imu_names(imus: Sequence[str] | str | None) -> list[str] | None:
 
 def _limb_imu_rotations(imu_csv: Any, calibration: Any, skel: Skeleton, rest: torch.Tensor,
                         times: torch.Tensor, imus: Sequence[str] | None, pelvis_imu: str | None,
-                        time_unit: str = "s"):
+                        quat_order: str = "xyzw", imu_map: Any = None, time_unit: str = "s"):
     """:func:`imu_rotations_on_frames` of the bone sensors: with a pelvis sensor, the CSV's
     other sensors by default (possibly none: ``(T, 0, 4)``); ``imus`` may name an IMU set
     (:data:`fusepose.imu.IMU_SETS`, e.g. ``"limbs8"``)."""
     imus = _imu_names(imus)
     if pelvis_imu is not None and imus is None:
-        imus = [b for b in read_imu_csv(imu_csv, time_unit=time_unit).bones if b != pelvis_imu]
+        imus = [b for b in read_imu_stream(imu_csv, quat_order, imu_map, time_unit).bones
+                if b != pelvis_imu]
     if imus is not None and len(imus) == 0:
         return torch.zeros(len(times), 0, 4, dtype=torch.float64), (), ()
     return imu_rotations_on_frames(imu_csv, calibration, skel, rest, times, imus,
-                                   time_unit=time_unit)
+                                   quat_order=quat_order, imu_map=imu_map, time_unit=time_unit)
 
 
 def pelvis_joints(skeleton: Skeleton) -> tuple[int, ...]:
