@@ -30,20 +30,23 @@ def main() -> None:
     seq = generate_sequence("freestyle", n_frames=args.poses, seed=0, dtype=torch.float64)
     cams = studio_rig()
     n_crops = args.poses * len(cams)
-    print(f"{n_crops} crops per run ({args.poses} poses x {len(cams)} views), "
-          f"{torch.get_num_threads()} threads")
+    print(
+        f"{n_crops} crops per run ({args.poses} poses x {len(cams)} views), "
+        f"{torch.get_num_threads()} threads"
+    )
     print(f"{'size':>5} {'tiled crops/s':>14} {'dense crops/s':>14} {'ratio':>6} {'same':>6}")
     for size in args.sizes:
         rates, outs = {}, {}
         for method in ("tiled", "dense"):
             render_crops(seq.positions[:2], seq.skeleton, cams, size=size, method=method)  # warm
             t0 = time.perf_counter()
-            outs[method] = render_crops(seq.positions, seq.skeleton, cams, size=size,
-                                        method=method)
+            outs[method] = render_crops(seq.positions, seq.skeleton, cams, size=size, method=method)
             rates[method] = n_crops / (time.perf_counter() - t0)
         same = (outs["tiled"].parts == outs["dense"].parts).double().mean().item()
-        print(f"{size:>5} {rates['tiled']:14.0f} {rates['dense']:14.0f} "
-              f"{rates['tiled'] / rates['dense']:6.1f} {same:6.2%}")
+        print(
+            f"{size:>5} {rates['tiled']:14.0f} {rates['dense']:14.0f} "
+            f"{rates['tiled'] / rates['dense']:6.1f} {same:6.2%}"
+        )
 
 
 if __name__ == "__main__":

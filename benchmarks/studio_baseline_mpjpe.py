@@ -32,9 +32,21 @@ from fusepose.geometry.triangulation import triangulate
 from fusepose.skeleton import Skeleton
 
 PAPER = {  # Table III, baseline column (mm)
-    "belly": 9.9, "neck": 26.2, "nose": 28.5, "rhip": 11.2, "lhip": 10.2, "rsho": 36.9,
-    "lsho": 38.4, "rkne": 25.3, "rank": 27.7, "lkne": 26.3, "lank": 26.9, "relb": 39.9,
-    "rwri": 45.8, "lelb": 43.8, "lwri": 48.4,
+    "belly": 9.9,
+    "neck": 26.2,
+    "nose": 28.5,
+    "rhip": 11.2,
+    "lhip": 10.2,
+    "rsho": 36.9,
+    "lsho": 38.4,
+    "rkne": 25.3,
+    "rank": 27.7,
+    "lkne": 26.3,
+    "lank": 26.9,
+    "relb": 39.9,
+    "rwri": 45.8,
+    "lelb": 43.8,
+    "lwri": 48.4,
 }
 PAPER_AVERAGE = 25.9
 
@@ -55,8 +67,10 @@ def quick_motion(skeleton: Skeleton, T: int, fps: float, seed: int) -> torch.Ten
     gait = 2 * math.pi * 0.9 * t
     heading = 0.35 * t + n[:, 0] * 0.5
     hip = {s: math.radians(25) * torch.sin(gait + ph) for s, ph in (("r", 0.0), ("l", math.pi))}
-    knee = {s: math.radians(35) * (1 + torch.sin(gait + ph + 1.2)) / 2
-            for s, ph in (("r", 0.0), ("l", math.pi))}
+    knee = {
+        s: math.radians(35) * (1 + torch.sin(gait + ph + 1.2)) / 2
+        for s, ph in (("r", 0.0), ("l", math.pi))
+    }
     G = torch.zeros(T, skeleton.num_joints, 3, dtype=torch.float64)  # rotation vectors
 
     def rx(a: torch.Tensor) -> torch.Tensor:
@@ -86,8 +100,14 @@ def quick_motion(skeleton: Skeleton, T: int, fps: float, seed: int) -> torch.Ten
     bones = rest - rest[list(p if p >= 0 else 0 for p in skeleton.parents)]
     offsets = roma.quat_action(q, bones.expand(T, -1, -1), is_normalized=True)
     radius = 1500.0
-    root = torch.stack([radius * torch.cos(heading - math.pi / 2) * 0 + radius * torch.sin(heading),
-                        -radius * torch.cos(heading), 0 * t + 920.0], -1)
+    root = torch.stack(
+        [
+            radius * torch.cos(heading - math.pi / 2) * 0 + radius * torch.sin(heading),
+            -radius * torch.cos(heading),
+            0 * t + 920.0,
+        ],
+        -1,
+    )
     offsets[:, skeleton.root] = root
     return skeleton.chain_sum(offsets)
 
@@ -103,9 +123,13 @@ def studio_motions(seconds: float, seed: int, quick: bool, subjects: int = 2):
             out = []
             for subject in range(1, subjects + 1):
                 for i, kind in enumerate(("walking", "acting", "freestyle")):
-                    m = gen.generate_sequence(kind, subject=seed * 100 + subject,
-                                              n_frames=int(seconds * 60), seed=seed * 100 + i,
-                                              dtype=torch.float64)
+                    m = gen.generate_sequence(
+                        kind,
+                        subject=seed * 100 + subject,
+                        n_frames=int(seconds * 60),
+                        seed=seed * 100 + i,
+                        dtype=torch.float64,
+                    )
                     out.append((kind, m.positions, m.skeleton, m.fps))
             return out
         except (ImportError, AttributeError, TypeError) as err:
@@ -150,7 +174,7 @@ def main() -> None:
         motions = clip_motions(args.bvh, args.headings)
     else:
         motions = studio_motions(args.seconds, args.seed, args.quick_motion, args.subjects)
-    motions = [(n, x[::args.stride], sk, fps / args.stride) for n, x, sk, fps in motions]
+    motions = [(n, x[:: args.stride], sk, fps / args.stride) for n, x, sk, fps in motions]
     for name, x, sk, fps in motions:
         det = simulate_detections(x, sk, cams, seed=args.seed, fps=fps)
         X = triangulate(det.points, P, det.confidences)
@@ -158,11 +182,15 @@ def main() -> None:
         all_err.append(err)
         occ = det.occluded.double().mean().item()
         swp = det.swapped.double().mean().item()
-        print(f"{name}: {x.shape[0]} frames, MPJPE {err.nanmean():.1f} mm, occluded {occ:.1%}, "
-              f"swapped {swp:.2%}")
+        print(
+            f"{name}: {x.shape[0]} frames, MPJPE {err.nanmean():.1f} mm, occluded {occ:.1%}, "
+            f"swapped {swp:.2%}"
+        )
         by_kind.setdefault(name, []).append(err)
-    print("per sequence kind: " + ", ".join(
-        f"{k} {torch.cat(v).nanmean():.1f} mm" for k, v in by_kind.items()))
+    print(
+        "per sequence kind: "
+        + ", ".join(f"{k} {torch.cat(v).nanmean():.1f} mm" for k, v in by_kind.items())
+    )
     print("paper AlgTri (seen/unseen): walking 9.6/24.1, acting 15.3/30.6, freestyle 30.9/61.3")
     err = torch.cat(all_err)
     sk = motions[0][2]
@@ -173,13 +201,19 @@ def main() -> None:
         ours = err[:, j].nanmean().item()
         ref = PAPER.get(n)
         cols = " ".join(f"{e[:, j].nanmean().item():9.1f}" for e in kinds.values())
-        print(f"{n:>6} {cols} {ours:8.1f} {ref if ref else float('nan'):7.1f} "
-              f"{ours / ref if ref else float('nan'):6.2f}")
+        print(
+            f"{n:>6} {cols} {ours:8.1f} {ref if ref else float('nan'):7.1f} "
+            f"{ours / ref if ref else float('nan'):6.2f}"
+        )
     joints = [sk.index(n) for n in PAPER]
     ours = err[:, joints].nanmean().item()
     pad = " " * (10 * len(kinds))
-    print(f"{'mean15':>6} {pad}{ours:8.1f} {sum(PAPER.values()) / len(PAPER):7.1f}  (paper's 15 joints)")
-    print(f"{'all':>6} {pad}{err.nanmean().item():8.1f} {PAPER_AVERAGE:7.1f}  (paper's 'Average' row)")
+    print(
+        f"{'mean15':>6} {pad}{ours:8.1f} {sum(PAPER.values()) / len(PAPER):7.1f}  (paper's 15 joints)"
+    )
+    print(
+        f"{'all':>6} {pad}{err.nanmean().item():8.1f} {PAPER_AVERAGE:7.1f}  (paper's 'Average' row)"
+    )
 
 
 if __name__ == "__main__":

@@ -32,10 +32,15 @@ def _fusion_step(model, opt, batch, sk, per_sample: bool) -> None:
     n = batch["pose_gt"].shape[0]
     chunks = [slice(i, i + 1) for i in range(n)] if per_sample else [slice(0, n)]
     for sl in chunks:
-        r = model(batch["pose_vis"][sl], batch["imu_rotations"][sl], batch["imu_valid"][sl],
-                  batch["rest_pose"][sl])
-        loss = adadeepfuse_loss(r.pose, r.local_rotations, batch["pose_gt"][sl],
-                                batch["rest_pose"][sl], sk).total
+        r = model(
+            batch["pose_vis"][sl],
+            batch["imu_rotations"][sl],
+            batch["imu_valid"][sl],
+            batch["rest_pose"][sl],
+        )
+        loss = adadeepfuse_loss(
+            r.pose, r.local_rotations, batch["pose_gt"][sl], batch["rest_pose"][sl], sk
+        ).total
         (loss * (1.0 / len(chunks))).backward()
     torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
     opt.step()
@@ -46,8 +51,10 @@ def bench_fusion(batch_size: int, steps: int) -> None:
     g = torch.Generator().manual_seed(0)
     data = corrupt(synthetic_poses(batch_size, sk, g), sk, g)
     rates = {}
-    for name, per_sample, n_steps in (("batched (engine)", False, steps),
-                                      ("per-sample loop (reference)", True, max(1, steps // 10))):
+    for name, per_sample, n_steps in (
+        ("batched (engine)", False, steps),
+        ("per-sample loop (reference)", True, max(1, steps // 10)),
+    ):
         torch.manual_seed(0)
         model = AdaDeepFuse(sk, sk.rest_pose())
         opt = torch.optim.Adam(model.parameters(), lr=1e-3)
@@ -72,8 +79,9 @@ def _e2e_rate(depth: int, amp: bool, images, P, batch, sk, steps: int) -> float:
 
     def step() -> None:
         out = net(images, P, batch["imu_rotations"], batch["imu_valid"], batch["rest_pose"])
-        loss = adadeepfuse_loss(out.pose, out.local_rotations, batch["pose_gt"],
-                                batch["rest_pose"], sk).total
+        loss = adadeepfuse_loss(
+            out.pose, out.local_rotations, batch["pose_gt"], batch["rest_pose"], sk
+        ).total
         opt.zero_grad(set_to_none=True)
         scaler.scale(loss).backward()
         scaler.step(opt)
@@ -100,14 +108,18 @@ def bench_end_to_end(samples: int, steps: int) -> None:
     crops = CropSamples(d, studio_rig(), 320, sk).__getitems__(list(range(samples)))
     batch = {k: v.to(device) for k, v in d.items()}
     images, P = crops["images"].to(device), crops["projections"].to(device)
-    print(f"\nEnd-to-end training, {torch.cuda.get_device_name()}, {samples} samples x 4 views, 320 x 320")
+    print(
+        f"\nEnd-to-end training, {torch.cuda.get_device_name()}, {samples} samples x 4 views, 320 x 320"
+    )
     print(f"{'backbone':10s} {'precision':>10} {'images/s':>10} {'ratio':>7}")
     for depth in (50, 152):
         base = None
         for amp in (False, True):
             rate = _e2e_rate(depth, amp, images, P, batch, sk, steps)
             base = base or rate
-            print(f"ResNet-{depth:<3d} {'fp16 AMP' if amp else 'fp32':>10} {rate:10.1f} {rate / base:7.2f}")
+            print(
+                f"ResNet-{depth:<3d} {'fp16 AMP' if amp else 'fp32':>10} {rate:10.1f} {rate / base:7.2f}"
+            )
             torch.cuda.empty_cache()
 
 

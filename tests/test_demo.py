@@ -9,8 +9,18 @@ from typer.testing import CliRunner
 from fusepose.cli import app
 from fusepose.demo import DemoOptions, run_demo
 
-FILES = ("metrics.json", "tables.md", "table1.csv", "table3.csv", "table5.csv", "README.md",
-         "joint_improvement.png", "bone_angles.png", "skeletons.png", "bone_lengths.png")
+FILES = (
+    "metrics.json",
+    "tables.md",
+    "table1.csv",
+    "table3.csv",
+    "table5.csv",
+    "README.md",
+    "joint_improvement.png",
+    "bone_angles.png",
+    "skeletons.png",
+    "bone_lengths.png",
+)
 
 
 def test_quick_demo_from_the_command_line(tmp_path):
@@ -22,7 +32,13 @@ def test_quick_demo_from_the_command_line(tmp_path):
     metrics = json.loads((tmp_path / "r" / "metrics.json").read_text())
     assert metrics["methods"] == ["baseline", "naivefuse", "kinefuse", "adadeepfuse"]
     for m in metrics["methods"]:
-        assert set(metrics[m]) >= {"mpjpe_mm", "per_joint", "per_sequence", "imu_related_mm", "others_mm"}
+        assert set(metrics[m]) >= {
+            "mpjpe_mm",
+            "per_joint",
+            "per_sequence",
+            "imu_related_mm",
+            "others_mm",
+        }
     assert len(metrics["baseline"]["per_sequence"]) == 15  # 5 subjects x (W2, A3, FS3)
 
 
@@ -65,7 +81,9 @@ def test_bad_bvh_path_is_a_clear_cli_error(tmp_path):
     assert "missing.bvh" in result.output
 
 
-@pytest.mark.parametrize("args", [["--help"], ["demo", "--help"], ["fuse", "--help"], ["train", "--help"]])
+@pytest.mark.parametrize(
+    "args", [["--help"], ["demo", "--help"], ["fuse", "--help"], ["train", "--help"]]
+)
 def test_help_lists_the_commands(args):
     result = CliRunner().invoke(app, args)
     assert result.exit_code == 0, result.output
@@ -77,7 +95,9 @@ def test_bvh_takes_several_files_after_one_flag(tmp_path, monkeypatch):
     import fusepose.demo
 
     seen = {}
-    monkeypatch.setattr(fusepose.demo, "run_demo", lambda options: seen.setdefault("bvh", options.bvh))
+    monkeypatch.setattr(
+        fusepose.demo, "run_demo", lambda options: seen.setdefault("bvh", options.bvh)
+    )
     files = [tmp_path / f"{name}.bvh" for name in ("a", "b", "c")]
     for f in files:
         f.write_text("HIERARCHY\n")
@@ -88,7 +108,9 @@ def test_bvh_takes_several_files_after_one_flag(tmp_path, monkeypatch):
     assert result.exit_code != 0 and "after --bvh" in result.output
 
 
-@pytest.mark.parametrize(("flag", "headings", "first"), [([], 4, None), (["--bvh-headings", "1"], 1, 0.0)])
+@pytest.mark.parametrize(
+    ("flag", "headings", "first"), [([], 4, None), (["--bvh-headings", "1"], 1, 0.0)]
+)
 def test_bvh_headings_reach_the_studio(tmp_path, monkeypatch, flag, headings, first):
     """Clips are filmed at 4 headings by default; ``--bvh-headings 1`` keeps the file's own."""
     import fusepose.demo
@@ -128,7 +150,9 @@ def test_protocol_errors(tmp_path):
     clip = _clip(tmp_path / "a.bvh")
     result = CliRunner().invoke(app, ["demo", "--protocol", "thirds"])
     assert result.exit_code != 0 and "thirds" in result.output
-    result = CliRunner().invoke(app, ["demo", "--bvh", str(clip), "--protocol", "leave-one-clip-out"])
+    result = CliRunner().invoke(
+        app, ["demo", "--bvh", str(clip), "--protocol", "leave-one-clip-out"]
+    )
     assert result.exit_code != 0 and "at least 2 clips" in result.output
     with pytest.raises(ValueError, match="protocol"):
         DemoOptions(protocol="thirds")
@@ -136,8 +160,15 @@ def test_protocol_errors(tmp_path):
 
 def test_leave_one_clip_out_reports_each_clip(tmp_path):
     clips = [_clip(tmp_path / f"{n}.bvh", seed=k) for k, n in enumerate(("hop", "wave"))]
-    m = run_demo(DemoOptions(quick=True, bvh=tuple(clips), bvh_headings=1, out=tmp_path / "r",
-                             protocol="leave-one-clip-out"))
+    m = run_demo(
+        DemoOptions(
+            quick=True,
+            bvh=tuple(clips),
+            bvh_headings=1,
+            out=tmp_path / "r",
+            protocol="leave-one-clip-out",
+        )
+    )
     assert set(m["per_clip"]) == {"hop", "wave"} and m["info"]["protocol"] == "leave-one-clip-out"
     for row in m["per_clip"].values():
         assert set(row) == {"baseline", "naivefuse", "kinefuse", "adadeepfuse"}
@@ -167,17 +198,35 @@ def test_bvh_map_reaches_the_clips(tmp_path, monkeypatch):
 
     monkeypatch.setattr(fusepose.demo, "studio_size", capture)
     # both legs' upper segments renamed so that matching by name is ambiguous (two "hips")
-    rename = {"LeftUpperLeg": "L_thigh", "RightUpperLeg": "R_thigh", "LeftLowerLeg": "L_upleg",
-              "RightLowerLeg": "R_upleg", "Pelvis": "Base"}
+    rename = {
+        "LeftUpperLeg": "L_thigh",
+        "RightUpperLeg": "R_thigh",
+        "LeftLowerLeg": "L_upleg",
+        "RightLowerLeg": "R_upleg",
+        "Pelvis": "Base",
+    }
     clip = _clip(tmp_path / "odd.bvh", rename)
     result = CliRunner().invoke(app, ["demo", "--bvh", str(clip)])
-    assert result.exit_code == 2 and "cannot match" in result.output and "--bvh-map" in result.output
-    lines = ["[joints]", 'pelvis = "Base"', 'spine = "T12"', 'thorax = "Neck"',
-             'nose = ["Head", "Head_end"]', 'headtop = "Head_end"']
+    assert (
+        result.exit_code == 2 and "cannot match" in result.output and "--bvh-map" in result.output
+    )
+    lines = [
+        "[joints]",
+        'pelvis = "Base"',
+        'spine = "T12"',
+        'thorax = "Neck"',
+        'nose = ["Head", "Head_end"]',
+        'headtop = "Head_end"',
+    ]
     for s, side in (("l", "Left"), ("r", "Right")):
-        lines += [f'{s}hip = "{s.upper()}_thigh"', f'{s}kne = "{s.upper()}_upleg"',
-                  f'{s}ank = "{side}Foot"', f'{s}sho = "{side}UpperArm"',
-                  f'{s}elb = "{side}ForeArm"', f'{s}wri = "{side}Hand"']
+        lines += [
+            f'{s}hip = "{s.upper()}_thigh"',
+            f'{s}kne = "{s.upper()}_upleg"',
+            f'{s}ank = "{side}Foot"',
+            f'{s}sho = "{side}UpperArm"',
+            f'{s}elb = "{side}ForeArm"',
+            f'{s}wri = "{side}Hand"',
+        ]
     good = tmp_path / "map.toml"
     good.write_text("\n".join(lines) + "\n")
     result = CliRunner().invoke(app, ["demo", "--bvh", str(clip), "--bvh-map", str(good)])

@@ -33,8 +33,10 @@ def load_detections(root: Path, names: list[str]) -> torch.Tensor:
     idx = [BODY_25B.index(n) for n in names]
     views = []
     for v in range(4):
-        files = [root / "pose" / f"cam{v + 1}_json" / f"cam{v + 1:02d}.{f:04d}.json"
-                 for f in range(FRAMES)]
+        files = [
+            root / "pose" / f"cam{v + 1}_json" / f"cam{v + 1:02d}.{f:04d}.json"
+            for f in range(FRAMES)
+        ]
         views.append([read_openpose_json(p)[:, idx] for p in files])
     most = max(k.shape[0] for frames in views for k in frames)
     out = torch.zeros(FRAMES, 4, most, len(idx), 3, dtype=torch.float64)
@@ -103,9 +105,11 @@ def test_real_detections_triangulate_close_to_pose2sim(triangulated) -> None:
     dist = (r.points - reference).norm(dim=-1)
     per_joint = {n: dist[:, j].nanmedian().item() for j, n in enumerate(trc.names)}
     per_view = [r.reprojection_error[:, v][kept[:, v]].median().item() for v in range(4)]
-    print(f"\nvalid {r.valid.float().mean():.3f}; reprojection median {err.median():.2f} px, "
-          f"p95 {err.quantile(0.95):.2f} px; per view {[round(e, 1) for e in per_view]}; "
-          f"distance to Pose2Sim median {dist.nanmedian():.2f} mm")
+    print(
+        f"\nvalid {r.valid.float().mean():.3f}; reprojection median {err.median():.2f} px, "
+        f"p95 {err.quantile(0.95):.2f} px; per view {[round(e, 1) for e in per_view]}; "
+        f"distance to Pose2Sim median {dist.nanmedian():.2f} mm"
+    )
     print({n: round(v, 1) for n, v in per_joint.items()})
     # measured: 94 % valid (the rest: joints seen with confidence > 0.5 by fewer than two views)
     assert r.valid.float().mean() > 0.9
@@ -127,9 +131,11 @@ def test_robust_option_lowers_the_error_of_the_views_it_keeps(triangulated) -> N
     before, after = plain.reprojection_error[kept], robust.reprojection_error[kept]
     dropped = (plain.views_used & ~robust.views_used).sum().item()
     dist = (robust.points - reference).norm(dim=-1)
-    print(f"\nrobust: dropped {dropped} of {plain.views_used.sum().item()} views; kept views "
-          f"median {before.median():.2f} -> {after.median():.2f} px, mean {before.mean():.2f} -> "
-          f"{after.mean():.2f} px; distance to Pose2Sim median {dist.nanmedian():.2f} mm")
+    print(
+        f"\nrobust: dropped {dropped} of {plain.views_used.sum().item()} views; kept views "
+        f"median {before.median():.2f} -> {after.median():.2f} px, mean {before.mean():.2f} -> "
+        f"{after.mean():.2f} px; distance to Pose2Sim median {dist.nanmedian():.2f} mm"
+    )
     assert torch.equal(robust.valid, plain.valid)  # never fewer than two views
     assert not (robust.views_used & ~plain.views_used).any()
     # measured: 9 % of the views dropped (591 of 6563), kept-view median 11.3 -> 8.9 px and

@@ -54,9 +54,13 @@ class DemoOptions:
         if self.protocol not in PROTOCOLS:
             raise ValueError(f"protocol must be one of {PROTOCOLS}, got {self.protocol!r}")
         if self.protocol == "leave-one-clip-out" and len(self.bvh) < 2:
-            raise ValueError("--protocol leave-one-clip-out needs at least 2 clips (--bvh A.bvh B.bvh ...)")
+            raise ValueError(
+                "--protocol leave-one-clip-out needs at least 2 clips (--bvh A.bvh B.bvh ...)"
+            )
         if self.protocol == "leave-one-clip-out" and self.train_adadeepfuse:
-            raise ValueError("train_adadeepfuse goes with the halves protocol (leave-one-clip-out trains per fold)")
+            raise ValueError(
+                "train_adadeepfuse goes with the halves protocol (leave-one-clip-out trains per fold)"
+            )
 
 
 #: ``halves``: train on each performance's first half, test on the second (the paper's split of
@@ -68,8 +72,13 @@ FOLD_EPOCHS = 4.0
 
 def _progress(console: Console) -> Progress:
     return Progress(
-        TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-        TextColumn("{task.fields[item]}"), TimeElapsedColumn(), console=console, transient=False,
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[item]}"),
+        TimeElapsedColumn(),
+        console=console,
+        transient=False,
     )
 
 
@@ -126,7 +135,9 @@ def run_demo(options: DemoOptions | None = None, console: Console | None = None)
 def _finish(result, opt: DemoOptions, config, console: Console, started: float, extra=None) -> dict:
     result.info["seconds"] = round(time.perf_counter() - started, 1)
     result.info["preset"] = "quick" if opt.quick else "default"
-    result.info["motion"] = "bvh: " + ", ".join(Path(p).name for p in opt.bvh) if opt.bvh else "procedural"
+    result.info["motion"] = (
+        "bvh: " + ", ".join(Path(p).name for p in opt.bvh) if opt.bvh else "procedural"
+    )
     result.info["protocol"] = opt.protocol
     if opt.adadeepfuse:
         result.info["adadeepfuse"] = _adadeepfuse_label(opt)
@@ -143,7 +154,9 @@ def _finish(result, opt: DemoOptions, config, console: Console, started: float, 
         _print_loco(metrics["per_clip"], console)
     with folder_transaction(opt.out) as stage:  # the report is one set: all new or all old
         paths = write_report(result, stage, metrics=metrics)
-    console.print(f"\nReport written to [bold]{opt.out}[/] ({len(paths)} files), in {result.info['seconds']} s.")
+    console.print(
+        f"\nReport written to [bold]{opt.out}[/] ({len(paths)} files), in {result.info['seconds']} s."
+    )
     return metrics
 
 
@@ -173,7 +186,9 @@ def _run_loco(opt: DemoOptions, config, clips, console: Console, started: float)
 
     with _progress(console) as progress:
         task = progress.add_task("Filming the clips", total=len(clips) + 1, item="")
-        clip_studio = film_whole_clips(config, clips, lambda n: progress.update(task, advance=1, item=n))
+        clip_studio = film_whole_clips(
+            config, clips, lambda n: progress.update(task, advance=1, item=n)
+        )
         procedural = None
         if opt.adadeepfuse:  # the studio's procedural training performances join every fold
             only_train = replace(config, unseen_subjects=0)
@@ -187,15 +202,21 @@ def _run_loco(opt: DemoOptions, config, clips, console: Console, started: float)
             own = studio_samples(clips_of(studio, names), "train", opt.lengths, finite_only=True)
             samples = {k: torch.cat([own[k], procedural[k]]) for k in own}
             return train_on_studio(
-                studio, seed=opt.seed, lengths=opt.lengths, progress=progress, samples=samples,
-                epochs=FOLD_EPOCHS, init_weights=str(opt.weights) if opt.weights else "default",
+                studio,
+                seed=opt.seed,
+                lengths=opt.lengths,
+                progress=progress,
+                samples=samples,
+                epochs=FOLD_EPOCHS,
+                init_weights=str(opt.weights) if opt.weights else "default",
                 augment=True,
             )
 
         result, per_clip = leave_one_clip_out(clip_studio, train_fold, opt.threshold, opt.lengths)
     summary = {
-        name: {m: {"mpjpe_mm": v[m]["mpjpe_mm"], "others_mm": v[m]["others_mm"]}
-               for m in v["methods"]}
+        name: {
+            m: {"mpjpe_mm": v[m]["mpjpe_mm"], "others_mm": v[m]["others_mm"]} for m in v["methods"]
+        }
         for name, v in per_clip.items()
     }
     return _finish(result, opt, config, console, started, {"per_clip": summary})
@@ -205,10 +226,16 @@ def _print_loco(per_clip: dict, console: Console) -> None:
     from rich.table import Table
 
     methods = list(next(iter(per_clip.values())))
-    labels = {"baseline": "AlgTri", "naivefuse": "NaiveFuse", "kinefuse": "KineFuse",
-              "adadeepfuse": "AdaDeepFuse"}
-    table = Table(title="Leave one clip out: MPJPE of each held-out clip (mm); others: the "
-                  "joints without IMU, baseline / KineFuse / AdaDeepFuse")
+    labels = {
+        "baseline": "AlgTri",
+        "naivefuse": "NaiveFuse",
+        "kinefuse": "KineFuse",
+        "adadeepfuse": "AdaDeepFuse",
+    }
+    table = Table(
+        title="Leave one clip out: MPJPE of each held-out clip (mm); others: the "
+        "joints without IMU, baseline / KineFuse / AdaDeepFuse"
+    )
     table.add_column("held-out clip", no_wrap=True)
     for m in methods:
         table.add_column(labels.get(m, m), justify="right")
@@ -217,6 +244,10 @@ def _print_loco(per_clip: dict, console: Console) -> None:
     for name, row in per_clip.items():
         cells = [f"{row[m]['mpjpe_mm']:.1f}" for m in methods]
         if "adadeepfuse" in methods:
-            cells.append(" / ".join(f"{row[m]['others_mm']:.1f}" for m in ("baseline", "kinefuse", "adadeepfuse")))
+            cells.append(
+                " / ".join(
+                    f"{row[m]['others_mm']:.1f}" for m in ("baseline", "kinefuse", "adadeepfuse")
+                )
+            )
         table.add_row(name, *cells)
     console.print(table)

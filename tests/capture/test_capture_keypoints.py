@@ -28,8 +28,9 @@ def layout_points(layout: tuple[str, ...], seed: int = 0) -> tuple[torch.Tensor,
     return pts, conf
 
 
-@pytest.mark.parametrize("layout, names", [("body25", BODY_25), ("body25b", BODY_25B),
-                                           ("coco17", COCO_17)])
+@pytest.mark.parametrize(
+    "layout, names", [("body25", BODY_25), ("body25b", BODY_25B), ("coco17", COCO_17)]
+)
 @pytest.mark.parametrize("skeleton", ["totalcapture16", "human36m17"])
 def test_every_joint_is_the_mean_of_its_named_sources(layout, names, skeleton) -> None:
     kmap = keypoint_map(layout, skeleton)
@@ -44,8 +45,9 @@ def test_every_joint_is_the_mean_of_its_named_sources(layout, names, skeleton) -
     belly = "belly" if skeleton == "totalcapture16" else "Spine"
     four = pts[[at["LHip"], at["RHip"], at["LShoulder"], at["RShoulder"]]]
     assert_close(out[skel.index(belly)], four.mean(0), 1e-12, "belly = hips and shoulders")
-    assert float(c[skel.index(belly)]) == float(conf[[at["LHip"], at["RHip"], at["LShoulder"],
-                                                      at["RShoulder"]]].min())
+    assert float(c[skel.index(belly)]) == float(
+        conf[[at["LHip"], at["RHip"], at["LShoulder"], at["RShoulder"]]].min()
+    )
     elbow = "lelb" if skeleton == "totalcapture16" else "LElb"
     assert_close(out[skel.index(elbow)], pts[at["LElbow"]], 0.0, "left elbow one to one")
     if skeleton == "human36m17":

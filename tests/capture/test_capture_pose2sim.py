@@ -42,10 +42,12 @@ def smoothed(poses: torch.Tensor, width: int = 5) -> torch.Tensor:
     ok = torch.isfinite(poses).all(-1, keepdim=True)
     x = torch.where(ok, poses, 0.0)
     kernel = torch.ones(1, 1, width, dtype=poses.dtype) / width
+
     def run(a: torch.Tensor) -> torch.Tensor:
         flat = a.permute(1, 2, 0).reshape(-1, 1, a.shape[0])
         out = torch.nn.functional.conv1d(flat, kernel, padding=width // 2)
         return out.reshape(a.shape[1], a.shape[2], -1).permute(2, 0, 1)
+
     n = run(ok.to(poses.dtype))
     return torch.where(n > 0.5, run(x) / n.clamp_min(1e-9), torch.nan)
 
@@ -61,14 +63,25 @@ def test_pose2sim_demo_end_to_end(demo: Path, tmp_path: Path) -> None:
     assert d["valid_fraction"] > 0.8 and d["joint_valid_fraction"] > 0.97
     assert d["reprojection_median_px"] < 10.0  # measured 6.0 px
     # plausible adult bone lengths (mm), left/right pooled
-    for j, lo, hi in (("rkne", 350, 480), ("rank", 340, 470), ("lelb", 230, 340), ("lwri", 200, 300)):
+    for j, lo, hi in (
+        ("rkne", 350, 480),
+        ("rank", 340, 470),
+        ("lelb", 230, 340),
+        ("lwri", 200, 300),
+    ):
         assert lo < float(plain.bone_lengths[skel.index(j)]) < hi, j
     # Pose2Sim's own triangulation of the same detections: the same joints within a few cm
     trc = read_trc(demo / "pose3d_triangulated" / "Balancing_for_IK.trc")
     ref = trc.positions[..., [2, 0, 1]] * 1000.0
     pairs = {"rank": "RAnkle", "lank": "LAnkle", "rkne": "RKnee", "neck": "Neck", "lelb": "LElbow"}
-    dist = {j: float((plain.triangulated[:, skel.index(j)] - ref[:, trc.names.index(n)])
-                     .norm(dim=-1).nanmedian()) for j, n in pairs.items()}
+    dist = {
+        j: float(
+            (plain.triangulated[:, skel.index(j)] - ref[:, trc.names.index(n)])
+            .norm(dim=-1)
+            .nanmedian()
+        )
+        for j, n in pairs.items()
+    }
     # measured 10-22 mm, left ankle 36 mm: robust=True (the default) drops a view there that
     # Pose2Sim keeps; robust=False measured 5.6 mm for it (and 11.7 mm bone std instead of 19.8)
     assert max(dist.values()) < 45.0, dist
@@ -87,10 +100,12 @@ def test_pose2sim_demo_end_to_end(demo: Path, tmp_path: Path) -> None:
     ok = fused.valid
     before = bone_length_std(plain.triangulated[ok], skel)[1:]
     after = bone_length_std(fused.fused[ok], skel)[1:]
-    print(f"\nPose2Sim demo: {int(ok.sum())} complete frames, reprojection median "
-          f"{d['reprojection_median_px']:.1f} px, distance to Pose2Sim's TRC {dist} mm; bone-length "
-          f"std triangulated mean {before.mean():.1f} mm (max {before.max():.1f}), after KineFuse "
-          f"{after.mean():.2g} mm; IMU bones replaced {fused.diagnostics['imu_replaced_fraction']:.2f}")
+    print(
+        f"\nPose2Sim demo: {int(ok.sum())} complete frames, reprojection median "
+        f"{d['reprojection_median_px']:.1f} px, distance to Pose2Sim's TRC {dist} mm; bone-length "
+        f"std triangulated mean {before.mean():.1f} mm (max {before.max():.1f}), after KineFuse "
+        f"{after.mean():.2g} mm; IMU bones replaced {fused.diagnostics['imu_replaced_fraction']:.2f}"
+    )
     assert float(before.mean()) > 5.0  # measured ~20 mm: triangulated bones stretch
     assert float(after.max()) < 1e-6  # FK on the rest pose: constant bone lengths
     assert torch.equal(fused.valid, plain.valid)
@@ -105,8 +120,10 @@ def test_pose2sim_demo_end_to_end(demo: Path, tmp_path: Path) -> None:
     # our TRC is in Pose2Sim's axes and units: it overlays Pose2Sim's own file (measured 32 mm for
     # the fused right ankle, 10.5 mm before fusion: the rest-length chain moves the ankle)
     ank = back.positions[:, back.names.index("rank")] * 1000.0
-    assert float((ank - trc.positions[:, trc.names.index("RAnkle")] * 1000.0)
-                 .norm(dim=-1).nanmedian()) < 50.0
+    assert (
+        float((ank - trc.positions[:, trc.names.index("RAnkle")] * 1000.0).norm(dim=-1).nanmedian())
+        < 50.0
+    )
     npz = np.load(written["npz"])
     assert np.allclose(npz["fused"], fused.fused.numpy(), equal_nan=True)
     js = json.loads(written["json"].read_text())

@@ -27,9 +27,15 @@ def capture(tmp_path_factory) -> dict:
 def run(capture: dict, method: str):
     root = capture["root"]
     with pytest.warns(UserWarning, match="no detection"):  # the detector's keypoints: the joints
-        return fuse_capture(root / "rig.toml", sorted((root / "pose").iterdir()), root / "imu.csv",
-                            root / "imu_calibration.toml", method=method, layout=SKEL.names,
-                            fps=FPS)
+        return fuse_capture(
+            root / "rig.toml",
+            sorted((root / "pose").iterdir()),
+            root / "imu.csv",
+            root / "imu_calibration.toml",
+            method=method,
+            layout=SKEL.names,
+            fps=FPS,
+        )
 
 
 def mpjpe(a: torch.Tensor, b: torch.Tensor) -> float:
@@ -50,14 +56,22 @@ def test_fusion_lowers_the_error_of_the_triangulated_pose(capture, method) -> No
     wrists = [SKEL.index("lwri"), SKEL.index("rwri")]
     tri_w = mpjpe(r.triangulated[ok & bad][:, wrists], truth[ok & bad][:, wrists])
     fused_w = mpjpe(r.fused[ok & bad][:, wrists], truth[ok & bad][:, wrists])
-    print(f"\n{method}: MPJPE triangulated {tri:.1f} mm -> fused {fused:.1f} mm; corrupted wrists "
-          f"{tri_w:.1f} -> {fused_w:.1f} mm")
+    print(
+        f"\n{method}: MPJPE triangulated {tri:.1f} mm -> fused {fused:.1f} mm; corrupted wrists "
+        f"{tri_w:.1f} -> {fused_w:.1f} mm"
+    )
     assert fused < 0.8 * tri and fused_w < 0.3 * tri_w
     forearm = r.imu_bones.index("left_forearm")
     assert torch.isnan(r.imu_rotations[capture["gap_frames"], forearm]).all()
     assert not r.replaced[capture["gap_frames"], forearm].any()  # no reading, vision kept
-    assert r.replaced[ok & bad][:, [r.imu_bones.index("left_forearm"),
-                                    r.imu_bones.index("right_forearm")]].float().mean() > 0.8
+    assert (
+        r.replaced[ok & bad][
+            :, [r.imu_bones.index("left_forearm"), r.imu_bones.index("right_forearm")]
+        ]
+        .float()
+        .mean()
+        > 0.8
+    )
     if method == "kinefuse":  # FK on the rest pose: every bone keeps its length
         lengths = SKEL.bone_lengths(r.fused[ok])
         assert float((lengths - r.bone_lengths).abs().max()) < 1e-6
@@ -89,7 +103,9 @@ def test_exports_parse_back(capture, tmp_path: Path) -> None:
     assert float((poses - r.fused).nan_to_num().abs().max()) < 1e-9
     npz = np.load(written["npz"])
     assert np.allclose(npz["fused"], r.fused.numpy(), equal_nan=True)
-    assert npz["valid"].tolist() == r.valid.tolist() and list(npz["joint_names"]) == list(SKEL.names)
+    assert npz["valid"].tolist() == r.valid.tolist() and list(npz["joint_names"]) == list(
+        SKEL.names
+    )
     js = json.loads(written["json"].read_text())
     assert js["triangulated"][BLIND][0] == [None, None, None] and js["method"] == "kinefuse"
     assert js["filled"][BLIND] == [True] * SKEL.num_joints
@@ -122,14 +138,36 @@ def test_cli_fuse_writes_the_exports(capture, tmp_path: Path) -> None:
     app = typer.Typer()
     app.command("fuse")(fuse)  # the registration line of fusepose.cli
     app.command("noop")(lambda: None)  # two commands: the subcommand name is then required
-    args = ["fuse", str(root / "rig.toml"), *map(str, sorted((root / "pose").iterdir())),
-            "--out", str(tmp_path), "--layout", ",".join(SKEL.names), "--fps", "25"]
-    res = CliRunner().invoke(app, [*args, "--imu", str(root / "imu.csv"),
-                                   "--calibration", str(root / "imu_calibration.toml")])
+    args = [
+        "fuse",
+        str(root / "rig.toml"),
+        *map(str, sorted((root / "pose").iterdir())),
+        "--out",
+        str(tmp_path),
+        "--layout",
+        ",".join(SKEL.names),
+        "--fps",
+        "25",
+    ]
+    res = CliRunner().invoke(
+        app,
+        [
+            *args,
+            "--imu",
+            str(root / "imu.csv"),
+            "--calibration",
+            str(root / "imu_calibration.toml"),
+        ],
+    )
     assert res.exit_code == 0, res.output
     assert "bone_length_std_fused_mm" in res.output
-    for name in ("capture_fused.csv", "capture_triangulated.csv", "capture.npz", "capture.json",
-                 "capture_fused.trc"):
+    for name in (
+        "capture_fused.csv",
+        "capture_triangulated.csv",
+        "capture.npz",
+        "capture.json",
+        "capture_fused.trc",
+    ):
         assert (tmp_path / name).is_file(), name
     res = CliRunner().invoke(app, args)  # kinefuse without IMU files
     assert res.exit_code != 0 and "--imu" in res.output

@@ -89,9 +89,24 @@ def test_cli_config_flags_and_one_line_warnings(tmp_path: Path) -> None:
     )
     assert res.exit_code == 0, res.output
     assert "warning: the IMU recording" in res.output
-    res = CliRunner().invoke(app, ["fuse", "--config", str(cfg), "--out", str(out), "--method",
-                                   "kinefuse", "--imu", str(root / "imu.csv"), "--calibration",
-                                   str(root / "imu_calibration.toml"), "--imus", "limbs8"])
+    res = CliRunner().invoke(
+        app,
+        [
+            "fuse",
+            "--config",
+            str(cfg),
+            "--out",
+            str(out),
+            "--method",
+            "kinefuse",
+            "--imu",
+            str(root / "imu.csv"),
+            "--calibration",
+            str(root / "imu_calibration.toml"),
+            "--imus",
+            "limbs8",
+        ],
+    )
     assert res.exit_code == 0, res.output  # an IMU set by name
     res = CliRunner().invoke(
         app,

@@ -50,17 +50,20 @@ def write(tmp_path: Path, text: str) -> Path:
 GOOD = "time,a_qx,a_qy,a_qz,a_qw\n0.0,0,0,0,1\n"
 
 
-@pytest.mark.parametrize("text, where, what", [
-    ("t,a_qx,a_qy,a_qz,a_qw\n", ":1:1:", "first column must be 'time'"),
-    ("# comment\ntime,a_qx,a_qy,a_qw,a_qz\n", ":2:4:", "expected column 'a_qz'"),
-    ("time,a_qx,a_qy,a_qz\n", ":1:4:", "4 columns per sensor"),
-    (GOOD + "0.1,0,0,0\n", ":3:5:", "expected 5 columns"),
-    (GOOD + "0.1,0,0,x,1\n", ":3:4:", "not a number"),
-    (GOOD + "0.1,0,,0,1\n", ":3:3:", "some empty cells"),
-    (GOOD + "0.0,0,0,0,1\n", ":3:1:", "does not increase"),
-    (GOOD + "0.1,0,0,0,2\n", ":3:2:", "norm 2"),
-    (GOOD + "0.1,0,0,0,nan\n", ":3:5:", "not finite"),
-])
+@pytest.mark.parametrize(
+    "text, where, what",
+    [
+        ("t,a_qx,a_qy,a_qz,a_qw\n", ":1:1:", "first column must be 'time'"),
+        ("# comment\ntime,a_qx,a_qy,a_qw,a_qz\n", ":2:4:", "expected column 'a_qz'"),
+        ("time,a_qx,a_qy,a_qz\n", ":1:4:", "4 columns per sensor"),
+        (GOOD + "0.1,0,0,0\n", ":3:5:", "expected 5 columns"),
+        (GOOD + "0.1,0,0,x,1\n", ":3:4:", "not a number"),
+        (GOOD + "0.1,0,,0,1\n", ":3:3:", "some empty cells"),
+        (GOOD + "0.0,0,0,0,1\n", ":3:1:", "does not increase"),
+        (GOOD + "0.1,0,0,0,2\n", ":3:2:", "norm 2"),
+        (GOOD + "0.1,0,0,0,nan\n", ":3:5:", "not finite"),
+    ],
+)
 def test_malformed_csv_names_file_line_and_column(tmp_path: Path, text, where, what) -> None:
     path = write(tmp_path, text)
     with pytest.raises(FormatError, match=what) as e:
@@ -80,16 +83,25 @@ def test_calibration_round_trip_and_selection(tmp_path: Path, suffix: str) -> No
     with pytest.raises(ValueError, match=r"no offsets for sensors \['right_calf'\]"):
         back.select(["right_calf"])
     no_rest = ImuCalibration(BONES[:1], cal.q_ref[:1], cal.q_bone[:1])
-    assert read_imu_calibration(write_imu_calibration(tmp_path / f"b{suffix}", no_rest)).q_rest is None
+    assert (
+        read_imu_calibration(write_imu_calibration(tmp_path / f"b{suffix}", no_rest)).q_rest is None
+    )
 
 
-@pytest.mark.parametrize("text, where, what", [
-    ("[a]\nq_ref = [0, 0, 0, 1]\n", ":1:1:", "has no 'q_bone'"),
-    ("[a]\nq_ref = [0, 0, 0, 1]\nq_bone = [0, 0, 1]\n", ":3:1:", "4 numbers"),
-    ("[a]\nq_ref = [0, 0, 0, 3]\nq_bone = [0, 0, 0, 1]\n", ":2:1:", "norm 3"),
-    ("[a]\nq_ref = [0, 0, 0, 1]\nq_bone = [0, 0, 0, 1]\nq_rest = [0, 0, 0, 1]\n"
-     "[b]\nq_ref = [0, 0, 0, 1]\nq_bone = [0, 0, 0, 1]\n", ":1:1:", "q_rest for every sensor"),
-])
+@pytest.mark.parametrize(
+    "text, where, what",
+    [
+        ("[a]\nq_ref = [0, 0, 0, 1]\n", ":1:1:", "has no 'q_bone'"),
+        ("[a]\nq_ref = [0, 0, 0, 1]\nq_bone = [0, 0, 1]\n", ":3:1:", "4 numbers"),
+        ("[a]\nq_ref = [0, 0, 0, 3]\nq_bone = [0, 0, 0, 1]\n", ":2:1:", "norm 3"),
+        (
+            "[a]\nq_ref = [0, 0, 0, 1]\nq_bone = [0, 0, 0, 1]\nq_rest = [0, 0, 0, 1]\n"
+            "[b]\nq_ref = [0, 0, 0, 1]\nq_bone = [0, 0, 0, 1]\n",
+            ":1:1:",
+            "q_rest for every sensor",
+        ),
+    ],
+)
 def test_malformed_calibration_names_the_line(tmp_path: Path, text, where, what) -> None:
     path = tmp_path / "cal.toml"
     path.write_text(text)
@@ -106,9 +118,17 @@ def test_resampling_slerps_and_leaves_gaps_nan() -> None:
     out = resample_orientations(t, q, new)
     assert out.shape == (9, 2, 4)
     finite = torch.isfinite(out).all(-1)
-    assert finite.tolist() == [[False, False], [True, True], [True, True], [True, False],
-                               [True, False], [False, False], [True, True], [True, True],
-                               [False, False]]
+    assert finite.tolist() == [
+        [False, False],
+        [True, True],
+        [True, True],
+        [True, False],
+        [True, False],
+        [False, False],
+        [True, True],
+        [True, True],
+        [False, False],
+    ]
     assert float(quat_equal_up_to_sign(out[1], q[0]).max()) < 1e-12  # exact sample times
     assert float(quat_equal_up_to_sign(out[7], q[5]).max()) < 1e-12
     mid = quat_slerp(q[0], q[1], torch.tensor(0.5, dtype=torch.float64))

@@ -101,6 +101,11 @@ def bvh_kit(tmp_path: Path) -> SimpleNamespace:
         return path
 
     return SimpleNamespace(
-        text=bvh_text, mvn_rig=mvn_rig, random_frames=random_frames, write=write,
-        ZXY=ZXY, ROOT6=ROOT6, dir=tmp_path,
+        text=bvh_text,
+        mvn_rig=mvn_rig,
+        random_frames=random_frames,
+        write=write,
+        ZXY=ZXY,
+        ROOT6=ROOT6,
+        dir=tmp_path,
     )

@@ -60,8 +60,12 @@ def _reference_fk(rig, frames: np.ndarray):
 def _odd_rig(kit):
     """Interleaved root channels, several rotation orders, a 1- and 2-channel joint, End Sites."""
     return [
-        ("root", -1, (1.0, 2.0, 3.0),
-         ("Yrotation", "Xposition", "Zrotation", "Yposition", "Xrotation", "Zposition")),
+        (
+            "root",
+            -1,
+            (1.0, 2.0, 3.0),
+            ("Yrotation", "Xposition", "Zrotation", "Yposition", "Xrotation", "Zposition"),
+        ),
         ("a", 0, (0.0, 10.0, 0.0), ("Xrotation", "Zrotation", "Yrotation")),
         ("b", 1, (0.0, 0.0, 8.0), ("Yrotation", "Xrotation", "Zrotation")),
         (None, 2, (3.0, 0.0, 0.0), ()),
@@ -82,9 +86,7 @@ def test_fk_matches_reference_any_channel_order(bvh_kit, eol):
     assert m.names == ("root", "a", "b", "b_end", "c", "d", "d_end")
     assert m.end_site == (False, False, False, True, False, False, True)
     np.testing.assert_allclose(m.positions.numpy(), ref_pos @ world.T, atol=1e-9)
-    np.testing.assert_allclose(
-        quat_to_rotmat(m.rotations).numpy(), world @ ref_rot, atol=1e-9
-    )
+    np.testing.assert_allclose(quat_to_rotmat(m.rotations).numpy(), world @ ref_rot, atol=1e-9)
     assert (m.rotations[..., 3] >= 0).all()
     assert m.num_frames == 7 and m.fps == 30.0
 
@@ -227,8 +229,9 @@ def test_real_files(shared_data, rel, frames, fps, unit):
     torch.testing.assert_close(m.rotations.norm(dim=-1), torch.ones(m.rotations.shape[:2]))
     # z up: the head is above the feet in every frame, and the rest pose faces +y.
     head = m.positions[:, m.index("Head")]
-    feet = m.positions[:, [i for i, n in enumerate(m.names) if "foot" in n.lower()
-                           or "ankle" in n.lower()]]
+    feet = m.positions[
+        :, [i for i, n in enumerate(m.names) if "foot" in n.lower() or "ankle" in n.lower()]
+    ]
     assert (head[:, 2] > feet[..., 2].max(dim=1).values + 300).all()
     rest = m.rest_positions()
     toes = [i for i, n in enumerate(m.names) if "toe" in n.lower() and n.endswith("_end")]
@@ -253,4 +256,6 @@ def test_compact_layout_and_several_end_sites(bvh_kit):
     m = read_bvh(path, scale_to_mm=1.0, dtype=torch.float64)
     assert m.names == ("r", "r_end", "r_end2") and m.fps == 100.0
     # y up, facing +z -> (x, y, z) becomes (-x, z, y)
-    torch.testing.assert_close(m.positions[1], torch.tensor([[-1.0, 3, 2], [-1, 3, 3], [-1, 4, 2]]).double())
+    torch.testing.assert_close(
+        m.positions[1], torch.tensor([[-1.0, 3, 2], [-1, 3, 3], [-1, 4, 2]]).double()
+    )

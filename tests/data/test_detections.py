@@ -23,8 +23,14 @@ from helpers import studio_camera
 
 SK = Skeleton.preset("totalcapture16")
 NOISELESS = DetectionConfig(
-    subcell_jitter=0.0, pixel_sigma=0.0, joint_sigma={}, default_joint_sigma=0.0,
-    exposure_s=0.0, visible_outlier_prob=0.0, occluded_scale=0.0, lr_swap_prob=0.0,
+    subcell_jitter=0.0,
+    pixel_sigma=0.0,
+    joint_sigma={},
+    default_joint_sigma=0.0,
+    exposure_s=0.0,
+    visible_outlier_prob=0.0,
+    occluded_scale=0.0,
+    lr_swap_prob=0.0,
 )
 
 
@@ -106,7 +112,9 @@ def test_motion_blur_is_the_shutters_whatever_frames_are_filmed():
     # A subject gliding at 1.5 m/s, filmed at 60 fps and every 8th frame (the studio's test
     # split): the blur is the 1/120 s shutter's smear in both, not a fraction of the frame gap.
     cfg = dataclasses.replace(NOISELESS, subcell_recovery=1.0, exposure_s=1 / 120)
-    rest = SK.rest_pose().to(torch.float64) + torch.tensor([-1500.0, 0.0, 1000.0], dtype=torch.float64)
+    rest = SK.rest_pose().to(torch.float64) + torch.tensor(
+        [-1500.0, 0.0, 1000.0], dtype=torch.float64
+    )
     t = torch.arange(121, dtype=torch.float64) / 60  # x from -1.5 to 1.5 m
     x = rest + 1500.0 * t[:, None, None] * torch.tensor([1.0, 0.0, 0.0], dtype=torch.float64)
     cams = studio_rig()
@@ -200,5 +208,7 @@ def test_pose_novelty_upright_zero_and_raised_arms_higher():
     nov = pose_novelty(torch.stack([upright, x]), SK)
     assert float(nov[0]) == pytest.approx(0.0, abs=1e-12)
     assert float(nov[1]) == pytest.approx(4 / 11)  # T-pose: 4 of 11 bones at 90 degrees
-    walking, freestyle = (pose_novelty(_motion(300, k), SK).mean() for k in ("walking", "freestyle"))
+    walking, freestyle = (
+        pose_novelty(_motion(300, k), SK).mean() for k in ("walking", "freestyle")
+    )
     assert walking < freestyle

@@ -56,14 +56,19 @@ def test_round_trip_is_exact_without_errors(walk, imus):
 def test_readings_are_unit_quaternions(walk):
     rec = simulate_imus(walk, "limbs8", ImuSuitConfig(), seed=0)
     assert rec.q_sensor.shape == (walk.num_frames, 8, 4) and rec.valid.all()
-    torch.testing.assert_close(rec.q_sensor.norm(dim=-1), torch.ones(walk.num_frames, 8,
-                               dtype=torch.float64), atol=1e-12, rtol=0)
+    torch.testing.assert_close(
+        rec.q_sensor.norm(dim=-1),
+        torch.ones(walk.num_frames, 8, dtype=torch.float64),
+        atol=1e-12,
+        rtol=0,
+    )
     assert rec.names == ("rkne", "rank", "lkne", "lank", "lelb", "lwri", "relb", "rwri")
 
 
 def test_drift_is_about_the_vertical_and_grows_with_time(two_minutes):
-    cfg = ImuSuitConfig(noise_deg=0.0, drift_deg_per_min=3.0, calibration_error_deg=0.0,
-                        ref_tilt_deg=0.0)
+    cfg = ImuSuitConfig(
+        noise_deg=0.0, drift_deg_per_min=3.0, calibration_error_deg=0.0, ref_tilt_deg=0.0
+    )
     drifts, at_minute = [], []
     for seed in range(8):
         rec = simulate_imus(two_minutes, "limbs8", cfg, seed=seed)
@@ -85,14 +90,16 @@ def test_noise_statistics_match_the_config(walk):
     cfg = ImuSuitConfig(noise_deg=2.0, drift_deg_per_min=0.0, calibration_error_deg=0.0)
     rec = simulate_imus(walk, "limbs8", cfg, seed=3)
     G = _truth(walk, rec.joints)
-    ideal = quat_mul(quat_mul(quat_conj(rec.true_q_ref), quat_mul(G, rec.q_rest_world)),
-                     rec.true_q_bone)
+    ideal = quat_mul(
+        quat_mul(quat_conj(rec.true_q_ref), quat_mul(G, rec.q_rest_world)), rec.true_q_bone
+    )
     n = quat_to_rotvec(quat_canonical(quat_mul(quat_conj(ideal), rec.q_sensor)))  # sensor frame
     n = torch.rad2deg(n).reshape(-1, 3)
     rms = float(n.pow(2).sum(-1).mean().sqrt())
     assert abs(rms - 2.0) < 0.05 * 2.0
-    torch.testing.assert_close(n.std(0), torch.full((3,), 2.0 / math.sqrt(3.0),
-                               dtype=torch.float64), atol=0.05, rtol=0)
+    torch.testing.assert_close(
+        n.std(0), torch.full((3,), 2.0 / math.sqrt(3.0), dtype=torch.float64), atol=0.05, rtol=0
+    )
     assert n.mean(0).abs().max() < 0.05
     per_sensor = n.reshape(walk.num_frames, 8, 3)
     lag1 = (per_sensor[1:] * per_sensor[:-1]).mean() / per_sensor.pow(2).mean()
@@ -144,8 +151,9 @@ def test_default_suit_is_within_a_few_degrees(walk):
 
 def test_reproducible_with_a_seed(walk):
     a = simulate_imus(walk, "limbs8", ImuSuitConfig(dropout_rate=0.05), seed=9)
-    b = simulate_imus(walk, "limbs8", ImuSuitConfig(dropout_rate=0.05),
-                      seed=torch.Generator().manual_seed(9))
+    b = simulate_imus(
+        walk, "limbs8", ImuSuitConfig(dropout_rate=0.05), seed=torch.Generator().manual_seed(9)
+    )
     c = simulate_imus(walk, "limbs8", ImuSuitConfig(dropout_rate=0.05), seed=10)
     assert torch.equal(a.q_sensor.nan_to_num(), b.q_sensor.nan_to_num())
     assert torch.equal(a.valid, b.valid)

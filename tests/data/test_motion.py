@@ -25,7 +25,9 @@ def _sequence(n: int = 11, fps: float = 10.0, seed: int = 0) -> MotionSequence:
 def test_validation_names_the_field():
     seq = _sequence()
     with pytest.raises(ValueError, match="positions must have shape"):
-        MotionSequence(seq.skeleton, seq.positions[:, :3], seq.global_rotations, seq.bone_lengths, 1)
+        MotionSequence(
+            seq.skeleton, seq.positions[:, :3], seq.global_rotations, seq.bone_lengths, 1
+        )
     with pytest.raises(ValueError, match="global_rotations must have shape"):
         MotionSequence(seq.skeleton, seq.positions, seq.global_rotations[1:], seq.bone_lengths, 1)
     with pytest.raises(ValueError, match="bone_lengths must have shape"):
@@ -80,6 +82,8 @@ def test_slice_and_to():
     with pytest.raises(ValueError, match="step"):
         seq.slice(step=0)
     f32 = seq.to(torch.float32)
-    assert f32.positions.dtype == f32.global_rotations.dtype == f32.bone_lengths.dtype == torch.float32
+    assert (
+        f32.positions.dtype == f32.global_rotations.dtype == f32.bone_lengths.dtype == torch.float32
+    )
     assert f32.skeleton is seq.skeleton and f32.subject == "S1"
     assert seq.angular_speed().shape == (10, 16)

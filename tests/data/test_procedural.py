@@ -26,9 +26,7 @@ N = 3600  # one minute: every action of the acting / freestyle schedules comes u
 @pytest.fixture(scope="module")
 def seqs() -> dict[str, MotionSequence]:
     subject = make_subject(7)
-    return {
-        k: generate_sequence(k, subject, N, FPS, seed=3, dtype=torch.float64) for k in KINDS
-    }
+    return {k: generate_sequence(k, subject, N, FPS, seed=3, dtype=torch.float64) for k in KINDS}
 
 
 def _bone_angle(seq: MotionSequence, a: str, b: str) -> torch.Tensor:
@@ -69,7 +67,9 @@ def test_knees_bend_backwards_only(seqs):
             x_thigh = quat_apply(seq.global_rotations[:, sk.index(knee)], x_axis)
             thigh, calf = bones[:, sk.index(knee)], bones[:, sk.index(ank)]
             side = (torch.linalg.cross(thigh, calf, dim=-1) * x_thigh).sum(-1)
-            assert side.max() <= 1e-6 * float(thigh.norm(dim=-1).max() * calf.norm(dim=-1).max()), kind
+            assert side.max() <= 1e-6 * float(thigh.norm(dim=-1).max() * calf.norm(dim=-1).max()), (
+                kind
+            )
 
 
 def test_limb_twist_is_moving(seqs):
@@ -120,7 +120,9 @@ def test_subjects_are_plausible():
         rest = sk.rest_pose(s.bone_lengths)
         span = rest[sk.index("nose"), 2] - rest[sk.index("rank"), 2]
         assert 0.8 < float(span) / s.height_mm < 0.92
-        ratio = s.bone_lengths[1:] / (sk.default_bone_lengths(torch.float64)[1:] * s.height_mm / 1750)
+        ratio = s.bone_lengths[1:] / (
+            sk.default_bone_lengths(torch.float64)[1:] * s.height_mm / 1750
+        )
         assert ratio.min() >= 0.93 - 1e-9 and ratio.max() <= 1.07 + 1e-9
     tall = make_subject(0, height_mm=1900.0)
     assert tall.height_mm == 1900.0
@@ -145,8 +147,9 @@ def test_reproducible_with_a_seed():
     a = generate_sequence("freestyle", 2, 300, 30.0, seed=11, dtype=torch.float64)
     b = generate_sequence("freestyle", 2, 300, 30.0, seed=11, dtype=torch.float64)
     c = generate_sequence("freestyle", 2, 300, 30.0, seed=12, dtype=torch.float64)
-    g = generate_sequence("freestyle", 2, 300, 30.0, seed=torch.Generator().manual_seed(11),
-                          dtype=torch.float64)
+    g = generate_sequence(
+        "freestyle", 2, 300, 30.0, seed=torch.Generator().manual_seed(11), dtype=torch.float64
+    )
     assert torch.equal(a.positions, b.positions) and torch.equal(a.positions, g.positions)
     assert torch.equal(a.global_rotations, b.global_rotations)
     assert (a.positions - c.positions).abs().max() > 100.0
@@ -180,7 +183,9 @@ def test_kinds_differ(seqs):
     w = seqs["walking"].meta["angles"]
     assert math.degrees(float(w["r_knee_flex"].max())) > 50.0
     assert math.degrees(float(w["r_sho_abd"].max())) < 30.0
-    assert _range_deg(seqs["acting"], "r_sho_flex") > 1.5 * _range_deg(seqs["walking"], "r_sho_flex")
+    assert _range_deg(seqs["acting"], "r_sho_flex") > 1.5 * _range_deg(
+        seqs["walking"], "r_sho_flex"
+    )
     fa = seqs["freestyle"].meta["angles"]
     assert math.degrees(float(fa["r_sho_abd"].max())) > 120.0  # arms over the head
     assert math.degrees(float(fa["spine_flex"].max())) > 30.0  # bending
@@ -199,8 +204,10 @@ def test_freestyle_crosses_the_arms_in_front_of_the_torso(seqs):
     crossed = (rw[:, 0] < 0) & (lw[:, 0] > 0) & (rw[:, 1] > 100) & (lw[:, 1] > 100)
     assert crossed.float().mean() > 0.005
     walking = seqs["walking"]
-    loc_w = quat_apply(quat_conj(walking.global_rotations[:, 0, None, :]).expand(-1, 16, -1),
-                       walking.positions - walking.positions[:, 0, None, :])
+    loc_w = quat_apply(
+        quat_conj(walking.global_rotations[:, 0, None, :]).expand(-1, 16, -1),
+        walking.positions - walking.positions[:, 0, None, :],
+    )
     assert not ((loc_w[:, sk.index("rwri"), 0] < 0) & (loc_w[:, sk.index("lwri"), 0] > 0)).any()
 
 

@@ -84,7 +84,9 @@ def test_twist_of_the_segment_is_carried(bvh_kit):
     torch.testing.assert_close(seq.positions, seq.positions[:1].expand_as(seq.positions))
     wri = sk.index("rwri")
     delta = quat_mul(seq.global_rotations[:, wri], quat_conj(seq.global_rotations[0, wri]))
-    torch.testing.assert_close(quat_angle(delta), torch.tensor(np.deg2rad(twist)), atol=1e-9, rtol=0)
+    torch.testing.assert_close(
+        quat_angle(delta), torch.tensor(np.deg2rad(twist)), atol=1e-9, rtol=0
+    )
     axis = quat_to_rotvec(delta[-1])
     bone = seq.positions[0, wri] - seq.positions[0, sk.index("relb")]
     assert abs(torch.nn.functional.cosine_similarity(axis, bone, dim=0)) > 1 - 1e-9
@@ -118,8 +120,10 @@ def test_rotations_are_relative_to_the_rest_pose_not_to_the_first_frame(bvh_kit)
     assert abs(float(quat_to_rotvec(twist)[0])) == pytest.approx(math.radians(60.0), abs=1e-9)
     # The knee flexes about the subject's left-right axis (x) in the rest frame, as a
     # procedural subject's does, whatever the heading.
-    knee = quat_mul(quat_conj(seq.global_rotations[:, sk.index("lkne")]),
-                    seq.global_rotations[:, sk.index("lank")])
+    knee = quat_mul(
+        quat_conj(seq.global_rotations[:, sk.index("lkne")]),
+        seq.global_rotations[:, sk.index("lank")],
+    )
     axis = quat_to_rotvec(knee[-1])
     assert abs(float(axis[0])) == pytest.approx(math.radians(80.0), abs=1e-9)
     assert seq.rotation_residual().max() < 1e-9
@@ -133,7 +137,8 @@ def test_user_map_with_midpoint_and_custom_skeleton(mvn_motion):
     mid = 0.5 * (m.positions[:, m.index("L3")] + m.positions[:, m.index("T12")])
     torch.testing.assert_close(seq.positions[:, seq.skeleton.index("belly")], mid)
     leg = Skeleton.from_parent_names(
-        ["hip", "knee", "ankle"], [None, "hip", "knee"],
+        ["hip", "knee", "ankle"],
+        [None, "hip", "knee"],
         rest_directions=[(0, 0, 0), (0, 0, -1), (0, 0, -1)],
     )
     seq = retarget(m, leg, {"hip": "RightUpperLeg", "knee": "RightLowerLeg", "ankle": "RightFoot"})
@@ -178,7 +183,9 @@ def test_real_files(shared_data, rel, rig, frames60):
     # The default swing correction puts every G r on its bone, leaving the limbs' G as they are.
     fixed = retarget(read_bvh(shared_data / rel, dtype=torch.float64), "human36m17")
     assert fixed.rotation_residual().max() < 1e-6
-    assert quat_geodesic(fixed.global_rotations[:, limbs], seq.global_rotations[:, limbs]).max() < 1e-6
+    assert (
+        quat_geodesic(fixed.global_rotations[:, limbs], seq.global_rotations[:, limbs]).max() < 1e-6
+    )
     reported = torch.tensor(list(fixed.meta["residual_max_deg"].values())).double()
     torch.testing.assert_close(reported, torch.rad2deg(residual.amax(0)))
     # Plausible standing height: the retargeted rest pose ankle -> head top plus an ankle height
@@ -193,8 +200,10 @@ def test_real_files(shared_data, rel, rig, frames60):
     # frame's x), as a procedural subject's do, in every rig (before, a FAIR clip starting
     # half a turn from its rest heading had them flex about +x instead of -x).
     for knee, ankle in (("LKnee", "LAnk"), ("RKnee", "RAnk")):
-        L = quat_mul(quat_conj(fixed.global_rotations[:, sk.index(knee)]),
-                     fixed.global_rotations[:, sk.index(ankle)])
+        L = quat_mul(
+            quat_conj(fixed.global_rotations[:, sk.index(knee)]),
+            fixed.global_rotations[:, sk.index(ankle)],
+        )
         rv = quat_to_rotvec(L)
         bent = rv.norm(dim=-1) > math.radians(20.0)
         if bent.any():

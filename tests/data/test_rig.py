@@ -36,7 +36,9 @@ def test_ring_matches_total_capture_layout():
         for z in (0.0, 1800.0):
             u = c.project(torch.tensor([0.0, 0.0, z], dtype=torch.float64))
             assert 0 < float(u[0]) < 1920 and 0 < float(u[1]) < 1080
-    azimuths = [math.degrees(math.atan2(float(c.center[1]), float(c.center[0]))) % 360 for c in cams]
+    azimuths = [
+        math.degrees(math.atan2(float(c.center[1]), float(c.center[0]))) % 360 for c in cams
+    ]
     steps = [(b - a) % 360 for a, b in zip(azimuths, azimuths[1:] + azimuths[:1], strict=True)]
     assert all(30 < s < 60 for s in steps)  # evenly spaced ring, with jitter
 
@@ -58,7 +60,8 @@ def test_seeded_jitter():
         assert float(centre[:2].norm()) == pytest.approx(5000.0)
         assert float(centre[2]) == pytest.approx(2000.0)
         assert math.atan2(float(centre[1]), float(centre[0])) % (2 * math.pi) == pytest.approx(
-            2 * math.pi * k / 8, abs=1e-9)
+            2 * math.pi * k / 8, abs=1e-9
+        )
 
 
 def test_config_changes_ring():

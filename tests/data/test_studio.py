@@ -18,7 +18,9 @@ from fusepose.rotations import quat_apply
 
 
 def _tiny(**kw) -> StudioConfig:
-    return StudioConfig(seen_subjects=1, unseen_subjects=1, train_seconds=2.0, test_seconds=4.0, **kw)
+    return StudioConfig(
+        seen_subjects=1, unseen_subjects=1, train_seconds=2.0, test_seconds=4.0, **kw
+    )
 
 
 def test_protocol_splits_strides_and_shapes():
@@ -51,8 +53,15 @@ def test_seeded_and_imus_read_through_calibration():
 
 def test_real_clips_are_split_between_train_and_test():
     subject = make_subject(1)
-    clip = generate_sequence("walking", subject, 480, 60.0, seed=1, dtype=torch.float64, name="clip")
-    clip = clip.__class__(**{**clip.__dict__, "positions": clip.positions + torch.tensor([3000.0, -2000.0, 0.0], dtype=torch.float64)})
+    clip = generate_sequence(
+        "walking", subject, 480, 60.0, seed=1, dtype=torch.float64, name="clip"
+    )
+    clip = clip.__class__(
+        **{
+            **clip.__dict__,
+            "positions": clip.positions + torch.tensor([3000.0, -2000.0, 0.0], dtype=torch.float64),
+        }
+    )
     labels = []
     studio = build_studio(_tiny(clip_headings=1), motions=[clip], progress=labels.append)
     assert len(labels) == studio_size(_tiny(), [clip]) == 1
@@ -81,7 +90,11 @@ def _bone_residual(motion) -> float:
     j = [k for k in range(sk.num_joints) if k != sk.root]
     p = [sk.parents[k] for k in j]
     rest_bones = (rest[j] - rest[p]).expand(pos.shape[0], -1, -1)
-    return float((quat_apply(motion.global_rotations[:, j], rest_bones) - (pos[:, j] - pos[:, p])).abs().max())
+    return float(
+        (quat_apply(motion.global_rotations[:, j], rest_bones) - (pos[:, j] - pos[:, p]))
+        .abs()
+        .max()
+    )
 
 
 def test_turned_rotates_positions_and_rotations_together():
@@ -99,11 +112,15 @@ def test_turned_rotates_positions_and_rotations_together():
 def test_each_clip_is_filmed_at_headings_over_the_rings_period():
     """A clip is filmed at ``clip_headings`` headings spread evenly over a quarter turn (the
     period of the 4-view ring), both halves; the placements keep its name and subject."""
-    clip = generate_sequence("walking", make_subject(1), 240, 60.0, seed=1, dtype=torch.float64, name="clip")
+    clip = generate_sequence(
+        "walking", make_subject(1), 240, 60.0, seed=1, dtype=torch.float64, name="clip"
+    )
     cfg = _tiny(clip_headings=3, clip_heading_deg=10.0)
     studio = build_studio(cfg, motions=[clip])
     tests, train = studio.split("test"), studio.split("train")
-    assert len(tests) == len(train) == 3 and {(s.name, s.subject) for s in tests} == {("clip", clip.subject)}
+    assert len(tests) == len(train) == 3 and {(s.name, s.subject) for s in tests} == {
+        ("clip", clip.subject)
+    }
     assert [s.part for s in tests] == ["heading 10 deg", "heading 40 deg", "heading 70 deg"]
     half = centred(clip).slice(120, None, cfg.test_stride)
     for h, seq in enumerate(tests):

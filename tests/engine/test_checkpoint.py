@@ -39,7 +39,9 @@ def test_damaged_checkpoint_is_refused(tmp_path, damage):
     else:
         data = bytearray()
     bad.write_bytes(bytes(data))
-    with pytest.raises(CheckpointError, match=r"ckpt-00000002\.pt.*(truncated|corrupted|not a fusepose)"):
+    with pytest.raises(
+        CheckpointError, match=r"ckpt-00000002\.pt.*(truncated|corrupted|not a fusepose)"
+    ):
         load_checkpoint(bad)
     assert torch.equal(load_checkpoint(good)["w"], torch.ones(100))
     with pytest.raises(CheckpointError, match="does not exist"):
@@ -47,11 +49,20 @@ def test_damaged_checkpoint_is_refused(tmp_path, damage):
 
 
 def test_resume_refuses_a_corrupted_named_checkpoint_and_keeps_the_previous(tmp_path):
-    cfg = override(preset("studio-quick"), [
-        "progress=false", "data.source=synthetic", "optim.steps=6", "data.num_train=128", "data.num_test=32",
-        "optim.batch_size=32", "checkpoint_every=2", "model.fuse_hidden=16",
-        f"output_dir={tmp_path}",
-    ])
+    cfg = override(
+        preset("studio-quick"),
+        [
+            "progress=false",
+            "data.source=synthetic",
+            "optim.steps=6",
+            "data.num_train=128",
+            "data.num_test=32",
+            "optim.batch_size=32",
+            "checkpoint_every=2",
+            "model.fuse_hidden=16",
+            f"output_dir={tmp_path}",
+        ],
+    )
     run_training(cfg, stop_after=4)
     previous, latest = list_checkpoints(tmp_path / "checkpoints")
     latest.write_bytes(latest.read_bytes()[:-100])

@@ -9,7 +9,13 @@ from fusepose.engine.config import from_dict, load_config, override, save_config
 
 
 def test_presets_exist_and_round_trip(tmp_path):
-    assert set(PRESETS) == {"studio-quick", "studio", "totalcapture", "human36m", "adafuse-pretrain"}
+    assert set(PRESETS) == {
+        "studio-quick",
+        "studio",
+        "totalcapture",
+        "human36m",
+        "adafuse-pretrain",
+    }
     for cfg in PRESETS.values():
         save_config(cfg, tmp_path / "c.json")
         assert load_config(tmp_path / "c.json") == cfg
@@ -17,8 +23,16 @@ def test_presets_exist_and_round_trip(tmp_path):
 
 
 def test_override_types_and_errors():
-    cfg = override(preset("studio-quick"), ["optim.lr=0.5", "progress=false", "model.pretrained=none",
-                                             "data.source=synthetic", "seed=3"])
+    cfg = override(
+        preset("studio-quick"),
+        [
+            "optim.lr=0.5",
+            "progress=false",
+            "model.pretrained=none",
+            "data.source=synthetic",
+            "seed=3",
+        ],
+    )
     assert cfg.optim.lr == 0.5 and cfg.progress is False and cfg.model.pretrained is None
     assert cfg.seed == 3 and preset("studio-quick").seed == 0  # presets are not mutated
     with pytest.raises(ValueError, match="unknown field"):

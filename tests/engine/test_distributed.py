@@ -50,7 +50,10 @@ def test_two_process_gloo_training_keeps_ranks_identical(tmp_path):
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     proc = subprocess.run(
         [*_torchrun(), "--standalone", "--nproc_per_node", "2", str(script), str(out)],
-        capture_output=True, text=True, timeout=240, env=env,
+        capture_output=True,
+        text=True,
+        timeout=240,
+        env=env,
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     h0, h1 = ((out / f"rank{r}.sha256").read_text() for r in (0, 1))
@@ -58,4 +61,7 @@ def test_two_process_gloo_training_keeps_ranks_identical(tmp_path):
     assert (out / "rank0.eval").read_text() == (out / "rank1.eval").read_text()
     # rank 0 alone wrote the logs and checkpoints
     assert (out / "metrics.csv").is_file() and (out / "config.json").is_file()
-    assert sorted(p.name for p in (out / "checkpoints").iterdir()) == ["ckpt-00000002.pt", "ckpt-00000004.pt"]
+    assert sorted(p.name for p in (out / "checkpoints").iterdir()) == [
+        "ckpt-00000002.pt",
+        "ckpt-00000004.pt",
+    ]

@@ -13,8 +13,15 @@ from fusepose.engine import preset, run_training
 from fusepose.engine.config import load_config, override
 
 TINY = [
-    "progress=false", "data.source=synthetic", "optim.steps=10", "data.num_train=256", "data.num_test=64",
-    "optim.batch_size=32", "log_every=2", "checkpoint_every=3", "optim.warmup_steps=2",
+    "progress=false",
+    "data.source=synthetic",
+    "optim.steps=10",
+    "data.num_train=256",
+    "data.num_test=64",
+    "optim.batch_size=32",
+    "log_every=2",
+    "checkpoint_every=3",
+    "optim.warmup_steps=2",
     "model.fuse_hidden=32",
 ]
 
@@ -36,15 +43,25 @@ def _rows(path):
 def test_adadeepfuse_beats_kinefuse_on_the_studio_test_split(tmp_path, record_property):
     """Fusion-only AdaDeepFuse trained on the (quick) studio's training split, evaluated on its
     test split (seen and unseen subjects, estimated bone lengths) against KineFuse."""
-    cfg = override(preset("studio-quick"), [
-        "progress=false", f"output_dir={tmp_path / 'adf'}", "data.source=studio",
-        "optim.steps=400", "optim.lr=2e-3", "checkpoint_every=0", "log_every=100",
-    ])
+    cfg = override(
+        preset("studio-quick"),
+        [
+            "progress=false",
+            f"output_dir={tmp_path / 'adf'}",
+            "data.source=studio",
+            "optim.steps=400",
+            "optim.lr=2e-3",
+            "checkpoint_every=0",
+            "log_every=100",
+        ],
+    )
     result = run_training(cfg)
     m = result.metrics
     record_property("mpjpe", m)
-    print(f"studio test split MPJPE: vision {m['mpjpe_vision']:.2f} mm, KineFuse "
-          f"{m['mpjpe_kinefuse']:.2f} mm, AdaDeepFuse {m['mpjpe_adadeepfuse']:.2f} mm")
+    print(
+        f"studio test split MPJPE: vision {m['mpjpe_vision']:.2f} mm, KineFuse "
+        f"{m['mpjpe_kinefuse']:.2f} mm, AdaDeepFuse {m['mpjpe_adadeepfuse']:.2f} mm"
+    )
     assert m["num_samples"] > 2000
     assert m["mpjpe_adadeepfuse"] < m["mpjpe_kinefuse"] - 1.0
     assert m["mpjpe_adadeepfuse"] < m["mpjpe_vision"]
@@ -77,18 +94,36 @@ def test_outputs_and_resolved_config(tmp_path):
     assert load_config(out / "config.json") == cfg
     rows = _rows(out / "metrics.csv")
     assert [int(r["step"]) for r in rows] == [2, 4]
-    assert sorted(p.name for p in (out / "checkpoints").iterdir()) == ["ckpt-00000003.pt", "ckpt-00000004.pt"]
+    assert sorted(p.name for p in (out / "checkpoints").iterdir()) == [
+        "ckpt-00000003.pt",
+        "ckpt-00000004.pt",
+    ]
 
 
 def test_end_to_end_mode_trains_from_crops(tmp_path):
-    cfg = override(preset("studio"), [
-        "progress=false", "data.source=synthetic", f"output_dir={tmp_path / 'e2e'}", "data.num_train=24", "data.num_test=4",
-        "data.num_views=2", "data.image_size=64", "model.depth=18", "model.deconv_layers=2",
-        "model.deconv_channels=32", "model.pretrained=none", "model.fuse_hidden=32",
-        "optim.batch_size=4", "optim.steps=3", "optim.warmup_steps=1", "log_every=1",
-        "optim.vision_weight=1.0",
-        "checkpoint_every=0",
-    ])
+    cfg = override(
+        preset("studio"),
+        [
+            "progress=false",
+            "data.source=synthetic",
+            f"output_dir={tmp_path / 'e2e'}",
+            "data.num_train=24",
+            "data.num_test=4",
+            "data.num_views=2",
+            "data.image_size=64",
+            "model.depth=18",
+            "model.deconv_layers=2",
+            "model.deconv_channels=32",
+            "model.pretrained=none",
+            "model.fuse_hidden=32",
+            "optim.batch_size=4",
+            "optim.steps=3",
+            "optim.warmup_steps=1",
+            "log_every=1",
+            "optim.vision_weight=1.0",
+            "checkpoint_every=0",
+        ],
+    )
     result = run_training(cfg)
     assert result.step == 3
     assert set(result.metrics) == {"mpjpe_adadeepfuse", "mpjpe_vision", "num_samples"}

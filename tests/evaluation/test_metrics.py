@@ -45,7 +45,9 @@ def test_bone_length_std_zero_for_rigid_motion():
     rigid = rest.expand(10, 16, 3) + torch.arange(10.0, dtype=torch.float64)[:, None, None]
     assert float(bone_length_std(rigid, s).max()) < 1e-9
     stretched = rigid.clone()
-    stretched[::2, s.index("lwri")] += torch.tensor([-30.0, 0.0, 0.0], dtype=torch.float64)  # along the bone
+    stretched[::2, s.index("lwri")] += torch.tensor(
+        [-30.0, 0.0, 0.0], dtype=torch.float64
+    )  # along the bone
     assert float(bone_length_std(stretched, s)[s.index("lwri")]) > 5
 
 

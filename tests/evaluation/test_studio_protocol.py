@@ -27,11 +27,13 @@ def test_rest_poses_are_estimated_per_subject_from_all_its_frames_left_and_right
 
     # The subject's frames are split between a training and a test sequence; B is someone else.
     a_train, a_test = noisy(400), noisy(40)
-    studio = SimpleNamespace(sequences=[
-        _sequence("A", "train", a_train, lengths, sk),
-        _sequence("A", "test", a_test, lengths, sk),
-        _sequence("B", "test", 1.2 * noisy(50), 1.2 * lengths, sk),
-    ])
+    studio = SimpleNamespace(
+        sequences=[
+            _sequence("A", "train", a_train, lengths, sk),
+            _sequence("A", "test", a_test, lengths, sk),
+            _sequence("B", "test", 1.2 * noisy(50), 1.2 * lengths, sk),
+        ]
+    )
     rests = subject_rest_poses(studio)
     assert set(rests) == {"A", "B"}
     estimated = sk.bone_lengths(rests["A"])
@@ -54,11 +56,19 @@ def test_parts_of_one_performance_are_one_sequence_in_the_metrics():
     def part(offset_mm, frames=4):
         pose = gt[:frames] + torch.tensor([offset_mm, 0.0, 0.0], dtype=torch.float64)
         return SequenceResult(
-            name="clip", subject="S", seen=True, fps=60.0, gt=gt[:frames], poses={"baseline": pose},
-            imu_rotations=torch.zeros(frames, 8, 4), rest_pose=gt[0],
+            name="clip",
+            subject="S",
+            seen=True,
+            fps=60.0,
+            gt=gt[:frames],
+            poses={"baseline": pose},
+            imu_rotations=torch.zeros(frames, 8, 4),
+            rest_pose=gt[0],
         )
 
-    result = ExperimentResult(skeleton=sk, imu_joints=(2, 3), sequences=[part(10.0), part(40.0, frames=2)])
+    result = ExperimentResult(
+        skeleton=sk, imu_joints=(2, 3), sequences=[part(10.0), part(40.0, frames=2)]
+    )
     m = compute_metrics(result)["baseline"]
     assert m["per_sequence"] == {"S/clip": pytest.approx(20.0)}  # (4 x 10 + 2 x 40) / 6
     assert m["seen"]["clip"] == pytest.approx(20.0) and m["mpjpe_mm"] == pytest.approx(20.0)

@@ -46,8 +46,9 @@ def test_center_and_world_to_camera() -> None:
     assert (cam.world_to_camera(scene())[:, 2] > 0).all()
 
 
-@pytest.mark.parametrize("dist,model", [((-0.2,), "radial1"), (OPENCV, "opencv"),
-                                        ((-0.2, 0.05, 0.001, 0.002), "opencv")])
+@pytest.mark.parametrize(
+    "dist,model", [((-0.2,), "radial1"), (OPENCV, "opencv"), ((-0.2, 0.05, 0.001, 0.002), "opencv")]
+)
 def test_undistort_inverts_distortion(dist, model: str) -> None:
     cam = make_camera(dist)
     assert cam.distortion_model == model and cam.dist.shape == (5,)

@@ -15,8 +15,10 @@ from fusepose.io.trc import read_trc
 
 
 def test_openpose_json(tmp_path: Path) -> None:
-    people = [{"pose_keypoints_2d": [float(i) for i in range(75)]},
-              {"pose_keypoints_2d": [0.0] * 75}]
+    people = [
+        {"pose_keypoints_2d": [float(i) for i in range(75)]},
+        {"pose_keypoints_2d": [0.0] * 75},
+    ]
     path = tmp_path / "f_keypoints.json"
     path.write_text(json.dumps({"version": 1.3, "people": people}))
     kp = read_openpose_json(path)
@@ -27,11 +29,14 @@ def test_openpose_json(tmp_path: Path) -> None:
     assert len(BODY_25B) == 25 and BODY_25B[17] == "Neck"
 
 
-@pytest.mark.parametrize("text,message", [
-    ('{"people": [', "not valid JSON"),
-    ('{"persons": []}', "people"),
-    ('{"people": [{"pose_keypoints_2d": [1, 2]}]}', "triples"),
-])
+@pytest.mark.parametrize(
+    "text,message",
+    [
+        ('{"people": [', "not valid JSON"),
+        ('{"persons": []}', "people"),
+        ('{"people": [{"pose_keypoints_2d": [1, 2]}]}', "triples"),
+    ],
+)
 def test_openpose_errors(tmp_path: Path, text: str, message: str) -> None:
     path = tmp_path / "bad.json"
     path.write_text(text)
@@ -76,23 +81,31 @@ def test_trc_errors_name_the_line(tmp_path: Path) -> None:
 def test_toml_subset_values() -> None:
     text = (
         'top = 1\n[a]\ns = "x \\" y" # comment\nt = \'lit\\eral\'\nb = true\n'
-        'n = [ -1.5e3, +2, 3_000, inf, [ ] ]\nm = [\n  [1, 2],\n  [3, 4],\n]\n'
+        "n = [ -1.5e3, +2, 3_000, inf, [ ] ]\nm = [\n  [1, 2],\n  [3, 4],\n]\n"
         '["quoted name"]\nk = false\n'
     )
     tables, lines = parse_toml(text, "x.toml")
     assert tables[""] == {"top": 1}
-    assert tables["a"] == {"s": 'x " y', "t": "lit\\eral", "b": True,
-                           "n": [-1500.0, 2, 3000, float("inf"), []], "m": [[1, 2], [3, 4]]}
+    assert tables["a"] == {
+        "s": 'x " y',
+        "t": "lit\\eral",
+        "b": True,
+        "n": [-1500.0, 2, 3000, float("inf"), []],
+        "m": [[1, 2], [3, 4]],
+    }
     assert tables["quoted name"] == {"k": False}
     assert lines["a"] == 2 and lines["a.m"] == 7 and lines["quoted name.k"] == 12
 
 
-@pytest.mark.parametrize("text,line,message", [
-    ("[a]\n[a]\n", 2, "twice"),
-    ('[a]\nx = "open\n', 2, "Illegal character"),
-    ("[a]\nx = [1 2]\n", 2, "Unclosed array"),
-    ("[a]\njust words\n", 2, "Expected '='"),
-])
+@pytest.mark.parametrize(
+    "text,line,message",
+    [
+        ("[a]\n[a]\n", 2, "twice"),
+        ('[a]\nx = "open\n', 2, "Illegal character"),
+        ("[a]\nx = [1 2]\n", 2, "Unclosed array"),
+        ("[a]\njust words\n", 2, "Expected '='"),
+    ],
+)
 def test_toml_errors_name_line_and_column(text: str, line: int, message: str) -> None:
     with pytest.raises(FormatError, match=f"x.toml:{line}:[0-9]+: invalid TOML: .*{message}"):
         parse_toml(text, "x.toml")

@@ -77,8 +77,16 @@ def test_toml_round_trip(tmp_path: Path) -> None:
         R = roma.rotvec_to_rotmat(torch.randn(3, generator=gen, dtype=F64))
         K = torch.tensor([[1000.0 + i, 0, 500], [0, 1001.0, 400], [0, 0, 1]], dtype=F64)
         dist = torch.randn(5, generator=gen, dtype=F64) * 0.01 * (i > 0)
-        cams.append(Camera(K, R, 1000 * torch.randn(3, generator=gen, dtype=F64), dist,
-                           (1000, 800), f'cam "{i}"'))
+        cams.append(
+            Camera(
+                K,
+                R,
+                1000 * torch.randn(3, generator=gen, dtype=F64),
+                dist,
+                (1000, 800),
+                f'cam "{i}"',
+            )
+        )
     path = tmp_path / "rig.toml"
     write_toml_rig(cams, path)
     back = read_toml_rig(path)
@@ -92,16 +100,28 @@ def test_toml_round_trip(tmp_path: Path) -> None:
     assert float(t_line.split("[")[1].split(",")[0]) == pytest.approx(float(cams[0].t[0]) / 1000)
 
 
-@pytest.mark.parametrize("broken,line,message", [
-    ("matrix = [ [ 1.0, 0.0], [0.0, 1.0]]", 5, "matrix"),
-    ("matrix = [ [ 1681.2, 0.0, 533.0], [ 0.0, 1681.1, 948.1], [ 0.0, 0.0, 1.0]", 6, "Unclosed"),
-    ("matrix == 3", 5, "Invalid value"),
-    ("[cam_1", 2, "Expected ']'"),
-    ("matrix = [ [ 1681.2, 0.0, 533.0], [ 0.0, 1681.1, 948.1], [ 0.0, 0.0, oops]]", 5, "Invalid"),
-    ("fisheye = false\nfisheye2 = 1 2", 10, "Expected newline"),
-])
-def test_malformed_toml_names_file_and_line(tmp_path: Path, broken: str, line: int,
-                                             message: str) -> None:
+@pytest.mark.parametrize(
+    "broken,line,message",
+    [
+        ("matrix = [ [ 1.0, 0.0], [0.0, 1.0]]", 5, "matrix"),
+        (
+            "matrix = [ [ 1681.2, 0.0, 533.0], [ 0.0, 1681.1, 948.1], [ 0.0, 0.0, 1.0]",
+            6,
+            "Unclosed",
+        ),
+        ("matrix == 3", 5, "Invalid value"),
+        ("[cam_1", 2, "Expected ']'"),
+        (
+            "matrix = [ [ 1681.2, 0.0, 533.0], [ 0.0, 1681.1, 948.1], [ 0.0, 0.0, oops]]",
+            5,
+            "Invalid",
+        ),
+        ("fisheye = false\nfisheye2 = 1 2", 10, "Expected newline"),
+    ],
+)
+def test_malformed_toml_names_file_and_line(
+    tmp_path: Path, broken: str, line: int, message: str
+) -> None:
     lines = POSE2SIM_TOML.splitlines()
     key = broken.split("=")[0].strip()
     idx = next(i for i, text in enumerate(lines) if text.startswith(key))
@@ -147,8 +167,9 @@ def test_read_totalcapture_calibration(tmp_path: Path) -> None:
     assert len(cams) == 2
     a, b = cams
     assert a.image_size == (1920, 1080)
-    assert torch.allclose(a.K, torch.tensor([[1080.5, 0, 960.2], [0, 1081.5, 540.3], [0, 0, 1]],
-                                            dtype=F64))
+    assert torch.allclose(
+        a.K, torch.tensor([[1080.5, 0, 960.2], [0, 1081.5, 540.3], [0, 0, 1]], dtype=F64)
+    )
     assert torch.allclose(a.t, torch.tensor([100.0, -200.0, 4500.0], dtype=F64))  # m -> mm
     assert a.distortion_model == "radial1" and a.dist[0] == -0.21
     assert torch.equal(b.R, torch.tensor([[0, 0, -1], [0, 1, 0], [1, 0, 0]], dtype=F64))
@@ -156,13 +177,16 @@ def test_read_totalcapture_calibration(tmp_path: Path) -> None:
     assert torch.allclose(b.world_to_camera(X), torch.tensor([[0.0, 0.0, 5000.0]], dtype=F64))
 
 
-@pytest.mark.parametrize("edit,line,message", [
-    (lambda s: s.replace("1080.5 1081.5 960.2 540.3", "1080.5 1081.5 960.2"), 3, "4 values"),
-    (lambda s: s.replace("-0.21", "minus"), 4, "numbers"),
-    (lambda s: s.rsplit("0 0 5", 1)[0], 15, "ends"),
-    (lambda s: s + "1 2 3\n", 16, "unexpected"),
-    (lambda s: s.replace("2 1\n", "2 7\n"), 1, "header"),
-])
+@pytest.mark.parametrize(
+    "edit,line,message",
+    [
+        (lambda s: s.replace("1080.5 1081.5 960.2 540.3", "1080.5 1081.5 960.2"), 3, "4 values"),
+        (lambda s: s.replace("-0.21", "minus"), 4, "numbers"),
+        (lambda s: s.rsplit("0 0 5", 1)[0], 15, "ends"),
+        (lambda s: s + "1 2 3\n", 16, "unexpected"),
+        (lambda s: s.replace("2 1\n", "2 7\n"), 1, "header"),
+    ],
+)
 def test_malformed_totalcapture_names_line(tmp_path: Path, edit, line: int, message: str) -> None:
     path = write(tmp_path, "calibration.cal", edit(TOTALCAPTURE_CAL))
     with pytest.raises(RigFormatError, match=f"calibration.cal:{line}: .*{message}"):
@@ -173,8 +197,12 @@ def h36m_params(seed: int = 0) -> dict[str, np.ndarray]:
     rng = np.random.default_rng(seed)
     R = roma.rotvec_to_rotmat(torch.from_numpy(rng.normal(size=3))).numpy()
     K = np.array([[1145.0, 0, 512.5], [0, 1144.0, 515.4], [0, 0, 1]])
-    return {"R": R, "t": rng.normal(size=(3, 1)) * 1000, "K": K,
-            "dist": np.array([-0.207, 0.247, -0.0003, -0.0014, -0.0031])}
+    return {
+        "R": R,
+        "t": rng.normal(size=(3, 1)) * 1000,
+        "K": K,
+        "dist": np.array([-0.207, 0.247, -0.0003, -0.0014, -0.0031]),
+    }
 
 
 def test_human36m_parameters() -> None:
@@ -184,8 +212,10 @@ def test_human36m_parameters() -> None:
     assert torch.allclose(cam.t, torch.from_numpy(p["t"][:, 0]))  # already mm
     expected = torch.from_numpy(p["K"] @ np.hstack([p["R"], p["t"]]))
     assert torch.allclose(cam.projection_matrix(), expected)
-    record = np.zeros((), dtype=[("R", "f8", (3, 3)), ("t", "f8", (3, 1)), ("K", "f8", (3, 3)),
-                                 ("dist", "f8", (5,))])  # the labels file stores numpy records
+    record = np.zeros(
+        (),
+        dtype=[("R", "f8", (3, 3)), ("t", "f8", (3, 1)), ("K", "f8", (3, 3)), ("dist", "f8", (5,))],
+    )  # the labels file stores numpy records
     for key in ("R", "t", "K", "dist"):
         record[key] = p[key]
     assert torch.allclose(camera_from_h36m(record).K, cam.K)

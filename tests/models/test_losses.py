@@ -27,8 +27,12 @@ def test_zero_at_the_truth(truth):
 
 def test_sign_invariant(truth):
     sk, d, q = truth
-    flip = torch.where(torch.rand(q.shape[:-1], generator=torch.Generator().manual_seed(1)) < 0.5, -1.0, 1.0)
-    noisy = q + 0.05 * torch.randn(q.shape, generator=torch.Generator().manual_seed(2), dtype=q.dtype)
+    flip = torch.where(
+        torch.rand(q.shape[:-1], generator=torch.Generator().manual_seed(1)) < 0.5, -1.0, 1.0
+    )
+    noisy = q + 0.05 * torch.randn(
+        q.shape, generator=torch.Generator().manual_seed(2), dtype=q.dtype
+    )
     a = quaternion_loss(noisy, q)
     b = quaternion_loss(noisy * flip[..., None].to(q), q)
     torch.testing.assert_close(a, b)

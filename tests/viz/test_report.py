@@ -101,9 +101,25 @@ def _result(cameras: list | None = CAMERAS, imu: tuple[int, ...] = IMU) -> Exper
     seqs = []
     for name, subject, seen, scale in (("W2", "S1", True, 1.0), ("FS3", "S4", False, 2.0)):
         poses = {m: _offset(gt, e) for m, e in _errors(scale).items()}
-        det = None if cameras is None else torch.stack([c.project(poses["baseline"]) for c in cameras], 1)
-        seqs.append(SequenceResult(name, subject, seen, 50.0, gt, poses, q[:, [IMU.index(j) for j in imu]],
-                                   SK.rest_pose().to(D), det, cameras))
+        det = (
+            None
+            if cameras is None
+            else torch.stack([c.project(poses["baseline"]) for c in cameras], 1)
+        )
+        seqs.append(
+            SequenceResult(
+                name,
+                subject,
+                seen,
+                50.0,
+                gt,
+                poses,
+                q[:, [IMU.index(j) for j in imu]],
+                SK.rest_pose().to(D),
+                det,
+                cameras,
+            )
+        )
     return ExperimentResult(SK, imu, seqs, info={"test": True})
 
 
@@ -142,7 +158,12 @@ def test_table3_per_joint_changes_and_unchanged_marks():
     t = table3(compute_metrics(_result()))
     row = {label: r for r, label in enumerate(t.index)}
     knee = row["Right Knee"]  # j = 2: baseline 15 + 3 = 18
-    assert [t.cell(knee, c) for c in range(4)] == ["18.0", "15.0 (↓ 3.0)", "13.0 (↓ 5.0)", "12.0 (↓ 6.0)"]
+    assert [t.cell(knee, c) for c in range(4)] == [
+        "18.0",
+        "15.0 (↓ 3.0)",
+        "13.0 (↓ 5.0)",
+        "12.0 (↓ 6.0)",
+    ]
     belly = row["Belly"]  # j = 7: 25.5; KineFuse only 0.04 mm better -> unchanged
     assert [t.cell(belly, c) for c in range(4)] == ["25.5", "25.5 (-)", "25.5 (-)", "25.5 (-)"]
     neck = row["Neck"]  # j = 8: 27.0, AdaDeepFuse 0.2 mm worse
@@ -172,7 +193,15 @@ def test_console_rendering():
     console = Console(record=True, width=140)
     print_tables(compute_metrics(_result()), _result(), console)
     text = console.export_text()
-    for needle in ("Table I", "Table III", "Table V", "Right Knee", "15.0 (↓ 3.0)", "25.5 (-)", "20 frames"):
+    for needle in (
+        "Table I",
+        "Table III",
+        "Table V",
+        "Right Knee",
+        "15.0 (↓ 3.0)",
+        "25.5 (-)",
+        "20 frames",
+    ):
         assert needle in text
 
 

@@ -34,82 +34,143 @@ def fuse(
     ] = None,
     keypoints: Annotated[
         list[Path] | None,
-        typer.Argument(help="OpenPose JSON folders, one per camera in the rig's order (or one "
-                            "folder holding one sub-folder per camera); MMPose JSON files or "
-                            "folders, DeepLabCut CSV files"),
+        typer.Argument(
+            help="OpenPose JSON folders, one per camera in the rig's order (or one "
+            "folder holding one sub-folder per camera); MMPose JSON files or "
+            "folders, DeepLabCut CSV files"
+        ),
     ] = None,
     config: Annotated[
         Path | None, typer.Option("--config", help="fuse.toml holding any of these options")
     ] = None,
     out: Annotated[Path | None, typer.Option("--out", "-o", help="output folder")] = None,
-    imu: Annotated[Path | None, typer.Option(
-        "--imu", help="IMU orientation CSV, or a folder of Xsens MT Manager exports (--imu-map)")
+    imu: Annotated[
+        Path | None,
+        typer.Option(
+            "--imu", help="IMU orientation CSV, or a folder of Xsens MT Manager exports (--imu-map)"
+        ),
     ] = None,
-    calibration: Annotated[str | None, typer.Option(
-        "--imu-calibration", "--calibration",
-        help="IMU offsets (q_ref, q_bone) TOML/JSON, or 'auto': found from the capture")
+    calibration: Annotated[
+        str | None,
+        typer.Option(
+            "--imu-calibration",
+            "--calibration",
+            help="IMU offsets (q_ref, q_bone) TOML/JSON, or 'auto': found from the capture",
+        ),
     ] = None,
     skeleton: Annotated[str | None, typer.Option(help="totalcapture16 or human36m17")] = None,
-    method: Annotated[str | None, typer.Option(help="kinefuse, naivefuse, adadeepfuse (shipped weights) or none")] = None,
-    threshold: Annotated[float | None, typer.Option(help="screening angle, radians")] = None,
-    layout: Annotated[str | None, typer.Option(
-        help="keypoint layout: body25b, body25, coco17, or the names in order, comma-separated")
+    method: Annotated[
+        str | None, typer.Option(help="kinefuse, naivefuse, adadeepfuse (shipped weights) or none")
     ] = None,
-    fps: Annotated[float | None, typer.Option(
-        help="camera frame rate, required (frame n at n / fps s)")] = None,
-    imu_time_offset: Annotated[str | None, typer.Option(
-        help="IMU clock minus camera clock, s, or 'auto': found from the motion")] = None,
-    quat_order: Annotated[str | None, typer.Option(
-        help="the IMU CSV's quaternion order: xyzw or wxyz")] = None,
-    imu_map: Annotated[Path | None, typer.Option(
-        help="sensor_id,bone map of a folder of Xsens exports")] = None,
-    imu_drift_window: Annotated[float | None, typer.Option(
-        help="with --imu-calibration auto: re-estimate each heading over windows of this many s")
+    threshold: Annotated[float | None, typer.Option(help="screening angle, radians")] = None,
+    layout: Annotated[
+        str | None,
+        typer.Option(
+            help="keypoint layout: body25b, body25, coco17, or the names in order, comma-separated"
+        ),
+    ] = None,
+    fps: Annotated[
+        float | None, typer.Option(help="camera frame rate, required (frame n at n / fps s)")
+    ] = None,
+    imu_time_offset: Annotated[
+        str | None,
+        typer.Option(help="IMU clock minus camera clock, s, or 'auto': found from the motion"),
+    ] = None,
+    quat_order: Annotated[
+        str | None, typer.Option(help="the IMU CSV's quaternion order: xyzw or wxyz")
+    ] = None,
+    imu_map: Annotated[
+        Path | None, typer.Option(help="sensor_id,bone map of a folder of Xsens exports")
+    ] = None,
+    imu_drift_window: Annotated[
+        float | None,
+        typer.Option(
+            help="with --imu-calibration auto: re-estimate each heading over windows of this many s"
+        ),
     ] = None,
     robust: Annotated[bool | None, typer.Option(help="robust triangulation")] = None,
     min_confidence: Annotated[
-        float | None, typer.Option(help="detections below it are ignored")] = None,
-    max_reprojection_error: Annotated[float | None, typer.Option(
-        help="px; triangulated keypoints reprojecting worse are dropped (inf: off)")] = None,
-    max_bone_deviation: Annotated[float | None, typer.Option(
-        help="fraction; joints whose bone is off by more are dropped (inf: off)")] = None,
-    select: Annotated[
-        str | None, typer.Option(help="person per file: confidence or track")] = None,
-    imus: Annotated[str | None, typer.Option(
-        help="IMU sensors of the CSV to use, comma-separated, or an IMU set name such as "
-             "limbs8 (default: all)")] = None,
-    bone_lengths: Annotated[str | None, typer.Option(
-        help="bone lengths in mm, comma-separated, one per joint in skeleton order (root 0)")
+        float | None, typer.Option(help="detections below it are ignored")
     ] = None,
-    filter: Annotated[str | None, typer.Option(
-        help="temporal filter in kinematic space: none, butterworth, kalman, one-euro")] = None,
+    max_reprojection_error: Annotated[
+        float | None,
+        typer.Option(help="px; triangulated keypoints reprojecting worse are dropped (inf: off)"),
+    ] = None,
+    max_bone_deviation: Annotated[
+        float | None,
+        typer.Option(help="fraction; joints whose bone is off by more are dropped (inf: off)"),
+    ] = None,
+    select: Annotated[str | None, typer.Option(help="person per file: confidence or track")] = None,
+    imus: Annotated[
+        str | None,
+        typer.Option(
+            help="IMU sensors of the CSV to use, comma-separated, or an IMU set name such as "
+            "limbs8 (default: all)"
+        ),
+    ] = None,
+    bone_lengths: Annotated[
+        str | None,
+        typer.Option(
+            help="bone lengths in mm, comma-separated, one per joint in skeleton order (root 0)"
+        ),
+    ] = None,
+    filter: Annotated[
+        str | None,
+        typer.Option(
+            help="temporal filter in kinematic space: none, butterworth, kalman, one-euro"
+        ),
+    ] = None,
     cutoff: Annotated[float | None, typer.Option(help="the filter's cut-off, Hz")] = None,
     filter_space: Annotated[
-        str | None, typer.Option(help="filter bone rotations: global or local")] = None,
+        str | None, typer.Option(help="filter bone rotations: global or local")
+    ] = None,
     max_gap: Annotated[
-        int | None, typer.Option(help="fill gaps up to this many frames (0: off)")] = None,
+        int | None, typer.Option(help="fill gaps up to this many frames (0: off)")
+    ] = None,
     pelvis_imu: Annotated[
         str | None, typer.Option(help="the CSV sensor on the pelvis: the root orientation")
     ] = None,
     check_order: Annotated[
-        bool | None, typer.Option(help="verify the camera order against the rig")] = None,
-    fit: Annotated[str | None, typer.Option(
-        help="skeleton fit to the vision joints: ik (canonical, the paper's) or lsq (least "
-             "squares)")] = None,
-    person: Annotated[str | None, typer.Option(
-        help="several people: associate them across views and over time, fuse person N (0: the "
-             "one seen longest) or 'all' (each into OUT/person_N)")] = None,
-    input_format: Annotated[str | None, typer.Option(
-        "--format", help="detections: auto, openpose, mmpose or deeplabcut (layout: the file's "
-                         "own unless --layout is given)")] = None,
-    trc_markers: Annotated[str | None, typer.Option(
-        help="TRC marker names: joints (the skeleton's) or pose2sim (Pose2Sim's marker set)")
+        bool | None, typer.Option(help="verify the camera order against the rig")
+    ] = None,
+    fit: Annotated[
+        str | None,
+        typer.Option(
+            help="skeleton fit to the vision joints: ik (canonical, the paper's) or lsq (least "
+            "squares)"
+        ),
+    ] = None,
+    person: Annotated[
+        str | None,
+        typer.Option(
+            help="several people: associate them across views and over time, fuse person N (0: the "
+            "one seen longest) or 'all' (each into OUT/person_N)"
+        ),
+    ] = None,
+    input_format: Annotated[
+        str | None,
+        typer.Option(
+            "--format",
+            help="detections: auto, openpose, mmpose or deeplabcut (layout: the file's "
+            "own unless --layout is given)",
+        ),
+    ] = None,
+    trc_markers: Annotated[
+        str | None,
+        typer.Option(
+            help="TRC marker names: joints (the skeleton's) or pose2sim (Pose2Sim's marker set)"
+        ),
     ] = None,
     bvh_unit: Annotated[str | None, typer.Option(help="BVH length unit: cm, m or mm")] = None,
-    imu_time_unit: Annotated[str | None, typer.Option(
-        help="unit of the IMU CSV's time column: s, ms or us")] = None,
-    overwrite: Annotated[bool, typer.Option(
-        "--overwrite", help="write into a non-empty --out folder fusepose did not write")] = False,
+    imu_time_unit: Annotated[
+        str | None, typer.Option(help="unit of the IMU CSV's time column: s, ms or us")
+    ] = None,
+    overwrite: Annotated[
+        bool,
+        typer.Option(
+            "--overwrite", help="write into a non-empty --out folder fusepose did not write"
+        ),
+    ] = False,
 ) -> None:
     """Fuse a capture: 2D detections + camera rig (+ IMU files) -> 3D poses and exports."""
     from fusepose._cli_errors import user_errors
@@ -132,8 +193,10 @@ def fuse(
             results = _run(opts)
             with folder_transaction(out) as stage:  # the exports and fuse.toml: one set
                 if opts["person"] == "all":
-                    written = {f"person {n}": r.save(stage / f"person_{n}", **_saving(opts, r))["npz"]
-                               for n, r in results.items()}
+                    written = {
+                        f"person {n}": r.save(stage / f"person_{n}", **_saving(opts, r))["npz"]
+                        for n, r in results.items()
+                    }
                 else:
                     result = next(iter(results.values()))
                     written = result.save(stage, **_saving(opts, result))
@@ -148,8 +211,11 @@ def fuse(
             for line in _imu_lines(r.diagnostics):
                 typer.echo(f"person {n}: {line}")
         return
-    summary = {k: v for k, v in result.diagnostics.items()
-               if k not in ("frames_without_detection", "warnings", "imu_calibration")}
+    summary = {
+        k: v
+        for k, v in result.diagnostics.items()
+        if k not in ("frames_without_detection", "warnings", "imu_calibration")
+    }
     typer.echo(json.dumps(summary, indent=1))
     for line in _imu_lines(result.diagnostics):
         typer.echo(line)
@@ -160,11 +226,14 @@ def fuse(
 def _check_options(opts: dict[str, Any]) -> None:
     """The resolved options the run cannot start without: ValueError naming the option."""
     if opts["rig"] is None or not opts["keypoints"]:
-        raise ValueError("give the rig file and the keypoint folders (or rig/keypoints in "
-                         "--config)")
+        raise ValueError(
+            "give the rig file and the keypoint folders (or rig/keypoints in --config)"
+        )
     if opts["method"] != "none" and (opts["imu"] is None or opts["calibration"] is None):
-        raise ValueError(f"--method {opts['method']} needs --imu and --imu-calibration (or "
-                         "--calibration): a file or 'auto'; or use --method none")
+        raise ValueError(
+            f"--method {opts['method']} needs --imu and --imu-calibration (or "
+            "--calibration): a file or 'auto'; or use --method none"
+        )
     if opts["trc_markers"] not in ("joints", "pose2sim"):
         raise ValueError(f"--trc-markers must be joints or pose2sim, got {opts['trc_markers']!r}")
     if opts["bvh_unit"] not in ("cm", "m", "mm"):
@@ -188,30 +257,50 @@ def _run(opts: dict[str, Any]) -> dict[int, Any]:
 
     lengths = opts["bone_lengths"]
     options = dict(
-        skeleton=opts["skeleton"], method=opts["method"], threshold=opts["threshold"],
-        robust=opts["robust"], layout=opts["layout"], fps=opts["fps"],
-        imu_time_offset=opts["imu_time_offset"], imus=opts["imus"],
-        quat_order=opts["quat_order"], imu_map=opts["imu_map"],
+        skeleton=opts["skeleton"],
+        method=opts["method"],
+        threshold=opts["threshold"],
+        robust=opts["robust"],
+        layout=opts["layout"],
+        fps=opts["fps"],
+        imu_time_offset=opts["imu_time_offset"],
+        imus=opts["imus"],
+        quat_order=opts["quat_order"],
+        imu_map=opts["imu_map"],
         auto_window_s=opts["imu_drift_window"],
         min_confidence=opts["min_confidence"],
         max_reprojection_error=_off_if_inf(opts["max_reprojection_error"]),
-        max_bone_deviation=_off_if_inf(opts["max_bone_deviation"]), select=opts["select"],
+        max_bone_deviation=_off_if_inf(opts["max_bone_deviation"]),
+        select=opts["select"],
         bone_lengths=None if lengths is None else torch.tensor(lengths, dtype=torch.float64),
-        filter=opts["filter"], cutoff=opts["cutoff"], filter_space=opts["filter_space"],
-        max_gap=opts["max_gap"], pelvis_imu=opts["pelvis_imu"], check_order=opts["check_order"],
-        fit=opts["fit"], imu_time_unit=opts["imu_time_unit"],
+        filter=opts["filter"],
+        cutoff=opts["cutoff"],
+        filter_space=opts["filter_space"],
+        max_gap=opts["max_gap"],
+        pelvis_imu=opts["pelvis_imu"],
+        check_order=opts["check_order"],
+        fit=opts["fit"],
+        imu_time_unit=opts["imu_time_unit"],
     )
     person, fmt, keypoints = opts["person"], opts["input_format"], opts["keypoints"]
     found = detect_format(keypoints[0]) if fmt == "auto" else fmt
     if person is None and found == "openpose":
-        return {0: fuse_capture(opts["rig"], keypoints, opts["imu"], opts["calibration"],
-                                **options)}
+        return {
+            0: fuse_capture(opts["rig"], keypoints, opts["imu"], opts["calibration"], **options)
+        }
     layout = options.pop("layout")
     if layout == "body25b" and found != "openpose":  # the default: other formats name their own
         layout = "auto"
-    return fuse_people(opts["rig"], keypoints, person if person is not None else 0,
-                       layout=layout, input_format=fmt, imu_csv=opts["imu"],
-                       calibration=opts["calibration"], **options)
+    return fuse_people(
+        opts["rig"],
+        keypoints,
+        person if person is not None else 0,
+        layout=layout,
+        input_format=fmt,
+        imu_csv=opts["imu"],
+        calibration=opts["calibration"],
+        **options,
+    )
 
 
 def _off_if_inf(x: float | None) -> float | None:
@@ -260,13 +349,17 @@ def _imu_lines(diagnostics: dict) -> list[str]:
     """The IMU step on the console: the clock offset and each sensor's calibration fit."""
     lines = []
     if diagnostics.get("imu_time_offset_source") == "auto":
-        lines.append(f"IMU time offset (auto): {diagnostics['imu_time_offset_s']:+.4f} s, speed "
-                     f"correlation {diagnostics['imu_time_offset_correlation']:.2f}, clock rate "
-                     f"{diagnostics['imu_clock_rate_ppm']:+.0f} ppm")
+        lines.append(
+            f"IMU time offset (auto): {diagnostics['imu_time_offset_s']:+.4f} s, speed "
+            f"correlation {diagnostics['imu_time_offset_correlation']:.2f}, clock rate "
+            f"{diagnostics['imu_clock_rate_ppm']:+.0f} ppm"
+        )
     if diagnostics.get("imu_calibration_source") == "auto":
         for bone, c in diagnostics["imu_calibration"].items():
             drift = c.get("heading_drift_range_deg")
-            lines.append(f"IMU calibration (auto) {bone}: residual {c['residual_deg']:.1f} deg, "
-                         f"{c['frames_used']} frames, twist from {c['twist']}"
-                         + ("" if drift is None else f", heading drift {drift:.1f} deg"))
+            lines.append(
+                f"IMU calibration (auto) {bone}: residual {c['residual_deg']:.1f} deg, "
+                f"{c['frames_used']} frames, twist from {c['twist']}"
+                + ("" if drift is None else f", heading drift {drift:.1f} deg")
+            )
     return lines

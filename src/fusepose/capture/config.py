@@ -77,7 +77,8 @@ def _typed(kind: str, value: Any, where: str, base: Path) -> Any:
         "path": isinstance(value, str),
         "path_or_auto": isinstance(value, str),
         "float_or_auto": value == "auto"
-        or isinstance(value, int | float) and not isinstance(value, bool),
+        or isinstance(value, int | float)
+        and not isinstance(value, bool),
         "str": isinstance(value, str),
         "paths": isinstance(value, list) and all(isinstance(v, str) for v in value),
         "strs": isinstance(value, list) and all(isinstance(v, str) for v in value),
@@ -107,8 +108,8 @@ def _typed(kind: str, value: Any, where: str, base: Path) -> Any:
 
 kind_names = {
     "path": "a path string",
-    "path_or_auto": "a path string or \"auto\"",
-    "float_or_auto": "a number or \"auto\"",
+    "path_or_auto": 'a path string or "auto"',
+    "float_or_auto": 'a number or "auto"',
     "paths": "a list of path strings",
     "str": "a string",
     "strs": "a list of strings",
@@ -116,7 +117,7 @@ kind_names = {
     "floats": "a list of numbers",
     "int": "an integer",
     "bool": "true or false",
-    "person": "a person number or \"all\"",
+    "person": 'a person number or "all"',
 }
 
 

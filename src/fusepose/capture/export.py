@@ -36,8 +36,10 @@ from fusepose.io.errors import FormatError
 def _check(poses: torch.Tensor, names: Sequence[str], frames: torch.Tensor) -> None:
     check_last_dims(poses, "poses", (len(names), 3))
     if poses.ndim != 3 or frames.shape != poses.shape[:1]:
-        raise ValueError(f"poses must be (T, J, 3) and frames (T,), got {tuple(poses.shape)} and "
-                         f"{tuple(frames.shape)}")
+        raise ValueError(
+            f"poses must be (T, J, 3) and frames (T,), got {tuple(poses.shape)} and "
+            f"{tuple(frames.shape)}"
+        )
 
 
 #: The unit and axes line of :func:`write_pose_csv`.
@@ -48,22 +50,46 @@ POSE_CSV_HEADER = ["frame", "joint", "x_mm", "y_mm", "z_mm"]
 #: models); joints not listed (the spine's ``belly``/``Spine``) have no Pose2Sim marker.
 POSE2SIM_MARKERS: dict[str, dict[str, str]] = {
     "totalcapture16": {
-        "root": "Hip", "rhip": "RHip", "rkne": "RKnee", "rank": "RAnkle", "lhip": "LHip",
-        "lkne": "LKnee", "lank": "LAnkle", "neck": "Neck", "nose": "Nose", "lsho": "LShoulder",
-        "lelb": "LElbow", "lwri": "LWrist", "rsho": "RShoulder", "relb": "RElbow",
+        "root": "Hip",
+        "rhip": "RHip",
+        "rkne": "RKnee",
+        "rank": "RAnkle",
+        "lhip": "LHip",
+        "lkne": "LKnee",
+        "lank": "LAnkle",
+        "neck": "Neck",
+        "nose": "Nose",
+        "lsho": "LShoulder",
+        "lelb": "LElbow",
+        "lwri": "LWrist",
+        "rsho": "RShoulder",
+        "relb": "RElbow",
         "rwri": "RWrist",
     },
     "human36m17": {
-        "Pelvis": "Hip", "RHip": "RHip", "RKnee": "RKnee", "RAnk": "RAnkle", "LHip": "LHip",
-        "LKnee": "LKnee", "LAnk": "LAnkle", "Thorax": "Neck", "Neck/Nose": "Nose", "Head": "Head",
-        "LSho": "LShoulder", "LElb": "LElbow", "LWri": "LWrist", "RSho": "RShoulder",
-        "RElb": "RElbow", "RWri": "RWrist",
+        "Pelvis": "Hip",
+        "RHip": "RHip",
+        "RKnee": "RKnee",
+        "RAnk": "RAnkle",
+        "LHip": "LHip",
+        "LKnee": "LKnee",
+        "LAnk": "LAnkle",
+        "Thorax": "Neck",
+        "Neck/Nose": "Nose",
+        "Head": "Head",
+        "LSho": "LShoulder",
+        "LElb": "LElbow",
+        "LWri": "LWrist",
+        "RSho": "RShoulder",
+        "RElb": "RElbow",
+        "RWri": "RWrist",
     },
 }
 
 
-def marker_names(names: Sequence[str], markers: str | Mapping[str, str] | None
-                 ) -> tuple[list[int], list[str]]:
+def marker_names(
+    names: Sequence[str], markers: str | Mapping[str, str] | None
+) -> tuple[list[int], list[str]]:
     """Which joints a TRC writes and their marker names: all under their own names (None), a
     ``joint -> marker`` mapping (only the joints it lists), or ``"pose2sim"`` (the preset of
     :data:`POSE2SIM_MARKERS` whose joints are ``names``)."""
@@ -72,9 +98,11 @@ def marker_names(names: Sequence[str], markers: str | Mapping[str, str] | None
     if isinstance(markers, str):
         table = next((t for t in POSE2SIM_MARKERS.values() if set(t) <= set(names)), None)
         if markers != "pose2sim" or table is None:
-            raise ValueError(f"markers must be None, 'pose2sim' (for the skeletons "
-                             f"{sorted(POSE2SIM_MARKERS)}) or a joint -> marker mapping, got "
-                             f"{markers!r}")
+            raise ValueError(
+                f"markers must be None, 'pose2sim' (for the skeletons "
+                f"{sorted(POSE2SIM_MARKERS)}) or a joint -> marker mapping, got "
+                f"{markers!r}"
+            )
         markers = table
     unknown = [j for j in markers if j not in names]
     if unknown:
@@ -90,15 +118,18 @@ def _num(x: float) -> str:
     return repr(float(x)) if math.isfinite(x) else ""
 
 
-def write_pose_csv(path: str | PathLike[str], poses: torch.Tensor, names: Sequence[str],
-                   frames: torch.Tensor) -> Path:
+def write_pose_csv(
+    path: str | PathLike[str], poses: torch.Tensor, names: Sequence[str], frames: torch.Tensor
+) -> Path:
     """``poses (T, J, 3)`` mm of joints ``names`` at frame numbers ``frames (T,)`` -> CSV."""
     _check(poses, names, frames)
     buf = io.StringIO()
     buf.write(POSE_CSV_COMMENT + "\n")
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(POSE_CSV_HEADER)
-    for f, pose in zip(frames.tolist(), poses.detach().to(torch.float64).cpu().tolist(), strict=True):
+    for f, pose in zip(
+        frames.tolist(), poses.detach().to(torch.float64).cpu().tolist(), strict=True
+    ):
         for name, p in zip(names, pose, strict=True):
             w.writerow([int(f), name, *(_num(v) for v in p)])
     return atomic_write_text(path, buf.getvalue())
@@ -109,14 +140,19 @@ def read_pose_csv(path: str | PathLike[str]) -> tuple[torch.Tensor, tuple[str, .
     path = Path(path)
     rows = list(csv.reader(io.StringIO(path.read_text(encoding="utf-8"))))
     first = 1 if rows and rows[0] and rows[0][0].startswith("#") else 0
-    if len(rows) <= first or rows[first] not in (POSE_CSV_HEADER, ["frame", "joint", "x", "y", "z"]):
+    if len(rows) <= first or rows[first] not in (
+        POSE_CSV_HEADER,
+        ["frame", "joint", "x", "y", "z"],
+    ):
         raise FormatError(f"{path}:{first + 1}:1: expected the header {','.join(POSE_CSV_HEADER)}")
     frames: list[int] = []
     names: list[str] = []
     values: list[list[float]] = []
-    for n, row in enumerate(rows[first + 1:], start=first + 2):
+    for n, row in enumerate(rows[first + 1 :], start=first + 2):
         if len(row) != 5:
-            raise FormatError(f"{path}:{n}:{min(len(row), 5) + 1}: expected 5 columns, got {len(row)}")
+            raise FormatError(
+                f"{path}:{n}:{min(len(row), 5) + 1}: expected 5 columns, got {len(row)}"
+            )
         try:
             f = int(row[0])
             xyz = [float(c) if c else math.nan for c in row[2:]]
@@ -130,14 +166,19 @@ def read_pose_csv(path: str | PathLike[str]) -> tuple[torch.Tensor, tuple[str, .
     J = len(names)
     if J == 0 or len(values) != J * len(frames):
         raise FormatError(f"{path}:{len(rows)}:1: every frame must list the same {J} joints")
-    return (torch.tensor(values, dtype=torch.float64).reshape(len(frames), J, 3), tuple(names),
-            torch.tensor(frames))
+    return (
+        torch.tensor(values, dtype=torch.float64).reshape(len(frames), J, 3),
+        tuple(names),
+        torch.tensor(frames),
+    )
 
 
 def write_npz(path: str | PathLike[str], arrays: Mapping[str, Any]) -> Path:
     """Named arrays (tensors, numpy arrays, lists of strings) -> ``.npz``."""
-    data = {k: (v.detach().cpu().numpy() if isinstance(v, torch.Tensor) else np.asarray(v))
-            for k, v in arrays.items()}
+    data = {
+        k: (v.detach().cpu().numpy() if isinstance(v, torch.Tensor) else np.asarray(v))
+        for k, v in arrays.items()
+    }
     return atomic_write(path, lambda f: np.savez(f, **data), binary=True)
 
 
@@ -161,9 +202,16 @@ def write_json(path: str | PathLike[str], data: Mapping[str, Any]) -> Path:
     return atomic_write_text(path, json.dumps(_jsonable(data), indent=1) + "\n")
 
 
-def write_trc(path: str | PathLike[str], poses: torch.Tensor, names: Sequence[str],
-              frames: torch.Tensor, rate: float, y_up: bool = True,
-              markers: str | Mapping[str, str] | None = None, numbering: str = "pose2sim") -> Path:
+def write_trc(
+    path: str | PathLike[str],
+    poses: torch.Tensor,
+    names: Sequence[str],
+    frames: torch.Tensor,
+    rate: float,
+    y_up: bool = True,
+    markers: str | Mapping[str, str] | None = None,
+    numbering: str = "pose2sim",
+) -> Path:
     """``poses (T, J, 3)`` world mm -> a TRC marker file in metres (empty cells where missing).
 
     Args:

@@ -48,8 +48,15 @@ from fusepose.io.errors import FormatError
 from fusepose.io.text import read_text
 
 __all__ = [
-    "QUAT_ORDERS", "ImuCalibration", "ImuStream", "default_rest_frames", "read_imu_calibration", "read_imu_csv",
-    "resample_orientations", "write_imu_calibration", "write_imu_csv",
+    "QUAT_ORDERS",
+    "ImuCalibration",
+    "ImuStream",
+    "default_rest_frames",
+    "read_imu_calibration",
+    "read_imu_csv",
+    "resample_orientations",
+    "write_imu_calibration",
+    "write_imu_csv",
 ]
 
 _AXES = ("qx", "qy", "qz", "qw")
@@ -73,22 +80,29 @@ def _bones_from_header(header: list[str], path: Path, order: str = "xyzw") -> tu
         raise FormatError(f"{path}:{{line}}:1: the first column must be 'time'")
     cols = [h.strip() for h in header[1:]]
     if len(cols) % 4:
-        raise FormatError(f"{path}:{{line}}:{len(header)}: after 'time' come 4 columns per sensor, "
-                          f"got {len(cols)}")
+        raise FormatError(
+            f"{path}:{{line}}:{len(header)}: after 'time' come 4 columns per sensor, "
+            f"got {len(cols)}"
+        )
     named = tuple(f"q{a}" for a in order)
     bones = []
     for k in range(len(cols) // 4):
-        group = cols[4 * k: 4 * k + 4]
+        group = cols[4 * k : 4 * k + 4]
         generic = group[0].endswith("_q0")
         suffixes = ("q0", "q1", "q2", "q3") if generic else named
         bone = re.sub(r"_q[xyzw0-3]$", "", group[0])
         for a, (name, axis) in enumerate(zip(group, suffixes, strict=True)):
             if name != f"{bone}_{axis}":
                 other = [o for o in QUAT_ORDERS if o != order][0]
-                hint = (f" (a {other} file? quat_order={other!r}, --quat-order {other})"
-                        if not generic and group[0] == f"{bone}_q{other[0]}" else "")
-                raise FormatError(f"{path}:{{line}}:{2 + 4 * k + a}: expected column "
-                                  f"'{bone}_{axis}', got {name!r}{hint}")
+                hint = (
+                    f" (a {other} file? quat_order={other!r}, --quat-order {other})"
+                    if not generic and group[0] == f"{bone}_q{other[0]}"
+                    else ""
+                )
+                raise FormatError(
+                    f"{path}:{{line}}:{2 + 4 * k + a}: expected column "
+                    f"'{bone}_{axis}', got {name!r}{hint}"
+                )
         bones.append(bone)
     if len(set(bones)) != len(bones):
         raise FormatError(f"{path}:{{line}}:2: sensors repeat in the header: {bones}")
@@ -99,8 +113,12 @@ def _bones_from_header(header: list[str], path: Path, order: str = "xyzw") -> tu
 TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6}
 
 
-def read_imu_csv(path: str | PathLike[str], dtype: torch.dtype = torch.float64,
-                 quat_order: str = "xyzw", time_unit: str = "s") -> ImuStream:
+def read_imu_csv(
+    path: str | PathLike[str],
+    dtype: torch.dtype = torch.float64,
+    quat_order: str = "xyzw",
+    time_unit: str = "s",
+) -> ImuStream:
     """Read an orientation CSV (module docstring) -> :class:`ImuStream` (xyzw).
 
     ``quat_order`` is the order of each sensor's four columns: ``"xyzw"`` (columns ``<bone>_qx,
@@ -119,8 +137,11 @@ def read_imu_csv(path: str | PathLike[str], dtype: torch.dtype = torch.float64,
     text = read_text(path, "IMU orientation CSV")
     reader = csv.reader(io.StringIO(text))
     try:
-        rows = [(n, r) for n, r in enumerate(reader, start=1)
-                if r and not r[0].lstrip().startswith("#") and any(c.strip() for c in r)]
+        rows = [
+            (n, r)
+            for n, r in enumerate(reader, start=1)
+            if r and not r[0].lstrip().startswith("#") and any(c.strip() for c in r)
+        ]
     except csv.Error as e:
         raise FormatError(f"{path}:{reader.line_num}:1: not a CSV row: {e}") from None
     if not rows:
@@ -136,8 +157,9 @@ def read_imu_csv(path: str | PathLike[str], dtype: torch.dtype = torch.float64,
     times, quats = [], []
     for n, row in rows[1:]:
         if len(row) != width:
-            raise FormatError(f"{path}:{n}:{min(len(row), width) + 1}: expected {width} columns, "
-                              f"got {len(row)}")
+            raise FormatError(
+                f"{path}:{n}:{min(len(row), width) + 1}: expected {width} columns, got {len(row)}"
+            )
         values = []
         for c, cell in enumerate(row, start=1):
             cell = cell.strip()
@@ -151,22 +173,28 @@ def read_imu_csv(path: str | PathLike[str], dtype: torch.dtype = torch.float64,
             if not math.isfinite(values[-1]):
                 raise FormatError(f"{path}:{n}:{c}: not finite: {cell!r} (leave the cell empty)")
         if times and values[0] <= times[-1][0]:
-            raise FormatError(f"{path}:{n}:1: time {values[0]} does not increase "
-                              f"(previous {times[-1][0]} on line {times[-1][1]})")
+            raise FormatError(
+                f"{path}:{n}:1: time {values[0]} does not increase "
+                f"(previous {times[-1][0]} on line {times[-1][1]})"
+            )
         times.append((values[0], n))
         q = values[1:]
         for k in range(len(bones)):
-            group = q[4 * k: 4 * k + 4]
+            group = q[4 * k : 4 * k + 4]
             empty = [math.isnan(x) for x in group]
             col = 2 + 4 * k
             if any(empty) and not all(empty):
-                raise FormatError(f"{path}:{n}:{col + empty.index(True)}: sensor {bones[k]!r} "
-                                  "has some empty cells: leave all four empty for a missing reading")
+                raise FormatError(
+                    f"{path}:{n}:{col + empty.index(True)}: sensor {bones[k]!r} "
+                    "has some empty cells: leave all four empty for a missing reading"
+                )
             if not any(empty):
                 norm = math.sqrt(sum(x * x for x in group))
                 if abs(norm - 1.0) > 0.1:
-                    raise FormatError(f"{path}:{n}:{col}: sensor {bones[k]!r} quaternion has norm "
-                                      f"{norm:.3g}, not a unit quaternion")
+                    raise FormatError(
+                        f"{path}:{n}:{col}: sensor {bones[k]!r} quaternion has norm "
+                        f"{norm:.3g}, not a unit quaternion"
+                    )
         quats.append(q)
     if not times:
         raise FormatError(f"{path}:{head_line + 1}:1: no readings after the header")
@@ -182,13 +210,16 @@ def _cell(x: float) -> str:
     return "" if not math.isfinite(x) else repr(float(x))
 
 
-def write_imu_csv(path: str | PathLike[str], times: torch.Tensor, bones: Sequence[str],
-                  quaternions: torch.Tensor) -> Path:
+def write_imu_csv(
+    path: str | PathLike[str], times: torch.Tensor, bones: Sequence[str], quaternions: torch.Tensor
+) -> Path:
     """Write ``times (N,)`` s and ``quaternions (N, K, 4)`` (xyzw; NaN rows: missing) atomically."""
     check_last_dims(quaternions, "quaternions", (len(bones), 4))
     if quaternions.ndim != 3 or times.shape != quaternions.shape[:1]:
-        raise ValueError(f"times must have shape (N,) and quaternions (N, K, 4), got "
-                         f"{tuple(times.shape)} and {tuple(quaternions.shape)}")
+        raise ValueError(
+            f"times must have shape (N,) and quaternions (N, K, 4), got "
+            f"{tuple(times.shape)} and {tuple(quaternions.shape)}"
+        )
     header = ["time"] + [f"{b}_{a}" for b in bones for a in _AXES]
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
@@ -196,15 +227,17 @@ def write_imu_csv(path: str | PathLike[str], times: torch.Tensor, bones: Sequenc
     q = quaternions.detach().to(torch.float64).cpu()
     missing = ~torch.isfinite(q).all(-1)
     q = torch.where(missing[..., None], torch.nan, q)
-    for t, row in zip(times.detach().to(torch.float64).cpu().tolist(), q.reshape(len(q), -1).tolist(),
-                      strict=True):
+    for t, row in zip(
+        times.detach().to(torch.float64).cpu().tolist(), q.reshape(len(q), -1).tolist(), strict=True
+    ):
         w.writerow([repr(float(t))] + [_cell(x) for x in row])
     return atomic_write_text(path, buf.getvalue())
 
 
 # ------------------------------------------------------------------ calibration offsets
-def read_imu_calibration(path: str | PathLike[str],
-                         dtype: torch.dtype = torch.float64) -> ImuCalibration:
+def read_imu_calibration(
+    path: str | PathLike[str], dtype: torch.dtype = torch.float64
+) -> ImuCalibration:
     """Read a TOML or JSON calibration file (:mod:`fusepose.imu.calibration`)."""
     return ImuCalibration.read(path, dtype)
 
@@ -219,8 +252,9 @@ def write_imu_calibration(path: str | PathLike[str], calibration: ImuCalibration
 IMU_RATE_RANGE = (1.0, 20000.0)
 
 
-def check_imu_timing(path: str | PathLike[str], times: torch.Tensor,
-                     frame_times: torch.Tensor) -> None:
+def check_imu_timing(
+    path: str | PathLike[str], times: torch.Tensor, frame_times: torch.Tensor
+) -> None:
     """Refuse IMU readings whose clock cannot be the camera's (``time`` in ms or us read as s).
 
     Checks: the readings' own rate (the median interval) lies in :data:`IMU_RATE_RANGE`, and,
@@ -244,7 +278,8 @@ def check_imu_timing(path: str | PathLike[str], times: torch.Tensor,
             raise ValueError(
                 f"{path}: IMU readings at {rate:.3g} Hz (median interval {dt:.3g} s) is not an "
                 f"IMU rate ({lo:g} to {hi:g} Hz): is the time column in another unit? Try "
-                f"--imu-time-unit {guess} (time_unit={guess!r})")
+                f"--imu-time-unit {guess} (time_unit={guess!r})"
+            )
     if f.numel() > 2 and t.numel() and t.min() <= f.max() and t.max() >= f.min():
         inside = int(((t >= f.min()) & (t <= f.max())).sum())
         if inside < 2:
@@ -253,4 +288,5 @@ def check_imu_timing(path: str | PathLike[str], times: torch.Tensor,
                 f"{path}: only {inside} IMU reading(s) at {float(t[0]):.6g}-{float(t[-1]):.6g} s "
                 f"fall inside the camera's {float(f.min()):.6g}-{float(f.max()):.6g} s "
                 f"({f.numel()} frames at {fps:.3g} fps): check --fps, --imu-time-offset and "
-                "--imu-time-unit")
+                "--imu-time-unit"
+            )

@@ -146,10 +146,15 @@ class CaptureResult:
     unfiltered: torch.Tensor | None = None
     imu_calibration: ImuCalibration | None = None
 
-    def save(self, out_dir: str | PathLike[str],
-             formats: Sequence[str] = ("csv", "npz", "json", "trc", *OUTPUT_FORMATS),
-             fps: float | None = None, stem: str = "capture", trc_markers: str | None = None,
-             bvh_unit: str = "cm") -> dict[str, Path]:
+    def save(
+        self,
+        out_dir: str | PathLike[str],
+        formats: Sequence[str] = ("csv", "npz", "json", "trc", *OUTPUT_FORMATS),
+        fps: float | None = None,
+        stem: str = "capture",
+        trc_markers: str | None = None,
+        bvh_unit: str = "cm",
+    ) -> dict[str, Path]:
         """Write the exports into ``out_dir`` as one set; returns ``{kind: path}``.
 
         ``csv``: ``<stem>_fused.csv`` and ``<stem>_triangulated.csv``; ``npz``, ``json``: every
@@ -167,17 +172,31 @@ class CaptureResult:
             written = self._write_exports(stage, formats, fps, stem, trc_markers, bvh_unit)
         return relocate(written, stage, out_dir)
 
-    def _write_exports(self, out: Path, formats: Sequence[str], fps: float, stem: str,
-                       trc_markers: str | None, bvh_unit: str) -> dict[str, Path]:
+    def _write_exports(
+        self,
+        out: Path,
+        formats: Sequence[str],
+        fps: float,
+        stem: str,
+        trc_markers: str | None,
+        bvh_unit: str,
+    ) -> dict[str, Path]:
         """The files of :meth:`save`, each written atomically into ``out``."""
         names = self.skeleton.names
         arrays = {
-            "joint_names": list(names), "parents": list(self.skeleton.parents),
+            "joint_names": list(names),
+            "parents": list(self.skeleton.parents),
             "frames": self.frames,
-            "times": self.times, "triangulated": self.triangulated, "fused": self.fused,
-            "joint_valid": self.joint_valid, "valid": self.valid, "bone_lengths": self.bone_lengths,
-            "rest_pose": self.rest_pose, "imu_bones": list(self.imu_bones),
-            "imu_joints": list(self.imu_joints), **rotation_arrays(self),
+            "times": self.times,
+            "triangulated": self.triangulated,
+            "fused": self.fused,
+            "joint_valid": self.joint_valid,
+            "valid": self.valid,
+            "bone_lengths": self.bone_lengths,
+            "rest_pose": self.rest_pose,
+            "imu_bones": list(self.imu_bones),
+            "imu_joints": list(self.imu_joints),
+            **rotation_arrays(self),
         }
         for key in ("imu_rotations", "replaced", "angles", *KINEMATIC_ARRAYS):
             if getattr(self, key) is not None:
@@ -185,22 +204,36 @@ class CaptureResult:
         written: dict[str, Path] = {}
         unknown = set(formats) - {"csv", "npz", "json", "trc", *OUTPUT_FORMATS}
         if unknown:
-            raise ValueError(f"unknown export formats {sorted(unknown)}; choose csv, npz, json, "
-                             f"trc, {', '.join(OUTPUT_FORMATS)}")
+            raise ValueError(
+                f"unknown export formats {sorted(unknown)}; choose csv, npz, json, "
+                f"trc, {', '.join(OUTPUT_FORMATS)}"
+            )
         if "csv" in formats:
-            written["csv"] = export.write_pose_csv(out / f"{stem}_fused.csv", self.fused, names,
-                                                   self.frames)
+            written["csv"] = export.write_pose_csv(
+                out / f"{stem}_fused.csv", self.fused, names, self.frames
+            )
             written["csv_triangulated"] = export.write_pose_csv(
-                out / f"{stem}_triangulated.csv", self.triangulated, names, self.frames)
+                out / f"{stem}_triangulated.csv", self.triangulated, names, self.frames
+            )
         if "npz" in formats:
             written["npz"] = export.write_npz(out / f"{stem}.npz", arrays)
         if "json" in formats:
-            meta = {"skeleton": list(names), "method": self.method, "units": "mm",
-                    "diagnostics": self.diagnostics}
+            meta = {
+                "skeleton": list(names),
+                "method": self.method,
+                "units": "mm",
+                "diagnostics": self.diagnostics,
+            }
             written["json"] = export.write_json(out / f"{stem}.json", {**meta, **arrays})
         if "trc" in formats:
-            written["trc"] = export.write_trc(out / f"{stem}_fused.trc", self.fused, names,
-                                              self.frames, rate=fps, markers=trc_markers)
+            written["trc"] = export.write_trc(
+                out / f"{stem}_fused.trc",
+                self.fused,
+                names,
+                self.frames,
+                rate=fps,
+                markers=trc_markers,
+            )
         written.update(self._save_imu_calibration(out, stem))
         written.update(write_outputs(self, out, formats, fps, stem, bvh_unit))
         return written
@@ -225,8 +258,11 @@ def read_rig(path: str | PathLike[str]) -> list[Camera]:
 
 
 def triangulate_detections(
-    detections: CaptureDetections, cameras: Sequence[Camera], min_confidence: float = 0.3,
-    robust: bool = True, max_reprojection_error: float | None = 40.0,
+    detections: CaptureDetections,
+    cameras: Sequence[Camera],
+    min_confidence: float = 0.3,
+    robust: bool = True,
+    max_reprojection_error: float | None = 40.0,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Undistort and triangulate every detector keypoint.
 
@@ -245,10 +281,17 @@ def triangulate_detections(
     """
     V = detections.points.shape[1]
     if len(cameras) != V:
-        raise ValueError(f"{V} keypoint folders for {len(cameras)} cameras in the rig; give one "
-                         "folder per camera, in the rig's order")
-    uv = torch.stack([c.to(torch.float64).undistort_points(detections.points[:, v])
-                      for v, c in enumerate(cameras)], dim=1)
+        raise ValueError(
+            f"{V} keypoint folders for {len(cameras)} cameras in the rig; give one "
+            "folder per camera, in the rig's order"
+        )
+    uv = torch.stack(
+        [
+            c.to(torch.float64).undistort_points(detections.points[:, v])
+            for v, c in enumerate(cameras)
+        ],
+        dim=1,
+    )
     conf = torch.where(detections.confidences >= min_confidence, detections.confidences, 0.0)
     conf = torch.where(torch.isfinite(uv).all(-1), conf, 0.0)
     P = stack_projections([c.to(torch.float64) for c in cameras])
@@ -262,10 +305,16 @@ def triangulate_detections(
 
 
 def imu_rotations_on_frames(
-    imu_csv: str | PathLike[str], calibration: str | PathLike[str], skeleton: Skeleton,
-    rest_pose: torch.Tensor, times: torch.Tensor, imus: Sequence[str] | None = None,
-    max_gap: float | None = None, quat_order: str = "xyzw",
-    imu_map: str | PathLike[str] | None = None, time_unit: str = "s",
+    imu_csv: str | PathLike[str],
+    calibration: str | PathLike[str],
+    skeleton: Skeleton,
+    rest_pose: torch.Tensor,
+    times: torch.Tensor,
+    imus: Sequence[str] | None = None,
+    max_gap: float | None = None,
+    quat_order: str = "xyzw",
+    imu_map: str | PathLike[str] | None = None,
+    time_unit: str = "s",
 ) -> tuple[torch.Tensor, tuple[str, ...], tuple[int, ...]]:
     """``G^imu`` ``(T, K, 4)`` on the frame times ``(T,)`` s from an IMU CSV and its calibration.
 
@@ -278,16 +327,30 @@ def imu_rotations_on_frames(
     """
     stream = read_imu_stream(imu_csv, quat_order, imu_map, time_unit)
     check_imu_timing(imu_csv, stream.times, times)
-    step = imu_step(stream, calibration, skeleton, rest_pose, times,
-                    torch.full((times.numel(), skeleton.num_joints, 3), torch.nan), imus,
-                    max_gap=max_gap)
+    step = imu_step(
+        stream,
+        calibration,
+        skeleton,
+        rest_pose,
+        times,
+        torch.full((times.numel(), skeleton.num_joints, 3), torch.nan),
+        imus,
+        max_gap=max_gap,
+    )
     return step.rotations, step.bones, step.joints
 
 
 def run_imu_step(
-    result: CaptureResult, imu: str | PathLike[str], calibration, times: torch.Tensor,
-    imus: Sequence[str] | None, imu_time_offset: float | str, quat_order: str,
-    imu_map: str | PathLike[str] | None, auto_window_s: float | None, time_unit: str = "s",
+    result: CaptureResult,
+    imu: str | PathLike[str],
+    calibration,
+    times: torch.Tensor,
+    imus: Sequence[str] | None,
+    imu_time_offset: float | str,
+    quat_order: str,
+    imu_map: str | PathLike[str] | None,
+    auto_window_s: float | None,
+    time_unit: str = "s",
 ) -> ImuStep:
     """Step 5 of :func:`fuse_capture` on ``result`` (its triangulated poses and rest pose); the
     IMU clock is checked (:func:`~fusepose.capture.imu_files.check_imu_timing`): its rate before
@@ -297,8 +360,17 @@ def run_imu_step(
     if missing:  # named here, where the file is known
         raise ValueError(f"{imu}: no sensors {missing}; it has {list(stream.bones)}")
     check_imu_timing(imu, stream.times, times[:0])
-    step = imu_step(stream, calibration, result.skeleton, result.rest_pose, times,
-                    result.triangulated, imus, imu_time_offset, auto_window_s=auto_window_s)
+    step = imu_step(
+        stream,
+        calibration,
+        result.skeleton,
+        result.rest_pose,
+        times,
+        result.triangulated,
+        imus,
+        imu_time_offset,
+        auto_window_s=auto_window_s,
+    )
     check_imu_timing(imu, stream.times, times + step.time_offset_s)
     result.imu_rotations, result.imu_bones = step.rotations, step.bones
     result.imu_joints = step.joints
@@ -409,8 +481,11 @@ def fuse_capture(
         raise ValueError(f"fps must be a positive number of frames per second, got {fps}")
     if method != "none" and (imu_csv is None or calibration is None):
         raise ValueError(f"method={method!r} needs imu_csv and calibration (or use method='none')")
-    choices = (("filter", filter, FILTERS), ("filter_space", filter_space, SPACES),
-               ("fit", fit, FITS))
+    choices = (
+        ("filter", filter, FILTERS),
+        ("filter_space", filter_space, SPACES),
+        ("fit", fit, FITS),
+    )
     for name, value, allowed in choices:
         if value not in allowed:  # checked before reading anything, used or not
             raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
@@ -431,25 +506,46 @@ def fuse_capture(
         frame_times = getattr(det, "times", None)
     fps = resolve_fps(fps, frame_times)
     checks_done = _check_detections(det, cameras, dirs, min_confidence, check_order)
-    points, ok, reproj = triangulate_detections(det, cameras, min_confidence, robust,
-                                                  max_reprojection_error)
-    tri, joint_valid, bone_lengths = skeleton_joints(points, ok, kmap, bone_lengths,
-                                                     max_bone_deviation)
-    _check_layout(layout, joint_valid, points, ok, skel, keypoints_map, bone_lengths,
-                  max_bone_deviation)
+    points, ok, reproj = triangulate_detections(
+        det, cameras, min_confidence, robust, max_reprojection_error
+    )
+    tri, joint_valid, bone_lengths = skeleton_joints(
+        points, ok, kmap, bone_lengths, max_bone_deviation
+    )
+    _check_layout(
+        layout, joint_valid, points, ok, skel, keypoints_map, bone_lengths, max_bone_deviation
+    )
     rest = skel.rest_pose(bone_lengths)
     times = _frame_times(det.frames, fps, frame_times)
     fps = fps if fps is not None else _rate_of(times)
-    result = CaptureResult(skel, method, det.frames, times, tri, tri.clone(), joint_valid,
-                           joint_valid.all(-1), bone_lengths, rest)
+    result = CaptureResult(
+        skel,
+        method,
+        det.frames,
+        times,
+        tri,
+        tri.clone(),
+        joint_valid,
+        joint_valid.all(-1),
+        bone_lengths,
+        rest,
+    )
     pelvis = None
     if pelvis_imu is not None:
         auto_cal = isinstance(calibration, str) and calibration == "auto"
         if isinstance(imu_time_offset, str) or auto_cal:
-            raise ValueError("pelvis_imu needs a calibration file and a time offset in seconds "
-                             "(not 'auto')")
-        pelvis = pelvis_rotations(imu_csv, calibration, pelvis_imu, times + imu_time_offset,
-                                  quat_order, imu_map, imu_time_unit)
+            raise ValueError(
+                "pelvis_imu needs a calibration file and a time offset in seconds (not 'auto')"
+            )
+        pelvis = pelvis_rotations(
+            imu_csv,
+            calibration,
+            pelvis_imu,
+            times + imu_time_offset,
+            quat_order,
+            imu_map,
+            imu_time_unit,
+        )
     kinematic = method != "none" or filter != "none" or fit != "ik"
     vis = tri
     if kinematic:
@@ -460,14 +556,32 @@ def fuse_capture(
         if pelvis is None:
             with warnings.catch_warnings(record=True) as imu_warned:  # into capture.json too
                 warnings.simplefilter("always")
-                step = run_imu_step(result, imu_csv, calibration, times, _imu_names(imus),
-                                    imu_time_offset, quat_order, imu_map, auto_window_s,
-                                    imu_time_unit)
+                step = run_imu_step(
+                    result,
+                    imu_csv,
+                    calibration,
+                    times,
+                    _imu_names(imus),
+                    imu_time_offset,
+                    quat_order,
+                    imu_map,
+                    auto_window_s,
+                    imu_time_unit,
+                )
             G, joints = result.imu_rotations, result.imu_joints
         else:
-            G, bones, joints = _limb_imu_rotations(imu_csv, calibration, skel, rest,
-                                                   times + imu_time_offset, imus, pelvis_imu,
-                                                   quat_order, imu_map, imu_time_unit)
+            G, bones, joints = _limb_imu_rotations(
+                imu_csv,
+                calibration,
+                skel,
+                rest,
+                times + imu_time_offset,
+                imus,
+                pelvis_imu,
+                quat_order,
+                imu_map,
+                imu_time_unit,
+            )
             G, bones, joints = _with_pelvis(G, bones, joints, pelvis, pelvis_imu, skel)
             result.imu_rotations, result.imu_bones, result.imu_joints = G, bones, joints
         if method == "adadeepfuse":
@@ -484,19 +598,25 @@ def fuse_capture(
     result.diagnostics = {
         "fps": fps,
         "frames": int(len(det.frames)),
-        "frames_without_detection": {Path(c).name: det.frames[det.missing[:, v]].tolist()
-                                     for v, c in enumerate(det.cameras)},
+        "frames_without_detection": {
+            Path(c).name: det.frames[det.missing[:, v]].tolist() for v, c in enumerate(det.cameras)
+        },
         "valid_fraction": float(result.valid.float().mean()),
         "joint_valid_fraction": float(joint_valid.float().mean()),
-        "reprojection_median_px": (float(reproj[kept].median()) if bool(kept.any())
-                                   else float("nan")),
+        "reprojection_median_px": (
+            float(reproj[kept].median()) if bool(kept.any()) else float("nan")
+        ),
         "bone_length_std_triangulated_mm": _mean_bone_std(tri, skel),
         "bone_length_std_fused_mm": _mean_bone_std(result.fused, skel),
-        "imu_replaced_fraction": (float(result.replaced.float().mean())
-                                  if result.replaced is not None else 0.0),
+        "imu_replaced_fraction": (
+            float(result.replaced.float().mean()) if result.replaced is not None else 0.0
+        ),
         # readings present on the camera frames: low means clocks or fps are off (imu_time_offset)
-        "imu_coverage": (float(torch.isfinite(result.imu_rotations).all(-1).float().mean())
-                         if result.imu_rotations is not None else 0.0),
+        "imu_coverage": (
+            float(torch.isfinite(result.imu_rotations).all(-1).float().mean())
+            if result.imu_rotations is not None
+            else 0.0
+        ),
     }
     result.diagnostics.update(_quality_report(result, fit, filter, cutoff, max_gap, checks_done))
     if step is not None:
@@ -510,8 +630,11 @@ def fuse_capture(
         stream = read_imu_stream(imu_csv, quat_order, imu_map, imu_time_unit)
         _report_imu(result.diagnostics, stream.times, times + offset)
     if result.diagnostics["joint_valid_fraction"] < MIN_JOINT_VALID_FRACTION:
-        warn(result.diagnostics, f"only {result.diagnostics['joint_valid_fraction']:.0%} of the "
-             "joints were triangulated: check the layout, the camera order and min_confidence")
+        warn(
+            result.diagnostics,
+            f"only {result.diagnostics['joint_valid_fraction']:.0%} of the "
+            "joints were triangulated: check the layout, the camera order and min_confidence",
+        )
     for message in _unused_imu_options(method, imu_csv, calibration, imu_map, auto_window_s):
         warn(result.diagnostics, message)
     return result
@@ -524,13 +647,17 @@ def _adadeepfuse(tri, G, joints, rest, skel):
 
     model = load_fusion_weights(rest_pose=rest.float())
     if tuple(model.skeleton.names) != tuple(skel.names):
-        raise ValueError(f"the shipped AdaDeepFuse weights fuse the {model.skeleton.names} "
-                         "skeleton; use --skeleton totalcapture16 or --method kinefuse")
+        raise ValueError(
+            f"the shipped AdaDeepFuse weights fuse the {model.skeleton.names} "
+            "skeleton; use --skeleton totalcapture16 or --method kinefuse"
+        )
     q = torch.full((*G.shape[:-2], len(model.imu_joints), 4), float("nan"), dtype=torch.float32)
     for k, j in enumerate(joints):
         if j not in model.imu_joints:
-            raise ValueError(f"the shipped AdaDeepFuse weights have no input for an IMU on "
-                             f"{skel.names[j]}'s bone; use --method kinefuse")
+            raise ValueError(
+                f"the shipped AdaDeepFuse weights have no input for an IMU on "
+                f"{skel.names[j]}'s bone; use --method kinefuse"
+            )
         q[..., model.imu_joints.index(j), :] = G[..., k, :].float()
     with torch.no_grad():
         fr = model(tri.float(), q, None, rest.float())
@@ -538,20 +665,26 @@ def _adadeepfuse(tri, G, joints, rest, skel):
     return fr
 
 
-def _unused_imu_options(method: str, imu_csv: Any, calibration: Any, imu_map: Any,
-                        auto_window_s: float | None) -> list[str]:
+def _unused_imu_options(
+    method: str, imu_csv: Any, calibration: Any, imu_map: Any, auto_window_s: float | None
+) -> list[str]:
     """IMU options given that this run does not use (a silently ignored option is a surprise)."""
     out = []
     if method == "none" and imu_csv is not None:
         out.append(f"method 'none' fuses no IMU: {imu_csv} is not used (method='kinefuse')")
     elif imu_map is not None and imu_csv is not None and not Path(imu_csv).is_dir():
-        out.append(f"imu_map {imu_map} is not used: {imu_csv} is a CSV file, not a folder of "
-                   "Xsens exports")
-    if method != "none" and auto_window_s is not None and not (
-        isinstance(calibration, str) and calibration == "auto"
+        out.append(
+            f"imu_map {imu_map} is not used: {imu_csv} is a CSV file, not a folder of Xsens exports"
+        )
+    if (
+        method != "none"
+        and auto_window_s is not None
+        and not (isinstance(calibration, str) and calibration == "auto")
     ):
-        out.append("imu_drift_window (auto_window_s) is not used: it re-estimates the headings "
-                   "of calibration='auto' only")
+        out.append(
+            "imu_drift_window (auto_window_s) is not used: it re-estimates the headings "
+            "of calibration='auto' only"
+        )
     return out
 
 
@@ -567,14 +700,24 @@ def undistorted_detections(
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """``(T, V, J_src, 2)`` undistorted pixels and ``(T, V, J_src)`` confidences (0 under
     ``min_confidence`` or where the point is missing)."""
-    uv = torch.stack([c.to(torch.float64).undistort_points(detections.points[:, v])
-                      for v, c in enumerate(cameras)], dim=1)
+    uv = torch.stack(
+        [
+            c.to(torch.float64).undistort_points(detections.points[:, v])
+            for v, c in enumerate(cameras)
+        ],
+        dim=1,
+    )
     conf = torch.where(detections.confidences >= min_confidence, detections.confidences, 0.0)
     return uv, torch.where(torch.isfinite(uv).all(-1), conf, 0.0)
 
 
-def _check_detections(det: CaptureDetections, cameras: Sequence[Camera], dirs: Sequence[Any],
-                      min_confidence: float, check_order: bool) -> dict[str, Any]:
+def _check_detections(
+    det: CaptureDetections,
+    cameras: Sequence[Camera],
+    dirs: Sequence[Any],
+    min_confidence: float,
+    check_order: bool,
+) -> dict[str, Any]:
     """Camera count and order (:func:`fusepose.capture.checks.check_camera_order`)."""
     if not check_order or len(cameras) != det.points.shape[1]:
         return {"camera_order": "not checked"}
@@ -583,7 +726,10 @@ def _check_detections(det: CaptureDetections, cameras: Sequence[Camera], dirs: S
 
 
 def skeleton_joints(
-    points: torch.Tensor, ok: torch.Tensor, kmap: KeypointMap, bone_lengths: torch.Tensor | None,
+    points: torch.Tensor,
+    ok: torch.Tensor,
+    kmap: KeypointMap,
+    bone_lengths: torch.Tensor | None,
     max_bone_deviation: float | None,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Triangulated keypoints ``(T, J_src, 3)`` -> skeleton joints ``(T, J, 3)`` (NaN where not
@@ -591,8 +737,10 @@ def skeleton_joints(
     left/right pooled median of the capture)."""
     skel = kmap.skeleton
     if bone_lengths is not None and tuple(bone_lengths.shape) != (skel.num_joints,):
-        raise ValueError(f"bone_lengths must hold one length per joint ({skel.num_joints}, root "
-                         f"0, in the order {list(skel.names)}), got {tuple(bone_lengths.shape)}")
+        raise ValueError(
+            f"bone_lengths must hold one length per joint ({skel.num_joints}, root "
+            f"0, in the order {list(skel.names)}), got {tuple(bone_lengths.shape)}"
+        )
     tri, conf = map_keypoints(points, ok.to(points.dtype), kmap)
     joint_valid = conf > 0
     if bone_lengths is None:
@@ -610,9 +758,16 @@ def skeleton_joints(
     return tri, joint_valid, bone_lengths
 
 
-def _check_layout(layout: str | Sequence[str], joint_valid: torch.Tensor, points: torch.Tensor,
-                  ok: torch.Tensor, skel: Skeleton, keypoints_map: Any,
-                  bone_lengths: torch.Tensor | None, max_bone_deviation: float | None) -> None:
+def _check_layout(
+    layout: str | Sequence[str],
+    joint_valid: torch.Tensor,
+    points: torch.Tensor,
+    ok: torch.Tensor,
+    skel: Skeleton,
+    keypoints_map: Any,
+    bone_lengths: torch.Tensor | None,
+    max_bone_deviation: float | None,
+) -> None:
     """A preset layout whose joints do not triangulate: ValueError naming the one that does."""
     if not isinstance(layout, str) or "," in layout:
         return
@@ -626,20 +781,23 @@ def _check_layout(layout: str | Sequence[str], joint_valid: torch.Tensor, points
             except ValueError:
                 return 0.0
             return float(valid.float().mean())
+
         return run
 
     candidates = {n: score(n) for n, names in LAYOUTS.items() if len(names) == points.shape[-2]}
     suggest_layout(given, float(joint_valid.float().mean()), candidates)
 
 
-def _frame_times(frames: torch.Tensor, fps: float | None,
-                 frame_times: torch.Tensor | None) -> torch.Tensor:
+def _frame_times(
+    frames: torch.Tensor, fps: float | None, frame_times: torch.Tensor | None
+) -> torch.Tensor:
     if frame_times is None:
         return frames.to(torch.float64) / fps
     times = torch.as_tensor(frame_times, dtype=torch.float64)
     if times.shape != frames.shape:
-        raise ValueError(f"frame_times must have one time per frame ({len(frames)}), got "
-                         f"{tuple(times.shape)}")
+        raise ValueError(
+            f"frame_times must have one time per frame ({len(frames)}), got {tuple(times.shape)}"
+        )
     return times
 
 
@@ -651,9 +809,15 @@ def _rate_of(times: torch.Tensor) -> float:
     return float(1.0 / dt.median())
 
 
-def pelvis_rotations(imu_csv: Any, calibration: Any, sensor: str, times: torch.Tensor,
-                     quat_order: str = "xyzw", imu_map: Any = None,
-                     time_unit: str = "s") -> torch.Tensor:
+def pelvis_rotations(
+    imu_csv: Any,
+    calibration: Any,
+    sensor: str,
+    times: torch.Tensor,
+    quat_order: str = "xyzw",
+    imu_map: Any = None,
+    time_unit: str = "s",
+) -> torch.Tensor:
     """``(T, 4)`` the pelvis sensor's rotation relative to rest on the frame times (Eq. 5; the
     calibration's ``q_rest`` or the identity); ``quat_order``, ``imu_map`` as in
     :func:`fuse_capture`."""
@@ -661,14 +825,15 @@ def pelvis_rotations(imu_csv: Any, calibration: Any, sensor: str, times: torch.T
         raise ValueError("pelvis_imu needs imu_csv and calibration")
     stream = read_imu_stream(imu_csv, quat_order, imu_map, time_unit)
     if sensor not in stream.bones:
-        raise ValueError(f"{imu_csv}: no columns for the pelvis sensor {sensor!r}; it has "
-                         f"{list(stream.bones)}")
+        raise ValueError(
+            f"{imu_csv}: no columns for the pelvis sensor {sensor!r}; it has {list(stream.bones)}"
+        )
     try:
         cal = read_imu_calibration(calibration).select([sensor])
     except ValueError as e:
         raise ValueError(f"{calibration}: {e}") from None
     k = stream.bones.index(sensor)
-    q = resample_orientations(stream.times, stream.quaternions[:, k: k + 1], times)
+    q = resample_orientations(stream.times, stream.quaternions[:, k : k + 1], times)
     q_rest = cal.q_rest if cal.q_rest is not None else torch.tensor([[0.0, 0.0, 0.0, 1.0]])
     return relative_to_rest(calibrate(q, cal.q_ref.to(q), cal.q_bone.to(q)), q_rest.to(q))[:, 0]
 
@@ -682,30 +847,60 @@ def _imu_names(imus: Sequence[str] | str | None) -> list[str] | None:
     return None if imus is None else list(imus)
 
 
-def _limb_imu_rotations(imu_csv: Any, calibration: Any, skel: Skeleton, rest: torch.Tensor,
-                        times: torch.Tensor, imus: Sequence[str] | None, pelvis_imu: str | None,
-                        quat_order: str = "xyzw", imu_map: Any = None, time_unit: str = "s"):
+def _limb_imu_rotations(
+    imu_csv: Any,
+    calibration: Any,
+    skel: Skeleton,
+    rest: torch.Tensor,
+    times: torch.Tensor,
+    imus: Sequence[str] | None,
+    pelvis_imu: str | None,
+    quat_order: str = "xyzw",
+    imu_map: Any = None,
+    time_unit: str = "s",
+):
     """:func:`imu_rotations_on_frames` of the bone sensors: with a pelvis sensor, the CSV's
     other sensors by default (possibly none: ``(T, 0, 4)``); ``imus`` may name an IMU set
     (:data:`fusepose.imu.IMU_SETS`, e.g. ``"limbs8"``)."""
     imus = _imu_names(imus)
     if pelvis_imu is not None and imus is None:
-        imus = [b for b in read_imu_stream(imu_csv, quat_order, imu_map, time_unit).bones
-                if b != pelvis_imu]
+        imus = [
+            b
+            for b in read_imu_stream(imu_csv, quat_order, imu_map, time_unit).bones
+            if b != pelvis_imu
+        ]
     if imus is not None and len(imus) == 0:
         return torch.zeros(len(times), 0, 4, dtype=torch.float64), (), ()
-    return imu_rotations_on_frames(imu_csv, calibration, skel, rest, times, imus,
-                                   quat_order=quat_order, imu_map=imu_map, time_unit=time_unit)
+    return imu_rotations_on_frames(
+        imu_csv,
+        calibration,
+        skel,
+        rest,
+        times,
+        imus,
+        quat_order=quat_order,
+        imu_map=imu_map,
+        time_unit=time_unit,
+    )
 
 
 def pelvis_joints(skeleton: Skeleton) -> tuple[int, ...]:
     """The joints whose bones are the pelvis: the root's children named like a hip."""
-    return tuple(j for j, p in enumerate(skeleton.parents)
-                 if p == skeleton.root and "hip" in skeleton.names[j].lower())
+    return tuple(
+        j
+        for j, p in enumerate(skeleton.parents)
+        if p == skeleton.root and "hip" in skeleton.names[j].lower()
+    )
 
 
-def _with_pelvis(G: torch.Tensor, bones: tuple[str, ...], joints: tuple[int, ...],
-                 pelvis: torch.Tensor, sensor: str, skel: Skeleton):
+def _with_pelvis(
+    G: torch.Tensor,
+    bones: tuple[str, ...],
+    joints: tuple[int, ...],
+    pelvis: torch.Tensor,
+    sensor: str,
+    skel: Skeleton,
+):
     """The pelvis rotation added as the IMU of each hip bone (not already instrumented)."""
     extra = [j for j in pelvis_joints(skel) if j not in joints]
     if not extra:
@@ -724,8 +919,9 @@ def _fitted(vis: torch.Tensor, rest: torch.Tensor, skel: Skeleton, fit: str) -> 
     raise ValueError(f"fit must be 'ik' or 'lsq', got {fit!r}")
 
 
-def _kinematic_pass(result: CaptureResult, fps: float, filter: str, cutoff: float, space: str,
-                    max_gap: int) -> None:
+def _kinematic_pass(
+    result: CaptureResult, fps: float, filter: str, cutoff: float, space: str, max_gap: int
+) -> None:
     """Short gaps filled and the temporal filter, both in kinematic space (bone lengths kept)."""
     skel, rest = result.skeleton, result.rest_pose
     before = result.fused
@@ -747,27 +943,40 @@ def _kinematic_pass(result: CaptureResult, fps: float, filter: str, cutoff: floa
     result.root_positions, result.local_rotations = root, L
 
 
-def _quality_report(result: CaptureResult, fit: str, filter: str, cutoff: float, max_gap: int,
-                    checks_done: dict[str, Any]) -> dict[str, Any]:
+def _quality_report(
+    result: CaptureResult,
+    fit: str,
+    filter: str,
+    cutoff: float,
+    max_gap: int,
+    checks_done: dict[str, Any],
+) -> dict[str, Any]:
     """The kinematic pass's figures: filter, jitter before/after, frames recovered and filled."""
     out: dict[str, Any] = dict(checks_done)
-    out.update({"fit": fit, "filter": filter,
-                "cutoff_hz": cutoff if filter != "none" else None,
-                "max_gap_frames": max_gap,
-                "jitter_triangulated_mm": jitter(result.triangulated),
-                "jitter_fused_mm": jitter(result.fused)})
+    out.update(
+        {
+            "fit": fit,
+            "filter": filter,
+            "cutoff_hz": cutoff if filter != "none" else None,
+            "max_gap_frames": max_gap,
+            "jitter_triangulated_mm": jitter(result.triangulated),
+            "jitter_fused_mm": jitter(result.fused),
+        }
+    )
     if result.root_recovered is not None:
         out["root_recovered_frames"] = result.root_recovered.nonzero()[:, 0].tolist()
     if result.filled is not None:
         out["filled_joints"] = int(result.filled.sum())
         out["filled_frames"] = result.filled.any(-1).nonzero()[:, 0].tolist()
-    out["output_complete_fraction"] = float(torch.isfinite(result.fused).all(-1).all(-1)
-                                            .float().mean())
+    out["output_complete_fraction"] = float(
+        torch.isfinite(result.fused).all(-1).all(-1).float().mean()
+    )
     return out
 
 
-def _report_imu(diagnostics: dict[str, Any], imu_times: torch.Tensor,
-                frame_times: torch.Tensor) -> None:
+def _report_imu(
+    diagnostics: dict[str, Any], imu_times: torch.Tensor, frame_times: torch.Tensor
+) -> None:
     """IMU time overlap into the diagnostics, and the warnings of
     :func:`fusepose.capture.checks.imu_warnings`."""
     overlap = time_overlap(imu_times, frame_times)

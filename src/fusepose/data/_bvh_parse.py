@@ -126,8 +126,12 @@ def parse_hierarchy(lines: list[str], stop: int, path: str) -> list[Joint]:
 
 
 def parse_motion(
-    lines: Iterable[str], first_line: int, n_channels: int, path: str,
-    max_bytes: int | None = None, chunk: int = 4096,
+    lines: Iterable[str],
+    first_line: int,
+    n_channels: int,
+    path: str,
+    max_bytes: int | None = None,
+    chunk: int = 4096,
 ) -> tuple[np.ndarray, str, np.ndarray]:
     """Frames ``(T, C)`` float64, the frame time as written and the frames' line numbers
     ``(T,)``, streaming the lines after ``MOTION`` (``first_line`` is the 1-based number of the
@@ -160,11 +164,16 @@ def parse_motion(
         if not (0 < frame_time < math.inf and math.isfinite(1.0 / frame_time)):
             raise ValueError
     except (ValueError, OverflowError):
-        raise BvhFormatError(path, header["Frame Time"][1],
-                             "Frame Time must be positive (a finite frame rate)") from None
+        raise BvhFormatError(
+            path, header["Frame Time"][1], "Frame Time must be positive (a finite frame rate)"
+        ) from None
     if max_bytes is not None and n_frames > max_bytes // max(2 * n_channels, 1) + 1:
-        raise BvhFormatError(path, frames_line, f"Frames: {n_frames} but the file can hold at "
-                             f"most {max_bytes // max(2 * n_channels, 1) + 1} frame lines")
+        raise BvhFormatError(
+            path,
+            frames_line,
+            f"Frames: {n_frames} but the file can hold at "
+            f"most {max_bytes // max(2 * n_channels, 1) + 1} frame lines",
+        )
     data = np.empty((n_frames, n_channels), dtype=np.float64)
     line_of = np.empty(n_frames, dtype=np.int64)
     count, block, extra, first_extra = 0, [], 0, 0
@@ -180,15 +189,22 @@ def parse_motion(
     if block:
         count = _fill(data, line_of, count, block, n_channels, path)
     if extra:
-        raise BvhFormatError(path, first_extra, f"Frames: {n_frames} but {n_frames + extra} "
-                             "frame lines")
+        raise BvhFormatError(
+            path, first_extra, f"Frames: {n_frames} but {n_frames + extra} frame lines"
+        )
     if count != n_frames:
         raise BvhFormatError(path, last, f"Frames: {n_frames} but {count} frame lines")
     return data, header["Frame Time"][0], line_of
 
 
-def _fill(data: np.ndarray, line_of: np.ndarray, start: int, block: list[tuple[int, str]],
-          n_channels: int, path: str) -> int:
+def _fill(
+    data: np.ndarray,
+    line_of: np.ndarray,
+    start: int,
+    block: list[tuple[int, str]],
+    n_channels: int,
+    path: str,
+) -> int:
     """Convert ``block`` (line number, text) into ``data[start:]`` (their line numbers into
     ``line_of``); returns the new count."""
     rows = [t.split() for _, t in block]
@@ -208,6 +224,6 @@ def _fill(data: np.ndarray, line_of: np.ndarray, start: int, block: list[tuple[i
     bad = np.flatnonzero(~np.isfinite(values).all(axis=1))
     if bad.size:
         raise BvhFormatError(path, block[bad[0]][0], "non-finite value (nan or inf)")
-    data[start: start + len(block)] = values.reshape(len(block), n_channels)
-    line_of[start: start + len(block)] = [n for n, _ in block]
+    data[start : start + len(block)] = values.reshape(len(block), n_channels)
+    line_of[start : start + len(block)] = [n for n, _ in block]
     return start + len(block)

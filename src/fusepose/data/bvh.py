@@ -69,7 +69,8 @@ TYPICAL_HEIGHT_MM = 1700.0
 # Standard capture rates, NTSC variants included; a frame time printed to d decimals that rounds
 # to one of these is read as that rate (``.0083333`` -> 120, ``0.008342`` -> 120000 / 1001).
 _RATES = tuple(
-    r for base in (24, 25, 30, 48, 50, 60, 100, 120, 200, 240, 250, 480, 500, 1000)
+    r
+    for base in (24, 25, 30, 48, 50, 60, 100, 120, 200, 240, 250, 480, 500, 1000)
     for r in (float(base), base * 1000.0 / 1001.0)
 )
 _AXES = {"x": 0, "y": 1, "z": 2}
@@ -313,13 +314,15 @@ def _read_file(path: str) -> tuple[list[Joint], np.ndarray, str, np.ndarray]:
         joints = parse_hierarchy(head, len(head) - 1, path)
         n_channels = sum(len(j.channels) for j in joints)
         lines = (t.rstrip("\n") for t in fh)
-        data, frame_time, line_of = parse_motion(lines, len(head) + 1, n_channels, path,
-                                                 max_bytes=max(size - read, 0))
+        data, frame_time, line_of = parse_motion(
+            lines, len(head) + 1, n_channels, path, max_bytes=max(size - read, 0)
+        )
     return joints, data, frame_time, line_of
 
 
-def _forward(joints: list[Joint], frames: torch.Tensor, w: torch.Tensor,
-             scale: float) -> tuple[torch.Tensor, torch.Tensor]:
+def _forward(
+    joints: list[Joint], frames: torch.Tensor, w: torch.Tensor, scale: float
+) -> tuple[torch.Tensor, torch.Tensor]:
     """The file's forward kinematics of ``frames (T, C)``: positions ``(T, J, 3)`` mm and global
     rotations ``(T, J, 4)``, in the world frame ``w``."""
     local = _local_rotations(joints, frames)
@@ -387,21 +390,25 @@ def read_bvh(
         offsets_mm = torch.from_numpy(offsets * scale).to(dtype)
     huge = (~torch.isfinite(offsets_mm).all(-1)).nonzero()
     if len(huge):
-        raise BvhFormatError(path, joints[int(huge[0, 0])].line, "OFFSET too large: it "
-                             "overflows once in millimetres")
+        raise BvhFormatError(
+            path, joints[int(huge[0, 0])].line, "OFFSET too large: it overflows once in millimetres"
+        )
     w = rotmat_to_quat(torch.from_numpy(world))
     T, J = data.shape[0], len(joints)
     positions = torch.empty(T, J, 3, dtype=dtype)
     rotations = torch.empty(T, J, 4, dtype=dtype)
     for start in range(0, T, FRAME_CHUNK):  # float64 kinematics a chunk at a time
-        frames = torch.from_numpy(data[start: start + FRAME_CHUNK])
+        frames = torch.from_numpy(data[start : start + FRAME_CHUNK])
         pos, glob = _forward(joints, frames, w, scale)
         bad = (~torch.isfinite(pos.to(dtype)).all(-1).all(-1)).nonzero()
         if len(bad):  # finite values whose kinematics overflow (1e308 in a position channel)
-            raise BvhFormatError(path, int(line_of[start + int(bad[0, 0])]),
-                                 "values too large: the joint positions overflow")
-        positions[start: start + FRAME_CHUNK] = pos.to(dtype)
-        rotations[start: start + FRAME_CHUNK] = quat_canonical(glob).to(dtype)
+            raise BvhFormatError(
+                path,
+                int(line_of[start + int(bad[0, 0])]),
+                "values too large: the joint positions overflow",
+            )
+        positions[start : start + FRAME_CHUNK] = pos.to(dtype)
+        rotations[start : start + FRAME_CHUNK] = quat_canonical(glob).to(dtype)
     del data
     return BvhMotion(
         path=path,

@@ -66,78 +66,138 @@ _MB_LIMBS = ("UpLeg", "Leg", "Foot", "Arm", "ForeArm", "Hand")
 #: so that every CMU trunk and shoulder bone is one rigid source segment.
 RIG_MAPS: dict[str, dict[str, Source]] = {
     "cmu_motionbuilder": {
-        "pelvis": "Hips", "spine": "Spine", "thorax": "Neck",
-        "nose": ("Head", "Head_end"), "headtop": "Head_end",
-        **{f"{s}{p}": f"{side}{n}" for s, side in (("l", "Left"), ("r", "Right"))
-           for p, n in zip(_LIMBS, _MB_LIMBS, strict=True)},
+        "pelvis": "Hips",
+        "spine": "Spine",
+        "thorax": "Neck",
+        "nose": ("Head", "Head_end"),
+        "headtop": "Head_end",
+        **{
+            f"{s}{p}": f"{side}{n}"
+            for s, side in (("l", "Left"), ("r", "Right"))
+            for p, n in zip(_LIMBS, _MB_LIMBS, strict=True)
+        },
     },
     "cmu_3dsmax": {
-        "pelvis": "Hips", "spine": "Chest", "thorax": "lowerneck",
-        "nose": ("Head", "Head_end"), "headtop": "Head_end",
-        **{f"{s}{p}": f"{side}{n}" for s, side in (("l", "Left"), ("r", "Right"))
-           for p, n in zip(_LIMBS, ("Hip", "Knee", "Ankle", "Shoulder", "Elbow", "Wrist"),
-                           strict=True)},
+        "pelvis": "Hips",
+        "spine": "Chest",
+        "thorax": "lowerneck",
+        "nose": ("Head", "Head_end"),
+        "headtop": "Head_end",
+        **{
+            f"{s}{p}": f"{side}{n}"
+            for s, side in (("l", "Left"), ("r", "Right"))
+            for p, n in zip(
+                _LIMBS, ("Hip", "Knee", "Ankle", "Shoulder", "Elbow", "Wrist"), strict=True
+            )
+        },
     },
     "fair": {
-        "pelvis": "Hips", "spine": "Spine2", "thorax": "Neck",
-        "nose": ("Head", "Head_end"), "headtop": "Head_end",
-        **{f"{s}{p}": f"{side}{n}" for s, side in (("l", "Left"), ("r", "Right"))
-           for p, n in zip(_LIMBS, _MB_LIMBS, strict=True)},
+        "pelvis": "Hips",
+        "spine": "Spine2",
+        "thorax": "Neck",
+        "nose": ("Head", "Head_end"),
+        "headtop": "Head_end",
+        **{
+            f"{s}{p}": f"{side}{n}"
+            for s, side in (("l", "Left"), ("r", "Right"))
+            for p, n in zip(_LIMBS, _MB_LIMBS, strict=True)
+        },
     },
     "xsens_mvn": {
-        "pelvis": "Pelvis", "spine": "T12", "thorax": "Neck",
-        "nose": ("Head", "Head_end"), "headtop": "Head_end",
-        **{f"{s}{p}": f"{side}{n}" for s, side in (("l", "Left"), ("r", "Right"))
-           for p, n in zip(_LIMBS, ("UpperLeg", "LowerLeg", "Foot", "UpperArm", "ForeArm", "Hand"),
-                           strict=True)},
+        "pelvis": "Pelvis",
+        "spine": "T12",
+        "thorax": "Neck",
+        "nose": ("Head", "Head_end"),
+        "headtop": "Head_end",
+        **{
+            f"{s}{p}": f"{side}{n}"
+            for s, side in (("l", "Left"), ("r", "Right"))
+            for p, n in zip(
+                _LIMBS, ("UpperLeg", "LowerLeg", "Foot", "UpperArm", "ForeArm", "Hand"), strict=True
+            )
+        },
     },
 }
 
 
 def _sided(names: tuple[str, ...], sides: tuple[str, str], pattern: str) -> dict[str, str]:
     """Limb points from a pattern with ``{s}`` for the side marker, ``names`` in _LIMBS' order."""
-    return {f"{s}{p}": pattern.format(s=side, n=n) for s, side in zip("lr", sides, strict=True)
-            for p, n in zip(_LIMBS, names, strict=True)}
+    return {
+        f"{s}{p}": pattern.format(s=side, n=n)
+        for s, side in zip("lr", sides, strict=True)
+        for p, n in zip(_LIMBS, names, strict=True)
+    }
 
 
 _HEAD = {"nose": ("Head", "Head_end"), "headtop": "Head_end"}
-RIG_MAPS.update({
-    "mixamo": {  # names as exported, less their "mixamorig:" (or other) namespace
-        "pelvis": "Hips", "spine": "Spine1", "thorax": "Neck",
-        "nose": ("Head", "HeadTop_End"), "headtop": "HeadTop_End",
-        **_sided(_MB_LIMBS, ("Left", "Right"), "{s}{n}"),
-    },
-    "daz_secondlife": {
-        "pelvis": "hip", "spine": "abdomen", "thorax": "neck",
-        "nose": ("head", "head_end"), "headtop": "head_end",
-        **_sided(("Thigh", "Shin", "Foot", "Shldr", "ForeArm", "Hand"), ("l", "r"), "{s}{n}"),
-    },
-    "daz_genesis": {
-        "pelvis": "hip", "spine": "abdomenUpper", "thorax": "neckLower",
-        "nose": ("head", "head_end"), "headtop": "head_end",
-        **_sided(("ThighBend", "Shin", "Foot", "ShldrBend", "ForearmBend", "Hand"), ("l", "r"),
-                 "{s}{n}"),
-    },
-    "unreal_mannequin": {
-        "pelvis": "pelvis", "spine": "spine_02", "thorax": "neck_01",
-        "nose": ("head", "head_end"), "headtop": "head_end",
-        **_sided(("thigh", "calf", "foot", "upperarm", "lowerarm", "hand"), ("l", "r"), "{n}_{s}"),
-    },
-    "rokoko": {
-        "pelvis": "Hips", "spine": "Spine2", "thorax": "Neck", **_HEAD,
-        **_sided(("Thigh", "Shin", "Foot", "Arm", "ForeArm", "Hand"), ("Left", "Right"), "{s}{n}"),
-    },
-    "perception_neuron": {
-        "pelvis": "Hips", "spine": "Spine1", "thorax": "Neck", **_HEAD,
-        **_sided(_MB_LIMBS, ("Left", "Right"), "{s}{n}"),
-    },
-    "rigify": {  # the deform bones; a bone's BVH joint sits at its head
-        "pelvis": "DEF-spine", "spine": "DEF-spine.002", "thorax": "DEF-spine.004",
-        "nose": ("DEF-spine.006", "DEF-spine.006_end"), "headtop": "DEF-spine.006_end",
-        **_sided(("thigh", "shin", "foot", "upper_arm", "forearm", "hand"), ("L", "R"),
-                 "DEF-{n}.{s}"),
-    },
-})
+RIG_MAPS.update(
+    {
+        "mixamo": {  # names as exported, less their "mixamorig:" (or other) namespace
+            "pelvis": "Hips",
+            "spine": "Spine1",
+            "thorax": "Neck",
+            "nose": ("Head", "HeadTop_End"),
+            "headtop": "HeadTop_End",
+            **_sided(_MB_LIMBS, ("Left", "Right"), "{s}{n}"),
+        },
+        "daz_secondlife": {
+            "pelvis": "hip",
+            "spine": "abdomen",
+            "thorax": "neck",
+            "nose": ("head", "head_end"),
+            "headtop": "head_end",
+            **_sided(("Thigh", "Shin", "Foot", "Shldr", "ForeArm", "Hand"), ("l", "r"), "{s}{n}"),
+        },
+        "daz_genesis": {
+            "pelvis": "hip",
+            "spine": "abdomenUpper",
+            "thorax": "neckLower",
+            "nose": ("head", "head_end"),
+            "headtop": "head_end",
+            **_sided(
+                ("ThighBend", "Shin", "Foot", "ShldrBend", "ForearmBend", "Hand"),
+                ("l", "r"),
+                "{s}{n}",
+            ),
+        },
+        "unreal_mannequin": {
+            "pelvis": "pelvis",
+            "spine": "spine_02",
+            "thorax": "neck_01",
+            "nose": ("head", "head_end"),
+            "headtop": "head_end",
+            **_sided(
+                ("thigh", "calf", "foot", "upperarm", "lowerarm", "hand"), ("l", "r"), "{n}_{s}"
+            ),
+        },
+        "rokoko": {
+            "pelvis": "Hips",
+            "spine": "Spine2",
+            "thorax": "Neck",
+            **_HEAD,
+            **_sided(
+                ("Thigh", "Shin", "Foot", "Arm", "ForeArm", "Hand"), ("Left", "Right"), "{s}{n}"
+            ),
+        },
+        "perception_neuron": {
+            "pelvis": "Hips",
+            "spine": "Spine1",
+            "thorax": "Neck",
+            **_HEAD,
+            **_sided(_MB_LIMBS, ("Left", "Right"), "{s}{n}"),
+        },
+        "rigify": {  # the deform bones; a bone's BVH joint sits at its head
+            "pelvis": "DEF-spine",
+            "spine": "DEF-spine.002",
+            "thorax": "DEF-spine.004",
+            "nose": ("DEF-spine.006", "DEF-spine.006_end"),
+            "headtop": "DEF-spine.006_end",
+            **_sided(
+                ("thigh", "shin", "foot", "upper_arm", "forearm", "hand"), ("L", "R"), "DEF-{n}.{s}"
+            ),
+        },
+    }
+)
 
 #: Joints that tell the built-in rigs apart, beyond those their maps use (the cgspeed
 #: MotionBuilder conversion and the FAIR rig share every mapped name).
@@ -152,14 +212,23 @@ RIG_SIGNATURES: dict[str, tuple[str, ...]] = {
 #: Preset joint -> semantic point of :data:`RIG_MAPS`.
 PRESET_POINTS: dict[str, dict[str, str]] = {
     "totalcapture16": {
-        "root": "pelvis", "belly": "spine", "neck": "thorax", "nose": "nose",
+        "root": "pelvis",
+        "belly": "spine",
+        "neck": "thorax",
+        "nose": "nose",
         **{f"{s}{p}": f"{s}{p}" for s in "lr" for p in _LIMBS},
     },
     "human36m17": {
-        "Pelvis": "pelvis", "Spine": "spine", "Thorax": "thorax", "Neck/Nose": "nose",
+        "Pelvis": "pelvis",
+        "Spine": "spine",
+        "Thorax": "thorax",
+        "Neck/Nose": "nose",
         "Head": "headtop",
-        **{f"{s.upper()}{n}": f"{s}{p}" for s in "lr"
-           for p, n in zip(_LIMBS, ("Hip", "Knee", "Ank", "Sho", "Elb", "Wri"), strict=True)},
+        **{
+            f"{s.upper()}{n}": f"{s}{p}"
+            for s in "lr"
+            for p, n in zip(_LIMBS, ("Hip", "Knee", "Ank", "Sho", "Elb", "Wri"), strict=True)
+        },
     },
 }
 
@@ -188,7 +257,8 @@ def detect_rig(names: tuple[str, ...] | list[str]) -> str:
     joints (a Perception Neuron rig has every FAIR name, and hand joints besides)."""
     low = {bare_name(n) for n in names}
     found = [
-        rig for rig, points in RIG_MAPS.items()
+        rig
+        for rig, points in RIG_MAPS.items()
         if all(n.lower() in low for s in points.values() for n in _names_of(s))
         and all(n.lower() in low for n in RIG_SIGNATURES.get(rig, ()))
     ]
@@ -215,7 +285,9 @@ def resolve_sources(mapping: Mapping[str, Source], names: Sequence[str]) -> dict
     def one(n: str) -> str:
         return n if n in exact else low.get(n.lower(), bare.get(bare_name(n), n))
 
-    return {t: one(v) if isinstance(v, str) else tuple(one(x) for x in v) for t, v in mapping.items()}
+    return {
+        t: one(v) if isinstance(v, str) else tuple(one(x) for x in v) for t, v in mapping.items()
+    }
 
 
 class _Rig:

@@ -73,8 +73,14 @@ class CropSamples(TensorSamples):
         from fusepose.geometry.cameras import stack_projections
 
         batch = super().__getitems__(indices)
-        crops = render_crops(batch["pose_gt"].double(), self.skeleton, self.cameras, self.size,
-                             as_float=True, seed=int(indices[0]))
+        crops = render_crops(
+            batch["pose_gt"].double(),
+            self.skeleton,
+            self.cameras,
+            self.size,
+            as_float=True,
+            seed=int(indices[0]),
+        )
         src = stack_projections(self.cameras).to(torch.float64)  # (V, 3, 4) = K [R | t]
         K_src = torch.stack([c.K.to(torch.float64) for c in self.cameras])
         P = crops.K @ torch.linalg.inv(K_src) @ src  # crop K [R | t]

@@ -15,7 +15,9 @@ import typer
 from fusepose.engine.config import PRESETS, from_dict, load_config, override, preset
 
 
-def _resolve(preset_name: str, config: Path | None, overrides: list[str] | None, output: Path | None):
+def _resolve(
+    preset_name: str, config: Path | None, overrides: list[str] | None, output: Path | None
+):
     cfg = load_config(config) if config is not None else preset(preset_name)
     cfg = override(cfg, list(overrides or []))
     if output is not None:
@@ -69,27 +71,42 @@ def evaluate(
     ] = None,
     device: Annotated[str, typer.Option(help="auto, cpu or cuda")] = "auto",
     dataset: Annotated[
-        str | None, typer.Option(help="totalcapture or human36m: the paper's Tables I-V (DATASETS.md)")
+        str | None,
+        typer.Option(help="totalcapture or human36m: the paper's Tables I-V (DATASETS.md)"),
     ] = None,
     root: Annotated[Path | None, typer.Option(help="the dataset folder (with --dataset)")] = None,
     checkpoint_opt: Annotated[
         Path | None,
-        typer.Option("--checkpoint", help="a fusion-mode checkpoint: adds AdaDeepFuse (with --dataset)"),
+        typer.Option(
+            "--checkpoint", help="a fusion-mode checkpoint: adds AdaDeepFuse (with --dataset)"
+        ),
     ] = None,
     predictions: Annotated[
         Path | None,
         typer.Option(help="FILE.npz of baseline 3D poses: subject, sequence, frame, pose3d (mm)"),
     ] = None,
-    methods: Annotated[str, typer.Option(help="fusions: naivefuse,kinefuse,adadeepfuse")] = "naivefuse,kinefuse",
-    imu_set: Annotated[str, typer.Option(help="limbs8, upper4 or lower4 (Table IV runs all)")] = "limbs8",
+    methods: Annotated[
+        str, typer.Option(help="fusions: naivefuse,kinefuse,adadeepfuse")
+    ] = "naivefuse,kinefuse",
+    imu_set: Annotated[
+        str, typer.Option(help="limbs8, upper4 or lower4 (Table IV runs all)")
+    ] = "limbs8",
     thresholds: Annotated[
-        str, typer.Option(help="screening angles (rad) of Table II; the others use 0.25 if listed, else the first")
+        str,
+        typer.Option(
+            help="screening angles (rad) of Table II; the others use 0.25 if listed, else the first"
+        ),
     ] = "0.1,0.2,0.25,0.3,0.4,0.5",
-    stride: Annotated[int | None, typer.Option(help="evaluate every N-th test frame (default 8)")] = None,
+    stride: Annotated[
+        int | None, typer.Option(help="evaluate every N-th test frame (default 8)")
+    ] = None,
     align: Annotated[str, typer.Option(help="Total Capture stream sync: start or end")] = "start",
-    lengths: Annotated[str, typer.Option(help="bone lengths: known (the dataset's) or estimated")] = "known",
+    lengths: Annotated[
+        str, typer.Option(help="bone lengths: known (the dataset's) or estimated")
+    ] = "known",
     imu_noise: Annotated[
-        bool, typer.Option("--imu-noise", help="Human3.6M: virtual IMUs with the studio's error model")
+        bool,
+        typer.Option("--imu-noise", help="Human3.6M: virtual IMUs with the studio's error model"),
     ] = False,
     out: Annotated[Path | None, typer.Option(help="report folder (with --dataset)")] = None,
 ) -> None:
@@ -97,8 +114,21 @@ def evaluate(
     and, in fusion mode, of KineFuse), or with --dataset the paper's Tables I-V on Total Capture
     or Human3.6M from --predictions (writes metrics.json, tables.md and CSVs into --out)."""
     if dataset is not None:
-        _evaluate_dataset(dataset, root, checkpoint_opt or checkpoint, predictions, methods, imu_set,
-                          thresholds, stride, align, lengths, imu_noise, out, device)
+        _evaluate_dataset(
+            dataset,
+            root,
+            checkpoint_opt or checkpoint,
+            predictions,
+            methods,
+            imu_set,
+            thresholds,
+            stride,
+            align,
+            lengths,
+            imu_noise,
+            out,
+            device,
+        )
         return
     if checkpoint is None:
         typer.echo("error: give a checkpoint, or --dataset with --root and --predictions", err=True)
@@ -120,11 +150,26 @@ def evaluate(
     except (CheckpointError, RuntimeError, ValueError) as err:
         typer.echo(f"error: {err}", err=True)
         raise typer.Exit(code=2) from None
-    typer.echo(json.dumps({"checkpoint": str(checkpoint), "step": state["step"], **metrics}, indent=2))
+    typer.echo(
+        json.dumps({"checkpoint": str(checkpoint), "step": state["step"], **metrics}, indent=2)
+    )
 
 
-def _evaluate_dataset(dataset, root, checkpoint, predictions, methods, imu_set, thresholds, stride,
-                      align, lengths, imu_noise, out, device) -> None:
+def _evaluate_dataset(
+    dataset,
+    root,
+    checkpoint,
+    predictions,
+    methods,
+    imu_set,
+    thresholds,
+    stride,
+    align,
+    lengths,
+    imu_noise,
+    out,
+    device,
+) -> None:
     from fusepose.engine.benchmark_cli import DatasetEvalOptions, run_dataset_eval
     from fusepose.engine.checkpoint import CheckpointError
 
@@ -132,9 +177,19 @@ def _evaluate_dataset(dataset, root, checkpoint, predictions, methods, imu_set, 
         typer.echo("error: --dataset needs --root DIR and --out DIR", err=True)
         raise typer.Exit(code=2)
     opt = DatasetEvalOptions(
-        dataset=dataset, root=root, out=out, checkpoint=checkpoint, predictions=predictions,
-        methods=methods, imu_set=imu_set, thresholds=thresholds, stride=stride, align=align,
-        lengths=lengths, imu_noise=imu_noise, device=device,
+        dataset=dataset,
+        root=root,
+        out=out,
+        checkpoint=checkpoint,
+        predictions=predictions,
+        methods=methods,
+        imu_set=imu_set,
+        thresholds=thresholds,
+        stride=stride,
+        align=align,
+        lengths=lengths,
+        imu_noise=imu_noise,
+        device=device,
     )
     try:
         run_dataset_eval(opt)
@@ -147,8 +202,12 @@ def prepare(
     dataset: Annotated[str, typer.Argument(help="totalcapture or human36m")],
     root: Annotated[Path, typer.Option(help="the dataset folder")],
     out: Annotated[Path, typer.Option(help="the cache folder (resumable)")],
-    stride: Annotated[int, typer.Option(help="keep every N-th frame of the training sequences")] = 1,
-    crops: Annotated[bool, typer.Option(help="also cut the image crops (needs the videos/images)")] = False,
+    stride: Annotated[
+        int, typer.Option(help="keep every N-th frame of the training sequences")
+    ] = 1,
+    crops: Annotated[
+        bool, typer.Option(help="also cut the image crops (needs the videos/images)")
+    ] = False,
     image_size: Annotated[int, typer.Option(help="crop side in pixels")] = 256,
     split: Annotated[str, typer.Option(help="train, test or all (the protocol's splits)")] = "all",
     align: Annotated[str, typer.Option(help="Total Capture stream sync: start or end")] = "start",
@@ -159,8 +218,16 @@ def prepare(
 
     try:
         splits = ("train", "test") if split == "all" else (split,)
-        prepare_dataset(dataset, root, out, stride=stride, crops=crops, image_size=image_size,
-                        splits=splits, align=align)
+        prepare_dataset(
+            dataset,
+            root,
+            out,
+            stride=stride,
+            crops=crops,
+            image_size=image_size,
+            splits=splits,
+            align=align,
+        )
     except (FileNotFoundError, ValueError, RuntimeError) as err:
         typer.echo(f"error: {err}", err=True)
         raise typer.Exit(code=2) from None
@@ -169,4 +236,6 @@ def prepare(
 def presets() -> None:
     """List the training presets."""
     for name, cfg in PRESETS.items():
-        typer.echo(f"{name:14s} mode={cfg.mode:8s} source={cfg.data.source:13s} steps={cfg.optim.steps}")
+        typer.echo(
+            f"{name:14s} mode={cfg.mode:8s} source={cfg.data.source:13s} steps={cfg.optim.steps}"
+        )

@@ -111,38 +111,59 @@ class TrainConfig:
 
 def _presets() -> dict[str, TrainConfig]:
     quick = TrainConfig(
-        name="studio-quick", mode="fusion", output_dir="runs/studio-quick",
+        name="studio-quick",
+        mode="fusion",
+        output_dir="runs/studio-quick",
         data=DataConfig(source="studio", num_train=4000, num_test=1000),
         optim=OptimConfig(steps=400, batch_size=128, lr=2e-3),
         checkpoint_every=100,
     )
     studio = TrainConfig(
-        name="studio", mode="end2end", output_dir="runs/studio",
+        name="studio",
+        mode="end2end",
+        output_dir="runs/studio",
         data=DataConfig(source="studio", num_train=20000, num_test=2000, image_size=128),
         model=ModelConfig(depth=50),
         optim=OptimConfig(steps=20000, batch_size=8, lr=1e-4),
         checkpoint_every=1000,
     )
     tc = TrainConfig(
-        name="totalcapture", mode="end2end", output_dir="runs/totalcapture",
+        name="totalcapture",
+        mode="end2end",
+        output_dir="runs/totalcapture",
         data=DataConfig(source="totalcapture", skeleton="totalcapture16", image_size=320),
         model=ModelConfig(depth=152),
         optim=OptimConfig(steps=100000, batch_size=4, lr=1e-4),
         checkpoint_every=2000,
     )
     h36m = TrainConfig(
-        name="human36m", mode="end2end", output_dir="runs/human36m",
+        name="human36m",
+        mode="end2end",
+        output_dir="runs/human36m",
         data=DataConfig(source="human36m", skeleton="human36m17", image_size=384),
         model=ModelConfig(depth=152),
         optim=OptimConfig(steps=100000, batch_size=4, lr=1e-4),
         checkpoint_every=2000,
     )
     pretrain = TrainConfig(
-        name="adafuse-pretrain", mode="fusion", output_dir="runs/adafuse-pretrain", seed=0,
-        data=DataConfig(source="studio", num_train=20000, corpus_seeds=8, val_seeds=2,
-                        augment=True, seed=0, corpus_cache="runs/adafuse-corpus.pt"),
+        name="adafuse-pretrain",
+        mode="fusion",
+        output_dir="runs/adafuse-pretrain",
+        seed=0,
+        data=DataConfig(
+            source="studio",
+            num_train=20000,
+            corpus_seeds=8,
+            val_seeds=2,
+            augment=True,
+            seed=0,
+            corpus_cache="runs/adafuse-corpus.pt",
+        ),
         optim=OptimConfig(steps=4000, batch_size=256, lr=2e-3, warmup_steps=100),
-        eval_every=500, patience=3, checkpoint_every=1000, progress=True,
+        eval_every=500,
+        patience=3,
+        checkpoint_every=1000,
+        progress=True,
     )
     return {c.name: c for c in (quick, studio, tc, h36m, pretrain)}
 
@@ -170,7 +191,9 @@ def _convert(text: str, current: Any, name: str) -> Any:
             try:
                 return convert(text)
             except ValueError:
-                raise ValueError(f"--set {name}={text}: {name} expects {what}, got {text!r}") from None
+                raise ValueError(
+                    f"--set {name}={text}: {name} expects {what}, got {text!r}"
+                ) from None
     return text
 
 
@@ -184,8 +207,9 @@ def override(config: TrainConfig, assignments: list[str]) -> TrainConfig:
         if len(parts) == 1:
             names = {f.name for f in fields(config)}
             if parts[0] not in names:
-                raise ValueError(f"--set {item}: unknown config field {parts[0]!r}; fields: "
-                             f"{sorted(names)}")
+                raise ValueError(
+                    f"--set {item}: unknown config field {parts[0]!r}; fields: {sorted(names)}"
+                )
             config = replace(config, **{parts[0]: _convert(value, getattr(config, parts[0]), key)})
             continue
         if len(parts) != 2 or parts[0] not in ("data", "model", "optim"):

@@ -36,14 +36,17 @@ from fusepose.skeleton import Skeleton
 CORPUS_SEED = 100_000
 
 
-def studio_samples(studio, split: str, lengths: str = "estimated", finite_only: bool = False) -> dict[str, torch.Tensor]:
+def studio_samples(
+    studio, split: str, lengths: str = "estimated", finite_only: bool = False
+) -> dict[str, torch.Tensor]:
     """Stack the frames of ``split`` (float32): ``pose_vis``, ``imu_rotations``, ``imu_valid``,
     ``pose_gt``, ``rest_pose`` (each ``(N, ...)``). ``finite_only`` drops frames whose vision
     pose or ground truth has a NaN (training)."""
     from fusepose.evaluation.studio import subject_rest_poses
 
-    parts: dict[str, list[torch.Tensor]] = {k: [] for k in
-                                            ("pose_vis", "imu_rotations", "imu_valid", "pose_gt", "rest_pose")}
+    parts: dict[str, list[torch.Tensor]] = {
+        k: [] for k in ("pose_vis", "imu_rotations", "imu_valid", "pose_gt", "rest_pose")
+    }
     rests = subject_rest_poses(studio, lengths)
     for seq in studio.split(split):
         T = seq.vision.shape[0]
@@ -56,7 +59,9 @@ def studio_samples(studio, split: str, lengths: str = "estimated", finite_only: 
         raise ValueError(f"the studio has no {split!r} performances")
     out = {k: torch.cat(v).float() if k != "imu_valid" else torch.cat(v) for k, v in parts.items()}
     if finite_only:
-        keep = torch.isfinite(out["pose_vis"]).all((-1, -2)) & torch.isfinite(out["pose_gt"]).all((-1, -2))
+        keep = torch.isfinite(out["pose_vis"]).all((-1, -2)) & torch.isfinite(out["pose_gt"]).all(
+            (-1, -2)
+        )
         out = {k: v[keep] for k, v in out.items()}
     return out
 
@@ -117,7 +122,10 @@ class AugmentedSamples(TensorSamples):
     resumed run sees the same batches."""
 
     def __init__(
-        self, tensors: dict[str, torch.Tensor], skeleton: Skeleton, imu_joints: Sequence[int],
+        self,
+        tensors: dict[str, torch.Tensor],
+        skeleton: Skeleton,
+        imu_joints: Sequence[int],
         seed: int = 0,
     ) -> None:
         super().__init__(tensors)
@@ -130,8 +138,10 @@ class AugmentedSamples(TensorSamples):
         mirror = torch.rand(n, generator=g) < 0.5
         if mirror.any():
             flipped = mirror_samples(batch, self.skeleton, self.imu_joints)
-            batch = {k: torch.where(mirror.view(-1, *[1] * (v.ndim - 1)), flipped[k], v)
-                     for k, v in batch.items()}
+            batch = {
+                k: torch.where(mirror.view(-1, *[1] * (v.ndim - 1)), flipped[k], v)
+                for k, v in batch.items()
+            }
         yaw = torch.rand(n, generator=g) * (2 * math.pi)
         shift = torch.zeros(n, 3)
         shift[:, :2] = (torch.rand(n, 2, generator=g) - 0.5) * 4000.0
@@ -157,8 +167,11 @@ def _clip_paths(spec: str) -> list[Path]:
 
 def whole_clip_samples(studio, lengths: str = "estimated") -> dict[str, torch.Tensor]:
     """Every filmed frame of a studio (both splits) as sample tensors (training material)."""
-    parts = [studio_samples(studio, split, lengths, finite_only=True)
-             for split in ("train", "test") if studio.split(split)]
+    parts = [
+        studio_samples(studio, split, lengths, finite_only=True)
+        for split in ("train", "test")
+        if studio.split(split)
+    ]
     return {k: torch.cat([p[k] for p in parts]) for k in parts[0]}
 
 
@@ -230,13 +243,19 @@ def training_splits(cfg: DataConfig, mode: str, skeleton: Skeleton):
     """The engine's ``studio`` source: ``(train, test)`` datasets of the studio (quick size
     when ``data.num_train <= 4000``)."""
     if cfg.skeleton != "totalcapture16":
-        raise ValueError("the studio films the totalcapture16 skeleton; set data.skeleton=totalcapture16")
+        raise ValueError(
+            "the studio films the totalcapture16 skeleton; set data.skeleton=totalcapture16"
+        )
     if cfg.corpus_seeds > 0:
         if mode != "fusion":
             raise ValueError("data.corpus_seeds is a fusion-only corpus; set mode=fusion")
         train, val = cached_corpus_splits(cfg, lambda label: print(f"corpus: {label}", flush=True))
         joints = resolve_imu_joints(skeleton, cfg.imu_set)
-        train_set = AugmentedSamples(train, skeleton, joints, cfg.seed) if cfg.augment else TensorSamples(train)
+        train_set = (
+            AugmentedSamples(train, skeleton, joints, cfg.seed)
+            if cfg.augment
+            else TensorSamples(train)
+        )
         return train_set, (TensorSamples(val) if val is not None else None)
     studio = _build(cfg)
     train = studio_samples(studio, "train", finite_only=True)
@@ -246,8 +265,10 @@ def training_splits(cfg: DataConfig, mode: str, skeleton: Skeleton):
     cams = studio.cameras[: cfg.num_views]
     for d in (train, test):
         d.pop("pose_vis")
-    return (CropSamples(train, cams, cfg.image_size, skeleton),
-            CropSamples(test, cams, cfg.image_size, skeleton))
+    return (
+        CropSamples(train, cams, cfg.image_size, skeleton),
+        CropSamples(test, cams, cfg.image_size, skeleton),
+    )
 
 
 PAPER_EPOCHS = 15  # "we train ... for 15 epochs using Adam" (paper, Sec. IV, Total Capture)
@@ -258,7 +279,9 @@ def as_pose_fusion(model) -> Callable[[torch.Tensor, torch.Tensor, torch.Tensor]
     fusion-only AdaDeepFuse (evaluated without gradients, in float32)."""
     model = model.eval()
 
-    def fuse(pose_vis: torch.Tensor, imu_rotations: torch.Tensor, rest_pose: torch.Tensor) -> torch.Tensor:
+    def fuse(
+        pose_vis: torch.Tensor, imu_rotations: torch.Tensor, rest_pose: torch.Tensor
+    ) -> torch.Tensor:
         with torch.no_grad():
             out = model(pose_vis.float(), imu_rotations.float(), None, rest_pose.float())
         return out.pose.to(pose_vis.dtype)
@@ -274,9 +297,14 @@ def pretrained_fusion(path: str | Path | None = None):
 
 
 def train_on_studio(
-    studio, seed: int = 0, lengths: str = "estimated", progress=None,
-    config: TrainConfig | None = None, epochs: float = PAPER_EPOCHS,
-    samples: dict[str, torch.Tensor] | None = None, init_weights: str | None = None,
+    studio,
+    seed: int = 0,
+    lengths: str = "estimated",
+    progress=None,
+    config: TrainConfig | None = None,
+    epochs: float = PAPER_EPOCHS,
+    samples: dict[str, torch.Tensor] | None = None,
+    init_weights: str | None = None,
     augment: bool = False,
 ) -> Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]:
     """Train fusion-only AdaDeepFuse on ``studio``'s training split (for ``fusepose demo``).
@@ -303,22 +331,40 @@ def train_on_studio(
     """
     from fusepose.engine.trainer import run_training
 
-    tensors = samples if samples is not None else studio_samples(studio, "train", lengths, finite_only=True)
+    tensors = (
+        samples
+        if samples is not None
+        else studio_samples(studio, "train", lengths, finite_only=True)
+    )
     skeleton = studio.sequences[0].motion.skeleton
-    train = (AugmentedSamples(tensors, skeleton, studio.imu_joints, seed) if augment
-             else TensorSamples(tensors))
+    train = (
+        AugmentedSamples(tensors, skeleton, studio.imu_joints, seed)
+        if augment
+        else TensorSamples(tensors)
+    )
     if config is None:
         base = preset("studio-quick")
         steps = max(1, round(epochs * len(train) / base.optim.batch_size))
-        config = override(base, [
-            f"seed={seed}", "progress=false", "checkpoint_every=0", "device=cpu",
-            f"optim.steps={steps}", "optim.lr=2e-3",
-            f"output_dir={tempfile.mkdtemp(prefix='fusepose-adf-')}",
-        ])
+        config = override(
+            base,
+            [
+                f"seed={seed}",
+                "progress=false",
+                "checkpoint_every=0",
+                "device=cpu",
+                f"optim.steps={steps}",
+                "optim.lr=2e-3",
+                f"output_dir={tempfile.mkdtemp(prefix='fusepose-adf-')}",
+            ],
+        )
     if init_weights is not None:
         config = replace(config, model=replace(config.model, init_weights=init_weights))
     cfg = replace(config, data=replace(config.data, source="studio"))
-    task = progress.add_task("Training AdaDeepFuse", total=cfg.optim.steps, item="") if progress else None
+    task = (
+        progress.add_task("Training AdaDeepFuse", total=cfg.optim.steps, item="")
+        if progress
+        else None
+    )
 
     def on_step(step: int) -> None:
         if progress is not None:

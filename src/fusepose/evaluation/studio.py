@@ -72,24 +72,37 @@ def evaluate_studio(
         rest = rests[seq.subject]
         poses = {
             "baseline": seq.vision,
-            "naivefuse": naive_fuse(seq.vision, seq.imu_rotations, joints, rest, skeleton, threshold).pose,
-            "kinefuse": kine_fuse(seq.vision, seq.imu_rotations, joints, rest, skeleton, threshold).pose,
+            "naivefuse": naive_fuse(
+                seq.vision, seq.imu_rotations, joints, rest, skeleton, threshold
+            ).pose,
+            "kinefuse": kine_fuse(
+                seq.vision, seq.imu_rotations, joints, rest, skeleton, threshold
+            ).pose,
         }
         if adadeepfuse is not None:
             with torch.no_grad():
                 poses["adadeepfuse"] = adadeepfuse(seq.vision, seq.imu_rotations, rest)
         results.append(
             SequenceResult(
-                name=seq.name, subject=seq.subject, seen=seq.seen, fps=seq.motion.fps,
-                gt=seq.motion.positions, poses=poses, imu_rotations=seq.imu_rotations,
-                rest_pose=rest, detections=seq.detections.points, cameras=studio.cameras,
+                name=seq.name,
+                subject=seq.subject,
+                seen=seq.seen,
+                fps=seq.motion.fps,
+                gt=seq.motion.positions,
+                poses=poses,
+                imu_rotations=seq.imu_rotations,
+                rest_pose=rest,
+                detections=seq.detections.points,
+                cameras=studio.cameras,
                 part=seq.part,
             )
         )
     info = {
         "threshold_rad": threshold,
         "bone_lengths": lengths,
-        "imu_set": studio.config.imus if isinstance(studio.config.imus, str) else list(studio.config.imus),
+        "imu_set": studio.config.imus
+        if isinstance(studio.config.imus, str)
+        else list(studio.config.imus),
         "views": len(studio.cameras),
         "seed": studio.config.seed,
         "test_frames": sum(int(s.gt.shape[0]) for s in results),
@@ -119,8 +132,10 @@ def film_whole_clips(config, clips, progress: Callable[[str], None] | None = Non
         for h in range(n):
             heading = first + period * h / n
             placed = turned(clip, heading)
-            parts = (("train", placed.slice(0, None, config.clip_train_stride)),
-                     ("test", placed.slice(0, None, config.test_stride)))
+            parts = (
+                ("train", placed.slice(0, None, config.clip_train_stride)),
+                ("test", placed.slice(0, None, config.test_stride)),
+            )
             for j, (split, part) in enumerate(parts):
                 seed = config.seed * 1000 + 900 + 2 * (k * n + h) + j
                 seq = observe(part, cameras, config, seed, name, name, False, split)
@@ -161,8 +176,11 @@ def leave_one_clip_out(
         sequences.extend(fold.sequences)
         if progress:
             progress(name)
-    info = dict(fold.info, test_frames=sum(int(s.gt.shape[0]) for s in sequences),
-                protocol="leave-one-clip-out")
+    info = dict(
+        fold.info,
+        test_frames=sum(int(s.gt.shape[0]) for s in sequences),
+        protocol="leave-one-clip-out",
+    )
     return ExperimentResult(fold.skeleton, fold.imu_joints, sequences, info=info), per_clip
 
 

@@ -266,8 +266,10 @@ def _from_tables(tables: dict, lines: dict[str, int], path: Path, dtype) -> ImuC
             if (
                 not isinstance(value, list)
                 or len(value) != 4
-                or not all(isinstance(v, int | float) and not isinstance(v, bool)
-                           and math.isfinite(v) for v in value)
+                or not all(
+                    isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+                    for v in value
+                )
             ):
                 raise FormatError(f"{path}:{line}:1: {bone}.{key} must be 4 numbers [x, y, z, w]")
             norm = math.sqrt(sum(v * v for v in value))

@@ -18,14 +18,37 @@ from fusepose.io.text import read_text
 
 #: OpenPose BODY_25B keypoint order (the experimental model Pose2Sim uses).
 BODY_25B = (
-    "Nose", "LEye", "REye", "LEar", "REar", "LShoulder", "RShoulder", "LElbow", "RElbow", "LWrist",
-    "RWrist", "LHip", "RHip", "LKnee", "RKnee", "LAnkle", "RAnkle", "Neck", "Head", "LBigToe",
-    "LSmallToe", "LHeel", "RBigToe", "RSmallToe", "RHeel",
+    "Nose",
+    "LEye",
+    "REye",
+    "LEar",
+    "REar",
+    "LShoulder",
+    "RShoulder",
+    "LElbow",
+    "RElbow",
+    "LWrist",
+    "RWrist",
+    "LHip",
+    "RHip",
+    "LKnee",
+    "RKnee",
+    "LAnkle",
+    "RAnkle",
+    "Neck",
+    "Head",
+    "LBigToe",
+    "LSmallToe",
+    "LHeel",
+    "RBigToe",
+    "RSmallToe",
+    "RHeel",
 )
 
 
-def read_openpose_json(path: str | PathLike[str], key: str = "pose_keypoints_2d",
-                       dtype: torch.dtype = torch.float64) -> torch.Tensor:
+def read_openpose_json(
+    path: str | PathLike[str], key: str = "pose_keypoints_2d", dtype: torch.dtype = torch.float64
+) -> torch.Tensor:
     """``(P, K, 3)`` keypoints (x px, y px, confidence) of the ``P`` people in one OpenPose file."""
     path = Path(path)
     try:
@@ -40,11 +63,19 @@ def read_openpose_json(path: str | PathLike[str], key: str = "pose_keypoints_2d"
         values = person.get(key) if isinstance(person, dict) else None
         if not isinstance(values, list) or len(values) % 3:
             raise FormatError(f"{path}:1: person {i} '{key}' must be a list of x, y, c triples")
-        bad = next((k for k, v in enumerate(values)
-                    if isinstance(v, bool) or not isinstance(v, int | float)), None)
+        bad = next(
+            (
+                k
+                for k, v in enumerate(values)
+                if isinstance(v, bool) or not isinstance(v, int | float)
+            ),
+            None,
+        )
         if bad is not None:
-            raise FormatError(f"{path}:1: person {i} '{key}' value {bad} (keypoint {bad // 3}) "
-                              f"is {json.dumps(values[bad])}, not a number")
+            raise FormatError(
+                f"{path}:1: person {i} '{key}' value {bad} (keypoint {bad // 3}) "
+                f"is {json.dumps(values[bad])}, not a number"
+            )
         rows.append(torch.tensor(values, dtype=dtype).reshape(-1, 3))
     if not rows:
         return torch.zeros(0, 0, 3, dtype=dtype)

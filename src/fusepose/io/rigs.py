@@ -34,13 +34,23 @@ from fusepose.io.text import read_text
 from fusepose.io.toml import read_toml
 
 __all__ = [
-    "RigFormatError", "read_toml_rig", "write_toml_rig", "read_totalcapture_rig",
-    "camera_from_h36m", "cameras_from_h36m",
+    "RigFormatError",
+    "read_toml_rig",
+    "write_toml_rig",
+    "read_totalcapture_rig",
+    "camera_from_h36m",
+    "cameras_from_h36m",
 ]
 
 
-def _field(table: dict[str, Any], key: str, shape: tuple[int, ...], path: Path,
-           lines: tuple[str, dict[str, int]], lengths: Sequence[int] | None = None) -> torch.Tensor:
+def _field(
+    table: dict[str, Any],
+    key: str,
+    shape: tuple[int, ...],
+    path: Path,
+    lines: tuple[str, dict[str, int]],
+    lengths: Sequence[int] | None = None,
+) -> torch.Tensor:
     name, line_of = lines
     if key not in table:
         raise RigFormatError(f"{path}:{line_of[name]}: camera table [{name}] has no '{key}'")
@@ -67,8 +77,10 @@ def _validate(cam: Camera, path: Path, line_of: dict[str, int], names: dict[str,
     problems = camera_problems(cam)
     if problems:
         field, _, what = problems[0].partition(": ")
-        raise RigFormatError(f"{path}:{line_of[field]}: camera {cam.name!r}: '{names[field]}' "
-                             f"{what}" + ("".join(f"; {p}" for p in problems[1:])))
+        raise RigFormatError(
+            f"{path}:{line_of[field]}: camera {cam.name!r}: '{names[field]}' "
+            f"{what}" + ("".join(f"; {p}" for p in problems[1:]))
+        )
 
 
 def read_toml_rig(path: str | PathLike[str], dtype: torch.dtype = torch.float64) -> list[Camera]:
@@ -90,12 +102,15 @@ def read_toml_rig(path: str | PathLike[str], dtype: torch.dtype = torch.float64)
         rotation = _field(table, "rotation", (3,), path, at)
         if not bool(torch.isfinite(rotation).all()):  # before the Rodrigues formula hides it
             line = lines.get(f"{key}.rotation", lines[key])
-            raise RigFormatError(f"{path}:{line}: camera {name!r}: 'rotation' is not finite "
-                                 f"({rotation.tolist()})")
+            raise RigFormatError(
+                f"{path}:{line}: camera {name!r}: 'rotation' is not finite ({rotation.tolist()})"
+            )
         if not bool(torch.isfinite(size).all()) or bool((size <= 0).any()):
             line = lines.get(f"{key}.size", lines[key])
-            raise RigFormatError(f"{path}:{line}: camera {name!r}: 'size' must be two positive "
-                                 f"numbers, got {size.tolist()}")
+            raise RigFormatError(
+                f"{path}:{line}: camera {name!r}: 'size' must be two positive "
+                f"numbers, got {size.tolist()}"
+            )
         cam = Camera(
             K=_field(table, "matrix", (3, 3), path, at).to(dtype),
             R=roma.rotvec_to_rotmat(rotation).to(dtype),
@@ -104,8 +119,12 @@ def read_toml_rig(path: str | PathLike[str], dtype: torch.dtype = torch.float64)
             image_size=(int(size[0]), int(size[1])),
             name=name,
         )
-        _validate(cam, path, {f: lines.get(f"{key}.{k}", lines[key]) for f, k in _TOML_KEYS.items()},
-                  _TOML_KEYS)
+        _validate(
+            cam,
+            path,
+            {f: lines.get(f"{key}.{k}", lines[key]) for f, k in _TOML_KEYS.items()},
+            _TOML_KEYS,
+        )
         cams.append(cam)
     if not cams:
         raise RigFormatError(f"{path}:1: no camera table found")
@@ -127,23 +146,30 @@ def write_toml_rig(cameras: Sequence[Camera], path: str | PathLike[str]) -> None
         size = c.image_size or (0, 0)
         name = (cam.name or f"cam{i:02d}").replace("\\", "\\\\").replace('"', '\\"')
         out += [
-            f"[cam_{i}]", f'name = "{name}"',
+            f"[cam_{i}]",
+            f'name = "{name}"',
             f"size = [ {float(size[0])!r}, {float(size[1])!r}]",
-            f"matrix = {_fmt(c.K)}", f"distortions = {_fmt(dist)}",
+            f"matrix = {_fmt(c.K)}",
+            f"distortions = {_fmt(dist)}",
             f"rotation = {_fmt(roma.rotmat_to_rotvec(c.R))}",
-            f"translation = {_fmt(c.t / 1000.0)}", "fisheye = false", "",
+            f"translation = {_fmt(c.t / 1000.0)}",
+            "fisheye = false",
+            "",
         ]
     out += ["[metadata]", "adjusted = false", "error = 0.0", ""]
     Path(path).write_text("\n".join(out), encoding="utf-8")
 
 
-def read_totalcapture_rig(path: str | PathLike[str],
-                          dtype: torch.dtype = torch.float64) -> list[Camera]:
+def read_totalcapture_rig(
+    path: str | PathLike[str], dtype: torch.dtype = torch.float64
+) -> list[Camera]:
     """Cameras of a Total Capture ``calibration.cal`` (t converted from metres to mm)."""
     path = Path(path)
-    rows = [(n, line.split()) for n, line in
-            enumerate(read_text(path, "Total Capture calibration").splitlines(), start=1)
-            if line.strip()]
+    rows = [
+        (n, line.split())
+        for n, line in enumerate(read_text(path, "Total Capture calibration").splitlines(), start=1)
+        if line.strip()
+    ]
     pos = 0
 
     def take(count: int, what: str) -> tuple[list[float], int]:
@@ -165,7 +191,8 @@ def read_totalcapture_rig(path: str | PathLike[str],
     (ncams, order), n = take(2, "'<ncams> <dist_order>'")
     if not math.isfinite(ncams) or ncams != int(ncams) or ncams < 1 or order not in (0, 1, 2, 3):
         raise RigFormatError(
-            f"{path}:{n}: bad header: {ncams:g} cameras, distortion order {order:g}")
+            f"{path}:{n}: bad header: {ncams:g} cameras, distortion order {order:g}"
+        )
     cams = []
     for i in range(int(ncams)):
         (r0, r1, c0, c1), n_size = take(4, f"camera {i} 'min_row max_row min_col max_col'")
@@ -175,8 +202,9 @@ def read_totalcapture_rig(path: str | PathLike[str],
         R = [r for r, _ in rot_rows]
         t, n_t = take(3, f"camera {i} translation")
         if not all(math.isfinite(v) for v in (r0, r1, c0, c1)) or r1 < r0 or c1 < c0:
-            raise RigFormatError(f"{path}:{n_size}: camera 'cam{i + 1}': bad image bounds "
-                                 f"{[r0, r1, c0, c1]}")
+            raise RigFormatError(
+                f"{path}:{n_size}: camera 'cam{i + 1}': bad image bounds {[r0, r1, c0, c1]}"
+            )
         d = (dist + [0.0] * 5)[:5] if dist else []
         if len(d) == 5 and order == 3:  # three radial terms: k1, k2, k3
             d = [dist[0], dist[1], 0.0, 0.0, dist[2]]
@@ -188,8 +216,9 @@ def read_totalcapture_rig(path: str | PathLike[str],
             image_size=(int(c1 - c0 + 1), int(r1 - r0 + 1)),
             name=f"cam{i + 1}",
         )
-        bad_row = next((n for r, n in rot_rows if not all(math.isfinite(v) for v in r)),
-                       rot_rows[0][1])
+        bad_row = next(
+            (n for r, n in rot_rows if not all(math.isfinite(v) for v in r)), rot_rows[0][1]
+        )
         _validate(cam, path, {"K": n_k, "R": bad_row, "t": n_t, "dist": n_dist}, _CAL_KEYS)
         cams.append(cam)
     if pos != len(rows):
@@ -198,13 +227,15 @@ def read_totalcapture_rig(path: str | PathLike[str],
     return cams
 
 
-def camera_from_h36m(params: Mapping[str, Any] | Any, name: str = "",
-                     dtype: torch.dtype = torch.float64) -> Camera:
+def camera_from_h36m(
+    params: Mapping[str, Any] | Any, name: str = "", dtype: torch.dtype = torch.float64
+) -> Camera:
     """A :class:`Camera` from learnable-triangulation Human3.6M parameters (R, t mm, K, dist).
 
     ``params`` is anything indexable by those keys (dict, ``np.load`` result, numpy record).
     The camera is validated (:func:`~fusepose.geometry.cameras.validate_camera`).
     """
+
     def get(key: str, shape: tuple[int, ...]) -> torch.Tensor:
         try:
             value = torch.as_tensor(params[key], dtype=torch.float64)
@@ -215,12 +246,20 @@ def camera_from_h36m(params: Mapping[str, Any] | Any, name: str = "",
             raise ValueError(f"camera {name!r}: '{key}' must have shape {shape}, got {got}")
         return value.reshape(shape).to(dtype)
 
-    return validate_camera(Camera(K=get("K", (3, 3)), R=get("R", (3, 3)), t=get("t", (3,)),
-                                  dist=get("dist", (5,)), name=name))
+    return validate_camera(
+        Camera(
+            K=get("K", (3, 3)),
+            R=get("R", (3, 3)),
+            t=get("t", (3,)),
+            dist=get("dist", (5,)),
+            name=name,
+        )
+    )
 
 
-def cameras_from_h36m(params: Mapping[str, Any] | Sequence[Any],
-                      dtype: torch.dtype = torch.float64) -> list[Camera]:
+def cameras_from_h36m(
+    params: Mapping[str, Any] | Sequence[Any], dtype: torch.dtype = torch.float64
+) -> list[Camera]:
     """Cameras from a ``name -> parameters`` mapping or a sequence of parameter sets."""
     items = params.items() if isinstance(params, Mapping) else enumerate(params)
     return [camera_from_h36m(p, name=str(k), dtype=dtype) for k, p in items]

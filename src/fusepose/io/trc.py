@@ -50,10 +50,12 @@ def read_trc(path: str | PathLike[str], dtype: torch.dtype = torch.float64) -> T
         if len(cells) < 2 + 3 * n_markers:
             raise FormatError(f"{path}:{n}: expected {2 + 3 * n_markers} columns, got {len(cells)}")
         try:
-            data.append([float(c) if c.strip() else float("nan")
-                         for c in cells[: 2 + 3 * n_markers]])
+            data.append(
+                [float(c) if c.strip() else float("nan") for c in cells[: 2 + 3 * n_markers]]
+            )
         except ValueError:
             raise FormatError(f"{path}:{n}: non-numeric value") from None
     table = torch.tensor(data, dtype=dtype).reshape(-1, 2 + 3 * n_markers)
-    return TrcData(names, table[:, 0], table[:, 1], table[:, 2:].reshape(-1, n_markers, 3),
-                   units, rate)
+    return TrcData(
+        names, table[:, 0], table[:, 1], table[:, 2:].reshape(-1, n_markers, 3), units, rate
+    )

@@ -42,10 +42,15 @@ def synthetic_poses(
     root[:, 2] = heading
     rotvec[:, skeleton.root] = root + 0.1 * torch.randn(num, 3, generator=generator)
     root_pos = torch.cat(
-        [300 * torch.randn(num, 2, generator=generator), 950 + 30 * torch.randn(num, 1, generator=generator)],
+        [
+            300 * torch.randn(num, 2, generator=generator),
+            950 + 30 * torch.randn(num, 1, generator=generator),
+        ],
         dim=-1,
     )
-    pose, G = forward_kinematics(rotvec_to_quat(rotvec), rest, skeleton, root_pos, return_global=True)
+    pose, G = forward_kinematics(
+        rotvec_to_quat(rotvec), rest, skeleton, root_pos, return_global=True
+    )
     return {"pose_gt": pose, "global_rotations": G, "rest_pose": rest}
 
 
@@ -68,8 +73,12 @@ def corrupt(
     vis = pose + vision_noise_mm * torch.randn(N, J, 3, generator=generator)
     hit = torch.zeros(N, J, dtype=torch.bool)
     hit[:, joints] = torch.rand(N, len(joints), generator=generator) < occlusion
-    vis = vis + torch.where(hit[..., None], occlusion_mm * torch.randn(N, J, 3, generator=generator), 0.0)
-    noise = rotvec_to_quat(math.radians(imu_noise_deg) * torch.randn(N, len(joints), 3, generator=generator))
+    vis = vis + torch.where(
+        hit[..., None], occlusion_mm * torch.randn(N, J, 3, generator=generator), 0.0
+    )
+    noise = rotvec_to_quat(
+        math.radians(imu_noise_deg) * torch.randn(N, len(joints), 3, generator=generator)
+    )
     imu = quat_mul(poses["global_rotations"][:, joints], noise)
     valid = torch.rand(N, len(joints), generator=generator) >= imu_drop
     imu = torch.where(valid[..., None], imu, torch.nan)
