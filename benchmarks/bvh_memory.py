@@ -79,7 +79,10 @@ def rss():  # resident now (Linux), else the peak so far
 before = rss()
 m = read_bvh(sys.argv[1])
 after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-out = m.positions.numel() * m.positions.element_size() + m.rotations.numel() * m.rotations.element_size()
+out = (
+    m.positions.numel() * m.positions.element_size()
+    + m.rotations.numel() * m.rotations.element_size()
+)
 print(before, after, out, m.num_frames)
 """
 

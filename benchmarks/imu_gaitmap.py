@@ -101,7 +101,8 @@ FILTERS: dict[str, Callable] = {
 
 
 def orientation_errors(folder: Path, calib_s: float = 10.0) -> list[dict]:
-    """Per filter and foot: the errors (deg) over the frames after ``calib_s`` (module docstring)."""
+    """Per filter and foot: the errors (deg) over the frames after ``calib_s`` (module
+    docstring)."""
     imu = read_gaitmap_imu(folder / "imu_sample.csv")
     markers = read_gaitmap_markers(folder / "mocap_sample.csv")
     M = next(iter(markers.values())).shape[0]

@@ -209,7 +209,8 @@ def main() -> None:
     ours = err[:, joints].nanmean().item()
     pad = " " * (10 * len(kinds))
     print(
-        f"{'mean15':>6} {pad}{ours:8.1f} {sum(PAPER.values()) / len(PAPER):7.1f}  (paper's 15 joints)"
+        f"{'mean15':>6} {pad}{ours:8.1f} {sum(PAPER.values()) / len(PAPER):7.1f}  "
+        "(paper's 15 joints)"
     )
     print(
         f"{'all':>6} {pad}{err.nanmean().item():8.1f} {PAPER_AVERAGE:7.1f}  (paper's 'Average' row)"

@@ -109,7 +109,8 @@ def bench_end_to_end(samples: int, steps: int) -> None:
     batch = {k: v.to(device) for k, v in d.items()}
     images, P = crops["images"].to(device), crops["projections"].to(device)
     print(
-        f"\nEnd-to-end training, {torch.cuda.get_device_name()}, {samples} samples x 4 views, 320 x 320"
+        f"\nEnd-to-end training, {torch.cuda.get_device_name()}, {samples} samples x 4 views, "
+        "320 x 320"
     )
     print(f"{'backbone':10s} {'precision':>10} {'images/s':>10} {'ratio':>7}")
     for depth in (50, 152):
@@ -118,7 +119,8 @@ def bench_end_to_end(samples: int, steps: int) -> None:
             rate = _e2e_rate(depth, amp, images, P, batch, sk, steps)
             base = base or rate
             print(
-                f"ResNet-{depth:<3d} {'fp16 AMP' if amp else 'fp32':>10} {rate:10.1f} {rate / base:7.2f}"
+                f"ResNet-{depth:<3d} {'fp16 AMP' if amp else 'fp32':>10} {rate:10.1f} "
+                f"{rate / base:7.2f}"
             )
             torch.cuda.empty_cache()
 

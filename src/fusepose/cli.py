@@ -43,7 +43,8 @@ def demo(
     bvh: Annotated[
         list[Path] | None,
         typer.Option(
-            help="Real mocap clips (BVH) instead of procedural motion: --bvh A.bvh B.bvh ... (or the option repeated).",
+            help="Real mocap clips (BVH) instead of procedural motion: --bvh A.bvh B.bvh ... "
+            "(or the option repeated).",
             exists=True,
             dir_okay=False,
         ),
@@ -67,7 +68,8 @@ def demo(
         bool,
         typer.Option(
             "--known-lengths",
-            help="Give the fusions the true bone lengths (the paper) instead of estimating them from the capture.",
+            help="Give the fusions the true bone lengths (the paper) instead of estimating them "
+            "from the capture.",
         ),
     ] = False,
     no_adadeepfuse: Annotated[
@@ -77,19 +79,23 @@ def demo(
         bool,
         typer.Option(
             "--train-adadeepfuse",
-            help="Train AdaDeepFuse on this run's own training split (the paper's protocol) instead of using the shipped weights.",
+            help="Train AdaDeepFuse on this run's own training split (the paper's protocol) "
+            "instead of using the shipped weights.",
         ),
     ] = False,
     protocol: Annotated[
         str,
         typer.Option(
-            help="halves: train on each performance's first half, test on its second; leave-one-clip-out (with --bvh): each clip in turn the test set, AdaDeepFuse fine-tuned on the others."
+            help="halves: train on each performance's first half, test on its second; "
+            "leave-one-clip-out (with --bvh): each clip in turn the test set, AdaDeepFuse "
+            "fine-tuned on the others."
         ),
     ] = "halves",
     bvh_map: Annotated[
         Path | None,
         typer.Option(
-            help="Your rig's joint map (TOML: target joint = source joint name) for --bvh clips no built-in rig reads.",
+            help="Your rig's joint map (TOML: target joint = source joint name) for --bvh clips "
+            "no built-in rig reads.",
             exists=True,
             dir_okay=False,
         ),
@@ -105,14 +111,16 @@ def demo(
     bvh_height_mm: Annotated[
         float | None,
         typer.Option(
-            help="Rescale every BVH clip to this standing height (mm) instead of trusting the file's units."
+            help="Rescale every BVH clip to this standing height (mm) instead of trusting the "
+            "file's units."
         ),
     ] = None,
     bvh_headings: Annotated[
         int,
         typer.Option(
             min=1,
-            help="Film each BVH clip at this many headings over a quarter turn (1: the file's own heading).",
+            help="Film each BVH clip at this many headings over a quarter turn "
+            "(1: the file's own heading).",
         ),
     ] = 4,
     overwrite: Annotated[

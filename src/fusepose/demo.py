@@ -59,7 +59,8 @@ class DemoOptions:
             )
         if self.protocol == "leave-one-clip-out" and self.train_adadeepfuse:
             raise ValueError(
-                "train_adadeepfuse goes with the halves protocol (leave-one-clip-out trains per fold)"
+                "train_adadeepfuse goes with the halves protocol "
+                "(leave-one-clip-out trains per fold)"
             )
 
 
@@ -155,7 +156,8 @@ def _finish(result, opt: DemoOptions, config, console: Console, started: float, 
     with folder_transaction(opt.out) as stage:  # the report is one set: all new or all old
         paths = write_report(result, stage, metrics=metrics)
     console.print(
-        f"\nReport written to [bold]{opt.out}[/] ({len(paths)} files), in {result.info['seconds']} s."
+        f"\nReport written to [bold]{opt.out}[/] ({len(paths)} files), "
+        f"in {result.info['seconds']} s."
     )
     return metrics
 

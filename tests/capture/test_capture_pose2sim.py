@@ -104,7 +104,8 @@ def test_pose2sim_demo_end_to_end(demo: Path, tmp_path: Path) -> None:
         f"\nPose2Sim demo: {int(ok.sum())} complete frames, reprojection median "
         f"{d['reprojection_median_px']:.1f} px, distance to Pose2Sim's TRC {dist} mm; bone-length "
         f"std triangulated mean {before.mean():.1f} mm (max {before.max():.1f}), after KineFuse "
-        f"{after.mean():.2g} mm; IMU bones replaced {fused.diagnostics['imu_replaced_fraction']:.2f}"
+        f"{after.mean():.2g} mm; IMU bones replaced "
+        f"{fused.diagnostics['imu_replaced_fraction']:.2f}"
     )
     assert float(before.mean()) > 5.0  # measured ~20 mm: triangulated bones stretch
     assert float(after.max()) < 1e-6  # FK on the rest pose: constant bone lengths

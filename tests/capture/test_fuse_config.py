@@ -39,12 +39,11 @@ def test_cli_config_flags_and_one_line_warnings(tmp_path: Path) -> None:
     root = c["root"]
     dirs = [str(p) for p in sorted((root / "pose").iterdir())]
     cfg = tmp_path / "fuse.toml"
-    cfg.write_text(
+    text = (
         f'rig = "{root / "rig.toml"}"\nkeypoints = [{", ".join(repr(d) for d in dirs)}]\n'
-        f'layout = "{",".join(SKEL.names)}"\nfps = {FPS}\nmethod = "none"\nfilter = "kalman"\n'.replace(
-            "'", '"'
-        )
+        f'layout = "{",".join(SKEL.names)}"\nfps = {FPS}\nmethod = "none"\nfilter = "kalman"\n'
     )
+    cfg.write_text(text.replace("'", '"'))
     out = tmp_path / "out"
     res = CliRunner().invoke(
         app,

@@ -1,4 +1,5 @@
-"""IMU orientation CSV and calibration files (round trips, malformed files), resampling with gaps."""
+"""IMU orientation CSV and calibration files (round trips, malformed files),
+resampling with gaps."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""Total Capture readers on fixture trees written in the exact formats (tests/benchmark_fixtures.py)."""
+"""Total Capture readers on fixture trees written in the exact formats
+(tests/benchmark_fixtures.py)."""
 
 from __future__ import annotations
 

@@ -19,9 +19,9 @@ SCRIPT = textwrap.dedent(
     from fusepose.engine import preset, override, run_training
     out = sys.argv[1]
     cfg = override(preset("studio-quick"), [
-        "progress=false", "data.source=synthetic", "optim.steps=4", "data.num_train=256", "data.num_test=64",
-        "optim.batch_size=32", "log_every=2", "checkpoint_every=2", "model.fuse_hidden=32",
-        "device=cpu", f"output_dir={out}",
+        "progress=false", "data.source=synthetic", "optim.steps=4", "data.num_train=256",
+        "data.num_test=64", "optim.batch_size=32", "log_every=2", "checkpoint_every=2",
+        "model.fuse_hidden=32", "device=cpu", f"output_dir={out}",
     ])
     r = run_training(cfg)
     blob = b"".join(v.detach().cpu().numpy().tobytes() for v in r.model.state_dict().values())

@@ -77,7 +77,8 @@ def test_mmpose_per_image_folder(tmp_path: Path) -> None:
             r"\[0\]\.instances\[0\]\.keypoints must be K x",
         ),
         (
-            '{"instance_info": [{"frame_id": 3, "instances": []}, {"frame_id": 3, "instances": []}]}',
+            '{"instance_info": [{"frame_id": 3, "instances": []}, '
+            '{"frame_id": 3, "instances": []}]}',
             r"frame entry \[1\]: frame_id 3 must be an integer above",
         ),
         ('{"people": []}', r"a\.json:1: not MMPose predictions"),

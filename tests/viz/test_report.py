@@ -49,7 +49,8 @@ D = torch.float64
 
 
 def _camera(angle: float, name: str) -> Camera:
-    """A 1920x1080 camera 4 m from the origin at ``angle`` (radians), 1.6 m high, looking at the body."""
+    """A 1920x1080 camera 4 m from the origin at ``angle`` (radians), 1.6 m high, looking at the
+    body."""
     c = torch.tensor([4000.0 * math.cos(angle), 4000.0 * math.sin(angle), 1600.0], dtype=D)
     forward = torch.tensor([0.0, 0.0, 1000.0], dtype=D) - c
     forward = forward / forward.norm()

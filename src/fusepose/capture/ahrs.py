@@ -150,7 +150,8 @@ def fusion_ahrs(
                 gyroscope_range=gyroscope_range,
                 acceleration_rejection=acceleration_rejection,
                 magnetic_rejection=magnetic_rejection if mag is not None else 0.0,
-                rejection_timeout=recovery_trigger_s,  # seconds (measured: 1.0 at 100 Hz = 100 samples)
+                # seconds (measured: 1.0 at 100 Hz = 100 samples)
+                rejection_timeout=recovery_trigger_s,
             )
         )
         bias = None

@@ -7,8 +7,8 @@ of names works with a user map. A target joint is the mean of one or more source
 (:func:`keypoint_map`):
 
 - ``totalcapture16``: ``root`` the hip midpoint (BODY_25's own ``MidHip``), ``belly`` the mean of
-  hips and shoulders (half way from pelvis to shoulder centre), ``neck`` the detector's ``Neck`` where
-  it has one else the shoulder midpoint, ``nose``; limbs one to one.
+  hips and shoulders (half way from pelvis to shoulder centre), ``neck`` the detector's ``Neck``
+  where it has one else the shoulder midpoint, ``nose``; limbs one to one.
 - ``human36m17``: ``Pelvis`` as ``root``, ``Spine`` as ``belly``, ``Thorax`` as ``neck``,
   ``Neck/Nose`` the nose, ``Head`` BODY_25B's head top, else (BODY_25, COCO) the ear midpoint.
 
@@ -143,7 +143,8 @@ class KeypointMap:
 
 
 def resolve_layout(layout: str | Sequence[str]) -> tuple[str, ...]:
-    """A layout name of :data:`LAYOUTS`, a comma-separated string or a sequence of names -> names."""
+    """A layout name of :data:`LAYOUTS`, a comma-separated string or a sequence of names ->
+    names."""
     if isinstance(layout, str) and "," in layout:
         layout = [n.strip() for n in layout.split(",") if n.strip()]
     if isinstance(layout, str):
@@ -369,9 +370,10 @@ def read_openpose_folders(
     camera lacks, or where it detected nobody, is NaN with confidence 0 and flagged in ``missing``
     (and, with ``warn``, reported in a warning): no frame is dropped. A non-finite value (NaN,
     Infinity) makes its keypoint missing, not its person; with ``warn``, a frame where the most
-    confident person is not the one closest to the previous choice is reported (a switch). A keypoint with a
-    coordinate exactly 0 is missing too: OpenPose writes ``(0, 0, 0)`` for undetected keypoints and
-    sometimes ``(0, y, c)`` with ``c > 0`` (seen in the Pose2Sim demo: a nose at ``x = 0``).
+    confident person is not the one closest to the previous choice is reported (a switch). A
+    keypoint with a coordinate exactly 0 is missing too: OpenPose writes ``(0, 0, 0)`` for
+    undetected keypoints and sometimes ``(0, y, c)`` with ``c > 0`` (seen in the Pose2Sim demo: a
+    nose at ``x = 0``).
 
     Args:
         folders: ``V`` folders, in the order of the rig's cameras.
@@ -380,7 +382,8 @@ def read_openpose_folders(
             person closest to the previous frame's choice).
 
     Returns:
-        :class:`CaptureDetections` with ``points (T, V, J_src, 2)`` and ``confidences (T, V, J_src)``.
+        :class:`CaptureDetections` with ``points (T, V, J_src, 2)`` and
+        ``confidences (T, V, J_src)``.
     """
     if select not in ("confidence", "track"):
         raise ValueError(f"select must be 'confidence' or 'track', got {select!r}")

@@ -292,7 +292,8 @@ class Fuser:
         return qmul(qmul(qmul(self._q_ref, q), self._q_bone_inv), self._q_rest_inv)
 
     def triangulate(self, points: np.ndarray, confidences: np.ndarray) -> np.ndarray:
-        """``(V, J_src, 2)`` distorted pixels and ``(V, J_src)`` confidences -> ``(J_src, 3)`` mm."""
+        """``(V, J_src, 2)`` distorted pixels and ``(V, J_src)`` confidences -> ``(J_src, 3)``
+        mm."""
         uv = np.asarray(points, dtype=np.float64)
         w = np.asarray(confidences, dtype=np.float64)
         w = np.where((w >= self.min_confidence) & np.isfinite(uv).all(-1), w, 0.0)

@@ -10,9 +10,9 @@ cells separated by tabs, commas or semicolons (the header's choice)::
     1,100000,0.1,0.2,9.8,...
 
 - ``Quat_q0..q3`` is the sensor's orientation in its local earth frame, **scalar first** (converted
-  to fusepose's xyzw; an export with raw samples only goes through x-io's Fusion); ``Acc_*`` m/s^2, ``Gyr_*`` rad/s, ``Mag_*`` the normalised field (arbitrary
-  units) -- MT Manager's default units; other columns are ignored and an empty cell is a missing
-  value.
+  to fusepose's xyzw; an export with raw samples only goes through x-io's Fusion); ``Acc_*``
+  m/s^2, ``Gyr_*`` rad/s, ``Mag_*`` the normalised field (arbitrary units) -- MT Manager's default
+  units; other columns are ignored and an empty cell is a missing value.
 - Time: ``SampleTimeFine`` (ticks of 100 us, wrapping at 2^32, shared by the sensors of one Awinda
   master) or else ``PacketCounter`` (wrapping at 2^16) over the header's update rate; a folder's
   times start at its earliest sample.
@@ -186,7 +186,8 @@ def read_xsens_export(path: str | PathLike[str], dtype: torch.dtype = torch.floa
 
 
 def read_sensor_map(path: str | PathLike[str]) -> dict[str, str]:
-    """``{sensor_id: bone}`` from a ``sensor_id,bone`` CSV (module docstring); IDs are upper-cased."""
+    """``{sensor_id: bone}`` from a ``sensor_id,bone`` CSV (module docstring); IDs are
+    upper-cased."""
     path = Path(path)
     out: dict[str, str] = {}
     bones: dict[str, int] = {}

@@ -71,7 +71,8 @@ class BenchmarkSequence:
 
 
 def index_frames(frames: torch.Tensor, wanted: torch.Tensor) -> torch.Tensor:
-    """Positions in ``frames`` ``(T,)`` of the frame numbers ``wanted`` ``(N,)``; -1 where absent."""
+    """Positions in ``frames`` ``(T,)`` of the frame numbers ``wanted`` ``(N,)``; -1 where
+    absent."""
     order = torch.argsort(frames)
     sorted_frames = frames[order]
     pos = torch.searchsorted(sorted_frames, wanted).clamp(max=max(len(frames) - 1, 0))
@@ -118,7 +119,8 @@ def stack_samples(
 ) -> dict[str, torch.Tensor]:
     """The engine's float32 samples: ``pose_gt``, ``rest_pose``, ``imu_rotations`` and
     ``imu_valid`` of ``imu_set``, and ``pose_vis``, the ground truth with the synthetic source's
-    vision errors (:func:`fusepose.data.synthetic.random_poses.corrupt`: noise, occluded limb joints).
+    vision errors (:func:`fusepose.data.synthetic.random_poses.corrupt`: noise, occluded limb
+    joints).
 
     Args:
         gt: ``(N, J, 3)``; imu: ``(N, K, 4)`` for the bones ``imu_joints``; rest: ``(N, J, 3)``.

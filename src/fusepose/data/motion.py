@@ -1,11 +1,11 @@
 """A motion sequence on a fusepose skeleton: what every motion source (BVH files, the procedural
 generator) hands to the rest of the library.
 
-Conventions (docs/conventions.md): millimetres, a z-up world, xyzw unit quaternions. ``global_rotations``
-holds each bone's rotation *relative to the skeleton's rest pose* ``G_j`` **with twist**, so that
-``G_j r_j`` is parallel to the bone ``p_j - p_pa(j)`` (``r_j`` the rest bone of
-``skeleton.rest_pose(bone_lengths)``) and ``G_j`` also says how the segment is turned about the
-bone, which is what an IMU on that segment measures.
+Conventions (docs/conventions.md): millimetres, a z-up world, xyzw unit quaternions.
+``global_rotations`` holds each bone's rotation *relative to the skeleton's rest pose* ``G_j``
+**with twist**, so that ``G_j r_j`` is parallel to the bone ``p_j - p_pa(j)`` (``r_j`` the rest
+bone of ``skeleton.rest_pose(bone_lengths)``) and ``G_j`` also says how the segment is turned
+about the bone, which is what an IMU on that segment measures.
 """
 
 from __future__ import annotations

@@ -3,8 +3,8 @@
 :func:`match_by_name` reads each joint name as a side (``Left``/``l``/``_L``/``.R``... in any case,
 a namespace like ``mixamorig:`` and a ``DEF-`` prefix ignored) and a segment word (``UpLeg``,
 ``thigh``, ``Shin``, ``ForeArm``...), finds the limb joints by those words, the pelvis and the neck
-base where the left and right limbs meet in the tree (the pelvis: where legs and arms meet), and the spine halfway
-between pelvis and neck. It refuses a point two joints claim equally.
+base where the left and right limbs meet in the tree (the pelvis: where legs and arms meet), and
+the spine halfway between pelvis and neck. It refuses a point two joints claim equally.
 
 :func:`read_joint_map` reads a user's map from TOML: ``target = "source"`` or ``target =
 ["source_a", "source_b"]`` (their midpoint), at the top level or under ``[joints]``; targets are

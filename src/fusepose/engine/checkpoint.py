@@ -81,7 +81,8 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
     payload = data[end + 1 :]
     if len(payload) != size:
         raise CheckpointError(
-            f"checkpoint {path} is truncated or padded: {len(payload)} payload bytes, header says {size}"
+            f"checkpoint {path} is truncated or padded: {len(payload)} payload bytes, "
+            f"header says {size}"
         )
     if hashlib.sha256(payload).hexdigest() != digest:
         raise CheckpointError(

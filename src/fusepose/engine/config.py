@@ -20,9 +20,10 @@ Mode = Literal["fusion", "end2end"]
 class DataConfig:
     """Where the samples come from.
 
-    ``source``: ``"synthetic"`` (random FK poses with simulated vision/IMU errors, :mod:`fusepose.data.synthetic.random_poses`; crops from the studio renderer),
-    ``"studio"`` (the synthetic studio of ``fusepose.data.synthetic``), ``"totalcapture"`` or
-    ``"human36m"`` (loaders in ``fusepose.data``; ``root`` is the dataset folder).
+    ``source``: ``"synthetic"`` (random FK poses with simulated vision/IMU errors,
+    :mod:`fusepose.data.synthetic.random_poses`; crops from the studio renderer), ``"studio"``
+    (the synthetic studio of ``fusepose.data.synthetic``), ``"totalcapture"`` or ``"human36m"``
+    (loaders in ``fusepose.data``; ``root`` is the dataset folder).
 
     The studio as a training corpus (``corpus_seeds > 0``): that many studios (default size,
     quick when ``num_train <= 4000``) of

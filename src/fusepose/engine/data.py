@@ -111,7 +111,8 @@ class ResumableBatches:
         per_rank = size // world_size
         if batch_size < 1 or per_rank < batch_size:
             raise ValueError(
-                f"batch_size {batch_size} per rank needs at least {batch_size * world_size} samples, "
+                f"batch_size {batch_size} per rank needs at least {batch_size * world_size} "
+                "samples, "
                 f"the dataset has {size}"
             )
         self.sampler = DistributedSampler(

@@ -201,9 +201,10 @@ def cached_corpus_splits(cfg: DataConfig, progress: Callable[[str], None] | None
 def corpus_splits(cfg: DataConfig, progress: Callable[[str], None] | None = None):
     """The pretraining corpus of ``cfg`` (``corpus_seeds > 0``): ``(train, validation)`` tensors.
 
-    Training: ``cfg.corpus_seeds`` studios (default size; quick when ``num_train <= 4000``) (seeds ``CORPUS_SEED + 100 * cfg.seed +
-    i``), every performance of both splits, estimated bone lengths for even ``i`` and known ones
-    for odd; plus ``cfg.clips`` filmed whole (both halves) at 4 headings in a studio of its own.
+    Training: ``cfg.corpus_seeds`` studios (default size; quick when ``num_train <= 4000``)
+    (seeds ``CORPUS_SEED + 100 * cfg.seed + i``), every performance of both splits, estimated bone
+    lengths for even ``i`` and known ones for odd; plus ``cfg.clips`` filmed whole (both halves)
+    at 4 headings in a studio of its own.
     Validation: ``cfg.val_seeds`` further studios (other subjects, performances and rig), with
     estimated lengths as the demo.
     """

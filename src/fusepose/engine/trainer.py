@@ -55,7 +55,8 @@ class TrainResult:
 
 
 def build_model(cfg: TrainConfig, skeleton: Skeleton, amp: bool = False) -> nn.Module:
-    """The model of ``cfg.mode``: :class:`AdaDeepFuse` (fusion) or :class:`FusePoseNet` (end2end)."""
+    """The model of ``cfg.mode``: :class:`AdaDeepFuse` (fusion) or :class:`FusePoseNet`
+    (end2end)."""
     rest = skeleton.rest_pose()
     m = cfg.model
     if cfg.mode == "fusion":
@@ -111,7 +112,8 @@ def _export_fusion(model: nn.Module, cfg: TrainConfig, out: Path, metrics: dict)
 
 
 def lr_factor(step: int, cfg: TrainConfig) -> float:
-    """Multiplier of the base LR at ``step`` (0-based): linear warm-up, then cosine to ``min_lr_ratio``."""
+    """Multiplier of the base LR at ``step`` (0-based): linear warm-up, then cosine to
+    ``min_lr_ratio``."""
     o = cfg.optim
     if step < o.warmup_steps:
         return (step + 1) / o.warmup_steps
@@ -218,7 +220,8 @@ def _train(cfg, info: D.DistInfo, resume, stop_after, datasets, on_step) -> Trai
     out = Path(cfg.output_dir)
     if cfg.optim.batch_size % info.world_size:
         raise ValueError(
-            f"optim.batch_size {cfg.optim.batch_size} must divide by the {info.world_size} processes"
+            f"optim.batch_size {cfg.optim.batch_size} must divide by the {info.world_size} "
+            "processes"
         )
     amp = cfg.optim.amp and info.device.type == "cuda"
     torch.manual_seed(cfg.seed)
@@ -344,7 +347,8 @@ def _train(cfg, info: D.DistInfo, resume, stop_after, datasets, on_step) -> Trai
             logger.log(row)
             progress.update(
                 step,
-                f"loss {row['loss']:.3f}  mpjpe {row['mpjpe']:.1f} mm  {row['samples_per_s']:.0f} samples/s",
+                f"loss {row['loss']:.3f}  mpjpe {row['mpjpe']:.1f} mm  "
+                f"{row['samples_per_s']:.0f} samples/s",
             )
             sums = dict.fromkeys(sums, 0.0)
             tick = time.perf_counter()

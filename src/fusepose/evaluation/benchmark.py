@@ -8,9 +8,10 @@ I, III and V, plus the threshold sweep of Table II and the IMU sets of Table IV)
 :class:`~fusepose.evaluation.results.ExperimentResult` of the main setting.
 
 Predictions file (``.npz``): ``subject`` ``(N,)`` int, ``sequence`` ``(N,)`` str (``walking2``,
-``Directions-1``; Total Capture also the paper's ``W2``), ``frame`` ``(N,)`` int (0-based index into the ground-truth file) and
-``pose3d`` ``(N, J, 3)`` mm, in the dataset's own world axes (Total Capture: Vicon, y up;
-Human3.6M: its world, z up), joints in the evaluation skeleton's order.
+``Directions-1``; Total Capture also the paper's ``W2``), ``frame`` ``(N,)`` int (0-based index
+into the ground-truth file) and ``pose3d`` ``(N, J, 3)`` mm, in the dataset's own world axes
+(Total Capture: Vicon, y up; Human3.6M: its world, z up), joints in the evaluation skeleton's
+order.
 """
 
 from __future__ import annotations

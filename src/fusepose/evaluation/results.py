@@ -104,7 +104,8 @@ def compute_metrics(result: ExperimentResult) -> dict:
     (name -> mm), ``per_sequence`` (``"S1/W2"`` -> mm; sequences of the same subject and name,
     e.g. a clip filmed at several headings, are one performance), ``seen`` / ``unseen`` per
     sequence name and averaged, ``imu_related_mm`` / ``others_mm``, ``bone_length_std_mm`` (mean
-    over bones), and ``improvement_pct`` over the baseline. ``info`` of the experiment is copied under ``"info"``.
+    over bones), and ``improvement_pct`` over the baseline. ``info`` of the experiment is copied
+    under ``"info"``.
     """
     names = result.skeleton.names
     out: dict = {"info": dict(result.info), "methods": list(result.methods)}

@@ -128,14 +128,16 @@ class ImuCalibration:
         return replace(self, q_rest=default_rest_frames(skeleton, rest_pose, joints).to(self.q_ref))
 
     def apply(self, q_sensor: torch.Tensor, drift: bool = True) -> torch.Tensor:
-        """Rotations relative to rest ``G^imu`` ``(T, K, 4)``, as :func:`fusepose.kine_fuse` takes them.
+        """Rotations relative to rest ``G^imu`` ``(T, K, 4)``, as :func:`fusepose.kine_fuse`
+        takes them.
 
         ``G = q_ref (x) q_sensor (x) q_bone^-1 (x) q_rest^-1`` (Eq. 5,
         :func:`fusepose.imu.calibrate`, :func:`fusepose.imu.relative_to_rest`); with ``drift`` and
         a ``q_ref_track`` the per-frame ``q_ref`` (``q_sensor`` must then have its ``T`` frames).
 
         Args:
-            q_sensor: ``(T, K, 4)`` raw orientations in each sensor's reference frame (NaN: missing).
+            q_sensor: ``(T, K, 4)`` raw orientations in each sensor's reference frame
+                (NaN: missing).
         """
         check_last_dims(q_sensor, "q_sensor", (len(self.bones), 4))
         if self.q_rest is None:

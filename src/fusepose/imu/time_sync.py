@@ -18,9 +18,9 @@ the shift that maximises the normalised cross-correlation of the two, summed ove
    offset is good to a few frames;
 4. refinement, twice: the sensors are calibrated against the poses at the current offset
    (:func:`~fusepose.imu.vision_calibration.calibrate_from_vision`, the offsets are found, not
-   given), and the offset becomes the one within +-4 frames (half-frame, then 1/20-frame grids, a parabola)
-   that minimises the robust (Cauchy, 5 degree) angle between the calibrated IMU bones and the
-   triangulated ones.
+   given), and the offset becomes the one within +-4 frames (half-frame, then 1/20-frame grids, a
+   parabola) that minimises the robust (Cauchy, 5 degree) angle between the calibrated IMU bones
+   and the triangulated ones.
 
 Clock rates: the refinement on the first and the last third of the capture gives the offset's
 change per second; a change over the capture of more than half a frame warns
@@ -96,7 +96,8 @@ def _clip(x: torch.Tensor) -> torch.Tensor:
 
 
 def _interp_columns(t: torch.Tensor, x: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
-    """``x`` ``(N, K)`` sampled at ``t`` ``(N,)`` interpolated at ``s`` ``(..., M)`` -> ``(..., M, K)``."""
+    """``x`` ``(N, K)`` sampled at ``t`` ``(N,)`` interpolated at ``s`` ``(..., M)`` ->
+    ``(..., M, K)``."""
     i = torch.searchsorted(t, s).clamp(1, t.numel() - 1)
     t0, t1 = t[i - 1], t[i]
     w = ((s - t0) / (t1 - t0))[..., None]
@@ -179,7 +180,8 @@ def _imu_bones(imu_times: torch.Tensor, q: torch.Tensor, cal) -> torch.Tensor:
 
 
 def _bone_residual(imu_times, bones, frame_times, d, ok, offsets: torch.Tensor) -> torch.Tensor:
-    """Robust cost ``(C,)`` of the IMU bones ``(N, K, 3)`` against ``d`` ``(T, K, 3)`` per offset."""
+    """Robust cost ``(C,)`` of the IMU bones ``(N, K, 3)`` against ``d`` ``(T, K, 3)`` per
+    offset."""
     N, K = bones.shape[:2]
     pred = _interp_columns(imu_times, bones.reshape(N, K * 3), frame_times[None] + offsets[:, None])
     pred = safe_normalize(pred.reshape(offsets.numel(), -1, K, 3))

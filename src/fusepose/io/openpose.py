@@ -1,8 +1,8 @@
 """OpenPose JSON: one ``*_keypoints.json`` file -> ``(P, K, 3)`` (x, y, confidence) per person.
 
 Undetected keypoints are ``(0, 0, 0)`` as OpenPose writes them; ``NaN`` and ``Infinity`` (which
-Python's ``json`` writes) are read as they are and treated as missing by the capture pipeline. Malformed files raise
-:class:`~fusepose.io.errors.FormatError` naming the file and the line.
+Python's ``json`` writes) are read as they are and treated as missing by the capture pipeline.
+Malformed files raise :class:`~fusepose.io.errors.FormatError` naming the file and the line.
 """
 
 from __future__ import annotations

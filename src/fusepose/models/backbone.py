@@ -78,7 +78,8 @@ class PoseBackbone(nn.Module):
         deconv_channels: their width.
         pretrained: None (random), ``"imagenet"`` (hub cache only) or a path to a state dict.
 
-    ``forward(images (N, 3, H, W)) -> (heatmaps (N, J, H/32 * 2^d, W/32 * 2^d), confidences (N, J))``.
+    ``forward(images (N, 3, H, W))`` ->
+    ``(heatmaps (N, J, H/32 * 2^d, W/32 * 2^d), confidences (N, J))``.
     Images are expected normalised with the ImageNet mean and std.
     """
 

@@ -50,7 +50,8 @@ def _sha256(data: bytes) -> str:
 def save_fusion_weights(
     model: AdaDeepFuse, path: str | Path, skeleton_name: str, imu_set: str, info: dict[str, Any]
 ) -> Path:
-    """Write ``model``'s AdaFuse state to ``path`` and its description to ``path.with_suffix('.json')``.
+    """Write ``model``'s AdaFuse state to ``path`` and its description to
+    ``path.with_suffix('.json')``.
 
     Args:
         model: a fusion-only :class:`AdaDeepFuse`.
@@ -110,7 +111,8 @@ def read_weights_meta(path: str | Path = DEFAULT_WEIGHTS) -> dict[str, Any]:
 def load_fusion_weights(
     path: str | Path = DEFAULT_WEIGHTS, rest_pose: torch.Tensor | None = None
 ) -> AdaDeepFuse:
-    """An :class:`AdaDeepFuse` with the weights of ``path`` (default: the shipped ones), in eval mode.
+    """An :class:`AdaDeepFuse` with the weights of ``path`` (default: the shipped ones), in eval
+    mode.
 
     Args:
         path: a weights file written by :func:`save_fusion_weights`.

@@ -1,5 +1,6 @@
-"""The report's figures, after the paper's Fig. 4-7, as matplotlib :class:`~matplotlib.figure.Figure`
-objects (no pyplot state, so they render with Agg anywhere, also without a display).
+"""The report's figures, after the paper's Fig. 4-7, as matplotlib
+:class:`~matplotlib.figure.Figure` objects (no pyplot state, so they render with Agg anywhere,
+also without a display).
 
 - :func:`plot_joint_improvements` (Fig. 5): error reduction against the baseline per IMU-related
   joint, for the joints not related to IMUs ("Others") and for all joints, one bar per fusion.
@@ -7,7 +8,8 @@ objects (no pyplot state, so they render with Agg anywhere, also without a displ
   one IMU bone along a sequence, with the screening threshold.
 - :func:`plot_skeletons` (Fig. 6): each method's pose against the ground truth on the frames where
   the baseline errs most, projected into camera views (or orthographic views without cameras).
-- :func:`plot_bone_lengths` (Fig. 7): limb bone lengths along a sequence per method and ground truth.
+- :func:`plot_bone_lengths` (Fig. 7): limb bone lengths along a sequence per method and ground
+  truth.
 """
 
 from __future__ import annotations
@@ -120,8 +122,9 @@ def bone_angles(
 ) -> dict[str, torch.Tensor]:
     """Angles (radians) between the bone vectors of IMU bone ``joint`` along ``seq``.
 
-    Vision is the baseline pose's bone, IMU is ``G_j^imu r_j`` (:func:`fusepose.imu.imu_bone_vectors`),
-    GT the ground truth's bone. Returns ``{"vision-imu", "vision-gt", "imu-gt"}`` -> ``(T,)``.
+    Vision is the baseline pose's bone, IMU is ``G_j^imu r_j``
+    (:func:`fusepose.imu.imu_bone_vectors`), GT the ground truth's bone. Returns
+    ``{"vision-imu", "vision-gt", "imu-gt"}`` -> ``(T,)``.
     """
     if joint not in result.imu_joints:
         raise ValueError(f"joint {result.skeleton.names[joint]!r} carries no IMU in this result")

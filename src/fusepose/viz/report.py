@@ -1,5 +1,6 @@
 """The report folder of an experiment: ``metrics.json``, the tables (Markdown, CSV), the figures
-(PNG) and a ``README.md`` that shows them. Every file is written atomically (:func:`fusepose.io.atomic.atomic_write`), so a reader never sees half a report file.
+(PNG) and a ``README.md`` that shows them. Every file is written atomically
+(:func:`fusepose.io.atomic.atomic_write`), so a reader never sees half a report file.
 """
 
 from __future__ import annotations
@@ -26,9 +27,9 @@ from fusepose.viz.tables import all_tables, method_label
 FIGURES = {
     "fig_improvement": (
         "joint_improvement.png",
-        "Fig. 5 analogue: error reduction of each fusion against the AlgTri baseline per IMU-related "
-        "joint, for the joints without an IMU ('Others') and overall. NaiveFuse cannot change "
-        "'Others'; KineFuse does, through the fixed bone lengths.",
+        "Fig. 5 analogue: error reduction of each fusion against the AlgTri baseline per "
+        "IMU-related joint, for the joints without an IMU ('Others') and overall. NaiveFuse "
+        "cannot change 'Others'; KineFuse does, through the fixed bone lengths.",
     ),
     "fig_angles": (
         "bone_angles.png",
@@ -43,8 +44,8 @@ FIGURES = {
     ),
     "fig_bone_lengths": (
         "bone_lengths.png",
-        "Fig. 7 analogue: limb bone lengths along one sequence; the triangulated baseline stretches "
-        "and shrinks from frame to frame, KineFuse keeps the subject's rest lengths.",
+        "Fig. 7 analogue: limb bone lengths along one sequence; the triangulated baseline "
+        "stretches and shrinks from frame to frame, KineFuse keeps the subject's rest lengths.",
     ),
 }
 

@@ -2,15 +2,16 @@
 
 - :func:`table1`: Table I, rows = methods, columns = the seen/unseen sequences that exist
   (``Seen W2``, ``Seen A3``, ``Seen FS3``, ``Unseen W2``...), and the average MPJPE.
-- :func:`table3`: Table III, rows = joints, columns = methods, each fusion with its change against the
-  baseline: ``23.1 (↓ 2.2)``, ``(-)`` when unchanged to 0.05 mm.
-- :func:`table5`: Table V, rows = methods, columns = IMU-related joints / others / average, with changes.
+- :func:`table3`: Table III, rows = joints, columns = methods, each fusion with its change against
+  the baseline: ``23.1 (↓ 2.2)``, ``(-)`` when unchanged to 0.05 mm.
+- :func:`table5`: Table V, rows = methods, columns = IMU-related joints / others / average, with
+  changes.
 - :func:`summary_table`: MPJPE, relative improvement over the baseline in % (the paper's 5.4 %,
   10.0 %, 13.1 %) and the bone-length standard deviation (the stretch KineFuse removes).
 
-Each is a :class:`Table` rendered as Markdown (:meth:`Table.to_markdown`), CSV (:meth:`Table.to_csv`,
-plain numbers, changes in their own columns) or a rich table for the terminal (:func:`rich_table`,
-:func:`print_tables`).
+Each is a :class:`Table` rendered as Markdown (:meth:`Table.to_markdown`), CSV
+(:meth:`Table.to_csv`, plain numbers, changes in their own columns) or a rich table for the
+terminal (:func:`rich_table`, :func:`print_tables`).
 """
 
 from __future__ import annotations

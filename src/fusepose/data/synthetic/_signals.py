@@ -70,7 +70,8 @@ class Signals:
         return out.index_add_(0, modes, w)
 
     def integrate(self, rate: torch.Tensor) -> torch.Tensor:
-        """Cumulative integral of ``rate`` ``(..., T)`` over time (trapezoid rule), 0 at ``t[0]``."""
+        """Cumulative integral of ``rate`` ``(..., T)`` over time (trapezoid rule), 0 at
+        ``t[0]``."""
         dt = torch.diff(self.t)
         steps = 0.5 * (rate[..., 1:] + rate[..., :-1]) * dt
         return torch.cat([torch.zeros_like(rate[..., :1]), torch.cumsum(steps, dim=-1)], dim=-1)

@@ -163,7 +163,8 @@ def point_segment_distance(p: torch.Tensor, a: torch.Tensor, b: torch.Tensor) ->
 
 def _distance_from_dots(a, b, c, e, f, rr) -> torch.Tensor:
     """Segment-segment distance from the dot products of ``d1 = q1 - p1``, ``d2 = q2 - p2`` and
-    ``r = p1 - p2``: ``a = d1.d1, b = d1.d2, c = d1.r, e = d2.d2, f = d2.r, rr = r.r`` (broadcast)."""
+    ``r = p1 - p2``: ``a = d1.d1, b = d1.d2, c = d1.r, e = d2.d2, f = d2.r, rr = r.r``
+    (broadcast)."""
     eps = 1e-12
     a_safe, e_safe = a.clamp_min(eps), e.clamp_min(eps)
     denom = a * e - b * b
@@ -184,7 +185,8 @@ def _distance_from_dots(a, b, c, e, f, rr) -> torch.Tensor:
 def segment_segment_distance(
     p1: torch.Tensor, q1: torch.Tensor, p2: torch.Tensor, q2: torch.Tensor
 ) -> torch.Tensor:
-    """Smallest distance ``(...)`` between segments ``p1 -> q1`` and ``p2 -> q2`` (all ``(..., 3)``).
+    """Smallest distance ``(...)`` between segments ``p1 -> q1`` and ``p2 -> q2``
+    (all ``(..., 3)``).
 
     Closest points by the clamped parametric solution (Ericson, *Real-Time Collision Detection*,
     5.1.9), degenerate (zero-length) segments included; every case is a ``torch.where``.

@@ -14,11 +14,12 @@ and in Iskakov et al.) by a model of how such a network errs. For joint ``j`` in
    distal joints err more than proximal ones, as in the paper's Table III), stretched along the
    joint's own projected bone (``along_limb`` times the across-bone error, RMS kept: a keypoint's
    place along a limb is ambiguous, the limb's edges pin it across; this is the bone stretch of
-   heatmap estimates the paper's Fig. 7 shows), correlated over ``correlation_s`` seconds (a network's error follows the slowly changing
-   appearance), plus motion blur along the joint's image velocity over the shutter time
-   ``exposure_s`` (fast wrists and ankles smear; a time in seconds, so a motion filmed only every
-   n-th frame, as the studio's splits, blurs as much as at its full rate), plus a rare gross outlier
-   (``visible_outlier_prob``, Gaussian of ``visible_outlier_sigma``). Unusual poses are harder
+   heatmap estimates the paper's Fig. 7 shows), correlated over ``correlation_s`` seconds (a
+   network's error follows the slowly changing appearance), plus motion blur along the joint's
+   image velocity over the shutter time ``exposure_s`` (fast wrists and ankles smear; a time in
+   seconds, so a motion filmed only every n-th frame, as the studio's splits, blurs as much as at
+   its full rate), plus a rare gross outlier (``visible_outlier_prob``, Gaussian of
+   ``visible_outlier_sigma``). Unusual poses are harder
    for a network trained mostly on upright people: the noise (and the occluded scale below) is
    multiplied by ``1 + pose_gain * novelty_t``, :func:`pose_novelty` (0 upright, arms and legs
    hanging; ~0.1 walking, ~0.15 acting, ~0.35 freestyle), which reproduces the paper's ordering of
@@ -194,7 +195,8 @@ def person_boxes(uv: torch.Tensor, margin: float = 0.25, min_side: float = 32.0)
 
 
 def box_scale(boxes: torch.Tensor, crop_size: int) -> torch.Tensor:
-    """Crop pixels per image pixel ``(...)`` of square ``boxes (..., 4)`` resized to ``crop_size``."""
+    """Crop pixels per image pixel ``(...)`` of square ``boxes (..., 4)`` resized to
+    ``crop_size``."""
     return crop_size / (boxes[..., 2] - boxes[..., 0])
 
 
@@ -231,7 +233,8 @@ def quantize_to_heatmap(
 
 
 def _smooth_normal(shape: Sequence[int], sigma_frames: float, g: torch.Generator) -> torch.Tensor:
-    """Unit-variance Gaussian noise ``(T, ...)`` correlated along the first axis (Gaussian kernel)."""
+    """Unit-variance Gaussian noise ``(T, ...)`` correlated along the first axis (Gaussian
+    kernel)."""
     T, rest = shape[0], tuple(shape[1:])
     if sigma_frames < 0.5:
         return torch.randn(*shape, generator=g, dtype=torch.float64)

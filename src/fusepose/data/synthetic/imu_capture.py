@@ -41,7 +41,8 @@ class UnsyncedCapture:
 def unsynced_capture(
     kind: str = "freestyle", seconds: float = 30.0, seed: int = 0, imus: str = "limbs8"
 ) -> UnsyncedCapture:
-    """``seconds`` of ``kind`` motion (module docstring); everything random is drawn from ``seed``."""
+    """``seconds`` of ``kind`` motion (module docstring); everything random is drawn from
+    ``seed``."""
     g = torch.Generator().manual_seed(seed)
     subject = make_subjects(1, seed=seed)[0]
     fine = generate_sequence(

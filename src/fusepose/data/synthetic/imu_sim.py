@@ -95,7 +95,8 @@ class ImuRecording:
         q_sensor: ``(T, K, 4)`` raw sensor orientations (xyzw) in each sensor's reference frame,
             NaN where dropped.
         valid: ``(T, K)`` bool, False where dropped.
-        q_ref: ``(K, 4)`` *estimated* reference-to-world offsets (for :func:`fusepose.imu.calibrate`).
+        q_ref: ``(K, 4)`` *estimated* reference-to-world offsets
+            (for :func:`fusepose.imu.calibrate`).
         q_bone: ``(K, 4)`` *estimated* sensor-to-bone offsets.
         q_rest_world: ``(K, 4)`` the bone frames' world orientations in the rest pose.
         fps: frames per second.

@@ -31,7 +31,8 @@ from fusepose.skeleton import Skeleton
 def synthetic_poses(
     num: int, skeleton: Skeleton, generator: torch.Generator, amplitude: float = 0.5
 ) -> dict[str, torch.Tensor]:
-    """Random FK poses: ``pose (N, J, 3)``, ``global_rotations (N, J, 4)``, ``rest_pose (N, J, 3)``."""
+    """Random FK poses: ``pose (N, J, 3)``, ``global_rotations (N, J, 4)``,
+    ``rest_pose (N, J, 3)``."""
     J = skeleton.num_joints
     lengths = skeleton.default_bone_lengths()
     scale = 0.9 + 0.2 * torch.rand(num, 1, generator=generator)

@@ -6,9 +6,9 @@ Each crop is the square person box of :func:`~fusepose.data.synthetic.detections
 
 - the axis end points are projected (lens distortion included) into crop pixels, with depths
   ``z_a, z_b`` and projected radii ``f r / z``;
-- a pixel ``p`` is inside the capsule when its distance ``d`` to the projected axis (closest point at
-  parameter ``s``) is below the radius interpolated at ``s`` (``rho``): the silhouette of a capsule
-  seen at a distance much larger than its radius, end caps included;
+- a pixel ``p`` is inside the capsule when its distance ``d`` to the projected axis (closest point
+  at parameter ``s``) is below the radius interpolated at ``s`` (``rho``): the silhouette of a
+  capsule seen at a distance much larger than its radius, end caps included;
 - its depth is that of the capsule's front surface, ``z(s) - r sqrt(1 - d^2 / rho^2)``, and a
   z-buffer (the minimum over capsules) decides which part a pixel shows;
 - shading is Lambertian for a light at the camera: ``ambient + (1 - ambient) sqrt(1 - d^2/rho^2)``
@@ -54,7 +54,8 @@ class RenderedCrops:
     cameras: list[Camera]
 
     def crop_cameras(self, n: int) -> list[Camera]:
-        """The ``V`` crop cameras of pose ``n`` (``Camera.crop_and_resize`` of each source camera)."""
+        """The ``V`` crop cameras of pose ``n`` (``Camera.crop_and_resize`` of each source
+        camera)."""
         size = (self.images.shape[-1], self.images.shape[-2])
         return [
             cam.crop_and_resize(self.boxes[n, v].tolist(), size)
@@ -231,7 +232,8 @@ def _draw(uv, z, focal, body: CapsuleBody, size: int, tiled: bool = True):
 
 
 def _compose(winner, cos2, body: CapsuleBody, bg, ambient: float):
-    """Images ``(M, 3, H, W)`` from winners/``cos^2`` ``(M, P)`` over backgrounds ``bg (M, 3, H, W)``."""
+    """Images ``(M, 3, H, W)`` from winners/``cos^2`` ``(M, P)`` over backgrounds
+    ``bg (M, 3, H, W)``."""
     shade = ambient + (1 - ambient) * cos2.sqrt()
     fg = (body.colours.float()[winner.clamp_min(0)] * shade[..., None]).movedim(-1, -2)
     img = torch.where(winner[:, None] >= 0, fg, bg.flatten(-2))

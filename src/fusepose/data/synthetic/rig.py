@@ -40,7 +40,8 @@ class RingRigConfig:
         distance_mm: range of horizontal distances from the volume centre; each camera draws one.
         height_mm: range of camera heights above the floor.
         target_mm: the aim point ``(x, y, z)`` (volume centre, ~1 m high).
-        azimuth_offset_deg: azimuth of camera 0 (0: on the +x axis), counter-clockwise seen from above.
+        azimuth_offset_deg: azimuth of camera 0 (0: on the +x axis), counter-clockwise seen from
+            above.
         azimuth_jitter_deg, target_jitter_mm, roll_jitter_deg: standard deviations of the jitter.
         focal_jitter: relative standard deviation of the focal length.
         principal_jitter_px: standard deviation of the principal point about the image centre.
@@ -66,7 +67,8 @@ class RingRigConfig:
 def look_at(
     eye: torch.Tensor, target: torch.Tensor, up: torch.Tensor | None = None, roll: float = 0.0
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """World-to-camera ``R (3, 3)`` and ``t (3,)`` of an OpenCV camera at ``eye`` aimed at ``target``.
+    """World-to-camera ``R (3, 3)`` and ``t (3,)`` of an OpenCV camera at ``eye`` aimed at
+    ``target``.
 
     Args:
         eye: ``(3,)`` camera centre in world mm.

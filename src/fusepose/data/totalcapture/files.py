@@ -254,7 +254,8 @@ def read_sensors(path: str | PathLike[str], dtype: torch.dtype = torch.float64) 
                 )
             if len(words) - 1 != width:
                 raise FormatError(
-                    f"{path}:{i + 1}: sensor {words[0]} has {len(words) - 1} values, expected {width}"
+                    f"{path}:{i + 1}: sensor {words[0]} has {len(words) - 1} values, "
+                    f"expected {width}"
                 )
             values.append(_numbers(words[1:], path, i + 1, f"sensor {words[0]}"))
             i += 1

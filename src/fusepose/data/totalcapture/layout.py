@@ -1,10 +1,11 @@
 """Finding the Total Capture files under a root, whatever the archives' capitalisation and trees.
 
 The official archives differ in case (``S1`` / ``s1``, ``Acting1`` / ``acting1``) and in whether
-each data type has its own tree (``vicon/S1/acting1/...``, ``imu/s1/...``). :class:`TotalCaptureTree`
-indexes every file under the root once and finds each by its name, case-insensitively; a file
-whose name does not carry the subject (``gt_skel_gbl_pos.txt``, ``acting1_Xsens.sensors``) must lie
-under a folder named after the subject (and, for the ground truth, the sequence).
+each data type has its own tree (``vicon/S1/acting1/...``, ``imu/s1/...``).
+:class:`TotalCaptureTree` indexes every file under the root once and finds each by its name,
+case-insensitively; a file whose name does not carry the subject (``gt_skel_gbl_pos.txt``,
+``acting1_Xsens.sensors``) must lie under a folder named after the subject (and, for the ground
+truth, the sequence).
 """
 
 from __future__ import annotations
@@ -84,7 +85,8 @@ class TotalCaptureTree:
             under = f" under {folders}" if folders else ""
             raise MissingFileError(
                 f"Total Capture {self.root}: no {what}{where}: looked for "
-                f"{' or '.join(repr(n) for n in names)}{under} (any capitalisation); see DATASETS.md"
+                f"{' or '.join(repr(n) for n in names)}{under} (any capitalisation); "
+                "see DATASETS.md"
             )
         if len(hits) > 1:
             raise MissingFileError(

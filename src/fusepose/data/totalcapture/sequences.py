@@ -111,7 +111,8 @@ def imu_rest_alignment(
 
 
 def bvh_rest_pose(path, skeleton: Skeleton) -> torch.Tensor:
-    """The ``(J, 3)`` rest pose with the subject's bone lengths from a Total Capture BVH (inches)."""
+    """The ``(J, 3)`` rest pose with the subject's bone lengths from a Total Capture BVH
+    (inches)."""
     from fusepose.data.bvh import read_bvh
 
     motion = read_bvh(path, scale_to_mm=25.4, up="+y", forward="+z", dtype=torch.float64)
