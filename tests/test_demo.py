@@ -6,6 +6,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
+from conftest import SHARED_DATA
 from fusepose.cli import app
 from fusepose.demo import DemoOptions, run_demo
 
@@ -55,7 +56,7 @@ def test_default_studio_has_the_papers_ordering(tmp_path):
 
 @pytest.fixture(scope="module")
 def real_mocap_metrics(tmp_path_factory):
-    shared = Path(__file__).resolve().parents[1].parent / "shared" / "data"  # as conftest's
+    shared = SHARED_DATA
     if not shared.is_dir():
         pytest.skip(f"real data not available: {shared} is absent (fresh clone)")
     clips = sorted((shared / "mocap").rglob("*.bvh"))
