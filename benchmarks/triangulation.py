@@ -148,7 +148,7 @@ def breakdown(uv: torch.Tensor, P: torch.Tensor, conf: torch.Tensor, sync) -> No
     n = uv.shape[0] * J
     x = uv.double()
     w = conf.double()
-    Pn, pp, f, sim = _normalizers(P.double())
+    Pn, pp, f, sim, centres = _normalizers(P.double())
     xn = (x - pp[..., None, :]) / f[..., None, None]
     M = _normal_matrix(xn, w, Pn)
     used = w > 0
@@ -157,7 +157,9 @@ def breakdown(uv: torch.Tensor, P: torch.Tensor, conf: torch.Tensor, sync) -> No
         "float32 -> float64, normalised pixels": lambda: (uv.double() - pp[:, None]) / f[:, None, None],
         "normal matrices A^T A (one GEMM)": partial(_normal_matrix, xn, w, Pn),
         "Newton solve (closed-form 3x3)": partial(_solve_newton, M),
-        "normal matrices + solve + validity": partial(_solve, xn, w, Pn, sim, used, "newton"),
+        "normal matrices + solve + validity": partial(
+            _solve, xn, w, Pn, sim, centres, used, "newton", 1.0
+        ),
     }
     print(f"\nwhere the time goes, one block of {n} points:")
     for name, fn in stages.items():

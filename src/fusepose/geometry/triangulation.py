@@ -69,11 +69,13 @@ class TriangulationResult:
         return self.views_used.sum(dim=-2)
 
 
-def _normalizers(P: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+def _normalizers(P: torch.Tensor) -> tuple[torch.Tensor, ...]:
     """Conditioning of ``P (..., V, 3, 4)`` (float64).
 
     Returns ``Pn (..., V, 3, 4)`` (normalised cameras, world similarity folded in), principal points
-    ``(..., V, 2)``, focal lengths ``(..., V)`` and the similarity ``(..., 4)`` = (centre, scale).
+    ``(..., V, 2)``, focal lengths ``(..., V)``, the similarity ``(..., 4)`` = (centre, scale) and
+    the camera centres ``(..., V, 3)`` in the conditioned frame of ``Pn`` (found once here, for
+    the ray-angle test of every block).
     """
     M = P[..., :3]
     sign = torch.sign(torch.linalg.det(M))
@@ -98,7 +100,8 @@ def _normalizers(P: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Ten
     H[..., :3, 3] = c0
     H[..., 3, 3] = 1.0
     sim = torch.cat([c0, s[..., None]], dim=-1)
-    return Pn @ H[..., None, :, :], torch.stack([cx, cy], dim=-1), f, sim
+    centres_n = (centres - c0[..., None, :]) / s[..., None, None]  # H^-1 applied to the centres
+    return Pn @ H[..., None, :, :], torch.stack([cx, cy], dim=-1), f, sim, centres_n
 
 
 def _normal_matrix(xn: torch.Tensor, w: torch.Tensor, Pn: torch.Tensor) -> torch.Tensor:
@@ -162,7 +165,8 @@ def _solve_dense(M: torch.Tensor, A: torch.Tensor | None, method: str) -> torch.
     return v[..., :3] / v[..., 3:]
 
 
-def _check_inputs(points2d, projections, confidences) -> tuple[int, int]:
+def _check_inputs(points2d, projections, confidences) -> tuple[int, int, bool]:
+    """``V, J`` and whether some confidence may need clipping (see :func:`_clip_confidences`)."""
     check_last_dims(points2d, "points2d", [None, None, 2])
     check_floating(points2d, "points2d")
     check_last_dims(projections, "projections", [None, 3, 4])
@@ -179,11 +183,16 @@ def _check_inputs(points2d, projections, confidences) -> tuple[int, int]:
             raise ValueError(
                 f"confidences must have shape (..., V={V}, J={J}), got {tuple(confidences.shape)}"
             )
-        if confidences.numel() and not (bool(torch.isfinite(confidences).all())
-                                        and bool(confidences.min() >= 0)):
-            raise ValueError("confidences must be finite and >= 0 (0 ignores a view), got "
-                             f"values in [{float(confidences.min())}, {float(confidences.max())}]")
-    return V, J
+        if confidences.numel():
+            # One pass for both checks: a NaN reaches both ends, an infinity one of them.
+            lo, hi = (float(v) for v in torch.aminmax(confidences.detach()))
+            if not (lo >= 0 and hi < math.inf):
+                raise ValueError("confidences must be finite and >= 0 (0 ignores a view), got "
+                                 f"values in [{lo}, {hi}]")
+            # All positive and within the ratio (a detector's scores): no block clips anything.
+            # With a zero somewhere, each block looks for its smallest positive weight.
+            return V, J, hi > MAX_CONFIDENCE_RATIO * lo
+    return V, J, False
 
 
 def triangulate(
@@ -236,7 +245,7 @@ def triangulate(
     where some point is invalid and a gradient is needed, the block is solved again with those
     points' systems replaced by a constant one.
     """
-    V, J = _check_inputs(points2d, projections, confidences)
+    V, J, clip = _check_inputs(points2d, projections, confidences)
     if method not in ("newton", "eigh", "svd"):
         raise ValueError(f"method must be 'newton', 'eigh' or 'svd', got {method!r}")
     shapes = [points2d.shape[:-3], projections.shape[:-3]]
@@ -252,7 +261,7 @@ def triangulate(
     if not shared:
         P = P.expand(*batch, V, 3, 4).reshape(nb, V, 3, 4)
     rig = (P, *_normalizers(P))
-    opts = (robust, robust_ratio, robust_min_error, method, return_details,
+    opts = (robust, robust_ratio, robust_min_error, method, return_details, clip,
             math.cos(math.radians(min_ray_angle) / 2))
     # CPU: blocks that stay in cache (not a loop over points); GPU: one block, kernels are wide.
     # Each block is converted to float64 on its own, so no full-size float64 copy is made.
@@ -288,8 +297,8 @@ def _clip_confidences(w: torch.Tensor) -> torch.Tensor:
     return torch.where((w > cap) & (second > 0), cap, w)
 
 
-def _triangulate_flat(x, w, P, Pn, pp, f, sim, robust, ratio, min_error, method, details,
-                      cos_half_angle):
+def _triangulate_flat(x, w, P, Pn, pp, f, sim, centres, robust, ratio, min_error, method, details,
+                      clip, cos_half_angle):
     """One block: ``x (B, V, J, 2)``, ``w (B, V, J)``, rig tensors shared or with a leading B."""
     if bool(torch.isfinite(x.sum())):  # one reduction instead of a mask in the common case
         finite = torch.ones_like(w, dtype=torch.bool)
@@ -297,21 +306,23 @@ def _triangulate_flat(x, w, P, Pn, pp, f, sim, robust, ratio, min_error, method,
         finite = torch.isfinite(x).all(dim=-1)
         w = torch.where(finite, w, 0.0)
         x = torch.where(finite[..., None], x, 0.0)
-    w = _clip_confidences(w)
+    if clip:
+        w = _clip_confidences(w)
     xn = (x - pp[..., None, :]) / f[..., None, None]
     used = w > 0
     w_used = w
     while True:
-        X, ok = _solve(xn, w_used, Pn, sim, used, method, cos_half_angle)
+        X, ok = _solve(xn, w_used, Pn, sim, centres, used, method, cos_half_angle)
         if not robust:
             break
-        drop = _view_to_drop(x, xn, w, used, P, Pn, sim, method, ratio, min_error, cos_half_angle)
+        drop = _view_to_drop(x, xn, w, used, P, Pn, sim, centres, method, ratio, min_error,
+                             cos_half_angle)
         if not bool(drop.any()):
             break
         used = used & ~drop
         w_used = torch.where(used, w, 0.0)
     if X.requires_grad and not bool(ok.all()):  # no NaN may reach the invalid points' graph
-        X, _ = _solve(xn, w_used, Pn, sim, used, method, cos_half_angle, keep=ok)
+        X, _ = _solve(xn, w_used, Pn, sim, centres, used, method, cos_half_angle, keep=ok)
     if not details:
         return X, ok, None, used
     Xe = torch.where(ok[..., None], X, sim[..., None, :3])  # keep NaN out of the graph
@@ -322,6 +333,8 @@ def _triangulate_flat(x, w, P, Pn, pp, f, sim, robust, ratio, min_error, method,
 def _point_frames(used: torch.Tensor, Pn: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Per point, the similarity of the views it uses: mean centre ``(B, J, 3)`` and mean distance
     ``(B, J)`` of those camera centres, in the (conditioned) rig frame of ``Pn``."""
+    # Solved from Pn itself, not taken from _normalizers: near-degenerate points (a few mm of
+    # baseline) are sensitive to the rounding of their frame, and this keeps their answers.
     centres = -torch.linalg.solve(Pn[..., :3], Pn[..., 3:])[..., 0]  # (V, 3) or (B, V, 3)
     u = used.to(Pn.dtype)
     n = u.sum(dim=-2).clamp(min=1)  # (B, J)
@@ -348,7 +361,7 @@ def _to_point_frame(M: torch.Tensor, c: torch.Tensor, s: torch.Tensor) -> torch.
                         s * (Bc0 + g0), s * (Bc1 + g1), s * (Bc2 + g2)])
 
 
-def _solve(xn, w, Pn, sim, used, method, cos_half_angle=1.0, keep=None):
+def _solve(xn, w, Pn, sim, centres, used, method, cos_half_angle=1.0, keep=None):
     """World points ``(B, J, 3)`` and validity ``(B, J)`` from one normal-matrix solve.
 
     The system is written in the frame of the cameras each point uses (origin at their mean
@@ -383,30 +396,65 @@ def _solve(xn, w, Pn, sim, used, method, cos_half_angle=1.0, keep=None):
     depth = _apply(Xn, Pn[..., 2:3, :])[..., 0]  # (B, V, J), > 0 in front
     ok = enough & torch.isfinite(Xn.sum(-1)) & ((depth > 0) | ~used).all(dim=-2)
     if cos_half_angle < 1.0:
-        ok = ok & _rays_apart(Xn.detach(), Pn, used, cos_half_angle)
+        ok = _rays_apart(Xn.detach(), centres, used, cos_half_angle, ok)
     X = Xn * sim[..., None, 3:] + sim[..., None, :3]
     return X, ok
 
 
 @torch.no_grad()
-def _rays_apart(Xn: torch.Tensor, Pn: torch.Tensor, used: torch.Tensor, cos_half: float):
-    """``(B, J)``: some used view's ray (centre to ``Xn (B, J, 3)``) is more than the half angle
-    (given by its cosine) away from the mean ray direction. Angles do not change under the
-    rig's conditioning (a translation and a uniform scale); float32 resolves 0.03 degrees."""
-    centres = -torch.linalg.solve(Pn[..., :3], Pn[..., 3:])[..., 0]  # (V, 3) or (B, V, 3)
-    if centres.ndim == 2:
-        centres = centres[None]
-    f32 = torch.float32
-    d = [Xn[:, None, :, k].to(f32) - centres[..., k, None].to(f32) for k in range(3)]  # (B, V, J)
-    length = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
+def _rays_apart(Xn: torch.Tensor, centres: torch.Tensor, used: torch.Tensor, cos_half: float,
+                ok: torch.Tensor) -> torch.Tensor:
+    """``ok (B, J)`` less the points whose used rays (from ``centres (V, 3)`` or ``(B, V, 3)`` to
+    ``Xn (B, J, 3)``) all lie within the half angle (given by its cosine) of their mean direction.
+
+    Angles do not change under the rig's conditioning (a translation and a uniform scale). Two
+    stages, both exact (float64): if every ray were within half the angle of the mean, any two
+    would be within the angle of each other, so one pair of used rays further apart than the
+    angle proves a point fine. The rig's widest pair of cameras is tried for every point first,
+    from the two distances alone (a handful of element-wise operations a point instead of a unit
+    ray a view); only the points it does not clear (the pair not both used, a baseline too short
+    for the distance, degenerate geometry) get the test against the mean direction.
+    """
+    shared = centres.ndim == 2
+    V = centres.shape[-2]
+    gap = (centres[..., :, None, :] - centres[..., None, :, :]).square().sum(-1)  # (..., V, V)
+    k = gap.flatten(-2).argmax(-1)  # the widest pair (i, i: no pair, as for one camera)
+    i, j = k // V, k % V
+    cos_full = 2 * cos_half * cos_half - 1  # cos of the whole angle
+    # Law of cosines, with d_i = |X - c_i|, baseline b: the rays are further apart than the angle
+    # when b^2 - d_i^2 - d_j^2 + 2 cos(angle) d_i d_j > 0. The 1e-8 margin (relative to the
+    # terms, whose float64 rounding is ~1e-16 of them) leaves rounding to the second stage, and
+    # so does a point on a camera centre (d_i <= 1e-9: no ray, as there).
+    if shared:
+        i, j = int(i), int(j)
+        (a0, a1, a2), (b0, b1, b2) = centres[i].tolist(), centres[j].tolist()
+        base2 = float(gap[i, j])
+        pair_used = used[:, i] & used[:, j]
+    else:
+        rows = torch.arange(centres.shape[0], device=centres.device)
+        a0, a1, a2 = centres[rows, i][:, None].unbind(-1)  # (B, 1) each
+        b0, b1, b2 = centres[rows, j][:, None].unbind(-1)
+        base2 = gap.flatten(1)[rows, k][:, None]
+        pair_used = used[rows, i] & used[rows, j]
+    x0, x1, x2 = Xn.unbind(-1)  # (B, J) each: element-wise on planes, not on 3-vectors
+    di2 = (x0 - a0).square_() + (x1 - a1).square_() + (x2 - a2).square_()
+    dj2 = (x0 - b0).square_() + (x1 - b1).square_() + (x2 - b2).square_()
+    far = (1 - 1e-8) * base2 - (1 + 1e-8) * (di2 + dj2) + 2 * cos_full * (di2 * dj2).sqrt_()
+    rest = ok & ~(pair_used & (far > 0) & (torch.minimum(di2, dj2) > 1e-18))
+    if not bool(rest.any()):
+        return ok
+    # The others: every used ray against the mean direction, on those points only.
+    b, p = rest.nonzero(as_tuple=True)
+    d = Xn[b, p][:, None, :] - (centres if shared else centres[b])  # (n, V, 3)
+    length = d.norm(dim=-1)  # (n, V)
     # A point on a camera centre (the algebraic answer of cameras sharing one) has no ray.
-    counts = used & (length > 1e-9)  # conditioned units: the rig's size
-    scale = torch.where(counts, 1.0 / length.clamp_min(1e-30), 0.0)
-    u = [dk * scale for dk in d]
-    m = [uk.sum(dim=1, keepdim=True) for uk in u]  # (B, 1, J): the mean direction, unnormalised
-    norm = (m[0] * m[0] + m[1] * m[1] + m[2] * m[2]).sqrt()
-    cos_norm = u[0] * m[0] + u[1] * m[1] + u[2] * m[2]  # cos * |m|
-    return (counts & (cos_norm < cos_half * norm)).any(dim=1)
+    counts = used[b, :, p] & (length > 1e-9)  # conditioned units: the rig's size
+    u = torch.where(counts[..., None], d / length.clamp_min(1e-30)[..., None], 0.0)
+    m = u.sum(dim=1, keepdim=True)  # (n, 1, 3): the mean direction, unnormalised
+    cos_norm = (u * m).sum(-1)  # (n, V): cos * |m|
+    ok = ok.clone()
+    ok[b, p] = (counts & (cos_norm < cos_half * m.norm(dim=-1))).any(dim=1)
+    return ok
 
 
 def _apply(X: torch.Tensor, P: torch.Tensor) -> torch.Tensor:
@@ -425,7 +473,7 @@ def _reprojection_error(X: torch.Tensor, P: torch.Tensor, x: torch.Tensor) -> to
 
 
 @torch.no_grad()
-def _view_to_drop(x, xn, w, used, P, Pn, sim, method, ratio: float, min_error: float,
+def _view_to_drop(x, xn, w, used, P, Pn, sim, centres, method, ratio: float, min_error: float,
                   cos_half_angle: float = 1.0):
     """``(B, V, J)`` mask of the one view per point that the robust option removes now.
 
@@ -442,8 +490,8 @@ def _view_to_drop(x, xn, w, used, P, Pn, sim, method, ratio: float, min_error: f
 
     eye = torch.eye(V, dtype=torch.bool, device=used.device)
     cand = (used.unsqueeze(0) & ~eye[:, None, :, None]).reshape(V * B, V, J)
-    rig = (P, Pn, sim) if Pn.ndim == 3 else tuple(rep(t) for t in (P, Pn, sim))
-    Xk, okk = _solve(rep(xn), torch.where(cand, rep(w), 0.0), rig[1], rig[2], cand, method,
+    rig = (P, Pn, sim, centres) if Pn.ndim == 3 else tuple(rep(t) for t in (P, Pn, sim, centres))
+    Xk, okk = _solve(rep(xn), torch.where(cand, rep(w), 0.0), *rig[1:], cand, method,
                      cos_half_angle)
     errk = _reprojection_error(Xk, rig[0], rep(x)).reshape(V, B, V, J)
     k = torch.arange(V, device=used.device)
