@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import torch
 
@@ -261,8 +262,15 @@ def triangulate(
     if not shared:
         P = P.expand(*batch, V, 3, 4).reshape(nb, V, 3, 4)
     rig = (P, *_normalizers(P))
-    opts = (robust, robust_ratio, robust_min_error, method, return_details, clip,
-            math.cos(math.radians(min_ray_angle) / 2))
+    rays = None
+    cos_half = math.cos(math.radians(min_ray_angle) / 2)
+    if cos_half < 1.0:
+        pair = None  # rigs that vary along the batch: found per block
+        if shared:  # once for all blocks (see _rays_apart)
+            i, j, base2 = _widest_pair(rig[-1])
+            pair = (int(i), int(j), float(base2))
+        rays = _RayTest(cos_half, 2 * cos_half * cos_half - 1, pair)
+    opts = (robust, robust_ratio, robust_min_error, method, return_details, clip, rays)
     # CPU: blocks that stay in cache (not a loop over points); GPU: one block, kernels are wide.
     # Each block is converted to float64 on its own, so no full-size float64 copy is made.
     step = max(1, (CHUNK_POINTS if points2d.device.type == "cpu" else 1 << 24) // max(J, 1))
@@ -298,7 +306,7 @@ def _clip_confidences(w: torch.Tensor) -> torch.Tensor:
 
 
 def _triangulate_flat(x, w, P, Pn, pp, f, sim, centres, robust, ratio, min_error, method, details,
-                      clip, cos_half_angle):
+                      clip, rays):
     """One block: ``x (B, V, J, 2)``, ``w (B, V, J)``, rig tensors shared or with a leading B."""
     if bool(torch.isfinite(x.sum())):  # one reduction instead of a mask in the common case
         finite = torch.ones_like(w, dtype=torch.bool)
@@ -312,17 +320,17 @@ def _triangulate_flat(x, w, P, Pn, pp, f, sim, centres, robust, ratio, min_error
     used = w > 0
     w_used = w
     while True:
-        X, ok = _solve(xn, w_used, Pn, sim, centres, used, method, cos_half_angle)
+        X, ok = _solve(xn, w_used, Pn, sim, centres, used, method, rays)
         if not robust:
             break
         drop = _view_to_drop(x, xn, w, used, P, Pn, sim, centres, method, ratio, min_error,
-                             cos_half_angle)
+                             rays)
         if not bool(drop.any()):
             break
         used = used & ~drop
         w_used = torch.where(used, w, 0.0)
     if X.requires_grad and not bool(ok.all()):  # no NaN may reach the invalid points' graph
-        X, _ = _solve(xn, w_used, Pn, sim, centres, used, method, cos_half_angle, keep=ok)
+        X, _ = _solve(xn, w_used, Pn, sim, centres, used, method, rays, keep=ok)
     if not details:
         return X, ok, None, used
     Xe = torch.where(ok[..., None], X, sim[..., None, :3])  # keep NaN out of the graph
@@ -361,18 +369,20 @@ def _to_point_frame(M: torch.Tensor, c: torch.Tensor, s: torch.Tensor) -> torch.
                         s * (Bc0 + g0), s * (Bc1 + g1), s * (Bc2 + g2)])
 
 
-def _solve(xn, w, Pn, sim, centres, used, method, cos_half_angle=1.0, keep=None):
+def _solve(xn, w, Pn, sim, centres, used, method, rays=None, keep=None):
     """World points ``(B, J, 3)`` and validity ``(B, J)`` from one normal-matrix solve.
 
     The system is written in the frame of the cameras each point uses (origin at their mean
     centre, unit their mean distance to it), so views that are not used have no influence at all.
-    ``keep (B, J)``: points whose system is replaced by a constant one (a second solve that keeps
-    NaN out of the gradients of points found invalid by the first).
+    ``rays``: the ``min_ray_angle`` test (:class:`_RayTest`, ``None``: off). ``keep (B, J)``:
+    points whose system is replaced by a constant one (a second solve that keeps NaN out of the
+    gradients of points found invalid by the first).
     """
     M = _normal_matrix(xn, w, Pn)
     safe = M.new_tensor([1.0, 1, 1, 0, 0, 0, 0, 0, 0, 0])[:, None, None]
-    if bool(used.all()):  # every view used everywhere: the point frames are the rig frame
-        enough = torch.ones(used.shape[::2], dtype=torch.bool, device=used.device)
+    every = bool(used.all())
+    if every:  # every view used everywhere: the point frames are the rig frame
+        enough = None  # all
         c, s = M.new_zeros(3), M.new_ones(())
     else:
         enough = used.sum(dim=-2) >= 2  # (B, J)
@@ -393,19 +403,48 @@ def _solve(xn, w, Pn, sim, centres, used, method, cos_half_angle=1.0, keep=None)
         H[..., 3, 3] = 1.0
         Xp = _solve_dense(M, A @ H, method)
     Xn = Xp if s.ndim == 0 else Xp * s[..., None] + c  # conditioned rig frame
-    depth = _apply(Xn, Pn[..., 2:3, :])[..., 0]  # (B, V, J), > 0 in front
-    ok = enough & torch.isfinite(Xn.sum(-1)) & ((depth > 0) | ~used).all(dim=-2)
-    if cos_half_angle < 1.0:
-        ok = _rays_apart(Xn.detach(), centres, used, cos_half_angle, ok)
+    # Valid: finite and in front of every used view. On CPU a reduction over a last dimension of
+    # 3 (Xn.sum(-1)) or of a boolean mask is several times slower than element-wise arithmetic
+    # on the (B, J) planes and one amin over the views (NaN propagates through both, so a NaN
+    # point or depth fails as it should).
+    Xd = Xn.detach()
+    depth = _apply(Xd, Pn.detach()[..., 2:3, :])[..., 0]  # (B, V, J), > 0 in front
+    nearest = (depth if every else torch.where(used, depth, math.inf)).amin(dim=-2)
+    ok = torch.isfinite(Xd[..., 0] + Xd[..., 1] + Xd[..., 2]) & (nearest > 0)
+    if enough is not None:
+        ok = ok & enough
+    if rays is not None:
+        ok = _rays_apart(Xd, centres, used, every, rays, ok)
     X = Xn * sim[..., None, 3:] + sim[..., None, :3]
     return X, ok
 
 
+class _RayTest(NamedTuple):
+    """The ``min_ray_angle`` test of one call: the cosines of half the angle and of the angle,
+    and, for a rig shared by the whole batch, its widest pair of cameras ``(i, j, squared
+    baseline)`` in conditioned units, found once a call (``None``: per block, rigs that vary)."""
+
+    cos_half: float
+    cos_full: float
+    pair: tuple[int, int, float] | None
+
+
+def _widest_pair(centres: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Per rig, the two cameras furthest apart: indices ``i, j`` and the squared distance ``(...)``
+    of ``centres (..., V, 3)`` (``i == j`` and 0 for a single camera, or cameras at one place)."""
+    V = centres.shape[-2]
+    c = centres.detach()
+    gap = (c[..., :, None, :] - c[..., None, :, :]).square().sum(-1).flatten(-2)
+    base2, k = gap.max(dim=-1)
+    return k // V, k % V, base2
+
+
 @torch.no_grad()
-def _rays_apart(Xn: torch.Tensor, centres: torch.Tensor, used: torch.Tensor, cos_half: float,
-                ok: torch.Tensor) -> torch.Tensor:
+def _rays_apart(Xn: torch.Tensor, centres: torch.Tensor, used: torch.Tensor, every: bool,
+                rays: _RayTest, ok: torch.Tensor) -> torch.Tensor:
     """``ok (B, J)`` less the points whose used rays (from ``centres (V, 3)`` or ``(B, V, 3)`` to
-    ``Xn (B, J, 3)``) all lie within the half angle (given by its cosine) of their mean direction.
+    ``Xn (B, J, 3)``) all lie within half the angle of their mean direction (``every``: all
+    views are used).
 
     Angles do not change under the rig's conditioning (a translation and a uniform scale). Two
     stages, both exact (float64): if every ray were within half the angle of the mean, any two
@@ -416,31 +455,30 @@ def _rays_apart(Xn: torch.Tensor, centres: torch.Tensor, used: torch.Tensor, cos
     for the distance, degenerate geometry) get the test against the mean direction.
     """
     shared = centres.ndim == 2
-    V = centres.shape[-2]
-    gap = (centres[..., :, None, :] - centres[..., None, :, :]).square().sum(-1)  # (..., V, V)
-    k = gap.flatten(-2).argmax(-1)  # the widest pair (i, i: no pair, as for one camera)
-    i, j = k // V, k % V
-    cos_full = 2 * cos_half * cos_half - 1  # cos of the whole angle
-    # Law of cosines, with d_i = |X - c_i|, baseline b: the rays are further apart than the angle
-    # when b^2 - d_i^2 - d_j^2 + 2 cos(angle) d_i d_j > 0. The 1e-8 margin (relative to the
-    # terms, whose float64 rounding is ~1e-16 of them) leaves rounding to the second stage, and
-    # so does a point on a camera centre (d_i <= 1e-9: no ray, as there).
-    if shared:
-        i, j = int(i), int(j)
+    if rays.pair is not None:
+        i, j, base2 = rays.pair
         (a0, a1, a2), (b0, b1, b2) = centres[i].tolist(), centres[j].tolist()
-        base2 = float(gap[i, j])
-        pair_used = used[:, i] & used[:, j]
+        pair_used = None if every else used[:, i] & used[:, j]
     else:
+        i, j, base2 = _widest_pair(centres)
         rows = torch.arange(centres.shape[0], device=centres.device)
         a0, a1, a2 = centres[rows, i][:, None].unbind(-1)  # (B, 1) each
         b0, b1, b2 = centres[rows, j][:, None].unbind(-1)
-        base2 = gap.flatten(1)[rows, k][:, None]
+        base2 = base2[:, None]
         pair_used = used[rows, i] & used[rows, j]
+    # Law of cosines, with d_i = |X - c_i|, baseline b: the rays are further apart than the angle
+    # when b^2 - d_i^2 - d_j^2 + 2 cos(angle) d_i d_j > 0. It must hold by a margin: 1e-8 of the
+    # terms (their float64 rounding is ~1e-16 of them), and 4e-9 b + 1e-18, which it cannot
+    # pass with d_i <= 1e-9 (then d_j is within 1e-9 of b): a point on a camera centre has no
+    # ray there, as in the second stage. Whatever misses the margin goes to the second stage.
     x0, x1, x2 = Xn.unbind(-1)  # (B, J) each: element-wise on planes, not on 3-vectors
-    di2 = (x0 - a0).square_() + (x1 - a1).square_() + (x2 - a2).square_()
-    dj2 = (x0 - b0).square_() + (x1 - b1).square_() + (x2 - b2).square_()
-    far = (1 - 1e-8) * base2 - (1 + 1e-8) * (di2 + dj2) + 2 * cos_full * (di2 * dj2).sqrt_()
-    rest = ok & ~(pair_used & (far > 0) & (torch.minimum(di2, dj2) > 1e-18))
+    di2 = (x0 - a0).square_().add_((x1 - a1).square_()).add_((x2 - a2).square_())
+    dj2 = (x0 - b0).square_().add_((x1 - b1).square_()).add_((x2 - b2).square_())
+    far = (di2 * dj2).sqrt_().mul_(2 * rays.cos_full).sub_(di2 + dj2, alpha=1 + 1e-8)
+    cleared = far > (1e-8 - 1) * base2 + 4e-9 * base2**0.5 + 1e-18
+    if pair_used is not None:
+        cleared = cleared & pair_used
+    rest = ok & ~cleared
     if not bool(rest.any()):
         return ok
     # The others: every used ray against the mean direction, on those points only.
@@ -453,7 +491,7 @@ def _rays_apart(Xn: torch.Tensor, centres: torch.Tensor, used: torch.Tensor, cos
     m = u.sum(dim=1, keepdim=True)  # (n, 1, 3): the mean direction, unnormalised
     cos_norm = (u * m).sum(-1)  # (n, V): cos * |m|
     ok = ok.clone()
-    ok[b, p] = (counts & (cos_norm < cos_half * m.norm(dim=-1))).any(dim=1)
+    ok[b, p] = (counts & (cos_norm < rays.cos_half * m.norm(dim=-1))).any(dim=1)
     return ok
 
 
@@ -474,7 +512,7 @@ def _reprojection_error(X: torch.Tensor, P: torch.Tensor, x: torch.Tensor) -> to
 
 @torch.no_grad()
 def _view_to_drop(x, xn, w, used, P, Pn, sim, centres, method, ratio: float, min_error: float,
-                  cos_half_angle: float = 1.0):
+                  rays: _RayTest | None = None):
     """``(B, V, J)`` mask of the one view per point that the robust option removes now.
 
     Each used view ``k`` is left out in turn (all ``V`` problems in one batched solve); the
@@ -492,7 +530,7 @@ def _view_to_drop(x, xn, w, used, P, Pn, sim, centres, method, ratio: float, min
     cand = (used.unsqueeze(0) & ~eye[:, None, :, None]).reshape(V * B, V, J)
     rig = (P, Pn, sim, centres) if Pn.ndim == 3 else tuple(rep(t) for t in (P, Pn, sim, centres))
     Xk, okk = _solve(rep(xn), torch.where(cand, rep(w), 0.0), *rig[1:], cand, method,
-                     cos_half_angle)
+                     rays)
     errk = _reprojection_error(Xk, rig[0], rep(x)).reshape(V, B, V, J)
     k = torch.arange(V, device=used.device)
     e_self = errk[k, :, k, :]  # (V, B, J): error of the left-out view
