@@ -28,8 +28,10 @@ from fusepose import Camera, triangulate
 from fusepose.geometry.cameras import stack_projections
 from fusepose.geometry.triangulation import (
     CHUNK_POINTS,
+    MIN_RAY_ANGLE,
     _normal_matrix,
     _normalizers,
+    _ray_test,
     _solve,
     _solve_newton,
 )
@@ -158,7 +160,7 @@ def breakdown(uv: torch.Tensor, P: torch.Tensor, conf: torch.Tensor, sync) -> No
         "normal matrices A^T A (one GEMM)": partial(_normal_matrix, xn, w, Pn),
         "Newton solve (closed-form 3x3)": partial(_solve_newton, M),
         "normal matrices + solve + validity": partial(
-            _solve, xn, w, Pn, sim, centres, used, "newton", 1.0
+            _solve, xn, w, Pn, sim, centres, used, "newton", _ray_test(MIN_RAY_ANGLE, centres)
         ),
     }
     print(f"\nwhere the time goes, one block of {n} points:")

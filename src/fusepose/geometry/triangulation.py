@@ -262,14 +262,7 @@ def triangulate(
     if not shared:
         P = P.expand(*batch, V, 3, 4).reshape(nb, V, 3, 4)
     rig = (P, *_normalizers(P))
-    rays = None
-    cos_half = math.cos(math.radians(min_ray_angle) / 2)
-    if cos_half < 1.0:
-        pair = None  # rigs that vary along the batch: found per block
-        if shared:  # once for all blocks (see _rays_apart)
-            i, j, base2 = _widest_pair(rig[-1])
-            pair = (int(i), int(j), float(base2))
-        rays = _RayTest(cos_half, 2 * cos_half * cos_half - 1, pair)
+    rays = _ray_test(min_ray_angle, rig[-1] if shared else None)
     opts = (robust, robust_ratio, robust_min_error, method, return_details, clip, rays)
     # CPU: blocks that stay in cache (not a loop over points); GPU: one block, kernels are wide.
     # Each block is converted to float64 on its own, so no full-size float64 copy is made.
@@ -427,6 +420,19 @@ class _RayTest(NamedTuple):
     cos_half: float
     cos_full: float
     pair: tuple[int, int, float] | None
+
+
+def _ray_test(min_ray_angle: float, centres: torch.Tensor | None) -> _RayTest | None:
+    """The test of ``min_ray_angle`` degrees (``None``: off), with the widest pair of the rig
+    ``centres (V, 3)`` when one rig is shared by the batch (``None``: rigs that vary)."""
+    cos_half = math.cos(math.radians(min_ray_angle) / 2)
+    if not cos_half < 1.0:  # 0 (or an angle too small for float64): off
+        return None
+    pair = None
+    if centres is not None:
+        i, j, base2 = _widest_pair(centres)
+        pair = (int(i), int(j), float(base2))
+    return _RayTest(cos_half, 2 * cos_half * cos_half - 1, pair)
 
 
 def _widest_pair(centres: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
