@@ -397,13 +397,13 @@ def _solve(xn, w, Pn, sim, centres, used, method, rays=None, keep=None):
         Xp = _solve_dense(M, A @ H, method)
     Xn = Xp if s.ndim == 0 else Xp * s[..., None] + c  # conditioned rig frame
     # Valid: finite and in front of every used view. On CPU a reduction over a last dimension of
-    # 3 (Xn.sum(-1)) or of a boolean mask is several times slower than element-wise arithmetic
-    # on the (B, J) planes and one amin over the views (NaN propagates through both, so a NaN
-    # point or depth fails as it should).
+    # 3 (Xn.sum(-1)) or of a boolean mask is several times slower than a matrix-vector product
+    # and one amin over the views (NaN propagates through both, so a NaN point or depth fails
+    # as it should).
     Xd = Xn.detach()
-    depth = _apply(Xd, Pn.detach()[..., 2:3, :])[..., 0]  # (B, V, J), > 0 in front
+    depth = _apply(Xd, Pn[..., 2:3, :])[..., 0]  # (B, V, J), > 0 in front
     nearest = (depth if every else torch.where(used, depth, math.inf)).amin(dim=-2)
-    ok = torch.isfinite(Xd[..., 0] + Xd[..., 1] + Xd[..., 2]) & (nearest > 0)
+    ok = torch.isfinite(Xd @ Xd.new_ones(3)) & (nearest > 0)  # the sum of the coordinates
     if enough is not None:
         ok = ok & enough
     if rays is not None:
@@ -415,11 +415,12 @@ def _solve(xn, w, Pn, sim, centres, used, method, rays=None, keep=None):
 class _RayTest(NamedTuple):
     """The ``min_ray_angle`` test of one call: the cosines of half the angle and of the angle,
     and, for a rig shared by the whole batch, its widest pair of cameras ``(i, j, squared
-    baseline)`` in conditioned units, found once a call (``None``: per block, rigs that vary)."""
+    baseline, centre i, centre j)`` in conditioned units, found once a call (``None``: per
+    block, rigs that vary)."""
 
     cos_half: float
     cos_full: float
-    pair: tuple[int, int, float] | None
+    pair: tuple[int, int, float, tuple[float, ...], tuple[float, ...]] | None
 
 
 def _ray_test(min_ray_angle: float, centres: torch.Tensor | None) -> _RayTest | None:
@@ -429,9 +430,10 @@ def _ray_test(min_ray_angle: float, centres: torch.Tensor | None) -> _RayTest | 
     if not cos_half < 1.0:  # 0 (or an angle too small for float64): off
         return None
     pair = None
-    if centres is not None:
-        i, j, base2 = _widest_pair(centres)
-        pair = (int(i), int(j), float(base2))
+    if centres is not None:  # as Python numbers: no tensor operations a block
+        i, j, base2 = (t.item() for t in _widest_pair(centres))
+        c = centres.detach().tolist()
+        pair = (i, j, base2, tuple(c[i]), tuple(c[j]))
     return _RayTest(cos_half, 2 * cos_half * cos_half - 1, pair)
 
 
@@ -462,8 +464,7 @@ def _rays_apart(Xn: torch.Tensor, centres: torch.Tensor, used: torch.Tensor, eve
     """
     shared = centres.ndim == 2
     if rays.pair is not None:
-        i, j, base2 = rays.pair
-        (a0, a1, a2), (b0, b1, b2) = centres[i].tolist(), centres[j].tolist()
+        i, j, base2, (a0, a1, a2), (b0, b1, b2) = rays.pair
         pair_used = None if every else used[:, i] & used[:, j]
     else:
         i, j, base2 = _widest_pair(centres)
