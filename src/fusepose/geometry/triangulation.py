@@ -414,9 +414,9 @@ def _solve(xn, w, Pn, sim, centres, used, method, rays=None, keep=None):
 
 class _RayTest(NamedTuple):
     """The ``min_ray_angle`` test of one call: the cosines of half the angle and of the angle,
-    and, for a rig shared by the whole batch, its widest pair of cameras ``(i, j, squared
-    baseline, centre i, centre j)`` in conditioned units, found once a call (``None``: per
-    block, rigs that vary)."""
+    and, for a rig shared by the whole batch, a wide pair of its cameras ``(i, j, squared
+    baseline, centre i, centre j)`` in conditioned units, found once a call (``None``: the
+    widest pair, per block, for rigs that vary)."""
 
     cos_half: float
     cos_full: float
@@ -424,17 +424,24 @@ class _RayTest(NamedTuple):
 
 
 def _ray_test(min_ray_angle: float, centres: torch.Tensor | None) -> _RayTest | None:
-    """The test of ``min_ray_angle`` degrees (``None``: off), with the widest pair of the rig
+    """The test of ``min_ray_angle`` degrees (``None``: off), with a wide pair of the rig
     ``centres (V, 3)`` when one rig is shared by the batch (``None``: rigs that vary)."""
-    cos_half = math.cos(math.radians(min_ray_angle) / 2)
+    half = math.radians(abs(min_ray_angle)) / 2
+    cos_half = math.cos(half)
     if not cos_half < 1.0:  # 0 (or an angle too small for float64): off
         return None
+    # Two rays are never more than 180 degrees apart: from there on no pair clears a point.
+    cos_full = math.cos(2 * half) if half < math.pi / 2 else -math.inf
     pair = None
-    if centres is not None:  # as Python numbers: no tensor operations a block
-        i, j, base2 = (t.item() for t in _widest_pair(centres))
-        c = centres.detach().tolist()
-        pair = (i, j, base2, tuple(c[i]), tuple(c[j]))
-    return _RayTest(cos_half, 2 * cos_half * cos_half - 1, pair)
+    if centres is not None:
+        # In Python (a few numbers; tensor operations cost more on them than they do): the
+        # camera furthest from the first, and the one furthest from that, whose baseline is at
+        # least half the widest (any pair is correct; a wide one clears most points at once).
+        c = [tuple(v) for v in centres.detach().tolist()]
+        j = max(range(len(c)), key=lambda k: math.dist(c[k], c[0]))
+        i = max(range(len(c)), key=lambda k: math.dist(c[k], c[j]))
+        pair = (i, j, math.dist(c[i], c[j]) ** 2, c[i], c[j])
+    return _RayTest(cos_half, cos_full, pair)
 
 
 def _widest_pair(centres: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -457,7 +464,7 @@ def _rays_apart(Xn: torch.Tensor, centres: torch.Tensor, used: torch.Tensor, eve
     Angles do not change under the rig's conditioning (a translation and a uniform scale). Two
     stages, both exact (float64): if every ray were within half the angle of the mean, any two
     would be within the angle of each other, so one pair of used rays further apart than the
-    angle proves a point fine. The rig's widest pair of cameras is tried for every point first,
+    angle proves a point fine. A wide pair of the rig's cameras is tried for every point first,
     from the two distances alone (a handful of element-wise operations a point instead of a unit
     ray a view); only the points it does not clear (the pair not both used, a baseline too short
     for the distance, degenerate geometry) get the test against the mean direction.
@@ -478,14 +485,15 @@ def _rays_apart(Xn: torch.Tensor, centres: torch.Tensor, used: torch.Tensor, eve
     # terms (their float64 rounding is ~1e-16 of them), and 4e-9 b + 1e-18, which it cannot
     # pass with d_i <= 1e-9 (then d_j is within 1e-9 of b): a point on a camera centre has no
     # ray there, as in the second stage. Whatever misses the margin goes to the second stage.
+    # In few operations: on small batches each costs more than its arithmetic.
     x0, x1, x2 = Xn.unbind(-1)  # (B, J) each: element-wise on planes, not on 3-vectors
-    di2 = (x0 - a0).square_().add_((x1 - a1).square_()).add_((x2 - a2).square_())
-    dj2 = (x0 - b0).square_().add_((x1 - b1).square_()).add_((x2 - b2).square_())
-    far = (di2 * dj2).sqrt_().mul_(2 * rays.cos_full).sub_(di2 + dj2, alpha=1 + 1e-8)
+    di2, dj2 = _squared_distance(x0, x1, x2, a0, a1, a2), _squared_distance(x0, x1, x2, b0, b1, b2)
+    far = (di2 * dj2).sqrt_().mul_(2 * rays.cos_full)
+    far = far.sub_(di2, alpha=1 + 1e-8).sub_(dj2, alpha=1 + 1e-8)
     cleared = far > (1e-8 - 1) * base2 + 4e-9 * base2**0.5 + 1e-18
     if pair_used is not None:
         cleared = cleared & pair_used
-    rest = ok & ~cleared
+    rest = ok > cleared  # ok and not cleared
     if not bool(rest.any()):
         return ok
     # The others: every used ray against the mean direction, on those points only.
@@ -500,6 +508,16 @@ def _rays_apart(Xn: torch.Tensor, centres: torch.Tensor, used: torch.Tensor, eve
     ok = ok.clone()
     ok[b, p] = (counts & (cos_norm < rays.cos_half * m.norm(dim=-1))).any(dim=1)
     return ok
+
+
+def _squared_distance(x0, x1, x2, a0, a1, a2) -> torch.Tensor:
+    """``|x - a|^2`` from the coordinate planes of ``x`` and of ``a`` (numbers or tensors)."""
+    t = x0 - a0
+    d2 = t * t
+    t = x1 - a1
+    d2.addcmul_(t, t)
+    t = x2 - a2
+    return d2.addcmul_(t, t)
 
 
 def _apply(X: torch.Tensor, P: torch.Tensor) -> torch.Tensor:
