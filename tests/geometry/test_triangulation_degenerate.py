@@ -112,3 +112,41 @@ def test_gradients_of_invalid_points_are_exactly_zero(case) -> None:
         assert (uv.grad[:, 1:] != 0).any()
     else:
         assert (P.grad == 0).all()
+
+
+def _half_angle_reference(points, cams, used):
+    """Per point, the largest angle (degrees) between a used ray and the mean used direction."""
+    centres = torch.stack([c.center for c in cams])  # (V, 3)
+    rays = points[..., None, :, :] - centres[:, None, :]  # (..., V, J, 3)
+    u = rays / rays.norm(dim=-1, keepdim=True)
+    m = (u * used[..., None]).sum(dim=-3)
+    m = m / m.norm(dim=-1, keepdim=True)
+    cos = (u * m[..., None, :, :]).sum(-1).clamp(-1, 1)
+    return torch.where(used, torch.rad2deg(torch.acos(cos)), 0.0).amax(dim=-2)
+
+
+@pytest.mark.parametrize("shared", [True, False])
+def test_the_ray_angle_test_matches_its_definition(shared) -> None:
+    """Both stages of the test (a wide camera pair first, the mean direction for the rest): rigs
+    with cameras close together, missing views, angles around the boundary."""
+    g = torch.Generator().manual_seed(3)
+    cams = [A, studio_camera([3000.0, 60.0, 1500]), studio_camera([3000.0, 0, 1560]), B]
+    X = torch.tensor([0.0, 0, 1000]) + 800 * torch.randn(100, 4, 3, generator=g, dtype=F64)
+    uv = torch.stack([c.project(X) for c in cams], dim=-3)
+    uv = uv + 0.3 * torch.randn(uv.shape, generator=g, dtype=F64)
+    conf = torch.rand(100, 4, 4, generator=g, dtype=F64)
+    conf[:, 3][conf[:, 3] < 0.7] = 0  # the far camera mostly unused: near-degenerate points
+    P = stack_projections(cams)
+    if not shared:
+        P = P.expand(100, 4, 3, 4)
+    free = triangulate(uv, P, conf, return_details=True, min_ray_angle=0.0)
+    half = _half_angle_reference(free.points, cams, free.views_used)
+    mixed = 0
+    for angle in (0.5, 1.0, 2.0, 20.0):
+        got = triangulate(uv, P, conf, return_details=True, min_ray_angle=angle).valid
+        clear = (half - angle / 2).abs() > 1e-6  # away from the boundary by more than rounding
+        assert clear.float().mean() > 0.95
+        want = free.valid & (half > angle / 2)
+        assert (got == want)[clear].all()
+        mixed += 0 < int(want.sum()) < int(free.valid.sum())
+    assert mixed >= 2  # the angles do split the points
