@@ -362,6 +362,12 @@ def _to_point_frame(M: torch.Tensor, c: torch.Tensor, s: torch.Tensor) -> torch.
                         s * (Bc0 + g0), s * (Bc1 + g1), s * (Bc2 + g2)])
 
 
+def _placeholder(M: torch.Tensor) -> torch.Tensor:
+    """A harmless system (its solution is X = 0) in the layout of ``M (10, B, J)``, for points
+    whose own system must not reach the solver (no NaN may enter their graph)."""
+    return M.new_tensor([1.0, 1, 1, 0, 0, 0, 0, 0, 0, 0])[:, None, None]
+
+
 def _solve(xn, w, Pn, sim, centres, used, method, rays=None, keep=None):
     """World points ``(B, J, 3)`` and validity ``(B, J)`` from one normal-matrix solve.
 
@@ -372,7 +378,6 @@ def _solve(xn, w, Pn, sim, centres, used, method, rays=None, keep=None):
     gradients of points found invalid by the first).
     """
     M = _normal_matrix(xn, w, Pn)
-    safe = M.new_tensor([1.0, 1, 1, 0, 0, 0, 0, 0, 0, 0])[:, None, None]
     every = bool(used.all())
     if every:  # every view used everywhere: the point frames are the rig frame
         enough = None  # all
@@ -382,9 +387,9 @@ def _solve(xn, w, Pn, sim, centres, used, method, rays=None, keep=None):
         c, s = _point_frames(used, Pn)
         M = _to_point_frame(M, c, s)
         # Points with < 2 views get a harmless placeholder system so no NaN enters the graph.
-        M = torch.where(enough, M, safe)
+        M = torch.where(enough, M, _placeholder(M))
     if keep is not None:
-        M = torch.where(keep, M, safe)
+        M = torch.where(keep, M, _placeholder(M))
     if method == "newton":
         Xp = _solve_newton(M)
     else:
@@ -454,12 +459,12 @@ def _widest_pair(centres: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, tor
     return k // V, k % V, base2
 
 
-@torch.no_grad()
 def _rays_apart(Xn: torch.Tensor, centres: torch.Tensor, used: torch.Tensor, every: bool,
                 rays: _RayTest, ok: torch.Tensor) -> torch.Tensor:
     """``ok (B, J)`` less the points whose used rays (from ``centres (V, 3)`` or ``(B, V, 3)`` to
     ``Xn (B, J, 3)``) all lie within half the angle of their mean direction (``every``: all
-    views are used).
+    views are used). Nothing here is differentiated (``Xn`` comes detached, the centres are
+    detached here: cheaper than a ``no_grad`` context on small batches).
 
     Angles do not change under the rig's conditioning (a translation and a uniform scale). Two
     stages, both exact (float64): if every ray were within half the angle of the mean, any two
@@ -470,6 +475,7 @@ def _rays_apart(Xn: torch.Tensor, centres: torch.Tensor, used: torch.Tensor, eve
     for the distance, degenerate geometry) get the test against the mean direction.
     """
     shared = centres.ndim == 2
+    centres = centres.detach()
     if rays.pair is not None:
         i, j, base2, (a0, a1, a2), (b0, b1, b2) = rays.pair
         pair_used = None if every else used[:, i] & used[:, j]
