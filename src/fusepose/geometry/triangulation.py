@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import torch
 
@@ -69,11 +70,13 @@ class TriangulationResult:
         return self.views_used.sum(dim=-2)
 
 
-def _normalizers(P: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+def _normalizers(P: torch.Tensor) -> tuple[torch.Tensor, ...]:
     """Conditioning of ``P (..., V, 3, 4)`` (float64).
 
     Returns ``Pn (..., V, 3, 4)`` (normalised cameras, world similarity folded in), principal points
-    ``(..., V, 2)``, focal lengths ``(..., V)`` and the similarity ``(..., 4)`` = (centre, scale).
+    ``(..., V, 2)``, focal lengths ``(..., V)``, the similarity ``(..., 4)`` = (centre, scale) and
+    the camera centres ``(..., V, 3)`` in the conditioned frame of ``Pn`` (found once here, for
+    the ray-angle test of every block).
     """
     M = P[..., :3]
     sign = torch.sign(torch.linalg.det(M))
@@ -98,7 +101,8 @@ def _normalizers(P: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Ten
     H[..., :3, 3] = c0
     H[..., 3, 3] = 1.0
     sim = torch.cat([c0, s[..., None]], dim=-1)
-    return Pn @ H[..., None, :, :], torch.stack([cx, cy], dim=-1), f, sim
+    centres_n = (centres - c0[..., None, :]) / s[..., None, None]  # H^-1 applied to the centres
+    return Pn @ H[..., None, :, :], torch.stack([cx, cy], dim=-1), f, sim, centres_n
 
 
 def _normal_matrix(xn: torch.Tensor, w: torch.Tensor, Pn: torch.Tensor) -> torch.Tensor:
@@ -162,7 +166,8 @@ def _solve_dense(M: torch.Tensor, A: torch.Tensor | None, method: str) -> torch.
     return v[..., :3] / v[..., 3:]
 
 
-def _check_inputs(points2d, projections, confidences) -> tuple[int, int]:
+def _check_inputs(points2d, projections, confidences) -> tuple[int, int, bool]:
+    """``V, J`` and whether some confidence may need clipping (see :func:`_clip_confidences`)."""
     check_last_dims(points2d, "points2d", [None, None, 2])
     check_floating(points2d, "points2d")
     check_last_dims(projections, "projections", [None, 3, 4])
@@ -179,11 +184,16 @@ def _check_inputs(points2d, projections, confidences) -> tuple[int, int]:
             raise ValueError(
                 f"confidences must have shape (..., V={V}, J={J}), got {tuple(confidences.shape)}"
             )
-        if confidences.numel() and not (bool(torch.isfinite(confidences).all())
-                                        and bool(confidences.min() >= 0)):
-            raise ValueError("confidences must be finite and >= 0 (0 ignores a view), got "
-                             f"values in [{float(confidences.min())}, {float(confidences.max())}]")
-    return V, J
+        if confidences.numel():
+            # One pass for both checks: a NaN reaches both ends, an infinity one of them.
+            lo, hi = (float(v) for v in torch.aminmax(confidences.detach()))
+            if not (lo >= 0 and hi < math.inf):
+                raise ValueError("confidences must be finite and >= 0 (0 ignores a view), got "
+                                 f"values in [{lo}, {hi}]")
+            # All positive and within the ratio (a detector's scores): no block clips anything.
+            # With a zero somewhere, each block looks for its smallest positive weight.
+            return V, J, hi > MAX_CONFIDENCE_RATIO * lo
+    return V, J, False
 
 
 def triangulate(
@@ -236,7 +246,7 @@ def triangulate(
     where some point is invalid and a gradient is needed, the block is solved again with those
     points' systems replaced by a constant one.
     """
-    V, J = _check_inputs(points2d, projections, confidences)
+    V, J, clip = _check_inputs(points2d, projections, confidences)
     if method not in ("newton", "eigh", "svd"):
         raise ValueError(f"method must be 'newton', 'eigh' or 'svd', got {method!r}")
     shapes = [points2d.shape[:-3], projections.shape[:-3]]
@@ -252,8 +262,8 @@ def triangulate(
     if not shared:
         P = P.expand(*batch, V, 3, 4).reshape(nb, V, 3, 4)
     rig = (P, *_normalizers(P))
-    opts = (robust, robust_ratio, robust_min_error, method, return_details,
-            math.cos(math.radians(min_ray_angle) / 2))
+    rays = _ray_test(min_ray_angle, rig[-1] if shared else None)
+    opts = (robust, robust_ratio, robust_min_error, method, return_details, clip, rays)
     # CPU: blocks that stay in cache (not a loop over points); GPU: one block, kernels are wide.
     # Each block is converted to float64 on its own, so no full-size float64 copy is made.
     step = max(1, (CHUNK_POINTS if points2d.device.type == "cpu" else 1 << 24) // max(J, 1))
@@ -288,8 +298,8 @@ def _clip_confidences(w: torch.Tensor) -> torch.Tensor:
     return torch.where((w > cap) & (second > 0), cap, w)
 
 
-def _triangulate_flat(x, w, P, Pn, pp, f, sim, robust, ratio, min_error, method, details,
-                      cos_half_angle):
+def _triangulate_flat(x, w, P, Pn, pp, f, sim, centres, robust, ratio, min_error, method, details,
+                      clip, rays):
     """One block: ``x (B, V, J, 2)``, ``w (B, V, J)``, rig tensors shared or with a leading B."""
     if bool(torch.isfinite(x.sum())):  # one reduction instead of a mask in the common case
         finite = torch.ones_like(w, dtype=torch.bool)
@@ -297,21 +307,23 @@ def _triangulate_flat(x, w, P, Pn, pp, f, sim, robust, ratio, min_error, method,
         finite = torch.isfinite(x).all(dim=-1)
         w = torch.where(finite, w, 0.0)
         x = torch.where(finite[..., None], x, 0.0)
-    w = _clip_confidences(w)
+    if clip:
+        w = _clip_confidences(w)
     xn = (x - pp[..., None, :]) / f[..., None, None]
     used = w > 0
     w_used = w
     while True:
-        X, ok = _solve(xn, w_used, Pn, sim, used, method, cos_half_angle)
+        X, ok = _solve(xn, w_used, Pn, sim, centres, used, method, rays)
         if not robust:
             break
-        drop = _view_to_drop(x, xn, w, used, P, Pn, sim, method, ratio, min_error, cos_half_angle)
+        drop = _view_to_drop(x, xn, w, used, P, Pn, sim, centres, method, ratio, min_error,
+                             rays)
         if not bool(drop.any()):
             break
         used = used & ~drop
         w_used = torch.where(used, w, 0.0)
     if X.requires_grad and not bool(ok.all()):  # no NaN may reach the invalid points' graph
-        X, _ = _solve(xn, w_used, Pn, sim, used, method, cos_half_angle, keep=ok)
+        X, _ = _solve(xn, w_used, Pn, sim, centres, used, method, rays, keep=ok)
     if not details:
         return X, ok, None, used
     Xe = torch.where(ok[..., None], X, sim[..., None, :3])  # keep NaN out of the graph
@@ -322,6 +334,8 @@ def _triangulate_flat(x, w, P, Pn, pp, f, sim, robust, ratio, min_error, method,
 def _point_frames(used: torch.Tensor, Pn: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Per point, the similarity of the views it uses: mean centre ``(B, J, 3)`` and mean distance
     ``(B, J)`` of those camera centres, in the (conditioned) rig frame of ``Pn``."""
+    # Solved from Pn itself, not taken from _normalizers: near-degenerate points (a few mm of
+    # baseline) are sensitive to the rounding of their frame, and this keeps their answers.
     centres = -torch.linalg.solve(Pn[..., :3], Pn[..., 3:])[..., 0]  # (V, 3) or (B, V, 3)
     u = used.to(Pn.dtype)
     n = u.sum(dim=-2).clamp(min=1)  # (B, J)
@@ -348,27 +362,34 @@ def _to_point_frame(M: torch.Tensor, c: torch.Tensor, s: torch.Tensor) -> torch.
                         s * (Bc0 + g0), s * (Bc1 + g1), s * (Bc2 + g2)])
 
 
-def _solve(xn, w, Pn, sim, used, method, cos_half_angle=1.0, keep=None):
+def _placeholder(M: torch.Tensor) -> torch.Tensor:
+    """A harmless system (its solution is X = 0) in the layout of ``M (10, B, J)``, for points
+    whose own system must not reach the solver (no NaN may enter their graph)."""
+    return M.new_tensor([1.0, 1, 1, 0, 0, 0, 0, 0, 0, 0])[:, None, None]
+
+
+def _solve(xn, w, Pn, sim, centres, used, method, rays=None, keep=None):
     """World points ``(B, J, 3)`` and validity ``(B, J)`` from one normal-matrix solve.
 
     The system is written in the frame of the cameras each point uses (origin at their mean
     centre, unit their mean distance to it), so views that are not used have no influence at all.
-    ``keep (B, J)``: points whose system is replaced by a constant one (a second solve that keeps
-    NaN out of the gradients of points found invalid by the first).
+    ``rays``: the ``min_ray_angle`` test (:class:`_RayTest`, ``None``: off). ``keep (B, J)``:
+    points whose system is replaced by a constant one (a second solve that keeps NaN out of the
+    gradients of points found invalid by the first).
     """
     M = _normal_matrix(xn, w, Pn)
-    safe = M.new_tensor([1.0, 1, 1, 0, 0, 0, 0, 0, 0, 0])[:, None, None]
-    if bool(used.all()):  # every view used everywhere: the point frames are the rig frame
-        enough = torch.ones(used.shape[::2], dtype=torch.bool, device=used.device)
+    every = bool(used.all())
+    if every:  # every view used everywhere: the point frames are the rig frame
+        enough = None  # all
         c, s = M.new_zeros(3), M.new_ones(())
     else:
         enough = used.sum(dim=-2) >= 2  # (B, J)
         c, s = _point_frames(used, Pn)
         M = _to_point_frame(M, c, s)
         # Points with < 2 views get a harmless placeholder system so no NaN enters the graph.
-        M = torch.where(enough, M, safe)
+        M = torch.where(enough, M, _placeholder(M))
     if keep is not None:
-        M = torch.where(keep, M, safe)
+        M = torch.where(keep, M, _placeholder(M))
     if method == "newton":
         Xp = _solve_newton(M)
     else:
@@ -380,33 +401,129 @@ def _solve(xn, w, Pn, sim, used, method, cos_half_angle=1.0, keep=None):
         H[..., 3, 3] = 1.0
         Xp = _solve_dense(M, A @ H, method)
     Xn = Xp if s.ndim == 0 else Xp * s[..., None] + c  # conditioned rig frame
-    depth = _apply(Xn, Pn[..., 2:3, :])[..., 0]  # (B, V, J), > 0 in front
-    ok = enough & torch.isfinite(Xn.sum(-1)) & ((depth > 0) | ~used).all(dim=-2)
-    if cos_half_angle < 1.0:
-        ok = ok & _rays_apart(Xn.detach(), Pn, used, cos_half_angle)
+    # Valid: finite and in front of every used view. On CPU a reduction over a last dimension of
+    # 3 (Xn.sum(-1)) or of a boolean mask is several times slower than a matrix-vector product
+    # and one amin over the views (NaN propagates through both, so a NaN point or depth fails
+    # as it should).
+    Xd = Xn.detach()
+    depth = _apply(Xd, Pn[..., 2:3, :])[..., 0]  # (B, V, J), > 0 in front
+    nearest = (depth if every else torch.where(used, depth, math.inf)).amin(dim=-2)
+    ok = torch.isfinite(Xd @ Xd.new_ones(3)) & (nearest > 0)  # the sum of the coordinates
+    if enough is not None:
+        ok = ok & enough
+    if rays is not None:
+        ok = _rays_apart(Xd, centres, used, every, rays, ok)
     X = Xn * sim[..., None, 3:] + sim[..., None, :3]
     return X, ok
 
 
-@torch.no_grad()
-def _rays_apart(Xn: torch.Tensor, Pn: torch.Tensor, used: torch.Tensor, cos_half: float):
-    """``(B, J)``: some used view's ray (centre to ``Xn (B, J, 3)``) is more than the half angle
-    (given by its cosine) away from the mean ray direction. Angles do not change under the
-    rig's conditioning (a translation and a uniform scale); float32 resolves 0.03 degrees."""
-    centres = -torch.linalg.solve(Pn[..., :3], Pn[..., 3:])[..., 0]  # (V, 3) or (B, V, 3)
-    if centres.ndim == 2:
-        centres = centres[None]
-    f32 = torch.float32
-    d = [Xn[:, None, :, k].to(f32) - centres[..., k, None].to(f32) for k in range(3)]  # (B, V, J)
-    length = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
+class _RayTest(NamedTuple):
+    """The ``min_ray_angle`` test of one call: the cosines of half the angle and of the angle,
+    and, for a rig shared by the whole batch, a wide pair of its cameras ``(i, j, squared
+    baseline, centre i, centre j)`` in conditioned units, found once a call (``None``: the
+    widest pair, per block, for rigs that vary)."""
+
+    cos_half: float
+    cos_full: float
+    pair: tuple[int, int, float, tuple[float, ...], tuple[float, ...]] | None
+
+
+def _ray_test(min_ray_angle: float, centres: torch.Tensor | None) -> _RayTest | None:
+    """The test of ``min_ray_angle`` degrees (``None``: off), with a wide pair of the rig
+    ``centres (V, 3)`` when one rig is shared by the batch (``None``: rigs that vary)."""
+    half = math.radians(abs(min_ray_angle)) / 2
+    cos_half = math.cos(half)
+    if not cos_half < 1.0:  # 0 (or an angle too small for float64): off
+        return None
+    # Two rays are never more than 180 degrees apart: from there on no pair clears a point.
+    cos_full = math.cos(2 * half) if half < math.pi / 2 else -math.inf
+    pair = None
+    if centres is not None:
+        # In Python (a few numbers; tensor operations cost more on them than they do): the
+        # camera furthest from the first, and the one furthest from that, whose baseline is at
+        # least half the widest (any pair is correct; a wide one clears most points at once).
+        c = [tuple(v) for v in centres.detach().tolist()]
+        j = max(range(len(c)), key=lambda k: math.dist(c[k], c[0]))
+        i = max(range(len(c)), key=lambda k: math.dist(c[k], c[j]))
+        pair = (i, j, math.dist(c[i], c[j]) ** 2, c[i], c[j])
+    return _RayTest(cos_half, cos_full, pair)
+
+
+def _widest_pair(centres: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Per rig, the two cameras furthest apart: indices ``i, j`` and the squared distance ``(...)``
+    of ``centres (..., V, 3)`` (``i == j`` and 0 for a single camera, or cameras at one place)."""
+    V = centres.shape[-2]
+    c = centres.detach()
+    gap = (c[..., :, None, :] - c[..., None, :, :]).square().sum(-1).flatten(-2)
+    base2, k = gap.max(dim=-1)
+    return k // V, k % V, base2
+
+
+def _rays_apart(Xn: torch.Tensor, centres: torch.Tensor, used: torch.Tensor, every: bool,
+                rays: _RayTest, ok: torch.Tensor) -> torch.Tensor:
+    """``ok (B, J)`` less the points whose used rays (from ``centres (V, 3)`` or ``(B, V, 3)`` to
+    ``Xn (B, J, 3)``) all lie within half the angle of their mean direction (``every``: all
+    views are used). Nothing here is differentiated (``Xn`` comes detached, the centres are
+    detached here: cheaper than a ``no_grad`` context on small batches).
+
+    Angles do not change under the rig's conditioning (a translation and a uniform scale). Two
+    stages, both exact (float64): if every ray were within half the angle of the mean, any two
+    would be within the angle of each other, so one pair of used rays further apart than the
+    angle proves a point fine. A wide pair of the rig's cameras is tried for every point first,
+    from the two distances alone (a handful of element-wise operations a point instead of a unit
+    ray a view); only the points it does not clear (the pair not both used, a baseline too short
+    for the distance, degenerate geometry) get the test against the mean direction.
+    """
+    shared = centres.ndim == 2
+    centres = centres.detach()
+    if rays.pair is not None:
+        i, j, base2, (a0, a1, a2), (b0, b1, b2) = rays.pair
+        pair_used = None if every else used[:, i] & used[:, j]
+    else:
+        i, j, base2 = _widest_pair(centres)
+        rows = torch.arange(centres.shape[0], device=centres.device)
+        a0, a1, a2 = centres[rows, i][:, None].unbind(-1)  # (B, 1) each
+        b0, b1, b2 = centres[rows, j][:, None].unbind(-1)
+        base2 = base2[:, None]
+        pair_used = used[rows, i] & used[rows, j]
+    # Law of cosines, with d_i = |X - c_i|, baseline b: the rays are further apart than the angle
+    # when b^2 - d_i^2 - d_j^2 + 2 cos(angle) d_i d_j > 0. It must hold by a margin: 1e-8 of the
+    # terms (their float64 rounding is ~1e-16 of them), and 4e-9 b + 1e-18, which it cannot
+    # pass with d_i <= 1e-9 (then d_j is within 1e-9 of b): a point on a camera centre has no
+    # ray there, as in the second stage. Whatever misses the margin goes to the second stage.
+    # In few operations: on small batches each costs more than its arithmetic.
+    x0, x1, x2 = Xn.unbind(-1)  # (B, J) each: element-wise on planes, not on 3-vectors
+    di2, dj2 = _squared_distance(x0, x1, x2, a0, a1, a2), _squared_distance(x0, x1, x2, b0, b1, b2)
+    far = (di2 * dj2).sqrt_().mul_(2 * rays.cos_full)
+    far = far.sub_(di2, alpha=1 + 1e-8).sub_(dj2, alpha=1 + 1e-8)
+    cleared = far > (1e-8 - 1) * base2 + 4e-9 * base2**0.5 + 1e-18
+    if pair_used is not None:
+        cleared = cleared & pair_used
+    rest = ok > cleared  # ok and not cleared
+    if not bool(rest.any()):
+        return ok
+    # The others: every used ray against the mean direction, on those points only.
+    b, p = rest.nonzero(as_tuple=True)
+    d = Xn[b, p][:, None, :] - (centres if shared else centres[b])  # (n, V, 3)
+    length = d.norm(dim=-1)  # (n, V)
     # A point on a camera centre (the algebraic answer of cameras sharing one) has no ray.
-    counts = used & (length > 1e-9)  # conditioned units: the rig's size
-    scale = torch.where(counts, 1.0 / length.clamp_min(1e-30), 0.0)
-    u = [dk * scale for dk in d]
-    m = [uk.sum(dim=1, keepdim=True) for uk in u]  # (B, 1, J): the mean direction, unnormalised
-    norm = (m[0] * m[0] + m[1] * m[1] + m[2] * m[2]).sqrt()
-    cos_norm = u[0] * m[0] + u[1] * m[1] + u[2] * m[2]  # cos * |m|
-    return (counts & (cos_norm < cos_half * norm)).any(dim=1)
+    counts = used[b, :, p] & (length > 1e-9)  # conditioned units: the rig's size
+    u = torch.where(counts[..., None], d / length.clamp_min(1e-30)[..., None], 0.0)
+    m = u.sum(dim=1, keepdim=True)  # (n, 1, 3): the mean direction, unnormalised
+    cos_norm = (u * m).sum(-1)  # (n, V): cos * |m|
+    ok = ok.clone()
+    ok[b, p] = (counts & (cos_norm < rays.cos_half * m.norm(dim=-1))).any(dim=1)
+    return ok
+
+
+def _squared_distance(x0, x1, x2, a0, a1, a2) -> torch.Tensor:
+    """``|x - a|^2`` from the coordinate planes of ``x`` and of ``a`` (numbers or tensors)."""
+    t = x0 - a0
+    d2 = t * t
+    t = x1 - a1
+    d2.addcmul_(t, t)
+    t = x2 - a2
+    return d2.addcmul_(t, t)
 
 
 def _apply(X: torch.Tensor, P: torch.Tensor) -> torch.Tensor:
@@ -425,8 +542,8 @@ def _reprojection_error(X: torch.Tensor, P: torch.Tensor, x: torch.Tensor) -> to
 
 
 @torch.no_grad()
-def _view_to_drop(x, xn, w, used, P, Pn, sim, method, ratio: float, min_error: float,
-                  cos_half_angle: float = 1.0):
+def _view_to_drop(x, xn, w, used, P, Pn, sim, centres, method, ratio: float, min_error: float,
+                  rays: _RayTest | None = None):
     """``(B, V, J)`` mask of the one view per point that the robust option removes now.
 
     Each used view ``k`` is left out in turn (all ``V`` problems in one batched solve); the
@@ -442,9 +559,9 @@ def _view_to_drop(x, xn, w, used, P, Pn, sim, method, ratio: float, min_error: f
 
     eye = torch.eye(V, dtype=torch.bool, device=used.device)
     cand = (used.unsqueeze(0) & ~eye[:, None, :, None]).reshape(V * B, V, J)
-    rig = (P, Pn, sim) if Pn.ndim == 3 else tuple(rep(t) for t in (P, Pn, sim))
-    Xk, okk = _solve(rep(xn), torch.where(cand, rep(w), 0.0), rig[1], rig[2], cand, method,
-                     cos_half_angle)
+    rig = (P, Pn, sim, centres) if Pn.ndim == 3 else tuple(rep(t) for t in (P, Pn, sim, centres))
+    Xk, okk = _solve(rep(xn), torch.where(cand, rep(w), 0.0), *rig[1:], cand, method,
+                     rays)
     errk = _reprojection_error(Xk, rig[0], rep(x)).reshape(V, B, V, J)
     k = torch.arange(V, device=used.device)
     e_self = errk[k, :, k, :]  # (V, B, J): error of the left-out view
