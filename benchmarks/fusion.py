@@ -6,8 +6,8 @@ port of Alg. 1 does); fusepose fuses the whole batch in one call.
     python benchmarks/fusion.py [--sizes 1 64 4096 65536] [--no-compile]
 
 16 joints, 8 IMUs (limbs8), float32, CPU. Prints frames per second and the ratio to the loop.
-Variants: ``eager`` (the public functions; from ``_LARGE_MIN`` frames KineFuse runs IK, screening
-and FK in the batch-last blocks of ``fusepose.fusion._fastfuse``) and ``compiled``
+Variants: ``eager`` (the public functions; from ``fusepose._tuning.LARGE_MIN`` frames KineFuse
+runs its one kernel, IK, screening and FK, on batch-last blocks of frames) and ``compiled``
 (``compiled_kine_fuse``: that block kernel under ``torch.compile``, checks outside it; NaiveFuse
 under plain ``torch.compile``).
 """

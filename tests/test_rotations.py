@@ -120,6 +120,7 @@ def test_vector_angle_accurate_near_zero_and_pi(dtype):
 
 
 def test_cross_formulations_agree_and_broadcast(monkeypatch):
+    import fusepose._tuning as tuning
     from fusepose import rotations
 
     g = torch.Generator().manual_seed(5)
@@ -127,10 +128,48 @@ def test_cross_formulations_agree_and_broadcast(monkeypatch):
     v = torch.randn(4, 3, dtype=torch.float64, generator=g)
     expected = torch.linalg.cross(*torch.broadcast_tensors(u, v), dim=-1)
     small = rotations.cross(u, v)
-    monkeypatch.setattr(rotations, "_CROSS_COMPONENTS_MIN", 0)  # the large-batch form
+    monkeypatch.setattr(tuning, "CROSS_COMPONENTS_MIN", 0)  # the large-batch form
     large = rotations.cross(u, v)
     assert small.shape == large.shape == (6, 4, 3)
     assert torch.allclose(small, expected, atol=1e-15) and torch.allclose(large, expected, atol=1e-15)
     q = torch.nn.functional.normalize(torch.randn(6, 4, 4, dtype=torch.float64, generator=g), dim=-1)
     R = torch.from_numpy(Rotation.from_quat(q.reshape(-1, 4).numpy()).as_matrix()).view(6, 4, 3, 3)
     assert torch.allclose(rotations.quat_apply(q, v), (R @ v[..., None])[..., 0], atol=1e-12)
+
+
+@pytest.mark.parametrize("large", [False, True])
+def test_products_match_scipy_in_both_forms_and_on_any_component_dim(monkeypatch, large):
+    """quat_mul, quat_conj_mul (the one ``p^-1 q``), quat_apply and vector_angle against scipy,
+    in the bilinear / linalg form and the component form, with the components on the last dim
+    and on dim 1 (the batch-last blocks of the FK kernels)."""
+    import fusepose._tuning as tuning
+    from fusepose.rotations import quat_conj_mul
+
+    if large:
+        monkeypatch.setattr(tuning, "BILINEAR_MAX", 0)
+        monkeypatch.setattr(tuning, "CROSS_COMPONENTS_MIN", 0)
+    p, q = random_quats((5, 3), 31), random_quats((5, 3), 32)
+    v = torch.randn(5, 3, 3, dtype=torch.float64, generator=torch.Generator().manual_seed(33))
+    P, Q = _scipy(p.reshape(-1, 4)), _scipy(q.reshape(-1, 4))
+    expected = {
+        "mul": (P * Q).as_quat(),
+        "conj_mul": (P.inv() * Q).as_quat(),
+        "apply": P.apply(v.reshape(-1, 3).numpy()),
+    }
+    for dim in (-1, 1):
+        move = (lambda x: x) if dim == -1 else (lambda x: x.movedim(-1, 1))  # noqa: E731
+        back = (lambda x: x) if dim == -1 else (lambda x: x.movedim(1, -1))  # noqa: E731
+        got = {
+            "mul": back(quat_mul(move(p), move(q), dim=dim)),
+            "conj_mul": back(quat_conj_mul(move(p), move(q), dim=dim)),
+            "apply": back(quat_apply(move(p), move(v), dim=dim)),
+        }
+        for name, value in got.items():
+            ref = torch.from_numpy(expected[name]).view(value.shape)
+            if name == "apply":
+                assert torch.allclose(value, ref, atol=1e-12), (name, dim)
+            else:
+                assert float(quat_equal_up_to_sign(value, ref).max()) < 1e-12, (name, dim)
+        angle = vector_angle(move(v), move(p[..., :3]), dim=dim)
+        cos = (v * p[..., :3]).sum(-1) / (v.norm(dim=-1) * p[..., :3].norm(dim=-1))
+        assert torch.allclose(angle, torch.arccos(cos), atol=1e-9), dim

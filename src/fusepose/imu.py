@@ -20,7 +20,7 @@ from collections.abc import Sequence
 import torch
 
 from fusepose._checks import check_last_dims
-from fusepose.rotations import quat_apply, quat_canonical, quat_conj, quat_mul
+from fusepose.rotations import quat_apply, quat_canonical, quat_conj, quat_conj_mul, quat_mul
 from fusepose.skeleton import Skeleton
 
 # Anatomical bone name -> owning joint, per preset (by its joint names).
@@ -207,7 +207,7 @@ def imu_bone_vectors(
 
 def imu_local_rotations(imu_rotations: torch.Tensor, parent_rotations: torch.Tensor) -> torch.Tensor:
     """Eq. 6: ``L_j^imu = G_pa(j)^-1 G_j^imu`` given the parents' global rotations ``(..., K, 4)``."""
-    return quat_canonical(quat_mul(quat_conj(parent_rotations), imu_rotations))
+    return quat_canonical(quat_conj_mul(parent_rotations, imu_rotations))
 
 
 def readings_mask_to_nan(imu_rotations: torch.Tensor, valid: torch.Tensor | None) -> torch.Tensor:

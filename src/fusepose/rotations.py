@@ -10,7 +10,7 @@ from __future__ import annotations
 import roma
 import torch
 
-from fusepose import _fastkin
+import fusepose._tuning as tuning
 
 # Re-exported roma operations, under the names used across fusepose.
 quat_to_rotmat = roma.unitquat_to_rotmat  #: ``(..., 4) -> (..., 3, 3)``
@@ -20,28 +20,31 @@ quat_to_rotvec = roma.unitquat_to_rotvec  #: ``(..., 4) -> (..., 3)``
 
 _TINY = {torch.float16: 1e-4, torch.bfloat16: 1e-4, torch.float32: 1e-12, torch.float64: 1e-30}
 
+Components = tuple[torch.Tensor, ...]
 
-def _tiny(x: torch.Tensor) -> float:
+
+def zero_tolerance(x: torch.Tensor) -> float:
+    """Squared norm at or below which a vector of ``x``'s dtype counts as zero."""
     return _TINY.get(x.dtype, 1e-12)
 
 
-def _antiparallel(x: torch.Tensor) -> float:
-    """``1 + cos`` below which two unit vectors count as antiparallel: ``|u x v|`` is then lost
-    to rounding and the rotation axis must be chosen (``quat_between``)."""
+def antiparallel_tolerance(x: torch.Tensor) -> float:
+    """``1 + cos`` below which two unit vectors of ``x``'s dtype count as antiparallel: ``|u x v|``
+    is then lost to rounding and the rotation axis must be chosen (:func:`quat_between`)."""
     return 1e-12 if x.dtype == torch.float64 else 1e-6
 
 
 def safe_norm(v: torch.Tensor, dim: int = -1, keepdim: bool = False) -> torch.Tensor:
     """Euclidean norm whose gradient at the zero vector is 0 instead of NaN."""
     sq = (v * v).sum(dim=dim, keepdim=keepdim)
-    small = sq <= _tiny(v)
+    small = sq <= zero_tolerance(v)
     return torch.where(small, torch.zeros_like(sq), torch.sqrt(torch.where(small, 1.0, sq)))
 
 
 def safe_normalize(v: torch.Tensor, dim: int = -1) -> torch.Tensor:
     """``v / |v|``, with the zero vector mapped to zero (finite value and gradient)."""
     sq = (v * v).sum(dim=dim, keepdim=True)
-    small = sq <= _tiny(v)
+    small = sq <= zero_tolerance(v)
     return torch.where(small, torch.zeros_like(v), v * torch.rsqrt(torch.where(small, 1.0, sq)))
 
 
@@ -51,34 +54,63 @@ _PRODUCT_TERMS = (  # (i, j, k, sign)
     (3, 1, 1, 1), (0, 2, 1, -1), (1, 3, 1, 1), (2, 0, 1, 1),
     (3, 2, 2, 1), (0, 1, 2, 1), (1, 0, 2, -1), (2, 3, 2, 1),
     (3, 3, 3, 1), (0, 0, 3, -1), (1, 1, 3, -1), (2, 2, 3, -1),
-)
-_BILINEAR_MAX = 4096  # elements, measured crossover of the two product formulations
-_PRODUCT_MATRIX: dict[tuple[torch.dtype, torch.device], torch.Tensor] = {}
+)  # fmt: skip
+_PRODUCT_MATRIX: dict[tuple[torch.dtype, torch.device, bool], torch.Tensor] = {}
 
 
-def _product_matrix(dtype: torch.dtype, device: torch.device) -> torch.Tensor:
-    key = (dtype, device)
+def _product_matrix(dtype: torch.dtype, device: torch.device, conj: bool) -> torch.Tensor:
+    """``M`` ``(16, 4)`` with ``p q = outer(p, q).flatten() @ M`` (``conj``: ``p^-1 q``, unit p)."""
+    key = (dtype, device, conj)
     if key not in _PRODUCT_MATRIX:
         m = torch.zeros(16, 4, dtype=dtype, device=device)
         for i, j, k, sign in _PRODUCT_TERMS:
-            m[4 * i + j, k] = sign
+            m[4 * i + j, k] = -sign if conj and i < 3 else sign
         _PRODUCT_MATRIX[key] = m
     return _PRODUCT_MATRIX[key]
 
 
-def quat_mul(p: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
+def _stack(c: Components, dim: int) -> torch.Tensor:
+    shapes = {x.shape for x in c}
+    return torch.stack(c if len(shapes) == 1 else torch.broadcast_tensors(*c), dim=dim)
+
+
+def _mul_components(a: Components, b: Components, conj: bool) -> Components:
+    """Hamilton product ``a b`` (``conj``: ``a^-1 b`` for unit ``a``) of xyzw components, as
+    fused multiply-adds; any broadcastable component shapes."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    s = -1 if conj else 1  # the conjugate folded into the signs of a's vector part
+    x = torch.addcmul(torch.addcmul(torch.addcmul(aw * bx, ax, bw, value=s), ay, bz, value=s), az, by, value=-s)
+    y = torch.addcmul(torch.addcmul(torch.addcmul(aw * by, ax, bz, value=-s), ay, bw, value=s), az, bx, value=s)
+    z = torch.addcmul(torch.addcmul(torch.addcmul(aw * bz, ax, by, value=s), ay, bx, value=-s), az, bw, value=s)
+    w = torch.addcmul(torch.addcmul(torch.addcmul(aw * bw, ax, bx, value=-s), ay, by, value=-s), az, bz, value=-s)
+    return x, y, z, w
+
+
+def _product(p: torch.Tensor, q: torch.Tensor, dim: int, conj: bool) -> torch.Tensor:
+    if dim in (-1, p.ndim - 1) and not torch.compiler.is_compiling() and max(
+        p.numel(), q.numel()
+    ) <= tuning.BILINEAR_MAX:  # few elements: two kernels, the fewest dispatches
+        dtype = torch.promote_types(p.dtype, q.dtype)
+        outer = (p[..., :, None] * q[..., None, :]).flatten(-2)
+        return outer @ _product_matrix(dtype, outer.device, conj)
+    return _stack(_mul_components(p.unbind(dim), q.unbind(dim), conj), dim)
+
+
+def quat_mul(p: torch.Tensor, q: torch.Tensor, dim: int = -1) -> torch.Tensor:
     """Hamilton product ``p q``: ``(..., 4) x (..., 4) -> (..., 4)`` (leading dims broadcast).
 
-    Small inputs: one outer product and one ``(16, 4)`` matrix product, two kernels, the fewest
-    dispatches (roma's ``quat_product`` takes ~10; 4x slower at one frame). Large inputs and
-    compiled graphs: the component form of :func:`fusepose._fastkin.qmul` (fused multiply-adds,
-    no ``(..., 16)`` intermediate; 2x faster than either from ~10^4 quaternions, and fusable).
+    ``dim`` is the component dim (``1`` for the batch-last ``(J, 4, c)`` blocks of the FK
+    kernels). Small inputs take one outer product and one matrix product, large ones and
+    compiled graphs fused multiply-adds on the components (crossover in :mod:`fusepose._tuning`).
     """
-    if torch.compiler.is_compiling() or max(p.numel(), q.numel()) > _BILINEAR_MAX:
-        return torch.stack(_fastkin.qmul(p.unbind(-1), q.unbind(-1)), dim=-1)
-    dtype = torch.promote_types(p.dtype, q.dtype)
-    outer = (p[..., :, None] * q[..., None, :]).flatten(-2)
-    return outer @ _product_matrix(dtype, outer.device)
+    return _product(p, q, dim, conj=False)
+
+
+def quat_conj_mul(p: torch.Tensor, q: torch.Tensor, dim: int = -1) -> torch.Tensor:
+    """``p^-1 q`` for unit ``p`` (the rotation of ``q`` relative to ``p``), as :func:`quat_mul`
+    with the conjugate folded into the signs: ``(..., 4) x (..., 4) -> (..., 4)``."""
+    return _product(p, q, dim, conj=True)
 
 
 def quat_identity(
@@ -98,7 +130,7 @@ def quat_conj(q: torch.Tensor) -> torch.Tensor:
 def quat_normalize(q: torch.Tensor) -> torch.Tensor:
     """Unit quaternion of the same rotation ``(..., 4)``; a zero quaternion becomes identity."""
     sq = (q * q).sum(-1, keepdim=True)
-    small = sq <= _tiny(q)
+    small = sq <= zero_tolerance(q)
     ident = torch.zeros_like(q)
     ident[..., 3] = 1.0
     return torch.where(small, ident, q * torch.rsqrt(torch.where(small, 1.0, sq)))
@@ -109,28 +141,50 @@ def quat_canonical(q: torch.Tensor) -> torch.Tensor:
     return torch.where(q[..., 3:4] < 0, -q, q)
 
 
-_CROSS_COMPONENTS_MIN = 12288  # elements from which the component form beats linalg.cross (2x)
+def _cross_components(u: Components, v: Components) -> Components:
+    ux, uy, uz = u
+    vx, vy, vz = v
+    return (
+        torch.addcmul(uy * vz, uz, vy, value=-1),
+        torch.addcmul(uz * vx, ux, vz, value=-1),
+        torch.addcmul(ux * vy, uy, vx, value=-1),
+    )
 
 
-def cross(u: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-    """``u x v`` over the last dim ``(..., 3)`` (broadcasting): ``torch.linalg.cross`` for small
-    inputs, a component form (3 fused products, one stack) for large ones."""
-    if max(u.numel(), v.numel()) < _CROSS_COMPONENTS_MIN:
+def _components_form(dim: int, *xs: torch.Tensor) -> bool:
+    return (
+        dim not in (-1, xs[0].ndim - 1)
+        or torch.compiler.is_compiling()
+        or max(x.numel() for x in xs) >= tuning.CROSS_COMPONENTS_MIN
+    )
+
+
+def cross(u: torch.Tensor, v: torch.Tensor, dim: int = -1) -> torch.Tensor:
+    """``u x v`` over the component dim ``dim`` (size 3; leading dims broadcast):
+    ``torch.linalg.cross`` for small inputs, a component form (3 fused products, one stack) for
+    large ones (crossover in :mod:`fusepose._tuning`)."""
+    if not _components_form(dim, u, v):
         if u.shape != v.shape:
             u, v = torch.broadcast_tensors(u, v)
         return torch.linalg.cross(u, v, dim=-1)
-    ux, uy, uz = u.unbind(-1)
-    vx, vy, vz = v.unbind(-1)
-    return torch.stack([torch.addcmul(uy * vz, uz, vy, value=-1),
-                        torch.addcmul(uz * vx, ux, vz, value=-1),
-                        torch.addcmul(ux * vy, uy, vx, value=-1)], dim=-1)
+    return _stack(_cross_components(u.unbind(dim), v.unbind(dim)), dim)
 
 
-def quat_apply(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-    """Rotate vectors ``v`` ``(..., 3)`` by unit quaternions ``q`` ``(..., 4)`` (broadcasting)."""
-    u, w = q[..., :3], q[..., 3:]
-    t = 2.0 * cross(u, v)
-    return v + w * t + cross(u, t)
+def quat_apply(q: torch.Tensor, v: torch.Tensor, dim: int = -1) -> torch.Tensor:
+    """Rotate vectors ``v`` ``(..., 3)`` by unit quaternions ``q`` ``(..., 4)`` (broadcasting;
+    ``dim`` the component dim): ``t = 2 u x v``, ``v + w t + u x t`` with ``u`` the vector part."""
+    if not _components_form(dim, q, v):
+        u, w = q[..., :3], q[..., 3:]
+        t = 2.0 * cross(u, v)
+        return v + w * t + cross(u, t)
+    gx, gy, gz, gw = q.unbind(dim)
+    vx, vy, vz = v.unbind(dim)
+    tx, ty, tz = (2 * c for c in _cross_components((gx, gy, gz), (vx, vy, vz)))
+    return _stack((
+        torch.addcmul(torch.addcmul(torch.addcmul(vx, gw, tx), gy, tz), gz, ty, value=-1),
+        torch.addcmul(torch.addcmul(torch.addcmul(vy, gw, ty), gz, tx), gx, tz, value=-1),
+        torch.addcmul(torch.addcmul(torch.addcmul(vz, gw, tz), gx, ty), gy, tx, value=-1),
+    ), dim)  # fmt: skip
 
 
 def any_perpendicular(v: torch.Tensor) -> torch.Tensor:
@@ -164,17 +218,18 @@ def quat_between(u: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     w = 1.0 + (uh * vh).sum(-1, keepdim=True)
     q = torch.cat([torch.linalg.cross(uh, vh, dim=-1), w], dim=-1)
     # |q|^2 = 2 w for unit inputs: below ~1e-12 the axis is lost to rounding (antiparallel).
-    antiparallel = w < _antiparallel(q)
+    antiparallel = w < antiparallel_tolerance(q)
     degenerate = u_zero | ((vh * vh).sum(-1, keepdim=True) < 0.5)
     q = torch.where(antiparallel, half_turn.expand_as(q), q)
     q = torch.where(degenerate, q.new_tensor([0.0, 0.0, 0.0, 1.0]), q)
     return quat_normalize(q)
 
 
-def vector_angle(u: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-    """Angle in radians between vectors ``(..., 3)`` -> ``(...)``, accurate near 0 and pi."""
-    u, v = torch.broadcast_tensors(u, v)
-    return torch.atan2(safe_norm(cross(u, v)), (u * v).sum(-1))
+def vector_angle(u: torch.Tensor, v: torch.Tensor, dim: int = -1) -> torch.Tensor:
+    """Angle in radians between vectors ``(..., 3)`` -> ``(...)`` (``dim`` the component dim),
+    ``atan2(|u x v|, u.v)``: accurate near 0 and pi, zero gradient where the cross product is
+    zero, NaN where either vector is NaN."""
+    return torch.atan2(safe_norm(cross(u, v, dim), dim), (u * v).sum(dim))
 
 
 def quat_angle(q: torch.Tensor) -> torch.Tensor:
@@ -184,7 +239,7 @@ def quat_angle(q: torch.Tensor) -> torch.Tensor:
 
 def quat_geodesic(p: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
     """Geodesic distance (angle of ``p^-1 q``) in ``[0, pi]``, sign-invariant: ``(..., 4) -> (...)``."""
-    return quat_angle(quat_mul(quat_conj(p), q))
+    return quat_angle(quat_conj_mul(p, q))
 
 
 def quat_slerp(p: torch.Tensor, q: torch.Tensor, t: torch.Tensor | float) -> torch.Tensor:
@@ -195,7 +250,7 @@ def quat_slerp(p: torch.Tensor, q: torch.Tensor, t: torch.Tensor | float) -> tor
         t: weights broadcasting to ``(...)``.
     """
     t = torch.as_tensor(t, dtype=p.dtype, device=p.device)
-    delta = quat_canonical(quat_mul(quat_conj(p), q))
+    delta = quat_canonical(quat_conj_mul(p, q))
     return quat_mul(p, rotvec_to_quat(t[..., None] * quat_to_rotvec(delta)))
 
 

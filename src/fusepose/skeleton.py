@@ -125,7 +125,6 @@ class LevelIndex:
         return torch.cat(levels, dim=-2).index_select(-2, self.inverse_order)
 
 
-_LEVEL_INDEX: dict[tuple[Skeleton, str], LevelIndex] = {}
 _PRESET_CACHE: dict[tuple[type, str], Skeleton] = {}
 
 
@@ -372,16 +371,10 @@ class Skeleton:
         return self.chain_sum(offsets)
 
     def level_index(self, device: torch.device | str | None = None) -> LevelIndex:
-        """The cached :class:`LevelIndex` of this skeleton on ``device``."""
-        # Per instance (no hashing of the whole tree); setdefault: an instance unpickled from an
-        # older version has no cache yet.
-        cache = self.__dict__.setdefault("_level_cache", {})
-        index = cache.get(device)
+        """The :class:`LevelIndex` of this skeleton on ``device``, built on first use."""
+        index = self._level_cache.get(device)
         if index is None:
-            key = (self, str(torch.device(device) if device is not None else torch.device("cpu")))
-            if key not in _LEVEL_INDEX:
-                _LEVEL_INDEX[key] = LevelIndex(self, device)
-            index = cache[device] = _LEVEL_INDEX[key]
+            index = self._level_cache[device] = LevelIndex(self, device)
         return index
 
     def chain_sum(self, offsets: torch.Tensor) -> torch.Tensor:

@@ -29,12 +29,12 @@ from dataclasses import dataclass
 import torch
 
 from fusepose._checks import check_floating, check_last_dims
+from fusepose._tuning import CHUNK_POINTS
 
 #: Flat 4x4 indices of the 10 distinct entries of a symmetric matrix: the diagonal (00, 11, 22, 33),
 #: then 01, 02, 12, 03, 13, 23; ``_FULL`` maps the 16 entries back onto them.
 _UNIQUE = [0, 5, 10, 15, 1, 2, 6, 3, 7, 11]
 _FULL = [0, 4, 5, 7, 4, 1, 6, 8, 5, 6, 2, 9, 7, 8, 9, 3]
-CHUNK_POINTS = 32768  # points per block: intermediates stay in cache (float64, 256 KiB)
 
 
 @dataclass

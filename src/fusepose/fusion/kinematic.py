@@ -18,33 +18,27 @@ Options beyond the paper, all off by default:
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 
 import torch
 from torch import nn
 
-from fusepose import _fastkin
-from fusepose.fusion import _fastfuse
-from fusepose.fusion.result import FusionResult, prepare_inputs, screening_weights
+from fusepose.fusion.result import FusionResult, joint_index, prepare_inputs, screening_weights
 from fusepose.kinematics import (
-    _LARGE_MIN,
-    _broadcast,
-    _compiled,
-    _ik_kernel,
-    _ik_rest,
-    _positions_kernel,
-    _rest_bones,
+    BATCH_LAST,
+    Layout,
+    batch_first_layout,
+    compiled_kernel,
+    large_batch,
+    local_from_global,
+    rest_bones,
+    rest_directions,
+    run_blocks,
     run_chunked,
+    to_batch_first,
+    to_batch_last,
 )
-from fusepose.rotations import (
-    quat_apply,
-    quat_conj,
-    quat_mul,
-    quat_slerp,
-    swing_twist,
-    vector_angle,
-)
+from fusepose.rotations import quat_apply, quat_mul, quat_slerp, swing_twist, vector_angle
 from fusepose.skeleton import Skeleton
 
 
@@ -137,77 +131,114 @@ def _kine_fuse(
         pose_vis, imu_rotations, imu_joints, rest_pose, skeleton, imu_valid
     )
     keep = _keep_local_mask(keep_local, skeleton, pose_vis)
-    shape = _broadcast(pose_vis.shape[:-2], q_imu.shape[:-2], rest_pose.shape[:-2])
-    large, threshold = math.prod(shape) >= _LARGE_MIN, float(threshold)
+    threshold = float(threshold)
+    large = large_batch(pose_vis.shape[:-2], q_imu.shape[:-2], rest_pose.shape[:-2])
+    bones = rest_bones(rest_pose, skeleton)
+    units, half = rest_directions(rest_pose, skeleton)
+    tensors, tails = (pose_vis, q_imu, bones, units, half), (2, 2, 2, 2, 2)
     if soft is None and not imu_twist and keep is None and (large or compiled):
-        # The paper's KineFuse in the batch-last layout, in blocks of frames.
-        tree = skeleton.level_index(pose_vis.device)
-        rest_bones = _rest_bones(rest_pose, tree)
-        units, half = _ik_rest(rest_pose, rest_bones, tree)
-        block = _compiled("kinefuse-block", _fastfuse.fuse_block) if compiled else _fastfuse.fuse_block
+        # The paper's KineFuse on blocks of frames in the batch-last layout.
+        block = compiled_kernel("kinefuse", _fuse_block) if compiled else _fuse_block
+        shape = torch.broadcast_shapes(pose_vis.shape[:-2], q_imu.shape[:-2], bones.shape[:-2])
         batch = shape or (1,)
-        outs = _fastkin.run_blocks(
-            lambda P, Q, r, u, h: block(P, Q, r, u, h, skeleton, joints, threshold),
-            (pose_vis.expand(*batch, *pose_vis.shape[-2:]), q_imu.expand(*batch, *q_imu.shape[-2:]),
-             rest_bones, units, half),
-            (2, 2, 2, 2, 2), batch,
+        outs = run_blocks(
+            lambda *xs: block(*xs, skeleton, joints, threshold),
+            tuple(x if x.ndim == 2 else x.expand(*batch, *x.shape[-2:]) for x in tensors),
+            tails,
+            batch,
         )
-        pose, L, G, angles, weights = (x.view(*shape, *x.shape[len(batch):]) for x in outs)
+        pose, L, G, angles, weights = (x.view(*shape, *x.shape[len(batch) :]) for x in outs)
     else:
-        kernel = _compiled("kinefuse-kernel", _fuse_kernel) if compiled else _fuse_kernel
+        layout = batch_first_layout(large)
+        kernel = compiled_kernel("kinefuse-options", fuse_kernel) if compiled else fuse_kernel
 
-        def call(pose_vis, q_imu, rest_pose):
-            return kernel(
-                pose_vis, q_imu, rest_pose, skeleton, joints, threshold, soft, imu_twist, keep, large
-            )
+        def call(*xs):
+            return kernel(*xs, skeleton, joints, threshold, layout, soft, imu_twist, keep)
 
         if compiled and (keep is None or keep.ndim == 1):
-            pose, L, G, angles, weights = run_chunked(
-                call, (pose_vis, q_imu, rest_pose), (2, 2, 2), shape
-            )
+            shape = torch.broadcast_shapes(pose_vis.shape[:-2], q_imu.shape[:-2], bones.shape[:-2])
+            pose, L, G, angles, weights = run_chunked(call, tensors, tails, shape)
         else:
-            pose, L, G, angles, weights = call(pose_vis, q_imu, rest_pose)
+            pose, L, G, angles, weights = call(*tensors)
     return FusionResult(
         pose=pose, replaced=weights > 0.5, angles=angles, weights=weights, imu_joints=joints,
         local_rotations=L, global_rotations=G,
     )
 
 
-def _fuse_kernel(pose_vis, q_imu, rest_pose, skeleton, joints, threshold, soft, imu_twist, keep,
-                 large):
-    """Alg. 1 on checked inputs: IK, screening, FK -> (pose, L, G, angles, weights)."""
+def _fuse_block(pose_vis, q_imu, rest_bones, units, half, skeleton, joints, threshold):
+    """:func:`fuse_kernel` (paper options) of one block of frames, batch-first in and out."""
+    blocks = (to_batch_last(x, 2) for x in (pose_vis, q_imu, rest_bones, units, half))
+    outs = fuse_kernel(*blocks, skeleton, joints, threshold, BATCH_LAST)
+    return tuple(to_batch_first(x) for x in outs)
+
+
+def fuse_kernel(
+    pose_vis: torch.Tensor,
+    q_imu: torch.Tensor,
+    rest_bones: torch.Tensor,
+    units: torch.Tensor,
+    half: torch.Tensor,
+    skeleton: Skeleton,
+    joints: tuple[int, ...],
+    threshold: float,
+    layout: Layout,
+    soft: float | None = None,
+    imu_twist: bool = False,
+    keep: torch.Tensor | None = None,
+):
+    """KineFuse (Alg. 1) on checked inputs: canonical IK, the IMU screening, FK.
+
+    The one KineFuse kernel, for every path (eager or compiled, small or large batches); it runs
+    on the tensors of ``layout`` (:class:`fusepose.kinematics.Layout`): batch-first
+    ``pose_vis (..., J, 3)``, ``q_imu (..., K, 4)``, or a batch-last block ``(J, 3, c)``,
+    ``(K, 4, c)``.
+
+    Args:
+        pose_vis: the vision pose.
+        q_imu: the K IMU bones' unit rotations relative to rest, NaN where missing.
+        rest_bones, units, half: the rest pose's bones and :func:`~fusepose.kinematics.rest_directions`
+            (without a frame dim, or with one of size 1, when shared).
+        skeleton, joints: the tree and the K IMU joints.
+        threshold: screening angle in radians.
+        layout: where the joints and components are, and the IK / FK steps on them.
+        soft, imu_twist, keep: the options of :func:`kine_fuse` (batch-first layouts only).
+
+    Returns:
+        ``(pose, L, G, angles, weights)`` in ``layout``: fused pose, local and global rotations,
+        the screening angles and the IMU's weights ``(..., K)`` (``(K, c)`` batch-last).
+    """
+    dim, comp = layout.joint_dim, layout.joint_dim + 1
     tree = skeleton.level_index(pose_vis.device)
-    index = _fastfuse._index(joints, pose_vis.device)
-    parents_k = _fastfuse._index(tuple(skeleton.parents[j] for j in joints), pose_vis.device)
-    rest_bones = _rest_bones(rest_pose, tree)
-    L_vis, G_vis = _ik_kernel(pose_vis, rest_pose, skeleton, large, local=keep is not None)
-    batch = _broadcast(G_vis.shape[:-2], q_imu.shape[:-2])
-    G_vis = G_vis.expand(*batch, *G_vis.shape[-2:])
-    q_imu = q_imu.expand(*batch, *q_imu.shape[-2:])
-    rest_k = rest_bones.index_select(-2, index).expand(*batch, len(joints), 3)
-    G_vis_k = G_vis.index_select(-2, index)
-    b_vis = pose_vis.index_select(-2, index) - pose_vis.index_select(-2, parents_k)
-    angles = vector_angle(quat_apply(q_imu, rest_k), b_vis.expand_as(rest_k))
+    index = joint_index(joints, pose_vis.device)
+    bones = pose_vis - pose_vis.index_select(dim, tree.parents)
+    G_vis = layout.rotations_of_bones(bones, units, half)
+    rest_k = rest_bones.index_select(dim, index)
+    angles = vector_angle(quat_apply(q_imu, rest_k, comp), bones.index_select(dim, index), comp)
     weights = screening_weights(angles, threshold, soft)
-    imu_ok = q_imu[..., 3] == q_imu[..., 3]  # normalised readings: NaN in all components or none
+    imu_ok = q_imu.select(comp, 3) == q_imu.select(comp, 3)  # unit readings: NaN in all or none
     # With the reading present, a NaN angle means a missing vision bone: take the IMU.
     weights = torch.where(imu_ok & (angles != angles), 1.0, weights)
-    q_imu = torch.where(imu_ok[..., None], q_imu, G_vis_k)  # a missing reading falls back to vision
+    G_vis_k = G_vis.index_select(dim, index)
+    q = torch.where(imu_ok.unsqueeze(comp), q_imu, G_vis_k)  # a missing reading: vision
     base = G_vis_k
     if imu_twist:
-        _, twist = swing_twist(q_imu, rest_k)
-        base = torch.where(imu_ok[..., None], quat_mul(G_vis_k, twist), G_vis_k)
-    base = torch.where(base[..., 3:] == base[..., 3:], base, q_imu)  # NaN in all comps or none
+        _, twist = swing_twist(q, rest_k)
+        base = torch.where(imu_ok.unsqueeze(comp), quat_mul(G_vis_k, twist), G_vis_k)
+    base_ok = base.narrow(comp, 3, 1) == base.narrow(comp, 3, 1)  # NaN in all comps or none
+    base = torch.where(base_ok, base, q)
     if soft is None:
-        G_k = torch.where(weights[..., None] > 0.5, q_imu, base)
+        G_k = torch.where(weights.unsqueeze(comp) > 0.5, q, base)
     else:
-        G_k = quat_slerp(base, q_imu, weights)
-    G = G_vis.index_copy(-2, index, G_k)
+        G_k = quat_slerp(base, q, weights)
+    if dim == -2:  # the batch of the readings may be larger than the vision pose's
+        G_vis = G_vis.expand(*G_k.shape[:-2], *G_vis.shape[-2:])
+    G = G_vis.index_copy(dim, index, G_k)
     if keep is not None:
-        G = _sweep_keep_local(G, L_vis, keep, skeleton)
-    L = quat_mul(quat_conj(G.index_select(-2, tree.parents)), G)  # G_root = I: L_root = I
+        G = _sweep_keep_local(G, local_from_global(G_vis, skeleton), keep, skeleton)
+    L = local_from_global(G, skeleton, dim)
     # FK of L on the rest pose: its global rotations are G again, so only the positions remain.
-    pose = _positions_kernel(G, rest_bones, pose_vis[..., tree.root, :], skeleton, large)
+    pose = layout.positions(G, rest_bones, pose_vis.select(dim, tree.root), skeleton)
     return pose, L, G, angles, weights
 
 

@@ -7,9 +7,8 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
-from fusepose.fusion._fastfuse import _index
-from fusepose.fusion.result import FusionResult, prepare_inputs, screening_weights
-from fusepose.kinematics import _rest_bones
+from fusepose.fusion.result import FusionResult, joint_index, prepare_inputs, screening_weights
+from fusepose.kinematics import rest_bones
 from fusepose.rotations import quat_apply, vector_angle
 from fusepose.skeleton import Skeleton
 
@@ -46,11 +45,10 @@ def naive_fuse(
     q, joints, rest_pose = prepare_inputs(
         pose_vis, imu_rotations, imu_joints, rest_pose, skeleton, imu_valid
     )
-    index = _index(joints, pose_vis.device)
-    parents_k = _index(tuple(skeleton.parents[j] for j in joints), pose_vis.device)
+    index = joint_index(joints, pose_vis.device)
+    parents_k = joint_index(tuple(skeleton.parents[j] for j in joints), pose_vis.device)
     b_vis = pose_vis.index_select(-2, index) - pose_vis.index_select(-2, parents_k)
-    tree = skeleton.level_index(pose_vis.device)
-    rest_k = _rest_bones(rest_pose, tree).index_select(-2, index)
+    rest_k = rest_bones(rest_pose, skeleton).index_select(-2, index)
     b_imu = quat_apply(q, rest_k.expand(*q.shape[:-1], 3))  # G_j^imu r_j
     angles = vector_angle(b_imu, b_vis)
     weights = screening_weights(angles, threshold, soft)

@@ -37,6 +37,17 @@ class FusionResult:
     global_rotations: torch.Tensor | None = None
 
 
+_JOINT_INDEX: dict[tuple[tuple[int, ...], torch.device], torch.Tensor] = {}
+
+
+def joint_index(joints: tuple[int, ...], device: torch.device) -> torch.Tensor:
+    """The joint indices as a long tensor on ``device`` (made once per joint set and device)."""
+    key = (joints, device)
+    if key not in _JOINT_INDEX:
+        _JOINT_INDEX[key] = torch.tensor(joints, dtype=torch.long, device=device)
+    return _JOINT_INDEX[key]
+
+
 def prepare_inputs(
     pose_vis: torch.Tensor,
     imu_rotations: torch.Tensor,

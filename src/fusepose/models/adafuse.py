@@ -34,7 +34,7 @@ from torch import nn
 from fusepose._checks import check_floating, check_last_dims
 from fusepose.fusion.result import FusionResult
 from fusepose.imu import resolve_imu_joints
-from fusepose.kinematics import forward_kinematics, inverse_kinematics
+from fusepose.kinematics import forward_kinematics, inverse_kinematics, local_from_global
 from fusepose.rotations import (
     quat_apply,
     quat_canonical,
@@ -138,9 +138,7 @@ class AdaFuse(nn.Module):
 
 def global_to_local(G: torch.Tensor, skeleton: Skeleton) -> torch.Tensor:
     """``L_j = G_pa(j)^-1 G_j``, the root's entry its global rotation: ``(..., J, 4) -> (..., J, 4)``."""
-    tree = skeleton.level_index(G.device)
-    L = quat_mul(quat_conj(G[..., tree.parents, :]), G)
-    return L.index_copy(-2, tree.root_index, G[..., tree.root_index, :])
+    return local_from_global(G, skeleton)
 
 
 class AdaDeepFuse(nn.Module):

@@ -1,10 +1,11 @@
-"""FK / IK in the few-op formulation: small, dispatch-bound calls (batch-first).
+"""FK / IK kernels in the batch-first layout ``(..., J, C)``: the few-op formulation.
 
 The tree's path products and path sums by pointer jumping (``LevelIndex.jumps``: ``log2(depth)``
 steps over every joint, a sentinel entry past the root), and rotations as quadratic forms of the
-quaternions (one outer product, one matrix product). About 25 tensor ops whatever the batch, so a
-one-frame call costs ~70-80 us of dispatch; :mod:`fusepose._fastkin` takes over for large batches.
-A NaN reaches only the joint it sits in and its descendants, as in the batch-last level sweeps.
+quaternions (one outer product, one matrix product). About 25 tensor ops whatever the batch: the
+cheapest for small, dispatch-bound calls; :mod:`fusepose.kinematics._batch_last` takes over for
+large batches. A NaN reaches only the joint it sits in and its descendants, as in the batch-last
+level sweeps. The plain per-joint loops these compute are in :mod:`fusepose.kinematics.reference`.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from typing import NamedTuple
 
 import torch
 
-from fusepose.rotations import _antiparallel, _product_matrix, _tiny, quat_mul
+from fusepose.rotations import antiparallel_tolerance, quat_mul, zero_tolerance
 from fusepose.skeleton import LevelIndex
 
 
@@ -44,7 +45,6 @@ class _Forms(NamedTuple):
 
     rotmat: torch.Tensor  # (16, 9): quaternion outer product -> rotation matrix
     rotation: torch.Tensor  # (3, 48): v -> (16, 3) form with R(q) v = (q q^T).flatten() @ form
-    conj_product: torch.Tensor  # (16, 4): outer(p, q) -> conj(p) q
     ident_quat: torch.Tensor  # (1, 4)
     ident_mat: torch.Tensor  # (1, 3, 3)
     zero: torch.Tensor  # (1, 3)
@@ -57,12 +57,9 @@ def _forms(dtype: torch.dtype, device: torch.device) -> _Forms:
     key = (dtype, device)
     if key not in _FORMS:
         M = _rotmat_form()
-        sign = torch.tensor([-1.0, -1.0, -1.0, 1.0], dtype=dtype, device=device)[:, None, None]
-        conj = _product_matrix(dtype, device).view(4, 4, 4) * sign
         _FORMS[key] = _Forms(
             rotmat=M.to(dtype=dtype, device=device),
             rotation=M.view(16, 3, 3).permute(2, 0, 1).reshape(3, 48).to(dtype=dtype, device=device),
-            conj_product=conj.reshape(16, 4),
             ident_quat=torch.tensor([[0.0, 0.0, 0.0, 1.0]], dtype=dtype, device=device),
             ident_mat=torch.eye(3, dtype=dtype, device=device)[None],
             zero=torch.zeros(1, 3, dtype=dtype, device=device),
@@ -74,7 +71,7 @@ def unit(q: torch.Tensor) -> torch.Tensor:
     return q * torch.rsqrt((q * q).sum(-1, keepdim=True))
 
 
-def rotations(L: torch.Tensor, tree: LevelIndex) -> torch.Tensor:
+def global_rotations(L: torch.Tensor, tree: LevelIndex) -> torch.Tensor:
     """``G_j = G_pa(j) L_j`` by pointer jumping: ``log2(depth)`` batched products, each over
     every joint (an identity sentinel stands past the root). ``(..., J, 4)`` unit -> same."""
     ident = _forms(L.dtype, L.device).ident_quat
@@ -114,26 +111,19 @@ def fk_positions(L, rest_bones, root, tree: LevelIndex) -> torch.Tensor:
     return path_sums((ext[..., :-1, :, :] @ rest_bones[..., None])[..., 0], root, tree)
 
 
-def bone_rotations(pose, u, half, tree: LevelIndex) -> torch.Tensor:
+def rotations_of_bones(bones, u, half) -> torch.Tensor:
     """Canonical IK's ``G`` ``(..., J, 4)`` for every bone at once, as
-    :func:`fusepose.rotations.quat_between` (rest bone, observed bone): ``pose`` ``(..., J, 3)``,
-    unit rest bones ``u`` ``(..., J, 3)`` (zero where degenerate) and their antiparallel half
-    turns ``(..., J, 4)``."""
-    tiny = _tiny(pose)
-    b = pose - pose.index_select(-2, tree.parents)
-    sq = (b * b).sum(-1, keepdim=True)
-    small = sq <= tiny  # a zero-length bone: v = 0, hence the identity, with zero gradient
-    v = torch.where(small, 0.0, b * torch.rsqrt(torch.where(small, 1.0, sq)))
+    :func:`fusepose.rotations.quat_between` (rest bone, observed bone): observed bone vectors
+    ``bones`` ``(..., J, 3)``, unit rest bones ``u`` ``(..., J, 3)`` (zero where degenerate) and
+    their antiparallel half turns ``(..., J, 4)``. Unit, ``w >= 0``; the identity for a
+    zero-length bone or rest bone."""
+    sq = (bones * bones).sum(-1, keepdim=True)
+    small = sq <= zero_tolerance(bones)  # a zero-length bone: v = 0, the identity, zero gradient
+    v = torch.where(small, 0.0, bones * torch.rsqrt(torch.where(small, 1.0, sq)))
     if u.shape != v.shape:
         u, v = torch.broadcast_tensors(u, v)
     w = 1.0 + (u * v).sum(-1, keepdim=True)
     q = torch.cat([torch.linalg.cross(u, v, dim=-1), w], dim=-1)
-    flip = w < _antiparallel(pose)  # the axis is lost to rounding
+    flip = w < antiparallel_tolerance(bones)  # the axis is lost to rounding
     q = torch.where(flip, half, q)
-    return unit(q)  # |q| > 0 in every branch; w >= 0
-
-
-def local_rotations(G: torch.Tensor, tree: LevelIndex) -> torch.Tensor:
-    """``L_j = G_pa(j)^-1 G_j`` as one outer product and one matrix product."""
-    conj = _forms(G.dtype, G.device).conj_product
-    return (G.index_select(-2, tree.parents)[..., :, None] * G[..., None, :]).flatten(-2) @ conj
+    return unit(q)  # |q| > 0 in every branch

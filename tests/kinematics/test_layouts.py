@@ -1,15 +1,20 @@
-"""The batch-last kernels (``fusepose._fastkin``) agree with the few-op batch-first ones.
+"""The batch-last kernels agree with the batch-first ones (and both with the loops of
+``fusepose.kinematics.reference``, ``test_reference.py``).
 
-Both formulations are reachable through ``fusepose.kinematics._fk_kernel`` / ``_ik_kernel``
-(``large=False/True``); the public functions pick one by batch size.
+Both layouts are reachable through the internal API ``fusepose.kinematics.fk`` /
+``canonical_ik`` (``large=False/True``); the public functions pick one by batch size, at
+``fusepose._tuning.LARGE_MIN``.
 """
 
+import gc
 import os
+import weakref
 
 import pytest
 import torch
 
-from fusepose import Skeleton, _fastkin, forward_kinematics, inverse_kinematics
+import fusepose._tuning as tuning
+from fusepose import Skeleton, forward_kinematics, inverse_kinematics
 from fusepose import kinematics as K
 from helpers import assert_close, random_quats
 
@@ -20,13 +25,12 @@ def _setup(preset="totalcapture16"):
 
 
 def _both_fk(L, rest, s, root=None):
-    args = K._fk_args(L, rest, s, root)
-    return K._fk_kernel(*args, s, False), K._fk_kernel(*args, s, True)
+    root = rest[..., s.root, :] if root is None else root
+    return K.fk(L, rest, root, s, False), K.fk(L, rest, root, s, True)
 
 
 def _both_ik(P, rest, s):
-    args = K._ik_args(P, rest, s)
-    return K._ik_kernel(*args, s, False), K._ik_kernel(*args, s, True)
+    return K.canonical_ik(P, rest, s, False), K.canonical_ik(P, rest, s, True)
 
 
 def _degenerate_pose(s, rest):
@@ -77,8 +81,8 @@ def test_gradients_agree_and_stay_finite_on_degenerate_bones():
     w = torch.randn(5, s.num_joints, 4, dtype=torch.float64)
     grads = []
     for large in (False, True):
-        L, G = K._ik_kernel(*K._ik_args(P, rest, s), s, large)
-        Pk, _ = K._fk_kernel(*K._fk_args(L, rest, s, P[..., s.root, :]), s, large)
+        L, G = K.canonical_ik(P, rest, s, large)
+        Pk, _ = K.fk(L, rest, P[..., s.root, :], s, large)
         (g,) = torch.autograd.grad((L * w).sum() + (G * w).sum() + Pk.square().sum() * 1e-6, P)
         grads.append(g)
     assert torch.isfinite(grads[1]).all()
@@ -90,10 +94,10 @@ def test_gradcheck_large():
     L = random_quats((2, s.num_joints), 5).requires_grad_()
     root = torch.randn(2, 3, dtype=torch.float64, requires_grad=True)
     torch.autograd.gradcheck(
-        lambda L, r: K._fk_kernel(*K._fk_args(L, rest, s, r), s, True), (L, root)
+        lambda L, r: K.fk(L, rest, r, s, True), (L, root)
     )
     P = _degenerate_pose(s, rest)[3:].requires_grad_()
-    torch.autograd.gradcheck(lambda P: K._ik_kernel(*K._ik_args(P, rest, s), s, True), (P,))
+    torch.autograd.gradcheck(lambda P: K.canonical_ik(P, rest, s, True), (P,))
 
 
 def test_nan_locality_large():
@@ -121,7 +125,7 @@ def test_public_functions_switch_formulation_by_batch_size(monkeypatch):
     L = random_quats((4, s.num_joints), 9)
     P_small, G_small = forward_kinematics(L, rest, s, return_global=True)
     Lik_small = inverse_kinematics(P_small, rest, s)
-    monkeypatch.setattr(K, "_LARGE_MIN", 1)
+    monkeypatch.setattr(tuning, "LARGE_MIN", 1)
     P_big, G_big = forward_kinematics(L, rest, s, return_global=True)
     assert_close(P_big, P_small, 1e-9, "FK")
     assert_close(G_big, G_small, 1e-12, "G")
@@ -134,7 +138,6 @@ def test_public_functions_switch_formulation_by_batch_size(monkeypatch):
 )
 def test_kine_fuse_formulations_agree(monkeypatch, options):
     from fusepose import kine_fuse
-    from fusepose.fusion import kinematic
 
     s, rest = _setup()
     joints = ["rkne", "rank", "lkne", "lank", "lelb", "lwri", "relb", "rwri"]
@@ -145,7 +148,7 @@ def test_kine_fuse_formulations_agree(monkeypatch, options):
     imu = G[:, list(index)].clone()
     imu[1, 2] = float("nan")  # a missing reading
     small = kine_fuse(P_vis, imu, joints, rest, s, **options)
-    monkeypatch.setattr(kinematic, "_LARGE_MIN", 1)
+    monkeypatch.setattr(tuning, "LARGE_MIN", 1)
     big = kine_fuse(P_vis, imu, joints, rest, s, **options)
     for name in ("pose", "local_rotations", "global_rotations", "angles", "weights"):
         a, b = getattr(big, name), getattr(small, name)
@@ -161,7 +164,7 @@ def test_quat_mul_formulations_agree_and_broadcast(monkeypatch):
     p, q = random_quats((3, 1, 5), 1), random_quats((4, 5), 2)
     expected = roma.quat_product(*torch.broadcast_tensors(p, q))
     small = rotations.quat_mul(p, q)
-    monkeypatch.setattr(rotations, "_BILINEAR_MAX", 0)
+    monkeypatch.setattr(tuning, "BILINEAR_MAX", 0)
     large = rotations.quat_mul(p, q)
     assert small.shape == large.shape == (3, 4, 5, 4)
     assert_close(small, expected, 1e-15, "bilinear")
@@ -170,17 +173,17 @@ def test_quat_mul_formulations_agree_and_broadcast(monkeypatch):
 
 def test_run_chunked_matches_one_call(monkeypatch):
     s, rest = _setup()
-    monkeypatch.setattr(_fastkin, "BLOCK", 2)
+    monkeypatch.setattr(tuning, "BLOCK", 2)
     L = random_quats((3, 5, s.num_joints), 13)
     root = torch.randn(5, 3, dtype=torch.float64)
     for r in (rest, torch.stack([rest, rest * 1.1, rest * 0.9])[:, None]):
         batch = torch.broadcast_shapes(L.shape[:-2], r.shape[:-2], root.shape[:-1])
-        expected = K._fk_kernel(L, r, root, s, True)
-        got = K.run_chunked(lambda *a: K._fk_kernel(*a, s, True), (L, r, root), (2, 2, 1), batch)
+        expected = K.fk(L, r, root, s, True)
+        got = K.run_chunked(lambda *a: K.fk(*a, s, True), (L, r, root), (2, 2, 1), batch)
         for a, b in zip(got, expected, strict=True):
             assert a.shape == b.shape
             assert_close(a, b, 1e-12, "chunked")
-    no_g = lambda *a: K._fk_kernel(*a, s, True, False)  # noqa: E731
+    no_g = lambda *a: K.fk(*a, s, True, False)  # noqa: E731
     got = K.run_chunked(no_g, (L, rest, root), (2, 2, 1), batch)
     assert got[1] is None
 
@@ -193,8 +196,8 @@ def test_compiled_wrappers_match_eager(monkeypatch):
     """One small skeleton, both formulations and chunking, through torch.compile."""
     s = Skeleton(names=("root", "a", "b", "c"), parents=(-1, 0, 1, 1))
     rest = torch.tensor([[0.0, 0, 0], [0, 100, 0], [0, 200, 0], [50, 100, 0]], dtype=torch.float64)
-    monkeypatch.setattr(_fastkin, "BLOCK", 3)
-    monkeypatch.setattr(K, "_LARGE_MIN", 1)  # small calls through the graph too
+    monkeypatch.setattr(tuning, "BLOCK", 3)
+    monkeypatch.setattr(tuning, "LARGE_MIN", 1)  # small calls through the graph too
     for B in (2, 11):
         L = random_quats((B, 4), B)
         P, G = K.compiled_forward_kinematics(L, rest, s, return_global=True)
@@ -261,23 +264,22 @@ def test_rest_pose_memo_follows_in_place_changes_and_new_tensors():
 def test_blocks_write_in_place_without_autograd_and_concatenate_with_it(monkeypatch):
     s, rest = _setup()
     L = random_quats((7, s.num_joints), 29)
-    P_one, G_one = K._fk_kernel(L, rest, rest[s.root].expand(7, 3), s, True)
+    P_one, G_one = K.fk(L, rest, rest[s.root].expand(7, 3), s, True)
     L_grad = L.clone().requires_grad_()
-    (g_one,) = torch.autograd.grad(K._fk_kernel(L_grad, rest, rest[s.root], s, True)[0].sum(), L_grad)
-    monkeypatch.setattr(_fastkin, "BLOCK", 3)  # 3 blocks, the last one short
+    (g_one,) = torch.autograd.grad(K.fk(L_grad, rest, rest[s.root], s, True)[0].sum(), L_grad)
+    monkeypatch.setattr(tuning, "BLOCK", 3)  # 3 blocks, the last one short
     with torch.no_grad():
-        P, G = K._fk_kernel(L, rest, rest[s.root].expand(7, 3), s, True)
+        P, G = K.fk(L, rest, rest[s.root].expand(7, 3), s, True)
     assert P.is_contiguous() and G.is_contiguous()
     assert_close(P, P_one, 1e-12, "blocks, no autograd")
     assert_close(G, G_one, 1e-12, "blocks, no autograd")
-    P_grad, _ = K._fk_kernel(L_grad, rest, rest[s.root], s, True)
+    P_grad, _ = K.fk(L_grad, rest, rest[s.root], s, True)
     (g,) = torch.autograd.grad(P_grad.sum(), L_grad)
     assert_close(g, g_one, 1e-12, "gradient through blocks")
 
 
 def test_kine_fuse_block_gradients_match_the_generic_kernel(monkeypatch):
     from fusepose import kine_fuse
-    from fusepose.fusion import kinematic
 
     s, rest = _setup()
     joints = ["rkne", "rank", "lkne", "lank", "lelb", "lwri", "relb", "rwri"]
@@ -286,7 +288,7 @@ def test_kine_fuse_block_gradients_match_the_generic_kernel(monkeypatch):
     imu = G[:, list(s.indices(joints))].clone().requires_grad_()
     grads = []
     for large_min in (10**9, 1):  # the generic kernel, then the batch-last block
-        monkeypatch.setattr(kinematic, "_LARGE_MIN", large_min)
+        monkeypatch.setattr(tuning, "LARGE_MIN", large_min)
         P_vis = (P + noise).requires_grad_()
         out = kine_fuse(P_vis, imu, joints, rest, s, threshold=0.1)
         loss = out.pose.square().sum() * 1e-4 + out.local_rotations.sum() + out.angles.sum()
@@ -296,18 +298,19 @@ def test_kine_fuse_block_gradients_match_the_generic_kernel(monkeypatch):
         assert_close(a, b, 1e-9, "d/d inputs")
 
 
-def test_rest_pose_memo_holds_only_small_live_rest_poses():
+def test_rest_pose_memo_keeps_no_rest_pose_alive():
     s, rest = _setup()
     P = forward_kinematics(random_quats((2, s.num_joints), 3), rest, s)
-    for _ in range(3):
-        inverse_kinematics(P, rest.clone(), s)  # each clone is freed after its call
     keep = rest.clone()
-    inverse_kinematics(P, keep, s)  # a new entry: the freed ones are dropped
-    assert id(keep) in K._REST
-    assert all(entry[0]() is not None for entry in K._REST.values())
-    per_frame = rest.expand(1000, *rest.shape).clone()  # a rest pose per frame: not memoised
-    inverse_kinematics(forward_kinematics(random_quats((1000, s.num_joints), 4), rest, s), per_frame, s)
-    assert id(per_frame) not in K._REST
+    expected = inverse_kinematics(P, keep, s)
+    ref = weakref.ref(keep)
+    assert_close(inverse_kinematics(P, keep, s), expected, 0.0, "a second call, memoised")
+    del keep
+    gc.collect()
+    assert ref() is None  # the memo's entry went with its rest pose
+    per_frame = rest.expand(1000, *rest.shape).clone()  # a rest pose per frame
+    L = inverse_kinematics(forward_kinematics(random_quats((1000, s.num_joints), 4), rest, s), per_frame, s)
+    assert L.shape == (1000, s.num_joints, 4)
 
 
 def test_blocks_split_the_batch_on_the_cpu_only():
@@ -320,5 +323,5 @@ def test_blocks_split_the_batch_on_the_cpu_only():
     for device, expected in (("cpu", [4096, 4096, 1808]), ("meta", [10000])):
         calls.clear()
         x = torch.ones(10000, 3, device=device)
-        (out,) = _fastkin.run_blocks(block, (x,), (1,), (10000,))
+        (out,) = K.run_blocks(block, (x,), (1,), (10000,))
         assert calls == expected and out.shape == (10000, 3) and out.device.type == device
