@@ -41,7 +41,8 @@ def main() -> None:
     if not args.no_compile:
         start = time.perf_counter()
         compiled = {
-            "NaiveFuse": torch.compile(naive_fuse, dynamic=True), "KineFuse": compiled_kine_fuse
+            "NaiveFuse": torch.compile(naive_fuse, dynamic=True),
+            "KineFuse": compiled_kine_fuse,
         }
         for B in (1, 8):  # sizes 1 and >1: two graphs under dynamic shapes
             L = roma.random_unitquat((B, 16))
@@ -59,7 +60,8 @@ def main() -> None:
         ref = {
             name: seconds_per_call(
                 lambda f=f: [f(P_vis[i], G_imu[i], joints, rest, s) for i in range(n)]
-            ) / n
+            )
+            / n
             for name, f in fusions.items()
         }
         for B in args.sizes:
@@ -69,14 +71,22 @@ def main() -> None:
             for variant, fs in variants.items():
                 for name, f in fs.items():
                     t = seconds_per_call(lambda f=f, P=P_vis, G=G_imu: f(P, G, joints, rest, s))
-                    rows.append([
-                        name, str(B), variant, f"{B / t / 1e6:.3f}", f"{t * 1e6:.1f}",
-                        f"{1 / ref[name] / 1e6:.4f}", f"{ref[name] * B / t:.1f}x",
-                    ])
+                    rows.append(
+                        [
+                            name,
+                            str(B),
+                            variant,
+                            f"{B / t / 1e6:.3f}",
+                            f"{t * 1e6:.1f}",
+                            f"{1 / ref[name] / 1e6:.4f}",
+                            f"{ref[name] * B / t:.1f}x",
+                        ]
+                    )
     rows.sort(key=lambda r: (r[0], int(r[1])))
     print(f"threads: {torch.get_num_threads()}, torch {torch.__version__}")
     print_table(
-        ["fusion", "frames", "fusepose", "M frames/s", "us/call", "loop M frames/s", "vs loop"], rows
+        ["fusion", "frames", "fusepose", "M frames/s", "us/call", "loop M frames/s", "vs loop"],
+        rows,
     )
 
 

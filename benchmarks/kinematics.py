@@ -82,31 +82,65 @@ def main() -> None:
             root = torch.randn(B, 3, device=dev)
             P = fk(L, rest, s, root)
             ref = {
-                "FK": seconds_per_call(lambda L=L, root=root: (reference_fk(L, rest, s, root), sync())),
+                "FK": seconds_per_call(
+                    lambda L=L, root=root: (reference_fk(L, rest, s, root), sync())
+                ),
                 "IK": seconds_per_call(lambda P=P: (reference_ik(P, rest, s), sync())),
             }
-            t_3x3 = seconds_per_call(lambda L=L, root=root: (reference_fk_3x3(L, rest, s, root), sync()))
+            t_3x3 = seconds_per_call(
+                lambda L=L, root=root: (reference_fk_3x3(L, rest, s, root), sync())
+            )
             for name, (f, i) in variants.items():
                 t = {
-                    "FK": seconds_per_call(lambda f=f, L=L, root=root: (f(L, rest, s, root), sync())),
+                    "FK": seconds_per_call(
+                        lambda f=f, L=L, root=root: (f(L, rest, s, root), sync())
+                    ),
                     "IK": seconds_per_call(lambda i=i, P=P: (i(P, rest, s), sync())),
                 }
                 for op in ("FK", "IK"):
-                    rows.append([
-                        op, str(B), name, f"{B / t[op] / 1e6:.3f}", f"{t[op] * 1e6:.1f}",
-                        f"{B / ref[op] / 1e6:.3f}", f"{ref[op] / t[op]:.1f}x",
-                        f"{t_3x3 / t[op]:.1f}x" if op == "FK" else "",
-                    ])
+                    rows.append(
+                        [
+                            op,
+                            str(B),
+                            name,
+                            f"{B / t[op] / 1e6:.3f}",
+                            f"{t[op] * 1e6:.1f}",
+                            f"{B / ref[op] / 1e6:.3f}",
+                            f"{ref[op] / t[op]:.1f}x",
+                            f"{t_3x3 / t[op]:.1f}x" if op == "FK" else "",
+                        ]
+                    )
             if B == args.sizes[0]:
                 for ref_fn in (reference_fk, reference_fk_3x3):
                     err = (ref_fn(L, rest, s, root) - P).abs().max().item()
                     assert err < 1e-2, f"{ref_fn.__name__} disagrees with fusepose by {err} mm"
-            rows.append(["FK", str(B), "(3x3 loop)", f"{B / t_3x3 / 1e6:.3f}", f"{t_3x3 * 1e6:.1f}",
-                         "", "", ""])
+            rows.append(
+                [
+                    "FK",
+                    str(B),
+                    "(3x3 loop)",
+                    f"{B / t_3x3 / 1e6:.3f}",
+                    f"{t_3x3 * 1e6:.1f}",
+                    "",
+                    "",
+                    "",
+                ]
+            )
     rows.sort(key=lambda r: (r[0], int(r[1])))
     print(f"device: {dev}, threads: {torch.get_num_threads()}, torch {torch.__version__}")
-    print_table(["op", "frames", "fusepose", "M frames/s", "us/call", "loop M frames/s", "vs loop",
-                 "vs 3x3 loop"], rows)
+    print_table(
+        [
+            "op",
+            "frames",
+            "fusepose",
+            "M frames/s",
+            "us/call",
+            "loop M frames/s",
+            "vs loop",
+            "vs 3x3 loop",
+        ],
+        rows,
+    )
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""Quaternion helpers in the project convention: unit quaternions, Hamilton product, ``(x, y, z, w)``.
+"""Quaternion helpers in the project convention: unit quaternions, Hamilton product, xyzw.
 
 roma does the conversions and the product; this module adds what it lacks: the minimal rotation
 between two vectors with its degenerate cases, sign canonicalisation, angles, element-wise slerp,
@@ -80,17 +80,27 @@ def _mul_components(a: Components, b: Components, conj: bool) -> Components:
     ax, ay, az, aw = a
     bx, by, bz, bw = b
     s = -1 if conj else 1  # the conjugate folded into the signs of a's vector part
-    x = torch.addcmul(torch.addcmul(torch.addcmul(aw * bx, ax, bw, value=s), ay, bz, value=s), az, by, value=-s)
-    y = torch.addcmul(torch.addcmul(torch.addcmul(aw * by, ax, bz, value=-s), ay, bw, value=s), az, bx, value=s)
-    z = torch.addcmul(torch.addcmul(torch.addcmul(aw * bz, ax, by, value=s), ay, bx, value=-s), az, bw, value=s)
-    w = torch.addcmul(torch.addcmul(torch.addcmul(aw * bw, ax, bx, value=-s), ay, by, value=-s), az, bz, value=-s)
+    x = torch.addcmul(
+        torch.addcmul(torch.addcmul(aw * bx, ax, bw, value=s), ay, bz, value=s), az, by, value=-s
+    )
+    y = torch.addcmul(
+        torch.addcmul(torch.addcmul(aw * by, ax, bz, value=-s), ay, bw, value=s), az, bx, value=s
+    )
+    z = torch.addcmul(
+        torch.addcmul(torch.addcmul(aw * bz, ax, by, value=s), ay, bx, value=-s), az, bw, value=s
+    )
+    w = torch.addcmul(
+        torch.addcmul(torch.addcmul(aw * bw, ax, bx, value=-s), ay, by, value=-s), az, bz, value=-s
+    )
     return x, y, z, w
 
 
 def _product(p: torch.Tensor, q: torch.Tensor, dim: int, conj: bool) -> torch.Tensor:
-    if dim in (-1, p.ndim - 1) and not torch.compiler.is_compiling() and max(
-        p.numel(), q.numel()
-    ) <= tuning.BILINEAR_MAX:  # few elements: two kernels, the fewest dispatches
+    if (
+        dim in (-1, p.ndim - 1)
+        and not torch.compiler.is_compiling()
+        and max(p.numel(), q.numel()) <= tuning.BILINEAR_MAX
+    ):  # few elements: two kernels, the fewest dispatches
         dtype = torch.promote_types(p.dtype, q.dtype)
         outer = (p[..., :, None] * q[..., None, :]).flatten(-2)
         return outer @ _product_matrix(dtype, outer.device, conj)
@@ -203,7 +213,8 @@ def any_perpendicular(v: torch.Tensor) -> torch.Tensor:
 
 
 def quat_between(u: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-    """The minimal rotation taking the direction of ``u`` onto that of ``v``: ``(..., 3) -> (..., 4)``.
+    """The minimal rotation taking the direction of ``u`` onto that of ``v``:
+    ``(..., 3) -> (..., 4)``.
 
     Its axis is ``u x v`` and its angle the angle between them (no twist about ``u``). Degenerate
     cases give finite values and gradients: a zero-length ``u`` or ``v`` gives the identity;
@@ -238,7 +249,8 @@ def quat_angle(q: torch.Tensor) -> torch.Tensor:
 
 
 def quat_geodesic(p: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
-    """Geodesic distance (angle of ``p^-1 q``) in ``[0, pi]``, sign-invariant: ``(..., 4) -> (...)``."""
+    """Geodesic distance (angle of ``p^-1 q``) in ``[0, pi]``, sign-invariant:
+    ``(..., 4) -> (...)``."""
     return quat_angle(quat_conj_mul(p, q))
 
 

@@ -93,9 +93,7 @@ def test_gradcheck_large():
     s, rest = _setup()
     L = random_quats((2, s.num_joints), 5).requires_grad_()
     root = torch.randn(2, 3, dtype=torch.float64, requires_grad=True)
-    torch.autograd.gradcheck(
-        lambda L, r: K.fk(L, rest, r, s, True), (L, root)
-    )
+    torch.autograd.gradcheck(lambda L, r: K.fk(L, rest, r, s, True), (L, root))
     P = _degenerate_pose(s, rest)[3:].requires_grad_()
     torch.autograd.gradcheck(lambda P: K.canonical_ik(P, rest, s, True), (P,))
 
@@ -211,8 +209,9 @@ def test_compiled_wrappers_match_eager(monkeypatch):
     P0[1, 2] = float("nan")  # a missing vision joint
     imu = G0[:, [2, 3]].clone()
     imu[0, 1] = float("nan")  # a missing reading
-    got, expected = compiled_kine_fuse(P0, imu, ["b", "c"], rest, s, threshold=0.1), kine_fuse(
-        P0, imu, ["b", "c"], rest, s, threshold=0.1
+    got, expected = (
+        compiled_kine_fuse(P0, imu, ["b", "c"], rest, s, threshold=0.1),
+        kine_fuse(P0, imu, ["b", "c"], rest, s, threshold=0.1),
     )
     for name in ("pose", "local_rotations", "global_rotations", "angles", "weights"):
         a, b = getattr(got, name), getattr(expected, name)
@@ -309,7 +308,9 @@ def test_rest_pose_memo_keeps_no_rest_pose_alive():
     gc.collect()
     assert ref() is None  # the memo's entry went with its rest pose
     per_frame = rest.expand(1000, *rest.shape).clone()  # a rest pose per frame
-    L = inverse_kinematics(forward_kinematics(random_quats((1000, s.num_joints), 4), rest, s), per_frame, s)
+    L = inverse_kinematics(
+        forward_kinematics(random_quats((1000, s.num_joints), 4), rest, s), per_frame, s
+    )
     assert L.shape == (1000, s.num_joints, 4)
 
 

@@ -5,5 +5,10 @@ from fusepose.fusion.naive import NaiveFuse, naive_fuse
 from fusepose.fusion.result import FusionResult
 
 __all__ = [
-    "FusionResult", "KineFuse", "NaiveFuse", "compiled_kine_fuse", "kine_fuse", "naive_fuse",
+    "FusionResult",
+    "KineFuse",
+    "NaiveFuse",
+    "compiled_kine_fuse",
+    "kine_fuse",
+    "naive_fuse",
 ]

@@ -105,27 +105,62 @@ def kine_fuse(
         per-bone screening diagnostics. Bone lengths are the rest pose's in every frame.
     """
     return _kine_fuse(
-        pose_vis, imu_rotations, imu_joints, rest_pose, skeleton, threshold, imu_valid, soft,
-        imu_twist, keep_local, compiled=False,
+        pose_vis,
+        imu_rotations,
+        imu_joints,
+        rest_pose,
+        skeleton,
+        threshold,
+        imu_valid,
+        soft,
+        imu_twist,
+        keep_local,
+        compiled=False,
     )
 
 
 def compiled_kine_fuse(
-    pose_vis, imu_rotations, imu_joints, rest_pose, skeleton, threshold=0.25, imu_valid=None,
-    soft=None, imu_twist=False, keep_local=None,
+    pose_vis,
+    imu_rotations,
+    imu_joints,
+    rest_pose,
+    skeleton,
+    threshold=0.25,
+    imu_valid=None,
+    soft=None,
+    imu_twist=False,
+    keep_local=None,
 ) -> FusionResult:
     """:func:`kine_fuse` with IK, screening and FK compiled into one ``torch.compile`` graph
     (same arguments and results; the checks and the non-unit warning run eagerly, outside it).
-    The first call per skeleton and option set compiles (tens of seconds on 2 cores)."""
+    The first call per skeleton and option set compiles (slow); use it for repeated calls."""
     return _kine_fuse(
-        pose_vis, imu_rotations, imu_joints, rest_pose, skeleton, threshold, imu_valid, soft,
-        imu_twist, keep_local, compiled=True,
+        pose_vis,
+        imu_rotations,
+        imu_joints,
+        rest_pose,
+        skeleton,
+        threshold,
+        imu_valid,
+        soft,
+        imu_twist,
+        keep_local,
+        compiled=True,
     )
 
 
 def _kine_fuse(
-    pose_vis, imu_rotations, imu_joints, rest_pose, skeleton, threshold, imu_valid, soft,
-    imu_twist, keep_local, compiled: bool,
+    pose_vis,
+    imu_rotations,
+    imu_joints,
+    rest_pose,
+    skeleton,
+    threshold,
+    imu_valid,
+    soft,
+    imu_twist,
+    keep_local,
+    compiled: bool,
 ) -> FusionResult:
     q_imu, joints, rest_pose = prepare_inputs(
         pose_vis, imu_rotations, imu_joints, rest_pose, skeleton, imu_valid
@@ -161,8 +196,13 @@ def _kine_fuse(
         else:
             pose, L, G, angles, weights = call(*tensors)
     return FusionResult(
-        pose=pose, replaced=weights > 0.5, angles=angles, weights=weights, imu_joints=joints,
-        local_rotations=L, global_rotations=G,
+        pose=pose,
+        replaced=weights > 0.5,
+        angles=angles,
+        weights=weights,
+        imu_joints=joints,
+        local_rotations=L,
+        global_rotations=G,
     )
 
 
@@ -197,7 +237,8 @@ def fuse_kernel(
     Args:
         pose_vis: the vision pose.
         q_imu: the K IMU bones' unit rotations relative to rest, NaN where missing.
-        rest_bones, units, half: the rest pose's bones and :func:`~fusepose.kinematics.rest_directions`
+        rest_bones, units, half: the rest pose's bones and
+            :func:`~fusepose.kinematics.rest_directions`
             (without a frame dim, or with one of size 1, when shared).
         skeleton, joints: the tree and the K IMU joints.
         threshold: screening angle in radians.
@@ -264,13 +305,23 @@ class KineFuse(nn.Module):
         super().__init__()
         self._fuse = compiled_kine_fuse if compile else kine_fuse
         self.skeleton = skeleton
-        self.imu_joints = imu_joints if isinstance(imu_joints, str) else skeleton.indices(imu_joints)
+        self.imu_joints = (
+            imu_joints if isinstance(imu_joints, str) else skeleton.indices(imu_joints)
+        )
         self.threshold, self.soft, self.imu_twist = threshold, soft, imu_twist
         self.keep_local = None if keep_local is None else skeleton.indices(keep_local)
         self.register_buffer("rest_pose", rest_pose.detach().clone())
 
     def forward(self, pose_vis, imu_rotations, imu_valid=None) -> FusionResult:
         return self._fuse(
-            pose_vis, imu_rotations, self.imu_joints, self.rest_pose, self.skeleton,
-            self.threshold, imu_valid, self.soft, self.imu_twist, self.keep_local,
+            pose_vis,
+            imu_rotations,
+            self.imu_joints,
+            self.rest_pose,
+            self.skeleton,
+            self.threshold,
+            imu_valid,
+            self.soft,
+            self.imu_twist,
+            self.keep_local,
         )

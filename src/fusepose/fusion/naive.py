@@ -81,12 +81,20 @@ class NaiveFuse(nn.Module):
     ) -> None:
         super().__init__()
         self.skeleton = skeleton
-        self.imu_joints = skeleton.indices(imu_joints) if not isinstance(imu_joints, str) else imu_joints
+        self.imu_joints = (
+            skeleton.indices(imu_joints) if not isinstance(imu_joints, str) else imu_joints
+        )
         self.threshold, self.soft = threshold, soft
         self.register_buffer("rest_pose", rest_pose.detach().clone())
 
     def forward(self, pose_vis, imu_rotations, imu_valid=None) -> FusionResult:
         return naive_fuse(
-            pose_vis, imu_rotations, self.imu_joints, self.rest_pose, self.skeleton,
-            self.threshold, imu_valid, self.soft,
+            pose_vis,
+            imu_rotations,
+            self.imu_joints,
+            self.rest_pose,
+            self.skeleton,
+            self.threshold,
+            imu_valid,
+            self.soft,
         )

@@ -67,9 +67,7 @@ def prepare_inputs(
     return normalize_readings(q, "imu_rotations"), joints, rest_pose.to(pose_vis.dtype)
 
 
-def screening_weights(
-    angles: torch.Tensor, threshold: float, soft: float | None
-) -> torch.Tensor:
+def screening_weights(angles: torch.Tensor, threshold: float, soft: float | None) -> torch.Tensor:
     """The IMU's weight from the angle between IMU and vision bones (Eq. 7 screening).
 
     Hard switch (``soft=None``): 1 where ``angle > threshold``. Soft blend: a logistic ramp

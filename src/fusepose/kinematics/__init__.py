@@ -28,7 +28,8 @@ neither loops over frames or joints:
 The internal kernel API used by :mod:`fusepose.fusion` and :mod:`fusepose.models` (inputs already
 checked, dtypes matching): :func:`rest_bones`, :func:`rest_directions`, :func:`fk`,
 :func:`canonical_ik`, :func:`local_from_global`, :func:`positions_from_global`, the layouts
-(:class:`Layout`, :func:`batch_first_layout`, :data:`BATCH_LAST`), :func:`large_batch` and the block drivers
+(:class:`Layout`, :func:`batch_first_layout`, :data:`BATCH_LAST`), :func:`large_batch` and the
+block drivers
 (:func:`run_blocks`, :func:`to_batch_last`, :func:`to_batch_first`, :func:`run_chunked`,
 :func:`compiled_kernel`).
 """
@@ -115,7 +116,7 @@ def rest_directions(rest_pose: torch.Tensor, skeleton: Skeleton):
     return _memo(rest_pose, tree, "directions", make)
 
 
-# -- layouts ---------------------------------------------------------------------------------------
+# -- layouts --------------------------------------------------------------------------------------
 
 
 def local_from_global(G: torch.Tensor, skeleton: Skeleton, dim: int = -2) -> torch.Tensor:
@@ -127,7 +128,7 @@ def local_from_global(G: torch.Tensor, skeleton: Skeleton, dim: int = -2) -> tor
     """
     tree = skeleton.level_index(G.device)
     L = quat_conj_mul(G.index_select(dim, tree.parents), G, dim=dim + 1)
-    return L.index_copy(dim, tree.root_index, G.index_select(dim, tree.root_index))
+    return L.index_copy_(dim, tree.root_index, G.index_select(dim, tree.root_index))  # L is new
 
 
 class Layout(NamedTuple):
@@ -158,10 +159,14 @@ def _bones_in_blocks(bones, units, half):
     batch = torch.broadcast_shapes(bones.shape[:-2], units.shape[:-2])
 
     def block(b, u, h):
-        G = _batch_last.rotations_of_bones(to_batch_last(b, 2), to_batch_last(u, 2), to_batch_last(h, 2))
+        G = _batch_last.rotations_of_bones(
+            to_batch_last(b, 2), to_batch_last(u, 2), to_batch_last(h, 2)
+        )
         return (to_batch_first(G),)
 
-    (G,) = run_blocks(block, (bones.expand(*batch, *bones.shape[-2:]), units, half), (2, 2, 2), batch or (1,))
+    (G,) = run_blocks(
+        block, (bones.expand(*batch, *bones.shape[-2:]), units, half), (2, 2, 2), batch or (1,)
+    )
     return G.view(*batch, *G.shape[-2:])
 
 
@@ -170,7 +175,9 @@ def _positions_in_blocks(G, rest_bones, root, skeleton):
     batch = shape or (1,)
 
     def block(G, r, root):
-        P = _positions_last(to_batch_last(G, 2), to_batch_last(r, 2), to_batch_last(root, 1), skeleton)
+        P = _positions_last(
+            to_batch_last(G, 2), to_batch_last(r, 2), to_batch_last(root, 1), skeleton
+        )
         return (to_batch_first(P),)
 
     tensors = (G.expand(*batch, *G.shape[-2:]), rest_bones, root.expand(*batch, 3))
@@ -196,7 +203,7 @@ def large_batch(*batch_shapes) -> bool:
     return max(math.prod(s) for s in batch_shapes) >= tuning.LARGE_MIN
 
 
-# -- FK and IK on checked inputs --------------------------------------------------------------------
+# -- FK and IK on checked inputs ------------------------------------------------------------------
 
 
 def _fk_block(L, rest_bones, root, skeleton, need_global):
@@ -274,7 +281,7 @@ def canonical_ik(
     return _unflat(L, shape), _unflat(G, shape)
 
 
-# -- public FK and IK -------------------------------------------------------------------------------
+# -- public FK and IK -----------------------------------------------------------------------------
 
 
 def _check_pose(x: torch.Tensor, name: str, skeleton: Skeleton, last: int) -> None:
@@ -354,7 +361,7 @@ def inverse_kinematics(
     return (L, G) if return_global else L
 
 
-# -- compiled variants ------------------------------------------------------------------------------
+# -- compiled variants ----------------------------------------------------------------------------
 
 _COMPILED: dict[str, Callable] = {}
 
@@ -429,7 +436,7 @@ def compiled_inverse_kinematics(pose, rest_pose, skeleton, return_global=False):
     return (L, G) if return_global else L
 
 
-# -- layers -----------------------------------------------------------------------------------------
+# -- layers ---------------------------------------------------------------------------------------
 
 
 class _TreeLayer(nn.Module):
@@ -453,7 +460,9 @@ class FKLayer(_TreeLayer):
     """
 
     def __init__(self, skeleton: Skeleton, rest_pose: torch.Tensor, compile: bool = False) -> None:
-        super().__init__(skeleton, rest_pose, forward_kinematics, compiled_forward_kinematics, compile)
+        super().__init__(
+            skeleton, rest_pose, forward_kinematics, compiled_forward_kinematics, compile
+        )
 
     def forward(
         self,
@@ -461,7 +470,9 @@ class FKLayer(_TreeLayer):
         root_position: torch.Tensor | None = None,
         return_global: bool = False,
     ):
-        return self._fn(local_rotations, self.rest_pose, self.skeleton, root_position, return_global)
+        return self._fn(
+            local_rotations, self.rest_pose, self.skeleton, root_position, return_global
+        )
 
 
 class IKLayer(_TreeLayer):
@@ -472,7 +483,9 @@ class IKLayer(_TreeLayer):
     """
 
     def __init__(self, skeleton: Skeleton, rest_pose: torch.Tensor, compile: bool = False) -> None:
-        super().__init__(skeleton, rest_pose, inverse_kinematics, compiled_inverse_kinematics, compile)
+        super().__init__(
+            skeleton, rest_pose, inverse_kinematics, compiled_inverse_kinematics, compile
+        )
 
     def forward(self, pose: torch.Tensor, return_global: bool = False):
         return self._fn(pose, self.rest_pose, self.skeleton, return_global)

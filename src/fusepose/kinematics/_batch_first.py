@@ -25,11 +25,19 @@ def _rotmat_form() -> torch.Tensor:
 
     def rot(q: torch.Tensor) -> torch.Tensor:
         x, y, z, w = q
-        return torch.stack([
-            w * w + x * x - y * y - z * z, 2 * (x * y - w * z), 2 * (x * z + w * y),
-            2 * (x * y + w * z), w * w - x * x + y * y - z * z, 2 * (y * z - w * x),
-            2 * (x * z - w * y), 2 * (y * z + w * x), w * w - x * x - y * y + z * z,
-        ])
+        return torch.stack(
+            [
+                w * w + x * x - y * y - z * z,
+                2 * (x * y - w * z),
+                2 * (x * z + w * y),
+                2 * (x * y + w * z),
+                w * w - x * x + y * y - z * z,
+                2 * (y * z - w * x),
+                2 * (x * z - w * y),
+                2 * (y * z + w * x),
+                w * w - x * x - y * y + z * z,
+            ]
+        )
 
     eye = torch.eye(4, dtype=torch.float64)
     M = torch.zeros(4, 4, 9, dtype=torch.float64)
@@ -59,7 +67,10 @@ def _forms(dtype: torch.dtype, device: torch.device) -> _Forms:
         M = _rotmat_form()
         _FORMS[key] = _Forms(
             rotmat=M.to(dtype=dtype, device=device),
-            rotation=M.view(16, 3, 3).permute(2, 0, 1).reshape(3, 48).to(dtype=dtype, device=device),
+            rotation=M.view(16, 3, 3)
+            .permute(2, 0, 1)
+            .reshape(3, 48)
+            .to(dtype=dtype, device=device),
             ident_quat=torch.tensor([[0.0, 0.0, 0.0, 1.0]], dtype=dtype, device=device),
             ident_mat=torch.eye(3, dtype=dtype, device=device)[None],
             zero=torch.zeros(1, 3, dtype=dtype, device=device),
@@ -84,7 +95,9 @@ def global_rotations(L: torch.Tensor, tree: LevelIndex) -> torch.Tensor:
 def positions(G, rest_bones, root, tree: LevelIndex) -> torch.Tensor:
     """``p_j = root + sum over the path of G_i r_i``: the rotations as one quadratic form, the
     path sums by pointer jumping (a NaN reaches only its descendants). ``G`` unit."""
-    quad = (rest_bones @ _forms(G.dtype, G.device).rotation).unflatten(-1, (16, 3))  # (.., J, 16, 3)
+    quad = (rest_bones @ _forms(G.dtype, G.device).rotation).unflatten(
+        -1, (16, 3)
+    )  # (.., J, 16, 3)
     outer = (G[..., :, None] * G[..., None, :]).flatten(-2)[..., None, :]
     return path_sums((outer @ quad).squeeze(-2), root, tree)
 

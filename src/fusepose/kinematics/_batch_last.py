@@ -78,7 +78,9 @@ def rotations_of_bones(bones, rest_units, half_turns) -> torch.Tensor:
     """
     bx, by, bz = bones.unbind(1)
     sq = torch.addcmul(torch.addcmul(bx * bx, by, by), bz, bz)
-    small = sq <= zero_tolerance(bones)  # a zero-length bone: v = 0 (so the identity), zero gradient
+    small = sq <= zero_tolerance(
+        bones
+    )  # a zero-length bone: v = 0 (so the identity), zero gradient
     inv = torch.where(small, 0.0, torch.rsqrt(torch.where(small, 1.0, sq)))
     vx, vy, vz = bx * inv, by * inv, bz * inv
     ux, uy, uz = rest_units.unbind(1)
