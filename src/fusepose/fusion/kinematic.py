@@ -23,7 +23,13 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
-from fusepose.fusion.result import FusionResult, joint_index, prepare_inputs, screening_weights
+from fusepose.fusion.result import (
+    FusionResult,
+    check_threshold,
+    joint_index,
+    prepare_inputs,
+    screening_weights,
+)
 from fusepose.kinematics import (
     BATCH_LAST,
     Layout,
@@ -59,18 +65,24 @@ def _keep_local_mask(
     return mask
 
 
-def _sweep_keep_local(
-    G: torch.Tensor, L_vis: torch.Tensor, keep: torch.Tensor, skeleton: Skeleton
-) -> torch.Tensor:
-    """Level by level: ``G_j = G_pa(j) (x) L_j^vis`` where ``keep`` else the fused ``G_j``."""
+def _sweep_keep_local(G, valid, L_vis, L_vis_ok, keep, skeleton: Skeleton):
+    """Level by level: ``G_j = G_pa(j) (x) L_j^vis`` where ``keep`` else the fused ``G_j``
+    (batch-first); ``valid`` follows: a kept joint is valid where its parent and its vision
+    local rotation (``L_vis_ok``) are."""
     tree = skeleton.level_index(G.device)
     keep = keep.expand(G.shape[:-1]).index_select(-1, tree.order)
     Gs, Ls = G.index_select(-2, tree.order), L_vis.expand_as(G).index_select(-2, tree.order)
-    levels = [Gs[..., :1, :]]
+    Vs = valid.index_select(-1, tree.order)
+    Ls_ok = L_vis_ok.expand_as(valid).index_select(-1, tree.order)
+    levels, oks = [Gs[..., :1, :]], [Vs[..., :1]]
     for start, stop, parent in tree.slices:
+        kept = keep[..., start:stop]
         carried = quat_mul(levels[-1].index_select(-2, parent), Ls[..., start:stop, :])
-        levels.append(torch.where(keep[..., start:stop, None], carried, Gs[..., start:stop, :]))
-    return torch.cat(levels, dim=-2).index_select(-2, tree.inverse_order)
+        levels.append(torch.where(kept[..., None], carried, Gs[..., start:stop, :]))
+        carried_ok = oks[-1].index_select(-1, parent) & Ls_ok[..., start:stop]
+        oks.append(torch.where(kept, carried_ok, Vs[..., start:stop]))
+    inv = tree.inverse_order
+    return torch.cat(levels, dim=-2).index_select(-2, inv), torch.cat(oks, -1).index_select(-1, inv)
 
 
 def kine_fuse(
@@ -93,8 +105,10 @@ def kine_fuse(
         imu_joints: the K joints owning the IMU bones (set name, names or indices).
         rest_pose: ``(..., J, 3)`` the subject's rest T-pose (known or estimated bone lengths).
         skeleton: the kinematic tree.
-        threshold: screening angle in radians (paper: 0.25); 0 always takes the IMU, pi never.
-        imu_valid: optional ``(..., K)`` mask of readings present (NaN readings are missing too).
+        threshold: screening angle in radians (paper: 0.25); 0 always takes the IMU, pi never;
+            a negative or NaN one is a ``ValueError``.
+        imu_valid: optional ``(..., K)`` mask of readings present (readings with a NaN or
+            infinite component are missing too).
         soft: None (hard switch) or the width in radians of a soft blend.
         imu_twist: take the IMU's twist also for bones under the threshold.
         keep_local: joints (names/indices, or a bool mask ``(..., J)``) whose bones keep their
@@ -103,6 +117,8 @@ def kine_fuse(
     Returns:
         :class:`FusionResult` with the fused pose, fused local and global rotations and the
         per-bone screening diagnostics. Bone lengths are the rest pose's in every frame.
+        float16 / bfloat16 inputs are computed in float32. Missing inputs have exactly zero
+        gradients, and send none that are not finite to the others.
     """
     return _kine_fuse(
         pose_vis,
@@ -162,11 +178,11 @@ def _kine_fuse(
     keep_local,
     compiled: bool,
 ) -> FusionResult:
-    q_imu, joints, rest_pose = prepare_inputs(
-        pose_vis, imu_rotations, imu_joints, rest_pose, skeleton, imu_valid
+    dtype = pose_vis.dtype
+    pose_vis, q_imu, joints, rest_pose, threshold = prepare_inputs(
+        pose_vis, imu_rotations, imu_joints, rest_pose, skeleton, imu_valid, threshold
     )
     keep = _keep_local_mask(keep_local, skeleton, pose_vis)
-    threshold = float(threshold)
     large = large_batch(pose_vis.shape[:-2], q_imu.shape[:-2], rest_pose.shape[:-2])
     bones = rest_bones(rest_pose, skeleton)
     units, half = rest_directions(rest_pose, skeleton)
@@ -195,6 +211,7 @@ def _kine_fuse(
             pose, L, G, angles, weights = run_chunked(call, tensors, tails, shape)
         else:
             pose, L, G, angles, weights = call(*tensors)
+    pose, L, G, angles, weights = (x.to(dtype) for x in (pose, L, G, angles, weights))
     return FusionResult(
         pose=pose,
         replaced=weights > 0.5,
@@ -250,37 +267,57 @@ def fuse_kernel(
         the screening angles and the IMU's weights ``(..., K)`` (``(K, c)`` batch-last).
     """
     dim, comp = layout.joint_dim, layout.joint_dim + 1
+    mdim = dim + 1 if dim < 0 else dim  # the joint dim of the masks (no component dim)
     tree = skeleton.level_index(pose_vis.device)
     index = joint_index(joints, pose_vis.device)
+    # Everything is computed on finite stand-ins (a missing vision bone: the rest bone; a missing
+    # reading: the identity) and the outputs they determine are set to NaN at the end, so that no
+    # NaN enters the arithmetic: the gradients of missing inputs are exactly zero, of the others
+    # finite. A reading or a bone is missing where any of its components is not finite.
     bones = pose_vis - pose_vis.index_select(dim, tree.parents)
+    vis_ok = torch.isfinite(bones).all(comp)  # (..., J) / (J, c)
+    bones = torch.where(vis_ok.unsqueeze(comp), bones, rest_bones)
+    imu_ok = torch.isfinite(q_imu).all(comp)  # (..., K) / (K, c)
+    q_imu = torch.where(imu_ok.unsqueeze(comp), q_imu, _identity(q_imu, comp))
     G_vis = layout.rotations_of_bones(bones, units, half)
-    rest_k = rest_bones.index_select(dim, index)
+    rest_k, vis_ok_k = rest_bones.index_select(dim, index), vis_ok.index_select(mdim, index)
     angles = vector_angle(quat_apply(q_imu, rest_k, comp), bones.index_select(dim, index), comp)
-    weights = screening_weights(angles, threshold, soft)
-    imu_ok = q_imu.select(comp, 3) == q_imu.select(comp, 3)  # unit readings: NaN in all or none
-    # With the reading present, a NaN angle means a missing vision bone: take the IMU.
-    weights = torch.where(imu_ok & (angles != angles), 1.0, weights)
+    angles = torch.where(imu_ok & vis_ok_k, angles, torch.nan)
+    weights = screening_weights(angles, threshold, soft)  # NaN angle: 0
+    # With the reading present, a missing vision bone takes the IMU.
+    weights = torch.where(imu_ok & ~vis_ok_k, 1.0, weights)
     G_vis_k = G_vis.index_select(dim, index)
     q = torch.where(imu_ok.unsqueeze(comp), q_imu, G_vis_k)  # a missing reading: vision
     base = G_vis_k
     if imu_twist:
         _, twist = swing_twist(q, rest_k)
         base = torch.where(imu_ok.unsqueeze(comp), quat_mul(G_vis_k, twist), G_vis_k)
-    base_ok = base.narrow(comp, 3, 1) == base.narrow(comp, 3, 1)  # NaN in all comps or none
-    base = torch.where(base_ok, base, q)
+    base = torch.where(vis_ok_k.unsqueeze(comp), base, q)
     if soft is None:
         G_k = torch.where(weights.unsqueeze(comp) > 0.5, q, base)
     else:
         G_k = quat_slerp(base, q, weights)
     if dim == -2:  # the batch of the readings may be larger than the vision pose's
         G_vis = G_vis.expand(*G_k.shape[:-2], *G_vis.shape[-2:])
+        vis_ok = vis_ok.expand(G_vis.shape[:-1])
     G = G_vis.index_copy(dim, index, G_k)
+    valid = vis_ok.index_copy(mdim, index, vis_ok_k | imu_ok)  # where G is determined
     if keep is not None:
-        G = _sweep_keep_local(G, local_from_global(G_vis, skeleton), keep, skeleton)
+        L_vis_ok = vis_ok & vis_ok.index_select(-1, tree.parents)
+        G, valid = _sweep_keep_local(
+            G, valid, local_from_global(G_vis, skeleton), L_vis_ok, keep, skeleton
+        )
     L = local_from_global(G, skeleton, dim)
+    L = torch.where((valid & valid.index_select(mdim, tree.parents)).unsqueeze(comp), L, torch.nan)
     # FK of L on the rest pose: its global rotations are G again, so only the positions remain.
-    pose = layout.positions(G, rest_bones, pose_vis.select(dim, tree.root), skeleton)
-    return pose, L, G, angles, weights
+    pose = layout.positions(G, rest_bones, pose_vis.select(dim, tree.root), skeleton, valid)
+    return pose, L, torch.where(valid.unsqueeze(comp), G, torch.nan), angles, weights
+
+
+def _identity(q: torch.Tensor, comp: int) -> torch.Tensor:
+    """The identity quaternion, shaped to broadcast along the component dim ``comp`` of ``q``."""
+    ident = q.new_tensor([0.0, 0.0, 0.0, 1.0])
+    return ident if comp == -1 else ident.view(4, *([1] * (q.ndim - comp - 1)))
 
 
 class KineFuse(nn.Module):
@@ -308,7 +345,8 @@ class KineFuse(nn.Module):
         self.imu_joints = (
             imu_joints if isinstance(imu_joints, str) else skeleton.indices(imu_joints)
         )
-        self.threshold, self.soft, self.imu_twist = threshold, soft, imu_twist
+        self.threshold, self.soft = check_threshold(threshold), soft
+        self.imu_twist = imu_twist
         self.keep_local = None if keep_local is None else skeleton.indices(keep_local)
         self.register_buffer("rest_pose", rest_pose.detach().clone())
 

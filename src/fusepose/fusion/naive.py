@@ -7,7 +7,13 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
-from fusepose.fusion.result import FusionResult, joint_index, prepare_inputs, screening_weights
+from fusepose.fusion.result import (
+    FusionResult,
+    check_threshold,
+    joint_index,
+    prepare_inputs,
+    screening_weights,
+)
 from fusepose.kinematics import rest_bones
 from fusepose.rotations import quat_apply, vector_angle
 from fusepose.skeleton import Skeleton
@@ -32,9 +38,10 @@ def naive_fuse(
         imu_joints: the K joints owning the IMU bones (an IMU set name, names or indices).
         rest_pose: ``(..., J, 3)`` the subject's rest pose (its bone lengths are used).
         skeleton: the kinematic tree.
-        threshold: screening angle in radians (paper: 0.25).
-        imu_valid: optional ``(..., K)`` bool mask of readings present; NaN readings count as
-            missing too. A missing reading leaves that bone to vision.
+        threshold: screening angle in radians (paper: 0.25); a negative or NaN one is a
+            ``ValueError``.
+        imu_valid: optional ``(..., K)`` bool mask of readings present; readings with a NaN or
+            infinite component count as missing too. A missing reading leaves that bone to vision.
         soft: None for the paper's hard switch; a width in radians for a soft blend of the bone
             vectors with weight ``sigmoid((angle - threshold) / soft)``.
 
@@ -42,8 +49,9 @@ def naive_fuse(
         :class:`FusionResult`; joints outside the chains of replaced bones are bit-identical to
         ``pose_vis``.
     """
-    q, joints, rest_pose = prepare_inputs(
-        pose_vis, imu_rotations, imu_joints, rest_pose, skeleton, imu_valid
+    dtype = pose_vis.dtype
+    pose_vis, q, joints, rest_pose, threshold = prepare_inputs(
+        pose_vis, imu_rotations, imu_joints, rest_pose, skeleton, imu_valid, threshold
     )
     index = joint_index(joints, pose_vis.device)
     parents_k = joint_index(tuple(skeleton.parents[j] for j in joints), pose_vis.device)
@@ -61,7 +69,11 @@ def naive_fuse(
     shift = skeleton.chain_sum(deltas)
     pose = torch.where(shift != 0, pose_vis + shift, pose_vis)
     return FusionResult(
-        pose=pose, replaced=weights > 0.5, angles=angles, weights=weights, imu_joints=joints
+        pose=pose.to(dtype),
+        replaced=weights > 0.5,
+        angles=angles.to(dtype),
+        weights=weights.to(dtype),
+        imu_joints=joints,
     )
 
 
@@ -84,7 +96,7 @@ class NaiveFuse(nn.Module):
         self.imu_joints = (
             skeleton.indices(imu_joints) if not isinstance(imu_joints, str) else imu_joints
         )
-        self.threshold, self.soft = threshold, soft
+        self.threshold, self.soft = check_threshold(threshold), soft
         self.register_buffer("rest_pose", rest_pose.detach().clone())
 
     def forward(self, pose_vis, imu_rotations, imu_valid=None) -> FusionResult:

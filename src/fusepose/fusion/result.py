@@ -9,6 +9,7 @@ import torch
 
 from fusepose._checks import check_floating, check_last_dims
 from fusepose.imu import normalize_readings, readings_mask_to_nan, resolve_imu_joints
+from fusepose.kinematics import working_dtype
 from fusepose.skeleton import Skeleton
 
 
@@ -55,16 +56,33 @@ def prepare_inputs(
     rest_pose: torch.Tensor,
     skeleton: Skeleton,
     imu_valid: torch.Tensor | None,
-) -> tuple[torch.Tensor, tuple[int, ...], torch.Tensor]:
-    """Check the shared arguments; returns (normalised IMU rotations with NaN where missing,
-    joint indices, rest pose in the vision pose's dtype)."""
+    threshold: float,
+) -> tuple[torch.Tensor, torch.Tensor, tuple[int, ...], torch.Tensor, float]:
+    """Check the shared arguments; returns (the vision pose, the normalised IMU rotations, NaN
+    where missing or not finite, the joint indices, the rest pose, the threshold as a float), the tensors in
+    the dtype the fusions compute in (float32 for float16 / bfloat16 vision poses, else the
+    vision pose's)."""
     check_last_dims(pose_vis, "pose_vis", (skeleton.num_joints, 3))
     check_floating(pose_vis, "pose_vis")
     check_last_dims(rest_pose, "rest_pose", (skeleton.num_joints, 3))
     joints = resolve_imu_joints(skeleton, imu_joints)
     check_last_dims(imu_rotations, "imu_rotations", (len(joints), 4))
-    q = readings_mask_to_nan(imu_rotations.to(pose_vis.dtype), imu_valid)
-    return normalize_readings(q, "imu_rotations"), joints, rest_pose.to(pose_vis.dtype)
+    threshold = check_threshold(threshold)
+    dtype = working_dtype(pose_vis.dtype)
+    q = readings_mask_to_nan(imu_rotations.to(dtype), imu_valid)
+    # A reading with a NaN or infinite component is missing (NaN in all components), before the
+    # normalisation: its gradient is then exactly zero.
+    q = torch.where(torch.isfinite(q).all(-1, keepdim=True), q, torch.nan)
+    q = normalize_readings(q, "imu_rotations")
+    return pose_vis.to(dtype), q, joints, rest_pose.to(dtype), threshold
+
+
+def check_threshold(threshold: float) -> float:
+    """The screening angle as a float; a ``ValueError`` unless it is a number >= 0 (radians)."""
+    value = float(threshold)
+    if not value >= 0:  # NaN too
+        raise ValueError(f"threshold must be an angle >= 0 in radians, got {threshold!r}")
+    return value
 
 
 def screening_weights(angles: torch.Tensor, threshold: float, soft: float | None) -> torch.Tensor:

@@ -137,8 +137,10 @@ class Layout(NamedTuple):
     ``joint_dim`` is the joint dim (the component dim follows it): ``-2`` batch-first
     ``(..., J, C)``, ``0`` batch-last ``(J, C, c)``. ``rotations_of_bones(bones, rest_units,
     half_turns)`` is canonical IK's unit ``G`` from observed bone vectors and
-    :func:`rest_directions`; ``positions(G, rest_bones, root, skeleton)`` FK's positions from
-    unit global rotations. A kernel written against a layout (KineFuse) runs on every layout.
+    :func:`rest_directions`; ``positions(G, rest_bones, root, skeleton, valid=None)`` FK's
+    positions from unit global rotations, NaN from each joint where the bool mask ``valid``
+    (``(..., J)``, ``(J, c)`` batch-last) is False and below it (gradients stay finite: no NaN
+    enters the arithmetic). A kernel written against a layout (KineFuse) runs on every layout.
     """
 
     joint_dim: int
@@ -146,12 +148,12 @@ class Layout(NamedTuple):
     positions: Callable
 
 
-def _positions_first(G, rest_bones, root, skeleton):
-    return _batch_first.positions(G, rest_bones, root, skeleton.level_index(G.device))
+def _positions_first(G, rest_bones, root, skeleton, valid=None):
+    return _batch_first.positions(G, rest_bones, root, skeleton.level_index(G.device), valid)
 
 
-def _positions_last(G, rest_bones, root, skeleton):
-    return _batch_last.positions(G, rest_bones, root, skeleton.level_index(G.device))
+def _positions_last(G, rest_bones, root, skeleton, valid=None):
+    return _batch_last.positions(G, rest_bones, root, skeleton.level_index(G.device), valid)
 
 
 def _bones_in_blocks(bones, units, half):
@@ -170,18 +172,23 @@ def _bones_in_blocks(bones, units, half):
     return G.view(*batch, *G.shape[-2:])
 
 
-def _positions_in_blocks(G, rest_bones, root, skeleton):
+def _positions_in_blocks(G, rest_bones, root, skeleton, valid=None):
     shape = torch.broadcast_shapes(G.shape[:-2], rest_bones.shape[:-2], root.shape[:-1])
     batch = shape or (1,)
 
-    def block(G, r, root):
+    def block(G, r, root, valid=None):
+        valid = None if valid is None else to_batch_last(valid, 1)
         P = _positions_last(
-            to_batch_last(G, 2), to_batch_last(r, 2), to_batch_last(root, 1), skeleton
+            to_batch_last(G, 2), to_batch_last(r, 2), to_batch_last(root, 1), skeleton, valid
         )
         return (to_batch_first(P),)
 
     tensors = (G.expand(*batch, *G.shape[-2:]), rest_bones, root.expand(*batch, 3))
-    (P,) = run_blocks(block, tensors, (2, 2, 1), batch)
+    if valid is None:
+        (P,) = run_blocks(block, tensors, (2, 2, 1), batch)
+    else:
+        tensors += (valid.expand(*batch, valid.shape[-1]),)
+        (P,) = run_blocks(block, tensors, (2, 2, 1, 1), batch)
     return P.view(*shape, *P.shape[-2:])
 
 
@@ -195,6 +202,13 @@ def batch_first_layout(large: bool) -> Layout:
     """The batch-first layout ``(..., J, C)``: the few-op kernels, or (``large``) the batch-last
     kernels run in blocks of frames and transposed back."""
     return _BATCH_FIRST_IN_BLOCKS if large else _BATCH_FIRST
+
+
+def working_dtype(dtype: torch.dtype) -> torch.dtype:
+    """The dtype FK, IK and the fusions compute in for inputs of ``dtype``: float32 for float16
+    and bfloat16 (squared millimetres overflow float16; their results are cast back), else
+    ``dtype`` itself."""
+    return torch.float32 if dtype in (torch.float16, torch.bfloat16) else dtype
 
 
 def large_batch(*batch_shapes) -> bool:
@@ -254,10 +268,13 @@ def fk(L, rest_pose, root, skeleton: Skeleton, large: bool, need_global: bool = 
     return _unflat(P, shape), _unflat(G, shape)
 
 
-def positions_from_global(G, rest_bones, root, skeleton: Skeleton, large: bool) -> torch.Tensor:
+def positions_from_global(
+    G, rest_bones, root, skeleton: Skeleton, large: bool, valid=None
+) -> torch.Tensor:
     """FK's positions from unit global rotations ``G`` ``(..., J, 4)``, rest bones
-    ``(..., J, 3)`` (:func:`rest_bones`) and the root position ``(..., 3)`` -> ``(..., J, 3)``."""
-    return batch_first_layout(large).positions(G, rest_bones, root, skeleton)
+    ``(..., J, 3)`` (:func:`rest_bones`) and the root position ``(..., 3)`` -> ``(..., J, 3)``;
+    NaN from each joint where the optional bool mask ``valid`` ``(..., J)`` is False down."""
+    return batch_first_layout(large).positions(G, rest_bones, root, skeleton, valid)
 
 
 def canonical_ik(
@@ -294,18 +311,26 @@ def _fk_args(local_rotations, rest_pose, skeleton, root_position):
     (L, rest pose in ``L``'s dtype, root position)."""
     _check_pose(local_rotations, "local_rotations", skeleton, 4)
     _check_pose(rest_pose, "rest_pose", skeleton, 3)
-    rest_pose = rest_pose.to(local_rotations.dtype)
+    dtype = working_dtype(local_rotations.dtype)
+    local_rotations, rest_pose = local_rotations.to(dtype), rest_pose.to(dtype)
     if root_position is None:
         root_position = rest_pose[..., skeleton.root, :]
     else:
         check_last_dims(root_position, "root_position", (3,))
+        root_position = root_position.to(dtype)
     return local_rotations, rest_pose, root_position
 
 
 def _ik_args(pose, rest_pose, skeleton):
     _check_pose(pose, "pose", skeleton, 3)
     _check_pose(rest_pose, "rest_pose", skeleton, 3)
-    return pose, rest_pose.to(pose.dtype)
+    dtype = working_dtype(pose.dtype)
+    return pose.to(dtype), rest_pose.to(dtype)
+
+
+def _cast(outputs, dtype):
+    """``outputs`` (tensors or None) in ``dtype``: half inputs get half results."""
+    return tuple(None if x is None else x.to(dtype) for x in outputs)
 
 
 def forward_kinematics(
@@ -327,11 +352,11 @@ def forward_kinematics(
 
     Returns:
         ``(..., J, 3)`` positions in mm, and ``G`` when ``return_global``. Bone lengths are the
-        rest pose's, always.
+        rest pose's, always. float16 / bfloat16 inputs are computed in float32.
     """
     L, rest, root = _fk_args(local_rotations, rest_pose, skeleton, root_position)
     large = large_batch(L.shape[:-2], rest.shape[:-2], root.shape[:-1])
-    P, G = fk(L, rest, root, skeleton, large, return_global)
+    P, G = _cast(fk(L, rest, root, skeleton, large, return_global), local_rotations.dtype)
     return (P, G) if return_global else P
 
 
@@ -354,10 +379,12 @@ def inverse_kinematics(
         and ``G`` when ``return_global``. The root position ``T_1`` is ``pose[..., root, :]``.
         A zero-length observed bone gets ``G_j = I``; an antiparallel one a half turn about a
         stable perpendicular axis; a NaN joint makes NaN only the rotations it determines.
+        float16 / bfloat16 inputs are computed in float32.
     """
+    dtype = pose.dtype
     pose, rest = _ik_args(pose, rest_pose, skeleton)
     large = large_batch(pose.shape[:-2], rest.shape[:-2])
-    L, G = canonical_ik(pose, rest, skeleton, large, need_global=return_global)
+    L, G = _cast(canonical_ik(pose, rest, skeleton, large, need_global=return_global), dtype)
     return (L, G) if return_global else L
 
 
@@ -400,7 +427,7 @@ def compiled_forward_kinematics(
     L, rest, root = _fk_args(local_rotations, rest_pose, skeleton, root_position)
     shape = torch.broadcast_shapes(L.shape[:-2], rest.shape[:-2], root.shape[:-1])
     if math.prod(shape) < tuning.LARGE_MIN:
-        P, G = fk(L, rest, root, skeleton, False, return_global)
+        P, G = _cast(fk(L, rest, root, skeleton, False, return_global), local_rotations.dtype)
         return (P, G) if return_global else P
     bones = rest_bones(rest, skeleton)
     batch = shape or (1,)
@@ -411,17 +438,18 @@ def compiled_forward_kinematics(
         (2, 2, 1),
         batch,
     )
-    P, G = _unflat(P, shape), _unflat(G, shape)
+    P, G = _cast((_unflat(P, shape), _unflat(G, shape)), local_rotations.dtype)
     return (P, G) if return_global else P
 
 
 def compiled_inverse_kinematics(pose, rest_pose, skeleton, return_global=False):
     """:func:`inverse_kinematics` with its block kernel compiled (see
     :func:`compiled_forward_kinematics`)."""
+    dtype = pose.dtype
     pose, rest = _ik_args(pose, rest_pose, skeleton)
     shape = torch.broadcast_shapes(pose.shape[:-2], rest.shape[:-2])
     if math.prod(shape) < tuning.LARGE_MIN:
-        L, G = canonical_ik(pose, rest, skeleton, False, need_global=return_global)
+        L, G = _cast(canonical_ik(pose, rest, skeleton, False, need_global=return_global), dtype)
         return (L, G) if return_global else L
     units, half = rest_directions(rest, skeleton)
     batch = shape or (1,)
@@ -432,7 +460,7 @@ def compiled_inverse_kinematics(pose, rest_pose, skeleton, return_global=False):
         (2, 2, 2),
         batch,
     )
-    L, G = _unflat(L, shape), _unflat(G, shape)
+    L, G = _cast((_unflat(L, shape), _unflat(G, shape)), dtype)
     return (L, G) if return_global else L
 
 

@@ -92,14 +92,18 @@ def global_rotations(L: torch.Tensor, tree: LevelIndex) -> torch.Tensor:
     return ext[..., :-1, :]
 
 
-def positions(G, rest_bones, root, tree: LevelIndex) -> torch.Tensor:
+def positions(G, rest_bones, root, tree: LevelIndex, valid=None) -> torch.Tensor:
     """``p_j = root + sum over the path of G_i r_i``: the rotations as one quadratic form, the
-    path sums by pointer jumping (a NaN reaches only its descendants). ``G`` unit."""
+    path sums by pointer jumping (a NaN reaches only its descendants). ``G`` unit; where the
+    optional bool mask ``valid`` ``(..., J)`` is False the offset is NaN."""
     quad = (rest_bones @ _forms(G.dtype, G.device).rotation).unflatten(
         -1, (16, 3)
     )  # (.., J, 16, 3)
     outer = (G[..., :, None] * G[..., None, :]).flatten(-2)[..., None, :]
-    return path_sums((outer @ quad).squeeze(-2), root, tree)
+    off = (outer @ quad).squeeze(-2)
+    if valid is not None:
+        off = torch.where(valid[..., None], off, torch.nan)
+    return path_sums(off, root, tree)
 
 
 def path_sums(off: torch.Tensor, root: torch.Tensor, tree: LevelIndex) -> torch.Tensor:

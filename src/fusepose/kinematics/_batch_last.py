@@ -38,21 +38,28 @@ def global_rotations(L: torch.Tensor, tree: LevelIndex) -> torch.Tensor:
     return torch.cat(levels, 0)
 
 
-def _level_positions(G, rest_bones, root, tree: LevelIndex) -> torch.Tensor:
-    """``p_root = root``, ``p_j = p_pa(j) + G_j r_j``, everything in level order."""
+def _level_positions(G, rest_bones, root, tree: LevelIndex, valid=None) -> torch.Tensor:
+    """``p_root = root``, ``p_j = p_pa(j) + G_j r_j``, everything in level order (``valid``:
+    NaN offsets where False)."""
     off = quat_apply(G, rest_bones, dim=1)
+    if valid is not None:
+        off = torch.where(valid[:, None], off, torch.nan)
     levels = [off[:1] + root]
     for start, stop, parent in tree.slices:
         levels.append(levels[-1].index_select(0, parent) + off[start:stop])
     return torch.cat(levels, 0)
 
 
-def positions(G, rest_bones, root, tree: LevelIndex) -> torch.Tensor:
+def positions(G, rest_bones, root, tree: LevelIndex, valid=None) -> torch.Tensor:
     """FK positions from global rotations: unit ``G`` ``(J, 4, c)``, rest bones ``(J, 3, c or 1)``
     (the root's zero), root position ``(3, c)`` -> ``(J, 3, c)``, joint order. A NaN reaches only
-    the joint and its descendants."""
+    the joint and its descendants; so does a False in the optional bool mask ``valid`` ``(J, c)``
+    (NaN offsets)."""
     order = tree.order
-    P = _level_positions(G.index_select(0, order), rest_bones.index_select(0, order), root, tree)
+    valid = None if valid is None else valid.index_select(0, order)
+    P = _level_positions(
+        G.index_select(0, order), rest_bones.index_select(0, order), root, tree, valid
+    )
     return P.index_select(0, tree.inverse_order)
 
 
