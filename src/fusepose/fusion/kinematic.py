@@ -271,23 +271,22 @@ def fuse_kernel(
     tree = skeleton.level_index(pose_vis.device)
     index = joint_index(joints, pose_vis.device)
     # Everything is computed on finite stand-ins (a missing vision bone: the rest bone; a missing
-    # reading: the identity) and the outputs they determine are set to NaN at the end, so that no
-    # NaN enters the arithmetic: the gradients of missing inputs are exactly zero, of the others
-    # finite. A reading or a bone is missing where any of its components is not finite.
+    # reading: the vision rotation) and the outputs they determine are set to NaN at the end, so
+    # that no NaN enters the arithmetic: the gradients of missing inputs are exactly zero, of the
+    # others finite. A reading or a bone is missing where any of its components is not finite.
     bones = pose_vis - pose_vis.index_select(dim, tree.parents)
     vis_ok = torch.isfinite(bones).all(comp)  # (..., J) / (J, c)
     bones = torch.where(vis_ok.unsqueeze(comp), bones, rest_bones)
-    imu_ok = torch.isfinite(q_imu).all(comp)  # (..., K) / (K, c)
-    q_imu = torch.where(imu_ok.unsqueeze(comp), q_imu, _identity(q_imu, comp))
     G_vis = layout.rotations_of_bones(bones, units, half)
+    G_vis_k = G_vis.index_select(dim, index)
+    imu_ok = torch.isfinite(q_imu).all(comp)  # (..., K) / (K, c)
+    q = torch.where(imu_ok.unsqueeze(comp), q_imu, G_vis_k)  # a missing reading: vision
     rest_k, vis_ok_k = rest_bones.index_select(dim, index), vis_ok.index_select(mdim, index)
-    angles = vector_angle(quat_apply(q_imu, rest_k, comp), bones.index_select(dim, index), comp)
+    angles = vector_angle(quat_apply(q, rest_k, comp), bones.index_select(dim, index), comp)
     angles = torch.where(imu_ok & vis_ok_k, angles, torch.nan)
     weights = screening_weights(angles, threshold, soft)  # NaN angle: 0
     # With the reading present, a missing vision bone takes the IMU.
     weights = torch.where(imu_ok & ~vis_ok_k, 1.0, weights)
-    G_vis_k = G_vis.index_select(dim, index)
-    q = torch.where(imu_ok.unsqueeze(comp), q_imu, G_vis_k)  # a missing reading: vision
     base = G_vis_k
     if imu_twist:
         _, twist = swing_twist(q, rest_k)
@@ -312,12 +311,6 @@ def fuse_kernel(
     # FK of L on the rest pose: its global rotations are G again, so only the positions remain.
     pose = layout.positions(G, rest_bones, pose_vis.select(dim, tree.root), skeleton, valid)
     return pose, L, torch.where(valid.unsqueeze(comp), G, torch.nan), angles, weights
-
-
-def _identity(q: torch.Tensor, comp: int) -> torch.Tensor:
-    """The identity quaternion, shaped to broadcast along the component dim ``comp`` of ``q``."""
-    ident = q.new_tensor([0.0, 0.0, 0.0, 1.0])
-    return ident if comp == -1 else ident.view(4, *([1] * (q.ndim - comp - 1)))
 
 
 class KineFuse(nn.Module):
