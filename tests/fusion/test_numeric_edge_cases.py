@@ -88,7 +88,13 @@ def test_an_infinite_imu_component_is_a_missing_reading(monkeypatch, large_min):
 
 @pytest.mark.parametrize(
     "large_min, options",
-    [(10**9, {}), (1, {}), (10**9, {"soft": 0.05}), (1, {"imu_twist": True})],
+    [
+        (10**9, {}),
+        (1, {}),
+        (10**9, {"soft": 0.05}),
+        (1, {"imu_twist": True}),
+        (10**9, {"keep_local": ["lwri", "rank"]}),
+    ],
 )
 def test_a_nan_vision_joint_sends_no_nan_gradient(monkeypatch, large_min, options):
     monkeypatch.setattr(tuning, "LARGE_MIN", large_min)
@@ -118,3 +124,28 @@ def test_a_nan_vision_joint_sends_no_nan_gradient(monkeypatch, large_min, option
     assert (grads[0][2, s.index("rsho")] == 0).all()
     assert (grads[2][0, JOINTS.index("lwri")] == 0).all()
     assert (grads[0][1] != 0).any()
+
+
+@pytest.mark.parametrize(
+    "large_min, options",
+    [(10**9, {}), (1, {}), (10**9, {"soft": 0.05}), (10**9, {"keep_local": ["lwri", "rank"]})],
+)
+def test_missing_inputs_give_the_same_outputs_with_and_without_autograd(
+    monkeypatch, large_min, options
+):
+    """With inputs that need gradients the kernel computes on finite stand-ins and masks the
+    outputs at the end; without, NaN propagates by itself: the same outputs."""
+    monkeypatch.setattr(tuning, "LARGE_MIN", large_min)
+    s, rest, P_vis, imu = _scene()
+    P_vis[0, s.index("lelb")] = float("nan")
+    P_vis[2, s.index("rsho")] = float("inf")
+    imu[0, JOINTS.index("lwri")] = float("nan")
+    imu[3, JOINTS.index("rkne"), 1] = float("inf")
+    with torch.no_grad():
+        plain = kine_fuse(P_vis, imu, JOINTS, rest, s, threshold=0.1, **options)
+    safe = kine_fuse(P_vis.requires_grad_(), imu, JOINTS, rest, s, threshold=0.1, **options)
+    for name in ("pose", "local_rotations", "global_rotations", "angles", "weights"):
+        a, b = getattr(safe, name).detach(), getattr(plain, name)
+        assert torch.equal(a.isnan(), b.isnan()), name
+        assert_close(torch.nan_to_num(a), torch.nan_to_num(b), 1e-12, name)
+    assert safe.pose.isnan().any() and not safe.pose[1].isnan().any()

@@ -25,6 +25,7 @@ from torch import nn
 
 from fusepose.fusion.result import (
     FusionResult,
+    all_finite,
     check_threshold,
     joint_index,
     prepare_inputs,
@@ -67,13 +68,16 @@ def _keep_local_mask(
 
 def _sweep_keep_local(G, valid, L_vis, L_vis_ok, keep, skeleton: Skeleton):
     """Level by level: ``G_j = G_pa(j) (x) L_j^vis`` where ``keep`` else the fused ``G_j``
-    (batch-first); ``valid`` follows: a kept joint is valid where its parent and its vision
-    local rotation (``L_vis_ok``) are."""
+    (batch-first); ``valid`` (if not None) follows: a kept joint is valid where its parent and
+    its vision local rotation (``L_vis_ok``) are."""
     tree = skeleton.level_index(G.device)
     keep = keep.expand(G.shape[:-1]).index_select(-1, tree.order)
     Gs, Ls = G.index_select(-2, tree.order), L_vis.expand_as(G).index_select(-2, tree.order)
-    Vs = valid.index_select(-1, tree.order)
-    Ls_ok = L_vis_ok.expand_as(valid).index_select(-1, tree.order)
+    if valid is None:
+        Vs = Ls_ok = torch.ones_like(keep)
+    else:
+        Vs = valid.index_select(-1, tree.order)
+        Ls_ok = L_vis_ok.expand_as(valid).index_select(-1, tree.order)
     levels, oks = [Gs[..., :1, :]], [Vs[..., :1]]
     for start, stop, parent in tree.slices:
         kept = keep[..., start:stop]
@@ -82,7 +86,8 @@ def _sweep_keep_local(G, valid, L_vis, L_vis_ok, keep, skeleton: Skeleton):
         carried_ok = oks[-1].index_select(-1, parent) & Ls_ok[..., start:stop]
         oks.append(torch.where(kept, carried_ok, Vs[..., start:stop]))
     inv = tree.inverse_order
-    return torch.cat(levels, dim=-2).index_select(-2, inv), torch.cat(oks, -1).index_select(-1, inv)
+    G = torch.cat(levels, dim=-2).index_select(-2, inv)
+    return G, (None if valid is None else torch.cat(oks, -1).index_select(-1, inv))
 
 
 def kine_fuse(
@@ -187,13 +192,14 @@ def _kine_fuse(
     bones = rest_bones(rest_pose, skeleton)
     units, half = rest_directions(rest_pose, skeleton)
     tensors, tails = (pose_vis, q_imu, bones, units, half), (2, 2, 2, 2, 2)
+    safe = torch.is_grad_enabled() and any(x.requires_grad for x in tensors)
     if soft is None and not imu_twist and keep is None and (large or compiled):
         # The paper's KineFuse on blocks of frames in the batch-last layout.
         block = compiled_kernel("kinefuse", _fuse_block) if compiled else _fuse_block
         shape = torch.broadcast_shapes(pose_vis.shape[:-2], q_imu.shape[:-2], bones.shape[:-2])
         batch = shape or (1,)
         outs = run_blocks(
-            lambda *xs: block(*xs, skeleton, joints, threshold),
+            lambda *xs: block(*xs, skeleton, joints, threshold, safe),
             tuple(x if x.ndim == 2 else x.expand(*batch, *x.shape[-2:]) for x in tensors),
             tails,
             batch,
@@ -204,14 +210,15 @@ def _kine_fuse(
         kernel = compiled_kernel("kinefuse-options", fuse_kernel) if compiled else fuse_kernel
 
         def call(*xs):
-            return kernel(*xs, skeleton, joints, threshold, layout, soft, imu_twist, keep)
+            return kernel(*xs, skeleton, joints, threshold, layout, safe, soft, imu_twist, keep)
 
         if compiled and (keep is None or keep.ndim == 1):
             shape = torch.broadcast_shapes(pose_vis.shape[:-2], q_imu.shape[:-2], bones.shape[:-2])
             pose, L, G, angles, weights = run_chunked(call, tensors, tails, shape)
         else:
             pose, L, G, angles, weights = call(*tensors)
-    pose, L, G, angles, weights = (x.to(dtype) for x in (pose, L, G, angles, weights))
+    if dtype != pose.dtype:  # half inputs, computed in float32
+        pose, L, G, angles, weights = (x.to(dtype) for x in (pose, L, G, angles, weights))
     return FusionResult(
         pose=pose,
         replaced=weights > 0.5,
@@ -223,10 +230,10 @@ def _kine_fuse(
     )
 
 
-def _fuse_block(pose_vis, q_imu, rest_bones, units, half, skeleton, joints, threshold):
+def _fuse_block(pose_vis, q_imu, rest_bones, units, half, skeleton, joints, threshold, safe):
     """:func:`fuse_kernel` (paper options) of one block of frames, batch-first in and out."""
     blocks = (to_batch_last(x, 2) for x in (pose_vis, q_imu, rest_bones, units, half))
-    outs = fuse_kernel(*blocks, skeleton, joints, threshold, BATCH_LAST)
+    outs = fuse_kernel(*blocks, skeleton, joints, threshold, BATCH_LAST, safe)
     return tuple(to_batch_first(x) for x in outs)
 
 
@@ -240,6 +247,7 @@ def fuse_kernel(
     joints: tuple[int, ...],
     threshold: float,
     layout: Layout,
+    safe: bool = False,
     soft: float | None = None,
     imu_twist: bool = False,
     keep: torch.Tensor | None = None,
@@ -260,26 +268,31 @@ def fuse_kernel(
         skeleton, joints: the tree and the K IMU joints.
         threshold: screening angle in radians.
         layout: where the joints and components are, and the IK / FK steps on them.
+        safe: keep NaN out of the arithmetic, for autograd (below).
         soft, imu_twist, keep: the options of :func:`kine_fuse` (batch-first layouts only).
 
     Returns:
         ``(pose, L, G, angles, weights)`` in ``layout``: fused pose, local and global rotations,
         the screening angles and the IMU's weights ``(..., K)`` (``(K, c)`` batch-last).
+
+    A vision bone or a reading is missing where any of its components is not finite. Without
+    ``safe`` NaN then propagates by itself to the outputs the missing input determines. With it
+    (the inputs need gradients) the missing inputs are replaced by finite stand-ins (the rest
+    bone; the vision rotation) and those outputs set to NaN at the end, so that no NaN enters the
+    arithmetic: in a backward pass ``0 x NaN`` is NaN, here the gradients of missing inputs are
+    exactly zero and those of the others finite. The outputs are the same either way.
     """
     dim, comp = layout.joint_dim, layout.joint_dim + 1
     mdim = dim + 1 if dim < 0 else dim  # the joint dim of the masks (no component dim)
     tree = skeleton.level_index(pose_vis.device)
     index = joint_index(joints, pose_vis.device)
-    # Everything is computed on finite stand-ins (a missing vision bone: the rest bone; a missing
-    # reading: the vision rotation) and the outputs they determine are set to NaN at the end, so
-    # that no NaN enters the arithmetic: the gradients of missing inputs are exactly zero, of the
-    # others finite. A reading or a bone is missing where any of its components is not finite.
     bones = pose_vis - pose_vis.index_select(dim, tree.parents)
-    vis_ok = torch.isfinite(bones).all(comp)  # (..., J) / (J, c)
-    bones = torch.where(vis_ok.unsqueeze(comp), bones, rest_bones)
+    vis_ok = all_finite(bones, comp)  # (..., J) / (J, c)
+    if safe:
+        bones = torch.where(vis_ok.unsqueeze(comp), bones, rest_bones)
     G_vis = layout.rotations_of_bones(bones, units, half)
     G_vis_k = G_vis.index_select(dim, index)
-    imu_ok = torch.isfinite(q_imu).all(comp)  # (..., K) / (K, c)
+    imu_ok = all_finite(q_imu, comp)  # (..., K) / (K, c)
     q = torch.where(imu_ok.unsqueeze(comp), q_imu, G_vis_k)  # a missing reading: vision
     rest_k, vis_ok_k = rest_bones.index_select(dim, index), vis_ok.index_select(mdim, index)
     angles = vector_angle(quat_apply(q, rest_k, comp), bones.index_select(dim, index), comp)
@@ -298,18 +311,22 @@ def fuse_kernel(
         G_k = quat_slerp(base, q, weights)
     if dim == -2:  # the batch of the readings may be larger than the vision pose's
         G_vis = G_vis.expand(*G_k.shape[:-2], *G_vis.shape[-2:])
-        vis_ok = vis_ok.expand(G_vis.shape[:-1])
     G = G_vis.index_copy(dim, index, G_k)
-    valid = vis_ok.index_copy(mdim, index, vis_ok_k | imu_ok)  # where G is determined
+    valid = None  # where G is determined (for safe: without it NaN marks that)
+    if safe:
+        vis_all = vis_ok.expand(G.shape[:-1]) if dim == -2 else vis_ok
+        valid = vis_all.index_copy(mdim, index, vis_ok_k | imu_ok)
     if keep is not None:
         L_vis_ok = vis_ok & vis_ok.index_select(-1, tree.parents)
-        G, valid = _sweep_keep_local(
-            G, valid, local_from_global(G_vis, skeleton), L_vis_ok, keep, skeleton
-        )
+        L_vis = local_from_global(G_vis, skeleton)
+        G, valid = _sweep_keep_local(G, valid, L_vis, L_vis_ok, keep, skeleton)
     L = local_from_global(G, skeleton, dim)
+    root = pose_vis.select(dim, tree.root)
+    if not safe:
+        # FK of L on the rest pose: its global rotations are G again, so only the positions remain.
+        return layout.positions(G, rest_bones, root, skeleton), L, G, angles, weights
     L = torch.where((valid & valid.index_select(mdim, tree.parents)).unsqueeze(comp), L, torch.nan)
-    # FK of L on the rest pose: its global rotations are G again, so only the positions remain.
-    pose = layout.positions(G, rest_bones, pose_vis.select(dim, tree.root), skeleton, valid)
+    pose = layout.positions(G, rest_bones, root, skeleton, valid)
     return pose, L, torch.where(valid.unsqueeze(comp), G, torch.nan), angles, weights
 
 

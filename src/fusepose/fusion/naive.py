@@ -68,12 +68,10 @@ def naive_fuse(
     )
     shift = skeleton.chain_sum(deltas)
     pose = torch.where(shift != 0, pose_vis + shift, pose_vis)
+    if dtype != pose.dtype:  # half inputs, computed in float32
+        pose, angles, weights = pose.to(dtype), angles.to(dtype), weights.to(dtype)
     return FusionResult(
-        pose=pose.to(dtype),
-        replaced=weights > 0.5,
-        angles=angles.to(dtype),
-        weights=weights.to(dtype),
-        imu_joints=joints,
+        pose=pose, replaced=weights > 0.5, angles=angles, weights=weights, imu_joints=joints
     )
 
 

@@ -70,11 +70,17 @@ def prepare_inputs(
     threshold = check_threshold(threshold)
     dtype = working_dtype(pose_vis.dtype)
     q = readings_mask_to_nan(imu_rotations.to(dtype), imu_valid)
-    # A reading with a NaN or infinite component is missing (NaN in all components), before the
-    # normalisation: its gradient is then exactly zero.
-    q = torch.where(torch.isfinite(q).all(-1, keepdim=True), q, torch.nan)
+    if q.requires_grad:  # a reading with a non-finite component: NaN, so a zero gradient
+        q = torch.where(all_finite(q, -1)[..., None], q, torch.nan)
     q = normalize_readings(q, "imu_rotations")
-    return pose_vis.to(dtype), q, joints, rest_pose.to(dtype), threshold
+    pose_vis = pose_vis if pose_vis.dtype == dtype else pose_vis.to(dtype)
+    return pose_vis, q, joints, rest_pose.to(dtype), threshold
+
+
+def all_finite(x: torch.Tensor, dim: int) -> torch.Tensor:
+    """Whether every component along ``dim`` is finite (a bool tensor without ``dim``): ``0 x``
+    is NaN exactly for NaN and infinite ``x``, and one sum covers the components."""
+    return (x.sum(dim) * 0) == 0
 
 
 def check_threshold(threshold: float) -> float:

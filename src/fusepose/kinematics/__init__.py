@@ -312,12 +312,12 @@ def _fk_args(local_rotations, rest_pose, skeleton, root_position):
     _check_pose(local_rotations, "local_rotations", skeleton, 4)
     _check_pose(rest_pose, "rest_pose", skeleton, 3)
     dtype = working_dtype(local_rotations.dtype)
-    local_rotations, rest_pose = local_rotations.to(dtype), rest_pose.to(dtype)
+    local_rotations, rest_pose = _to(local_rotations, dtype), _to(rest_pose, dtype)
     if root_position is None:
         root_position = rest_pose[..., skeleton.root, :]
     else:
         check_last_dims(root_position, "root_position", (3,))
-        root_position = root_position.to(dtype)
+        root_position = _to(root_position, dtype)
     return local_rotations, rest_pose, root_position
 
 
@@ -325,12 +325,16 @@ def _ik_args(pose, rest_pose, skeleton):
     _check_pose(pose, "pose", skeleton, 3)
     _check_pose(rest_pose, "rest_pose", skeleton, 3)
     dtype = working_dtype(pose.dtype)
-    return pose.to(dtype), rest_pose.to(dtype)
+    return _to(pose, dtype), _to(rest_pose, dtype)
+
+
+def _to(x: torch.Tensor, dtype: torch.dtype) -> torch.Tensor:
+    return x if x.dtype == dtype else x.to(dtype)  # no dispatch when it is one already
 
 
 def _cast(outputs, dtype):
     """``outputs`` (tensors or None) in ``dtype``: half inputs get half results."""
-    return tuple(None if x is None else x.to(dtype) for x in outputs)
+    return tuple(None if x is None else _to(x, dtype) for x in outputs)
 
 
 def forward_kinematics(
