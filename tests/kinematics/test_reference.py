@@ -97,7 +97,8 @@ def test_canonical_ik_kernels_match_the_loop_and_scipy(preset, large):
 @pytest.mark.parametrize("dim", [-2, 0])
 def test_local_from_global_matches_scipy_and_inverts_fk(dim):
     s, rest = _setup("totalcapture16")
-    G = random_quats((4, s.num_joints), 5)  # the root's too: its L entry is G_root
+    G = random_quats((4, s.num_joints), 5)
+    G[:, s.root] = torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=G.dtype)  # as IK gives it
     moved = G if dim == -2 else G.permute(1, 2, 0)  # batch-last (J, 4, c)
     L = K.local_from_global(moved, s, dim=dim)
     L = L if dim == -2 else L.permute(2, 0, 1)
@@ -113,6 +114,7 @@ def test_local_from_global_matches_scipy_and_inverts_fk(dim):
 def test_positions_from_global_match_the_loop(large):
     s, rest = _setup("human36m17")
     G = random_quats((3, s.num_joints), 6)
+    G[:, s.root] = torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=G.dtype)
     root = torch.randn(3, 3, dtype=torch.float64, generator=torch.Generator().manual_seed(7))
     P = K.positions_from_global(G, K.rest_bones(rest, s), root, s, large)
     P_ref, _ = reference.forward_kinematics(K.local_from_global(G, s), rest, s, root)

@@ -120,15 +120,15 @@ def rest_directions(rest_pose: torch.Tensor, skeleton: Skeleton):
 
 
 def local_from_global(G: torch.Tensor, skeleton: Skeleton, dim: int = -2) -> torch.Tensor:
-    """``L_j = G_pa(j)^-1 G_j`` for unit ``G``; the root's entry is ``G_root`` (what FK applies
-    as the root's rotation), so FK of the result gives ``G`` back.
+    """``L_j = G_pa(j)^-1 G_j`` for unit ``G``: the one computation of local rotations.
 
     ``(..., J, 4) -> (..., J, 4)``; ``dim`` is the joint dim (``0`` for the batch-last
-    ``(J, 4, c)`` blocks), the components follow it.
+    ``(J, 4, c)`` blocks), the components follow it. The root has no parent: its entry is
+    ``G_root^-1 G_root``, the identity, as IK's ``G_root`` is (FK applies the root's entry as
+    ``G_root``: set it to ``G_root`` where that is not the identity).
     """
-    tree = skeleton.level_index(G.device)
-    L = quat_conj_mul(G.index_select(dim, tree.parents), G, dim=dim + 1)
-    return L.index_copy_(dim, tree.root_index, G.index_select(dim, tree.root_index))  # L is new
+    parents = skeleton.level_index(G.device).parents  # the root's "parent" is itself
+    return quat_conj_mul(G.index_select(dim, parents), G, dim=dim + 1)
 
 
 class Layout(NamedTuple):
