@@ -239,8 +239,16 @@ def quat_between(u: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
 def vector_angle(u: torch.Tensor, v: torch.Tensor, dim: int = -1) -> torch.Tensor:
     """Angle in radians between vectors ``(..., 3)`` -> ``(...)`` (``dim`` the component dim),
     ``atan2(|u x v|, u.v)``: accurate near 0 and pi, zero gradient where the cross product is
-    zero, NaN where either vector is NaN."""
-    return torch.atan2(safe_norm(cross(u, v, dim), dim), (u * v).sum(dim))
+    zero, NaN where either vector is NaN. Large inputs take the component form (as :func:`cross`:
+    fused multiply-adds, no stacked intermediate)."""
+    if not _components_form(dim, u, v):
+        return torch.atan2(safe_norm(cross(u, v), -1), (u * v).sum(-1))
+    (ux, uy, uz), (vx, vy, vz) = u.unbind(dim), v.unbind(dim)
+    cx, cy, cz = _cross_components((ux, uy, uz), (vx, vy, vz))
+    sq = torch.addcmul(torch.addcmul(cx * cx, cy, cy), cz, cz)
+    small = sq <= zero_tolerance(sq)
+    norm = torch.where(small, 0.0, torch.sqrt(torch.where(small, 1.0, sq)))
+    return torch.atan2(norm, torch.addcmul(torch.addcmul(ux * vx, uy, vy), uz, vz))
 
 
 def quat_angle(q: torch.Tensor) -> torch.Tensor:

@@ -287,15 +287,16 @@ def fuse_kernel(
     tree = skeleton.level_index(pose_vis.device)
     index = joint_index(joints, pose_vis.device)
     bones = pose_vis - pose_vis.index_select(dim, tree.parents)
-    vis_ok = all_finite(bones, comp)  # (..., J) / (J, c)
     if safe:
+        vis_ok = all_finite(bones, comp)  # (..., J) / (J, c)
         bones = torch.where(vis_ok.unsqueeze(comp), bones, rest_bones)
     G_vis = layout.rotations_of_bones(bones, units, half)
     G_vis_k = G_vis.index_select(dim, index)
     imu_ok = all_finite(q_imu, comp)  # (..., K) / (K, c)
     q = torch.where(imu_ok.unsqueeze(comp), q_imu, G_vis_k)  # a missing reading: vision
-    rest_k, vis_ok_k = rest_bones.index_select(dim, index), vis_ok.index_select(mdim, index)
-    angles = vector_angle(quat_apply(q, rest_k, comp), bones.index_select(dim, index), comp)
+    rest_k, bones_k = rest_bones.index_select(dim, index), bones.index_select(dim, index)
+    vis_ok_k = vis_ok.index_select(mdim, index) if safe else all_finite(bones_k, comp)
+    angles = vector_angle(quat_apply(q, rest_k, comp), bones_k, comp)
     angles = torch.where(imu_ok & vis_ok_k, angles, torch.nan)
     weights = screening_weights(angles, threshold, soft)  # NaN angle: 0
     # With the reading present, a missing vision bone takes the IMU.
@@ -317,7 +318,7 @@ def fuse_kernel(
         vis_all = vis_ok.expand(G.shape[:-1]) if dim == -2 else vis_ok
         valid = vis_all.index_copy(mdim, index, vis_ok_k | imu_ok)
     if keep is not None:
-        L_vis_ok = vis_ok & vis_ok.index_select(-1, tree.parents)
+        L_vis_ok = vis_ok & vis_ok.index_select(-1, tree.parents) if safe else None
         L_vis = local_from_global(G_vis, skeleton)
         G, valid = _sweep_keep_local(G, valid, L_vis, L_vis_ok, keep, skeleton)
     L = local_from_global(G, skeleton, dim)
