@@ -18,9 +18,7 @@ def check_last_dims(x: torch.Tensor, name: str, dims: Sequence[int | None]) -> N
         )
     shape = x.shape
     n = len(dims)
-    if len(shape) < n or any(
-        d is not None and s != d for s, d in zip(shape[len(shape) - n :], dims, strict=True)
-    ):
+    if len(shape) < n or any(d is not None and s != d for s, d in zip(shape[len(shape) - n:], dims, strict=True)):
         raise ValueError(f"{name} must have shape {_shape_text(dims)}, got {tuple(shape)}")
 
 

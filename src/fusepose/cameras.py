@@ -218,18 +218,16 @@ def crop_matrix(box: Sequence[float], out_size: tuple[int, int]) -> torch.Tensor
     )
 
 
-def image_to_crop(
-    uv: torch.Tensor, box: Sequence[float], out_size: tuple[int, int]
-) -> torch.Tensor:
+def image_to_crop(uv: torch.Tensor, box: Sequence[float],
+                  out_size: tuple[int, int]) -> torch.Tensor:
     """``(..., 2)`` image pixels -> pixels of ``box`` resized to ``out_size`` (see crop_matrix)."""
     check_last_dims(uv, "uv", [2])
     A = crop_matrix(box, out_size).to(uv)
     return uv @ A[:2, :2].T + A[:2, 2]
 
 
-def crop_to_image(
-    uv: torch.Tensor, box: Sequence[float], out_size: tuple[int, int]
-) -> torch.Tensor:
+def crop_to_image(uv: torch.Tensor, box: Sequence[float],
+                  out_size: tuple[int, int]) -> torch.Tensor:
     """Inverse of :func:`image_to_crop`: ``(..., 2)`` crop pixels -> ``(..., 2)`` image pixels."""
     check_last_dims(uv, "uv", [2])
     A = crop_matrix(box, out_size).to(uv)

@@ -42,20 +42,17 @@ class DemoOptions:
 
 def _progress(console: Console) -> Progress:
     return Progress(
-        TextColumn("[bold]{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("{task.fields[item]}"),
-        TimeElapsedColumn(),
-        console=console,
-        transient=False,
+        TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+        TextColumn("{task.fields[item]}"), TimeElapsedColumn(), console=console, transient=False,
     )
 
 
 def _load_clips(paths: tuple[Path, ...], height_mm: float | None):
     from fusepose.data import load_bvh
 
-    return [load_bvh(p, "totalcapture16", subject=Path(p).stem, height_mm=height_mm) for p in paths]
+    return [
+        load_bvh(p, "totalcapture16", subject=Path(p).stem, height_mm=height_mm) for p in paths
+    ]
 
 
 def run_demo(options: DemoOptions | None = None, console: Console | None = None) -> dict:
@@ -84,9 +81,7 @@ def run_demo(options: DemoOptions | None = None, console: Console | None = None)
         progress.update(task, advance=1)
     result.info["seconds"] = round(time.perf_counter() - started, 1)
     result.info["preset"] = "quick" if opt.quick else "default"
-    result.info["motion"] = (
-        "bvh: " + ", ".join(Path(p).name for p in opt.bvh) if opt.bvh else "procedural"
-    )
+    result.info["motion"] = "bvh: " + ", ".join(Path(p).name for p in opt.bvh) if opt.bvh else "procedural"
     if opt.bvh:
         result.info["clip_headings"] = config.clip_headings
     from fusepose.viz.report import write_report
@@ -95,9 +90,7 @@ def run_demo(options: DemoOptions | None = None, console: Console | None = None)
     metrics = compute_metrics(result)
     print_tables(metrics, result, console)
     paths = write_report(result, opt.out, metrics=metrics)
-    console.print(
-        f"\nReport written to [bold]{opt.out}[/] ({len(paths)} files), in {result.info['seconds']} s."
-    )
+    console.print(f"\nReport written to [bold]{opt.out}[/] ({len(paths)} files), in {result.info['seconds']} s.")
     return metrics
 
 

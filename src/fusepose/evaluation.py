@@ -87,9 +87,7 @@ class ExperimentResult:
         """Non-root joints not related to an IMU."""
         related = set(self.imu_joints)
         return tuple(
-            j
-            for j in range(self.skeleton.num_joints)
-            if j not in related and j != self.skeleton.root
+            j for j in range(self.skeleton.num_joints) if j not in related and j != self.skeleton.root
         )
 
 
@@ -115,9 +113,7 @@ def compute_metrics(result: ExperimentResult) -> dict:
                 continue
             e = per_joint_error(seq.poses[method].double(), seq.gt.double())  # (T, J)
             errs.append(e)
-            per_seq.setdefault(f"{seq.subject}/{seq.name}", []).append(
-                e
-            )  # parts of one performance
+            per_seq.setdefault(f"{seq.subject}/{seq.name}", []).append(e)  # parts of one performance
             groups["seen" if seq.seen else "unseen"].setdefault(seq.name, []).append(e)
             stds.append(bone_length_std(seq.poses[method].double(), result.skeleton))
         if not errs:
@@ -129,9 +125,7 @@ def compute_metrics(result: ExperimentResult) -> dict:
             "per_sequence": {k: _mean(torch.cat(v)) for k, v in per_seq.items()},
             "imu_related_mm": _mean(e[:, list(result.imu_related)]),
             "others_mm": _mean(e[:, list(result.others)]),
-            "bone_length_std_mm": _mean(
-                torch.stack(stds)[:, [j for j in range(len(names)) if j != result.skeleton.root]]
-            ),
+            "bone_length_std_mm": _mean(torch.stack(stds)[:, [j for j in range(len(names)) if j != result.skeleton.root]]),
         }
         for group, by_name in groups.items():
             cells = {n: _mean(torch.cat(v)) for n, v in by_name.items()}

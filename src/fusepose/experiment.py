@@ -72,37 +72,24 @@ def evaluate_studio(
         rest = rests[seq.subject]
         poses = {
             "baseline": seq.vision,
-            "naivefuse": naive_fuse(
-                seq.vision, seq.imu_rotations, joints, rest, skeleton, threshold
-            ).pose,
-            "kinefuse": kine_fuse(
-                seq.vision, seq.imu_rotations, joints, rest, skeleton, threshold
-            ).pose,
+            "naivefuse": naive_fuse(seq.vision, seq.imu_rotations, joints, rest, skeleton, threshold).pose,
+            "kinefuse": kine_fuse(seq.vision, seq.imu_rotations, joints, rest, skeleton, threshold).pose,
         }
         if adadeepfuse is not None:
             with torch.no_grad():
                 poses["adadeepfuse"] = adadeepfuse(seq.vision, seq.imu_rotations, rest)
         results.append(
             SequenceResult(
-                name=seq.name,
-                subject=seq.subject,
-                seen=seq.seen,
-                fps=seq.motion.fps,
-                gt=seq.motion.positions,
-                poses=poses,
-                imu_rotations=seq.imu_rotations,
-                rest_pose=rest,
-                detections=seq.detections.points,
-                cameras=studio.cameras,
+                name=seq.name, subject=seq.subject, seen=seq.seen, fps=seq.motion.fps,
+                gt=seq.motion.positions, poses=poses, imu_rotations=seq.imu_rotations,
+                rest_pose=rest, detections=seq.detections.points, cameras=studio.cameras,
                 part=seq.part,
             )
         )
     info = {
         "threshold_rad": threshold,
         "bone_lengths": lengths,
-        "imu_set": studio.config.imus
-        if isinstance(studio.config.imus, str)
-        else list(studio.config.imus),
+        "imu_set": studio.config.imus if isinstance(studio.config.imus, str) else list(studio.config.imus),
         "views": len(studio.cameras),
         "seed": studio.config.seed,
         "test_frames": sum(int(s.gt.shape[0]) for s in results),

@@ -35,11 +35,8 @@ def soft_argmax(heatmaps: torch.Tensor, temperature: float = 1.0) -> torch.Tenso
     return torch.stack([(p.sum(-2) * xs).sum(-1), (p.sum(-1) * ys).sum(-1)], dim=-1)
 
 
-def heatmap_to_image(
-    coords: torch.Tensor,
-    heatmap_size: tuple[int, int],
-    box: torch.Tensor | tuple[float, float, float, float],
-) -> torch.Tensor:
+def heatmap_to_image(coords: torch.Tensor, heatmap_size: tuple[int, int],
+                     box: torch.Tensor | tuple[float, float, float, float]) -> torch.Tensor:
     """Heatmap pixels -> image pixels through the crop the heatmap was computed on.
 
     Args:
@@ -59,11 +56,8 @@ def heatmap_to_image(
     return origin + (coords + 0.5) * extent / size
 
 
-def image_to_heatmap(
-    uv: torch.Tensor,
-    heatmap_size: tuple[int, int],
-    box: torch.Tensor | tuple[float, float, float, float],
-) -> torch.Tensor:
+def image_to_heatmap(uv: torch.Tensor, heatmap_size: tuple[int, int],
+                     box: torch.Tensor | tuple[float, float, float, float]) -> torch.Tensor:
     """Inverse of :func:`heatmap_to_image`: ``(..., J, 2)`` image pixels -> heatmap pixels."""
     check_last_dims(uv, "uv", [None, 2])
     box = torch.as_tensor(box, dtype=uv.dtype, device=uv.device)

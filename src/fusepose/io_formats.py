@@ -23,31 +23,9 @@ import torch
 
 #: OpenPose BODY_25B keypoint order (the experimental model Pose2Sim uses).
 BODY_25B = (
-    "Nose",
-    "LEye",
-    "REye",
-    "LEar",
-    "REar",
-    "LShoulder",
-    "RShoulder",
-    "LElbow",
-    "RElbow",
-    "LWrist",
-    "RWrist",
-    "LHip",
-    "RHip",
-    "LKnee",
-    "RKnee",
-    "LAnkle",
-    "RAnkle",
-    "Neck",
-    "Head",
-    "LBigToe",
-    "LSmallToe",
-    "LHeel",
-    "RBigToe",
-    "RSmallToe",
-    "RHeel",
+    "Nose", "LEye", "REye", "LEar", "REar", "LShoulder", "RShoulder", "LElbow", "RElbow", "LWrist",
+    "RWrist", "LHip", "RHip", "LKnee", "RKnee", "LAnkle", "RAnkle", "Neck", "Head", "LBigToe",
+    "LSmallToe", "LHeel", "RBigToe", "RSmallToe", "RHeel",
 )
 
 
@@ -56,9 +34,8 @@ class FormatError(ValueError):
 
 
 # ------------------------------------------------------------------ OpenPose
-def read_openpose_json(
-    path: str | PathLike[str], key: str = "pose_keypoints_2d", dtype: torch.dtype = torch.float64
-) -> torch.Tensor:
+def read_openpose_json(path: str | PathLike[str], key: str = "pose_keypoints_2d",
+                       dtype: torch.dtype = torch.float64) -> torch.Tensor:
     """``(P, K, 3)`` keypoints (x px, y px, confidence) of the ``P`` people in one OpenPose file."""
     path = Path(path)
     try:
@@ -117,15 +94,13 @@ def read_trc(path: str | PathLike[str], dtype: torch.dtype = torch.float64) -> T
         if len(cells) < 2 + 3 * n_markers:
             raise FormatError(f"{path}:{n}: expected {2 + 3 * n_markers} columns, got {len(cells)}")
         try:
-            data.append(
-                [float(c) if c.strip() else float("nan") for c in cells[: 2 + 3 * n_markers]]
-            )
+            data.append([float(c) if c.strip() else float("nan")
+                         for c in cells[: 2 + 3 * n_markers]])
         except ValueError:
             raise FormatError(f"{path}:{n}: non-numeric value") from None
     table = torch.tensor(data, dtype=dtype).reshape(-1, 2 + 3 * n_markers)
-    return TrcData(
-        names, table[:, 0], table[:, 1], table[:, 2:].reshape(-1, n_markers, 3), units, rate
-    )
+    return TrcData(names, table[:, 0], table[:, 1], table[:, 2:].reshape(-1, n_markers, 3),
+                   units, rate)
 
 
 # ------------------------------------------------------------------ TOML subset
@@ -137,7 +112,7 @@ class _ValueParser:
         self.s, self.i, self.where = text, 0, where
 
     def fail(self, msg: str) -> FormatError:
-        return FormatError(f"{self.where}: {msg} at {self.s[self.i : self.i + 20]!r}")
+        return FormatError(f"{self.where}: {msg} at {self.s[self.i:self.i + 20]!r}")
 
     def skip(self) -> None:
         while self.i < len(self.s):
@@ -159,14 +134,14 @@ class _ValueParser:
             items = []
             while True:
                 self.skip()
-                if self.s[self.i : self.i + 1] == "]":
+                if self.s[self.i:self.i + 1] == "]":
                     self.i += 1
                     return items
                 items.append(self.value())
                 self.skip()
-                if self.s[self.i : self.i + 1] == ",":
+                if self.s[self.i:self.i + 1] == ",":
                     self.i += 1
-                elif self.s[self.i : self.i + 1] != "]":
+                elif self.s[self.i:self.i + 1] != "]":
                     raise self.fail("expected ',' or ']'")
         if s[i] in "\"'":
             end = s.find(s[i], i + 1)
@@ -175,7 +150,7 @@ class _ValueParser:
             if end < 0:
                 raise self.fail("unterminated string")
             self.i = end + 1
-            raw = s[i + 1 : end]
+            raw = s[i + 1:end]
             return raw.replace('\\"', '"').replace("\\\\", "\\") if s[i] == '"' else raw
         for word, val in (("true", True), ("false", False)):
             if s.startswith(word, i):

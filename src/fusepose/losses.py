@@ -81,9 +81,7 @@ def adadeepfuse_loss(
     check_last_dims(local_rotations, "local_rotations", (skeleton.num_joints, 4))
     if params_gt is None:
         with torch.no_grad():
-            params_gt = inverse_kinematics(
-                pose_gt.to(pose.dtype), rest_pose.to(pose.dtype), skeleton
-            )
+            params_gt = inverse_kinematics(pose_gt.to(pose.dtype), rest_pose.to(pose.dtype), skeleton)
     lp = pose_loss(pose, pose_gt.to(pose.dtype), beta)
     lq = quaternion_loss(local_rotations, params_gt.to(local_rotations.dtype), beta)
     return LossTerms(total=lp + alpha * lq, pose=lp, params=lq)

@@ -30,23 +30,13 @@ from fusepose.io_formats import FormatError as RigFormatError
 from fusepose.io_formats import parse_toml
 
 __all__ = [
-    "RigFormatError",
-    "read_toml_rig",
-    "write_toml_rig",
-    "read_totalcapture_rig",
-    "camera_from_h36m",
-    "cameras_from_h36m",
+    "RigFormatError", "read_toml_rig", "write_toml_rig", "read_totalcapture_rig",
+    "camera_from_h36m", "cameras_from_h36m",
 ]
 
 
-def _field(
-    table: dict[str, Any],
-    key: str,
-    shape: tuple[int, ...],
-    path: Path,
-    lines: tuple[str, dict[str, int]],
-    lengths: Sequence[int] | None = None,
-) -> torch.Tensor:
+def _field(table: dict[str, Any], key: str, shape: tuple[int, ...], path: Path,
+           lines: tuple[str, dict[str, int]], lengths: Sequence[int] | None = None) -> torch.Tensor:
     name, line_of = lines
     if key not in table:
         raise RigFormatError(f"{path}:{line_of[name]}: camera table [{name}] has no '{key}'")
@@ -76,16 +66,14 @@ def read_toml_rig(path: str | PathLike[str], dtype: torch.dtype = torch.float64)
             line = lines.get(f"{key}.fisheye", lines[key])
             raise RigFormatError(f"{path}:{line}: fisheye camera '{key}' is not supported")
         size = _field(table, "size", (2,), path, at)
-        cams.append(
-            Camera(
-                K=_field(table, "matrix", (3, 3), path, at).to(dtype),
-                R=roma.rotvec_to_rotmat(_field(table, "rotation", (3,), path, at)).to(dtype),
-                t=(_field(table, "translation", (3,), path, at) * 1000.0).to(dtype),
-                dist=_field(table, "distortions", (), path, at, lengths=(0, 1, 4, 5)).to(dtype),
-                image_size=(int(size[0]), int(size[1])),
-                name=str(table.get("name", key)),
-            )
-        )
+        cams.append(Camera(
+            K=_field(table, "matrix", (3, 3), path, at).to(dtype),
+            R=roma.rotvec_to_rotmat(_field(table, "rotation", (3,), path, at)).to(dtype),
+            t=(_field(table, "translation", (3,), path, at) * 1000.0).to(dtype),
+            dist=_field(table, "distortions", (), path, at, lengths=(0, 1, 4, 5)).to(dtype),
+            image_size=(int(size[0]), int(size[1])),
+            name=str(table.get("name", key)),
+        ))
     if not cams:
         raise RigFormatError(f"{path}:1: no camera table found")
     return cams
@@ -106,30 +94,22 @@ def write_toml_rig(cameras: Sequence[Camera], path: str | PathLike[str]) -> None
         size = c.image_size or (0, 0)
         name = (cam.name or f"cam{i:02d}").replace("\\", "\\\\").replace('"', '\\"')
         out += [
-            f"[cam_{i}]",
-            f'name = "{name}"',
+            f"[cam_{i}]", f'name = "{name}"',
             f"size = [ {float(size[0])!r}, {float(size[1])!r}]",
-            f"matrix = {_fmt(c.K)}",
-            f"distortions = {_fmt(dist)}",
+            f"matrix = {_fmt(c.K)}", f"distortions = {_fmt(dist)}",
             f"rotation = {_fmt(roma.rotmat_to_rotvec(c.R))}",
-            f"translation = {_fmt(c.t / 1000.0)}",
-            "fisheye = false",
-            "",
+            f"translation = {_fmt(c.t / 1000.0)}", "fisheye = false", "",
         ]
     out += ["[metadata]", "adjusted = false", "error = 0.0", ""]
     Path(path).write_text("\n".join(out), encoding="utf-8")
 
 
-def read_totalcapture_rig(
-    path: str | PathLike[str], dtype: torch.dtype = torch.float64
-) -> list[Camera]:
+def read_totalcapture_rig(path: str | PathLike[str],
+                          dtype: torch.dtype = torch.float64) -> list[Camera]:
     """Cameras of a Total Capture ``calibration.cal`` (t converted from metres to mm)."""
     path = Path(path)
-    rows = [
-        (n, line.split())
-        for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), start=1)
-        if line.strip()
-    ]
+    rows = [(n, line.split()) for n, line in
+            enumerate(path.read_text(encoding="utf-8").splitlines(), start=1) if line.strip()]
     pos = 0
 
     def take(count: int, what: str) -> tuple[list[float], int]:
@@ -151,8 +131,7 @@ def read_totalcapture_rig(
     (ncams, order), n = take(2, "'<ncams> <dist_order>'")
     if ncams != int(ncams) or ncams < 1 or order not in (0, 1, 2, 3):
         raise RigFormatError(
-            f"{path}:{n}: bad header: {int(ncams)} cameras, distortion order {order}"
-        )
+            f"{path}:{n}: bad header: {int(ncams)} cameras, distortion order {order}")
     cams = []
     for i in range(int(ncams)):
         (r0, r1, c0, c1), _ = take(4, f"camera {i} 'min_row max_row min_col max_col'")
@@ -163,30 +142,26 @@ def read_totalcapture_rig(
         d = (dist + [0.0] * 5)[:5] if dist else []
         if len(d) == 5 and order == 3:  # three radial terms: k1, k2, k3
             d = [dist[0], dist[1], 0.0, 0.0, dist[2]]
-        cams.append(
-            Camera(
-                K=torch.tensor([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]], dtype=dtype),
-                R=torch.tensor(R, dtype=dtype),
-                t=torch.tensor(t, dtype=torch.float64).mul(1000.0).to(dtype),
-                dist=torch.tensor(d, dtype=dtype),
-                image_size=(int(c1 - c0 + 1), int(r1 - r0 + 1)),
-                name=f"cam{i + 1}",
-            )
-        )
+        cams.append(Camera(
+            K=torch.tensor([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]], dtype=dtype),
+            R=torch.tensor(R, dtype=dtype),
+            t=torch.tensor(t, dtype=torch.float64).mul(1000.0).to(dtype),
+            dist=torch.tensor(d, dtype=dtype),
+            image_size=(int(c1 - c0 + 1), int(r1 - r0 + 1)),
+            name=f"cam{i + 1}",
+        ))
     if pos != len(rows):
         line = rows[pos][0]
         raise RigFormatError(f"{path}:{line}: unexpected content after {int(ncams)} cameras")
     return cams
 
 
-def camera_from_h36m(
-    params: Mapping[str, Any] | Any, name: str = "", dtype: torch.dtype = torch.float64
-) -> Camera:
+def camera_from_h36m(params: Mapping[str, Any] | Any, name: str = "",
+                     dtype: torch.dtype = torch.float64) -> Camera:
     """A :class:`Camera` from learnable-triangulation Human3.6M parameters (R, t mm, K, dist).
 
     ``params`` is anything indexable by those keys (dict, ``np.load`` result, numpy record).
     """
-
     def get(key: str, shape: tuple[int, ...]) -> torch.Tensor:
         try:
             value = torch.as_tensor(params[key], dtype=torch.float64)
@@ -197,14 +172,12 @@ def camera_from_h36m(
             raise ValueError(f"camera {name!r}: '{key}' must have shape {shape}, got {got}")
         return value.reshape(shape).to(dtype)
 
-    return Camera(
-        K=get("K", (3, 3)), R=get("R", (3, 3)), t=get("t", (3,)), dist=get("dist", (5,)), name=name
-    )
+    return Camera(K=get("K", (3, 3)), R=get("R", (3, 3)), t=get("t", (3,)), dist=get("dist", (5,)),
+                  name=name)
 
 
-def cameras_from_h36m(
-    params: Mapping[str, Any] | Sequence[Any], dtype: torch.dtype = torch.float64
-) -> list[Camera]:
+def cameras_from_h36m(params: Mapping[str, Any] | Sequence[Any],
+                      dtype: torch.dtype = torch.float64) -> list[Camera]:
     """Cameras from a ``name -> parameters`` mapping or a sequence of parameter sets."""
     items = params.items() if isinstance(params, Mapping) else enumerate(params)
     return [camera_from_h36m(p, name=str(k), dtype=dtype) for k, p in items]

@@ -73,10 +73,8 @@ def _mirror_name(name: str) -> str | None:
         for a, b in ((left, right), (right, left)):
             if low.startswith(a) and len(name) > len(a):
                 head = name[: len(a)]
-                swapped = (
-                    b.upper() if head.isupper() else (b.capitalize() if head[0].isupper() else b)
-                )
-                return swapped + name[len(a) :]
+                swapped = b.upper() if head.isupper() else (b.capitalize() if head[0].isupper() else b)
+                return swapped + name[len(a):]
     return None
 
 
@@ -361,9 +359,7 @@ class Skeleton:
         if bone_lengths is None:
             bone_lengths = self.default_bone_lengths()
         check_last_dims(bone_lengths, "bone_lengths", (self.num_joints,))
-        dirs = torch.tensor(
-            self.rest_directions, dtype=bone_lengths.dtype, device=bone_lengths.device
-        )
+        dirs = torch.tensor(self.rest_directions, dtype=bone_lengths.dtype, device=bone_lengths.device)
         dirs = dirs / torch.linalg.vector_norm(dirs, dim=-1, keepdim=True).clamp_min(1e-12)
         offsets = bone_lengths[..., :, None] * dirs
         if world_from_body is not None:
@@ -411,9 +407,7 @@ class Skeleton:
         lengths = self.bone_lengths(poses).reshape(-1, self.num_joints)
         if valid is not None:
             if valid.shape != poses.shape[:-1]:
-                raise ValueError(
-                    f"valid must have shape {tuple(poses.shape[:-1])}, got {tuple(valid.shape)}"
-                )
+                raise ValueError(f"valid must have shape {tuple(poses.shape[:-1])}, got {tuple(valid.shape)}")
             v = valid.reshape(-1, self.num_joints)
             ok = v & v[:, self.parents_tensor(v.device)]
             lengths = torch.where(ok, lengths, torch.nan)

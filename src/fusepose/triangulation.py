@@ -243,17 +243,13 @@ def triangulate(
         X, ok, err, used = _triangulate_flat(x, w, *(r if shared else r[sl] for r in rig), *opts)
         X = torch.where(ok[..., None], X, float("nan")).to(points2d.dtype)
         parts.append((X, ok, None if err is None else err.to(points2d.dtype), used))
-    X, ok, err, used = (
-        z[0] if len(z) == 1 or z[0] is None else torch.cat(z) for z in zip(*parts, strict=True)
-    )
+    X, ok, err, used = (z[0] if len(z) == 1 or z[0] is None else torch.cat(z)
+                        for z in zip(*parts, strict=True))
     out = X.reshape(*batch, J, 3)
     if not return_details:
         return out
     return TriangulationResult(
-        out,
-        ok.reshape(*batch, J),
-        err.reshape(*batch, V, J),
-        used.reshape(*batch, V, J),
+        out, ok.reshape(*batch, J), err.reshape(*batch, V, J), used.reshape(*batch, V, J),
     )
 
 
@@ -309,20 +305,8 @@ def _to_point_frame(M: torch.Tensor, c: torch.Tensor, s: torch.Tensor) -> torch.
     Bc2 = m02 * c0 + m12 * c1 + m22 * c2
     h2 = (Bc0 + 2 * g0) * c0 + (Bc1 + 2 * g1) * c1 + (Bc2 + 2 * g2) * c2 + h
     s2 = s * s
-    return torch.stack(
-        [
-            s2 * m00,
-            s2 * m11,
-            s2 * m22,
-            h2,
-            s2 * m01,
-            s2 * m02,
-            s2 * m12,
-            s * (Bc0 + g0),
-            s * (Bc1 + g1),
-            s * (Bc2 + g2),
-        ]
-    )
+    return torch.stack([s2 * m00, s2 * m11, s2 * m22, h2, s2 * m01, s2 * m02, s2 * m12,
+                        s * (Bc0 + g0), s * (Bc1 + g1), s * (Bc2 + g2)])
 
 
 def _solve(xn, w, Pn, sim, used, method) -> tuple[torch.Tensor, torch.Tensor]:

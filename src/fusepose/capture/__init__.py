@@ -28,20 +28,8 @@ from fusepose.capture.keypoints import (
 from fusepose.capture.pipeline import CaptureResult, fuse_capture
 
 __all__ = [
-    "CaptureResult",
-    "Detections",
-    "ImuCalibration",
-    "ImuStream",
-    "KeypointMap",
-    "fuse_capture",
-    "keypoint_map",
-    "mahony_filter",
-    "map_keypoints",
-    "read_imu_calibration",
-    "read_imu_csv",
-    "read_openpose_folders",
-    "read_xio_csv",
-    "resample_orientations",
-    "write_imu_calibration",
+    "CaptureResult", "Detections", "ImuCalibration", "ImuStream", "KeypointMap", "fuse_capture",
+    "keypoint_map", "mahony_filter", "map_keypoints", "read_imu_calibration", "read_imu_csv",
+    "read_openpose_folders", "read_xio_csv", "resample_orientations", "write_imu_calibration",
     "write_imu_csv",
 ]

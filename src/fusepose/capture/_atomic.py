@@ -10,9 +10,7 @@ from pathlib import Path
 from typing import IO
 
 
-def atomic_write(
-    path: str | PathLike[str], write: Callable[[IO], None], binary: bool = False
-) -> Path:
+def atomic_write(path: str | PathLike[str], write: Callable[[IO], None], binary: bool = False) -> Path:
     """Call ``write(file)`` on a temporary file next to ``path``, fsync it, then ``os.replace`` it.
 
     The temporary file is removed if ``write`` raises. Returns ``path`` as a :class:`Path`.

@@ -92,10 +92,8 @@ def mahony_filter(
         ``(N, K, 4)`` sensor-to-world unit quaternions (xyzw, ``w >= 0``), in ``gyro``'s dtype.
     """
     if gyro.ndim != 3 or gyro.shape[-1] != 3 or accel.shape != gyro.shape:
-        raise ValueError(
-            f"gyro and accel must have the same shape (N, K, 3), got "
-            f"{tuple(gyro.shape)} and {tuple(accel.shape)}"
-        )
+        raise ValueError(f"gyro and accel must have the same shape (N, K, 3), got "
+                         f"{tuple(gyro.shape)} and {tuple(accel.shape)}")
     if mag is not None and mag.shape != gyro.shape:
         raise ValueError(f"mag must have shape {tuple(gyro.shape)}, got {tuple(mag.shape)}")
     if times.shape != gyro.shape[:1]:
@@ -115,11 +113,8 @@ def mahony_filter(
     quiet_ok = np.abs(np.linalg.norm(a_all, axis=-1) / g - 1.0) <= accel_gate  # (N, K)
     a_all = _normalize(a_all)
     N, K = w_all.shape[:2]
-    q = (
-        _initial(a_all[0], None if m_all is None else m_all[0])
-        if q0 is None
-        else q0.detach().to(torch.float64).cpu().numpy().copy()
-    )
+    q = (_initial(a_all[0], None if m_all is None else m_all[0]) if q0 is None
+         else q0.detach().to(torch.float64).cpu().numpy().copy())
     x, y, z, w = (q[:, i].copy() for i in range(4))
     integral = np.zeros((K, 3))
     out = np.empty((N, K, 4))
@@ -134,14 +129,9 @@ def mahony_filter(
             r00, r01, r02 = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
             r10, r11, r12 = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
             r20, r21, r22 = v[:, 0], v[:, 1], v[:, 2]
-            h = np.stack(
-                [
-                    r00 * mm[:, 0] + r01 * mm[:, 1] + r02 * mm[:, 2],
-                    r10 * mm[:, 0] + r11 * mm[:, 1] + r12 * mm[:, 2],
-                    r20 * mm[:, 0] + r21 * mm[:, 1] + r22 * mm[:, 2],
-                ],
-                -1,
-            )
+            h = np.stack([r00 * mm[:, 0] + r01 * mm[:, 1] + r02 * mm[:, 2],
+                          r10 * mm[:, 0] + r11 * mm[:, 1] + r12 * mm[:, 2],
+                          r20 * mm[:, 0] + r21 * mm[:, 1] + r22 * mm[:, 2]], -1)
             bx, bz = np.hypot(h[:, 0], h[:, 1]), h[:, 2]
             north = np.stack([r00 * bx + r20 * bz, r01 * bx + r21 * bz, r02 * bx + r22 * bz], -1)
             e_mag = _cross(mm, north)
@@ -151,12 +141,8 @@ def mahony_filter(
         om = w_all[n - 1] * 0.5 + w_all[n] * 0.5 + kp * e + integral
         hx, hy, hz = om[:, 0] * (0.5 * dt), om[:, 1] * (0.5 * dt), om[:, 2] * (0.5 * dt)
         # q <- q (x) (h, 1), Hamilton product, xyzw
-        x, y, z, w = (
-            w * hx + x + y * hz - z * hy,
-            w * hy - x * hz + y + z * hx,
-            w * hz + x * hy - y * hx + z,
-            w - x * hx - y * hy - z * hz,
-        )
+        x, y, z, w = (w * hx + x + y * hz - z * hy, w * hy - x * hz + y + z * hx,
+                      w * hz + x * hy - y * hx + z, w - x * hx - y * hy - z * hz)
         s = 1.0 / np.sqrt(x * x + y * y + z * z + w * w)
         x, y, z, w = x * s, y * s, z * s, w * s
         out[n] = np.stack([x, y, z, w], -1)
@@ -166,16 +152,9 @@ def mahony_filter(
 
 # ------------------------------------------------------------------ x-io sensor_data.csv
 XIO_COLUMNS = (
-    "Time (s)",
-    "Gyroscope X (deg/s)",
-    "Gyroscope Y (deg/s)",
-    "Gyroscope Z (deg/s)",
-    "Accelerometer X (g)",
-    "Accelerometer Y (g)",
-    "Accelerometer Z (g)",
-    "Magnetometer X (uT)",
-    "Magnetometer Y (uT)",
-    "Magnetometer Z (uT)",
+    "Time (s)", "Gyroscope X (deg/s)", "Gyroscope Y (deg/s)", "Gyroscope Z (deg/s)",
+    "Accelerometer X (g)", "Accelerometer Y (g)", "Accelerometer Z (g)",
+    "Magnetometer X (uT)", "Magnetometer Y (uT)", "Magnetometer Z (uT)",
 )
 
 
@@ -210,10 +189,8 @@ def read_xio_csv(path: str | PathLike[str], dtype: torch.dtype = torch.float64) 
             continue
         cells = line.split(",")
         if len(cells) != width:
-            raise FormatError(
-                f"{path}:{n}:{min(len(cells), width) + 1}: expected {width} columns, "
-                f"got {len(cells)}"
-            )
+            raise FormatError(f"{path}:{n}:{min(len(cells), width) + 1}: expected {width} columns, "
+                              f"got {len(cells)}")
         try:
             rows.append([float(c) for c in cells])
         except ValueError:

@@ -17,15 +17,11 @@ import typer
 
 
 def fuse(
-    rig: Annotated[
-        Path, typer.Argument(help="camera calibration (.toml Pose2Sim/aniposelib, .cal)")
-    ],
+    rig: Annotated[Path, typer.Argument(help="camera calibration (.toml Pose2Sim/aniposelib, .cal)")],
     keypoints: Annotated[
         list[Path],
-        typer.Argument(
-            help="OpenPose JSON folders, one per camera in the rig's order (or one "
-            "folder holding one sub-folder per camera)"
-        ),
+        typer.Argument(help="OpenPose JSON folders, one per camera in the rig's order (or one "
+                            "folder holding one sub-folder per camera)"),
     ],
     out: Annotated[Path, typer.Option("--out", "-o", help="output folder")] = Path("fusepose_out"),
     imu: Annotated[Path | None, typer.Option("--imu", help="IMU orientation CSV")] = None,
@@ -35,11 +31,8 @@ def fuse(
     skeleton: Annotated[str, typer.Option(help="totalcapture16 or human36m17")] = "totalcapture16",
     method: Annotated[str, typer.Option(help="kinefuse, naivefuse or none")] = "kinefuse",
     threshold: Annotated[float, typer.Option(help="screening angle, radians")] = 0.25,
-    layout: Annotated[
-        str,
-        typer.Option(
-            help="keypoint layout: body25b, body25, coco17, or the names in order, comma-separated"
-        ),
+    layout: Annotated[str, typer.Option(
+        help="keypoint layout: body25b, body25, coco17, or the names in order, comma-separated")
     ] = "body25b",
     fps: Annotated[float, typer.Option(help="camera frame rate (frame n at n / fps s)")] = 30.0,
     imu_time_offset: Annotated[float, typer.Option(help="IMU clock minus camera clock, s")] = 0.0,
@@ -49,23 +42,12 @@ def fuse(
     from fusepose.capture.pipeline import fuse_capture
 
     if method != "none" and (imu is None or calibration is None):
-        raise typer.BadParameter(
-            f"--method {method} needs --imu and --calibration (or use --method none)"
-        )
+        raise typer.BadParameter(f"--method {method} needs --imu and --calibration "
+                                 "(or use --method none)")
     try:
-        result = fuse_capture(
-            rig,
-            keypoints,
-            imu,
-            calibration,
-            skeleton=skeleton,
-            method=method,
-            threshold=threshold,
-            robust=robust,
-            layout=layout,
-            fps=fps,
-            imu_time_offset=imu_time_offset,
-        )
+        result = fuse_capture(rig, keypoints, imu, calibration, skeleton=skeleton, method=method,
+                              threshold=threshold, robust=robust, layout=layout, fps=fps,
+                              imu_time_offset=imu_time_offset)
     except ValueError as e:
         typer.echo(f"error: {e}", err=True)
         raise typer.Exit(code=1) from None

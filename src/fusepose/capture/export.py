@@ -31,27 +31,22 @@ from fusepose.io_formats import FormatError
 def _check(poses: torch.Tensor, names: Sequence[str], frames: torch.Tensor) -> None:
     check_last_dims(poses, "poses", (len(names), 3))
     if poses.ndim != 3 or frames.shape != poses.shape[:1]:
-        raise ValueError(
-            f"poses must be (T, J, 3) and frames (T,), got {tuple(poses.shape)} and "
-            f"{tuple(frames.shape)}"
-        )
+        raise ValueError(f"poses must be (T, J, 3) and frames (T,), got {tuple(poses.shape)} and "
+                         f"{tuple(frames.shape)}")
 
 
 def _num(x: float) -> str:
     return repr(float(x)) if math.isfinite(x) else ""
 
 
-def write_pose_csv(
-    path: str | PathLike[str], poses: torch.Tensor, names: Sequence[str], frames: torch.Tensor
-) -> Path:
+def write_pose_csv(path: str | PathLike[str], poses: torch.Tensor, names: Sequence[str],
+                   frames: torch.Tensor) -> Path:
     """``poses (T, J, 3)`` mm of joints ``names`` at frame numbers ``frames (T,)`` -> CSV."""
     _check(poses, names, frames)
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(["frame", "joint", "x", "y", "z"])
-    for f, pose in zip(
-        frames.tolist(), poses.detach().to(torch.float64).cpu().tolist(), strict=True
-    ):
+    for f, pose in zip(frames.tolist(), poses.detach().to(torch.float64).cpu().tolist(), strict=True):
         for name, p in zip(names, pose, strict=True):
             w.writerow([int(f), name, *(_num(v) for v in p)])
     return atomic_write_text(path, buf.getvalue())
@@ -68,9 +63,7 @@ def read_pose_csv(path: str | PathLike[str]) -> tuple[torch.Tensor, tuple[str, .
     values: list[list[float]] = []
     for n, row in enumerate(rows[1:], start=2):
         if len(row) != 5:
-            raise FormatError(
-                f"{path}:{n}:{min(len(row), 5) + 1}: expected 5 columns, got {len(row)}"
-            )
+            raise FormatError(f"{path}:{n}:{min(len(row), 5) + 1}: expected 5 columns, got {len(row)}")
         try:
             f = int(row[0])
             xyz = [float(c) if c else math.nan for c in row[2:]]
@@ -84,19 +77,14 @@ def read_pose_csv(path: str | PathLike[str]) -> tuple[torch.Tensor, tuple[str, .
     J = len(names)
     if J == 0 or len(values) != J * len(frames):
         raise FormatError(f"{path}:{len(rows)}:1: every frame must list the same {J} joints")
-    return (
-        torch.tensor(values, dtype=torch.float64).reshape(len(frames), J, 3),
-        tuple(names),
-        torch.tensor(frames),
-    )
+    return (torch.tensor(values, dtype=torch.float64).reshape(len(frames), J, 3), tuple(names),
+            torch.tensor(frames))
 
 
 def write_npz(path: str | PathLike[str], arrays: Mapping[str, Any]) -> Path:
     """Named arrays (tensors, numpy arrays, lists of strings) -> ``.npz``."""
-    data = {
-        k: (v.detach().cpu().numpy() if isinstance(v, torch.Tensor) else np.asarray(v))
-        for k, v in arrays.items()
-    }
+    data = {k: (v.detach().cpu().numpy() if isinstance(v, torch.Tensor) else np.asarray(v))
+            for k, v in arrays.items()}
     return atomic_write(path, lambda f: np.savez(f, **data), binary=True)
 
 
@@ -120,14 +108,8 @@ def write_json(path: str | PathLike[str], data: Mapping[str, Any]) -> Path:
     return atomic_write_text(path, json.dumps(_jsonable(data), indent=1) + "\n")
 
 
-def write_trc(
-    path: str | PathLike[str],
-    poses: torch.Tensor,
-    names: Sequence[str],
-    frames: torch.Tensor,
-    rate: float,
-    y_up: bool = True,
-) -> Path:
+def write_trc(path: str | PathLike[str], poses: torch.Tensor, names: Sequence[str],
+              frames: torch.Tensor, rate: float, y_up: bool = True) -> Path:
     """``poses (T, J, 3)`` world mm -> a TRC marker file in metres (empty cells where missing).
 
     Args:

@@ -63,20 +63,16 @@ def _bones_from_header(header: list[str], path: Path) -> tuple[str, ...]:
         raise FormatError(f"{path}:{{line}}:1: the first column must be 'time'")
     cols = [h.strip() for h in header[1:]]
     if len(cols) % 4:
-        raise FormatError(
-            f"{path}:{{line}}:{len(header)}: after 'time' come 4 columns per sensor, "
-            f"got {len(cols)}"
-        )
+        raise FormatError(f"{path}:{{line}}:{len(header)}: after 'time' come 4 columns per sensor, "
+                          f"got {len(cols)}")
     bones = []
     for k in range(len(cols) // 4):
-        group = cols[4 * k : 4 * k + 4]
+        group = cols[4 * k: 4 * k + 4]
         bone = group[0].removesuffix("_qx")
         for a, (name, axis) in enumerate(zip(group, _AXES, strict=True)):
             if name != f"{bone}_{axis}":
-                raise FormatError(
-                    f"{path}:{{line}}:{2 + 4 * k + a}: expected column "
-                    f"'{bone}_{axis}', got {name!r}"
-                )
+                raise FormatError(f"{path}:{{line}}:{2 + 4 * k + a}: expected column "
+                                  f"'{bone}_{axis}', got {name!r}")
         bones.append(bone)
     if len(set(bones)) != len(bones):
         raise FormatError(f"{path}:{{line}}:2: sensors repeat in the header: {bones}")
@@ -92,11 +88,8 @@ def read_imu_csv(path: str | PathLike[str], dtype: torch.dtype = torch.float64) 
     """
     path = Path(path)
     text = path.read_text(encoding="utf-8")
-    rows = [
-        (n, r)
-        for n, r in enumerate(csv.reader(io.StringIO(text)), start=1)
-        if r and not r[0].lstrip().startswith("#") and any(c.strip() for c in r)
-    ]
+    rows = [(n, r) for n, r in enumerate(csv.reader(io.StringIO(text)), start=1)
+            if r and not r[0].lstrip().startswith("#") and any(c.strip() for c in r)]
     if not rows:
         raise FormatError(f"{path}:1:1: empty file, expected a 'time,...' header")
     head_line, header = rows[0]
@@ -108,9 +101,8 @@ def read_imu_csv(path: str | PathLike[str], dtype: torch.dtype = torch.float64) 
     times, quats = [], []
     for n, row in rows[1:]:
         if len(row) != width:
-            raise FormatError(
-                f"{path}:{n}:{min(len(row), width) + 1}: expected {width} columns, got {len(row)}"
-            )
+            raise FormatError(f"{path}:{n}:{min(len(row), width) + 1}: expected {width} columns, "
+                              f"got {len(row)}")
         values = []
         for c, cell in enumerate(row, start=1):
             cell = cell.strip()
@@ -124,28 +116,22 @@ def read_imu_csv(path: str | PathLike[str], dtype: torch.dtype = torch.float64) 
             if not math.isfinite(values[-1]):
                 raise FormatError(f"{path}:{n}:{c}: not finite: {cell!r} (leave the cell empty)")
         if times and values[0] <= times[-1][0]:
-            raise FormatError(
-                f"{path}:{n}:1: time {values[0]} does not increase "
-                f"(previous {times[-1][0]} on line {times[-1][1]})"
-            )
+            raise FormatError(f"{path}:{n}:1: time {values[0]} does not increase "
+                              f"(previous {times[-1][0]} on line {times[-1][1]})")
         times.append((values[0], n))
         q = values[1:]
         for k in range(len(bones)):
-            group = q[4 * k : 4 * k + 4]
+            group = q[4 * k: 4 * k + 4]
             empty = [math.isnan(x) for x in group]
             col = 2 + 4 * k
             if any(empty) and not all(empty):
-                raise FormatError(
-                    f"{path}:{n}:{col + empty.index(True)}: sensor {bones[k]!r} "
-                    "has some empty cells: leave all four empty for a missing reading"
-                )
+                raise FormatError(f"{path}:{n}:{col + empty.index(True)}: sensor {bones[k]!r} "
+                                  "has some empty cells: leave all four empty for a missing reading")
             if not any(empty):
                 norm = math.sqrt(sum(x * x for x in group))
                 if abs(norm - 1.0) > 0.1:
-                    raise FormatError(
-                        f"{path}:{n}:{col}: sensor {bones[k]!r} quaternion has norm "
-                        f"{norm:.3g}, not a unit quaternion (x, y, z, w)"
-                    )
+                    raise FormatError(f"{path}:{n}:{col}: sensor {bones[k]!r} quaternion has norm "
+                                      f"{norm:.3g}, not a unit quaternion (x, y, z, w)")
         quats.append(q)
     t = torch.tensor([x for x, _ in times], dtype=torch.float64).to(dtype)
     q = torch.tensor(quats, dtype=torch.float64).reshape(len(quats), len(bones), 4)
@@ -157,16 +143,13 @@ def _cell(x: float) -> str:
     return "" if not math.isfinite(x) else repr(float(x))
 
 
-def write_imu_csv(
-    path: str | PathLike[str], times: torch.Tensor, bones: Sequence[str], quaternions: torch.Tensor
-) -> Path:
+def write_imu_csv(path: str | PathLike[str], times: torch.Tensor, bones: Sequence[str],
+                  quaternions: torch.Tensor) -> Path:
     """Write ``times (N,)`` s and ``quaternions (N, K, 4)`` (xyzw; NaN rows: missing) atomically."""
     check_last_dims(quaternions, "quaternions", (len(bones), 4))
     if quaternions.ndim != 3 or times.shape != quaternions.shape[:1]:
-        raise ValueError(
-            f"times must have shape (N,) and quaternions (N, K, 4), got "
-            f"{tuple(times.shape)} and {tuple(quaternions.shape)}"
-        )
+        raise ValueError(f"times must have shape (N,) and quaternions (N, K, 4), got "
+                         f"{tuple(times.shape)} and {tuple(quaternions.shape)}")
     header = ["time"] + [f"{b}_{a}" for b in bones for a in _AXES]
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
@@ -174,9 +157,8 @@ def write_imu_csv(
     q = quaternions.detach().to(torch.float64).cpu()
     missing = ~torch.isfinite(q).all(-1)
     q = torch.where(missing[..., None], torch.nan, q)
-    for t, row in zip(
-        times.detach().to(torch.float64).cpu().tolist(), q.reshape(len(q), -1).tolist(), strict=True
-    ):
+    for t, row in zip(times.detach().to(torch.float64).cpu().tolist(), q.reshape(len(q), -1).tolist(),
+                      strict=True):
         w.writerow([repr(float(t))] + [_cell(x) for x in row])
     return atomic_write_text(path, buf.getvalue())
 
@@ -196,17 +178,15 @@ class ImuCalibration:
         where = {b: i for i, b in enumerate(self.bones)}
         missing = [b for b in bones if b not in where]
         if missing:
-            raise ValueError(
-                f"calibration has no offsets for sensors {missing}; it has {list(self.bones)}"
-            )
+            raise ValueError(f"calibration has no offsets for sensors {missing}; it has "
+                             f"{list(self.bones)}")
         idx = torch.tensor([where[b] for b in bones], dtype=torch.long)
         rest = None if self.q_rest is None else self.q_rest[idx]
         return ImuCalibration(tuple(bones), self.q_ref[idx], self.q_bone[idx], rest)
 
 
-def read_imu_calibration(
-    path: str | PathLike[str], dtype: torch.dtype = torch.float64
-) -> ImuCalibration:
+def read_imu_calibration(path: str | PathLike[str],
+                         dtype: torch.dtype = torch.float64) -> ImuCalibration:
     """Read a TOML or JSON calibration file (module docstring) -> :class:`ImuCalibration`."""
     path = Path(path)
     text = path.read_text(encoding="utf-8")
@@ -232,32 +212,23 @@ def read_imu_calibration(
                     continue
                 raise FormatError(f"{path}:{lines.get(bone, 1)}:1: sensor {bone!r} has no {key!r}")
             value = table[key]
-            if (
-                not isinstance(value, list)
-                or len(value) != 4
-                or not all(isinstance(v, int | float) and math.isfinite(v) for v in value)
-            ):
+            if (not isinstance(value, list) or len(value) != 4
+                    or not all(isinstance(v, int | float) and math.isfinite(v) for v in value)):
                 raise FormatError(f"{path}:{line}:1: {bone}.{key} must be 4 numbers [x, y, z, w]")
             norm = math.sqrt(sum(v * v for v in value))
             if abs(norm - 1.0) > 0.1:
-                raise FormatError(
-                    f"{path}:{line}:1: {bone}.{key} has norm {norm:.3g}, not a unit quaternion"
-                )
+                raise FormatError(f"{path}:{line}:1: {bone}.{key} has norm {norm:.3g}, not a unit "
+                                  "quaternion")
             rows[key].append([v / norm for v in value])
     if not bones:
         raise FormatError(f"{path}:1:1: no sensor tables")
     if rows["q_rest"] and len(rows["q_rest"]) != len(bones):
         raise FormatError(f"{path}:1:1: give q_rest for every sensor or for none")
-
     def as_t(x: list) -> torch.Tensor:
         return torch.tensor(x, dtype=torch.float64).to(dtype)
 
-    return ImuCalibration(
-        tuple(bones),
-        as_t(rows["q_ref"]),
-        as_t(rows["q_bone"]),
-        as_t(rows["q_rest"]) if rows["q_rest"] else None,
-    )
+    return ImuCalibration(tuple(bones), as_t(rows["q_ref"]), as_t(rows["q_bone"]),
+                          as_t(rows["q_rest"]) if rows["q_rest"] else None)
 
 
 def write_imu_calibration(path: str | PathLike[str], calibration: ImuCalibration) -> Path:
@@ -278,9 +249,8 @@ def write_imu_calibration(path: str | PathLike[str], calibration: ImuCalibration
     return atomic_write_text(path, "\n".join(out))
 
 
-def default_rest_frames(
-    skeleton: Skeleton, rest_pose: torch.Tensor, joints: Sequence[int]
-) -> torch.Tensor:
+def default_rest_frames(skeleton: Skeleton, rest_pose: torch.Tensor,
+                        joints: Sequence[int]) -> torch.Tensor:
     """``(K, 4)`` bone frames at rest: the minimal rotation taking ``+x`` onto each rest bone.
 
     ``rest_pose`` ``(J, 3)`` mm; the convention of the simulated suit
@@ -295,12 +265,8 @@ def default_rest_frames(
 
 
 # ------------------------------------------------------------------ resampling
-def resample_orientations(
-    times: torch.Tensor,
-    quaternions: torch.Tensor,
-    new_times: torch.Tensor,
-    max_gap: float | None = None,
-) -> torch.Tensor:
+def resample_orientations(times: torch.Tensor, quaternions: torch.Tensor, new_times: torch.Tensor,
+                          max_gap: float | None = None) -> torch.Tensor:
     """Slerp orientation streams onto other sample times (e.g. the camera frames).
 
     Args:
@@ -316,10 +282,8 @@ def resample_orientations(
     """
     check_last_dims(quaternions, "quaternions", (None, 4))
     if times.ndim != 1 or quaternions.ndim != 3 or quaternions.shape[0] != times.shape[0]:
-        raise ValueError(
-            f"times must be (N,) and quaternions (N, K, 4), got {tuple(times.shape)} "
-            f"and {tuple(quaternions.shape)}"
-        )
+        raise ValueError(f"times must be (N,) and quaternions (N, K, 4), got {tuple(times.shape)} "
+                         f"and {tuple(quaternions.shape)}")
     if times.numel() < 1:
         raise ValueError("times must not be empty")
     t = times.to(torch.float64)

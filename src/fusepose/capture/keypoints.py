@@ -33,62 +33,20 @@ from fusepose.io_formats import BODY_25B, FormatError, read_openpose_json
 from fusepose.skeleton import Skeleton
 
 BODY_25 = (
-    "Nose",
-    "Neck",
-    "RShoulder",
-    "RElbow",
-    "RWrist",
-    "LShoulder",
-    "LElbow",
-    "LWrist",
-    "MidHip",
-    "RHip",
-    "RKnee",
-    "RAnkle",
-    "LHip",
-    "LKnee",
-    "LAnkle",
-    "REye",
-    "LEye",
-    "REar",
-    "LEar",
-    "LBigToe",
-    "LSmallToe",
-    "LHeel",
-    "RBigToe",
-    "RSmallToe",
-    "RHeel",
+    "Nose", "Neck", "RShoulder", "RElbow", "RWrist", "LShoulder", "LElbow", "LWrist", "MidHip",
+    "RHip", "RKnee", "RAnkle", "LHip", "LKnee", "LAnkle", "REye", "LEye", "REar", "LEar",
+    "LBigToe", "LSmallToe", "LHeel", "RBigToe", "RSmallToe", "RHeel",
 )
 COCO_17 = (
-    "Nose",
-    "LEye",
-    "REye",
-    "LEar",
-    "REar",
-    "LShoulder",
-    "RShoulder",
-    "LElbow",
-    "RElbow",
-    "LWrist",
-    "RWrist",
-    "LHip",
-    "RHip",
-    "LKnee",
-    "RKnee",
-    "LAnkle",
-    "RAnkle",
+    "Nose", "LEye", "REye", "LEar", "REar", "LShoulder", "RShoulder", "LElbow", "RElbow", "LWrist",
+    "RWrist", "LHip", "RHip", "LKnee", "RKnee", "LAnkle", "RAnkle",
 )
 #: Detector keypoint orders by name.
 LAYOUTS: dict[str, tuple[str, ...]] = {"body25": BODY_25, "body25b": BODY_25B, "coco17": COCO_17}
 
 _HIPS, _SHOULDERS = ("LHip", "RHip"), ("LShoulder", "RShoulder")
 _LIMBS = {
-    "hip": "Hip",
-    "kne": "Knee",
-    "ank": "Ankle",
-    "sho": "Shoulder",
-    "elb": "Elbow",
-    "wri": "Wrist",
+    "hip": "Hip", "kne": "Knee", "ank": "Ankle", "sho": "Shoulder", "elb": "Elbow", "wri": "Wrist",
 }
 
 
@@ -103,21 +61,10 @@ def _default_map(skeleton: str, layout: Sequence[str]) -> dict[str, tuple[str, .
         return out
     if skeleton == "human36m17":
         head = ("Head",) if "Head" in has else ("LEar", "REar")
-        out = {
-            "Pelvis": root,
-            "Spine": _HIPS + _SHOULDERS,
-            "Thorax": neck,
-            "Neck/Nose": ("Nose",),
-            "Head": head,
-        }
-        names = {
-            "Hip": "Hip",
-            "Knee": "Knee",
-            "Ank": "Ankle",
-            "Sho": "Shoulder",
-            "Elb": "Elbow",
-            "Wri": "Wrist",
-        }
+        out = {"Pelvis": root, "Spine": _HIPS + _SHOULDERS, "Thorax": neck, "Neck/Nose": ("Nose",),
+               "Head": head}
+        names = {"Hip": "Hip", "Knee": "Knee", "Ank": "Ankle", "Sho": "Shoulder", "Elb": "Elbow",
+                 "Wri": "Wrist"}
         for side in ("L", "R"):
             out.update({side + k: (side + v,) for k, v in names.items()})
         return out
@@ -138,9 +85,7 @@ class KeypointMap:
     skeleton: Skeleton
     sources: tuple[tuple[int, ...], ...]
 
-    def index_tensors(
-        self, device: torch.device | None = None
-    ) -> tuple[torch.Tensor, torch.Tensor]:
+    def index_tensors(self, device: torch.device | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """``(J, S)`` source indices (padded with 0) and ``(J, S)`` bool mask of real entries."""
         S = max(len(s) for s in self.sources)
         idx = torch.zeros(len(self.sources), S, dtype=torch.long, device=device)
@@ -158,10 +103,8 @@ def resolve_layout(layout: str | Sequence[str]) -> tuple[str, ...]:
     if isinstance(layout, str):
         key = layout.lower().replace("_", "").replace("-", "")
         if key not in LAYOUTS:
-            raise ValueError(
-                f"unknown keypoint layout {layout!r}; choose one of {sorted(LAYOUTS)} "
-                "or give the keypoint names"
-            )
+            raise ValueError(f"unknown keypoint layout {layout!r}; choose one of {sorted(LAYOUTS)} "
+                             "or give the keypoint names")
         return LAYOUTS[key]
     names = tuple(layout)
     if len(set(names)) != len(names):
@@ -188,19 +131,12 @@ def keypoint_map(
     """
     names = resolve_layout(layout)
     skel = Skeleton.preset(skeleton) if isinstance(skeleton, str) else skeleton
-    preset = (
-        skeleton
-        if isinstance(skeleton, str)
-        else next(
-            (p for p in ("totalcapture16", "human36m17") if Skeleton.preset(p).names == skel.names),
-            None,
-        )
-    )
+    preset = skeleton if isinstance(skeleton, str) else next(
+        (p for p in ("totalcapture16", "human36m17") if Skeleton.preset(p).names == skel.names), None)
     table: dict[str, tuple[str, ...]] = {}
     if preset is not None:
-        table = {
-            j: src for j, src in _default_map(preset, names).items() if all(s in names for s in src)
-        }  # a custom layout keeps what it can
+        table = {j: src for j, src in _default_map(preset, names).items()
+                 if all(s in names for s in src)}  # a custom layout keeps what it can
     for joint, src in (map or {}).items():
         if joint not in skel.names:
             raise ValueError(f"map: {joint!r} is not a joint of the skeleton {list(skel.names)}")
@@ -210,15 +146,11 @@ def keypoint_map(
     for joint in skel.names:
         src = table.get(joint) or ((joint,) if joint in where else None)
         if not src:
-            raise ValueError(
-                f"map: no source keypoints for joint {joint!r}; give map={{{joint!r}: "
-                "[source names]}"
-            )
+            raise ValueError(f"map: no source keypoints for joint {joint!r}; give map={{{joint!r}: "
+                             "[source names]}")
         missing = [s for s in src if s not in where]
         if missing:
-            raise ValueError(
-                f"map: joint {joint!r} uses {missing}, not in the layout {list(names)}"
-            )
+            raise ValueError(f"map: joint {joint!r} uses {missing}, not in the layout {list(names)}")
         sources.append(tuple(where[s] for s in src))
     return KeypointMap(names, skel, tuple(sources))
 
@@ -245,14 +177,10 @@ def map_keypoints(
         raise ValueError(f"combine must be 'min' or 'product', got {combine!r}")
     J_src = len(kmap.layout)
     if points.ndim < 2 or points.shape[-2] != J_src:
-        raise ValueError(
-            f"points must have shape (..., J_src={J_src}, C), got {tuple(points.shape)}"
-        )
+        raise ValueError(f"points must have shape (..., J_src={J_src}, C), got {tuple(points.shape)}")
     if confidences.shape != points.shape[:-1]:
-        raise ValueError(
-            f"confidences must have shape {tuple(points.shape[:-1])}, "
-            f"got {tuple(confidences.shape)}"
-        )
+        raise ValueError(f"confidences must have shape {tuple(points.shape[:-1])}, "
+                         f"got {tuple(confidences.shape)}")
     idx, mask = kmap.index_tensors(points.device)
     pts = points[..., idx, :]  # (..., J, S, C)
     conf = confidences.to(points.dtype)[..., idx]  # (..., J, S)
@@ -387,38 +315,22 @@ def read_openpose_folders(
         for t, n in enumerate(frames):
             k = read_openpose_json(by_frame[n]) if n in by_frame else torch.zeros(0, J, 3)
             if k.numel() and k.shape[1] != J:
-                raise FormatError(
-                    f"{by_frame[n]}:1: {k.shape[1]} keypoints per person, layout has {J}"
-                )
+                raise FormatError(f"{by_frame[n]}:1: {k.shape[1]} keypoints per person, layout "
+                                  f"has {J}")
             people[t, v] = k.shape[0]
             kp.append(k)
         chosen = _choose_people(kp, select)
         if chosen.shape[1] == J:
-            ok = (
-                torch.isfinite(chosen).all(-1)
-                & (chosen[..., 2] > 0)
-                & (chosen[..., :2] != 0).all(-1)
-            )
+            ok = (torch.isfinite(chosen).all(-1) & (chosen[..., 2] > 0)
+                  & (chosen[..., :2] != 0).all(-1))
             points[:, v] = torch.where(ok[..., None], chosen[..., :2], torch.nan)
             conf[:, v] = torch.where(ok, chosen[..., 2], 0.0)
     missing = people == 0
     if warn and bool(missing.any()):
-        lost = {
-            Path(folders[v]).name: [frames[t] for t in missing[:, v].nonzero()[:, 0].tolist()]
-            for v in range(V)
-            if bool(missing[:, v].any())
-        }
-        short = {
-            k: (f"{len(v)} frames: {v[:10]}" + (" ..." if len(v) > 10 else ""))
-            for k, v in lost.items()
-        }
+        lost = {Path(folders[v]).name: [frames[t] for t in missing[:, v].nonzero()[:, 0].tolist()]
+                for v in range(V) if bool(missing[:, v].any())}
+        short = {k: (f"{len(v)} frames: {v[:10]}" + (" ..." if len(v) > 10 else ""))
+                 for k, v in lost.items()}
         warnings.warn(f"no detection (kept as NaN, confidence 0) in {short}", stacklevel=2)
-    return Detections(
-        points,
-        conf,
-        torch.tensor(frames),
-        missing,
-        people,
-        names,
-        tuple(Path(f).name for f in folders),
-    )
+    return Detections(points, conf, torch.tensor(frames), missing, people, names,
+                      tuple(Path(f).name for f in folders))

@@ -92,13 +92,8 @@ class CaptureResult:
     angles: torch.Tensor | None = None
     diagnostics: dict[str, Any] = field(default_factory=dict)
 
-    def save(
-        self,
-        out_dir: str | PathLike[str],
-        formats: Sequence[str] = ("csv", "npz", "json", "trc"),
-        fps: float | None = None,
-        stem: str = "capture",
-    ) -> dict[str, Path]:
+    def save(self, out_dir: str | PathLike[str], formats: Sequence[str] = ("csv", "npz", "json", "trc"),
+             fps: float | None = None, stem: str = "capture") -> dict[str, Path]:
         """Write the exports into ``out_dir`` (each file atomically); returns ``{kind: path}``.
 
         ``csv``: ``<stem>_fused.csv`` and ``<stem>_triangulated.csv``; ``npz``, ``json``: every
@@ -108,17 +103,10 @@ class CaptureResult:
         names = self.skeleton.names
         fps = fps or float(self.diagnostics.get("fps", 30.0))
         arrays = {
-            "joint_names": list(names),
-            "parents": list(self.skeleton.parents),
-            "frames": self.frames,
-            "times": self.times,
-            "triangulated": self.triangulated,
-            "fused": self.fused,
-            "joint_valid": self.joint_valid,
-            "valid": self.valid,
-            "bone_lengths": self.bone_lengths,
-            "rest_pose": self.rest_pose,
-            "imu_bones": list(self.imu_bones),
+            "joint_names": list(names), "parents": list(self.skeleton.parents), "frames": self.frames,
+            "times": self.times, "triangulated": self.triangulated, "fused": self.fused,
+            "joint_valid": self.joint_valid, "valid": self.valid, "bone_lengths": self.bone_lengths,
+            "rest_pose": self.rest_pose, "imu_bones": list(self.imu_bones),
             "imu_joints": list(self.imu_joints),
         }
         for key in ("imu_rotations", "replaced", "angles"):
@@ -127,30 +115,21 @@ class CaptureResult:
         written: dict[str, Path] = {}
         unknown = set(formats) - {"csv", "npz", "json", "trc"}
         if unknown:
-            raise ValueError(
-                f"unknown export formats {sorted(unknown)}; choose csv, npz, json, trc"
-            )
+            raise ValueError(f"unknown export formats {sorted(unknown)}; choose csv, npz, json, trc")
         if "csv" in formats:
-            written["csv"] = export.write_pose_csv(
-                out / f"{stem}_fused.csv", self.fused, names, self.frames
-            )
+            written["csv"] = export.write_pose_csv(out / f"{stem}_fused.csv", self.fused, names,
+                                                   self.frames)
             written["csv_triangulated"] = export.write_pose_csv(
-                out / f"{stem}_triangulated.csv", self.triangulated, names, self.frames
-            )
+                out / f"{stem}_triangulated.csv", self.triangulated, names, self.frames)
         if "npz" in formats:
             written["npz"] = export.write_npz(out / f"{stem}.npz", arrays)
         if "json" in formats:
-            meta = {
-                "skeleton": list(names),
-                "method": self.method,
-                "units": "mm",
-                "diagnostics": self.diagnostics,
-            }
+            meta = {"skeleton": list(names), "method": self.method, "units": "mm",
+                    "diagnostics": self.diagnostics}
             written["json"] = export.write_json(out / f"{stem}.json", {**meta, **arrays})
         if "trc" in formats:
-            written["trc"] = export.write_trc(
-                out / f"{stem}_fused.trc", self.fused, names, self.frames, rate=fps
-            )
+            written["trc"] = export.write_trc(out / f"{stem}_fused.trc", self.fused, names,
+                                              self.frames, rate=fps)
         return written
 
 
@@ -165,11 +144,8 @@ def read_rig(path: str | PathLike[str]) -> list[Camera]:
 
 
 def triangulate_detections(
-    detections: Detections,
-    cameras: Sequence[Camera],
-    min_confidence: float = 0.3,
-    robust: bool = True,
-    max_reprojection_error: float | None = 40.0,
+    detections: Detections, cameras: Sequence[Camera], min_confidence: float = 0.3,
+    robust: bool = True, max_reprojection_error: float | None = 40.0,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Undistort and triangulate every detector keypoint.
 
@@ -188,17 +164,10 @@ def triangulate_detections(
     """
     V = detections.points.shape[1]
     if len(cameras) != V:
-        raise ValueError(
-            f"{V} keypoint folders for {len(cameras)} cameras in the rig; give one "
-            "folder per camera, in the rig's order"
-        )
-    uv = torch.stack(
-        [
-            c.to(torch.float64).undistort_points(detections.points[:, v])
-            for v, c in enumerate(cameras)
-        ],
-        dim=1,
-    )
+        raise ValueError(f"{V} keypoint folders for {len(cameras)} cameras in the rig; give one "
+                         "folder per camera, in the rig's order")
+    uv = torch.stack([c.to(torch.float64).undistort_points(detections.points[:, v])
+                      for v, c in enumerate(cameras)], dim=1)
     conf = torch.where(detections.confidences >= min_confidence, detections.confidences, 0.0)
     conf = torch.where(torch.isfinite(uv).all(-1), conf, 0.0)
     P = stack_projections([c.to(torch.float64) for c in cameras])
@@ -212,12 +181,8 @@ def triangulate_detections(
 
 
 def imu_rotations_on_frames(
-    imu_csv: str | PathLike[str],
-    calibration: str | PathLike[str],
-    skeleton: Skeleton,
-    rest_pose: torch.Tensor,
-    times: torch.Tensor,
-    imus: Sequence[str] | None = None,
+    imu_csv: str | PathLike[str], calibration: str | PathLike[str], skeleton: Skeleton,
+    rest_pose: torch.Tensor, times: torch.Tensor, imus: Sequence[str] | None = None,
     max_gap: float | None = None,
 ) -> tuple[torch.Tensor, tuple[str, ...], tuple[int, ...]]:
     """``G^imu`` ``(T, K, 4)`` on the frame times ``(T,)`` s from an IMU CSV and its calibration.
@@ -229,16 +194,12 @@ def imu_rotations_on_frames(
     bones = tuple(imus) if imus is not None else stream.bones
     missing = [b for b in bones if b not in stream.bones]
     if missing:
-        raise ValueError(
-            f"{imu_csv}: no columns for sensors {missing}; it has {list(stream.bones)}"
-        )
+        raise ValueError(f"{imu_csv}: no columns for sensors {missing}; it has {list(stream.bones)}")
     cal = read_imu_calibration(calibration).select(bones)
     joints = resolve_imu_joints(skeleton, bones)
     cols = torch.tensor([stream.bones.index(b) for b in bones], dtype=torch.long)
     q = resample_orientations(stream.times, stream.quaternions[:, cols], times, max_gap=max_gap)
-    q_rest = (
-        cal.q_rest if cal.q_rest is not None else default_rest_frames(skeleton, rest_pose, joints)
-    )
+    q_rest = cal.q_rest if cal.q_rest is not None else default_rest_frames(skeleton, rest_pose, joints)
     G = relative_to_rest(calibrate(q, cal.q_ref.to(q), cal.q_bone.to(q)), q_rest.to(q))
     return G, bones, joints
 
@@ -307,9 +268,8 @@ def fuse_capture(
         dirs = sorted(p for p in Path(dirs[0]).iterdir() if p.is_dir())
     kmap = keypoint_map(layout, skel, keypoints_map)
     det = read_openpose_folders(dirs, kmap.layout, select=select)
-    points, ok, reproj = triangulate_detections(
-        det, cameras, min_confidence, robust, max_reprojection_error
-    )
+    points, ok, reproj = triangulate_detections(det, cameras, min_confidence, robust,
+                                                  max_reprojection_error)
     tri, conf = map_keypoints(points, ok.to(points.dtype), kmap)
     joint_valid = conf > 0
     if bone_lengths is None:
@@ -326,22 +286,11 @@ def fuse_capture(
         tri = torch.where(joint_valid[..., None], tri, torch.nan)
     rest = skel.rest_pose(bone_lengths)
     times = det.frames.to(torch.float64) / fps
-    result = CaptureResult(
-        skel,
-        method,
-        det.frames,
-        times,
-        tri,
-        tri.clone(),
-        joint_valid,
-        joint_valid.all(-1),
-        bone_lengths,
-        rest,
-    )
+    result = CaptureResult(skel, method, det.frames, times, tri, tri.clone(), joint_valid,
+                           joint_valid.all(-1), bone_lengths, rest)
     if method != "none":
-        G, bones, joints = imu_rotations_on_frames(
-            imu_csv, calibration, skel, rest, times + imu_time_offset, imus
-        )
+        G, bones, joints = imu_rotations_on_frames(imu_csv, calibration, skel, rest,
+                                                   times + imu_time_offset, imus)
         fuse = kine_fuse if method == "kinefuse" else naive_fuse
         fr = fuse(tri, G, joints, rest, skel, threshold=threshold)
         result.fused, result.imu_rotations = fr.pose, G
@@ -351,25 +300,18 @@ def fuse_capture(
     result.diagnostics = {
         "fps": fps,
         "frames": int(len(det.frames)),
-        "frames_without_detection": {
-            c: det.frames[det.missing[:, v]].tolist() for v, c in enumerate(det.cameras)
-        },
+        "frames_without_detection": {c: det.frames[det.missing[:, v]].tolist()
+                                     for v, c in enumerate(det.cameras)},
         "valid_fraction": float(result.valid.float().mean()),
         "joint_valid_fraction": float(joint_valid.float().mean()),
-        "reprojection_median_px": float(reproj[kept].median())
-        if bool(kept.any())
-        else float("nan"),
+        "reprojection_median_px": float(reproj[kept].median()) if bool(kept.any()) else float("nan"),
         "bone_length_std_triangulated_mm": _mean_bone_std(tri, skel),
         "bone_length_std_fused_mm": _mean_bone_std(result.fused, skel),
-        "imu_replaced_fraction": (
-            float(result.replaced.float().mean()) if result.replaced is not None else 0.0
-        ),
+        "imu_replaced_fraction": (float(result.replaced.float().mean())
+                                  if result.replaced is not None else 0.0),
         # readings present on the camera frames: low means clocks or fps are off (imu_time_offset)
-        "imu_coverage": (
-            float(torch.isfinite(result.imu_rotations).all(-1).float().mean())
-            if result.imu_rotations is not None
-            else 0.0
-        ),
+        "imu_coverage": (float(torch.isfinite(result.imu_rotations).all(-1).float().mean())
+                         if result.imu_rotations is not None else 0.0),
     }
     return result
 

@@ -163,3 +163,5 @@ def parse_motion(
     if bad.size:
         raise BvhFormatError(path, body[bad[0]][0] + 1, "non-finite value (nan or inf)")
     return data, header["Frame Time"][0]
+
+

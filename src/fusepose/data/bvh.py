@@ -68,8 +68,7 @@ TYPICAL_HEIGHT_MM = 1700.0
 # Standard capture rates, NTSC variants included; a frame time printed to d decimals that rounds
 # to one of these is read as that rate (``.0083333`` -> 120, ``0.008342`` -> 120000 / 1001).
 _RATES = tuple(
-    r
-    for base in (24, 25, 30, 48, 50, 60, 100, 120, 200, 240, 250, 480, 500, 1000)
+    r for base in (24, 25, 30, 48, 50, 60, 100, 120, 200, 240, 250, 480, 500, 1000)
     for r in (float(base), base * 1000.0 / 1001.0)
 )
 _AXES = {"x": 0, "y": 1, "z": 2}

@@ -60,56 +60,30 @@ _MB_LIMBS = ("UpLeg", "Leg", "Foot", "Arm", "ForeArm", "Hand")
 #: so that every CMU trunk and shoulder bone is one rigid source segment.
 RIG_MAPS: dict[str, dict[str, Source]] = {
     "cmu_motionbuilder": {
-        "pelvis": "Hips",
-        "spine": "Spine",
-        "thorax": "Neck",
-        "nose": ("Head", "Head_end"),
-        "headtop": "Head_end",
-        **{
-            f"{s}{p}": f"{side}{n}"
-            for s, side in (("l", "Left"), ("r", "Right"))
-            for p, n in zip(_LIMBS, _MB_LIMBS, strict=True)
-        },
+        "pelvis": "Hips", "spine": "Spine", "thorax": "Neck",
+        "nose": ("Head", "Head_end"), "headtop": "Head_end",
+        **{f"{s}{p}": f"{side}{n}" for s, side in (("l", "Left"), ("r", "Right"))
+           for p, n in zip(_LIMBS, _MB_LIMBS, strict=True)},
     },
     "cmu_3dsmax": {
-        "pelvis": "Hips",
-        "spine": "Chest",
-        "thorax": "lowerneck",
-        "nose": ("Head", "Head_end"),
-        "headtop": "Head_end",
-        **{
-            f"{s}{p}": f"{side}{n}"
-            for s, side in (("l", "Left"), ("r", "Right"))
-            for p, n in zip(
-                _LIMBS, ("Hip", "Knee", "Ankle", "Shoulder", "Elbow", "Wrist"), strict=True
-            )
-        },
+        "pelvis": "Hips", "spine": "Chest", "thorax": "lowerneck",
+        "nose": ("Head", "Head_end"), "headtop": "Head_end",
+        **{f"{s}{p}": f"{side}{n}" for s, side in (("l", "Left"), ("r", "Right"))
+           for p, n in zip(_LIMBS, ("Hip", "Knee", "Ankle", "Shoulder", "Elbow", "Wrist"),
+                           strict=True)},
     },
     "fair": {
-        "pelvis": "Hips",
-        "spine": "Spine2",
-        "thorax": "Neck",
-        "nose": ("Head", "Head_end"),
-        "headtop": "Head_end",
-        **{
-            f"{s}{p}": f"{side}{n}"
-            for s, side in (("l", "Left"), ("r", "Right"))
-            for p, n in zip(_LIMBS, _MB_LIMBS, strict=True)
-        },
+        "pelvis": "Hips", "spine": "Spine2", "thorax": "Neck",
+        "nose": ("Head", "Head_end"), "headtop": "Head_end",
+        **{f"{s}{p}": f"{side}{n}" for s, side in (("l", "Left"), ("r", "Right"))
+           for p, n in zip(_LIMBS, _MB_LIMBS, strict=True)},
     },
     "xsens_mvn": {
-        "pelvis": "Pelvis",
-        "spine": "T12",
-        "thorax": "Neck",
-        "nose": ("Head", "Head_end"),
-        "headtop": "Head_end",
-        **{
-            f"{s}{p}": f"{side}{n}"
-            for s, side in (("l", "Left"), ("r", "Right"))
-            for p, n in zip(
-                _LIMBS, ("UpperLeg", "LowerLeg", "Foot", "UpperArm", "ForeArm", "Hand"), strict=True
-            )
-        },
+        "pelvis": "Pelvis", "spine": "T12", "thorax": "Neck",
+        "nose": ("Head", "Head_end"), "headtop": "Head_end",
+        **{f"{s}{p}": f"{side}{n}" for s, side in (("l", "Left"), ("r", "Right"))
+           for p, n in zip(_LIMBS, ("UpperLeg", "LowerLeg", "Foot", "UpperArm", "ForeArm", "Hand"),
+                           strict=True)},
     },
 }
 
@@ -124,23 +98,14 @@ RIG_SIGNATURES: dict[str, tuple[str, ...]] = {
 #: Preset joint -> semantic point of :data:`RIG_MAPS`.
 PRESET_POINTS: dict[str, dict[str, str]] = {
     "totalcapture16": {
-        "root": "pelvis",
-        "belly": "spine",
-        "neck": "thorax",
-        "nose": "nose",
+        "root": "pelvis", "belly": "spine", "neck": "thorax", "nose": "nose",
         **{f"{s}{p}": f"{s}{p}" for s in "lr" for p in _LIMBS},
     },
     "human36m17": {
-        "Pelvis": "pelvis",
-        "Spine": "spine",
-        "Thorax": "thorax",
-        "Neck/Nose": "nose",
+        "Pelvis": "pelvis", "Spine": "spine", "Thorax": "thorax", "Neck/Nose": "nose",
         "Head": "headtop",
-        **{
-            f"{s.upper()}{n}": f"{s}{p}"
-            for s in "lr"
-            for p, n in zip(_LIMBS, ("Hip", "Knee", "Ank", "Sho", "Elb", "Wri"), strict=True)
-        },
+        **{f"{s.upper()}{n}": f"{s}{p}" for s in "lr"
+           for p, n in zip(_LIMBS, ("Hip", "Knee", "Ank", "Sho", "Elb", "Wri"), strict=True)},
     },
 }
 
@@ -163,8 +128,7 @@ def detect_rig(names: tuple[str, ...] | list[str]) -> str:
     ``names`` (case-insensitive)."""
     low = {n.lower() for n in names}
     found = [
-        rig
-        for rig, points in RIG_MAPS.items()
+        rig for rig, points in RIG_MAPS.items()
         if all(n.lower() in low for s in points.values() for n in _names_of(s))
         and all(n.lower() in low for n in RIG_SIGNATURES.get(rig, ()))
     ]

@@ -85,19 +85,17 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
     if not data.startswith(MAGIC) or end < 0:
         raise CheckpointError(f"checkpoint {path} is not a fusepose checkpoint (bad header)")
     try:
-        size_text, digest = data[len(MAGIC) : end].decode().split()
+        size_text, digest = data[len(MAGIC):end].decode().split()
         size = int(size_text)
     except ValueError:
         raise CheckpointError(f"checkpoint {path} has a corrupted header") from None
-    payload = data[end + 1 :]
+    payload = data[end + 1:]
     if len(payload) != size:
         raise CheckpointError(
             f"checkpoint {path} is truncated or padded: {len(payload)} payload bytes, header says {size}"
         )
     if hashlib.sha256(payload).hexdigest() != digest:
-        raise CheckpointError(
-            f"checkpoint {path} is corrupted: its SHA-256 does not match the header"
-        )
+        raise CheckpointError(f"checkpoint {path} is corrupted: its SHA-256 does not match the header")
     return torch.load(io.BytesIO(payload), map_location=map_location, weights_only=False)
 
 

@@ -15,9 +15,7 @@ import typer
 from fusepose.engine.config import PRESETS, from_dict, load_config, override, preset
 
 
-def _resolve(
-    preset_name: str, config: Path | None, overrides: list[str] | None, output: Path | None
-):
+def _resolve(preset_name: str, config: Path | None, overrides: list[str] | None, output: Path | None):
     cfg = load_config(config) if config is not None else preset(preset_name)
     cfg = override(cfg, list(overrides or []))
     if output is not None:
@@ -86,14 +84,10 @@ def evaluate(
     except (CheckpointError, RuntimeError, ValueError) as err:
         typer.echo(f"error: {err}", err=True)
         raise typer.Exit(code=2) from None
-    typer.echo(
-        json.dumps({"checkpoint": str(checkpoint), "step": state["step"], **metrics}, indent=2)
-    )
+    typer.echo(json.dumps({"checkpoint": str(checkpoint), "step": state["step"], **metrics}, indent=2))
 
 
 def presets() -> None:
     """List the training presets."""
     for name, cfg in PRESETS.items():
-        typer.echo(
-            f"{name:14s} mode={cfg.mode:8s} source={cfg.data.source:13s} steps={cfg.optim.steps}"
-        )
+        typer.echo(f"{name:14s} mode={cfg.mode:8s} source={cfg.data.source:13s} steps={cfg.optim.steps}")

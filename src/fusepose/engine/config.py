@@ -90,35 +90,27 @@ class TrainConfig:
 
 def _presets() -> dict[str, TrainConfig]:
     quick = TrainConfig(
-        name="studio-quick",
-        mode="fusion",
-        output_dir="runs/studio-quick",
+        name="studio-quick", mode="fusion", output_dir="runs/studio-quick",
         data=DataConfig(source="studio", num_train=4000, num_test=1000),
         optim=OptimConfig(steps=400, batch_size=128, lr=2e-3),
         checkpoint_every=100,
     )
     studio = TrainConfig(
-        name="studio",
-        mode="end2end",
-        output_dir="runs/studio",
+        name="studio", mode="end2end", output_dir="runs/studio",
         data=DataConfig(source="studio", num_train=20000, num_test=2000, image_size=128),
         model=ModelConfig(depth=50),
         optim=OptimConfig(steps=20000, batch_size=8, lr=1e-4),
         checkpoint_every=1000,
     )
     tc = TrainConfig(
-        name="totalcapture",
-        mode="end2end",
-        output_dir="runs/totalcapture",
+        name="totalcapture", mode="end2end", output_dir="runs/totalcapture",
         data=DataConfig(source="totalcapture", skeleton="totalcapture16", image_size=320),
         model=ModelConfig(depth=152),
         optim=OptimConfig(steps=100000, batch_size=4, lr=1e-4),
         checkpoint_every=2000,
     )
     h36m = TrainConfig(
-        name="human36m",
-        mode="end2end",
-        output_dir="runs/human36m",
+        name="human36m", mode="end2end", output_dir="runs/human36m",
         data=DataConfig(source="human36m", skeleton="human36m17", image_size=384),
         model=ModelConfig(depth=152),
         optim=OptimConfig(steps=100000, batch_size=4, lr=1e-4),

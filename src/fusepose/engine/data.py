@@ -97,12 +97,8 @@ def build_datasets(cfg: DataConfig, mode: str) -> tuple[Dataset, Dataset, Skelet
     for split, num in ((0, cfg.num_train), (1, cfg.num_test)):
         g = torch.Generator().manual_seed(cfg.seed * 2 + split)
         samples = corrupt(
-            synthetic_poses(num, skeleton, g),
-            skeleton,
-            g,
-            cfg.imu_set,
-            vision_noise_mm=cfg.vision_noise_mm,
-            occlusion=cfg.occlusion,
+            synthetic_poses(num, skeleton, g), skeleton, g, cfg.imu_set,
+            vision_noise_mm=cfg.vision_noise_mm, occlusion=cfg.occlusion,
             imu_noise_deg=cfg.imu_noise_deg,
         )
         samples.pop("global_rotations")
@@ -125,12 +121,7 @@ class ResumableBatches:
     """
 
     def __init__(
-        self,
-        size: int,
-        batch_size: int,
-        seed: int,
-        rank: int = 0,
-        world_size: int = 1,
+        self, size: int, batch_size: int, seed: int, rank: int = 0, world_size: int = 1,
         shuffle: bool = True,
     ) -> None:
         per_rank = size // world_size
@@ -140,12 +131,7 @@ class ResumableBatches:
                 f"the dataset has {size}"
             )
         self.sampler = DistributedSampler(
-            range(size),
-            num_replicas=world_size,
-            rank=rank,
-            shuffle=shuffle,
-            seed=seed,
-            drop_last=True,
+            range(size), num_replicas=world_size, rank=rank, shuffle=shuffle, seed=seed, drop_last=True
         )
         self.batch_size, self.epoch, self.position = batch_size, 0, 0
 
@@ -164,7 +150,7 @@ class ResumableBatches:
         self.sampler.set_epoch(self.epoch)
         order = list(self.sampler)
         b = self.batch_size
-        return [order[i * b : (i + 1) * b] for i in range(self.position, self.batches_per_epoch)]
+        return [order[i * b:(i + 1) * b] for i in range(self.position, self.batches_per_epoch)]
 
     def __iter__(self) -> Iterator[list[int]]:
         while True:

@@ -24,10 +24,7 @@ def forward_batch(
         r = model(batch["pose_vis"], batch["imu_rotations"], batch["imu_valid"], batch["rest_pose"])
         return r.pose, r.local_rotations, batch["pose_vis"]
     o = model(
-        batch["images"],
-        batch["projections"],
-        batch["imu_rotations"],
-        batch["imu_valid"],
+        batch["images"], batch["projections"], batch["imu_rotations"], batch["imu_valid"],
         batch["rest_pose"],
     )
     return o.pose, o.local_rotations, o.pose_vis
@@ -41,11 +38,7 @@ def _error_sums(pred: torch.Tensor, gt: torch.Tensor) -> tuple[float, float]:
 
 @torch.no_grad()
 def evaluate_model(
-    model: nn.Module,
-    dataset: Dataset,
-    cfg,
-    skeleton: Skeleton,
-    info: D.DistInfo | None = None,
+    model: nn.Module, dataset: Dataset, cfg, skeleton: Skeleton, info: D.DistInfo | None = None,
     batch_size: int | None = None,
 ) -> dict[str, float]:
     """MPJPE in mm on ``dataset``: ``mpjpe_adadeepfuse``, ``mpjpe_vision`` and, in fusion mode,
@@ -56,17 +49,9 @@ def evaluate_model(
     model.eval()
     bs = batch_size or max(cfg.optim.batch_size, 64 if cfg.mode == "fusion" else 4)
     indices = list(range(info.rank, len(dataset), info.world_size))
-    sums = {
-        "adf": 0.0,
-        "adf_n": 0.0,
-        "vis": 0.0,
-        "vis_n": 0.0,
-        "kf": 0.0,
-        "kf_n": 0.0,
-        "samples": 0.0,
-    }
+    sums = {"adf": 0.0, "adf_n": 0.0, "vis": 0.0, "vis_n": 0.0, "kf": 0.0, "kf_n": 0.0, "samples": 0.0}
     for i in range(0, len(indices), bs):
-        batch = {k: v.to(device) for k, v in dataset.__getitems__(indices[i : i + bs]).items()}
+        batch = {k: v.to(device) for k, v in dataset.__getitems__(indices[i:i + bs]).items()}
         pose, _, vis = forward_batch(model, batch, cfg.mode)
         for key, pred in (("adf", pose), ("vis", vis)):
             s, n = _error_sums(pred, batch["pose_gt"])
@@ -74,12 +59,8 @@ def evaluate_model(
             sums[key + "_n"] += n
         if cfg.mode == "fusion":
             kf = kine_fuse(
-                batch["pose_vis"],
-                batch["imu_rotations"],
-                cfg.data.imu_set,
-                batch["rest_pose"],
-                skeleton,
-                imu_valid=batch["imu_valid"],
+                batch["pose_vis"], batch["imu_rotations"], cfg.data.imu_set, batch["rest_pose"],
+                skeleton, imu_valid=batch["imu_valid"],
             )
             s, n = _error_sums(kf.pose, batch["pose_gt"])
             sums["kf"] += s

@@ -22,10 +22,7 @@ class MetricLogger:
     """
 
     def __init__(
-        self,
-        folder: Path,
-        resume_step: int | None = None,
-        enabled: bool = True,
+        self, folder: Path, resume_step: int | None = None, enabled: bool = True,
         tensorboard: bool = True,
     ) -> None:
         self.enabled, self.path, self.tb = enabled, folder / "metrics.csv", None
@@ -77,12 +74,8 @@ class Progress:
         from rich.progress import Progress as RichProgress
 
         self.bar = RichProgress(
-            TextColumn("[bold]train"),
-            BarColumn(),
-            MofNCompleteColumn(),
-            TimeRemainingColumn(),
-            TextColumn("{task.fields[info]}"),
-            transient=False,
+            TextColumn("[bold]train"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
+            TextColumn("{task.fields[info]}"), transient=False,
         )
         self.bar.start()
         self.task = self.bar.add_task("train", total=total, completed=start, info="")

@@ -23,17 +23,14 @@ from fusepose.engine.synthetic import IMAGENET_MEAN, IMAGENET_STD
 from fusepose.skeleton import Skeleton
 
 
-def studio_samples(
-    studio, split: str, lengths: str = "estimated", finite_only: bool = False
-) -> dict[str, torch.Tensor]:
+def studio_samples(studio, split: str, lengths: str = "estimated", finite_only: bool = False) -> dict[str, torch.Tensor]:
     """Stack the frames of ``split`` (float32): ``pose_vis``, ``imu_rotations``, ``imu_valid``,
     ``pose_gt``, ``rest_pose`` (each ``(N, ...)``). ``finite_only`` drops frames whose vision
     pose or ground truth has a NaN (training)."""
     from fusepose.experiment import subject_rest_poses
 
-    parts: dict[str, list[torch.Tensor]] = {
-        k: [] for k in ("pose_vis", "imu_rotations", "imu_valid", "pose_gt", "rest_pose")
-    }
+    parts: dict[str, list[torch.Tensor]] = {k: [] for k in
+                                            ("pose_vis", "imu_rotations", "imu_valid", "pose_gt", "rest_pose")}
     rests = subject_rest_poses(studio, lengths)
     for seq in studio.split(split):
         T = seq.vision.shape[0]
@@ -46,9 +43,7 @@ def studio_samples(
         raise ValueError(f"the studio has no {split!r} performances")
     out = {k: torch.cat(v).float() if k != "imu_valid" else torch.cat(v) for k, v in parts.items()}
     if finite_only:
-        keep = torch.isfinite(out["pose_vis"]).all((-1, -2)) & torch.isfinite(out["pose_gt"]).all(
-            (-1, -2)
-        )
+        keep = torch.isfinite(out["pose_vis"]).all((-1, -2)) & torch.isfinite(out["pose_gt"]).all((-1, -2))
         out = {k: v[keep] for k, v in out.items()}
     return out
 
@@ -68,14 +63,8 @@ class StudioCrops(TensorSamples):
         from fusepose.data.synthetic.render import render_crops
 
         batch = super().__getitems__(indices)
-        crops = render_crops(
-            batch["pose_gt"].double(),
-            self.skeleton,
-            self.cameras,
-            self.size,
-            as_float=True,
-            seed=int(indices[0]),
-        )
+        crops = render_crops(batch["pose_gt"].double(), self.skeleton, self.cameras, self.size,
+                             as_float=True, seed=int(indices[0]))
         src = stack_projections(self.cameras).to(torch.float64)  # (V, 3, 4) = K [R | t]
         K_src = torch.stack([c.K.to(torch.float64) for c in self.cameras])
         P = crops.K @ torch.linalg.inv(K_src) @ src  # crop K [R | t]
@@ -98,9 +87,7 @@ def training_splits(cfg: DataConfig, mode: str, skeleton: Skeleton):
     """The engine's ``studio`` source: ``(train, test)`` datasets of the studio (quick size
     when ``data.num_train <= 4000``)."""
     if cfg.skeleton != "totalcapture16":
-        raise ValueError(
-            "the studio films the totalcapture16 skeleton; set data.skeleton=totalcapture16"
-        )
+        raise ValueError("the studio films the totalcapture16 skeleton; set data.skeleton=totalcapture16")
     studio = _build(cfg)
     train = studio_samples(studio, "train", finite_only=True)
     test = studio_samples(studio, "test", finite_only=True)
@@ -109,22 +96,16 @@ def training_splits(cfg: DataConfig, mode: str, skeleton: Skeleton):
     cams = studio.cameras[: cfg.num_views]
     for d in (train, test):
         d.pop("pose_vis")
-    return (
-        StudioCrops(train, cams, cfg.image_size, skeleton),
-        StudioCrops(test, cams, cfg.image_size, skeleton),
-    )
+    return (StudioCrops(train, cams, cfg.image_size, skeleton),
+            StudioCrops(test, cams, cfg.image_size, skeleton))
 
 
 PAPER_EPOCHS = 15  # "we train ... for 15 epochs using Adam" (paper, Sec. IV, Total Capture)
 
 
 def train_on_studio(
-    studio,
-    seed: int = 0,
-    lengths: str = "estimated",
-    progress=None,
-    config: TrainConfig | None = None,
-    epochs: float = PAPER_EPOCHS,
+    studio, seed: int = 0, lengths: str = "estimated", progress=None,
+    config: TrainConfig | None = None, epochs: float = PAPER_EPOCHS,
 ) -> Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]:
     """Train fusion-only AdaDeepFuse on ``studio``'s training split (for ``fusepose demo``).
 
@@ -150,25 +131,14 @@ def train_on_studio(
     if config is None:
         base = preset("studio-quick")
         steps = max(1, round(epochs * len(train) / base.optim.batch_size))
-        config = override(
-            base,
-            [
-                f"seed={seed}",
-                "progress=false",
-                "checkpoint_every=0",
-                "device=cpu",
-                f"optim.steps={steps}",
-                "optim.lr=2e-3",
-                f"output_dir={tempfile.mkdtemp(prefix='fusepose-adf-')}",
-            ],
-        )
+        config = override(base, [
+            f"seed={seed}", "progress=false", "checkpoint_every=0", "device=cpu",
+            f"optim.steps={steps}", "optim.lr=2e-3",
+            f"output_dir={tempfile.mkdtemp(prefix='fusepose-adf-')}",
+        ])
     cfg = replace(config, data=replace(config.data, source="studio"))
     skeleton = studio.sequences[0].motion.skeleton
-    task = (
-        progress.add_task("Training AdaDeepFuse", total=cfg.optim.steps, item="")
-        if progress
-        else None
-    )
+    task = progress.add_task("Training AdaDeepFuse", total=cfg.optim.steps, item="") if progress else None
 
     def on_step(step: int) -> None:
         if progress is not None:
@@ -177,9 +147,7 @@ def train_on_studio(
     result = run_training(cfg, datasets=(train, None, skeleton), on_step=on_step)
     model = result.model.eval()
 
-    def fuse(
-        pose_vis: torch.Tensor, imu_rotations: torch.Tensor, rest_pose: torch.Tensor
-    ) -> torch.Tensor:
+    def fuse(pose_vis: torch.Tensor, imu_rotations: torch.Tensor, rest_pose: torch.Tensor) -> torch.Tensor:
         with torch.no_grad():
             out = model(pose_vis.float(), imu_rotations.float(), None, rest_pose.float())
         return out.pose.to(pose_vis.dtype)

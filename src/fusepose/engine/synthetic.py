@@ -43,15 +43,10 @@ def synthetic_poses(
     root[:, 2] = heading
     rotvec[:, skeleton.root] = root + 0.1 * torch.randn(num, 3, generator=generator)
     root_pos = torch.cat(
-        [
-            300 * torch.randn(num, 2, generator=generator),
-            950 + 30 * torch.randn(num, 1, generator=generator),
-        ],
+        [300 * torch.randn(num, 2, generator=generator), 950 + 30 * torch.randn(num, 1, generator=generator)],
         dim=-1,
     )
-    pose, G = forward_kinematics(
-        rotvec_to_quat(rotvec), rest, skeleton, root_pos, return_global=True
-    )
+    pose, G = forward_kinematics(rotvec_to_quat(rotvec), rest, skeleton, root_pos, return_global=True)
     return {"pose_gt": pose, "global_rotations": G, "rest_pose": rest}
 
 
@@ -74,12 +69,8 @@ def corrupt(
     vis = pose + vision_noise_mm * torch.randn(N, J, 3, generator=generator)
     hit = torch.zeros(N, J, dtype=torch.bool)
     hit[:, joints] = torch.rand(N, len(joints), generator=generator) < occlusion
-    vis = vis + torch.where(
-        hit[..., None], occlusion_mm * torch.randn(N, J, 3, generator=generator), 0.0
-    )
-    noise = rotvec_to_quat(
-        math.radians(imu_noise_deg) * torch.randn(N, len(joints), 3, generator=generator)
-    )
+    vis = vis + torch.where(hit[..., None], occlusion_mm * torch.randn(N, J, 3, generator=generator), 0.0)
+    noise = rotvec_to_quat(math.radians(imu_noise_deg) * torch.randn(N, len(joints), 3, generator=generator))
     imu = quat_mul(poses["global_rotations"][:, joints], noise)
     valid = torch.rand(N, len(joints), generator=generator) >= imu_drop
     imu = torch.where(valid[..., None], imu, torch.nan)
@@ -87,11 +78,7 @@ def corrupt(
 
 
 def look_at_projections(
-    num_views: int,
-    size: int,
-    distance: float = 3500.0,
-    height: float = 1000.0,
-    fov_deg: float = 50.0,
+    num_views: int, size: int, distance: float = 3500.0, height: float = 1000.0, fov_deg: float = 50.0
 ) -> torch.Tensor:
     """``(V, 3, 4)`` pinhole cameras on a circle looking at ``(0, 0, height)``, ``size``-pixel crops
     (evenly spread; two views 90 degrees apart, since opposite ones share their central ray).
@@ -102,12 +89,8 @@ def look_at_projections(
     spacing = 2 * math.pi / num_views if num_views > 2 else math.pi / 2  # 2 views: not opposite
     angles = spacing * torch.arange(num_views, dtype=torch.float64) + 0.3
     centers = torch.stack(
-        [
-            distance * torch.cos(angles),
-            distance * torch.sin(angles),
-            torch.full_like(angles, height + 400.0),
-        ],
-        dim=-1,
+        [distance * torch.cos(angles), distance * torch.sin(angles),
+         torch.full_like(angles, height + 400.0)], dim=-1,
     )
     target = torch.tensor([0.0, 0.0, height], dtype=torch.float64)
     forward = target - centers

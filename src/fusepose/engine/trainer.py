@@ -52,17 +52,8 @@ def build_model(cfg: TrainConfig, skeleton: Skeleton, amp: bool = False) -> nn.M
     if cfg.mode == "fusion":
         return AdaDeepFuse(skeleton, rest, cfg.data.imu_set, m.fuse_hidden, m.fuse_layers)
     return FusePoseNet(
-        skeleton,
-        rest,
-        cfg.data.imu_set,
-        m.depth,
-        m.deconv_layers,
-        m.deconv_channels,
-        m.pretrained,
-        m.temperature,
-        m.fuse_hidden,
-        m.fuse_layers,
-        amp=amp,
+        skeleton, rest, cfg.data.imu_set, m.depth, m.deconv_layers, m.deconv_channels,
+        m.pretrained, m.temperature, m.fuse_hidden, m.fuse_layers, amp=amp,
     )
 
 
@@ -84,11 +75,8 @@ def _stream(dataset: Dataset, batches: ResumableBatches, workers: int):
     while True:
         remaining = batches.remaining_in_epoch()
         if workers > 0:
-            it = iter(
-                DataLoader(
-                    dataset, batch_sampler=remaining, num_workers=workers, collate_fn=_identity
-                )
-            )
+            it = iter(DataLoader(dataset, batch_sampler=remaining, num_workers=workers,
+                                 collate_fn=_identity))
         else:
             it = (dataset.__getitems__(b) for b in remaining)
         for batch in it:
@@ -158,17 +146,11 @@ def _train(cfg, info: D.DistInfo, resume, stop_after, datasets, on_step) -> Trai
     torch.manual_seed(cfg.seed)
     train_set, test_set, skeleton = datasets or build_datasets(cfg.data, cfg.mode)
     model = build_model(cfg, skeleton, amp).to(info.device)
-    optimizer = torch.optim.Adam(
-        model.parameters(), lr=cfg.optim.lr, weight_decay=cfg.optim.weight_decay
-    )
+    optimizer = torch.optim.Adam(model.parameters(), lr=cfg.optim.lr, weight_decay=cfg.optim.weight_decay)
     schedule = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: lr_factor(s, cfg))
     scaler = torch.amp.GradScaler("cuda", enabled=amp)
     batches = ResumableBatches(
-        len(train_set),
-        cfg.optim.batch_size // info.world_size,
-        cfg.seed,
-        info.rank,
-        info.world_size,
+        len(train_set), cfg.optim.batch_size // info.world_size, cfg.seed, info.rank, info.world_size
     )
     step = 0
     ckpt = _resolve_resume(resume, out)
@@ -178,11 +160,7 @@ def _train(cfg, info: D.DistInfo, resume, stop_after, datasets, on_step) -> Trai
         optimizer.load_state_dict(state["optimizer"])
         schedule.load_state_dict(state["schedule"])
         scaler.load_state_dict(state["scaler"])
-        batches.load_state(
-            state["batches"][info.rank]
-            if info.rank < len(state["batches"])
-            else state["batches"][0]
-        )
+        batches.load_state(state["batches"][info.rank] if info.rank < len(state["batches"]) else state["batches"][0])
         _set_rng_state(state["rng"])
         step = int(state["step"])
     if info.is_main:
@@ -190,13 +168,7 @@ def _train(cfg, info: D.DistInfo, resume, stop_after, datasets, on_step) -> Trai
         save_config(cfg, out / "config.json")
     logger = MetricLogger(out, step if ckpt is not None else None, info.is_main)
     progress = Progress(cfg.optim.steps, step, info.is_main and cfg.progress)
-    net = (
-        DistributedDataParallel(
-            model, device_ids=[info.local_rank] if info.device.type == "cuda" else None
-        )
-        if info.distributed
-        else model
-    )
+    net = DistributedDataParallel(model, device_ids=[info.local_rank] if info.device.type == "cuda" else None) if info.distributed else model
     params = [p for p in model.parameters() if p.requires_grad]
 
     def checkpoint() -> None:
@@ -206,21 +178,11 @@ def _train(cfg, info: D.DistInfo, resume, stop_after, datasets, on_step) -> Trai
             torch.distributed.all_gather_object(gathered, batches.state())
             all_states = gathered
         if info.is_main:
-            save_checkpoint(
-                {
-                    "model": model.state_dict(),
-                    "optimizer": optimizer.state_dict(),
-                    "schedule": schedule.state_dict(),
-                    "scaler": scaler.state_dict(),
-                    "batches": all_states,
-                    "rng": _rng_state(),
-                    "step": step,
-                    "config": to_dict(cfg),
-                },
-                out / "checkpoints",
-                step,
-                cfg.keep_checkpoints,
-            )
+            save_checkpoint({
+                "model": model.state_dict(), "optimizer": optimizer.state_dict(),
+                "schedule": schedule.state_dict(), "scaler": scaler.state_dict(),
+                "batches": all_states, "rng": _rng_state(), "step": step, "config": to_dict(cfg),
+            }, out / "checkpoints", step, cfg.keep_checkpoints)
         D.barrier(info)
 
     sums = {"loss": 0.0, "loss_pose": 0.0, "loss_params": 0.0, "mpjpe": 0.0, "n": 0.0}
@@ -230,9 +192,7 @@ def _train(cfg, info: D.DistInfo, resume, stop_after, datasets, on_step) -> Trai
     while step < cfg.optim.steps:
         batch = {k: v.to(info.device, non_blocking=True) for k, v in next(stream).items()}
         pose, local, vis = forward_batch(net, batch, cfg.mode)
-        terms = adadeepfuse_loss(
-            pose, local, batch["pose_gt"], batch["rest_pose"], skeleton, cfg.optim.alpha
-        )
+        terms = adadeepfuse_loss(pose, local, batch["pose_gt"], batch["rest_pose"], skeleton, cfg.optim.alpha)
         total = terms.total
         if cfg.optim.vision_weight > 0 and cfg.mode == "end2end":
             total = total + cfg.optim.vision_weight * pose_loss(vis, batch["pose_gt"])
@@ -248,31 +208,17 @@ def _train(cfg, info: D.DistInfo, resume, stop_after, datasets, on_step) -> Trai
         with torch.no_grad():
             n = float(pose.shape[0])
             err = (pose - batch["pose_gt"]).norm(dim=-1).nanmean()
-            for k, v in (
-                ("loss", terms.total),
-                ("loss_pose", terms.pose),
-                ("loss_params", terms.params),
-                ("mpjpe", err),
-            ):
+            for k, v in (("loss", terms.total), ("loss_pose", terms.pose), ("loss_params", terms.params), ("mpjpe", err)):
                 sums[k] += float(v) * n
             sums["n"] += n
         if step % cfg.log_every == 0 or step == cfg.optim.steps:
             red = D.reduce_sums(sums, info)
             elapsed = time.perf_counter() - tick
-            row = {
-                k: red[k] / max(red["n"], 1) for k in ("loss", "loss_pose", "loss_params", "mpjpe")
-            }
-            row.update(
-                step=step,
-                epoch=batches.epoch,
-                lr=schedule.get_last_lr()[0],
-                samples_per_s=red["n"] / max(elapsed, 1e-9),
-            )
+            row = {k: red[k] / max(red["n"], 1) for k in ("loss", "loss_pose", "loss_params", "mpjpe")}
+            row.update(step=step, epoch=batches.epoch, lr=schedule.get_last_lr()[0],
+                       samples_per_s=red["n"] / max(elapsed, 1e-9))
             logger.log(row)
-            progress.update(
-                step,
-                f"loss {row['loss']:.3f}  mpjpe {row['mpjpe']:.1f} mm  {row['samples_per_s']:.0f} samples/s",
-            )
+            progress.update(step, f"loss {row['loss']:.3f}  mpjpe {row['mpjpe']:.1f} mm  {row['samples_per_s']:.0f} samples/s")
             sums = dict.fromkeys(sums, 0.0)
             tick = time.perf_counter()
         else:
@@ -289,9 +235,7 @@ def _train(cfg, info: D.DistInfo, resume, stop_after, datasets, on_step) -> Trai
     if not stopped:
         if not (cfg.checkpoint_every and step % cfg.checkpoint_every == 0):
             checkpoint()
-        metrics = (
-            evaluate_model(model, test_set, cfg, skeleton, info) if test_set is not None else {}
-        )
+        metrics = evaluate_model(model, test_set, cfg, skeleton, info) if test_set is not None else {}
         if info.is_main and metrics:
             import json
 

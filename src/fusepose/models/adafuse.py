@@ -101,10 +101,7 @@ class AdaFuse(nn.Module):
         self.floor_logit = nn.Parameter(torch.full((K,), -6.0))  # floor sigmoid(-6) = 0.0025
 
     def forward(
-        self,
-        G_vis: torch.Tensor,
-        G_imu: torch.Tensor,
-        imu_valid: torch.Tensor,
+        self, G_vis: torch.Tensor, G_imu: torch.Tensor, imu_valid: torch.Tensor,
         angles: torch.Tensor,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         J, K = self.num_joints, len(self.imu_joints)
@@ -131,9 +128,7 @@ class AdaFuse(nn.Module):
         out = self.head(self.body(features.to(self.head.weight.dtype))).to(G_vis.dtype)
         gate, residual = out[..., :K], out[..., K:].unflatten(-1, (J, 4))
         floor = torch.sigmoid(self.floor_logit.to(gate))
-        ramp = torch.sigmoid(
-            (angle - self.threshold.to(gate)) / self.log_width.to(gate).exp() + gate
-        )
+        ramp = torch.sigmoid((angle - self.threshold.to(gate)) / self.log_width.to(gate).exp() + gate)
         weights = torch.where(valid, floor + (1 - floor) * ramp, 0.0)
         base = G_vis.index_copy(-2, self.imu_index, _nlerp(G_vis_k, G_imu, weights))
         fused = base + residual
@@ -196,9 +191,7 @@ class AdaDeepFuse(nn.Module):
         valid = torch.isfinite(q_imu).all(-1)
         if imu_valid is not None:
             if imu_valid.shape[-1] != K:
-                raise ValueError(
-                    f"imu_valid must have shape (..., {K}), got {tuple(imu_valid.shape)}"
-                )
+                raise ValueError(f"imu_valid must have shape (..., {K}), got {tuple(imu_valid.shape)}")
             valid = valid & imu_valid.to(torch.bool)
         norm = torch.linalg.vector_norm(q_imu, dim=-1, keepdim=True)
         q_imu = torch.where(valid[..., None], q_imu / norm.clamp_min(1e-12), 0.0)
@@ -213,11 +206,6 @@ class AdaDeepFuse(nn.Module):
         L = global_to_local(G, self.skeleton)
         pose = forward_kinematics(L, rest, self.skeleton, pose_vis[..., self.skeleton.root, :])
         return FusionResult(
-            pose=pose,
-            replaced=weights > 0.5,
-            angles=angles,
-            weights=weights,
-            imu_joints=self.imu_joints,
-            local_rotations=L,
-            global_rotations=G,
+            pose=pose, replaced=weights > 0.5, angles=angles, weights=weights,
+            imu_joints=self.imu_joints, local_rotations=L, global_rotations=G,
         )

@@ -35,9 +35,7 @@ def _resnet(depth: int) -> tuple[nn.Module, object]:
     return getattr(tvm, f"resnet{depth}")(weights=None), weights
 
 
-def load_imagenet_weights(
-    encoder: nn.Module, weights: object, pretrained: str | os.PathLike
-) -> bool:
+def load_imagenet_weights(encoder: nn.Module, weights: object, pretrained: str | os.PathLike) -> bool:
     """Load ImageNet weights into ``encoder`` without downloading; True when loaded.
 
     Args:
@@ -62,9 +60,7 @@ def load_imagenet_weights(
     state = {k: v for k, v in state.items() if not k.startswith("fc.")}
     missing, unexpected = encoder.load_state_dict(state, strict=False)
     if unexpected or [k for k in missing if not k.startswith("fc.")]:
-        raise ValueError(
-            f"{path}: not a ResNet state dict (missing {missing}, unexpected {unexpected})"
-        )
+        raise ValueError(f"{path}: not a ResNet state dict (missing {missing}, unexpected {unexpected})")
     return True
 
 
@@ -96,14 +92,7 @@ class PoseBackbone(nn.Module):
             load_imagenet_weights(net, weights, pretrained) if pretrained else False
         )
         self.encoder = nn.Sequential(
-            net.conv1,
-            net.bn1,
-            net.relu,
-            net.maxpool,
-            net.layer1,
-            net.layer2,
-            net.layer3,
-            net.layer4,
+            net.conv1, net.bn1, net.relu, net.maxpool, net.layer1, net.layer2, net.layer3, net.layer4
         )
         channels = net.fc.in_features
         layers: list[nn.Module] = []
@@ -118,12 +107,8 @@ class PoseBackbone(nn.Module):
         self.deconv = nn.Sequential(*layers)
         self.final = nn.Conv2d(width, num_joints, kernel_size=1)
         self.confidence = nn.Sequential(
-            nn.AdaptiveAvgPool2d(1),
-            nn.Flatten(),
-            nn.Linear(channels, 256),
-            nn.ReLU(inplace=True),
-            nn.Linear(256, num_joints),
-            nn.Softplus(),
+            nn.AdaptiveAvgPool2d(1), nn.Flatten(), nn.Linear(channels, 256), nn.ReLU(inplace=True),
+            nn.Linear(256, num_joints), nn.Softplus(),
         )
         self.stride = 32 // (2**deconv_layers)
 

@@ -94,11 +94,11 @@ class FusePoseNet(nn.Module):
         rest_pose: torch.Tensor | None = None,
     ) -> NetworkOutput:
         """Args:
-        images: ``(B, V, 3, H, W)`` normalised crops.
-        projections: ``(B, V, 3, 4)`` or ``(V, 3, 4)`` the crop cameras (crop pixels, mm).
-        imu_rotations: ``(B, K, 4)`` IMU rotations relative to rest (xyzw), NaN = missing.
-        imu_valid: optional ``(B, K)`` mask of readings present.
-        rest_pose: optional ``(B, J, 3)`` per-sample rest poses.
+            images: ``(B, V, 3, H, W)`` normalised crops.
+            projections: ``(B, V, 3, 4)`` or ``(V, 3, 4)`` the crop cameras (crop pixels, mm).
+            imu_rotations: ``(B, K, 4)`` IMU rotations relative to rest (xyzw), NaN = missing.
+            imu_valid: optional ``(B, K)`` mask of readings present.
+            rest_pose: optional ``(B, J, 3)`` per-sample rest poses.
         """
         if images.ndim != 5 or images.shape[2] != 3:
             raise ValueError(f"images must have shape (B, V, 3, H, W), got {tuple(images.shape)}")
@@ -114,12 +114,7 @@ class FusePoseNet(nn.Module):
         pose_vis = triangulate(joints2d, projections.to(joints2d.dtype), conf)
         fused = self.fusion(pose_vis, imu_rotations.to(pose_vis.dtype), imu_valid, rest_pose)
         return NetworkOutput(
-            pose=fused.pose,
-            pose_vis=pose_vis,
-            joints2d=joints2d,
-            confidences=conf,
-            local_rotations=fused.local_rotations,
-            global_rotations=fused.global_rotations,
-            imu_weights=fused.weights,
-            heatmaps=heatmaps,
+            pose=fused.pose, pose_vis=pose_vis, joints2d=joints2d, confidences=conf,
+            local_rotations=fused.local_rotations, global_rotations=fused.global_rotations,
+            imu_weights=fused.weights, heatmaps=heatmaps,
         )

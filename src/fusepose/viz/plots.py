@@ -58,27 +58,17 @@ def plot_joint_improvements(result: ExperimentResult, metrics: dict) -> Figure:
     ax = fig.add_subplot()
     width = 0.8 / max(1, len(fused))
     for i, m in enumerate(fused):
-        vals = [
-            _pct(base["per_joint"][names[j]], metrics[m]["per_joint"][names[j]])
-            for j in result.imu_related
-        ]
-        vals += [
-            _pct(base["others_mm"], metrics[m]["others_mm"]),
-            _pct(base["mpjpe_mm"], metrics[m]["mpjpe_mm"]),
-        ]
+        vals = [_pct(base["per_joint"][names[j]], metrics[m]["per_joint"][names[j]])
+                for j in result.imu_related]
+        vals += [_pct(base["others_mm"], metrics[m]["others_mm"]),
+                 _pct(base["mpjpe_mm"], metrics[m]["mpjpe_mm"])]
         xs = [g + (i - (len(fused) - 1) / 2) * width for g in range(len(groups))]
         bars = ax.bar(xs, vals, width, label=method_label(m), color=method_color(m, tuple(fused)))
         for rect, v in zip(bars.patches[-2:], vals[-2:], strict=True):  # Others, All: labelled
             if math.isfinite(v):
-                ax.annotate(
-                    f"{v:.1f}",
-                    (rect.get_x() + rect.get_width() / 2, v),
-                    fontsize=7,
-                    ha="center",
-                    va="bottom" if v >= 0 else "top",
-                    xytext=(0, 2 if v >= 0 else -2),
-                    textcoords="offset points",
-                )
+                ax.annotate(f"{v:.1f}", (rect.get_x() + rect.get_width() / 2, v), fontsize=7,
+                            ha="center", va="bottom" if v >= 0 else "top",
+                            xytext=(0, 2 if v >= 0 else -2), textcoords="offset points")
     ax.axhline(0.0, color="0.3", lw=0.8)
     ax.axvline(len(groups) - 2.5, color="0.6", lw=0.8, ls="--")
     ax.set_xticks(range(len(groups)), groups, rotation=30, ha="right")
@@ -115,9 +105,7 @@ def _seq_title(seq: SequenceResult) -> str:
     return f"{_seq_name(seq)} ({'seen' if seq.seen else 'unseen'} subject)"
 
 
-def bone_angles(
-    result: ExperimentResult, seq: SequenceResult, joint: int
-) -> dict[str, torch.Tensor]:
+def bone_angles(result: ExperimentResult, seq: SequenceResult, joint: int) -> dict[str, torch.Tensor]:
     """Angles (radians) between the bone vectors of IMU bone ``joint`` along ``seq``.
 
     Vision is the baseline pose's bone, IMU is ``G_j^imu r_j`` (:func:`fusepose.imu.imu_bone_vectors`),
@@ -129,9 +117,7 @@ def bone_angles(
     sk = result.skeleton
     vis = sk.bone_vectors(seq.poses["baseline"].double())[:, joint]
     gt = sk.bone_vectors(seq.gt.double())[:, joint]
-    imu = imu_bone_vectors(
-        seq.imu_rotations.double(), seq.rest_pose.double(), sk, result.imu_joints
-    )[:, k]
+    imu = imu_bone_vectors(seq.imu_rotations.double(), seq.rest_pose.double(), sk, result.imu_joints)[:, k]
     return {
         "vision-imu": vector_angle(vis, imu),
         "vision-gt": vector_angle(vis, gt),
@@ -155,30 +141,15 @@ def plot_bone_angles(
     fig = Figure(figsize=(10.0, 4.2), layout="constrained")
     ax = fig.add_subplot()
     screened = angles["vision-imu"] > math.degrees(threshold)
-    ax.fill_between(
-        t,
-        0,
-        1,
-        where=screened,
-        transform=ax.get_xaxis_transform(),
-        color="0.85",
-        step="mid",
-        label=f"screened: IMU used ({100 * screened.mean():.0f}% of frames)",
-    )
-    styles = {
-        "vision-imu": ("angle(vision, IMU)", "tab:red", 1.4),
-        "vision-gt": ("angle(vision, GT)", "tab:blue", 1.0),
-        "imu-gt": ("angle(IMU, GT)", "tab:green", 1.0),
-    }
+    ax.fill_between(t, 0, 1, where=screened, transform=ax.get_xaxis_transform(), color="0.85",
+                    step="mid", label=f"screened: IMU used ({100 * screened.mean():.0f}% of frames)")
+    styles = {"vision-imu": ("angle(vision, IMU)", "tab:red", 1.4),
+              "vision-gt": ("angle(vision, GT)", "tab:blue", 1.0),
+              "imu-gt": ("angle(IMU, GT)", "tab:green", 1.0)}
     for key, (label, color, lw) in styles.items():
         ax.plot(t, angles[key], color=color, lw=lw, label=label)
-    ax.axhline(
-        math.degrees(threshold),
-        color="black",
-        ls="--",
-        lw=1.0,
-        label=rf"threshold $\theta_t$ = {threshold:g} rad ({math.degrees(threshold):.1f}°)",
-    )
+    ax.axhline(math.degrees(threshold), color="black", ls="--", lw=1.0,
+               label=rf"threshold $\theta_t$ = {threshold:g} rad ({math.degrees(threshold):.1f}°)")
     ax.set_xlim(t[0], t[-1] if len(t) > 1 else t[0] + 1)
     ax.set_ylim(bottom=0)
     ax.set_xlabel("time (s)")
@@ -213,9 +184,7 @@ def _pick_views(cameras: list, count: int) -> list[int]:
     picked = [0]
     while len(picked) < min(count, len(cameras)):
         rest = [v for v in range(len(cameras)) if v not in picked]
-        score = [
-            min(float(torch.linalg.cross(axes[v], axes[p]).norm()) for p in picked) for v in rest
-        ]
+        score = [min(float(torch.linalg.cross(axes[v], axes[p]).norm()) for p in picked) for v in rest]
         picked.append(rest[max(range(len(rest)), key=score.__getitem__)])
     return picked
 
@@ -229,48 +198,24 @@ def _up_axis(gt: torch.Tensor) -> int:
 def _views(seq: SequenceResult, n_views: int) -> list[tuple[str, object, int | None]]:
     """(label, projector, view index) triples: camera projections, or two orthographic ones."""
     if seq.cameras:
-        names = [
-            c.name if c.name and not c.name.isdigit() else f"camera {c.name or v}"
-            for v, c in enumerate(seq.cameras)
-        ]
-        return [
-            (f"{names[v]} (pixels)", seq.cameras[v].project, v)
-            for v in _pick_views(seq.cameras, n_views)
-        ]
+        names = [c.name if c.name and not c.name.isdigit() else f"camera {c.name or v}"
+                 for v, c in enumerate(seq.cameras)]
+        return [(f"{names[v]} (pixels)", seq.cameras[v].project, v)
+                for v in _pick_views(seq.cameras, n_views)]
     up = _up_axis(seq.gt.double())
     a, b = [i for i in range(3) if i != up]
     axis = "xyz"
-    return [
-        (
-            f"orthographic {axis[h]}-{axis[up]} (mm)",
-            lambda p, h=h: torch.stack([p[..., h], -p[..., up]], -1),
-            None,
-        )
-        for h in (a, b)
-    ]
+    return [(f"orthographic {axis[h]}-{axis[up]} (mm)",
+             lambda p, h=h: torch.stack([p[..., h], -p[..., up]], -1), None) for h in (a, b)]
 
 
-def _draw(
-    ax,
-    uv: torch.Tensor,
-    parents: tuple[int, ...],
-    color: str,
-    lw: float,
-    left: frozenset[int] = frozenset(),
-    **kw,
-) -> None:
+def _draw(ax, uv: torch.Tensor, parents: tuple[int, ...], color: str, lw: float,
+          left: frozenset[int] = frozenset(), **kw) -> None:
     """Bones of ``uv`` ``(J, 2)``; those owned by ``left`` joints dashed (to see L/R swaps)."""
     for j, p in enumerate(parents):
         if p >= 0:
-            ax.plot(
-                uv[[p, j], 0],
-                uv[[p, j], 1],
-                color=color,
-                lw=lw,
-                solid_capstyle="round",
-                ls=(0, (2.5, 1.2)) if j in left else "-",
-                **kw,
-            )
+            ax.plot(uv[[p, j], 0], uv[[p, j], 1], color=color, lw=lw, solid_capstyle="round",
+                    ls=(0, (2.5, 1.2)) if j in left else "-", **kw)
             kw.pop("label", None)
 
 
@@ -300,31 +245,14 @@ def plot_skeletons(result: ExperimentResult, n_frames: int = 2, n_views: int = 2
             _draw(ax, uv_gt, parents, "0.6", 3.2, alpha=0.8, label="ground truth")
             if m in uvs:
                 err = float(torch.nanmean(per_joint_error(seq.poses[m][f].double(), gt)))
-                _draw(
-                    ax,
-                    uvs[m],
-                    parents,
-                    method_color(m, result.methods),
-                    1.6,
-                    left,
-                    label=method_label(m),
-                )
-                ax.scatter(
-                    uvs[m][:, 0], uvs[m][:, 1], s=6, color=method_color(m, result.methods), zorder=3
-                )
+                _draw(ax, uvs[m], parents, method_color(m, result.methods), 1.6, left,
+                      label=method_label(m))
+                ax.scatter(uvs[m][:, 0], uvs[m][:, 1], s=6, color=method_color(m, result.methods), zorder=3)
                 ax.set_title(f"{method_label(m)}: {err:.1f} mm", fontsize=9)
             if m == "baseline" and seq.detections is not None and v is not None:
                 d = seq.detections[f, v].double()
-                ax.scatter(
-                    d[:, 0],
-                    d[:, 1],
-                    marker="x",
-                    s=14,
-                    lw=0.8,
-                    color="tab:purple",
-                    label="2D detections",
-                    zorder=4,
-                )
+                ax.scatter(d[:, 0], d[:, 1], marker="x", s=14, lw=0.8, color="tab:purple",
+                           label="2D detections", zorder=4)
             ax.set_xlim(float(center[0]) - half, float(center[0]) + half)
             ax.set_ylim(float(center[1]) + half, float(center[1]) - half)  # image rows grow down
             ax.set_aspect("equal")
@@ -336,18 +264,10 @@ def plot_skeletons(result: ExperimentResult, n_frames: int = 2, n_views: int = 2
     for ax in fig.axes:
         for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
             handles.setdefault(lab, h)
-    fig.legend(
-        handles.values(),
-        handles.keys(),
-        loc="outside lower center",
-        ncol=len(handles),
-        fontsize=9,
-        frameon=False,
-    )
-    fig.suptitle(
-        "Hardest frames of the baseline: each method (colour; left side dashed) over the "
-        "ground truth (grey)"
-    )
+    fig.legend(handles.values(), handles.keys(), loc="outside lower center", ncol=len(handles),
+               fontsize=9, frameon=False)
+    fig.suptitle("Hardest frames of the baseline: each method (colour; left side dashed) over the "
+                 "ground truth (grey)")
     return fig
 
 
@@ -356,9 +276,7 @@ DEFAULT_BONES = ("right_upper_arm", "right_forearm", "left_thigh", "left_calf")
 
 
 def plot_bone_lengths(
-    result: ExperimentResult,
-    bones: tuple[str | int, ...] | None = None,
-    sequence: int | None = None,
+    result: ExperimentResult, bones: tuple[str | int, ...] | None = None, sequence: int | None = None
 ) -> Figure:
     """Fig. 7: lengths (mm) of a few bones along a sequence (default: where the baseline errs most),
     per method and for the ground truth; the legend gives each method's std over frames."""
@@ -389,37 +307,23 @@ def plot_bone_lengths(
                 # so neither hides the other nor the GT's dashes.
                 lw = 1.0 if std >= 0.05 else max(1.5, 5.0 - 1.8 * constant)
                 constant += std < 0.05
-                ax.plot(
-                    t,
-                    x.numpy(),
-                    color=method_color(m, result.methods),
-                    lw=lw,
-                    label=f"{method_label(m)} (std {std:.1f} mm)",
-                    zorder=1 if lw > 1 else 2,
-                )
-        ax.plot(
-            t, gt_len[:, j].numpy(), color=GT_COLOR, ls="--", lw=1.2, label="ground truth", zorder=3
-        )
+                ax.plot(t, x.numpy(), color=method_color(m, result.methods), lw=lw,
+                        label=f"{method_label(m)} (std {std:.1f} mm)", zorder=1 if lw > 1 else 2)
+        ax.plot(t, gt_len[:, j].numpy(), color=GT_COLOR, ls="--", lw=1.2, label="ground truth",
+                zorder=3)
         lo, hi = ax.get_ylim()
         if hi - lo < 20.0:  # constant traces: show them flat, not float noise magnified
             lo, hi = (lo + hi) / 2 - 10.0, (lo + hi) / 2 + 10.0
         ax.set_ylim(lo, hi + 0.55 * (hi - lo))  # room for the legend above the traces
         ax.ticklabel_format(axis="y", useOffset=False)
         name = sk.names
-        anat = (
-            spec[n].replace("_", " ") + " " if isinstance(spec[n], str) and "_" in spec[n] else ""
-        )
-        ax.set_title(
-            f"{anat}({name[sk.parents[j]]} → {name[j]})"
-            f"{', IMU bone' if j in result.imu_joints else ''}",
-            fontsize=10,
-        )
+        anat = spec[n].replace("_", " ") + " " if isinstance(spec[n], str) and "_" in spec[n] else ""
+        ax.set_title(f"{anat}({name[sk.parents[j]]} → {name[j]})"
+                     f"{', IMU bone' if j in result.imu_joints else ''}", fontsize=10)
         ax.set_xlabel("time (s)")
         ax.set_ylabel("bone length (mm)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, loc="upper center", ncol=3, framealpha=0.85)
-    fig.suptitle(
-        f"Bone lengths along {_seq_title(seq)}: the baseline stretches, fusions through "
-        "FK (KineFuse, AdaDeepFuse) keep the rest lengths"
-    )
+    fig.suptitle(f"Bone lengths along {_seq_title(seq)}: the baseline stretches, fusions through "
+                 "FK (KineFuse, AdaDeepFuse) keep the rest lengths")
     return fig

@@ -61,9 +61,7 @@ def _atomic_write(path: Path, write: Callable[[object], None], binary: bool) -> 
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
-        with os.fdopen(
-            fd, "wb" if binary else "w", **({} if binary else {"encoding": "utf-8"})
-        ) as f:
+        with os.fdopen(fd, "wb" if binary else "w", **({} if binary else {"encoding": "utf-8"})) as f:
             write(f)
             f.flush()
             os.fsync(f.fileno())
@@ -97,43 +95,22 @@ def json_ready(x: object) -> object:
     return x
 
 
-def _readme(
-    result: ExperimentResult,
-    metrics: dict,
-    tables_md: str,
-    figures: dict[str, str],
-    skipped: dict[str, str],
-) -> str:
+def _readme(result: ExperimentResult, metrics: dict, tables_md: str, figures: dict[str, str],
+            skipped: dict[str, str]) -> str:
     lines = ["# FusePose experiment report", ""]
-    lines.append(
-        f"{result.describe()}, {result.skeleton.num_joints} joints, {len(result.imu_joints)} IMUs."
-    )
+    lines.append(f"{result.describe()}, "
+                 f"{result.skeleton.num_joints} joints, {len(result.imu_joints)} IMUs.")
     if result.info:
         lines += ["", "Run: " + ", ".join(f"{k} = {v}" for k, v in result.info.items()) + "."]
     if "baseline" in metrics:
-        parts = [
-            f"{method_label(m)} {metrics[m]['mpjpe_mm']:.1f} mm"
-            + (f" ({metrics[m]['improvement_pct']:+.1f} %)" if m != "baseline" else "")
-            for m in metrics["methods"]
-            if m in metrics
-        ]
-        lines += [
-            "",
-            "MPJPE: " + ", ".join(parts) + " (improvement over the baseline; the paper's "
-            "Total Capture figures are 5.4 %, 10.0 % and 13.1 %).",
-        ]
-    lines += [
-        "",
-        "Machine-readable figures: [metrics.json](metrics.json); tables as CSV: "
-        "[table1.csv](table1.csv), [table3.csv](table3.csv), [table5.csv](table5.csv), "
-        "[summary.csv](summary.csv).",
-        "",
-        "## Tables",
-        "",
-        tables_md,
-        "## Figures",
-        "",
-    ]
+        parts = [f"{method_label(m)} {metrics[m]['mpjpe_mm']:.1f} mm"
+                 + (f" ({metrics[m]['improvement_pct']:+.1f} %)" if m != "baseline" else "")
+                 for m in metrics["methods"] if m in metrics]
+        lines += ["", "MPJPE: " + ", ".join(parts) + " (improvement over the baseline; the paper's "
+                  "Total Capture figures are 5.4 %, 10.0 % and 13.1 %)."]
+    lines += ["", "Machine-readable figures: [metrics.json](metrics.json); tables as CSV: "
+              "[table1.csv](table1.csv), [table3.csv](table3.csv), [table5.csv](table5.csv), "
+              "[summary.csv](summary.csv).", "", "## Tables", "", tables_md, "## Figures", ""]
     for key, fname in figures.items():
         caption = FIGURES[key][1]
         if key == "fig_skeletons" and not any(s.cameras for s in result.sequences):
@@ -194,7 +171,5 @@ def write_report(
             continue
         paths[key] = save_figure(fig, out / FIGURES[key][0])
         drawn[key] = FIGURES[key][0]
-    paths["readme"] = write_text(
-        out / "README.md", _readme(result, metrics, tables_md, drawn, skipped)
-    )
+    paths["readme"] = write_text(out / "README.md", _readme(result, metrics, tables_md, drawn, skipped))
     return paths

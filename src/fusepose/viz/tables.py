@@ -38,38 +38,14 @@ METHOD_LABELS = {
 
 #: Display names of the joints of the presets (other names are shown as they are).
 JOINT_LABELS = {
-    "root": "Root",
-    "belly": "Belly",
-    "neck": "Neck",
-    "nose": "Nose",
-    "rhip": "Right Hip",
-    "lhip": "Left Hip",
-    "rsho": "Right Shoulder",
-    "lsho": "Left Shoulder",
-    "rkne": "Right Knee",
-    "rank": "Right Ankle",
-    "lkne": "Left Knee",
-    "lank": "Left Ankle",
-    "relb": "Right Elbow",
-    "rwri": "Right Wrist",
-    "lelb": "Left Elbow",
-    "lwri": "Left Wrist",
-    "Pelvis": "Pelvis",
-    "Spine": "Spine",
-    "Thorax": "Thorax",
-    "Neck/Nose": "Neck/Nose",
-    "Head": "Head",
-    "RHip": "Right Hip",
-    "LHip": "Left Hip",
-    "RSho": "Right Shoulder",
-    "LSho": "Left Shoulder",
-    "RKnee": "Right Knee",
-    "RAnk": "Right Ankle",
-    "LKnee": "Left Knee",
-    "LAnk": "Left Ankle",
-    "RElb": "Right Elbow",
-    "RWri": "Right Wrist",
-    "LElb": "Left Elbow",
+    "root": "Root", "belly": "Belly", "neck": "Neck", "nose": "Nose",
+    "rhip": "Right Hip", "lhip": "Left Hip", "rsho": "Right Shoulder", "lsho": "Left Shoulder",
+    "rkne": "Right Knee", "rank": "Right Ankle", "lkne": "Left Knee", "lank": "Left Ankle",
+    "relb": "Right Elbow", "rwri": "Right Wrist", "lelb": "Left Elbow", "lwri": "Left Wrist",
+    "Pelvis": "Pelvis", "Spine": "Spine", "Thorax": "Thorax", "Neck/Nose": "Neck/Nose",
+    "Head": "Head", "RHip": "Right Hip", "LHip": "Left Hip", "RSho": "Right Shoulder",
+    "LSho": "Left Shoulder", "RKnee": "Right Knee", "RAnk": "Right Ankle", "LKnee": "Left Knee",
+    "LAnk": "Left Ankle", "RElb": "Right Elbow", "RWri": "Right Wrist", "LElb": "Left Elbow",
     "LWri": "Left Wrist",
 }
 
@@ -157,8 +133,7 @@ class Table:
         """CSV with plain numbers (empty where missing) and a ``<column> change`` column per
         column that has changes."""
         with_change = [
-            c
-            for c in range(len(self.columns))
+            c for c in range(len(self.columns))
             if self.changes is not None and any(_finite(row[c]) for row in self.changes)
         ]
         unit = f" ({self.unit})" if self.unit else ""
@@ -196,7 +171,7 @@ def _change(value: float | None, base: float | None, method: str) -> float | Non
 
 def _sequence_key(name: str) -> tuple[int, str, float, str]:
     kind = name.rstrip("0123456789")
-    number = name[len(kind) :]
+    number = name[len(kind):]
     rank = _KIND_ORDER.index(kind) if kind in _KIND_ORDER else len(_KIND_ORDER)
     return (rank, kind, float(number) if number else 0.0, name)
 
@@ -313,18 +288,14 @@ def tables_markdown(metrics: dict) -> str:
 
 def rich_table(table: Table) -> RichTable:
     """A rich table for the terminal: decreases in green, increases in red."""
-    out = RichTable(
-        title=table.title, title_justify="left", header_style="bold", box=box.SIMPLE_HEAD
-    )  # no vertical rules: Table III with 4 methods fits 80 columns
+    out = RichTable(title=table.title, title_justify="left", header_style="bold",
+                    box=box.SIMPLE_HEAD)  # no vertical rules: Table III with 4 methods fits 80 columns
     words = [w for label in [table.index_name, *table.index] for w in label.split()]
     out.add_column(table.index_name, style="bold", min_width=max(map(len, words)))
     wide = len(table.columns) > 4  # Table I: "Unseen" over "FS3", so 7 columns fit 80
     for name in table.columns:
-        out.add_column(
-            name.replace(" ", "\n") if wide else name,
-            justify="right",
-            min_width=max(len(w) for w in name.split()),
-        )
+        out.add_column(name.replace(" ", "\n") if wide else name, justify="right",
+                       min_width=max(len(w) for w in name.split()))
     for r, label in enumerate(table.index):
         cells = []
         for c in range(len(table.columns)):
@@ -348,11 +319,9 @@ def print_tables(
     """
     console = console or Console()
     if result is not None:
-        console.print(
-            f"Test split: {result.describe()}, "
-            f"{len(result.imu_joints)} IMUs; improvements are over the AlgTri baseline "
-            "(paper: NaiveFuse 5.4 %, KineFuse 10.0 %, AdaDeepFuse 13.1 %).\n"
-        )
+        console.print(f"Test split: {result.describe()}, "
+                      f"{len(result.imu_joints)} IMUs; improvements are over the AlgTri baseline "
+                      "(paper: NaiveFuse 5.4 %, KineFuse 10.0 %, AdaDeepFuse 13.1 %).\n")
     for table in all_tables(metrics).values():
         console.print(rich_table(table))
         console.print()

@@ -28,43 +28,26 @@ from fusepose.skeleton import Skeleton
 
 # (joint a, joint b, radius mm, part); a == b would be a sphere.
 _TC16 = (
-    ("root", "belly", 125.0, "torso"),
-    ("belly", "neck", 130.0, "torso"),
-    ("lhip", "lsho", 75.0, "torso"),
-    ("rhip", "rsho", 75.0, "torso"),
-    ("root", "lhip", 95.0, "pelvis"),
-    ("root", "rhip", 95.0, "pelvis"),
+    ("root", "belly", 125.0, "torso"), ("belly", "neck", 130.0, "torso"),
+    ("lhip", "lsho", 75.0, "torso"), ("rhip", "rsho", 75.0, "torso"),
+    ("root", "lhip", 95.0, "pelvis"), ("root", "rhip", 95.0, "pelvis"),
     ("neck", "nose", 95.0, "head"),
-    ("neck", "lsho", 55.0, "left_shoulder"),
-    ("neck", "rsho", 55.0, "right_shoulder"),
-    ("lsho", "lelb", 45.0, "left_upper_arm"),
-    ("rsho", "relb", 45.0, "right_upper_arm"),
-    ("lelb", "lwri", 37.0, "left_forearm"),
-    ("relb", "rwri", 37.0, "right_forearm"),
-    ("lhip", "lkne", 72.0, "left_thigh"),
-    ("rhip", "rkne", 72.0, "right_thigh"),
-    ("lkne", "lank", 52.0, "left_calf"),
-    ("rkne", "rank", 52.0, "right_calf"),
+    ("neck", "lsho", 55.0, "left_shoulder"), ("neck", "rsho", 55.0, "right_shoulder"),
+    ("lsho", "lelb", 45.0, "left_upper_arm"), ("rsho", "relb", 45.0, "right_upper_arm"),
+    ("lelb", "lwri", 37.0, "left_forearm"), ("relb", "rwri", 37.0, "right_forearm"),
+    ("lhip", "lkne", 72.0, "left_thigh"), ("rhip", "rkne", 72.0, "right_thigh"),
+    ("lkne", "lank", 52.0, "left_calf"), ("rkne", "rank", 52.0, "right_calf"),
 )
 _H36M17 = (
-    ("Pelvis", "Spine", 125.0, "torso"),
-    ("Spine", "Thorax", 130.0, "torso"),
-    ("LHip", "LSho", 75.0, "torso"),
-    ("RHip", "RSho", 75.0, "torso"),
-    ("Pelvis", "LHip", 95.0, "pelvis"),
-    ("Pelvis", "RHip", 95.0, "pelvis"),
-    ("Thorax", "Neck/Nose", 60.0, "neck"),
-    ("Neck/Nose", "Head", 95.0, "head"),
-    ("Thorax", "LSho", 55.0, "left_shoulder"),
-    ("Thorax", "RSho", 55.0, "right_shoulder"),
-    ("LSho", "LElb", 45.0, "left_upper_arm"),
-    ("RSho", "RElb", 45.0, "right_upper_arm"),
-    ("LElb", "LWri", 37.0, "left_forearm"),
-    ("RElb", "RWri", 37.0, "right_forearm"),
-    ("LHip", "LKnee", 72.0, "left_thigh"),
-    ("RHip", "RKnee", 72.0, "right_thigh"),
-    ("LKnee", "LAnk", 52.0, "left_calf"),
-    ("RKnee", "RAnk", 52.0, "right_calf"),
+    ("Pelvis", "Spine", 125.0, "torso"), ("Spine", "Thorax", 130.0, "torso"),
+    ("LHip", "LSho", 75.0, "torso"), ("RHip", "RSho", 75.0, "torso"),
+    ("Pelvis", "LHip", 95.0, "pelvis"), ("Pelvis", "RHip", 95.0, "pelvis"),
+    ("Thorax", "Neck/Nose", 60.0, "neck"), ("Neck/Nose", "Head", 95.0, "head"),
+    ("Thorax", "LSho", 55.0, "left_shoulder"), ("Thorax", "RSho", 55.0, "right_shoulder"),
+    ("LSho", "LElb", 45.0, "left_upper_arm"), ("RSho", "RElb", 45.0, "right_upper_arm"),
+    ("LElb", "LWri", 37.0, "left_forearm"), ("RElb", "RWri", 37.0, "right_forearm"),
+    ("LHip", "LKnee", 72.0, "left_thigh"), ("RHip", "RKnee", 72.0, "right_thigh"),
+    ("LKnee", "LAnk", 52.0, "left_calf"), ("RKnee", "RAnk", 52.0, "right_calf"),
 )
 _TABLES = {"totalcapture16": _TC16, "human36m17": _H36M17}
 # Parts that never hide a joint beyond the rule above: the tops of the thighs are pelvis flesh.
@@ -72,20 +55,13 @@ _NEVER_HIDES = {"root": ("left_thigh", "right_thigh"), "Pelvis": ("left_thigh", 
 
 #: RGB in [0, 1] per part name (left parts cool, right parts warm, trunk grey-blue, head skin).
 PART_COLOURS: dict[str, tuple[float, float, float]] = {
-    "torso": (0.45, 0.50, 0.62),
-    "pelvis": (0.35, 0.38, 0.48),
-    "head": (0.93, 0.76, 0.62),
+    "torso": (0.45, 0.50, 0.62), "pelvis": (0.35, 0.38, 0.48), "head": (0.93, 0.76, 0.62),
     "neck": (0.85, 0.68, 0.55),
-    "left_shoulder": (0.20, 0.55, 0.85),
-    "right_shoulder": (0.90, 0.45, 0.15),
-    "left_upper_arm": (0.15, 0.45, 0.95),
-    "right_upper_arm": (0.95, 0.35, 0.10),
-    "left_forearm": (0.30, 0.80, 0.95),
-    "right_forearm": (0.98, 0.75, 0.20),
-    "left_thigh": (0.10, 0.65, 0.35),
-    "right_thigh": (0.80, 0.15, 0.30),
-    "left_calf": (0.45, 0.90, 0.45),
-    "right_calf": (0.95, 0.45, 0.60),
+    "left_shoulder": (0.20, 0.55, 0.85), "right_shoulder": (0.90, 0.45, 0.15),
+    "left_upper_arm": (0.15, 0.45, 0.95), "right_upper_arm": (0.95, 0.35, 0.10),
+    "left_forearm": (0.30, 0.80, 0.95), "right_forearm": (0.98, 0.75, 0.20),
+    "left_thigh": (0.10, 0.65, 0.35), "right_thigh": (0.80, 0.15, 0.30),
+    "left_calf": (0.45, 0.90, 0.45), "right_calf": (0.95, 0.45, 0.60),
 }
 _DEFAULT_COLOUR = (0.6, 0.6, 0.6)
 
@@ -135,8 +111,7 @@ def capsule_body(
     if rows is None:
         rows = [
             (skeleton.names[p], skeleton.names[j], default_radius, skeleton.names[j])
-            for j, p in enumerate(skeleton.parents)
-            if p != -1
+            for j, p in enumerate(skeleton.parents) if p != -1
         ]
     ends = torch.tensor([[skeleton.index(a), skeleton.index(b)] for a, b, _, _ in rows])
     radii = torch.tensor([r * radius_scale for _, _, r, _ in rows], dtype=torch.float64)
@@ -169,9 +144,7 @@ def _distance_from_dots(a, b, c, e, f, rr) -> torch.Tensor:
     denom = a * e - b * b
     s = torch.where(denom > eps * a * e, ((b * f - c * e) / denom.clamp_min(eps)).clamp(0, 1), 0.0)
     t = (b * s + f) / e_safe
-    s = torch.where(
-        t < 0, (-c / a_safe).clamp(0, 1), torch.where(t > 1, ((b - c) / a_safe).clamp(0, 1), s)
-    )
+    s = torch.where(t < 0, (-c / a_safe).clamp(0, 1), torch.where(t > 1, ((b - c) / a_safe).clamp(0, 1), s))
     t = t.clamp(0, 1)
     s = torch.where(e <= eps, (-c / a_safe).clamp(0, 1), s)  # second segment a point
     t = torch.where(e <= eps, 0.0, t)
@@ -194,9 +167,8 @@ def segment_segment_distance(
     def dot(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
         return (x * y).sum(-1)
 
-    return _distance_from_dots(
-        dot(d1, d1), dot(d1, d2), dot(d1, r), dot(d2, d2), dot(d2, r), dot(r, r)
-    )
+    return _distance_from_dots(dot(d1, d1), dot(d1, d2), dot(d1, r), dot(d2, d2), dot(d2, r),
+                               dot(r, r))
 
 
 def self_occlusion(
@@ -231,7 +203,7 @@ def self_occlusion(
     radii = body.radii.to(positions)
     out = []
     for start in range(0, positions.shape[0], chunk_frames):
-        x = positions[start : start + chunk_frames]  # (t, J, 3)
+        x = positions[start:start + chunk_frames]  # (t, J, 3)
         a, b = body.axes(x)  # (t, C, 3)
         own = point_segment_distance(x[:, :, None], a[:, None], b[:, None]) < radii + margin_mm
         own = own | body.exempt.to(own.device)
@@ -240,12 +212,9 @@ def self_occlusion(
         d2 = b - a  # (t, C, 3)
         r = cams[None, :, 0] - a[:, None]  # (t, V, C, 3)
         d = _distance_from_dots(  # (t, V, J, C)
-            (d1 * d1).sum(-1)[..., None],
-            torch.einsum("tvjk,tck->tvjc", d1, d2),
-            torch.einsum("tvjk,tvck->tvjc", d1, r),
-            (d2 * d2).sum(-1)[:, None, None],
-            (d2[:, None] * r).sum(-1)[:, :, None],
-            (r * r).sum(-1)[:, :, None],
+            (d1 * d1).sum(-1)[..., None], torch.einsum("tvjk,tck->tvjc", d1, d2),
+            torch.einsum("tvjk,tvck->tvjc", d1, r), (d2 * d2).sum(-1)[:, None, None],
+            (d2[:, None] * r).sum(-1)[:, :, None], (r * r).sum(-1)[:, :, None],
         )
         out.append(((d < radii) & ~own[:, None]).any(-1))
     if not out:

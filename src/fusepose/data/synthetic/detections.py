@@ -58,31 +58,16 @@ from fusepose.skeleton import Skeleton
 
 # Joint types by name keyword (first match wins), for any skeleton's joint names.
 JOINT_TYPES: tuple[tuple[str, tuple[str, ...]], ...] = (
-    ("pelvis", ("root", "pelvis")),
-    ("hip", ("hip",)),
-    ("spine", ("belly", "spine")),
-    ("neck", ("neck", "thorax")),
-    ("head", ("nose", "head")),
-    ("shoulder", ("sho",)),
-    ("elbow", ("elb",)),
-    ("wrist", ("wri",)),
-    ("knee", ("kne",)),
-    ("ankle", ("ank",)),
+    ("pelvis", ("root", "pelvis")), ("hip", ("hip",)), ("spine", ("belly", "spine")),
+    ("neck", ("neck", "thorax")), ("head", ("nose", "head")), ("shoulder", ("sho",)),
+    ("elbow", ("elb",)), ("wrist", ("wri",)), ("knee", ("kne",)), ("ankle", ("ank",)),
 )
 
 # Per joint type, crop px (320 px crop): calibrated so that confidence-weighted triangulation of
 # the default rig lands on the paper's Total Capture baseline (benchmarks/studio_baseline_mpjpe.py).
 _JOINT_SIGMA = {
-    "pelvis": 0.5,
-    "hip": 0.6,
-    "spine": 0.8,
-    "neck": 3.0,
-    "head": 3.8,
-    "shoulder": 3.1,
-    "elbow": 4.8,
-    "wrist": 5.6,
-    "knee": 3.3,
-    "ankle": 3.7,
+    "pelvis": 0.5, "hip": 0.6, "spine": 0.8, "neck": 3.0, "head": 3.8, "shoulder": 3.1,
+    "elbow": 4.8, "wrist": 5.6, "knee": 3.3, "ankle": 3.7,
 }
 
 
@@ -244,9 +229,7 @@ def _smooth_normal(shape: Sequence[int], sigma_frames: float, g: torch.Generator
     return out.reshape(*rest, T).movedim(-1, 0)
 
 
-def _along_limb(
-    e: torch.Tensor, uv: torch.Tensor, skeleton: Skeleton, ratio: float
-) -> torch.Tensor:
+def _along_limb(e: torch.Tensor, uv: torch.Tensor, skeleton: Skeleton, ratio: float) -> torch.Tensor:
     """Stretch ``e (T, V, J, 2)`` along each joint's own projected bone by ``ratio`` (RMS kept).
 
     A keypoint's place along a limb is ambiguous (the limb looks alike along its length) while the
@@ -325,9 +308,8 @@ def simulate_detections(
     blur = cfg.exposure_s * (torch.rand(T, V, J, 1, generator=g, dtype=torch.float64) - 0.5)
     e = e + blur * velocity * scale
     outlier = torch.rand(T, V, J, 1, generator=g, dtype=torch.float64) < cfg.visible_outlier_prob
-    e = e + outlier * cfg.visible_outlier_sigma * torch.randn(
-        T, V, J, 2, generator=g, dtype=torch.float64
-    )
+    e = e + outlier * cfg.visible_outlier_sigma * torch.randn(T, V, J, 2, generator=g,
+                                                              dtype=torch.float64)
     # Occluded joints: bivariate Student-t (integer dof: chi-square from squared normals).
     chi2 = (torch.randn(T, V, J, cfg.occluded_dof, generator=g, dtype=torch.float64) ** 2).sum(-1)
     t_err = hard * cfg.occluded_scale * torch.randn(T, V, J, 2, generator=g, dtype=torch.float64)
@@ -339,36 +321,23 @@ def simulate_detections(
     target = torch.where(swapped[..., None], uv[:, :, mirror], uv)
 
     jitter = cfg.subcell_jitter * torch.randn(T, V, J, 2, generator=g, dtype=torch.float64)
-    est = quantize_to_heatmap(
-        target + e / scale, boxes, cfg.crop_size, cfg.heatmap_stride, cfg.subcell_recovery, jitter
-    )
+    est = quantize_to_heatmap(target + e / scale, boxes, cfg.crop_size, cfg.heatmap_stride,
+                              cfg.subcell_recovery, jitter)
     est = est + cfg.pixel_sigma * torch.randn(T, V, J, 2, generator=g, dtype=torch.float64)
 
-    logit = (
-        cfg.conf_bias
-        - cfg.conf_occluded * occluded
-        - cfg.conf_error * e.norm(dim=-1)
-        + cfg.conf_noise * torch.randn(T, V, J, generator=g, dtype=torch.float64)
-    )
+    logit = (cfg.conf_bias - cfg.conf_occluded * occluded - cfg.conf_error * e.norm(dim=-1)
+             + cfg.conf_noise * torch.randn(T, V, J, generator=g, dtype=torch.float64))
     conf = torch.sigmoid(logit)
     inside = torch.ones_like(conf, dtype=torch.bool)
     for v, cam in enumerate(cameras):  # V cameras, each with its own image size
         if cam.image_size is not None:
             w, h = cam.image_size
             u = uv[:, v]
-            inside[:, v] = (
-                (u[..., 0] > -0.5)
-                & (u[..., 0] < w - 0.5)
-                & (u[..., 1] > -0.5)
-                & (u[..., 1] < h - 0.5)
-            )
+            inside[:, v] = (u[..., 0] > -0.5) & (u[..., 0] < w - 0.5) & (u[..., 1] > -0.5) & (
+                u[..., 1] < h - 0.5)
     conf = torch.where(inside, conf, conf * cfg.outside_conf)
     like = positions
     return Detections(
-        points=est.to(like),
-        confidences=conf.to(like),
-        occluded=occluded.to(like.device),
-        swapped=swapped.to(like.device),
-        projections=uv.to(like),
-        boxes=boxes.to(like),
+        points=est.to(like), confidences=conf.to(like), occluded=occluded.to(like.device),
+        swapped=swapped.to(like.device), projections=uv.to(like), boxes=boxes.to(like),
     )

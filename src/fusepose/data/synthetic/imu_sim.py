@@ -123,9 +123,7 @@ class ImuRecording:
         return relative_to_rest(q_bw, self.q_rest_world)
 
 
-def rest_frames(
-    skeleton: Skeleton, bone_lengths: torch.Tensor, joints: Sequence[int]
-) -> torch.Tensor:
+def rest_frames(skeleton: Skeleton, bone_lengths: torch.Tensor, joints: Sequence[int]) -> torch.Tensor:
     """World orientations ``(K, 4)`` of the bone frames in the rest pose: the minimal rotation
     taking ``+x`` onto each rest bone ``r_j`` (``bone_lengths`` ``(J,)`` mm)."""
     rest_bones = skeleton.bone_vectors(skeleton.rest_pose(bone_lengths))[list(joints)]
@@ -151,22 +149,14 @@ def _dropouts(g: torch.Generator, T: int, K: int, fps: float, cfg: ImuSuitConfig
     mean_len = max(cfg.dropout_burst_s * fps, 1.0)
     p_start = -math.log1p(-cfg.dropout_rate) / mean_len  # Poisson coverage 1 - exp(-p L) = rate
     starts = torch.rand(T, K, generator=g, dtype=torch.float64) < p_start
-    length = 1 + (
-        torch.empty(T, K, dtype=torch.float64).exponential_(generator=g) * (mean_len - 1.0)
-    )
+    length = 1 + (torch.empty(T, K, dtype=torch.float64).exponential_(generator=g) * (mean_len - 1.0))
     ends = (torch.arange(T)[:, None] + length.long()).clamp(max=T)
     diff = torch.zeros(T + 1, K, dtype=torch.long)
     cols = torch.arange(K).expand(T, K)
-    diff.index_put_(
-        (torch.arange(T)[:, None].expand(T, K)[starts], cols[starts]),
-        torch.ones(int(starts.sum()), dtype=torch.long),
-        accumulate=True,
-    )
-    diff.index_put_(
-        (ends[starts], cols[starts]),
-        -torch.ones(int(starts.sum()), dtype=torch.long),
-        accumulate=True,
-    )
+    diff.index_put_((torch.arange(T)[:, None].expand(T, K)[starts], cols[starts]),
+                    torch.ones(int(starts.sum()), dtype=torch.long), accumulate=True)
+    diff.index_put_((ends[starts], cols[starts]),
+                    -torch.ones(int(starts.sum()), dtype=torch.long), accumulate=True)
     return torch.cumsum(diff, 0)[:T] == 0
 
 
@@ -201,24 +191,18 @@ def simulate_imus(
     tilt = tilt * torch.tensor([1.0, 1.0, 0.0], dtype=torch.float64) / math.sqrt(2.0)  # horizontal
     q_ref = quat_mul(_about_z(heading), rotvec_to_quat(tilt)).to(**f64)
     q_bone = torch.randn(K, 4, generator=g, dtype=torch.float64)
-    q_bone = quat_canonical(q_bone / torch.linalg.vector_norm(q_bone, dim=-1, keepdim=True)).to(
-        **f64
-    )
+    q_bone = quat_canonical(q_bone / torch.linalg.vector_norm(q_bone, dim=-1, keepdim=True)).to(**f64)
     # Ideal readings (Eq. 5 inverted), then drift in the reference frame and noise in the sensor's.
     q_bw = quat_mul(G, q_rest)
     q_sensor = quat_mul(quat_mul(quat_conj(q_ref), q_bw), q_bone)
     minutes = torch.arange(T, dtype=torch.float64) / (motion.fps * 60.0)
     half = math.radians(config.drift_deg_per_min) / math.sqrt(2.0)
     trend = torch.randn(K, generator=g, dtype=torch.float64) * half * minutes[:, None]
-    steps = torch.randn(T, K, generator=g, dtype=torch.float64) * (
-        half / math.sqrt(motion.fps * 60.0)
-    )
+    steps = torch.randn(T, K, generator=g, dtype=torch.float64) * (half / math.sqrt(motion.fps * 60.0))
     steps[0] = 0.0
     drift = trend + torch.cumsum(steps, 0)
     noise = _random_rotvec(g, (T, K), config.noise_deg)
-    q_sensor = quat_mul(
-        quat_mul(_about_z(drift).to(**f64), q_sensor), rotvec_to_quat(noise).to(**f64)
-    )
+    q_sensor = quat_mul(quat_mul(_about_z(drift).to(**f64), q_sensor), rotvec_to_quat(noise).to(**f64))
     valid = _dropouts(g, T, K, motion.fps, config).to(dev)
     q_sensor = torch.where(valid[..., None], quat_canonical(q_sensor), torch.nan)
     # What the calibration would have estimated.

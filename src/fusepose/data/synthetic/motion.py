@@ -46,34 +46,16 @@ ANKLE_HEIGHT = 0.045  # ankle joint above the floor, as a fraction of the height
 # Segment roles -> joint names owning that bone, per preset.
 _ROLES: dict[str, dict[str, str]] = {
     "totalcapture16": {
-        "spine": "belly",
-        "chest": "neck",
-        "neck": "nose",
-        "r_clav": "rsho",
-        "r_upper": "relb",
-        "r_fore": "rwri",
-        "l_clav": "lsho",
-        "l_upper": "lelb",
-        "l_fore": "lwri",
-        "r_thigh": "rkne",
-        "r_calf": "rank",
-        "l_thigh": "lkne",
-        "l_calf": "lank",
+        "spine": "belly", "chest": "neck", "neck": "nose",
+        "r_clav": "rsho", "r_upper": "relb", "r_fore": "rwri",
+        "l_clav": "lsho", "l_upper": "lelb", "l_fore": "lwri",
+        "r_thigh": "rkne", "r_calf": "rank", "l_thigh": "lkne", "l_calf": "lank",
     },
     "human36m17": {
-        "spine": "Spine",
-        "chest": "Thorax",
-        "neck": "Neck/Nose",
-        "r_clav": "RSho",
-        "r_upper": "RElb",
-        "r_fore": "RWri",
-        "l_clav": "LSho",
-        "l_upper": "LElb",
-        "l_fore": "LWri",
-        "r_thigh": "RKnee",
-        "r_calf": "RAnk",
-        "l_thigh": "LKnee",
-        "l_calf": "LAnk",
+        "spine": "Spine", "chest": "Thorax", "neck": "Neck/Nose",
+        "r_clav": "RSho", "r_upper": "RElb", "r_fore": "RWri",
+        "l_clav": "LSho", "l_upper": "LElb", "l_fore": "LWri",
+        "r_thigh": "RKnee", "r_calf": "RAnk", "l_thigh": "LKnee", "l_calf": "LAnk",
     },
 }
 
@@ -197,8 +179,7 @@ def local_rotations(
             _axis(2, sg * a[f"{s}_elb_flex"]), _axis(0, sg * a[f"{s}_elb_twist"])
         )
         L[:, roles[f"{s}_thigh"]] = _chain(
-            _axis(0, a[f"{s}_hip_flex"]),
-            _axis(1, -sg * a[f"{s}_hip_abd"]),
+            _axis(0, a[f"{s}_hip_flex"]), _axis(1, -sg * a[f"{s}_hip_abd"]),
             _axis(2, sg * a[f"{s}_hip_twist"]),
         )
         L[:, roles[f"{s}_calf"]] = _chain(
@@ -291,30 +272,24 @@ def generate_sequence(
         stride = speed / ((2.6 if run else 1.65) * leg)
     else:
         big = kind == "freestyle"
-        floor, yaw = _wander_path(
-            s, 1000.0 if big else 600.0, 150.0 if big else 100.0, 0.1 if big else 0.07
-        )
+        floor, yaw = _wander_path(s, 1000.0 if big else 600.0, 150.0 if big else 100.0,
+                                  0.1 if big else 0.07)
         vel = torch.gradient(floor, spacing=1.0 / fps, dim=0)[0]
         speed = torch.linalg.vector_norm(vel, dim=-1)
         stride = speed / (1.65 * leg)
     angles = joint_angles(kind, s, speed, stride)
     L = local_rotations(angles, skel, yaw)
     rest = skel.rest_pose(lengths)
-    P, G = forward_kinematics(
-        L, rest, skel, torch.zeros(n_frames, 3, dtype=torch.float64), return_global=True
-    )
+    P, G = forward_kinematics(L, rest, skel, torch.zeros(n_frames, 3, dtype=torch.float64),
+                              return_global=True)
     ankles = P[:, [roles["r_calf"], roles["l_calf"]], 2]
     tau = 15.0  # mm: soft minimum over the two ankles
     lowest = -tau * torch.logsumexp(-ankles / tau, dim=-1) + tau * math.log(2.0)
     root = torch.cat([floor, (ANKLE_HEIGHT * subject.height_mm - lowest)[:, None]], dim=-1)
     P = P + root[:, None, :]
-    meta = {
-        "kind": kind,
-        "seed": seed if isinstance(seed, int) else None,
-        "height_mm": subject.height_mm,
-        "generator": "fusepose.data.synthetic.motion",
-        "angles": {k: v.to(dtype=dtype, device=device) for k, v in angles.items()},
-    }
+    meta = {"kind": kind, "seed": seed if isinstance(seed, int) else None,
+            "height_mm": subject.height_mm, "generator": "fusepose.data.synthetic.motion",
+            "angles": {k: v.to(dtype=dtype, device=device) for k, v in angles.items()}}
     return MotionSequence(
         skeleton=skel,
         positions=P.to(dtype=dtype, device=device),

@@ -126,17 +126,11 @@ def render_crops(
         bg = 0.25 + 0.5 * torch.rand(N, V, 3, 1, 1, generator=g)
         bg = (bg + 0.03 * torch.randn(N, V, 1, size, size, generator=g)).clamp(0, 1)
     else:
-        bg = (
-            torch.tensor(background, dtype=torch.float32)
-            .view(1, 1, 3, 1, 1)
-            .expand(N, V, 3, size, size)
-        )
+        bg = torch.tensor(background, dtype=torch.float32).view(1, 1, 3, 1, 1).expand(
+            N, V, 3, size, size)
     images, parts = [], []
-    flat_uv, flat_z, flat_f = (
-        joints2d.flatten(0, 1).float(),
-        depth.flatten(0, 1).float(),
-        focal.reshape(-1).float(),
-    )
+    flat_uv, flat_z, flat_f = joints2d.flatten(0, 1).float(), depth.flatten(0, 1).float(), \
+        focal.reshape(-1).float()
     flat_bg = bg.flatten(0, 1)
     step = max(1, chunk * V)
     for start in range(0, N * V, step):
@@ -148,12 +142,8 @@ def render_crops(
     if not as_float:
         image = (image * 255).round().to(torch.uint8)
     return RenderedCrops(
-        images=image,
-        parts=torch.cat(parts).view(N, V, size, size),
-        boxes=boxes.to(positions),
-        K=K.to(positions),
-        joints2d=joints2d.to(positions),
-        cameras=list(cameras),
+        images=image, parts=torch.cat(parts).view(N, V, size, size), boxes=boxes.to(positions), K=K.to(positions),
+        joints2d=joints2d.to(positions), cameras=list(cameras),
     )
 
 
@@ -183,25 +173,12 @@ def _draw(uv, z, focal, body: CapsuleBody, size: int, tiled: bool = True):
     za, zb = z[:, ia], z[:, ib]
     ra, rb = focal[:, None] * r / za, focal[:, None] * r / zb
     ab = b - a
-    cap = (
-        a[..., 0],
-        a[..., 1],
-        ab[..., 0],
-        ab[..., 1],
-        (ab * ab).sum(-1).clamp_min(1e-6),
-        za,
-        zb - za,
-        ra,
-        rb - ra,
-        r.expand_as(za),
-    )  # each (M, C)
+    cap = (a[..., 0], a[..., 1], ab[..., 0], ab[..., 1], (ab * ab).sum(-1).clamp_min(1e-6), za,
+           zb - za, ra, rb - ra, r.expand_as(za))  # each (M, C)
     M, P = uv.shape[0], size * size
     if not tiled:  # dense reference: every capsule against every pixel
-        ys, xs = torch.meshgrid(
-            torch.arange(size, dtype=torch.float32),
-            torch.arange(size, dtype=torch.float32),
-            indexing="ij",
-        )
+        ys, xs = torch.meshgrid(torch.arange(size, dtype=torch.float32),
+                                torch.arange(size, dtype=torch.float32), indexing="ij")
         zs, cos2 = _capsule_eval(xs.reshape(-1), ys.reshape(-1), tuple(c[..., None] for c in cap))
         zmin, winner = zs.min(dim=-2)  # (M, P)
         cos2 = cos2.gather(-2, winner[:, None]).squeeze(-2)
@@ -219,9 +196,8 @@ def _draw(uv, z, focal, body: CapsuleBody, size: int, tiled: bool = True):
     zs, cos2 = _capsule_eval(gx.float(), gy.float(), tuple(q[m, c][:, None] for q in cap))
     zs = torch.where((gx < size) & (gy < size), zs, torch.inf)
     flat = m[:, None] * P + gy.clamp(max=size - 1) * size + gx.clamp(max=size - 1)
-    zbuf = torch.full((M * P,), torch.inf).scatter_reduce_(
-        0, flat.reshape(-1), zs.reshape(-1), "amin"
-    )
+    zbuf = torch.full((M * P,), torch.inf).scatter_reduce_(0, flat.reshape(-1), zs.reshape(-1),
+                                                           "amin")
     win = torch.isfinite(zs) & (zs == zbuf[flat])
     target = torch.where(win, flat, M * P).reshape(-1)  # losers write to a spare slot
     winner = torch.full((M * P + 1,), -1, dtype=torch.long)

@@ -78,9 +78,7 @@ def look_at(
         ``R`` with rows (right, down, forward) in world coordinates, and ``t = -R eye``.
     """
     if eye.shape != (3,) or target.shape != (3,):
-        raise ValueError(
-            f"eye and target must be (3,), got {tuple(eye.shape)}, {tuple(target.shape)}"
-        )
+        raise ValueError(f"eye and target must be (3,), got {tuple(eye.shape)}, {tuple(target.shape)}")
     up = eye.new_tensor([0.0, 0.0, 1.0]) if up is None else up.to(eye)
     forward = target - eye
     forward = forward / forward.norm()
@@ -126,16 +124,13 @@ def ring_rig(
         return lo + (hi - lo) * torch.rand(n, generator=g, dtype=dtype)
 
     def normal(std: float, *shape: int) -> torch.Tensor:
-        return (
-            std * torch.randn(n, *shape, generator=g, dtype=dtype)
-            if jitter
-            else torch.zeros(n, *shape, dtype=dtype)
+        return std * torch.randn(n, *shape, generator=g, dtype=dtype) if jitter else torch.zeros(
+            n, *shape, dtype=dtype
         )
 
     distance, height = uniform(cfg.distance_mm), uniform(cfg.height_mm)
     azimuth = torch.deg2rad(
-        cfg.azimuth_offset_deg
-        + 360.0 * torch.arange(n, dtype=dtype) / n
+        cfg.azimuth_offset_deg + 360.0 * torch.arange(n, dtype=dtype) / n
         + normal(cfg.azimuth_jitter_deg)
     )
     target = torch.tensor(cfg.target_mm, dtype=dtype) + normal(cfg.target_jitter_mm, 3)
@@ -146,25 +141,19 @@ def ring_rig(
     centre = torch.tensor(cfg.target_mm[:2], dtype=dtype)
     cameras = []
     for i in range(n):  # a handful of cameras: building each Camera object is the whole cost
-        eye = torch.stack(
-            [
-                centre[0] + distance[i] * torch.cos(azimuth[i]),
-                centre[1] + distance[i] * torch.sin(azimuth[i]),
-                height[i],
-            ]
-        )
+        eye = torch.stack([
+            centre[0] + distance[i] * torch.cos(azimuth[i]),
+            centre[1] + distance[i] * torch.sin(azimuth[i]),
+            height[i],
+        ])
         R, t = look_at(eye, target[i], roll=float(roll[i]))
         K = torch.tensor(
-            [
-                [float(focal[i]), 0.0, (w - 1) / 2 + float(principal[i, 0])],
-                [0.0, float(focal[i]), (h - 1) / 2 + float(principal[i, 1])],
-                [0.0, 0.0, 1.0],
-            ],
+            [[float(focal[i]), 0.0, (w - 1) / 2 + float(principal[i, 0])],
+             [0.0, float(focal[i]), (h - 1) / 2 + float(principal[i, 1])],
+             [0.0, 0.0, 1.0]],
             dtype=dtype,
         )
-        dist = (
-            torch.tensor([cfg.dist_k1], dtype=dtype) if cfg.dist_k1 else torch.zeros(0, dtype=dtype)
-        )
+        dist = torch.tensor([cfg.dist_k1], dtype=dtype) if cfg.dist_k1 else torch.zeros(0, dtype=dtype)
         cameras.append(Camera(K=K, R=R, t=t, dist=dist, image_size=(w, h), name=f"cam{i + 1}"))
     return cameras
 

@@ -28,13 +28,8 @@ from fusepose.triangulation import triangulate
 
 #: (sequence name, motion kind) of the training and test performances.
 TRAIN_SEQUENCES = (
-    ("W1", "walking"),
-    ("W3", "walking"),
-    ("A1", "acting"),
-    ("A2", "acting"),
-    ("FS1", "freestyle"),
-    ("FS2", "freestyle"),
-    ("R1", "running"),
+    ("W1", "walking"), ("W3", "walking"), ("A1", "acting"), ("A2", "acting"),
+    ("FS1", "freestyle"), ("FS2", "freestyle"), ("R1", "running"),
 )
 TEST_SEQUENCES = (("W2", "walking"), ("A3", "acting"), ("FS3", "freestyle"))
 
@@ -147,9 +142,7 @@ def observe(
 ) -> StudioSequence:
     """Film ``motion`` with the rig and the IMU suit and triangulate the AlgTri baseline."""
     positions = motion.positions.to(torch.float64)
-    det = simulate_detections(
-        positions, motion.skeleton, cameras, config.detections, seed, motion.fps
-    )
+    det = simulate_detections(positions, motion.skeleton, cameras, config.detections, seed, motion.fps)
     undistorted = torch.stack(
         [cam.undistort_points(det.points[:, v]) for v, cam in enumerate(cameras)], dim=1
     )
@@ -198,12 +191,7 @@ def build_studio(
             continue
         seed = config.seed * 1000 + k
         motion = generate_sequence(
-            kind,
-            subject,
-            max(2, int(seconds * config.fps)),
-            config.fps,
-            seed,
-            torch.float64,
+            kind, subject, max(2, int(seconds * config.fps)), config.fps, seed, torch.float64,
             name=f"{subject.name}/{name}",
         ).slice(step=config.test_stride if split == "test" else config.train_stride)
         sequences.append(observe(motion, cameras, config, seed, name, subject.name, seen, split))
@@ -217,17 +205,13 @@ def build_studio(
         # filmed at every heading. The placements keep the clip's name and subject.
         clip = centred(clip.resample(config.fps) if clip.fps != config.fps else clip)
         name, half = clip.name or f"clip{k}", clip.num_frames // 2
-        drawn = (
-            float(torch.rand((), generator=headings, dtype=torch.float64)) * period
-        )  # every clip
+        drawn = float(torch.rand((), generator=headings, dtype=torch.float64)) * period  # every clip
         first = drawn if config.clip_heading_deg is None else config.clip_heading_deg
         for h in range(n):
             heading = first + period * h / n
             placed = turned(clip, heading)
-            parts = (
-                ("train", placed.slice(0, half, config.clip_train_stride)),
-                ("test", placed.slice(half, None, config.test_stride)),
-            )
+            parts = (("train", placed.slice(0, half, config.clip_train_stride)),
+                     ("test", placed.slice(half, None, config.test_stride)))
             for j, (split, part) in enumerate(parts):
                 seed = config.seed * 1000 + 900 + 2 * (k * n + h) + j
                 seq = observe(part, cameras, config, seed, name, clip.subject or name, True, split)
@@ -244,12 +228,8 @@ def centred(motion: MotionSequence) -> MotionSequence:
     shift = torch.zeros(3, dtype=torch.float64)
     shift[:2] = -pos[:, motion.skeleton.root, :2].mean(0)
     shift[2] = -torch.nan_to_num(pos[..., 2], nan=0.0).amin()
-    return replace(
-        motion,
-        positions=pos + shift,
-        global_rotations=motion.global_rotations.to(torch.float64),
-        bone_lengths=motion.bone_lengths.to(torch.float64),
-    )
+    return replace(motion, positions=pos + shift, global_rotations=motion.global_rotations.to(torch.float64),
+                   bone_lengths=motion.bone_lengths.to(torch.float64))
 
 
 def turned(motion: MotionSequence, yaw_deg: float) -> MotionSequence:
@@ -257,9 +237,7 @@ def turned(motion: MotionSequence, yaw_deg: float) -> MotionSequence:
     vertical axis through the origin: positions rotated, every ``G_j`` left-multiplied by the turn
     (bone lengths, and so the rest pose, unchanged)."""
     pos, G = motion.positions, motion.global_rotations
-    q = rotvec_to_quat(
-        torch.tensor([0.0, 0.0, math.radians(yaw_deg)], dtype=pos.dtype, device=pos.device)
-    )
+    q = rotvec_to_quat(torch.tensor([0.0, 0.0, math.radians(yaw_deg)], dtype=pos.dtype, device=pos.device))
     return replace(
         motion,
         positions=quat_apply(q.expand(*pos.shape[:-1], 4), pos),
@@ -272,8 +250,6 @@ def studio_size(config: StudioConfig, motions: Sequence[MotionSequence] | None =
     subjects = config.seen_subjects + config.unseen_subjects
     tasks = sum(1 for _ in _tasks(config, [None] * subjects))  # type: ignore[list-item]
     if motions is not None:
-        tasks = (
-            tasks - subjects * len(TEST_SEQUENCES) if config.procedural_training_with_clips else 0
-        )
+        tasks = tasks - subjects * len(TEST_SEQUENCES) if config.procedural_training_with_clips else 0
         tasks += len(motions)
     return tasks
