@@ -28,10 +28,9 @@ neither loops over frames or joints:
 The internal kernel API used by :mod:`fusepose.fusion` and :mod:`fusepose.models` (inputs already
 checked, dtypes matching): :func:`rest_bones`, :func:`rest_directions`, :func:`fk`,
 :func:`canonical_ik`, :func:`local_from_global`, :func:`positions_from_global`, the layouts
-(:class:`Layout`, :func:`batch_first_layout`, :data:`BATCH_LAST`), :func:`large_batch` and the
-block drivers
-(:func:`run_blocks`, :func:`to_batch_last`, :func:`to_batch_first`, :func:`run_chunked`,
-:func:`compiled_kernel`).
+(:class:`Layout`, :func:`batch_first_layout`, :data:`BATCH_LAST`), :func:`large_batch`,
+:func:`working_dtype` and the block drivers (:func:`run_blocks`, :func:`to_batch_last`,
+:func:`to_batch_first`, :func:`run_chunked`, :func:`compiled_kernel`).
 """
 
 from __future__ import annotations
