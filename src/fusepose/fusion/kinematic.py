@@ -261,7 +261,8 @@ def fuse_kernel(
 
     Args:
         pose_vis: the vision pose.
-        q_imu: the K IMU bones' unit rotations relative to rest, NaN where missing.
+        q_imu: the K IMU bones' unit rotations relative to rest, NaN (in at least one
+            component) where missing, no infinity: as ``prepare_inputs`` normalises them.
         rest_bones, units, half: the rest pose's bones and
             :func:`~fusepose.kinematics.rest_directions`
             (without a frame dim, or with one of size 1, when shared).
@@ -292,11 +293,13 @@ def fuse_kernel(
         bones = torch.where(vis_ok.unsqueeze(comp), bones, rest_bones)
     G_vis = layout.rotations_of_bones(bones, units, half)
     G_vis_k = G_vis.index_select(dim, index)
-    imu_ok = all_finite(q_imu, comp)  # (..., K) / (K, c)
+    q_sum = q_imu.sum(comp)  # normalised readings: NaN in a component where missing, no inf
+    imu_ok = q_sum == q_sum  # (..., K) / (K, c)
     q = torch.where(imu_ok.unsqueeze(comp), q_imu, G_vis_k)  # a missing reading: vision
     rest_k, bones_k = rest_bones.index_select(dim, index), bones.index_select(dim, index)
-    vis_ok_k = vis_ok.index_select(mdim, index) if safe else all_finite(bones_k, comp)
     angles = vector_angle(quat_apply(q, rest_k, comp), bones_k, comp)
+    # Without stand-ins a missing vision bone (NaN or inf) makes its angle NaN.
+    vis_ok_k = vis_ok.index_select(mdim, index) if safe else angles == angles
     angles = torch.where(imu_ok & vis_ok_k, angles, torch.nan)
     weights = screening_weights(angles, threshold, soft)  # NaN angle: 0
     # With the reading present, a missing vision bone takes the IMU.
