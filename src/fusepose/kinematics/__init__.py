@@ -428,11 +428,11 @@ def compiled_forward_kinematics(
     Calls under :data:`fusepose._tuning.LARGE_MIN` frames run the eager batch-first kernel,
     which starts faster than any graph."""
     L, rest, root = _fk_args(local_rotations, rest_pose, skeleton, root_position)
-    shape = torch.broadcast_shapes(L.shape[:-2], rest.shape[:-2], root.shape[:-1])
-    if math.prod(shape) < tuning.LARGE_MIN:
+    if not large_batch(L.shape[:-2], rest.shape[:-2], root.shape[:-1]):
         P, G = _cast(fk(L, rest, root, skeleton, False, return_global), local_rotations.dtype)
         return (P, G) if return_global else P
     bones = rest_bones(rest, skeleton)
+    shape = torch.broadcast_shapes(L.shape[:-2], rest.shape[:-2], root.shape[:-1])
     batch = shape or (1,)
     kernel = compiled_kernel("fk", _fk_block)
     P, G = run_blocks(
@@ -450,11 +450,11 @@ def compiled_inverse_kinematics(pose, rest_pose, skeleton, return_global=False):
     :func:`compiled_forward_kinematics`)."""
     dtype = pose.dtype
     pose, rest = _ik_args(pose, rest_pose, skeleton)
-    shape = torch.broadcast_shapes(pose.shape[:-2], rest.shape[:-2])
-    if math.prod(shape) < tuning.LARGE_MIN:
+    if not large_batch(pose.shape[:-2], rest.shape[:-2]):
         L, G = _cast(canonical_ik(pose, rest, skeleton, False, need_global=return_global), dtype)
         return (L, G) if return_global else L
     units, half = rest_directions(rest, skeleton)
+    shape = torch.broadcast_shapes(pose.shape[:-2], rest.shape[:-2])
     batch = shape or (1,)
     kernel = compiled_kernel("ik", _ik_block)
     L, G = run_blocks(
