@@ -35,6 +35,7 @@ from fusepose.kinematics import (
     BATCH_LAST,
     Layout,
     batch_first_layout,
+    batch_shape,
     compiled_kernel,
     large_batch,
     local_from_global,
@@ -196,7 +197,7 @@ def _kine_fuse(
     if soft is None and not imu_twist and keep is None and (large or compiled):
         # The paper's KineFuse on blocks of frames in the batch-last layout.
         block = compiled_kernel("kinefuse", _fuse_block) if compiled else _fuse_block
-        shape = torch.broadcast_shapes(pose_vis.shape[:-2], q_imu.shape[:-2], bones.shape[:-2])
+        shape = batch_shape(pose_vis.shape[:-2], q_imu.shape[:-2], bones.shape[:-2])
         batch = shape or (1,)
         outs = run_blocks(
             lambda *xs: block(*xs, skeleton, joints, threshold, safe),
@@ -213,7 +214,7 @@ def _kine_fuse(
             return kernel(*xs, skeleton, joints, threshold, layout, safe, soft, imu_twist, keep)
 
         if compiled and (keep is None or keep.ndim == 1):
-            shape = torch.broadcast_shapes(pose_vis.shape[:-2], q_imu.shape[:-2], bones.shape[:-2])
+            shape = batch_shape(pose_vis.shape[:-2], q_imu.shape[:-2], bones.shape[:-2])
             pose, L, G, angles, weights = run_chunked(call, tensors, tails, shape)
         else:
             pose, L, G, angles, weights = call(*tensors)

@@ -29,8 +29,8 @@ The internal kernel API used by :mod:`fusepose.fusion` and :mod:`fusepose.models
 checked, dtypes matching): :func:`rest_bones`, :func:`rest_directions`, :func:`fk`,
 :func:`canonical_ik`, :func:`local_from_global`, :func:`positions_from_global`, the layouts
 (:class:`Layout`, :func:`batch_first_layout`, :data:`BATCH_LAST`), :func:`large_batch`,
-:func:`working_dtype` and the block drivers (:func:`run_blocks`, :func:`to_batch_last`,
-:func:`to_batch_first`, :func:`run_chunked`, :func:`compiled_kernel`).
+:func:`batch_shape`, :func:`working_dtype` and the block drivers (:func:`run_blocks`,
+:func:`to_batch_last`, :func:`to_batch_first`, :func:`run_chunked`, :func:`compiled_kernel`).
 """
 
 from __future__ import annotations
@@ -157,7 +157,7 @@ def _positions_last(G, rest_bones, root, skeleton, valid=None):
 
 def _bones_in_blocks(bones, units, half):
     """Batch-first tensors, the batch-last kernel in blocks of frames."""
-    batch = torch.broadcast_shapes(bones.shape[:-2], units.shape[:-2])
+    batch = batch_shape(bones.shape[:-2], units.shape[:-2])
 
     def block(b, u, h):
         G = _batch_last.rotations_of_bones(
@@ -172,7 +172,7 @@ def _bones_in_blocks(bones, units, half):
 
 
 def _positions_in_blocks(G, rest_bones, root, skeleton, valid=None):
-    shape = torch.broadcast_shapes(G.shape[:-2], rest_bones.shape[:-2], root.shape[:-1])
+    shape = batch_shape(G.shape[:-2], rest_bones.shape[:-2], root.shape[:-1])
     batch = shape or (1,)
 
     def block(G, r, root, valid=None):
@@ -208,6 +208,15 @@ def working_dtype(dtype: torch.dtype) -> torch.dtype:
     and bfloat16 (squared millimetres overflow float16; their results are cast back), else
     ``dtype`` itself."""
     return torch.float32 if dtype in (torch.float16, torch.bfloat16) else dtype
+
+
+def batch_shape(*batch_shapes) -> torch.Size:
+    """The broadcast of batch shapes (``torch.broadcast_shapes``); equal or empty ones, the
+    common case, without its cost (about a tenth of a one-frame call)."""
+    given = {tuple(s) for s in batch_shapes if len(s)}
+    if len(given) <= 1:
+        return torch.Size(given.pop() if given else ())
+    return torch.broadcast_shapes(*batch_shapes)
 
 
 def large_batch(*batch_shapes) -> bool:
@@ -256,7 +265,7 @@ def fk(L, rest_pose, root, skeleton: Skeleton, large: bool, need_global: bool = 
         G = _batch_first.global_rotations(_batch_first.unit(L), tree)
         P = _batch_first.positions(G, bones, root, tree)
         return P, G.expand(*P.shape[:-2], *G.shape[-2:])
-    shape = torch.broadcast_shapes(L.shape[:-2], bones.shape[:-2], root.shape[:-1])
+    shape = batch_shape(L.shape[:-2], bones.shape[:-2], root.shape[:-1])
     batch = shape or (1,)
     P, G = run_blocks(
         lambda L, r, root: _fk_block(L, r, root, skeleton, need_global),
@@ -286,7 +295,7 @@ def canonical_ik(
     if not large:
         G = _batch_first.rotations_of_bones(pose - pose.index_select(-2, tree.parents), units, half)
         return (local_from_global(G, skeleton) if local else None), (G if need_global else None)
-    shape = torch.broadcast_shapes(pose.shape[:-2], units.shape[:-2])
+    shape = batch_shape(pose.shape[:-2], units.shape[:-2])
     batch = shape or (1,)
     L, G = run_blocks(
         lambda P, u, h: _ik_block(P, u, h, skeleton, local, need_global),
@@ -432,7 +441,7 @@ def compiled_forward_kinematics(
         P, G = _cast(fk(L, rest, root, skeleton, False, return_global), local_rotations.dtype)
         return (P, G) if return_global else P
     bones = rest_bones(rest, skeleton)
-    shape = torch.broadcast_shapes(L.shape[:-2], rest.shape[:-2], root.shape[:-1])
+    shape = batch_shape(L.shape[:-2], rest.shape[:-2], root.shape[:-1])
     batch = shape or (1,)
     kernel = compiled_kernel("fk", _fk_block)
     P, G = run_blocks(
@@ -454,7 +463,7 @@ def compiled_inverse_kinematics(pose, rest_pose, skeleton, return_global=False):
         L, G = _cast(canonical_ik(pose, rest, skeleton, False, need_global=return_global), dtype)
         return (L, G) if return_global else L
     units, half = rest_directions(rest, skeleton)
-    shape = torch.broadcast_shapes(pose.shape[:-2], rest.shape[:-2])
+    shape = batch_shape(pose.shape[:-2], rest.shape[:-2])
     batch = shape or (1,)
     kernel = compiled_kernel("ik", _ik_block)
     L, G = run_blocks(
