@@ -7,9 +7,14 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
-from fusepose.fusion._fastfuse import _index
-from fusepose.fusion.result import FusionResult, prepare_inputs, screening_weights
-from fusepose.kinematics import _rest_bones
+from fusepose.fusion.result import (
+    FusionResult,
+    check_threshold,
+    joint_index,
+    prepare_inputs,
+    screening_weights,
+)
+from fusepose.kinematics import rest_bones
 from fusepose.rotations import quat_apply, vector_angle
 from fusepose.skeleton import Skeleton
 
@@ -33,9 +38,10 @@ def naive_fuse(
         imu_joints: the K joints owning the IMU bones (an IMU set name, names or indices).
         rest_pose: ``(..., J, 3)`` the subject's rest pose (its bone lengths are used).
         skeleton: the kinematic tree.
-        threshold: screening angle in radians (paper: 0.25).
-        imu_valid: optional ``(..., K)`` bool mask of readings present; NaN readings count as
-            missing too. A missing reading leaves that bone to vision.
+        threshold: screening angle in radians (paper: 0.25); a negative or NaN one is a
+            ``ValueError``.
+        imu_valid: optional ``(..., K)`` bool mask of readings present; readings with a NaN or
+            infinite component count as missing too. A missing reading leaves that bone to vision.
         soft: None for the paper's hard switch; a width in radians for a soft blend of the bone
             vectors with weight ``sigmoid((angle - threshold) / soft)``.
 
@@ -43,14 +49,14 @@ def naive_fuse(
         :class:`FusionResult`; joints outside the chains of replaced bones are bit-identical to
         ``pose_vis``.
     """
-    q, joints, rest_pose = prepare_inputs(
-        pose_vis, imu_rotations, imu_joints, rest_pose, skeleton, imu_valid
+    dtype = pose_vis.dtype
+    pose_vis, q, joints, rest_pose, threshold = prepare_inputs(
+        pose_vis, imu_rotations, imu_joints, rest_pose, skeleton, imu_valid, threshold
     )
-    index = _index(joints, pose_vis.device)
-    parents_k = _index(tuple(skeleton.parents[j] for j in joints), pose_vis.device)
+    index = joint_index(joints, pose_vis.device)
+    parents_k = joint_index(tuple(skeleton.parents[j] for j in joints), pose_vis.device)
     b_vis = pose_vis.index_select(-2, index) - pose_vis.index_select(-2, parents_k)
-    tree = skeleton.level_index(pose_vis.device)
-    rest_k = _rest_bones(rest_pose, tree).index_select(-2, index)
+    rest_k = rest_bones(rest_pose, skeleton).index_select(-2, index)
     b_imu = quat_apply(q, rest_k.expand(*q.shape[:-1], 3))  # G_j^imu r_j
     angles = vector_angle(b_imu, b_vis)
     weights = screening_weights(angles, threshold, soft)
@@ -62,6 +68,8 @@ def naive_fuse(
     )
     shift = skeleton.chain_sum(deltas)
     pose = torch.where(shift != 0, pose_vis + shift, pose_vis)
+    if dtype != pose.dtype:  # half inputs, computed in float32
+        pose, angles, weights = pose.to(dtype), angles.to(dtype), weights.to(dtype)
     return FusionResult(
         pose=pose, replaced=weights > 0.5, angles=angles, weights=weights, imu_joints=joints
     )
@@ -83,12 +91,20 @@ class NaiveFuse(nn.Module):
     ) -> None:
         super().__init__()
         self.skeleton = skeleton
-        self.imu_joints = skeleton.indices(imu_joints) if not isinstance(imu_joints, str) else imu_joints
-        self.threshold, self.soft = threshold, soft
+        self.imu_joints = (
+            skeleton.indices(imu_joints) if not isinstance(imu_joints, str) else imu_joints
+        )
+        self.threshold, self.soft = check_threshold(threshold), soft
         self.register_buffer("rest_pose", rest_pose.detach().clone())
 
     def forward(self, pose_vis, imu_rotations, imu_valid=None) -> FusionResult:
         return naive_fuse(
-            pose_vis, imu_rotations, self.imu_joints, self.rest_pose, self.skeleton,
-            self.threshold, imu_valid, self.soft,
+            pose_vis,
+            imu_rotations,
+            self.imu_joints,
+            self.rest_pose,
+            self.skeleton,
+            self.threshold,
+            imu_valid,
+            self.soft,
         )
