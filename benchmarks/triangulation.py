@@ -44,8 +44,10 @@ def rig(gen: torch.Generator) -> list[Camera]:
     for v in range(V):
         ang = 2 * torch.pi * (v + 0.3 * torch.rand(1, generator=gen).item()) / V
         r = 3000 + 2000 * torch.rand(1, generator=gen).item()
-        centre = torch.tensor([r * torch.cos(torch.tensor(ang)), r * torch.sin(torch.tensor(ang)),
-                               1500.0], dtype=torch.float64)
+        centre = torch.tensor(
+            [r * torch.cos(torch.tensor(ang)), r * torch.sin(torch.tensor(ang)), 1500.0],
+            dtype=torch.float64,
+        )
         z = torch.tensor([0.0, 0.0, 1000.0], dtype=torch.float64) - centre
         z = z / z.norm()
         x = torch.linalg.cross(z, torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64))
@@ -58,7 +60,8 @@ def rig(gen: torch.Generator) -> list[Camera]:
 
 def data(frames: int, cams: list[Camera], gen: torch.Generator):
     X = torch.tensor([0.0, 0.0, 1000.0], dtype=torch.float64) + 1000 * (
-        torch.rand(frames, J, 3, generator=gen, dtype=torch.float64) - 0.5)
+        torch.rand(frames, J, 3, generator=gen, dtype=torch.float64) - 0.5
+    )
     uv = torch.stack([c.project(X) for c in cams], dim=-3)
     uv = uv + 3 * torch.randn(uv.shape, generator=gen, dtype=torch.float64)
     conf = 0.3 + 0.7 * torch.rand(frames, V, J, generator=gen, dtype=torch.float64)
@@ -70,8 +73,12 @@ def loop_reference(uv: torch.Tensor, P: torch.Tensor, conf: torch.Tensor) -> tor
     out = torch.empty(uv.shape[0], uv.shape[2], 3, dtype=torch.float64)
     for n in range(uv.shape[0]):
         for j in range(uv.shape[2]):
-            A = torch.cat([conf[n, v, j] * (uv[n, v, j, :, None] * P[v, 2:3] - P[v, :2])
-                           for v in range(uv.shape[1])])
+            A = torch.cat(
+                [
+                    conf[n, v, j] * (uv[n, v, j, :, None] * P[v, 2:3] - P[v, :2])
+                    for v in range(uv.shape[1])
+                ]
+            )
             Xh = torch.linalg.svd(A)[2][-1]
             out[n, j] = Xh[:3] / Xh[3]
     return out
@@ -97,8 +104,12 @@ def main() -> None:
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: default)")
     ap.add_argument("--loop-points", type=int, default=1024)
-    ap.add_argument("--dense-max-points", type=int, default=17408,
-                    help="skip the slow svd/eigh columns above this many points")
+    ap.add_argument(
+        "--dense-max-points",
+        type=int,
+        default=17408,
+        help="skip the slow svd/eigh columns above this many points",
+    )
     args = ap.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -107,10 +118,14 @@ def main() -> None:
     gen = torch.Generator().manual_seed(0)
     cams = rig(gen)
     P64 = stack_projections(cams)
-    print(f"device {dev}, torch {torch.__version__}, {torch.get_num_threads()} CPU threads; "
-          f"{V} views x {J} joints; points/s (best of repeats)")
-    head = (f"{'frames':>7} {'points':>8} {'loop':>9} {'svd':>10} {'eigh':>10} {'newton':>10} "
-            f"{'x loop':>7} {'err newton':>11} {'err loop':>9}")
+    print(
+        f"device {dev}, torch {torch.__version__}, {torch.get_num_threads()} CPU threads; "
+        f"{V} views x {J} joints; points/s (best of repeats)"
+    )
+    head = (
+        f"{'frames':>7} {'points':>8} {'loop':>9} {'svd':>10} {'eigh':>10} {'newton':>10} "
+        f"{'x loop':>7} {'err newton':>11} {'err loop':>9}"
+    )
     print(head)
     print("-" * len(head))
     loop_rate = None
@@ -136,9 +151,11 @@ def main() -> None:
         err = (ours.double() - ref).norm(dim=-1).max().item()
         k = max(1, min(frames, 64))
         err_loop = (loop_reference(uv64[:k], P64, conf64[:k]) - ref[:k]).norm(dim=-1).max().item()
-        print(f"{frames:>7} {n:>8} {loop_rate:>9.3g} {rates['svd']:>10.3g} {rates['eigh']:>10.3g} "
-              f"{rates['newton']:>10.3g} {rates['newton'] / loop_rate:>7.0f} {err:>9.4f}mm "
-              f"{err_loop:>7.3f}mm")
+        print(
+            f"{frames:>7} {n:>8} {loop_rate:>9.3g} {rates['svd']:>10.3g} {rates['eigh']:>10.3g} "
+            f"{rates['newton']:>10.3g} {rates['newton'] / loop_rate:>7.0f} {err:>9.4f}mm "
+            f"{err_loop:>7.3f}mm"
+        )
 
     breakdown(uv, P, conf, sync)
 
@@ -156,7 +173,9 @@ def breakdown(uv: torch.Tensor, P: torch.Tensor, conf: torch.Tensor, sync) -> No
     used = w > 0
     stages = {
         "triangulate (whole call)": partial(triangulate, uv, P, conf),
-        "float32 -> float64, normalised pixels": lambda: (uv.double() - pp[:, None]) / f[:, None, None],
+        "float32 -> float64, normalised pixels": lambda: (
+            (uv.double() - pp[:, None]) / f[:, None, None]
+        ),
         "normal matrices A^T A (one GEMM)": partial(_normal_matrix, xn, w, Pn),
         "Newton solve (closed-form 3x3)": partial(_solve_newton, M),
         "normal matrices + solve + validity": partial(

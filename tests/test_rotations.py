@@ -35,7 +35,10 @@ def test_product_apply_inverse_agree_with_scipy(seed):
     expected = (_scipy(p) * _scipy(q)).as_quat()
     assert quat_equal_up_to_sign(quat_mul(p, q), torch.from_numpy(expected)).max() < 1e-12
     np.testing.assert_allclose(quat_apply(p, v).numpy(), _scipy(p).apply(v.numpy()), atol=1e-9)
-    assert quat_equal_up_to_sign(quat_conj(p), torch.from_numpy(_scipy(p).inv().as_quat())).max() < 1e-12
+    assert (
+        quat_equal_up_to_sign(quat_conj(p), torch.from_numpy(_scipy(p).inv().as_quat())).max()
+        < 1e-12
+    )
     np.testing.assert_allclose(quat_angle(p).numpy(), _scipy(p).magnitude(), atol=1e-9)
     np.testing.assert_allclose(
         quat_geodesic(p, q).numpy(), (_scipy(p).inv() * _scipy(q)).magnitude(), atol=1e-9
@@ -50,7 +53,9 @@ def test_quat_between_is_the_minimal_rotation(u, v):
         return
     q = quat_between(u, v)
     assert q[3] >= 0 and abs(q.norm() - 1) < 1e-12
-    np.testing.assert_allclose(quat_apply(q, u / u.norm()).numpy(), (v / v.norm()).numpy(), atol=1e-7)
+    np.testing.assert_allclose(
+        quat_apply(q, u / u.norm()).numpy(), (v / v.norm()).numpy(), atol=1e-7
+    )
     # Minimal: its angle is the angle between the vectors, its axis perpendicular to both.
     assert abs(quat_angle(q) - vector_angle(u, v)) < 1e-6
     assert abs(torch.dot(q[:3], u / u.norm())) < 1e-6
@@ -58,7 +63,9 @@ def test_quat_between_is_the_minimal_rotation(u, v):
 
 def test_quat_between_degenerate_cases_are_finite_with_finite_gradients():
     u = torch.tensor([[1.0, 0, 0], [0, 1, 0], [0, 0, 3], [1, 2, 3], [0, 0, 0]], dtype=torch.float64)
-    v = torch.tensor([[2.0, 0, 0], [0, -5, 0], [0, 0, -1], [0, 0, 0], [1, 1, 1]], dtype=torch.float64)
+    v = torch.tensor(
+        [[2.0, 0, 0], [0, -5, 0], [0, 0, -1], [0, 0, 0], [1, 1, 1]], dtype=torch.float64
+    )
     u.requires_grad_(True)
     v.requires_grad_(True)
     q = quat_between(u, v)
@@ -108,7 +115,9 @@ def test_swing_twist_recomposes_and_separates():
     # The twist turns about the axis; the swing moves the axis as q does.
     torch.testing.assert_close(quat_apply(twist, a), a)
     torch.testing.assert_close(quat_apply(swing, a), quat_apply(q, a))
-    assert torch.allclose(torch.linalg.cross(twist[:, :3], a, dim=-1), torch.zeros_like(a), atol=1e-12)
+    assert torch.allclose(
+        torch.linalg.cross(twist[:, :3], a, dim=-1), torch.zeros_like(a), atol=1e-12
+    )
 
 
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
@@ -116,7 +125,9 @@ def test_vector_angle_accurate_near_zero_and_pi(dtype):
     u = torch.tensor([[1.0, 0, 0], [1.0, 0, 0]], dtype=dtype)
     v = torch.tensor([[1.0, 1e-4, 0], [-1.0, 1e-4, 0]], dtype=dtype)
     a = vector_angle(u, v)
-    torch.testing.assert_close(a, torch.tensor([1e-4, torch.pi - 1e-4], dtype=dtype), rtol=1e-3, atol=0)
+    torch.testing.assert_close(
+        a, torch.tensor([1e-4, torch.pi - 1e-4], dtype=dtype), rtol=1e-3, atol=0
+    )
 
 
 def test_cross_formulations_agree_and_broadcast(monkeypatch):
@@ -131,8 +142,12 @@ def test_cross_formulations_agree_and_broadcast(monkeypatch):
     monkeypatch.setattr(tuning, "CROSS_COMPONENTS_MIN", 0)  # the large-batch form
     large = rotations.cross(u, v)
     assert small.shape == large.shape == (6, 4, 3)
-    assert torch.allclose(small, expected, atol=1e-15) and torch.allclose(large, expected, atol=1e-15)
-    q = torch.nn.functional.normalize(torch.randn(6, 4, 4, dtype=torch.float64, generator=g), dim=-1)
+    assert torch.allclose(small, expected, atol=1e-15) and torch.allclose(
+        large, expected, atol=1e-15
+    )
+    q = torch.nn.functional.normalize(
+        torch.randn(6, 4, 4, dtype=torch.float64, generator=g), dim=-1
+    )
     R = torch.from_numpy(Rotation.from_quat(q.reshape(-1, 4).numpy()).as_matrix()).view(6, 4, 3, 3)
     assert torch.allclose(rotations.quat_apply(q, v), (R @ v[..., None])[..., 0], atol=1e-12)
 

@@ -63,19 +63,25 @@ def test_rest_pose_is_a_t_pose_with_the_given_lengths(preset):
     s = Skeleton.preset(preset)
     lengths = s.default_bone_lengths(torch.float64) * 1.1
     rest = s.rest_pose(lengths)
-    torch.testing.assert_close(s.bone_lengths(rest), lengths * (torch.arange(s.num_joints) != s.root))
+    torch.testing.assert_close(
+        s.bone_lengths(rest), lengths * (torch.arange(s.num_joints) != s.root)
+    )
     bones = s.bone_vectors(rest)
     arms = [j for j, n in enumerate(s.names) if n.lower()[1:4] in ("elb", "wri")]
     legs = [j for j, n in enumerate(s.names) if n.lower()[1:4] in ("kne", "ank")]
     assert torch.allclose(bones[arms, 2], torch.zeros(len(arms), dtype=torch.float64))  # horizontal
-    assert (bones[legs, 2] < 0).all() and torch.allclose(bones[legs, :2], torch.zeros(len(legs), 2, dtype=torch.float64))
+    assert (bones[legs, 2] < 0).all() and torch.allclose(
+        bones[legs, :2], torch.zeros(len(legs), 2, dtype=torch.float64)
+    )
     batched = s.rest_pose(torch.stack([lengths, 2 * lengths]))
     torch.testing.assert_close(batched[1], 2 * rest)
 
 
 def test_rest_pose_world_from_body_rotates():
     s = Skeleton.preset("totalcapture16")
-    q = torch.tensor([0.7071067811865476, 0.0, 0.0, 0.7071067811865476], dtype=torch.float64)  # +90 about x
+    q = torch.tensor(
+        [0.7071067811865476, 0.0, 0.0, 0.7071067811865476], dtype=torch.float64
+    )  # +90 about x
     rest = s.rest_pose(s.default_bone_lengths(torch.float64), world_from_body=q)
     head = rest[s.index("nose")]
     # +90 deg about x takes the body's up (+z) to -y: the head points along -y.

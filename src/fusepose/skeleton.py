@@ -1,8 +1,9 @@
 """The parametric skeleton: joint tree, presets, rest T-pose and bone lengths.
 
-Conventions (see docs/conventions.md): positions in millimetres, poses ``(..., J, 3)``. Every non-root joint
-``j`` owns the bone ``parents[j] -> j``. The rest T-pose is built in the *body frame*: ``+z`` up,
-``+y`` the direction the subject faces, ``+x`` the subject's right; arms horizontal, legs down.
+Conventions (see docs/conventions.md): positions in millimetres, poses ``(..., J, 3)``. Every
+non-root joint ``j`` owns the bone ``parents[j] -> j``. The rest T-pose is built in the *body
+frame*: ``+z`` up, ``+y`` the direction the subject faces, ``+x`` the subject's right; arms
+horizontal, legs down.
 """
 
 from __future__ import annotations
@@ -73,8 +74,10 @@ def _mirror_name(name: str) -> str | None:
         for a, b in ((left, right), (right, left)):
             if low.startswith(a) and len(name) > len(a):
                 head = name[: len(a)]
-                swapped = b.upper() if head.isupper() else (b.capitalize() if head[0].isupper() else b)
-                return swapped + name[len(a):]
+                swapped = (
+                    b.upper() if head.isupper() else (b.capitalize() if head[0].isupper() else b)
+                )
+                return swapped + name[len(a) :]
     return None
 
 
@@ -324,7 +327,7 @@ class Skeleton:
         return torch.tensor(p, dtype=torch.long, device=device)
 
     def bone_vectors(self, pose: torch.Tensor) -> torch.Tensor:
-        """Bone vectors ``p_j - p_pa(j)`` of ``pose`` ``(..., J, 3)`` -> ``(..., J, 3)`` (root 0)."""
+        """Bone vectors ``p_j - p_pa(j)`` of ``pose (..., J, 3)`` -> ``(..., J, 3)`` (root 0)."""
         check_last_dims(pose, "pose", (self.num_joints, 3))
         return pose - pose[..., self.parents_tensor(pose.device), :]
 
@@ -359,7 +362,9 @@ class Skeleton:
         if bone_lengths is None:
             bone_lengths = self.default_bone_lengths()
         check_last_dims(bone_lengths, "bone_lengths", (self.num_joints,))
-        dirs = torch.tensor(self.rest_directions, dtype=bone_lengths.dtype, device=bone_lengths.device)
+        dirs = torch.tensor(
+            self.rest_directions, dtype=bone_lengths.dtype, device=bone_lengths.device
+        )
         dirs = dirs / torch.linalg.vector_norm(dirs, dim=-1, keepdim=True).clamp_min(1e-12)
         offsets = bone_lengths[..., :, None] * dirs
         if world_from_body is not None:
@@ -407,7 +412,9 @@ class Skeleton:
         lengths = self.bone_lengths(poses).reshape(-1, self.num_joints)
         if valid is not None:
             if valid.shape != poses.shape[:-1]:
-                raise ValueError(f"valid must have shape {tuple(poses.shape[:-1])}, got {tuple(valid.shape)}")
+                raise ValueError(
+                    f"valid must have shape {tuple(poses.shape[:-1])}, got {tuple(valid.shape)}"
+                )
             v = valid.reshape(-1, self.num_joints)
             ok = v & v[:, self.parents_tensor(v.device)]
             lengths = torch.where(ok, lengths, torch.nan)

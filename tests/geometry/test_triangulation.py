@@ -38,8 +38,9 @@ def random_cameras(V: int, gen: torch.Generator, dist_scale: float = 0.0) -> lis
     return cams
 
 
-def subject_points(shape: tuple[int, ...], gen: torch.Generator,
-                   size: float = 500.0) -> torch.Tensor:
+def subject_points(
+    shape: tuple[int, ...], gen: torch.Generator, size: float = 500.0
+) -> torch.Tensor:
     """Random points in a ``size`` mm cube around (0, 0, 1000) mm, ``shape + (3,)``."""
     centre = torch.tensor([0.0, 0.0, 1000.0], dtype=F64)
     return centre + size * (torch.rand(*shape, 3, generator=gen, dtype=F64) - 0.5)
@@ -62,8 +63,10 @@ def reference_loop(points2d: np.ndarray, P: np.ndarray, w: np.ndarray) -> np.nda
     for Pv in P:
         Pv = Pv * np.sign(np.linalg.det(Pv[:, :3])) / np.linalg.norm(Pv[2, :3])
         cx, cy = Pv[0, :3] @ Pv[2, :3], Pv[1, :3] @ Pv[2, :3]
-        f = np.sqrt((np.sum((Pv[0, :3] - cx * Pv[2, :3]) ** 2)
-                     + np.sum((Pv[1, :3] - cy * Pv[2, :3]) ** 2)) / 2)
+        f = np.sqrt(
+            (np.sum((Pv[0, :3] - cx * Pv[2, :3]) ** 2) + np.sum((Pv[1, :3] - cy * Pv[2, :3]) ** 2))
+            / 2
+        )
         Pn.append(np.array([[1 / f, 0, -cx / f], [0, 1 / f, -cy / f], [0, 0, 1]]) @ Pv)
         pps.append((cx, cy))
         fs.append(f)
@@ -203,8 +206,11 @@ def test_a_point_behind_a_used_camera_is_invalid() -> None:
     gen = torch.Generator().manual_seed(8)
     cams = random_cameras(3, gen)
     X = subject_points((2, 4), gen)
-    away = Camera(cams[0].K, -cams[0].R * torch.tensor([[1.0], [-1.0], [1.0]], dtype=F64),
-                  cams[0].t * torch.tensor([-1.0, 1.0, -1.0], dtype=F64))  # turned to face away
+    away = Camera(
+        cams[0].K,
+        -cams[0].R * torch.tensor([[1.0], [-1.0], [1.0]], dtype=F64),
+        cams[0].t * torch.tensor([-1.0, 1.0, -1.0], dtype=F64),
+    )  # turned to face away
     cams = [away, *cams[1:]]
     P = stack_projections(cams)
     assert (cams[0].world_to_camera(X)[..., 2] < 0).all()

@@ -1,6 +1,6 @@
 """Joint rotations of a capture: local rotations ``L_j`` and their Euler angles.
 
-Rotations are those of the kinematic model (DESIGN.md): ``G_j`` the rotation of bone
+Rotations are those of the kinematic model (docs/conventions.md): ``G_j`` the rotation of bone
 ``pa(j) -> j`` relative to the rest T-pose, ``L_j = G_pa(j)^-1 G_j``; the rest pose stands in the
 world facing ``+y`` with ``+x`` its right and ``+z`` up, so the axes of ``L_j`` are those body
 axes carried along by the parent bone. :func:`joint_angles` decomposes ``L_j`` into intrinsic
@@ -8,8 +8,8 @@ axes carried along by the parent bone. :func:`joint_angles` decomposes ``L_j`` i
 flexion/extension, ``Y`` ab/adduction and ``Z`` axial rotation; for the horizontal arm bones
 ``X`` is the axial one.
 
-Rotations from positions (:func:`rotations_from_poses`) are canonical IK, twist-free (DESIGN.md);
-the IMU twist of a KineFuse bone is not in the positions.
+Rotations from positions (:func:`rotations_from_poses`) are canonical IK, twist-free
+(docs/conventions.md); the IMU twist of a KineFuse bone is not in the positions.
 """
 
 from __future__ import annotations

@@ -8,7 +8,7 @@ channels *in the order listed*, as intrinsic rotations, so ``Zrotation Xrotation
 translation in the parent frame, replacing the matching ``OFFSET`` components (as Blender and
 MotionBuilder read them).
 
-Conventions of the result (DESIGN.md):
+Conventions of the result (docs/conventions.md):
 
 - **Units.** Everything is converted to millimetres once, at load time, by ``scale_to_mm``: a
   number, a preset name of :data:`UNITS` (``"cmu"`` is the CMU unit, 1 unit = 2.54 / 0.45 cm,

@@ -59,9 +59,9 @@ def prepare_inputs(
     threshold: float,
 ) -> tuple[torch.Tensor, torch.Tensor, tuple[int, ...], torch.Tensor, float]:
     """Check the shared arguments; returns (the vision pose, the normalised IMU rotations, NaN
-    where missing or not finite, the joint indices, the rest pose, the threshold as a float), the tensors in
-    the dtype the fusions compute in (float32 for float16 / bfloat16 vision poses, else the
-    vision pose's)."""
+    where missing or not finite, the joint indices, the rest pose, the threshold as a float),
+    the tensors in the dtype the fusions compute in (float32 for float16 / bfloat16 vision
+    poses, else the vision pose's)."""
     check_last_dims(pose_vis, "pose_vis", (skeleton.num_joints, 3))
     check_floating(pose_vis, "pose_vis")
     check_last_dims(rest_pose, "rest_pose", (skeleton.num_joints, 3))

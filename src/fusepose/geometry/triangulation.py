@@ -188,8 +188,10 @@ def _check_inputs(points2d, projections, confidences) -> tuple[int, int, bool]:
             # One pass for both checks: a NaN reaches both ends, an infinity one of them.
             lo, hi = (float(v) for v in torch.aminmax(confidences.detach()))
             if not (lo >= 0 and hi < math.inf):
-                raise ValueError("confidences must be finite and >= 0 (0 ignores a view), got "
-                                 f"values in [{lo}, {hi}]")
+                raise ValueError(
+                    "confidences must be finite and >= 0 (0 ignores a view), got "
+                    f"values in [{lo}, {hi}]"
+                )
             # All positive and within the ratio (a detector's scores): no block clips anything.
             # With a zero somewhere, each block looks for its smallest positive weight.
             return V, J, hi > MAX_CONFIDENCE_RATIO * lo
@@ -275,13 +277,17 @@ def triangulate(
         X, ok, err, used = _triangulate_flat(x, w, *(r if shared else r[sl] for r in rig), *opts)
         X = torch.where(ok[..., None], X, float("nan")).to(points2d.dtype)
         parts.append((X, ok, None if err is None else err.to(points2d.dtype), used))
-    X, ok, err, used = (z[0] if len(z) == 1 or z[0] is None else torch.cat(z)
-                        for z in zip(*parts, strict=True))
+    X, ok, err, used = (
+        z[0] if len(z) == 1 or z[0] is None else torch.cat(z) for z in zip(*parts, strict=True)
+    )
     out = X.reshape(*batch, J, 3)
     if not return_details:
         return out
     return TriangulationResult(
-        out, ok.reshape(*batch, J), err.reshape(*batch, V, J), used.reshape(*batch, V, J),
+        out,
+        ok.reshape(*batch, J),
+        err.reshape(*batch, V, J),
+        used.reshape(*batch, V, J),
     )
 
 
@@ -298,8 +304,9 @@ def _clip_confidences(w: torch.Tensor) -> torch.Tensor:
     return torch.where((w > cap) & (second > 0), cap, w)
 
 
-def _triangulate_flat(x, w, P, Pn, pp, f, sim, centres, robust, ratio, min_error, method, details,
-                      clip, rays):
+def _triangulate_flat(
+    x, w, P, Pn, pp, f, sim, centres, robust, ratio, min_error, method, details, clip, rays
+):
     """One block: ``x (B, V, J, 2)``, ``w (B, V, J)``, rig tensors shared or with a leading B."""
     if bool(torch.isfinite(x.sum())):  # one reduction instead of a mask in the common case
         finite = torch.ones_like(w, dtype=torch.bool)
@@ -316,8 +323,7 @@ def _triangulate_flat(x, w, P, Pn, pp, f, sim, centres, robust, ratio, min_error
         X, ok = _solve(xn, w_used, Pn, sim, centres, used, method, rays)
         if not robust:
             break
-        drop = _view_to_drop(x, xn, w, used, P, Pn, sim, centres, method, ratio, min_error,
-                             rays)
+        drop = _view_to_drop(x, xn, w, used, P, Pn, sim, centres, method, ratio, min_error, rays)
         if not bool(drop.any()):
             break
         used = used & ~drop
@@ -358,8 +364,20 @@ def _to_point_frame(M: torch.Tensor, c: torch.Tensor, s: torch.Tensor) -> torch.
     Bc2 = m02 * c0 + m12 * c1 + m22 * c2
     h2 = (Bc0 + 2 * g0) * c0 + (Bc1 + 2 * g1) * c1 + (Bc2 + 2 * g2) * c2 + h
     s2 = s * s
-    return torch.stack([s2 * m00, s2 * m11, s2 * m22, h2, s2 * m01, s2 * m02, s2 * m12,
-                        s * (Bc0 + g0), s * (Bc1 + g1), s * (Bc2 + g2)])
+    return torch.stack(
+        [
+            s2 * m00,
+            s2 * m11,
+            s2 * m22,
+            h2,
+            s2 * m01,
+            s2 * m02,
+            s2 * m12,
+            s * (Bc0 + g0),
+            s * (Bc1 + g1),
+            s * (Bc2 + g2),
+        ]
+    )
 
 
 def _placeholder(M: torch.Tensor) -> torch.Tensor:
@@ -459,8 +477,14 @@ def _widest_pair(centres: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, tor
     return k // V, k % V, base2
 
 
-def _rays_apart(Xn: torch.Tensor, centres: torch.Tensor, used: torch.Tensor, every: bool,
-                rays: _RayTest, ok: torch.Tensor) -> torch.Tensor:
+def _rays_apart(
+    Xn: torch.Tensor,
+    centres: torch.Tensor,
+    used: torch.Tensor,
+    every: bool,
+    rays: _RayTest,
+    ok: torch.Tensor,
+) -> torch.Tensor:
     """``ok (B, J)`` less the points whose used rays (from ``centres (V, 3)`` or ``(B, V, 3)`` to
     ``Xn (B, J, 3)``) all lie within half the angle of their mean direction (``every``: all
     views are used). Nothing here is differentiated (``Xn`` comes detached, the centres are
@@ -542,8 +566,20 @@ def _reprojection_error(X: torch.Tensor, P: torch.Tensor, x: torch.Tensor) -> to
 
 
 @torch.no_grad()
-def _view_to_drop(x, xn, w, used, P, Pn, sim, centres, method, ratio: float, min_error: float,
-                  rays: _RayTest | None = None):
+def _view_to_drop(
+    x,
+    xn,
+    w,
+    used,
+    P,
+    Pn,
+    sim,
+    centres,
+    method,
+    ratio: float,
+    min_error: float,
+    rays: _RayTest | None = None,
+):
     """``(B, V, J)`` mask of the one view per point that the robust option removes now.
 
     Each used view ``k`` is left out in turn (all ``V`` problems in one batched solve); the
@@ -560,8 +596,7 @@ def _view_to_drop(x, xn, w, used, P, Pn, sim, centres, method, ratio: float, min
     eye = torch.eye(V, dtype=torch.bool, device=used.device)
     cand = (used.unsqueeze(0) & ~eye[:, None, :, None]).reshape(V * B, V, J)
     rig = (P, Pn, sim, centres) if Pn.ndim == 3 else tuple(rep(t) for t in (P, Pn, sim, centres))
-    Xk, okk = _solve(rep(xn), torch.where(cand, rep(w), 0.0), *rig[1:], cand, method,
-                     rays)
+    Xk, okk = _solve(rep(xn), torch.where(cand, rep(w), 0.0), *rig[1:], cand, method, rays)
     errk = _reprojection_error(Xk, rig[0], rep(x)).reshape(V, B, V, J)
     k = torch.arange(V, device=used.device)
     e_self = errk[k, :, k, :]  # (V, B, J): error of the left-out view

@@ -1,4 +1,4 @@
-"""IMU calibration and alignment (paper III-B "IMUs", Eq. 5-6; DESIGN.md "IMUs").
+"""IMU calibration and alignment (paper III-B "IMUs", Eq. 5-6; docs/conventions.md "IMUs").
 
 - Calibration, Total Capture form: the bone's world orientation
   ``q_bw = q_ref (x) q_sensor (x) q_bone^-1`` with ``q_ref`` the sensor-reference-to-world offset
@@ -26,22 +26,38 @@ from fusepose.skeleton import Skeleton
 # Anatomical bone name -> owning joint, per preset (by its joint names).
 _BONES = {
     "totalcapture16": {
-        "right_thigh": "rkne", "right_calf": "rank", "left_thigh": "lkne", "left_calf": "lank",
-        "left_upper_arm": "lelb", "left_forearm": "lwri",
-        "right_upper_arm": "relb", "right_forearm": "rwri",
+        "right_thigh": "rkne",
+        "right_calf": "rank",
+        "left_thigh": "lkne",
+        "left_calf": "lank",
+        "left_upper_arm": "lelb",
+        "left_forearm": "lwri",
+        "right_upper_arm": "relb",
+        "right_forearm": "rwri",
     },
     "human36m17": {
-        "right_thigh": "RKnee", "right_calf": "RAnk", "left_thigh": "LKnee", "left_calf": "LAnk",
-        "left_upper_arm": "LElb", "left_forearm": "LWri",
-        "right_upper_arm": "RElb", "right_forearm": "RWri",
+        "right_thigh": "RKnee",
+        "right_calf": "RAnk",
+        "left_thigh": "LKnee",
+        "left_calf": "LAnk",
+        "left_upper_arm": "LElb",
+        "left_forearm": "LWri",
+        "right_upper_arm": "RElb",
+        "right_forearm": "RWri",
     },
 }
 
 #: The IMU sets of the paper (Table IV), by anatomical bone name.
 IMU_SETS: dict[str, tuple[str, ...]] = {
     "limbs8": (
-        "right_thigh", "right_calf", "left_thigh", "left_calf",
-        "left_upper_arm", "left_forearm", "right_upper_arm", "right_forearm",
+        "right_thigh",
+        "right_calf",
+        "left_thigh",
+        "left_calf",
+        "left_upper_arm",
+        "left_forearm",
+        "right_upper_arm",
+        "right_forearm",
     ),
     "upper4": ("right_thigh", "left_thigh", "left_upper_arm", "right_upper_arm"),
     "lower4": ("right_calf", "left_calf", "left_forearm", "right_forearm"),
@@ -72,7 +88,9 @@ def resolve_imu_joints(
     table = _bone_table(skeleton)
     if isinstance(spec, str):
         if spec not in IMU_SETS:
-            raise ValueError(f"unknown IMU set {spec!r}; choose one of {sorted(IMU_SETS)} or a list")
+            raise ValueError(
+                f"unknown IMU set {spec!r}; choose one of {sorted(IMU_SETS)} or a list"
+            )
         if not table:
             raise ValueError(
                 f"IMU set {spec!r} is defined for the presets {sorted(_BONES)}; for a custom "
@@ -95,7 +113,9 @@ def resolve_imu_joints(
     return tuple(out)
 
 
-def normalize_readings(q: torch.Tensor, name: str = "quaternions", tol: float = 1e-2) -> torch.Tensor:
+def normalize_readings(
+    q: torch.Tensor, name: str = "quaternions", tol: float = 1e-2
+) -> torch.Tensor:
     """Unit-normalise quaternion readings ``(..., 4)``, warning when any is far from unit.
 
     NaN readings (missing) stay NaN. A zero quaternion is an error: it is no rotation at all.
@@ -205,8 +225,11 @@ def imu_bone_vectors(
     return quat_apply(imu_rotations, rest_bones.expand(*imu_rotations.shape[:-1], 3))
 
 
-def imu_local_rotations(imu_rotations: torch.Tensor, parent_rotations: torch.Tensor) -> torch.Tensor:
-    """Eq. 6: ``L_j^imu = G_pa(j)^-1 G_j^imu`` given the parents' global rotations ``(..., K, 4)``."""
+def imu_local_rotations(
+    imu_rotations: torch.Tensor, parent_rotations: torch.Tensor
+) -> torch.Tensor:
+    """Eq. 6: ``L_j^imu = G_pa(j)^-1 G_j^imu`` given the parents' global rotations
+    ``(..., K, 4)``."""
     return quat_canonical(quat_conj_mul(parent_rotations, imu_rotations))
 
 

@@ -240,7 +240,8 @@ class AdaFuse(nn.Module):
 
 
 def global_to_local(G: torch.Tensor, skeleton: Skeleton) -> torch.Tensor:
-    """``L_j = G_pa(j)^-1 G_j``, the root's entry its global rotation: ``(..., J, 4) -> (..., J, 4)``."""
+    """``L_j = G_pa(j)^-1 G_j``, the root's entry its global rotation:
+    ``(..., J, 4) -> (..., J, 4)``."""
     tree = skeleton.level_index(G.device)
     L = local_from_global(G, skeleton)
     return L.index_copy(-2, tree.root_index, G[..., tree.root_index, :])

@@ -95,7 +95,9 @@ def test_missing_readings_fall_back_to_vision_without_leaking_nan():
     for fuse in (kine_fuse, naive_fuse):
         out = fuse(P_vis, G_imu, "limbs8", rest, s, threshold=0.0, imu_valid=valid)
         assert torch.isfinite(out.pose).all()
-        assert not out.replaced[3, 2] and not out.replaced[5, 0] and out.replaced.sum() == 20 * 8 - 2
+        assert (
+            not out.replaced[3, 2] and not out.replaced[5, 0] and out.replaced.sum() == 20 * 8 - 2
+        )
     out = kine_fuse(P_vis, G_imu, "limbs8", rest, s, threshold=0.0, imu_valid=valid)
     other_frames = [f for f in range(20) if f not in (3, 5)]
     assert_close(out.pose[other_frames], ref.pose[other_frames], 1e-9, "other frames untouched")
@@ -118,7 +120,11 @@ def test_soft_blend_grows_with_the_angle_and_is_differentiable():
     order = torch.argsort(a)
     assert (torch.diff(w[order]) >= 0).all() and (w > 0).all() and (w < 1).all()
     out.pose.sum().backward()
-    assert torch.isfinite(pose.grad).all() and torch.isfinite(imu.grad).all() and imu.grad.abs().sum() > 0
+    assert (
+        torch.isfinite(pose.grad).all()
+        and torch.isfinite(imu.grad).all()
+        and imu.grad.abs().sum() > 0
+    )
     nearly_hard = kine_fuse(P_vis, G[:, list(joints)], "limbs8", rest, s, soft=1e-6)
     hard = kine_fuse(P_vis, G[:, list(joints)], "limbs8", rest, s)
     assert_close(nearly_hard.pose, hard.pose, 1e-3, "soft -> hard")
@@ -131,7 +137,14 @@ def test_bad_arguments():
     with pytest.raises(ValueError, match="IMU bone 'tail'"):
         naive_fuse(P_vis, G[:, :1], ["tail"], rest, s)
     with pytest.raises(ValueError, match="imu_valid must have shape"):
-        kine_fuse(P_vis, G[:, list(joints)], "limbs8", rest, s, imu_valid=torch.ones(20, 7, dtype=torch.bool))
+        kine_fuse(
+            P_vis,
+            G[:, list(joints)],
+            "limbs8",
+            rest,
+            s,
+            imu_valid=torch.ones(20, 7, dtype=torch.bool),
+        )
     with pytest.warns(UserWarning, match="not unit"):
         kine_fuse(P_vis, 2 * G[:, list(joints)], "limbs8", rest, s)
 
@@ -140,7 +153,9 @@ def test_modules_match_functions_and_batch_dims():
     s, rest, P, G, P_vis, joints = fusion_case()
     imu = G[:, list(joints)]
     kf, nf = KineFuse(s, rest, imu_twist=True), NaiveFuse(s, rest)
-    assert torch.equal(kf(P_vis, imu).pose, kine_fuse(P_vis, imu, "limbs8", rest, s, imu_twist=True).pose)
+    assert torch.equal(
+        kf(P_vis, imu).pose, kine_fuse(P_vis, imu, "limbs8", rest, s, imu_twist=True).pose
+    )
     assert torch.equal(nf(P_vis, imu).pose, naive_fuse(P_vis, imu, "limbs8", rest, s).pose)
     batched = kf(P_vis.reshape(4, 5, 16, 3), imu.reshape(4, 5, 8, 4))
     assert_close(batched.pose.reshape(20, 16, 3), kf(P_vis, imu).pose, 1e-9, "batch dims")

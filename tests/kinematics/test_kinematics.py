@@ -17,7 +17,10 @@ def _setup(preset, dtype=torch.float64):
 
 def _random_pose(s, rest, seed, batch=(6,)):
     L = random_quats((*batch, s.num_joints), seed)
-    root = torch.randn(*batch, 3, generator=torch.Generator().manual_seed(seed), dtype=rest.dtype) * 500
+    root = (
+        torch.randn(*batch, 3, generator=torch.Generator().manual_seed(seed), dtype=rest.dtype)
+        * 500
+    )
     return forward_kinematics(L, rest, s, root), L
 
 
@@ -39,11 +42,21 @@ def test_ik_of_fk_reproduces_every_bone_direction_without_twist(seed, preset):
     rest_bones = s.bone_vectors(rest).expand_as(P)
     bones = s.bone_vectors(P)
     non_root = torch.arange(s.num_joints) != s.root
-    assert_close(quat_apply(G, rest_bones)[..., non_root, :], bones[..., non_root, :], 1e-8, "G r = b")
+    assert_close(
+        quat_apply(G, rest_bones)[..., non_root, :], bones[..., non_root, :], 1e-8, "G r = b"
+    )
     # The IK rotation is minimal: no component about the rest bone (zero twist).
     _, twist = swing_twist(G, rest_bones)
-    assert quat_equal_up_to_sign(twist[..., non_root, :], torch.tensor([0, 0, 0, 1.0], dtype=P.dtype)).max() < 1e-9
-    assert quat_equal_up_to_sign(L[..., s.root, :], torch.tensor([0, 0, 0, 1.0], dtype=P.dtype)).max() == 0
+    assert (
+        quat_equal_up_to_sign(
+            twist[..., non_root, :], torch.tensor([0, 0, 0, 1.0], dtype=P.dtype)
+        ).max()
+        < 1e-9
+    )
+    assert (
+        quat_equal_up_to_sign(L[..., s.root, :], torch.tensor([0, 0, 0, 1.0], dtype=P.dtype)).max()
+        == 0
+    )
     # FK's global rotations reproduce IK's (same bones, same rotations).
     _, G_fk = forward_kinematics(L, rest, s, P[..., s.root, :], return_global=True)
     assert quat_equal_up_to_sign(G_fk, G).max() < 1e-9
@@ -56,11 +69,15 @@ def test_stretched_bones_get_rest_lengths_and_keep_directions(preset):
     P, _ = _random_pose(s, rest, 11)
     g = torch.Generator().manual_seed(2)
     stretch = 0.7 + 0.6 * torch.rand(6, s.num_joints, 1, generator=g, dtype=P.dtype)
-    P_stretched = s.chain_sum(s.bone_vectors(P) * stretch + P * (torch.arange(s.num_joints) == s.root)[:, None])
+    P_stretched = s.chain_sum(
+        s.bone_vectors(P) * stretch + P * (torch.arange(s.num_joints) == s.root)[:, None]
+    )
     fixed = forward_kinematics(inverse_kinematics(P_stretched, rest, s), rest, s, P[..., s.root, :])
     assert_close(s.bone_lengths(fixed), s.bone_lengths(rest).expand(6, -1), 1e-9, "bone lengths")
     b_fixed, b_obs = s.bone_vectors(fixed), s.bone_vectors(P_stretched)
-    cos = torch.nn.functional.cosine_similarity(b_fixed, b_obs, dim=-1)[..., torch.arange(s.num_joints) != s.root]
+    cos = torch.nn.functional.cosine_similarity(b_fixed, b_obs, dim=-1)[
+        ..., torch.arange(s.num_joints) != s.root
+    ]
     assert (1 - cos).abs().max() < 1e-12
 
 
@@ -70,8 +87,12 @@ def test_degenerate_bones_are_finite_with_finite_gradients():
     P = P.detach().clone()
     j, p = s.index("lelb"), s.index("lsho")
     P[0, j] = P[0, p]  # zero-length bone
-    P[1, s.index("rkne")] = P[1, s.index("rhip")] + s.bone_vectors(rest)[s.index("rkne")]  # parallel
-    P[2, s.index("rkne")] = P[2, s.index("rhip")] - s.bone_vectors(rest)[s.index("rkne")]  # antiparallel
+    P[1, s.index("rkne")] = (
+        P[1, s.index("rhip")] + s.bone_vectors(rest)[s.index("rkne")]
+    )  # parallel
+    P[2, s.index("rkne")] = (
+        P[2, s.index("rhip")] - s.bone_vectors(rest)[s.index("rkne")]
+    )  # antiparallel
     P.requires_grad_(True)
     out = forward_kinematics(inverse_kinematics(P, rest, s), rest, s, P[..., s.root, :])
     assert torch.isfinite(out).all()
