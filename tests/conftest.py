@@ -1,15 +1,10 @@
 """Shared test fixtures."""
 
-import os
 from pathlib import Path
 
 import pytest
 
-#: The real recordings: ``../shared/data`` beside the checkout, or ``FUSEPOSE_SHARED_DATA``.
-SHARED_DATA = Path(
-    os.environ.get("FUSEPOSE_SHARED_DATA")
-    or Path(__file__).resolve().parents[1].parent / "shared" / "data"
-)
+from helpers import SHARED_DATA
 
 
 @pytest.fixture

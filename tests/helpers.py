@@ -2,8 +2,17 @@
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 import roma
 import torch
+
+#: The real recordings: ``../shared/data`` beside the checkout, or ``FUSEPOSE_SHARED_DATA``.
+SHARED_DATA = Path(
+    os.environ.get("FUSEPOSE_SHARED_DATA")
+    or Path(__file__).resolve().parents[1].parent / "shared" / "data"
+)
 
 
 def assert_close(actual: torch.Tensor, expected: torch.Tensor, atol: float, what: str = "") -> None:

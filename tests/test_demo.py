@@ -6,9 +6,9 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from conftest import SHARED_DATA
 from fusepose.cli import app
 from fusepose.demo import DemoOptions, run_demo
+from helpers import SHARED_DATA
 
 FILES = (
     "metrics.json",

@@ -5,13 +5,13 @@ from __future__ import annotations
 
 import torch
 
+from fusepose.data.synthetic.random_poses import corrupt, synthetic_poses
 from fusepose.engine.config import override, preset
 from fusepose.engine.studio_fusion import (
     AugmentedSamples,
     mirror_samples,
     turn_samples,
 )
-from fusepose.engine.synthetic import corrupt, synthetic_poses
 from fusepose.fusion import kine_fuse
 from fusepose.imu import resolve_imu_joints
 from fusepose.skeleton import Skeleton

@@ -9,7 +9,7 @@ import pickle
 import pytest
 import torch
 
-from fusepose.engine.synthetic import corrupt, synthetic_poses
+from fusepose.data.synthetic.random_poses import corrupt, synthetic_poses
 from fusepose.models import AdaDeepFuse
 from fusepose.models.pretrained import (
     DEFAULT_WEIGHTS,
