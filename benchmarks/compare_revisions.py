@@ -1,4 +1,4 @@
-"""FK / IK / fusion speed of this checkout against an earlier git revision, in one process.
+"""FK, IK, fusion and triangulation speed of this checkout against an earlier revision.
 
 On a shared CPU wall-clock figures of separate runs differ by far more than the few per cent a
 change must be checked against. This script imports the earlier revision's package next to the
@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import io
+import math
 import re
 import subprocess
 import sys
@@ -60,6 +61,22 @@ def _cpu_seconds_per_call(fn, min_time: float = 0.05) -> float:
             return spent / n
 
 
+def _ring_projections(views: int = 4) -> torch.Tensor:
+    """``(V, 3, 4)`` float64 pinhole cameras on a 3.5 m ring, 1.6 m high, aimed at 1 m height."""
+    out = []
+    for v in range(views):
+        a = 2 * math.pi * v / views + 0.3
+        eye = torch.tensor([3500 * math.cos(a), 3500 * math.sin(a), 1600.0], dtype=torch.float64)
+        fwd = torch.tensor([0.0, 0.0, 1000.0], dtype=torch.float64) - eye
+        fwd = fwd / fwd.norm()
+        right = torch.linalg.cross(fwd, torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64))
+        right = right / right.norm()
+        R = torch.stack([right, torch.linalg.cross(fwd, right), fwd])
+        K = torch.tensor([[1500.0, 0, 960], [0, 1500.0, 540], [0, 0, 1]], dtype=torch.float64)
+        out.append(K @ torch.cat([R, (-R @ eye)[:, None]], dim=1))
+    return torch.stack(out)
+
+
 def _cases(package, sizes, compiled: bool) -> dict:
     name = package.__name__
     kinematics = importlib.import_module(f"{name}.kinematics")
@@ -68,6 +85,7 @@ def _cases(package, sizes, compiled: bool) -> dict:
     s = package.Skeleton.preset("totalcapture16")
     rest, imu_joints = s.rest_pose(), joints(s, "limbs8")
     naive = torch.compile(package.naive_fuse, dynamic=True) if compiled else package.naive_fuse
+    cams = _ring_projections()
     cases = {}
     for frames in sizes:
         torch.manual_seed(frames)
@@ -90,6 +108,13 @@ def _cases(package, sizes, compiled: bool) -> dict:
         cases[(f"NaiveFuse {variant}", frames)] = lambda P=P_vis, Q=G_imu: naive(
             P, Q, imu_joints, rest, s
         )
+        if not compiled:  # triangulation (float64 DLT, 4 views) of as many points as FK's joints
+            X = P.double() + torch.tensor([0.0, 0.0, 1000.0], dtype=torch.float64)
+            Xh = torch.cat([X, torch.ones_like(X[..., :1])], -1)
+            x = torch.einsum("vij,fkj->fvki", cams, Xh)
+            uv = x[..., :2] / x[..., 2:] + 2 * torch.randn(*x.shape[:-1], 2, dtype=torch.float64)
+            conf = 0.3 + 0.7 * torch.rand(uv.shape[:-1], dtype=torch.float64)
+            cases[("triangulate", frames)] = lambda uv=uv, c=conf: package.triangulate(uv, cams, c)
     return cases
 
 
