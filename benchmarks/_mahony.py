@@ -30,7 +30,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from fusepose.capture.ahrs import initial_orientation
+from fusepose.capture.ahrs import check_raw_samples, initial_orientation
 
 
 def _normalize(v: np.ndarray) -> np.ndarray:
@@ -74,15 +74,7 @@ def mahony_filter(
     Returns:
         ``(N, K, 4)`` sensor-to-world unit quaternions (xyzw, ``w >= 0``), in ``gyro``'s dtype.
     """
-    if gyro.ndim != 3 or gyro.shape[-1] != 3 or accel.shape != gyro.shape:
-        raise ValueError(
-            f"gyro and accel must have the same shape (N, K, 3), got "
-            f"{tuple(gyro.shape)} and {tuple(accel.shape)}"
-        )
-    if mag is not None and mag.shape != gyro.shape:
-        raise ValueError(f"mag must have shape {tuple(gyro.shape)}, got {tuple(mag.shape)}")
-    if times.shape != gyro.shape[:1]:
-        raise ValueError(f"times must have shape ({gyro.shape[0]},), got {tuple(times.shape)}")
+    check_raw_samples(gyro, accel, times, mag)
     w_all = gyro.detach().to(torch.float64).cpu().numpy()
     a_all = accel.detach().to(torch.float64).cpu().numpy()
     m_all = m_ok = None

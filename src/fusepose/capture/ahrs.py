@@ -49,6 +49,22 @@ def initial_orientation(acc: np.ndarray, mag: np.ndarray | None = None) -> np.nd
 
 
 # ------------------------------------------------------------------ x-io's Fusion (imufusion)
+def check_raw_samples(
+    gyro: torch.Tensor, accel: torch.Tensor, times: torch.Tensor, mag: torch.Tensor | None
+) -> None:
+    """ValueError unless ``gyro`` and ``accel`` are ``(N, K, 3)``, ``mag`` (if given) too and
+    ``times`` ``(N,)``: the inputs of every AHRS filter."""
+    if gyro.ndim != 3 or gyro.shape[-1] != 3 or accel.shape != gyro.shape:
+        raise ValueError(
+            f"gyro and accel must have the same shape (N, K, 3), got "
+            f"{tuple(gyro.shape)} and {tuple(accel.shape)}"
+        )
+    if mag is not None and mag.shape != gyro.shape:
+        raise ValueError(f"mag must have shape {tuple(gyro.shape)}, got {tuple(mag.shape)}")
+    if times.shape != gyro.shape[:1]:
+        raise ValueError(f"times must have shape ({gyro.shape[0]},), got {tuple(times.shape)}")
+
+
 def fusion_ahrs(
     gyro: torch.Tensor,
     accel: torch.Tensor,
@@ -103,15 +119,7 @@ def fusion_ahrs(
     """
     import imufusion
 
-    if gyro.ndim != 3 or gyro.shape[-1] != 3 or accel.shape != gyro.shape:
-        raise ValueError(
-            f"gyro and accel must have the same shape (N, K, 3), got "
-            f"{tuple(gyro.shape)} and {tuple(accel.shape)}"
-        )
-    if mag is not None and mag.shape != gyro.shape:
-        raise ValueError(f"mag must have shape {tuple(gyro.shape)}, got {tuple(mag.shape)}")
-    if times.shape != gyro.shape[:1]:
-        raise ValueError(f"times must have shape ({gyro.shape[0]},), got {tuple(times.shape)}")
+    check_raw_samples(gyro, accel, times, mag)
     t = times.detach().to(torch.float64).cpu().numpy()
     dts = np.diff(t)
     if np.any(dts <= 0):
