@@ -114,20 +114,27 @@ def evaluate(
     and, in fusion mode, of KineFuse), or with --dataset the paper's Tables I-V on Total Capture
     or Human3.6M from --predictions (writes metrics.json, tables.md and CSVs into --out)."""
     if dataset is not None:
+        from fusepose.engine.benchmark_cli import DatasetEvalOptions
+
+        if root is None or out is None:
+            typer.echo("error: --dataset needs --root DIR and --out DIR", err=True)
+            raise typer.Exit(code=2)
         _evaluate_dataset(
-            dataset,
-            root,
-            checkpoint_opt or checkpoint,
-            predictions,
-            methods,
-            imu_set,
-            thresholds,
-            stride,
-            align,
-            lengths,
-            imu_noise,
-            out,
-            device,
+            DatasetEvalOptions(
+                dataset=dataset,
+                root=root,
+                out=out,
+                checkpoint=checkpoint_opt or checkpoint,
+                predictions=predictions,
+                methods=methods,
+                imu_set=imu_set,
+                thresholds=thresholds,
+                stride=stride,
+                align=align,
+                lengths=lengths,
+                imu_noise=imu_noise,
+                device=device,
+            )
         )
         return
     if checkpoint is None:
@@ -155,42 +162,11 @@ def evaluate(
     )
 
 
-def _evaluate_dataset(
-    dataset,
-    root,
-    checkpoint,
-    predictions,
-    methods,
-    imu_set,
-    thresholds,
-    stride,
-    align,
-    lengths,
-    imu_noise,
-    out,
-    device,
-) -> None:
-    from fusepose.engine.benchmark_cli import DatasetEvalOptions, run_dataset_eval
+def _evaluate_dataset(opt) -> None:
+    """Run ``fusepose eval --dataset`` with ``opt`` (a ``DatasetEvalOptions``)."""
+    from fusepose.engine.benchmark_cli import run_dataset_eval
     from fusepose.engine.checkpoint import CheckpointError
 
-    if root is None or out is None:
-        typer.echo("error: --dataset needs --root DIR and --out DIR", err=True)
-        raise typer.Exit(code=2)
-    opt = DatasetEvalOptions(
-        dataset=dataset,
-        root=root,
-        out=out,
-        checkpoint=checkpoint,
-        predictions=predictions,
-        methods=methods,
-        imu_set=imu_set,
-        thresholds=thresholds,
-        stride=stride,
-        align=align,
-        lengths=lengths,
-        imu_noise=imu_noise,
-        device=device,
-    )
     try:
         run_dataset_eval(opt)
     except (CheckpointError, FileNotFoundError, ValueError) as err:
