@@ -20,23 +20,18 @@ from pathlib import Path
 import torch
 
 from _mahony import mahony_filter
-from fusepose.capture.ahrs import fusion_ahrs, gravity_angle, heading, read_xio_csv
-
-
-def quiet_segments(
-    gyro_dps: torch.Tensor, accel_g: torch.Tensor, window: int
-) -> list[tuple[int, int]]:
-    """``[start, stop)`` stretches where every ``window``-sample window is still."""
-    still = (gyro_dps.norm(dim=-1) < 3.0) & ((accel_g.norm(dim=-1) - 1.0).abs() < 0.03)
-    full = still.float().unfold(0, window, 1).amin(-1).bool()
-    edges = torch.diff(full.int(), prepend=torch.tensor([0]), append=torch.tensor([0]))
-    starts, stops = (edges == 1).nonzero()[:, 0], (edges == -1).nonzero()[:, 0]
-    return [(int(a), int(b) + window - 1) for a, b in zip(starts, stops, strict=True)]
+from fusepose.capture.ahrs import (
+    fusion_ahrs,
+    gravity_angle,
+    heading,
+    read_xio_csv,
+    still_segments,
+)
 
 
 def compare(path: Path) -> list[dict]:
     d = read_xio_csv(path)
-    segs = quiet_segments(torch.rad2deg(d.gyro), d.accel, window=100)
+    segs = still_segments(d.gyro, d.accel, window=100)
     long = [(a, b) for a, b in segs if float(d.times[b - 1] - d.times[a]) > 5.0]
     quiet = torch.zeros(d.times.shape[0], dtype=torch.bool)
     for a, b in segs:

@@ -13,7 +13,13 @@ from pathlib import Path
 import pytest
 import torch
 
-from fusepose.capture.ahrs import fusion_ahrs, gravity_angle, heading, read_xio_csv
+from fusepose.capture.ahrs import (
+    fusion_ahrs,
+    gravity_angle,
+    heading,
+    read_xio_csv,
+    still_segments,
+)
 from fusepose.io.errors import FormatError
 from fusepose.rotations import quat_apply, quat_conj, quat_geodesic, quat_mul, rotvec_to_quat
 
@@ -106,15 +112,19 @@ def test_xio_reader_names_the_bad_cell(tmp_path: Path) -> None:
         read_xio_csv(p)
 
 
-def quiet_segments(
-    gyro_dps: torch.Tensor, accel_g: torch.Tensor, window: int
-) -> list[tuple[int, int]]:
-    """``[start, stop)`` stretches where every ``window``-sample window is still."""
-    still = (gyro_dps.norm(dim=-1) < 3.0) & ((accel_g.norm(dim=-1) - 1.0).abs() < 0.03)
-    full = still.float().unfold(0, window, 1).amin(-1).bool()
-    edges = torch.diff(full.int(), prepend=torch.tensor([0]), append=torch.tensor([0]))
-    starts, stops = (edges == 1).nonzero()[:, 0], (edges == -1).nonzero()[:, 0]
-    return [(int(a), int(b) + window - 1) for a, b in zip(starts, stops, strict=True)]
+def test_still_segments_are_the_windows_without_turn_or_acceleration() -> None:
+    T = 300
+    gyro = torch.zeros(T, 3, dtype=torch.float64)
+    accel = torch.zeros(T, 3, dtype=torch.float64)
+    accel[:, 2] = 1.0
+    gyro[100:120, 0] = math.radians(10.0)  # turning
+    accel[120:150, 2] = 1.05  # accelerating
+    assert still_segments(gyro, accel, window=10) == [(0, 100), (150, 300)]
+    assert still_segments(gyro, accel, window=10, max_rate=math.radians(20.0)) == [
+        (0, 120),
+        (150, 300),
+    ]
+    assert still_segments(gyro, accel, window=151) == []
 
 
 def test_real_xio_recording_gravity_and_still_heading(shared_data: Path) -> None:
@@ -123,7 +133,7 @@ def test_real_xio_recording_gravity_and_still_heading(shared_data: Path) -> None
         pytest.skip(f"{path} is absent")
     d = read_xio_csv(path)
     assert d.times.shape[0] > 13000 and d.mag is not None
-    segs = quiet_segments(torch.rad2deg(d.gyro), d.accel, window=100)  # 1 s windows at ~100 Hz
+    segs = still_segments(d.gyro, d.accel, window=100)  # 1 s windows at ~100 Hz
     long = [(a, b) for a, b in segs if float(d.times[b - 1] - d.times[a]) > 5.0]
     assert len(long) >= 3  # measured: 0-13 s, 59-65, 72-80, 96-101, 101-116, 117-135 s
     quiet = torch.zeros(d.times.shape[0], dtype=torch.bool)

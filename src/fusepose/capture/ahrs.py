@@ -291,3 +291,22 @@ def heading(q: torch.Tensor) -> torch.Tensor:
     ex[..., 0] = 1.0
     v = quat_apply(q, ex)
     return torch.atan2(v[..., 1], v[..., 0])
+
+
+def still_segments(
+    gyro: torch.Tensor,
+    accel_g: torch.Tensor,
+    window: int,
+    max_rate: float = math.radians(3.0),
+    accel_tolerance: float = 0.03,
+) -> list[tuple[int, int]]:
+    """``[start, stop)`` stretches of samples where every ``window``-sample window is still.
+
+    Still: the gyroscope turns slower than ``max_rate`` (rad/s) and the accelerometer's norm is
+    within ``accel_tolerance`` of 1 g. ``gyro (T, 3)`` rad/s, ``accel_g (T, 3)`` in g.
+    """
+    still = (gyro.norm(dim=-1) < max_rate) & ((accel_g.norm(dim=-1) - 1.0).abs() < accel_tolerance)
+    full = still.float().unfold(0, window, 1).amin(-1).bool()
+    edges = torch.diff(full.int(), prepend=torch.tensor([0]), append=torch.tensor([0]))
+    starts, stops = (edges == 1).nonzero()[:, 0], (edges == -1).nonzero()[:, 0]
+    return [(int(a), int(b) + window - 1) for a, b in zip(starts, stops, strict=True)]
