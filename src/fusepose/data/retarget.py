@@ -58,67 +58,6 @@ Source = str | tuple[str, str]
 _LIMBS = ("hip", "kne", "ank", "sho", "elb", "wri")
 _MB_LIMBS = ("UpLeg", "Leg", "Foot", "Arm", "ForeArm", "Hand")
 
-#: Built-in rigs: semantic point -> source joint(s). ``<joint>_end`` names an End Site.
-#: ``thorax`` is the base of the neck, fixed in the thorax segment, as Total Capture's ``Neck``
-#: (a child of ``Spine3`` beside the clavicles): the cgspeed CMU ``Neck`` / ``lowerneck``, where
-#: both clavicles start (their ``Neck1`` / ``Neck`` lie 10 cm up the neck: the shoulder bones
-#: hung from there stretched by 6-7 mm std as the head nodded), and ``spine`` halfway up to it,
-#: so that every CMU trunk and shoulder bone is one rigid source segment.
-RIG_MAPS: dict[str, dict[str, Source]] = {
-    "cmu_motionbuilder": {
-        "pelvis": "Hips",
-        "spine": "Spine",
-        "thorax": "Neck",
-        "nose": ("Head", "Head_end"),
-        "headtop": "Head_end",
-        **{
-            f"{s}{p}": f"{side}{n}"
-            for s, side in (("l", "Left"), ("r", "Right"))
-            for p, n in zip(_LIMBS, _MB_LIMBS, strict=True)
-        },
-    },
-    "cmu_3dsmax": {
-        "pelvis": "Hips",
-        "spine": "Chest",
-        "thorax": "lowerneck",
-        "nose": ("Head", "Head_end"),
-        "headtop": "Head_end",
-        **{
-            f"{s}{p}": f"{side}{n}"
-            for s, side in (("l", "Left"), ("r", "Right"))
-            for p, n in zip(
-                _LIMBS, ("Hip", "Knee", "Ankle", "Shoulder", "Elbow", "Wrist"), strict=True
-            )
-        },
-    },
-    "fair": {
-        "pelvis": "Hips",
-        "spine": "Spine2",
-        "thorax": "Neck",
-        "nose": ("Head", "Head_end"),
-        "headtop": "Head_end",
-        **{
-            f"{s}{p}": f"{side}{n}"
-            for s, side in (("l", "Left"), ("r", "Right"))
-            for p, n in zip(_LIMBS, _MB_LIMBS, strict=True)
-        },
-    },
-    "xsens_mvn": {
-        "pelvis": "Pelvis",
-        "spine": "T12",
-        "thorax": "Neck",
-        "nose": ("Head", "Head_end"),
-        "headtop": "Head_end",
-        **{
-            f"{s}{p}": f"{side}{n}"
-            for s, side in (("l", "Left"), ("r", "Right"))
-            for p, n in zip(
-                _LIMBS, ("UpperLeg", "LowerLeg", "Foot", "UpperArm", "ForeArm", "Hand"), strict=True
-            )
-        },
-    },
-}
-
 
 def _sided(names: tuple[str, ...], sides: tuple[str, str], pattern: str) -> dict[str, str]:
     """Limb points from a pattern with ``{s}`` for the side marker, ``names`` in _LIMBS' order."""
@@ -130,74 +69,109 @@ def _sided(names: tuple[str, ...], sides: tuple[str, str], pattern: str) -> dict
 
 
 _HEAD = {"nose": ("Head", "Head_end"), "headtop": "Head_end"}
-RIG_MAPS.update(
-    {
-        "mixamo": {  # names as exported, less their "mixamorig:" (or other) namespace
-            "pelvis": "Hips",
-            "spine": "Spine1",
-            "thorax": "Neck",
-            "nose": ("Head", "HeadTop_End"),
-            "headtop": "HeadTop_End",
-            **_sided(_MB_LIMBS, ("Left", "Right"), "{s}{n}"),
-        },
-        "daz_secondlife": {
-            "pelvis": "hip",
-            "spine": "abdomen",
-            "thorax": "neck",
-            "nose": ("head", "head_end"),
-            "headtop": "head_end",
-            **_sided(("Thigh", "Shin", "Foot", "Shldr", "ForeArm", "Hand"), ("l", "r"), "{s}{n}"),
-        },
-        "daz_genesis": {
-            "pelvis": "hip",
-            "spine": "abdomenUpper",
-            "thorax": "neckLower",
-            "nose": ("head", "head_end"),
-            "headtop": "head_end",
-            **_sided(
-                ("ThighBend", "Shin", "Foot", "ShldrBend", "ForearmBend", "Hand"),
-                ("l", "r"),
-                "{s}{n}",
-            ),
-        },
-        "unreal_mannequin": {
-            "pelvis": "pelvis",
-            "spine": "spine_02",
-            "thorax": "neck_01",
-            "nose": ("head", "head_end"),
-            "headtop": "head_end",
-            **_sided(
-                ("thigh", "calf", "foot", "upperarm", "lowerarm", "hand"), ("l", "r"), "{n}_{s}"
-            ),
-        },
-        "rokoko": {
-            "pelvis": "Hips",
-            "spine": "Spine2",
-            "thorax": "Neck",
-            **_HEAD,
-            **_sided(
-                ("Thigh", "Shin", "Foot", "Arm", "ForeArm", "Hand"), ("Left", "Right"), "{s}{n}"
-            ),
-        },
-        "perception_neuron": {
-            "pelvis": "Hips",
-            "spine": "Spine1",
-            "thorax": "Neck",
-            **_HEAD,
-            **_sided(_MB_LIMBS, ("Left", "Right"), "{s}{n}"),
-        },
-        "rigify": {  # the deform bones; a bone's BVH joint sits at its head
-            "pelvis": "DEF-spine",
-            "spine": "DEF-spine.002",
-            "thorax": "DEF-spine.004",
-            "nose": ("DEF-spine.006", "DEF-spine.006_end"),
-            "headtop": "DEF-spine.006_end",
-            **_sided(
-                ("thigh", "shin", "foot", "upper_arm", "forearm", "hand"), ("L", "R"), "DEF-{n}.{s}"
-            ),
-        },
-    }
-)
+
+#: Built-in rigs: semantic point -> source joint(s). ``<joint>_end`` names an End Site.
+#: ``thorax`` is the base of the neck, fixed in the thorax segment, as Total Capture's ``Neck``
+#: (a child of ``Spine3`` beside the clavicles): the cgspeed CMU ``Neck`` / ``lowerneck``, where
+#: both clavicles start (their ``Neck1`` / ``Neck`` lie 10 cm up the neck: the shoulder bones
+#: hung from there stretched by 6-7 mm std as the head nodded), and ``spine`` halfway up to it,
+#: so that every CMU trunk and shoulder bone is one rigid source segment.
+RIG_MAPS: dict[str, dict[str, Source]] = {
+    "cmu_motionbuilder": {
+        "pelvis": "Hips",
+        "spine": "Spine",
+        "thorax": "Neck",
+        **_HEAD,
+        **_sided(_MB_LIMBS, ("Left", "Right"), "{s}{n}"),
+    },
+    "cmu_3dsmax": {
+        "pelvis": "Hips",
+        "spine": "Chest",
+        "thorax": "lowerneck",
+        **_HEAD,
+        **_sided(
+            ("Hip", "Knee", "Ankle", "Shoulder", "Elbow", "Wrist"), ("Left", "Right"), "{s}{n}"
+        ),
+    },
+    "fair": {
+        "pelvis": "Hips",
+        "spine": "Spine2",
+        "thorax": "Neck",
+        **_HEAD,
+        **_sided(_MB_LIMBS, ("Left", "Right"), "{s}{n}"),
+    },
+    "xsens_mvn": {
+        "pelvis": "Pelvis",
+        "spine": "T12",
+        "thorax": "Neck",
+        **_HEAD,
+        **_sided(
+            ("UpperLeg", "LowerLeg", "Foot", "UpperArm", "ForeArm", "Hand"),
+            ("Left", "Right"),
+            "{s}{n}",
+        ),
+    },
+    "mixamo": {  # names as exported, less their "mixamorig:" (or other) namespace
+        "pelvis": "Hips",
+        "spine": "Spine1",
+        "thorax": "Neck",
+        "nose": ("Head", "HeadTop_End"),
+        "headtop": "HeadTop_End",
+        **_sided(_MB_LIMBS, ("Left", "Right"), "{s}{n}"),
+    },
+    "daz_secondlife": {
+        "pelvis": "hip",
+        "spine": "abdomen",
+        "thorax": "neck",
+        "nose": ("head", "head_end"),
+        "headtop": "head_end",
+        **_sided(("Thigh", "Shin", "Foot", "Shldr", "ForeArm", "Hand"), ("l", "r"), "{s}{n}"),
+    },
+    "daz_genesis": {
+        "pelvis": "hip",
+        "spine": "abdomenUpper",
+        "thorax": "neckLower",
+        "nose": ("head", "head_end"),
+        "headtop": "head_end",
+        **_sided(
+            ("ThighBend", "Shin", "Foot", "ShldrBend", "ForearmBend", "Hand"),
+            ("l", "r"),
+            "{s}{n}",
+        ),
+    },
+    "unreal_mannequin": {
+        "pelvis": "pelvis",
+        "spine": "spine_02",
+        "thorax": "neck_01",
+        "nose": ("head", "head_end"),
+        "headtop": "head_end",
+        **_sided(("thigh", "calf", "foot", "upperarm", "lowerarm", "hand"), ("l", "r"), "{n}_{s}"),
+    },
+    "rokoko": {
+        "pelvis": "Hips",
+        "spine": "Spine2",
+        "thorax": "Neck",
+        **_HEAD,
+        **_sided(("Thigh", "Shin", "Foot", "Arm", "ForeArm", "Hand"), ("Left", "Right"), "{s}{n}"),
+    },
+    "perception_neuron": {
+        "pelvis": "Hips",
+        "spine": "Spine1",
+        "thorax": "Neck",
+        **_HEAD,
+        **_sided(_MB_LIMBS, ("Left", "Right"), "{s}{n}"),
+    },
+    "rigify": {  # the deform bones; a bone's BVH joint sits at its head
+        "pelvis": "DEF-spine",
+        "spine": "DEF-spine.002",
+        "thorax": "DEF-spine.004",
+        "nose": ("DEF-spine.006", "DEF-spine.006_end"),
+        "headtop": "DEF-spine.006_end",
+        **_sided(
+            ("thigh", "shin", "foot", "upper_arm", "forearm", "hand"), ("L", "R"), "DEF-{n}.{s}"
+        ),
+    },
+}
 
 #: Joints that tell the built-in rigs apart, beyond those their maps use (the cgspeed
 #: MotionBuilder conversion and the FAIR rig share every mapped name).
