@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from fusepose.io.errors import FormatError
+from fusepose.io.text import read_text
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -76,12 +77,5 @@ def parse_toml(text: str, path: str | PathLike[str]) -> tuple[dict[str, Any], di
 def read_toml(path: str | PathLike[str]) -> tuple[dict[str, Any], dict[str, int]]:
     """Read and parse a TOML file: see :func:`parse_toml`. Names the file on any failure."""
     path = Path(path)
-    try:
-        text = path.read_bytes().decode("utf-8-sig")
-    except FileNotFoundError:
-        raise FormatError(f"{path}: no such file") from None
-    except IsADirectoryError:
-        raise FormatError(f"{path}: is a directory, not a TOML file") from None
-    except UnicodeDecodeError as e:
-        raise FormatError(f"{path}:1: not UTF-8 text (byte {e.start}): not a TOML file") from None
+    text = read_text(path, "TOML file")
     return parse_toml(text, path)
