@@ -10,27 +10,14 @@ from pathlib import Path
 import pytest
 import torch
 
+from fusepose.capture.export import POSE2SIM_MARKERS
 from fusepose.capture.filtering import jitter
 from fusepose.capture.pipeline import fuse_capture
 from fusepose.io.trc import read_trc
 
 FPS = 60.0
-PAIRS = {
-    "rhip": "RHip",
-    "rkne": "RKnee",
-    "rank": "RAnkle",
-    "lhip": "LHip",
-    "lkne": "LKnee",
-    "lank": "LAnkle",
-    "neck": "Neck",
-    "nose": "Nose",
-    "rsho": "RShoulder",
-    "relb": "RElbow",
-    "rwri": "RWrist",
-    "lsho": "LShoulder",
-    "lelb": "LElbow",
-    "lwri": "LWrist",
-}
+#: Our joint -> Pose2Sim marker, less the root's "Hip" (BODY_25B's TRC has no hip midpoint).
+PAIRS = {j: n for j, n in POSE2SIM_MARKERS["totalcapture16"].items() if n != "Hip"}
 
 
 def inputs(demo: Path):
