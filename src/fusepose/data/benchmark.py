@@ -11,10 +11,17 @@ from dataclasses import dataclass, field
 
 import torch
 
+from fusepose.data.samples import TensorSamples
 from fusepose.imu import resolve_imu_joints
 from fusepose.skeleton import Skeleton
 
-__all__ = ["BenchmarkSequence", "index_frames", "samples_of", "stack_samples"]
+__all__ = [
+    "BenchmarkSequence",
+    "fusion_datasets",
+    "index_frames",
+    "samples_of",
+    "stack_samples",
+]
 
 
 @dataclass
@@ -104,6 +111,23 @@ def samples_of(
         occlusion,
         seed,
     )
+
+
+def fusion_datasets(
+    train: list[BenchmarkSequence], test: list[BenchmarkSequence], cfg, skeleton: Skeleton
+) -> tuple[TensorSamples, TensorSamples]:
+    """The engine's fusion-mode ``(train, test)`` datasets of a benchmark protocol:
+    :func:`samples_of` with ``cfg``'s ``imu_set``, ``vision_noise_mm`` and ``occlusion``, the
+    vision errors seeded ``cfg.seed`` for ``train`` and ``cfg.seed + 1`` for ``test``."""
+    train_set, test_set = (
+        TensorSamples(
+            samples_of(
+                seqs, skeleton, cfg.imu_set, cfg.vision_noise_mm, cfg.occlusion, cfg.seed + k
+            )
+        )
+        for k, seqs in enumerate((train, test))
+    )
+    return train_set, test_set
 
 
 def stack_samples(

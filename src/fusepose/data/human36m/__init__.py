@@ -39,9 +39,8 @@ def training_splits(cfg, mode: str, skeleton):
     engine; fusion mode: virtual IMUs (noisy when ``data.imu_noise_deg > 0``) and a vision pose
     with the synthetic source's errors; end-to-end: crops cut on the fly from the
     labels' images (or a ``fusepose prepare --crops`` cache, faster)."""
-    from fusepose.data.benchmark import samples_of
+    from fusepose.data.benchmark import fusion_datasets, samples_of
     from fusepose.data.protocols import HUMAN36M
-    from fusepose.data.samples import TensorSamples
 
     if cfg.skeleton != "human36m17":
         raise ValueError("Human3.6M is evaluated on human36m17; set data.skeleton=human36m17")
@@ -59,14 +58,7 @@ def training_splits(cfg, mode: str, skeleton):
         cfg.root, HUMAN36M.test_subjects, HUMAN36M, skeleton, imu_noise=noise, seed=cfg.seed + 1
     )
     if mode == "fusion":
-        return tuple(
-            TensorSamples(
-                samples_of(
-                    seqs, skeleton, cfg.imu_set, cfg.vision_noise_mm, cfg.occlusion, cfg.seed + k
-                )
-            )
-            for k, seqs in enumerate((train, test))
-        )
+        return fusion_datasets(train, test, cfg, skeleton)
     from fusepose.data.crops import LiveCrops
 
     if train[0].cameras is None:

@@ -10,7 +10,7 @@ reads the crops of a ``fusepose prepare --crops`` cache (:mod:`fusepose.data.cac
 
 from __future__ import annotations
 
-from fusepose.data.benchmark import BenchmarkSequence, samples_of
+from fusepose.data.benchmark import BenchmarkSequence, fusion_datasets
 from fusepose.data.protocols import TOTALCAPTURE, Protocol
 from fusepose.data.totalcapture.layout import TotalCaptureTree
 from fusepose.data.totalcapture.sequences import load_sequence
@@ -49,8 +49,6 @@ def train_sequences(
 
 def training_splits(cfg, mode: str, skeleton: Skeleton):
     """``(train, test)`` datasets of the paper's Total Capture protocol for the engine."""
-    from fusepose.data.samples import TensorSamples
-
     if cfg.skeleton != "totalcapture16":
         raise ValueError(
             "Total Capture is evaluated on totalcapture16; set data.skeleton=totalcapture16"
@@ -59,14 +57,7 @@ def training_splits(cfg, mode: str, skeleton: Skeleton):
     train = train_sequences(tree, skeleton=skeleton)
     test = eval_sequences(tree, skeleton=skeleton, rest="auto")
     if mode == "fusion":
-        return tuple(
-            TensorSamples(
-                samples_of(
-                    seqs, skeleton, cfg.imu_set, cfg.vision_noise_mm, cfg.occlusion, cfg.seed + k
-                )
-            )
-            for k, seqs in enumerate((train, test))
-        )
+        return fusion_datasets(train, test, cfg, skeleton)
     raise ValueError(
         "end-to-end training on Total Capture reads image crops from a cache: run "
         f"'fusepose prepare totalcapture --root {cfg.root} --out CACHE --crops' and set "
