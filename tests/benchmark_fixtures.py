@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from fusepose.data.protocols import TOTALCAPTURE
 from fusepose.rotations import quat_apply, quat_canonical, quat_conj, quat_mul, rotvec_to_quat
 
 VICON = [  # name, parent, offset (inches, y up, facing +z: the subject's right is -x)
@@ -241,19 +242,8 @@ class TcTree:
     gt_frames: dict = field(default_factory=dict)
 
 
-TEST_SEQUENCES = ("walking2", "acting3", "freestyle3")
-TRAIN_SEQUENCES = (
-    "rom1",
-    "rom2",
-    "rom3",
-    "walking1",
-    "walking3",
-    "freestyle1",
-    "freestyle2",
-    "acting1",
-    "acting2",
-    "running1",
-)
+TEST_SEQUENCES = TOTALCAPTURE.test_sequences
+TRAIN_SEQUENCES = TOTALCAPTURE.train_sequences
 
 
 def write_tc_tree(
