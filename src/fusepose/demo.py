@@ -23,12 +23,13 @@ from pathlib import Path
 
 import torch
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.progress import Progress
 
 from fusepose.data.synthetic.studio import StudioConfig, build_studio, studio_size
 from fusepose.evaluation.results import compute_metrics
 from fusepose.evaluation.studio import evaluate_studio
 from fusepose.io.folders import check_output_folder, folder_transaction
+from fusepose.io.progress import item_progress
 
 
 @dataclass
@@ -71,18 +72,6 @@ PROTOCOLS = ("halves", "leave-one-clip-out")
 FOLD_EPOCHS = 4.0
 
 
-def _progress(console: Console) -> Progress:
-    return Progress(
-        TextColumn("[bold]{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("{task.fields[item]}"),
-        TimeElapsedColumn(),
-        console=console,
-        transient=False,
-    )
-
-
 def _load_clips(paths: tuple[Path, ...], height_mm: float | None, joint_map=None, console=None):
     from fusepose.data import load_bvh
 
@@ -118,7 +107,7 @@ def run_demo(options: DemoOptions | None = None, console: Console | None = None)
     clips = _load_clips(opt.bvh, opt.bvh_height_mm, joint_map, console) if opt.bvh else None
     if opt.protocol == "leave-one-clip-out":
         return _run_loco(opt, config, clips, console, started)
-    with _progress(console) as progress:
+    with item_progress(console) as progress:
         total = studio_size(config, clips)
         task = progress.add_task("Filming the studio", total=total, item="")
         studio = build_studio(
@@ -186,7 +175,7 @@ def _run_loco(opt: DemoOptions, config, clips, console: Console, started: float)
     from fusepose.engine.studio_fusion import studio_samples, train_on_studio
     from fusepose.evaluation.studio import clips_of, film_whole_clips, leave_one_clip_out
 
-    with _progress(console) as progress:
+    with item_progress(console) as progress:
         task = progress.add_task("Filming the clips", total=len(clips) + 1, item="")
         clip_studio = film_whole_clips(
             config, clips, lambda n: progress.update(task, advance=1, item=n)

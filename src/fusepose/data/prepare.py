@@ -185,7 +185,8 @@ def prepare_dataset(
         the path of ``annotations.npz``.
     """
     from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from fusepose.io.progress import item_progress
 
     root, out = Path(root), Path(out)
     if stride < 1:
@@ -213,14 +214,7 @@ def prepare_dataset(
         manifest["parts"] = old.get("parts", {})
     units, tree = _units(dataset, root, stride, splits, align)
     console = console or Console()
-    progress = Progress(
-        TextColumn("[bold]{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("{task.fields[item]}"),
-        TimeElapsedColumn(),
-        console=console,
-    )
+    progress = item_progress(console)
     with progress:
         task = progress.add_task(f"Preparing {dataset}", total=len(units), item="")
         for split, key, load in units:
