@@ -14,7 +14,7 @@ of ``--views`` cameras with lens distortion, 16 detector keypoints per view. Two
 
 Prints microseconds per frame in process CPU time (on a shared machine, the time spent waiting for
 a core is not counted; one thread, so this is the time on one core), the wall-clock time beside
-it, and the ratio to the reference (issue targets: < 100 us and < 1 ms on one core).
+it, and the ratio to the reference (targets: < 100 us and < 1 ms on one core).
 """
 
 from __future__ import annotations

@@ -114,7 +114,7 @@ def test_real_detections_triangulate_close_to_pose2sim(triangulated) -> None:
     # measured: 94 % valid (the rest: joints seen with confidence > 0.5 by fewer than two views)
     assert r.valid.float().mean() > 0.9
     # measured 12.2 px median, 31 px p95: the calibration and OpenPose on 1920 px portrait frames
-    # are not more consistent than that (the issue quotes about 12 px for this plain DLT)
+    # are not more consistent than that (about 12 px for this plain DLT)
     assert err.median() < 14.0 and err.quantile(0.95) < 40.0
     # measured 18.8 mm: Pose2Sim's output is its own robust triangulation, post-processed
     assert dist.nanmedian() < 25.0

@@ -1,4 +1,4 @@
-"""Each silent wrong result of issue 15 turned into an error or a warning (synthetic capture)."""
+"""Each silent wrong result of a capture turned into an error or a warning (synthetic capture)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The typer commands as the lead registers them: train, resume, eval, a clear error exit."""
+"""The typer commands as fusepose.cli registers them: train, resume, eval, a clear error exit."""
 
 from __future__ import annotations
 

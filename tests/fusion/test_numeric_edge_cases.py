@@ -1,5 +1,5 @@
-"""Numeric edge cases of the fusions and IK (issue 16, items 9-11): half-precision inputs,
-invalid thresholds, infinite IMU components, and the gradients around a missing vision joint."""
+"""Numeric edge cases of the fusions and IK: half-precision inputs, invalid thresholds,
+infinite IMU components, and the gradients around a missing vision joint."""
 
 import pytest
 import torch
