@@ -1,6 +1,6 @@
 """A Total Capture sequence on the ``totalcapture16`` skeleton: ground truth, IMUs, rest pose.
 
-- Joints (the evaluation skeleton ``totalcapture16``, from the Vicon joints): root=Hips, belly=Spine,
+- Joints (the evaluation skeleton, from the Vicon joints): root=Hips, belly=Spine,
   neck=Neck, nose=Head, the hips/knees/ankles = UpLeg/Leg/Foot, the shoulders/elbows/wrists =
   Arm/ForeArm/Hand (the shoulders are the ``Arm`` joints, not the ``Shoulder`` ones).
 - IMUs: the limb sensors on the bones they move: ``R_UpLeg`` on ``rhip -> rkne``, ``R_LowLeg`` on
