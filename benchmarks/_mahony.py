@@ -30,7 +30,12 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from fusepose.capture.ahrs import check_raw_samples, initial_orientation
+from fusepose.capture.ahrs import (
+    check_raw_samples,
+    initial_orientation,
+    start_orientation,
+    steady_field,
+)
 
 
 def _normalize(v: np.ndarray) -> np.ndarray:
@@ -80,17 +85,9 @@ def mahony_filter(
     m_all = m_ok = None
     if mag is not None:
         m_all = mag.detach().to(torch.float64).cpu().numpy()
-    if isinstance(q0, str):
-        if q0 != "first":
-            raise ValueError(f"q0 must be 'first', None or a (K, 4) tensor, got {q0!r}")
-        q0 = torch.from_numpy(
-            initial_orientation(
-                _normalize(a_all[0]), None if m_all is None else _normalize(m_all[0])
-            )
-        )
+    q0 = start_orientation(q0, a_all, m_all)
     if mag is not None:
-        m_norm = np.linalg.norm(m_all, axis=-1)
-        m_ok = np.abs(m_norm / np.median(m_norm, axis=0) - 1.0) <= mag_gate  # (N, K)
+        m_ok = steady_field(m_all, mag_gate)  # (N, K)
         m_all = _normalize(m_all)
     t = times.detach().to(torch.float64).cpu().numpy()
     if np.any(np.diff(t) <= 0):

@@ -154,3 +154,21 @@ def test_real_xio_recording_gravity_and_still_heading(shared_data: Path) -> None
         assert float(angle.median()) < 0.5 and float(angle.quantile(0.95)) < 2.0
         # measured: <= 0.29 deg (gyro only) and <= 1.7 deg (with the magnetometer, gated)
         assert max(drift) < 3.0
+
+
+def test_steady_field_and_start_orientation() -> None:
+    import numpy as np
+
+    from fusepose.capture.ahrs import start_orientation, steady_field
+
+    mag = np.tile(np.array([30.0, 0.0, -40.0]), (6, 2, 1))  # 50 uT
+    mag[2, 1] *= 1.3  # a disturbance on sensor 1
+    ok = steady_field(mag, 0.1)
+    assert ok.shape == (6, 2) and not ok[2, 1] and ok.sum() == 11
+    assert steady_field(mag, None).all()
+    acc = np.tile(np.array([0.0, 0.0, 1.0]), (6, 2, 1))
+    q = start_orientation("first", acc, mag)
+    assert q.shape == (2, 4) and torch.allclose(q.norm(dim=-1), torch.ones(2, dtype=q.dtype))
+    assert start_orientation(None, acc, mag) is None
+    with pytest.raises(ValueError, match="q0 must be 'first'"):
+        start_orientation("last", acc, mag)

@@ -49,6 +49,27 @@ def initial_orientation(acc: np.ndarray, mag: np.ndarray | None = None) -> np.nd
 
 
 # ------------------------------------------------------------------ x-io's Fusion (imufusion)
+def start_orientation(q0, accel: np.ndarray, mag: np.ndarray | None):
+    """The initial orientation an AHRS filter starts from: ``q0="first"`` gives
+    :func:`initial_orientation` of the first ``accel (N, K, 3)`` (and ``mag``) sample, as a
+    ``(K, 4)`` tensor; None or a ``(K, 4)`` tensor is returned as given."""
+    if not isinstance(q0, str):
+        return q0
+    if q0 != "first":
+        raise ValueError(f"q0 must be 'first', None or a (K, 4) tensor, got {q0!r}")
+    first_mag = None if mag is None else _normalize(mag[0])
+    return torch.from_numpy(initial_orientation(_normalize(accel[0]), first_mag))
+
+
+def steady_field(mag: np.ndarray, gate: float | None) -> np.ndarray:
+    """``(N, K)`` True where the magnetometer ``mag (N, K, 3)`` is within ``gate`` (a fraction) of
+    its median size per sensor: elsewhere a disturbance, not the Earth's field (None: all True)."""
+    size = np.linalg.norm(mag, axis=-1)
+    if gate is None:
+        return np.ones_like(size, dtype=bool)
+    return np.abs(size / np.median(size, axis=0) - 1.0) <= gate
+
+
 def check_raw_samples(
     gyro: torch.Tensor, accel: torch.Tensor, times: torch.Tensor, mag: torch.Tensor | None
 ) -> None:
@@ -132,21 +153,9 @@ def fusion_ahrs(
     m_all = m_ok = None
     if mag is not None:
         m_all = mag.detach().to(torch.float64).cpu().numpy()
-    if isinstance(q0, str):
-        if q0 != "first":
-            raise ValueError(f"q0 must be 'first', None or a (K, 4) tensor, got {q0!r}")
-        q0 = torch.from_numpy(
-            initial_orientation(
-                _normalize(a_all[0]), None if m_all is None else _normalize(m_all[0])
-            )
-        )
+    q0 = start_orientation(q0, a_all, m_all)
     if mag is not None:
-        m_norm = np.linalg.norm(m_all, axis=-1)
-        m_ok = (
-            np.ones_like(m_norm, dtype=bool)
-            if mag_gate is None
-            else (np.abs(m_norm / np.median(m_norm, axis=0) - 1.0) <= mag_gate)
-        )
+        m_ok = steady_field(m_all, mag_gate)
     out = np.empty((N, K, 4))
     for k in range(K):
         ahrs = imufusion.Ahrs()
