@@ -108,10 +108,12 @@ def test_cli_auto_reports_and_writes_the_calibration(capture, tmp_path: Path) ->
     assert res.exit_code == 0, res.output
     assert "IMU time offset (auto): +0.8" in res.output
     assert "IMU calibration (auto) left_forearm: residual" in res.output
+    assert "IMU heading drift model (auto): linear trend over the capture" in res.output
     cal = read_imu_calibration(tmp_path / "capture_imu_calibration.toml")
     assert cal.bones == IMU_SETS["limbs8"] and cal.residual_deg is not None
     js = json.loads((tmp_path / "capture.json").read_text())["diagnostics"]
     assert js["imu_calibration"]["right_thigh"]["twist"] == "child"
+    assert js["imu_drift_model"] == "linear trend over the capture"
     res = CliRunner().invoke(app, [*args, "--imu-time-offset", "soon"])
     assert res.exit_code != 0 and "seconds or 'auto'" in res.output
 
@@ -157,3 +159,28 @@ def test_a_drift_track_written_by_auto_fuses_the_same_from_its_file(
     assert torch.allclose(again.fused, auto.fused, atol=1e-6, rtol=0, equal_nan=True)
     plain = fuse_capture(root / "rig.toml", views, root / "imu.csv", "auto", **kw)
     assert not torch.allclose(plain.imu_rotations, auto.imu_rotations, atol=1e-6, rtol=0)
+
+
+def test_auto_fits_a_linear_heading_trend_unless_told_otherwise(capture) -> None:
+    """The default drift model (docs/imu.md: free on 30 s, half the arm error on 3 minutes):
+    a linear trend, as ``auto_drift_knots_s=inf``; ``0`` keeps one fixed heading."""
+    root = capture["root"]
+    kw = dict(
+        layout=SKEL.names, fps=FPS, imu_time_offset=OFFSET, bone_lengths=capture["bone_lengths"]
+    )
+    views = sorted((root / "pose").iterdir())
+
+    def auto(**drift):
+        return fuse_capture(root / "rig.toml", views, root / "imu.csv", "auto", **drift, **kw)
+
+    default, trend, fixed = (
+        auto(),
+        auto(auto_drift_knots_s=float("inf")),
+        auto(auto_drift_knots_s=0),
+    )
+    assert default.diagnostics["imu_drift_model"] == "linear trend over the capture"
+    assert fixed.diagnostics["imu_drift_model"] == "one fixed heading"
+    assert torch.equal(default.imu_rotations, trend.imu_rotations)
+    assert default.imu_calibration.track_times_s is not None
+    assert fixed.imu_calibration.drift_deg is None
+    assert not torch.allclose(default.imu_rotations, fixed.imu_rotations, atol=1e-6, rtol=0)

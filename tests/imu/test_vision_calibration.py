@@ -261,12 +261,14 @@ def test_heading_drift_as_one_piecewise_linear_fit(tmp_path: Path) -> None:
 
 @pytest.mark.skipif(
     not os.environ.get("FUSEPOSE_TEST_LONG_CAPTURE"),
-    reason="a 2-minute studio capture (a minute or two): set FUSEPOSE_TEST_LONG_CAPTURE=1",
+    reason="a 3-minute studio capture (two minutes or so): set FUSEPOSE_TEST_LONG_CAPTURE=1",
 )
-def test_two_minutes_of_studio_capture_give_every_bone_within_one_degree() -> None:
-    """docs/imu.md's recommended capture: 120 s, each bone within 1 deg (median over frames) of
-    the IMU bone through the true offsets with the true drift taken out, clean and swapped."""
-    s = unsynced_capture("freestyle", 120.0, seed=0)
+def test_three_minutes_of_studio_capture_give_every_bone_within_one_degree() -> None:
+    """docs/imu.md's recommended capture: 180 s with a linear heading trend (the default of
+    ``fuse --imu-calibration auto``), each bone within 1 deg (median over frames) of the IMU bone
+    through the true offsets with the true drift taken out, clean and swapped; a fixed heading
+    is further off (the suit drifts 1 deg/min)."""
+    s = unsynced_capture("freestyle", 180.0, seed=6)
     skel, joints, rest = s.motion.skeleton, s.imu.joints, s.motion.rest_pose()
     q_true = resample_orientations(
         s.imu_times, turn_heading(s.imu.q_sensor, -s.imu.drift), s.frame_times + s.offset
@@ -281,15 +283,19 @@ def test_two_minutes_of_studio_capture_give_every_bone_within_one_degree() -> No
             s.imu_times, s.imu.q_sensor, s.frame_times, pose, joints, skel
         )
         q = resample_orientations(s.imu_times, s.imu.q_sensor, s.frame_times + offset)
-        cal = calibrate_from_vision(q, pose, joints, rest, skel)
-        err = torch.rad2deg(vector_angle(bone_dirs(cal.apply(q), r), bone_dirs(G_true, r)))
-        med = err.nanmedian(0).values
-        print(
-            f"\nswaps {fraction:.0%}: "
-            + ", ".join(f"{b} {m:.2f}" for b, m in zip(cal.bones, med.tolist(), strict=True))
-        )
+        worst = {}
+        for name, drift in (("trend", {"drift_knots_s": math.inf, "fps": FPS}), ("fixed", {})):
+            cal = calibrate_from_vision(q, pose, joints, rest, skel, **drift)
+            G = cal.apply(q, times=s.frame_times)
+            err = torch.rad2deg(vector_angle(bone_dirs(G, r), bone_dirs(G_true, r)))
+            med = err.nanmedian(0).values
+            worst[name] = float(med.max())
+            print(
+                f"\nswaps {fraction:.0%}, {name}: "
+                + ", ".join(f"{b} {m:.2f}" for b, m in zip(cal.bones, med.tolist(), strict=True))
+            )
         assert abs(offset - s.offset) * FPS < 1.0
-        assert float(med.max()) < 1.0
+        assert worst["trend"] < 1.0 < worst["fixed"]
 
 
 def test_bad_input_is_named() -> None:

@@ -92,7 +92,8 @@ def fuse(
         float | None,
         typer.Option(
             help="with --imu-calibration auto: each heading's drift as one piecewise-linear "
-            "track over the capture, knots this many s apart (the capture's length: a trend)"
+            "track over the capture, knots this many s apart (default: a linear trend over the "
+            "capture; 0: one fixed heading)"
         ),
     ] = None,
     robust: Annotated[bool | None, typer.Option(help="robust triangulation")] = None,
@@ -367,6 +368,8 @@ def _imu_lines(diagnostics: dict) -> list[str]:
             f"{diagnostics['imu_clock_rate_ppm']:+.0f} ppm"
         )
     if diagnostics.get("imu_calibration_source") == "auto":
+        if "imu_drift_model" in diagnostics:
+            lines.append(f"IMU heading drift model (auto): {diagnostics['imu_drift_model']}")
         for bone, c in diagnostics["imu_calibration"].items():
             drift = c.get("heading_drift_range_deg")
             lines.append(

@@ -5,14 +5,20 @@ and turn them into the rotations relative to rest that the fusion takes.
 - ``imu_time_offset="auto"``: :func:`fusepose.imu.estimate_time_offset` against the triangulated
   poses;
 - ``calibration="auto"``: :func:`fusepose.imu.calibrate_from_vision` on the readings slerped onto
-  the camera frames (heading-only reference offsets; ``auto_window_s`` re-estimates the heading
-  over sliding windows).
+  the camera frames (heading-only reference offsets). Each heading drifts (a magnetometer-free
+  sensor by about a degree a minute): by default it gets a linear trend over the capture
+  (``drift_knots_s`` of a whole capture), which changes 30 s captures by under 0.15 deg and
+  takes the worst arm of 3-minute captures from 1.17 to 0.81 deg (docs/imu.md);
+  ``auto_drift_knots_s`` sets knots closer,
+  ``auto_drift_knots_s=0`` keeps one fixed heading, ``auto_window_s`` re-estimates the heading
+  over sliding windows instead.
 
 Both are reported in :meth:`ImuStep.diagnostics` (``capture.json`` and the console).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from os import PathLike
@@ -35,6 +41,20 @@ from fusepose.skeleton import Skeleton
 AUTO = "auto"
 
 
+def auto_drift(
+    window_s: float | None, knots_s: float | None
+) -> tuple[float | None, float | None, str]:
+    """The heading-drift model of ``calibration="auto"`` (module docstring):
+    ``(window_s, drift_knots_s, description)`` for :func:`~fusepose.imu.calibrate_from_vision`."""
+    if window_s is not None:
+        return window_s, None, f"heading re-estimated over {window_s:g} s windows"
+    if knots_s is None or math.isinf(knots_s):
+        return None, math.inf, "linear trend over the capture"
+    if knots_s == 0:
+        return None, None, "one fixed heading"
+    return None, knots_s, f"piecewise linear, knots {knots_s:g} s apart"
+
+
 @dataclass
 class ImuStep:
     """What the IMU step produced.
@@ -45,6 +65,7 @@ class ImuStep:
         time_offset_s: IMU clock minus camera clock used; ``time_offset``: what
             :func:`~fusepose.imu.estimate_time_offset` found (``"auto"``), else None.
         calibration: the offsets used; ``calibration_source``: ``"file"`` or ``"auto"``.
+        drift_model: with ``"auto"``, the heading-drift model (:func:`auto_drift`), else None.
     """
 
     rotations: torch.Tensor
@@ -54,6 +75,7 @@ class ImuStep:
     time_offset: TimeOffset | None
     calibration: ImuCalibration
     calibration_source: str
+    drift_model: str | None = None
 
     def diagnostics(self) -> dict[str, Any]:
         out: dict[str, Any] = {
@@ -64,6 +86,8 @@ class ImuStep:
         if self.time_offset is not None:
             out["imu_time_offset_correlation"] = self.time_offset.correlation
             out["imu_clock_rate_ppm"] = self.time_offset.rate_ppm
+        if self.drift_model is not None:
+            out["imu_drift_model"] = self.drift_model
         out["imu_calibration"] = self.calibration.summary()
         return out
 
@@ -115,11 +139,12 @@ def imu_step(
         imus: sensors of the stream to use (all by default).
         time_offset: IMU clock minus camera clock, s, or ``"auto"``.
         max_gap: see :func:`~fusepose.imu.resample_orientations`.
-        auto_window_s: with ``calibration="auto"``, the heading-drift window (None: one heading).
+        auto_window_s: with ``calibration="auto"``, the heading-drift window (None: the knots).
         max_offset_s: search range of ``time_offset="auto"``.
         auto_drift_knots_s: with ``calibration="auto"``, one piecewise-linear heading drift per
             sensor over the whole capture, knots this many s apart (``drift_knots_s`` of
-            :func:`~fusepose.imu.calibrate_from_vision`; not with ``auto_window_s``).
+            :func:`~fusepose.imu.calibrate_from_vision`; not with ``auto_window_s``); None (the
+            default): a linear trend; 0: one fixed heading (:func:`auto_drift`).
     """
     bones = tuple(imus) if imus is not None else stream.bones
     missing = [b for b in bones if b not in stream.bones]
@@ -147,8 +172,10 @@ def imu_step(
     else:
         offset = float(time_offset)
     q_frames = resample_orientations(stream.times, q, frame_times + offset, max_gap=max_gap)
+    drift_model = None
     if isinstance(calibration, str) and calibration == AUTO:
         fps = 1.0 / float(frame_times.diff().median())
+        window_s, knots_s, drift_model = auto_drift(auto_window_s, auto_drift_knots_s)
         cal = calibrate_from_vision(
             q_frames,
             triangulated,
@@ -156,8 +183,8 @@ def imu_step(
             rest_pose,
             skeleton,
             bones=bones,
-            window_s=auto_window_s,
-            drift_knots_s=auto_drift_knots_s,
+            window_s=window_s,
+            drift_knots_s=knots_s,
             fps=fps,
             frame_times=frame_times,
         )
@@ -177,4 +204,4 @@ def imu_step(
         cal = cal.with_rest(skeleton, rest_pose, joints)
         source = "file"
     G = cal.apply(q_frames.to(cal.q_ref.dtype), times=frame_times.to(cal.q_ref.dtype)).to(q_frames)
-    return ImuStep(G, bones, joints, offset, found, cal, source)
+    return ImuStep(G, bones, joints, offset, found, cal, source, drift_model)

@@ -163,11 +163,11 @@ def fuse_capture(
         quat_order: the CSV's quaternion column order, ``"xyzw"`` or ``"wxyz"``.
         imu_map: the ``sensor_id,bone`` map of a folder of Xsens exports.
         auto_window_s: with ``calibration="auto"``, re-estimate each sensor's heading over windows
-            of this length (heading drift; None: one heading).
+            of this length (heading drift; None: ``auto_drift_knots_s``'s model).
         auto_drift_knots_s: with ``calibration="auto"``, fit each sensor's heading drift over the
-            whole capture as one piecewise-linear track with knots this many s apart (the
-            capture's length: a linear trend; docs/imu.md recommends it for 2-minute captures);
-            not with ``auto_window_s``.
+            whole capture as one piecewise-linear track with knots this many s apart; None (the
+            default): a linear trend over the capture; 0: one fixed heading (docs/imu.md); not
+            with ``auto_window_s``.
         min_confidence: detections below it are ignored.
         max_reprojection_error: triangulated keypoints reprojecting worse (px) are dropped
             (:func:`triangulate_detections`).
