@@ -8,6 +8,7 @@ import warnings
 import pytest
 import torch
 
+from fusepose.data.synthetic.imu_capture import CAMERA_FPS, unsynced_capture
 from fusepose.imu import ClockDriftWarning, estimate_time_offset
 from fusepose.imu.time_sync import bone_angular_speed, sensor_angular_speed
 from fusepose.rotations import rotvec_to_quat
@@ -36,6 +37,25 @@ def test_a_clock_running_fast_warns(studio_scene) -> None:
             refine=False,
         )
     assert abs(r0.offset_s - s.offset) < 0.1 and 0 < r0.correlation <= 1  # the coarse peak
+
+
+def test_clocks_at_one_rate_do_not_warn() -> None:
+    """Slow acting motion, where the thirds' offsets are least sure: they stay within a frame
+    (docs/imu.md; with half a frame and unsmoothed IMU bones this capture warned)."""
+    s = unsynced_capture("acting", seconds=30.0, seed=3)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ClockDriftWarning)
+        r = estimate_time_offset(
+            s.imu_times,
+            s.imu.q_sensor,
+            s.frame_times,
+            s.pose_vis,
+            s.imu.joints,
+            s.motion.skeleton,
+            return_details=True,
+        )
+    assert abs(r.offset_s - s.offset) * CAMERA_FPS < 0.5
+    assert abs(r.offsets_s[1] - r.offsets_s[0]) * CAMERA_FPS < 1.0
 
 
 def test_angular_speeds_of_a_constant_turn() -> None:

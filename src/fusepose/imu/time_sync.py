@@ -20,11 +20,13 @@ the shift that maximises the normalised cross-correlation of the two, summed ove
    (:func:`~fusepose.imu.vision_calibration.calibrate_from_vision`, the offsets are found, not
    given), and the offset becomes the one within +-4 frames (half-frame, then 1/20-frame grids, a
    parabola) that minimises the robust (Cauchy, 5 degree) angle between the calibrated IMU bones
-   and the triangulated ones.
+   (smoothed over half a frame: :func:`_imu_bones`) and the triangulated ones.
 
 Clock rates: the refinement on the first and the last third of the capture gives the offset's
-change per second; a change over the capture of more than half a frame warns
-(:class:`ClockDriftWarning`).
+change per second; a change over the capture of more than one frame (its ends more than half a
+frame off the one offset returned) warns (:class:`ClockDriftWarning`). Half a frame was too
+tight: each third's offset is good to about half a frame only (studio captures of 30 s with the
+clocks at one rate: up to 0.75 frame apart once extrapolated to the whole capture).
 """
 
 from __future__ import annotations
@@ -169,14 +171,23 @@ def _search(ti, wi, tv, wv, lo: float, hi: float, frame: float) -> tuple[float, 
     return off, peak
 
 
-def _imu_bones(imu_times: torch.Tensor, q: torch.Tensor, cal) -> torch.Tensor:
-    """Unit IMU bone directions ``(N, K, 3)`` on the IMU samples, through ``cal``."""
+def _imu_bones(imu_times: torch.Tensor, q: torch.Tensor, cal, sigma: float) -> torch.Tensor:
+    """Unit IMU bone directions ``(N, K, 3)`` on the IMU samples, through ``cal``, smoothed by a
+    Gaussian of ``sigma`` s.
+
+    The smoothing is what keeps the refinement unbiased: interpolated linearly between two noisy
+    samples, a direction is less noisy half-way between them than on a sample, so the residual
+    is lowest, and the offset drawn, towards the half-sample phases (the first and last thirds
+    of a capture then differ by one IMU sample, a false clock-rate warning). Smoothed over half a
+    camera frame, the noise no longer depends on the phase."""
     from fusepose.rotations import quat_apply, quat_mul
 
     G = cal.apply(q, drift=False)
     x = torch.zeros(*G.shape[:-1], 3, dtype=G.dtype)
     x[..., 0] = 1.0
-    return quat_apply(quat_mul(G, cal.q_rest.to(G)), x)  # G r = G q_rest x
+    bones = quat_apply(quat_mul(G, cal.q_rest.to(G)), x)  # G r = G q_rest x
+    N, K = bones.shape[:2]
+    return safe_normalize(_gauss(bones.reshape(N, K * 3), imu_times, sigma).reshape(N, K, 3))
 
 
 def _bone_residual(imu_times, bones, frame_times, d, ok, offsets: torch.Tensor) -> torch.Tensor:
@@ -244,8 +255,8 @@ def estimate_time_offset(
         clock (``fuse_capture``'s ``imu_time_offset``), or a :class:`TimeOffset`.
 
     Warns:
-        ClockDriftWarning: the offsets of the first and last thirds differ by more than half a
-        frame.
+        ClockDriftWarning: the offsets of the first and last thirds, extrapolated to the whole
+        capture, differ by more than one frame.
     """
     from fusepose.imu.resample import resample_orientations
     from fusepose.imu.vision_calibration import calibrate_from_vision
@@ -289,7 +300,7 @@ def estimate_time_offset(
     for _ in range(2):
         q_frames = resample_orientations(ti, q, tv + offset)
         cal = calibrate_from_vision(q_frames, pose, joints, rest_pose, skeleton)
-        bones = _imu_bones(ti, q, cal)
+        bones = _imu_bones(ti, q, cal, 0.5 * frame)
         offset = _refine(ti, bones, tv, d, ok, offset, frame)
     T = tv.numel()
     if T >= 300:
@@ -300,11 +311,11 @@ def estimate_time_offset(
         thirds = (parts[0][0], parts[1][0])
         rate = (parts[1][0] - parts[0][0]) / (parts[1][1] - parts[0][1]) * 1e6
         change = abs(rate) * 1e-6 * float(tv[-1] - tv[0])
-        if change > 0.5 * frame:
+        if change > frame:
             warnings.warn(
                 f"IMU and camera clocks run at different rates: the offset moves from "
                 f"{thirds[0]:.4f} s to {thirds[1]:.4f} s over the capture ({rate:+.0f} ppm, "
-                f"{change * 1e3:.1f} ms in all, over half a frame); divide the IMU times by "
+                f"{change * 1e3:.1f} ms in all, over one frame); divide the IMU times by "
                 f"{1 + rate * 1e-6:.6f} or split the capture",
                 ClockDriftWarning,
                 stacklevel=2,
