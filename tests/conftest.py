@@ -1,10 +1,17 @@
-"""Shared test fixtures."""
+"""Shared test fixtures, and the Hypothesis profiles: ``HYPOTHESIS_PROFILE=ci`` (set by
+``.ci/run``) draws the same examples on every run, so CI checks what was tested; locally each
+run draws new ones."""
 
+import os
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 from helpers import SHARED_DATA
+
+settings.register_profile("ci", derandomize=True, print_blob=True)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
 
 
 @pytest.fixture

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 import torch
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
@@ -47,6 +47,7 @@ def test_product_apply_inverse_agree_with_scipy(seed):
 
 @settings(max_examples=100, deadline=None)
 @given(vec3, vec3)
+@example([0.0, 0.0, -1.0], [0.0, 1e-4, 71.0])  # 1.4e-6 rad from antiparallel: not a half turn
 def test_quat_between_is_the_minimal_rotation(u, v):
     u, v = torch.tensor(u, dtype=torch.float64), torch.tensor(v, dtype=torch.float64)
     if u.norm() < 1e-3 or v.norm() < 1e-3:

@@ -29,9 +29,13 @@ def zero_tolerance(x: torch.Tensor) -> float:
 
 
 def antiparallel_tolerance(x: torch.Tensor) -> float:
-    """``1 + cos`` below which two unit vectors of ``x``'s dtype count as antiparallel: ``|u x v|``
-    is then lost to rounding and the rotation axis must be chosen (:func:`quat_between`)."""
-    return 1e-12 if x.dtype == torch.float64 else 1e-6
+    """``1 + cos`` below which two unit vectors of ``x``'s dtype count as antiparallel and the
+    rotation axis is chosen (:func:`quat_between`). At ``1 + cos = w`` the vectors are
+    ``sqrt(2 w)`` from antiparallel, the error of the chosen half turn; ``w`` itself carries the
+    rounding of ``1 + u.v`` (~1e-16 in float64), which the axis from ``u x v`` turns into an error
+    of about ``1e-16 / sqrt(2 w)``. Float64's 1e-15 keeps both under 5e-8 rad (1e-12 let the half
+    turn be 1.4e-6 rad off); float32 keeps 1e-6."""
+    return 1e-15 if x.dtype == torch.float64 else 1e-6
 
 
 def safe_norm(v: torch.Tensor, dim: int = -1, keepdim: bool = False) -> torch.Tensor:
