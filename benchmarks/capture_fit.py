@@ -1,6 +1,7 @@
 """Constant-length fits on the synthetic studio, where the truth is known.
 
-    python benchmarks/capture_fit.py [--seeds 4] [--frames 300]
+    python benchmarks/capture_fit.py [--seeds 4] [--first-seed 0] [--frames 300]
+        [--other-fits] [--pose2sim DIR]
 
 Each seed draws a rig (:func:`fusepose.data.synthetic.rig.studio_rig`), a subject and one walking,
 acting and freestyle performance at 60 Hz, filmed through the studio's detector error model
@@ -12,21 +13,35 @@ earlier ``fit="lsq"``), and :func:`~fusepose.capture.fitting.fit_skeleton_length
 fitted with the poses), plain or robust, symmetric or per side. Prints the median and mean
 distance to the truth (mm) and the jitter (mean frame-to-frame acceleration, mm/frame^2),
 averaged over the sequences. A check of accuracy, not of speed.
+
+``--other-fits`` adds the ways tried to come closer to Pose2Sim's result on its demo, each in
+the ``filter_space="positions"`` order (joints filtered, then the robust fit): bone lengths per
+side, no fit weight on the virtual ``belly``, both, fit weights falling with each joint's mean
+reprojection error (Cauchy at one median), and the robust triangulation with its
+view-exclusion threshold at 40, 25 or 15 px. ``--first-seed 4`` runs seeds
+no earlier choice saw. ``--pose2sim DIR`` (the Pose2Sim demo folder) prints the median distance
+of the same fits of our triangulation to Pose2Sim's own result (as
+``tests/capture/test_capture_pose2sim_filter.py`` measures it).
 """
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 import torch
 
+from fusepose.capture.export import POSE2SIM_MARKERS
 from fusepose.capture.filtering import jitter, smooth_poses, smooth_positions
 from fusepose.capture.fitting import fit_skeleton, fit_skeleton_lengths
+from fusepose.capture.pipeline import fuse_capture
 from fusepose.capture.reprojection import fit_skeleton_reprojection
 from fusepose.data.synthetic.procedural import generate_sequence, make_subject
 from fusepose.data.synthetic.rig import studio_rig
 from fusepose.data.synthetic.studio import StudioConfig, observe
 from fusepose.geometry.cameras import stack_projections
+from fusepose.geometry.triangulation import triangulate
+from fusepose.io.trc import read_trc
 from fusepose.skeleton import Skeleton
 
 SKEL = Skeleton.preset("totalcapture16")
@@ -64,14 +79,85 @@ def variants(tri: torch.Tensor, seq, cams) -> dict[str, torch.Tensor]:
     return out
 
 
+def positions_fit(tri: torch.Tensor, symmetric=True, belly=1.0, weights=None) -> torch.Tensor:
+    """The ``filter_space="positions"`` order: joints filtered, then the robust fit."""
+    rest = SKEL.rest_pose(SKEL.estimate_bone_lengths(tri, symmetric=True))
+    smoothed = smooth_positions(tri, 60.0, "butterworth", 6.0)
+    w = torch.isfinite(smoothed).all(-1).to(torch.float64) if weights is None else weights.clone()
+    w[:, SKEL.index("belly")] *= belly
+    return fit_skeleton_lengths(smoothed, rest, SKEL, symmetric=symmetric, weights=w)[0]
+
+
+def other_fits(tri: torch.Tensor, reprojection_error: torch.Tensor | None) -> dict:
+    out = {
+        "positions order, symmetric (--fit lsq --filter-space positions)": positions_fit(tri),
+        "positions order, lengths per side": positions_fit(tri, symmetric=False),
+        "positions order, no weight on the belly": positions_fit(tri, belly=0.0),
+        "positions order, per side and no belly weight": positions_fit(tri, False, 0.0),
+    }
+    if reprojection_error is not None:
+        e = reprojection_error
+        scale = float(e[torch.isfinite(e)].median())
+        seen = torch.isfinite(tri).all(-1)
+        w = torch.where(seen, 1.0 / (1.0 + (e.nan_to_num(0.0) / scale) ** 2), 0.0)
+        out["positions order, Cauchy weights of the reprojection error"] = positions_fit(
+            tri, weights=w
+        )
+    return out
+
+
+def view_exclusion(seq, cams) -> dict:
+    """The robust triangulation at three view-exclusion thresholds, then the fit."""
+    det = seq.detections
+    uv = torch.stack([c.undistort_points(det.points[:, v]) for v, c in enumerate(cams)], 1)
+    P = stack_projections(cams).to(torch.float64)
+    conf = det.confidences
+    out = {"plain triangulation (the rows above)": positions_fit(triangulate(uv, P, conf))}
+    for px in (40.0, 25.0, 15.0):
+        tri = triangulate(uv, P, conf, robust=True, robust_min_error=px)
+        out[f"robust triangulation at {px:.0f} px, then the positions order"] = positions_fit(tri)
+    return out
+
+
+def pose2sim_distances(demo: Path) -> None:
+    """Median distance of the same fits of our triangulation to Pose2Sim's result (mm)."""
+    pairs = {j: n for j, n in POSE2SIM_MARKERS["totalcapture16"].items() if n != "Hip"}
+    trc = read_trc(demo / "pose3d_triangulated" / "Balancing_for_IK.trc")
+    ref = trc.positions[..., [2, 0, 1]].double() * 1000.0
+    rig = demo / "calibration" / "Calib_qualisys.toml"
+    dirs = [demo / "pose" / f"cam{v}_json" for v in range(1, 5)]
+
+    def distance(poses):
+        d = [
+            (poses[:, SKEL.index(j)] - ref[:, trc.names.index(n)]).norm(dim=-1)
+            for j, n in pairs.items()
+        ]
+        return float(torch.stack(d).nanmedian())
+
+    raw = fuse_capture(rig, dirs, method="none", fps=60.0)
+    print(
+        "\nPose2Sim demo, median distance to Pose2Sim's result (mm; triangulated "
+        f"{distance(raw.triangulated):.2f}):"
+    )
+    for name, poses in other_fits(raw.triangulated, None).items():
+        print(f"{name:66s} {distance(poses):7.2f}")
+    plain = fuse_capture(rig, dirs, method="none", fps=60.0, robust=False)
+    name = "plain triangulation (robust=False), then the positions order"
+    print(f"{name:66s} {distance(positions_fit(plain.triangulated)):7.2f}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=4)
+    parser.add_argument("--first-seed", type=int, default=0)
     parser.add_argument("--frames", type=int, default=300)
+    parser.add_argument("--other-fits", action="store_true")
+    parser.add_argument("--pose2sim", type=Path, default=None)
     args = parser.parse_args()
     torch.set_num_threads(1)
     rows: dict[str, list[tuple[float, float, float]]] = {}
-    for seed in range(args.seeds):
+    seeds = range(args.first_seed, args.first_seed + args.seeds)
+    for seed in seeds:
         cams = studio_rig(seed=seed)
         subject = make_subject(1000 + seed)
         for k, kind in enumerate(KINDS):
@@ -80,16 +166,35 @@ def main() -> None:
             )
             seq = observe(motion, cams, StudioConfig(), 100 * seed + k, kind, "S", True, "test")
             truth = motion.positions.to(torch.float64)
-            for name, poses in variants(seq.vision, seq, cams).items():
+            if args.other_fits:
+                det = seq.detections
+                uv = torch.stack(
+                    [c.undistort_points(det.points[:, v]) for v, c in enumerate(cams)], 1
+                )
+                r = triangulate(
+                    uv,
+                    stack_projections(cams).to(torch.float64),
+                    det.confidences,
+                    return_details=True,
+                )
+                err = torch.where(r.views_used, r.reprojection_error, torch.nan).nanmean(-2)
+                found = {**other_fits(r.points, err), **view_exclusion(seq, cams)}
+            else:
+                found = variants(seq.vision, seq, cams)
+            for name, poses in found.items():
                 err = (poses - truth).norm(dim=-1)
                 rows.setdefault(name, []).append(
                     (float(err.nanmedian()), float(err.nanmean()), jitter(poses))
                 )
-    print(f"{args.seeds * len(KINDS)} sequences of {args.frames} frames (60 Hz)")
+    print(
+        f"seeds {list(seeds)}: {len(seeds) * len(KINDS)} sequences of {args.frames} frames (60 Hz)"
+    )
     print(f"{'':66s} {'median':>7s} {'mean':>7s} {'jitter':>7s}")
     for name, values in rows.items():
         m = torch.tensor(values).mean(0).tolist()
         print(f"{name:66s} {m[0]:7.2f} {m[1]:7.2f} {m[2]:7.2f}")
+    if args.pose2sim is not None:
+        pose2sim_distances(args.pose2sim)
 
 
 if __name__ == "__main__":
