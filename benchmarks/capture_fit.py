@@ -52,6 +52,14 @@ def filtered(poses: torch.Tensor, lengths: torch.Tensor) -> torch.Tensor:
     return smooth_poses(poses, SKEL.rest_pose(lengths), SKEL, 60.0, "butterworth", 6.0)
 
 
+def views(seq, cams) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The sequence's undistorted detections ``(T, V, J, 2)``, the rig's projections and the
+    confidences, as the triangulation takes them."""
+    det = seq.detections
+    uv = torch.stack([c.undistort_points(det.points[:, v]) for v, c in enumerate(cams)], 1)
+    return uv, stack_projections(cams).to(torch.float64), det.confidences
+
+
 def variants(tri: torch.Tensor, seq, cams) -> dict[str, torch.Tensor]:
     median = SKEL.estimate_bone_lengths(tri, symmetric=True)
     rest = SKEL.rest_pose(median)
@@ -68,13 +76,9 @@ def variants(tri: torch.Tensor, seq, cams) -> dict[str, torch.Tensor]:
             out[f"{name}, {'symmetric' if symmetric else 'per side'}"] = filtered(poses, lengths)
             if robust and symmetric:
                 start = poses
-    smoothed = smooth_positions(tri, 60.0, "butterworth", 6.0)
-    poses, _ = fit_skeleton_lengths(smoothed, rest, SKEL, symmetric=True)
-    out["filtered joints, then robust symmetric (filter_space=positions)"] = poses
-    det = seq.detections
-    uv = torch.stack([c.undistort_points(det.points[:, v]) for v, c in enumerate(cams)], 1)
-    P = stack_projections(cams).to(torch.float64)
-    poses, lengths = fit_skeleton_reprojection(start, SKEL, uv, det.confidences, P)
+    out["filtered joints, then robust symmetric (filter_space=positions)"] = positions_fit(tri)
+    uv, P, conf = views(seq, cams)
+    poses, lengths = fit_skeleton_reprojection(start, SKEL, uv, conf, P)
     out["fit_skeleton_reprojection (from robust, symmetric)"] = filtered(poses, lengths)
     return out
 
@@ -106,12 +110,8 @@ def other_fits(tri: torch.Tensor, reprojection_error: torch.Tensor | None) -> di
     return out
 
 
-def view_exclusion(seq, cams) -> dict:
+def view_exclusion(uv: torch.Tensor, P: torch.Tensor, conf: torch.Tensor) -> dict:
     """The robust triangulation at three view-exclusion thresholds, then the fit."""
-    det = seq.detections
-    uv = torch.stack([c.undistort_points(det.points[:, v]) for v, c in enumerate(cams)], 1)
-    P = stack_projections(cams).to(torch.float64)
-    conf = det.confidences
     out = {"plain triangulation (the rows above)": positions_fit(triangulate(uv, P, conf))}
     for px in (40.0, 25.0, 15.0):
         tri = triangulate(uv, P, conf, robust=True, robust_min_error=px)
@@ -167,18 +167,10 @@ def main() -> None:
             seq = observe(motion, cams, StudioConfig(), 100 * seed + k, kind, "S", True, "test")
             truth = motion.positions.to(torch.float64)
             if args.other_fits:
-                det = seq.detections
-                uv = torch.stack(
-                    [c.undistort_points(det.points[:, v]) for v, c in enumerate(cams)], 1
-                )
-                r = triangulate(
-                    uv,
-                    stack_projections(cams).to(torch.float64),
-                    det.confidences,
-                    return_details=True,
-                )
+                uv, P, conf = views(seq, cams)
+                r = triangulate(uv, P, conf, return_details=True)
                 err = torch.where(r.views_used, r.reprojection_error, torch.nan).nanmean(-2)
-                found = {**other_fits(r.points, err), **view_exclusion(seq, cams)}
+                found = {**other_fits(r.points, err), **view_exclusion(uv, P, conf)}
             else:
                 found = variants(seq.vision, seq, cams)
             for name, poses in found.items():

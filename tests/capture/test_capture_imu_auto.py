@@ -162,8 +162,9 @@ def test_a_drift_track_written_by_auto_fuses_the_same_from_its_file(
 
 
 def test_auto_fits_a_linear_heading_trend_unless_told_otherwise(capture) -> None:
-    """The default drift model (docs/imu.md: free on 30 s, half the arm error on 3 minutes):
-    a linear trend, as ``auto_drift_knots_s=inf``; ``0`` keeps one fixed heading."""
+    """The default drift model (docs/imu.md: within 0.11 deg of a fixed heading on 30 s, the
+    worst arm of 3 minutes 1.10 -> 0.83 deg): a linear trend, as ``auto_drift_knots_s=inf``;
+    ``0`` keeps one fixed heading."""
     root = capture["root"]
     kw = dict(
         layout=SKEL.names, fps=FPS, imu_time_offset=OFFSET, bone_lengths=capture["bone_lengths"]

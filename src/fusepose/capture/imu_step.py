@@ -8,10 +8,9 @@ and turn them into the rotations relative to rest that the fusion takes.
   the camera frames (heading-only reference offsets). Each heading drifts (a magnetometer-free
   sensor by about a degree a minute): by default it gets a linear trend over the capture
   (``drift_knots_s`` of a whole capture), which changes 30 s captures by under 0.15 deg and
-  takes the worst arm of 3-minute captures from 1.10 to 0.83 deg (docs/imu.md);
-  ``auto_drift_knots_s`` sets knots closer,
-  ``auto_drift_knots_s=0`` keeps one fixed heading, ``auto_window_s`` re-estimates the heading
-  over sliding windows instead.
+  takes the worst arm of 3-minute captures from 1.10 to 0.83 deg (docs/imu.md).
+  ``auto_drift_knots_s`` sets knots closer, ``auto_drift_knots_s=0`` keeps one fixed heading,
+  ``auto_window_s`` re-estimates the heading over sliding windows instead (:func:`auto_drift`).
 
 Both are reported in :meth:`ImuStep.diagnostics` (``capture.json`` and the console).
 """
