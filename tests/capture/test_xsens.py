@@ -3,6 +3,7 @@ the plain CSV's quaternion order."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import pytest
@@ -241,6 +242,133 @@ def test_real_layout_malformed_names_file_line_and_column(tmp_path, edit, where,
     lines = p.read_text().splitlines()
     lines[6] = "\t".join(edit(lines[6].split("\t")))
     p.write_text("\n".join(lines) + "\n")
+    with pytest.raises(FormatError, match=what) as err:
+        read_xsens_export(p)
+    assert str(err.value).startswith(f"{p}{where}"), str(err.value)
+
+
+# The layout of a Movella (Xsens) DOT app export: 'sep=,' and 'Key:,value' lines, SampleTimeFine
+# in microseconds (16667 per sample at 60 Hz), rows ending in a comma, named by the DeviceTag.
+def dot_export(
+    path: Path,
+    tag: str,
+    columns: list[str],
+    rows: list[list[float]],
+    start_us: int = 2**32 - 40_000,
+    rate: str | None = "60Hz",
+) -> Path:
+    lines = ["sep=,", f"DeviceTag:, {tag}", "FirmwareVersion:,2.0.0", "AppVersion:,2021.0.0"]
+    lines += ["SyncStatus:,Synced"] + ([f"OutputRate:,{rate}"] if rate else [])
+    lines += ["FilterProfile:,General", "StartTime: ,2021-08-11_12:00:00_123 CEST"]
+    lines += ["\u00a9 Xsens Technologies B. V. 2005-2021", ""]
+    lines.append(",".join(["PacketCounter", "SampleTimeFine", *columns]))
+    for i, r in enumerate(rows):
+        tick = (start_us + i * 16667) % 2**32
+        lines.append(",".join([str(i + 1), str(tick), *(f"{v:.6f}" for v in r)]) + ",")
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path
+
+
+QUAT_WXYZ = ["Quat_W", "Quat_X", "Quat_Y", "Quat_Z"]
+
+
+@pytest.mark.parametrize("rate", ["60Hz", None])
+def test_dot_export_quaternions_microsecond_clock_and_device_tag(tmp_path: Path, rate) -> None:
+    rot = Rotation.random(8, random_state=7)
+    wxyz = rot.as_quat()[:, [3, 0, 1, 2]].tolist()
+    cols = [*QUAT_WXYZ, "FreeAcc_X", "FreeAcc_Y", "FreeAcc_Z", "Status"]
+    p = dot_export(
+        tmp_path / "DOT_Thigh_R_20210811_120000_123.csv",
+        "DOT_Thigh_R",
+        cols,
+        [q + [0.01, -0.02, 0.03, 0] for q in wxyz],
+        rate=rate,
+    )
+    e = read_xsens_export(p)
+    assert e.device == "dot" and e.device_tag == "DOT_Thigh_R" and e.sensor_id == "DOT_Thigh_R"
+    assert e.rate_hz == (60.0 if rate else None)
+    # microsecond ticks across the 2^32 wrap: 16.667 ms a sample, not 1.6667 s
+    want_t = torch.arange(8, dtype=torch.float64) * 0.016667
+    assert torch.allclose(e.times - e.times[0], want_t, atol=1e-9)
+    assert float(quat_equal_up_to_sign(e.quaternions, torch.from_numpy(rot.as_quat())).max()) < 1e-5
+
+
+def test_dot_folder_by_device_tag_euler_and_increments(tmp_path: Path) -> None:
+    rot = Rotation.random(6, random_state=8)
+    eul = rot.as_euler("xyz", degrees=True).tolist()  # extrinsic x, y, z: roll, pitch, yaw
+    cols = ["Euler_X", "Euler_Y", "Euler_Z", "FreeAcc_X", "FreeAcc_Y", "FreeAcc_Z", "Status"]
+    dot_export(
+        tmp_path / "DOT_Thigh_R_20210811_120000_123.csv",
+        "DOT_Thigh_R",
+        cols,
+        [r + [0.0, 0.0, 0.0, 0] for r in eul],
+    )
+    # raw increments only: 1.5 deg about x per sample at 60 Hz is 90 deg/s; dv 9.81/60 m/s up
+    step = Rotation.from_rotvec([math.radians(1.5), 0.0, 0.0]).as_quat()[[3, 0, 1, 2]].tolist()
+    inc = [*(f"dq_{c}" for c in "WXYZ"), "dv[1]", "dv[2]", "dv[3]"]
+    dot_export(
+        tmp_path / "DOT_Shank_R_20210811_120000_124.csv",
+        "DOT_Shank_R",
+        inc,
+        [step + [0.0, 0.0, 9.81 / 60] for _ in range(400)],
+    )
+    m = tmp_path / "map.csv"
+    m.write_text("DOT_Thigh_R,right_thigh\nDOT_Shank_R,right_calf\n")
+    rec = read_xsens_folder(tmp_path, m)
+    assert rec.stream.bones == ("right_thigh", "right_calf") and rec.ahrs_bones == ("right_calf",)
+    e = read_xsens_export(tmp_path / "DOT_Thigh_R_20210811_120000_123.csv")
+    assert float(quat_equal_up_to_sign(e.quaternions, torch.from_numpy(rot.as_quat())).max()) < 1e-5
+    raw = rec.raw["right_calf"]
+    assert raw is not None
+    assert torch.allclose(
+        raw.gyro[1:, 0], torch.tensor(math.pi / 2, dtype=torch.float64), atol=1e-3
+    )
+    assert torch.allclose(raw.accel[:, 2], torch.tensor(9.81, dtype=torch.float64), atol=1e-3)
+    # a DOT export whose Gyr is in deg/s, read as rad/s
+    raw_cols = ["Acc_X", "Acc_Y", "Acc_Z", "Gyr_X", "Gyr_Y", "Gyr_Z"]
+    g = dot_export(tmp_path / "g.csv", "G", raw_cols, [[0.0, 0.0, 9.81, 90.0, 0.0, 0.0]] * 3)
+    assert torch.allclose(read_xsens_export(g).gyr[:, 0], torch.tensor(math.pi / 2).double())
+    g.unlink()
+    # a tag the map lacks names the tag and the map; two exports of one sensor are refused
+    m.write_text("DOT_Thigh_R,right_thigh\n")
+    with pytest.raises(ValueError, match=r"DeviceTag 'DOT_Shank_R'\) is not in the map .*map\.csv"):
+        read_xsens_folder(tmp_path, m)
+    m.write_text("DOT_Thigh_R,right_thigh\nDOT_Shank_R,right_calf\n")
+    dot_export(
+        tmp_path / "DOT_Thigh_R_20210811_130000_000.csv",
+        "DOT_Thigh_R",
+        cols,
+        [r + [0.0, 0.0, 0.0, 0] for r in eul],
+    )
+    with pytest.raises(ValueError, match="a second export of sensor DOT_THIGH_R"):
+        read_xsens_folder(tmp_path, m)
+
+
+@pytest.mark.parametrize(
+    "edit, where, what",
+    [
+        (
+            lambda L: L[:11] + [",".join(["1", "2", "x", *L[11].split(",")[3:]])] + L[12:],
+            ":12:3:",
+            "not a number in 'Quat_W'",
+        ),
+        (
+            lambda L: L[:12] + [L[12].rstrip(",").rsplit(",", 1)[0]] + L[13:],
+            ":13:6:",
+            "expected 6 columns, got 5",
+        ),
+        (
+            lambda L: L[:10] + [L[10].replace(",Quat_Z", ",Other")] + L[11:],
+            ":11:1:",
+            "'Quat_Z' is missing",
+        ),
+    ],
+)
+def test_dot_malformed_names_file_line_and_column(tmp_path: Path, edit, where, what) -> None:
+    wxyz = Rotation.random(3, random_state=9).as_quat()[:, [3, 0, 1, 2]].tolist()
+    p = dot_export(tmp_path / "T_1.csv", "T", QUAT_WXYZ, wxyz)
+    lines = p.read_text(encoding="utf-8").splitlines()
+    p.write_text("\n".join(edit(lines)) + "\n", encoding="utf-8")
     with pytest.raises(FormatError, match=what) as err:
         read_xsens_export(p)
     assert str(err.value).startswith(f"{p}{where}"), str(err.value)

@@ -47,7 +47,9 @@ def fuse(
     imu: Annotated[
         Path | None,
         typer.Option(
-            "--imu", help="IMU orientation CSV, or a folder of Xsens MT Manager exports (--imu-map)"
+            "--imu",
+            help="IMU orientation CSV, or a folder of Xsens MT Manager or Movella DOT exports "
+            "(--imu-map)",
         ),
     ] = None,
     calibration: Annotated[

@@ -98,7 +98,7 @@ def read_imu_stream(
     time_unit: str = "s",
 ) -> ImuStream:
     """Orientation readings from a plain CSV (:func:`~fusepose.capture.imu_files.read_imu_csv`,
-    ``quat_order``, ``time_unit`` of its time column) or a folder of Xsens MT Manager exports
+    ``quat_order``, ``time_unit`` of its time column) or a folder of Xsens MT Manager or DOT exports
     with ``sensor_map`` (:func:`~fusepose.capture.xsens.read_xsens_folder`)."""
     path = Path(path)
     if path.is_dir():

@@ -1,6 +1,7 @@
-"""Xsens MT Manager text exports: one file per sensor, and a map from sensor ID to bone.
+"""Xsens exports: MT Manager text files and Movella (Xsens) DOT CSVs, one file per sensor, and a
+map from sensor ID to bone.
 
-An export (MT Manager "Export to ASCII", one ``.txt`` per sensor) starts with ``//`` header lines,
+An MT Manager export ("Export to ASCII", one ``.txt`` per sensor) starts with ``//`` header lines,
 then a column header and one row per sample, the cells separated by tabs (MT Manager's default),
 commas or semicolons (the header's choice)::
 
@@ -12,19 +13,39 @@ commas or semicolons (the header's choice)::
     PacketCounter<TAB>SampleTimeFine<TAB>Year<TAB>...<TAB>UTC_Valid<TAB>Acc_X<TAB>...<TAB>Mat[3][3]
     03583<TAB><TAB><TAB>...<TAB>3.030769<TAB>...
 
-- Orientation, the first of these present: ``Quat_q0..q3`` (**scalar first**), ``Mat[i][j]``
-  (row ``i``, column ``j`` of ``R_GS``, sensor to local earth frame; the header lists them column
-  by column), ``Roll Pitch Yaw`` or ``Euler_X..Z`` (degrees, ``R_GS = Rz(yaw) Ry(pitch) Rx(roll)``),
-  all converted to fusepose's xyzw; an export with raw samples only goes through x-io's Fusion.
-  ``Acc_*`` m/s^2, ``Gyr_*`` rad/s, ``Mag_*`` the normalised field (arbitrary units) -- MT
-  Manager's default units. Other columns (``Year``, ``UTC_*``, ``FreeAcc_*``, ``Status``...) are
-  ignored. An empty cell is a gap (a missing packet's orientation is NaN); with tab or semicolon
-  separators a decimal comma (``0,61``) is read as a point.
-- Time: ``SampleTimeFine`` (ticks of 100 us, wrapping at 2^32, shared by the sensors of one Awinda
-  master) when every row has it, else ``PacketCounter`` (wrapping at 2^16; a jump is a run of
-  missing packets) over the header's update rate; a folder's times start at its earliest sample.
-- The file is named by the sensor's ID, the last ``_``-separated part of its name
-  (``MT_01200627-000_00B4212C.txt`` is sensor ``00B4212C``).
+A DOT export (the Movella DOT app's CSV, one per sensor) has ``Key:,value`` lines instead, a
+``sep=,`` first line, and rows that may end in an empty cell::
+
+    sep=,
+    DeviceTag:,DOT_Thigh_R
+    FirmwareVersion:,2.0.0
+    OutputRate:,60Hz
+    FilterProfile:,General
+    StartTime: ,2021-08-11_12:00:00_123 CEST
+    (a copyright line, a blank line)
+    PacketCounter,SampleTimeFine,Quat_W,Quat_X,Quat_Y,Quat_Z,FreeAcc_X,FreeAcc_Y,FreeAcc_Z,Status
+
+- Orientation, the first of these present: ``Quat_q0..q3`` or ``Quat_W..Z`` (**scalar first**),
+  ``Mat[i][j]`` (row ``i``, column ``j`` of ``R_GS``, sensor to local earth frame; the header
+  lists them column by column), ``Roll Pitch Yaw`` or ``Euler_X..Z`` (degrees,
+  ``R_GS = Rz(yaw) Ry(pitch) Rx(roll)``), all converted to fusepose's xyzw; an export with raw
+  samples only goes through x-io's Fusion. ``Acc_*`` m/s^2, ``Gyr_*`` rad/s (MT Manager) or
+  deg/s (DOT, converted to rad/s), ``Mag_*`` the normalised field (arbitrary units); a DOT export
+  with ``dq_W..Z``/``dv[1..3]`` (orientation and velocity increments per sample) and no
+  ``Gyr``/``Acc`` has them turned into rates. Other columns (``Year``, ``UTC_*``, ``FreeAcc_*``,
+  ``Status``...) are ignored. An empty cell is a gap (a missing packet's orientation is NaN);
+  with tab or semicolon separators a decimal comma (``0,61``) is read as a point.
+- Time: ``SampleTimeFine`` (wrapping at 2^32; ticks of 100 us on MT Manager's MTw/MTi, shared
+  by the sensors of one Awinda master, of 1 us on a DOT; where the header states the rate the
+  tick that fits it is taken) when every row has it, else ``PacketCounter`` (wrapping at 2^16,
+  2^32 on a DOT; a jump is a run of missing packets) over the header's update rate; a folder's
+  times start at its earliest sample.
+- The sensor ID: an MT Manager file is named by it, the last ``_``-separated part of its name
+  (``MT_01200627-000_00B4212C.txt`` is sensor ``00B4212C``); a DOT export by its ``DeviceTag``.
+  The folder reader matches a map row to either, or to the file name's first part or its stem.
+
+Hand-written: no maintained Python package reads these exports (Xsens ships C++/C# SDKs for live
+devices, not readers of the text files).
 
 The map (:func:`read_sensor_map`) is a CSV of ``sensor_id,bone`` rows (``#`` comments, an optional
 ``sensor,bone`` header)::
@@ -53,17 +74,29 @@ from fusepose.imu.resample import resample_orientations
 from fusepose.io.errors import FormatError
 
 _QUAT = ("Quat_q0", "Quat_q1", "Quat_q2", "Quat_q3")
+_QUAT_WXYZ = ("Quat_W", "Quat_X", "Quat_Y", "Quat_Z")  # DOT's names, scalar first too
 _MAT = tuple(f"Mat[{i}][{j}]" for i in (1, 2, 3) for j in (1, 2, 3))  # row i, column j of R_GS
 #: Column groups, the orientations in order of preference (the first one present is read).
 _GROUPS = (
     ("quat", _QUAT),
+    ("quat", _QUAT_WXYZ),
     ("mat", _MAT),
     ("rpy", ("Roll", "Pitch", "Yaw")),
     ("euler", ("Euler_X", "Euler_Y", "Euler_Z")),
     ("acc", ("Acc_X", "Acc_Y", "Acc_Z")),
     ("gyr", ("Gyr_X", "Gyr_Y", "Gyr_Z")),
     ("mag", ("Mag_X", "Mag_Y", "Mag_Z")),
+    ("dq", ("dq_W", "dq_X", "dq_Y", "dq_Z")),
+    ("dv", ("dv[1]", "dv[2]", "dv[3]")),
 )
+#: Cells that make a line the column header (lower case).
+_COLUMN_NAMES = {n.lower() for _, names in _GROUPS for n in names} | {
+    "packetcounter",
+    "sampletimefine",
+}
+#: Header keys only a DOT export writes (``DeviceTag:,...``), lower case without spaces.
+_DOT_KEYS = {"devicetag", "outputrate", "appversion", "syncstatus", "measurementmode"}
+_TICKS_S = (1e-4, 1e-6)  # SampleTimeFine: MTw/MTi (10 kHz), DOT (1 MHz)
 _ORIENTATIONS = {"quat", "mat", "rpy", "euler"}
 
 
@@ -82,7 +115,8 @@ def _clock(path, head_line, header, col, body, rate) -> str:
     if rate is None:
         raise FormatError(
             f"{path}:{head_line}:1: without 'SampleTimeFine' values the times come from "
-            "'PacketCounter' and the '// Update Rate: ...Hz' header line, absent"
+            "'PacketCounter' and the header's rate ('// Update Rate: ...Hz' or "
+            "'OutputRate:,...Hz'), absent"
         )
     for k, cells in body:
         if not cells[counter].strip():
@@ -99,7 +133,7 @@ def _orientation(path, out, groups, line_of, header) -> torch.Tensor | None:
         if bool(off.any()):
             k = int(off.nonzero()[0, 0])
             raise FormatError(
-                f"{path}:{line_of[k]}:{first + 1}: Quat_q0..q3 has norm "
+                f"{path}:{line_of[k]}:{first + 1}: {header[first]}.. has norm "
                 f"{float(norm[k]):.3g}, not a unit quaternion"
             )
         return (q / norm[:, None])[:, [1, 2, 3, 0]]  # scalar first -> xyzw
@@ -128,7 +162,9 @@ def _orientation(path, out, groups, line_of, header) -> torch.Tensor | None:
 @dataclass
 class XsensExport:
     """One sensor's export: ``times (N,)`` s on the sensor clock, ``quaternions (N, 4)`` xyzw or
-    None, ``acc``/``gyr``/``mag`` ``(N, 3)`` or None (NaN: an empty cell), ``rate_hz`` or None."""
+    None, ``acc``/``gyr``/``mag`` ``(N, 3)`` (m/s^2, rad/s, a.u.) or None (NaN: an empty cell),
+    ``rate_hz`` (the header's) or None, ``device`` ``"mt"`` (MT Manager) or ``"dot"``,
+    ``device_tag`` (a DOT's ``DeviceTag``) or None."""
 
     path: Path
     sensor_id: str
@@ -138,6 +174,8 @@ class XsensExport:
     gyr: torch.Tensor | None
     mag: torch.Tensor | None
     rate_hz: float | None
+    device: str = "mt"
+    device_tag: str | None = None
 
 
 def sensor_id_of(path: str | PathLike[str]) -> str:
@@ -152,22 +190,80 @@ def _delimiter(header: str) -> str:
     return ","
 
 
+@dataclass
+class _Preamble:
+    """What precedes the column header: ``meta`` (lower-case keys without spaces, e.g.
+    ``updaterate``, ``devicetag``), the ``sep=`` delimiter, the header's 0-based line index
+    (``len(lines)`` when there is none)."""
+
+    meta: dict[str, str]
+    sep: str | None
+    header_at: int
+
+    @property
+    def device(self) -> str:
+        return "dot" if _DOT_KEYS & set(self.meta) else "mt"
+
+    @property
+    def rate(self) -> float | None:
+        for key in ("updaterate", "outputrate"):
+            m = re.search(r"([0-9]+(?:[.,][0-9]*)?)\s*Hz", self.meta.get(key, ""))
+            if m:
+                return float(m.group(1).replace(",", "."))
+        return None
+
+
+def _is_header(line: str, sep: str | None) -> bool:
+    cells = line.split(sep or _delimiter(line))
+    return any(c.strip().lower() in _COLUMN_NAMES for c in cells)
+
+
+def _preamble(lines: list[str]) -> _Preamble:
+    """The header lines (``// Key: value``, ``Key:,value``, ``sep=,``, others skipped) up to the
+    first line naming a known column; without one, the first line that is no ``//``, blank or
+    ``sep=`` line is taken as the header (its errors then say what it lacks)."""
+    meta: dict[str, str] = {}
+    sep = None
+    fallback = None
+    for n, line in enumerate(lines):
+        text = line.strip()
+        if text.startswith("//"):
+            text = text[2:].strip()
+        elif text.lower().startswith("sep=") and len(text) == 5:
+            sep = text[4]
+            continue
+        elif text and _is_header(line, sep):
+            return _Preamble(meta, sep, n)
+        elif text and fallback is None:
+            fallback = n
+        m = re.match(r"([A-Za-z][A-Za-z _]*?)\s*:\s*[,;\t]?\s*(.*)$", text)
+        if m:
+            meta[m.group(1).replace(" ", "").lower()] = m.group(2).strip().strip(",;\t").strip()
+    return _Preamble(meta, sep, len(lines) if fallback is None else fallback)
+
+
+def _tick_s(steps: torch.Tensor, rate: float | None, device: str) -> float:
+    """Seconds per ``SampleTimeFine`` tick: the one that fits the header's rate, else the
+    device's (100 us MT, 1 us DOT)."""
+    if rate is None or not steps.numel():
+        return 1e-6 if device == "dot" else 1e-4
+    step = float(steps.median())
+    return min(_TICKS_S, key=lambda t: abs(math.log(step * t * rate)))
+
+
 def read_xsens_export(path: str | PathLike[str], dtype: torch.dtype = torch.float64) -> XsensExport:
-    """Read one MT Manager text export (module docstring)."""
+    """Read one MT Manager text export or DOT CSV (module docstring)."""
     path = Path(path)
     lines = path.read_text(encoding="utf-8", errors="replace").splitlines()
-    rate = None
-    n = 0
-    while n < len(lines) and (lines[n].lstrip().startswith("//") or not lines[n].strip()):
-        m = re.search(r"Update Rate:\s*([0-9]+(?:[.,][0-9]*)?)\s*Hz", lines[n])
-        if m:
-            rate = float(m.group(1).replace(",", "."))
-        n += 1
+    pre = _preamble(lines)
+    n, rate, device = pre.header_at, pre.rate, pre.device
     if n == len(lines):
         raise FormatError(f"{path}:{n + 1}:1: no column header after the '//' lines")
     head_line = n + 1
-    delim = _delimiter(lines[n])
+    delim = pre.sep or _delimiter(lines[n])
     header = [h.strip() for h in lines[n].split(delim)]
+    while len(header) > 1 and not header[-1]:  # a trailing separator
+        header.pop()
     col = {h.lower(): i for i, h in enumerate(header)}
     body = [
         (k, line.split(delim))
@@ -175,24 +271,30 @@ def read_xsens_export(path: str | PathLike[str], dtype: torch.dtype = torch.floa
         if line.strip() and not line.lstrip().startswith("//")
     ]
     for k, cells in body:
+        while len(cells) > len(header) and not cells[-1].strip():  # DOT rows end in ','
+            cells.pop()
         if len(cells) != len(header):
             raise FormatError(
                 f"{path}:{k}:{min(len(cells), len(header)) + 1}: expected "
                 f"{len(header)} columns, got {len(cells)}"
             )
     clock = _clock(path, head_line, header, col, body, rate)
-    groups = {}
+    groups: dict[str, list[int]] = {}
     for key, names in _GROUPS:
         present = [c.lower() in col for c in names]
         if any(present) and not all(present):
             missing = names[present.index(False)]
             raise FormatError(f"{path}:{head_line}:1: column {missing!r} is missing ({names})")
-        if all(present) and not (key in _ORIENTATIONS and _ORIENTATIONS & set(groups)):
+        if (
+            all(present)
+            and key not in groups
+            and not (key in _ORIENTATIONS and _ORIENTATIONS & set(groups))
+        ):
             groups[key] = [col[c.lower()] for c in names]
     if not groups:
         raise FormatError(
-            f"{path}:{head_line}:1: no orientation (Quat_q0..q3, Mat[1][1]..Mat[3][3], "
-            "Roll/Pitch/Yaw, Euler_X..Z) and no Acc, Gyr or Mag columns"
+            f"{path}:{head_line}:1: no orientation (Quat_q0..q3 or Quat_W..Z, "
+            "Mat[1][1]..Mat[3][3], Roll/Pitch/Yaw, Euler_X..Z) and no Acc, Gyr or Mag columns"
         )
     used = [col[clock.lower()]] + [i for idx in groups.values() for i in idx]
     comma_decimal = delim != ","
@@ -216,7 +318,7 @@ def read_xsens_export(path: str | PathLike[str], dtype: torch.dtype = torch.floa
         raise FormatError(f"{path}:{head_line}:1: fewer than 2 samples")
     data = torch.tensor(rows, dtype=torch.float64)
     ticks = data[:, 0]
-    wrap = 2.0**32 if clock == "SampleTimeFine" else 2.0**16
+    wrap = 2.0**32 if clock == "SampleTimeFine" or device == "dot" else 2.0**16
     step = ticks.diff()
     step = torch.where(step < -wrap / 2, step + wrap, step)  # a counter wrapped around
     bad = (step <= 0).nonzero()
@@ -227,25 +329,48 @@ def read_xsens_export(path: str | PathLike[str], dtype: torch.dtype = torch.floa
             f"({int(ticks[k - 1])} then {int(ticks[k])})"
         )
     ticks = ticks[0] + torch.cat([ticks.new_zeros(1), torch.cumsum(step, 0)])
-    times = ticks * 1e-4 if clock == "SampleTimeFine" else ticks / rate
+    if clock == "SampleTimeFine":
+        times = ticks * _tick_s(step, rate, device)
+    else:
+        times = ticks / rate
     out, c = {}, 1
-    for key, names in _GROUPS:
-        if key in groups:
-            out[key] = data[:, c : c + len(names)]
-            c += len(names)
+    for key, idx in groups.items():
+        out[key] = data[:, c : c + len(idx)]
+        c += len(idx)
+    if device == "dot" and "gyr" in out:
+        out["gyr"] = torch.deg2rad(out["gyr"])  # DOT: deg/s
+    _rates_from_increments(out, times)
     q = _orientation(path, out, groups, line_of, header)
     q = None if q is None else q.to(dtype)
     out = {k: v.to(dtype) for k, v in out.items()}
     return XsensExport(
         path,
-        sensor_id_of(path),
+        pre.meta.get("devicetag") or sensor_id_of(path),
         times.to(dtype),
         q,
         out.get("acc"),
         out.get("gyr"),
         out.get("mag"),
         rate,
+        device,
+        pre.meta.get("devicetag") or None,
     )
+
+
+def _rates_from_increments(out: dict[str, torch.Tensor], times: torch.Tensor) -> None:
+    """Without ``Gyr``/``Acc``, the DOT's per-sample increments as rates: ``dq`` (scalar first,
+    sensor frame, the rotation since the previous sample) as rad/s, ``dv`` (m/s) as m/s^2."""
+    dt = torch.cat([times[1:2] - times[:1], times.diff()]).clamp_min(1e-9)[:, None]
+    if "dq" in out and "gyr" not in out:
+        dq = out.pop("dq")[:, [1, 2, 3, 0]]
+        ok = torch.isfinite(dq).all(-1, keepdim=True)
+        dq = torch.where(ok, dq, torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=dq.dtype))
+        rotvec = roma.unitquat_to_rotvec(dq / torch.linalg.vector_norm(dq, dim=-1, keepdim=True))
+        out["gyr"] = torch.where(ok, rotvec / dt, torch.nan)
+    if "dv" in out and "acc" not in out:
+        out["acc"] = out.pop("dv") / dt
+    out.pop("dq", None)
+    out.pop("dv", None)
 
 
 def read_sensor_map(path: str | PathLike[str]) -> dict[str, str]:
@@ -296,10 +421,30 @@ class XsensRecording:
     ahrs_bones: tuple[str, ...] = ()
 
 
+def _map_id(path: Path, mapping: dict[str, str], sensor_map: Path) -> str:
+    """The map's ID for an export: the file name's last ``_`` part (MT Manager), the header's
+    ``DeviceTag`` (DOT), the name's first part or its stem, whichever the map has."""
+    head = path.read_text(encoding="utf-8", errors="replace").splitlines()[:64]
+    tag = _preamble(head).meta.get("devicetag")
+    stem = path.stem
+    ids = [sensor_id_of(path), tag, stem.split("_")[0], stem]
+    hits = list(dict.fromkeys(i.upper() for i in ids if i and i.upper() in mapping))
+    if len(hits) > 1:
+        raise ValueError(f"{path}: the map {sensor_map} has more than one of its names {hits}")
+    if not hits:
+        said = f"sensor ID {ids[0].upper()}" + (f" (DeviceTag {tag!r})" if tag else "")
+        raise ValueError(
+            f"{path}: {said} is not in the map {sensor_map} (it maps {sorted(mapping)}); "
+            f"add a '{(tag or ids[0]).upper()},<bone>' row"
+        )
+    return hits[0]
+
+
 def read_xsens_folder(
     folder: str | PathLike[str], sensor_map: str | PathLike[str], dtype: torch.dtype = torch.float64
 ) -> XsensRecording:
-    """Every export in ``folder`` (``*.txt``, ``*.csv``), named by sensor ID, through the map.
+    """Every export in ``folder`` (``*.txt``, ``*.csv``), named by sensor ID (or a DOT's
+    ``DeviceTag``), through the map.
 
     An export without ``Quat_q0..q3`` but with ``Acc_*`` and ``Gyr_*`` (and optionally ``Mag_*``)
     columns gets its orientations from x-io's Fusion (:func:`~fusepose.capture.ahrs.fusion_ahrs`,
@@ -316,12 +461,9 @@ def read_xsens_folder(
     )
     found: dict[str, Path] = {}
     for p in files:
-        sid = sensor_id_of(p).upper()
-        if sid not in mapping:
-            raise ValueError(
-                f"{p}: sensor ID {sid} is not in the map {sensor_map} (it maps "
-                f"{sorted(mapping)}); add a '{sid},<bone>' row"
-            )
+        sid = _map_id(p, mapping, sensor_map)
+        if sid in found:
+            raise ValueError(f"{p}: a second export of sensor {sid} (the first: {found[sid]})")
         found[sid] = p
     absent = [s for s in mapping if s not in found]
     if absent:
