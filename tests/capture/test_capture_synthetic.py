@@ -163,5 +163,7 @@ def test_cli_fuse_writes_the_exports(capture, tmp_path: Path) -> None:
     assert res.exit_code != 0 and "--imu" in res.output
     views = map(str, sorted((root / "pose").iterdir()))
     default_layout = ["fuse", str(root / "rig.toml"), *views, "--fps", "25", "--out", str(tmp_path)]
-    res = CliRunner().invoke(app, [*default_layout, "--method", "none"])  # BODY_25B: 25 keypoints
+    res = CliRunner().invoke(app, [*default_layout, "--method", "none"])  # auto: no preset of 16
+    assert res.exit_code == 2 and "16 keypoints per person match no known layout" in res.output
+    res = CliRunner().invoke(app, [*default_layout, "--method", "none", "--layout", "body25b"])
     assert res.exit_code == 2 and "16 keypoints per person, layout has 25" in res.output

@@ -223,29 +223,32 @@ def check_views_order(
 # ------------------------------------------------------------------ layout
 def suggest_layout(
     layout_name: str,
-    joint_valid_fraction: float,
+    fit: float,
     candidates: dict[str, Callable[[], float]],
-    margin: float = 0.2,
+    margin: float = 0.1,
 ) -> None:
-    """Raise ValueError when another layout triangulates clearly more joints.
+    """Raise ValueError when another layout reads the detections clearly better (on the
+    Pose2Sim demo's BODY_25B detections: 0.94, read as BODY_25 0.63).
 
     Args:
         layout_name: the layout given.
-        joint_valid_fraction: the fraction of skeleton joints it triangulated.
-        candidates: ``{layout: () -> its joint valid fraction}`` for layouts of the same size.
-        margin: how much more (fraction of the joints) another layout must give.
+        fit: how well it reads them, at most 1
+            (:func:`fusepose.capture.vision_inputs.layout_fit`: the fraction of joints
+            triangulated minus the bones' relative length spread).
+        candidates: ``{layout: () -> its fit}`` for layouts of the same size.
+        margin: how much better another layout must be.
     """
-    if joint_valid_fraction >= 1.0 - margin / 4:
+    if fit >= 1.0 - margin / 4:
         return
     scores = {name: fn() for name, fn in candidates.items() if name != layout_name}
     if not scores:
         return
     best = max(scores, key=scores.__getitem__)
-    if scores[best] > joint_valid_fraction + margin:
+    if scores[best] > fit + margin:
         raise ValueError(
-            f"layout {layout_name!r} triangulates {joint_valid_fraction:.0%} of the joints, "
-            f"{best!r} {scores[best]:.0%}: the detections look like {best!r} "
-            f"(give --layout {best})"
+            f"layout {layout_name!r} reads the detections with a fit of {fit:.2f} (joints "
+            f"triangulated minus the spread of the bone lengths), {best!r} with "
+            f"{scores[best]:.2f}: the detections look like {best!r} (give --layout {best})"
         )
 
 

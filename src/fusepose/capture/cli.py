@@ -68,7 +68,8 @@ def fuse(
     layout: Annotated[
         str | None,
         typer.Option(
-            help="keypoint layout: body25b, body25, coco17, or the names in order, comma-separated"
+            help="keypoint layout: auto (by the keypoint count; the default), body25b, body25, "
+            "coco17, halpe26, wholebody, or the names in order, comma-separated"
         ),
     ] = None,
     fps: Annotated[
@@ -304,8 +305,6 @@ def _run(opts: dict[str, Any]) -> dict[int, Any]:
             0: fuse_capture(opts["rig"], keypoints, opts["imu"], opts["calibration"], **options)
         }
     layout = options.pop("layout")
-    if layout == "body25b" and found != "openpose":  # the default: other formats name their own
-        layout = "auto"
     return fuse_people(
         opts["rig"],
         keypoints,

@@ -40,7 +40,7 @@ OPTIONS: dict[str, tuple[str, Any]] = {
     "skeleton": ("str", "totalcapture16"),
     "method": ("str", "kinefuse"),
     "threshold": ("float", 0.25),
-    "layout": ("str", "body25b"),
+    "layout": ("str", "auto"),
     "fps": ("float", None),
     "imu_time_offset": ("float_or_auto", 0.0),
     "quat_order": ("str", "xyzw"),

@@ -72,6 +72,17 @@ LAYOUTS: dict[str, tuple[str, ...]] = {
     "wholebody": COCO_WHOLEBODY_BODY,
 }
 
+#: Presets by keypoint count, the first the default where two share one (BODY_25B and BODY_25:
+#: told apart by which triangulates, :func:`fusepose.capture.pipeline.fuse_capture`). OpenPose-
+#: style JSON holds any of them: Pose2Sim writes its RTMPose HALPE-26 and COCO-WholeBody 133
+#: detections in OpenPose's format (133 read as its 23 body keypoints).
+LAYOUTS_BY_COUNT: dict[int, tuple[str, ...]] = {
+    25: ("body25b", "body25"),
+    17: ("coco17",),
+    26: ("halpe26",),
+    133: ("wholebody",),
+}
+
 _HIPS, _SHOULDERS = ("LHip", "RHip"), ("LShoulder", "RShoulder")
 _LIMBS = {
     "hip": "Hip",
@@ -357,6 +368,24 @@ def _choose_people(kp: list[torch.Tensor], select: str) -> tuple[torch.Tensor, l
     return full[torch.arange(T), best], switched
 
 
+def _layout_of_files(files: list[dict[int, Path]]) -> tuple[str, ...]:
+    """The preset layout of the first file with a person, by its keypoint count."""
+    for by_frame in files:
+        for path in by_frame.values():
+            k = read_openpose_json(path)
+            if not k.numel():
+                continue
+            fits = LAYOUTS_BY_COUNT.get(k.shape[1])
+            if fits is None:
+                raise FormatError(
+                    f"{path}:1: {k.shape[1]} keypoints per person match no known layout "
+                    f"({', '.join(f'{n}: {c}' for c, ns in LAYOUTS_BY_COUNT.items() for n in ns)}"
+                    "); give the layout's keypoint names"
+                )
+            return LAYOUTS[fits[0]]
+    raise ValueError("nobody was detected in any camera's files: no layout to read")
+
+
 def read_openpose_folders(
     folders: Sequence[str | PathLike[str]],
     layout: str | Sequence[str] = "body25b",
@@ -377,7 +406,9 @@ def read_openpose_folders(
 
     Args:
         folders: ``V`` folders, in the order of the rig's cameras.
-        layout: the detector's keypoint layout (:func:`resolve_layout`); checked against the files.
+        layout: the detector's keypoint layout (:func:`resolve_layout`), checked against the
+            files; ``"auto"``: the preset of the files' keypoint count
+            (:data:`LAYOUTS_BY_COUNT`, 25 read as BODY_25B).
         select: ``"confidence"`` (the most confident person in each file) or ``"track"`` (the
             person closest to the previous frame's choice).
 
@@ -389,8 +420,8 @@ def read_openpose_folders(
         raise ValueError(f"select must be 'confidence' or 'track', got {select!r}")
     if not folders:
         raise ValueError("keypoints folders must not be empty")
-    names = resolve_layout(layout)
     files = [_frame_files(Path(f)) for f in folders]
+    names = _layout_of_files(files) if layout == "auto" else resolve_layout(layout)
     frames = sorted(set().union(*files))
     T, V, J = len(frames), len(files), len(names)
     points = torch.full((T, V, J, 2), torch.nan, dtype=torch.float64)
@@ -401,9 +432,13 @@ def read_openpose_folders(
         kp = []
         for t, n in enumerate(frames):
             k = read_openpose_json(by_frame[n]) if n in by_frame else torch.zeros(0, J, 3)
+            if k.numel() and k.shape[1] == 133 and names == COCO_WHOLEBODY_BODY:
+                k = k[:, :J]  # COCO-WholeBody: its body keypoints come first
             if k.numel() and k.shape[1] != J:
+                fits = LAYOUTS_BY_COUNT.get(k.shape[1], ())
+                hint = f" (--layout {fits[0]}, or auto)" if fits else ""
                 raise FormatError(
-                    f"{by_frame[n]}:1: {k.shape[1]} keypoints per person, layout has {J}"
+                    f"{by_frame[n]}:1: {k.shape[1]} keypoints per person, layout has {J}{hint}"
                 )
             people[t, v] = k.shape[0]
             kp.append(k)

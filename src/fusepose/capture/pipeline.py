@@ -38,6 +38,7 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Mapping, Sequence
+from dataclasses import replace
 from os import PathLike
 from pathlib import Path
 from typing import Any
@@ -73,6 +74,7 @@ from fusepose.capture.imu_inputs import (
 )
 from fusepose.capture.imu_step import read_imu_stream
 from fusepose.capture.keypoints import (
+    LAYOUTS,
     CaptureDetections,
     keypoint_map,
     read_openpose_folders,
@@ -83,6 +85,7 @@ from fusepose.capture.vision_inputs import (
     _check_detections,
     _check_layout,
     _joint_detections,
+    choose_layout,
     read_rig,
     skeleton_joints,
     triangulate_detections,
@@ -112,7 +115,7 @@ def fuse_capture(
     threshold: float = 0.25,
     robust: bool = True,
     *,
-    layout: str | Sequence[str] = "body25b",
+    layout: str | Sequence[str] = "auto",
     keypoints_map: Mapping[str, str | Sequence[str]] | None = None,
     fps: float | None = None,
     imu_time_offset: float | str = 0.0,
@@ -154,7 +157,9 @@ def fuse_capture(
             ``"none"``.
         threshold: the screening angle (rad, paper 0.25).
         robust: robust triangulation (outlier views excluded).
-        layout, keypoints_map: the detector's layout and an optional map override.
+        layout, keypoints_map: the detector's layout (``"auto"``: the preset of the files'
+            keypoint count, of BODY_25B and BODY_25 the one that triangulates more joints;
+            ``diagnostics["layout"]`` says which) and an optional map override.
         fps: camera frame rate; frame ``n`` is at ``n / fps`` s on the IMU clock, plus
             ``imu_time_offset`` (seconds, or ``"auto"``: :func:`fusepose.imu.estimate_time_offset`).
             Required unless ``frame_times`` are given (ValueError).
@@ -247,8 +252,12 @@ def fuse_capture(
         dirs = [keypoints_dirs] if one else list(keypoints_dirs)
         if len(dirs) == 1 and not list(Path(dirs[0]).glob("*.json")):
             dirs = sorted(p for p in Path(dirs[0]).iterdir() if p.is_dir())
-        kmap = keypoint_map(layout, skel, keypoints_map)
-        det = read_openpose_folders(dirs, kmap.layout, select=select)
+        if layout == "auto":  # by the files' keypoint count, checked below where two fit
+            det = read_openpose_folders(dirs, "auto", select=select)
+            kmap = keypoint_map(det.layout, skel, keypoints_map)
+        else:
+            kmap = keypoint_map(layout, skel, keypoints_map)
+            det = read_openpose_folders(dirs, kmap.layout, select=select)
     if frame_times is None:  # detections read from files that carry timestamps
         frame_times = getattr(det, "times", None)
     fps = resolve_fps(fps, frame_times)
@@ -260,9 +269,17 @@ def fuse_capture(
     tri, joint_valid, bone_lengths = skeleton_joints(
         points, ok, kmap, bone_lengths, max_bone_deviation
     )
-    _check_layout(
-        layout, joint_valid, points, ok, skel, keypoints_map, bone_lengths, max_bone_deviation
-    )
+    layout_used = None
+    if layout == "auto":
+        layout_used = choose_layout(det.layout, points, ok, skel, keypoints_map, max_bone_deviation)
+        if layout_used is not None and LAYOUTS[layout_used] != det.layout:
+            det = replace(det, layout=LAYOUTS[layout_used])
+            kmap = keypoint_map(det.layout, skel, keypoints_map)
+            tri, joint_valid, bone_lengths = skeleton_joints(
+                points, ok, kmap, given_lengths, max_bone_deviation
+            )
+    else:
+        _check_layout(layout, points, ok, skel, keypoints_map, max_bone_deviation)
     rest = skel.rest_pose(bone_lengths)
     times = _frame_times(det.frames, fps, frame_times)
     fps = fps if fps is not None else _rate_of(times)
@@ -366,6 +383,7 @@ def fuse_capture(
     kept = torch.isfinite(reproj)
     result.diagnostics = {
         "fps": fps,
+        "layout": layout_used or (layout if isinstance(layout, str) else list(layout)),
         "frames": int(len(det.frames)),
         "frames_without_detection": {
             Path(c).name: det.frames[det.missing[:, v]].tolist() for v, c in enumerate(det.cameras)

@@ -21,7 +21,7 @@ from typing import Any
 
 from fusepose.capture.association import PeopleDetections, associate_people
 from fusepose.capture.checks import check_views_order
-from fusepose.capture.keypoints import resolve_layout
+from fusepose.capture.keypoints import LAYOUTS, LAYOUTS_BY_COUNT, resolve_layout
 from fusepose.io.deeplabcut import canonical_names, read_deeplabcut_csv
 from fusepose.io.mmpose import COCO_WHOLEBODY_BODY, layout_for, read_mmpose
 from fusepose.io.people import PeopleFrames, read_openpose_people
@@ -105,6 +105,8 @@ def resolve_layout_of(
             names = canonical_names(stated)
         elif K is None:
             raise ValueError("nobody was detected in any camera: no layout to read")
+        elif K in LAYOUTS_BY_COUNT:  # BODY_25B or BODY_25: fuse_capture chooses
+            names = LAYOUTS[LAYOUTS_BY_COUNT[K][0]]
         else:
             names = layout_for(K)
     else:

@@ -16,6 +16,7 @@ from fusepose.capture.checks import (
 )
 from fusepose.capture.keypoints import (
     LAYOUTS,
+    LAYOUTS_BY_COUNT,
     CaptureDetections,
     KeypointMap,
     keypoint_map,
@@ -148,34 +149,72 @@ def skeleton_joints(
     return tri, joint_valid, bone_lengths
 
 
+def layout_fit(
+    points: torch.Tensor,
+    ok: torch.Tensor,
+    layout: str,
+    skel: Skeleton,
+    keypoints_map: Any = None,
+    max_bone_deviation: float | None = 0.5,
+) -> float:
+    """How well the triangulated keypoints ``points (T, J_src, 3)`` (``ok (T, J_src)``) read as
+    ``layout``: the fraction of skeleton joints triangulated minus the median over bones of the
+    relative spread of their lengths over the capture (median absolute deviation over median).
+
+    Read in the wrong order of the same count, keypoints still triangulate (each index is one
+    consistent point in every view), but the "bones" join unrelated points and change length as
+    the body moves; read right, each bone keeps its length to the detector's noise. A layout
+    that cannot be mapped scores -1."""
+    try:
+        kmap = keypoint_map(layout, skel, keypoints_map)
+        tri, joint_valid, _ = skeleton_joints(points, ok, kmap, None, max_bone_deviation)
+    except ValueError:
+        return -1.0
+    lengths = skel.bone_lengths(tri)[:, [j for j, p in enumerate(skel.parents) if p >= 0]]
+    median = lengths.nanmedian(0).values
+    spread = (lengths - median).abs().nanmedian(0).values / median.clamp_min(1e-9)
+    spread = torch.where(torch.isfinite(spread), spread, 1.0)
+    return float(joint_valid.float().mean()) - float(spread.median())
+
+
 def _check_layout(
     layout: str | Sequence[str],
-    joint_valid: torch.Tensor,
     points: torch.Tensor,
     ok: torch.Tensor,
     skel: Skeleton,
     keypoints_map: Any,
-    bone_lengths: torch.Tensor | None,
     max_bone_deviation: float | None,
 ) -> None:
-    """A preset layout whose joints do not triangulate: ValueError naming the one that does."""
+    """A preset layout that reads the keypoints clearly worse (:func:`layout_fit`) than another
+    of the same size: ValueError naming the other."""
     if not isinstance(layout, str) or "," in layout:
         return
     given = layout.lower().replace("_", "").replace("-", "")
 
     def score(name: str):
-        def run() -> float:
-            try:
-                kmap = keypoint_map(name, skel, keypoints_map)
-                _, valid, _ = skeleton_joints(points, ok, kmap, None, max_bone_deviation)
-            except ValueError:
-                return 0.0
-            return float(valid.float().mean())
-
-        return run
+        return lambda: layout_fit(points, ok, name, skel, keypoints_map, max_bone_deviation)
 
     candidates = {n: score(n) for n, names in LAYOUTS.items() if len(names) == points.shape[-2]}
-    suggest_layout(given, float(joint_valid.float().mean()), candidates)
+    suggest_layout(given, score(given)(), candidates)
+
+
+def choose_layout(
+    names: tuple[str, ...],
+    points: torch.Tensor,
+    ok: torch.Tensor,
+    skel: Skeleton,
+    keypoints_map: Any,
+    max_bone_deviation: float | None,
+) -> str | None:
+    """Of the presets with ``names``' keypoint count (:data:`LAYOUTS_BY_COUNT`), the one that
+    reads the triangulated keypoints ``points (T, J_src, 3)`` best (:func:`layout_fit`; ties:
+    the first, BODY_25B before BODY_25); None when ``names`` is no preset."""
+    name = next((n for n, v in LAYOUTS.items() if v == names), None)
+    presets = next((g for g in LAYOUTS_BY_COUNT.values() if name in g), ())
+    if len(presets) < 2:
+        return name
+    scores = [layout_fit(points, ok, n, skel, keypoints_map, max_bone_deviation) for n in presets]
+    return presets[max(range(len(presets)), key=lambda i: (scores[i], -i))]
 
 
 def _joint_detections(

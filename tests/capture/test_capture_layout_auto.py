@@ -1,0 +1,102 @@
+"""``layout="auto"`` (the default): the preset of the files' keypoint count, BODY_25B and BODY_25
+told apart by which triangulates; an unknown count names the file and the known ones."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+from synthetic_capture import FPS, SKEL, make_capture
+
+from fusepose.capture import fuse_capture
+from fusepose.capture.keypoints import LAYOUTS
+from fusepose.io.errors import FormatError
+
+#: Each detector keypoint from the skeleton's joints (the others placed near them).
+_ONE_TO_ONE = {
+    "Nose": "nose", "Neck": "neck", "LShoulder": "lsho", "RShoulder": "rsho",
+    "LElbow": "lelb", "RElbow": "relb", "LWrist": "lwri", "RWrist": "rwri",
+    "LHip": "lhip", "RHip": "rhip", "LKnee": "lkne", "RKnee": "rkne",
+    "LAnkle": "lank", "RAnkle": "rank", "MidHip": "root", "Hip": "root",
+}  # fmt: skip
+_NEAR = {"Eye": ("nose", 30.0), "Ear": ("nose", 60.0), "Head": ("nose", 120.0)}
+_FEET = ("BigToe", "SmallToe", "Heel")
+
+
+def keypoints_3d(truth: torch.Tensor, names: tuple[str, ...]) -> torch.Tensor:
+    """``(T, K, 3)`` mm: the named detector keypoints of the skeleton poses ``truth``."""
+    at = {n: truth[:, SKEL.index(j)] for n, j in _ONE_TO_ONE.items()}
+    out = []
+    for i, n in enumerate(names):
+        if n in at:
+            out.append(at[n])
+            continue
+        side = n[0] if n[0] in "LR" and n[1:2].isupper() else ""
+        part = n[len(side) :]
+        sign = -1.0 if side == "R" else 1.0
+        if part in _FEET:
+            ankle = truth[:, SKEL.index(f"{side.lower()}ank")]
+            out.append(ankle + torch.tensor([40.0 + 20 * _FEET.index(part), 0.0, -60.0]).double())
+        else:
+            joint, dz = _NEAR.get(part, ("nose", 10.0 * i))
+            shift = torch.tensor([0.0, 25.0 * sign, dz], dtype=torch.float64)
+            out.append(truth[:, SKEL.index(joint)] + shift)
+    return torch.stack(out, 1)
+
+
+def write_layout(root: Path, cams, truth: torch.Tensor, names, extra: int = 0) -> list[Path]:
+    """One OpenPose JSON folder per camera of the poses as ``names`` keypoints, plus ``extra``
+    keypoints at the end (a whole-body file's face and hands)."""
+    pts = keypoints_3d(truth, names)
+    g = torch.Generator().manual_seed(5)
+    dirs = []
+    for v, cam in enumerate(cams):
+        uv = cam.project(pts) + torch.randn(*pts.shape[:2], 2, generator=g).double()
+        folder = root / f"cam{v + 1}_json"
+        folder.mkdir(parents=True)
+        for f in range(len(truth)):
+            kp = torch.cat([uv[f], torch.full((len(names), 1), 0.9).double()], -1).flatten()
+            flat = kp.tolist() + [500.0, 500.0, 0.9] * extra
+            data = {"people": [{"pose_keypoints_2d": flat}]}
+            (folder / f"cam{v + 1:02d}.{f:04d}.json").write_text(json.dumps(data))
+        dirs.append(folder)
+    return dirs
+
+
+@pytest.fixture(scope="module")
+def capture(tmp_path_factory):
+    from fusepose.io.rigs import read_toml_rig
+
+    root = tmp_path_factory.mktemp("layouts")
+    made = make_capture(root)
+    return root, read_toml_rig(root / "rig.toml"), made["truth"]
+
+
+@pytest.mark.parametrize(
+    "name, extra",
+    [("body25b", 0), ("body25", 0), ("coco17", 0), ("halpe26", 0), ("wholebody", 110)],
+)
+def test_auto_layout_reads_every_preset(capture, tmp_path: Path, name: str, extra: int) -> None:
+    root, cams, truth = capture
+    dirs = write_layout(tmp_path, cams, truth, LAYOUTS[name], extra)
+    result = fuse_capture(root / "rig.toml", dirs, method="none", fps=FPS)
+    assert result.diagnostics["layout"] == name
+    assert result.diagnostics["joint_valid_fraction"] > 0.95
+    err = (result.triangulated - truth).norm(dim=-1)
+    limbs = [SKEL.index(j) for j in ("lelb", "rwri", "lkne", "rank")]
+    assert float(err[:, limbs].nanmedian()) < 10.0  # mm: the keypoints were read by their names
+    if name == "body25":  # given, a wrong preset of the same count is still an error
+        with pytest.raises(ValueError, match="look like 'body25'"):
+            fuse_capture(root / "rig.toml", dirs, method="none", fps=FPS, layout="body25b")
+
+
+def test_unknown_keypoint_count_names_the_file(capture, tmp_path: Path) -> None:
+    root, cams, truth = capture
+    dirs = write_layout(tmp_path, cams, truth, LAYOUTS["coco17"], extra=3)  # 20 keypoints
+    with pytest.raises(FormatError, match=r"cam01\.0000\.json:1: 20 keypoints per person match"):
+        fuse_capture(root / "rig.toml", dirs, method="none", fps=FPS)
+    halpe = write_layout(tmp_path / "halpe", cams, truth, LAYOUTS["halpe26"])
+    with pytest.raises(FormatError, match=r"26 .* layout has 17 \(--layout halpe26, or auto\)"):
+        fuse_capture(root / "rig.toml", halpe, method="none", fps=FPS, layout="coco17")
