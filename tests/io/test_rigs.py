@@ -132,12 +132,27 @@ def test_malformed_toml_names_file_and_line(
     assert f"bad.toml:{line}:" in str(info.value)
 
 
+def test_fisheye_camera_reads_and_round_trips(tmp_path: Path) -> None:
+    text = POSE2SIM_TOML.replace("fisheye = false", "fisheye = true", 1)  # aniposelib's GoPro
+    left, right = read_toml_rig(write(tmp_path, "fish.toml", text))
+    assert left.fisheye and left.distortion_model == "fisheye" and not right.fisheye
+    assert left.dist.tolist() == [-0.01, 0.002, 1e-05, -2e-05, 0.0]
+    again = read_toml_rig(
+        write_toml_rig([left, right], tmp_path / "again.toml") or tmp_path / "again.toml"
+    )
+    assert again[0].fisheye and not again[1].fisheye
+    assert torch.equal(again[0].dist, left.dist) and torch.equal(again[1].dist, right.dist)
+
+
 def test_missing_key_and_fisheye_name_the_table_line(tmp_path: Path) -> None:
     text = POSE2SIM_TOML.replace("rotation = [ 0.0, 0.0, 0.0 ]\n", "")
     with pytest.raises(RigFormatError, match=r"bad.toml:11: .*'rotation'"):
         read_toml_rig(write(tmp_path, "bad.toml", text))
-    text = POSE2SIM_TOML.replace("fisheye = false", "fisheye = true", 1)
-    with pytest.raises(RigFormatError, match=r"fish.toml:9: fisheye"):
+    text = POSE2SIM_TOML.replace("fisheye = false", 'fisheye = "yes"', 1)
+    with pytest.raises(RigFormatError, match=r"fish.toml:9: .*'fisheye' must be true or false"):
+        read_toml_rig(write(tmp_path, "fish.toml", text))
+    text = POSE2SIM_TOML.replace("fisheye = false", "fisheye = true")  # cam_2 has 5 values
+    with pytest.raises(RigFormatError, match=r"fish.toml:19: .*'distortions'.*\[0, 4\]"):
         read_toml_rig(write(tmp_path, "fish.toml", text))
     with pytest.raises(RigFormatError, match="no camera"):
         read_toml_rig(write(tmp_path, "empty.toml", "[metadata]\nerror = 0.0\n"))

@@ -33,7 +33,7 @@ import torch
 from fusepose.capture.filtering import OneEuroFilter
 from fusepose.capture.imu_files import ImuCalibration, default_rest_frames, read_imu_calibration
 from fusepose.capture.keypoints import keypoint_map
-from fusepose.geometry.cameras import Camera
+from fusepose.geometry.cameras import Camera, fisheye_undistort_normalized
 from fusepose.imu import resolve_imu_joints
 from fusepose.skeleton import Skeleton
 
@@ -184,7 +184,8 @@ class Fuser:
         self._Kinv = np.linalg.inv(self._K[:, :2, :2])
         self._dist = np.stack([c.dist.numpy() for c in c64])
         self._P = np.stack([c.projection_matrix().numpy() for c in c64])
-        self._undistort = bool(np.any(self._dist != 0))
+        self._fisheye = np.array([c.fisheye for c in c64], dtype=bool)
+        self._undistort = bool(np.any(self._dist != 0) or self._fisheye.any())
         self._condition()
         idx, mask = self.kmap.index_tensors()
         self._src, self._src_mask = idx.numpy(), mask.numpy()
@@ -299,8 +300,15 @@ class Fuser:
         w = np.where((w >= self.min_confidence) & np.isfinite(uv).all(-1), w, 0.0)
         uv = np.where(w[..., None] > 0, uv, self._K[:, None, :2, 2])  # unused: the centre, no NaN
         xn = np.einsum("vij,vkj->vki", self._Kinv, uv - self._K[:, None, :2, 2])
-        if self._undistort:
-            xn = self._undistort_normalized(xn)
+        if self._undistort and self._fisheye.any():  # rare: the batch path's torch steps
+            fish = self._fisheye
+            xn = xn.copy()
+            if not fish.all():
+                xn[~fish] = self._undistort_normalized(xn[~fish], self._dist[~fish])
+            dist = torch.from_numpy(self._dist[fish])[:, None]
+            xn[fish] = fisheye_undistort_normalized(torch.from_numpy(xn[fish]), dist).numpy()
+        elif self._undistort:
+            xn = self._undistort_normalized(xn, self._dist)
         uv = np.einsum("vij,vkj->vki", self._K[:, :2, :2], xn) + self._K[:, None, :2, 2]
         uv = np.where(w[..., None] > 0, uv, 0.0)
         X, err = self._dlt(uv, w)
@@ -318,10 +326,12 @@ class Fuser:
             X[worst > self.max_reprojection_error] = np.nan
         return X
 
-    def _undistort_normalized(self, xd: np.ndarray, iterations: int = 8) -> np.ndarray:
+    @staticmethod
+    def _undistort_normalized(xd: np.ndarray, dist: np.ndarray, iterations: int = 8) -> np.ndarray:
         """The batch path's Newton steps (:func:`fusepose.geometry.cameras.undistort_normalized`)
-        from ``x = x_d``, stopped once converged; ``(V, N, 2)`` normalised coordinates."""
-        k1, k2, p1, p2, k3 = (self._dist[:, i, None] for i in range(5))
+        from ``x = x_d``, stopped once converged; ``(V, N, 2)`` normalised coordinates, ``dist``
+        ``(V, 5)``."""
+        k1, k2, p1, p2, k3 = (dist[:, i, None] for i in range(5))
         k2_2, k3_3, p1_2, p2_2, p1_6, p2_6 = 2 * k2, 3 * k3, 2 * p1, 2 * p2, 6 * p1, 6 * p2
         ux, uy = xd[..., 0], xd[..., 1]
         x, y = ux.copy(), uy.copy()

@@ -9,6 +9,10 @@ Conventions (shared with :mod:`fusepose.models.heatmaps`):
 - Distortion follows OpenCV/Brown, coefficients ``(k1, k2, p1, p2, k3)`` on normalised image
   coordinates. Shorter vectors are prefixes: one coefficient is the single radial term of Total
   Capture (``k1``), four are ``(k1, k2, p1, p2)`` as aniposelib/Pose2Sim write them.
+- A ``fisheye`` camera follows OpenCV's fisheye (equidistant) model instead, as aniposelib's
+  ``fisheye = true`` cameras do: ``theta = atan(r)`` of the ideal normalised radius ``r``,
+  ``theta_d = theta (1 + k1 theta^2 + k2 theta^4 + k3 theta^6 + k4 theta^8)``, the point scaled
+  by ``theta_d / r``; coefficients ``(k1, k2, k3, k4)``.
 """
 
 from __future__ import annotations
@@ -42,6 +46,8 @@ class Camera:
             values may be given (missing ones are zero).
         image_size: ``(width, height)`` in pixels, or ``None`` when unknown.
         name: camera name (as in the rig file).
+        fisheye: OpenCV's fisheye model (module docstring); ``dist`` then holds ``(k1, k2, k3,
+            k4)`` (0 or 4 values given, stored with a trailing 0).
     """
 
     K: torch.Tensor
@@ -50,6 +56,7 @@ class Camera:
     dist: torch.Tensor = field(default_factory=lambda: torch.zeros(5))
     image_size: tuple[int, int] | None = None
     name: str = ""
+    fisheye: bool = False
 
     def __post_init__(self) -> None:
         K = _as_tensor(self.K)
@@ -60,6 +67,13 @@ class Camera:
                 f"camera {self.name!r}: K and R must be (3, 3) and t (3,), got K {tuple(K.shape)}, "
                 f"R with {R.numel()} and t with {t.numel()} values"
             )
+        if self.fisheye and dist.numel() not in (0, 4, 5):
+            raise ValueError(
+                f"camera {self.name!r}: a fisheye camera's dist must have 4 coefficients "
+                f"(k1, k2, k3, k4), got {dist.numel()}"
+            )
+        if self.fisheye and dist.numel() == 5 and float(dist[4]) != 0.0:
+            raise ValueError(f"camera {self.name!r}: a fisheye camera has 4 coefficients, not 5")
         if dist.numel() not in (0, 1, 4, 5):
             raise ValueError(
                 f"camera {self.name!r}: dist must have 0, 1, 4 or 5 coefficients "
@@ -88,7 +102,10 @@ class Camera:
 
     @property
     def distortion_model(self) -> str:
-        """``"none"``, ``"radial1"`` (a single ``k1``, Total Capture) or ``"opencv"``."""
+        """``"none"``, ``"radial1"`` (a single ``k1``, Total Capture), ``"opencv"`` or
+        ``"fisheye"`` (even with zero coefficients: the equidistant projection is no pinhole)."""
+        if self.fisheye:
+            return "fisheye"
         nz = (self.dist != 0).tolist()
         if not any(nz):
             return "none"
@@ -121,7 +138,8 @@ class Camera:
         xc = self.world_to_camera(points)
         xn = xc[..., :2] / xc[..., 2:]
         if distort:
-            xn = distort_normalized(xn, self.dist.to(xn))
+            model = fisheye_distort_normalized if self.fisheye else distort_normalized
+            xn = model(xn, self.dist.to(xn))
         return self.normalized_to_pixels(xn)
 
     def normalized_to_pixels(self, xn: torch.Tensor) -> torch.Tensor:
@@ -143,7 +161,11 @@ class Camera:
         """
         if self.distortion_model == "none":
             return uv
-        xn = undistort_normalized(self.pixels_to_normalized(uv), self.dist.to(uv), iterations)
+        xn, dist = self.pixels_to_normalized(uv), self.dist.to(uv)
+        if self.fisheye:
+            xn = fisheye_undistort_normalized(xn, dist, max(iterations, 10))
+        else:
+            xn = undistort_normalized(xn, dist, iterations)
         return self.normalized_to_pixels(xn)
 
     # ---------------------------------------------------------------- crops
@@ -241,6 +263,40 @@ def undistort_normalized(xd: torch.Tensor, dist: torch.Tensor, iterations: int =
         det = jxx * jyy - jxy * jxy
         xn = xn - torch.stack([jyy * fx - jxy * fy, jxx * fy - jxy * fx], dim=-1) / det[..., None]
     return xn
+
+
+def _fisheye_theta_d(theta: torch.Tensor, dist: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``theta_d(theta)`` of the fisheye model and its derivative."""
+    k1, k2, k3, k4 = dist[..., :4].unbind(-1)
+    t2 = theta * theta
+    poly = 1 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4)))
+    slope = 1 + t2 * (3 * k1 + t2 * (5 * k2 + t2 * (7 * k3 + t2 * 9 * k4)))
+    return theta * poly, slope
+
+
+def fisheye_distort_normalized(xn: torch.Tensor, dist: torch.Tensor) -> torch.Tensor:
+    """``(..., 2)`` ideal normalised coordinates -> fisheye-distorted ones (OpenCV's fisheye
+    model, module docstring); ``dist`` ``(5,)`` holds ``k1..k4`` first."""
+    r = torch.linalg.vector_norm(xn, dim=-1)
+    theta_d, _ = _fisheye_theta_d(torch.atan(r), dist)
+    small = r < 1e-12
+    scale = torch.where(small, 1.0, theta_d / torch.where(small, 1.0, r))
+    return xn * scale[..., None]
+
+
+def fisheye_undistort_normalized(
+    xd: torch.Tensor, dist: torch.Tensor, iterations: int = 10
+) -> torch.Tensor:
+    """Invert :func:`fisheye_distort_normalized`: Newton steps on ``theta`` from
+    ``theta = theta_d`` (``iterations`` fixed, batched), then ``r = tan(theta)``."""
+    theta_d = torch.linalg.vector_norm(xd, dim=-1)
+    theta = theta_d
+    for _ in range(iterations):
+        value, slope = _fisheye_theta_d(theta, dist)
+        theta = (theta - (value - theta_d) / slope).clamp(0.0, 1.5707)  # in front of the lens
+    small = theta_d < 1e-12
+    scale = torch.where(small, 1.0, torch.tan(theta) / torch.where(small, 1.0, theta_d))
+    return xd * scale[..., None]
 
 
 # -------------------------------------------------------------------- crop bookkeeping

@@ -1,8 +1,9 @@
 """Camera rig files: readers that convert units once (to mm), and a TOML writer.
 
 - aniposelib / Pose2Sim TOML: one table per camera with ``name``, ``size = [width, height]``,
-  ``matrix`` (3x3 K), ``distortions`` (``k1, k2, p1, p2[, k3]``), ``rotation`` (Rodrigues vector,
-  world to camera) and ``translation`` (metres); other tables (``[metadata]``) are skipped.
+  ``matrix`` (3x3 K), ``distortions`` (``k1, k2, p1, p2[, k3]``; with ``fisheye = true``
+  OpenCV's fisheye ``k1, k2, k3, k4``), ``rotation`` (Rodrigues vector, world to camera) and
+  ``translation`` (metres); other tables (``[metadata]``) are skipped.
 - Total Capture ``calibration.cal``: first line ``<ncams> <dist_order>``; per camera the lines
   ``min_row max_row min_col max_col``, ``fx fy cx cy``, the radial coefficient(s), three rows of R
   and t in metres, with ``x_cam = R x_world + t``. The radial coefficient is read as OpenCV's
@@ -94,9 +95,13 @@ def read_toml_rig(path: str | PathLike[str], dtype: torch.dtype = torch.float64)
         if key not in lines:  # a dotted header ([cam.1]): the line of its first sub-table
             lines[key] = next((v for k, v in lines.items() if k.startswith(f"{key}.")), 1)
         at = (key, lines)
-        if table.get("fisheye", False):
+        fisheye = table.get("fisheye", False)
+        if not isinstance(fisheye, bool):
             line = lines.get(f"{key}.fisheye", lines[key])
-            raise RigFormatError(f"{path}:{line}: fisheye camera '{key}' is not supported")
+            raise RigFormatError(
+                f"{path}:{line}: camera table [{key}]: 'fisheye' must be true or false, "
+                f"got {fisheye!r}"
+            )
         size = _field(table, "size", (2,), path, at)
         name = str(table.get("name", key))
         rotation = _field(table, "rotation", (3,), path, at)
@@ -115,9 +120,12 @@ def read_toml_rig(path: str | PathLike[str], dtype: torch.dtype = torch.float64)
             K=_field(table, "matrix", (3, 3), path, at).to(dtype),
             R=roma.rotvec_to_rotmat(rotation).to(dtype),
             t=(_field(table, "translation", (3,), path, at) * 1000.0).to(dtype),
-            dist=_field(table, "distortions", (), path, at, lengths=(0, 1, 4, 5)).to(dtype),
+            dist=_field(
+                table, "distortions", (), path, at, lengths=(0, 4) if fisheye else (0, 1, 4, 5)
+            ).to(dtype),
             image_size=(int(size[0]), int(size[1])),
             name=name,
+            fisheye=fisheye,
         )
         _validate(
             cam,
@@ -142,7 +150,7 @@ def write_toml_rig(cameras: Sequence[Camera], path: str | PathLike[str]) -> None
     out = []
     for i, cam in enumerate(cameras, start=1):
         c = cam.to(torch.float64)
-        dist = c.dist if float(c.dist[4]) != 0.0 else c.dist[:4]
+        dist = c.dist if float(c.dist[4]) != 0.0 and not c.fisheye else c.dist[:4]
         size = c.image_size or (0, 0)
         name = (cam.name or f"cam{i:02d}").replace("\\", "\\\\").replace('"', '\\"')
         out += [
@@ -153,7 +161,7 @@ def write_toml_rig(cameras: Sequence[Camera], path: str | PathLike[str]) -> None
             f"distortions = {_fmt(dist)}",
             f"rotation = {_fmt(roma.rotmat_to_rotvec(c.R))}",
             f"translation = {_fmt(c.t / 1000.0)}",
-            "fisheye = false",
+            f"fisheye = {'true' if c.fisheye else 'false'}",
             "",
         ]
     out += ["[metadata]", "adjusted = false", "error = 0.0", ""]
