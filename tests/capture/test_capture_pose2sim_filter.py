@@ -13,7 +13,9 @@ import torch
 from fusepose.capture.export import POSE2SIM_MARKERS
 from fusepose.capture.filtering import jitter, smooth_poses, smooth_positions
 from fusepose.capture.fitting import fit_skeleton_lengths
+from fusepose.capture.keypoints import read_openpose_folders
 from fusepose.capture.pipeline import fuse_capture
+from fusepose.capture.vision_inputs import layout_fit, read_rig, triangulate_detections
 from fusepose.io.trc import read_trc
 
 FPS = 60.0
@@ -130,5 +132,13 @@ def test_demo_checks(pose2sim_demo: Path) -> None:
         fuse_capture(rig, [dirs[2], dirs[1], dirs[0], dirs[3]], method="none", fps=FPS)
     with pytest.raises(ValueError, match="look like 'body25b'"):
         fuse_capture(rig, dirs, method="none", fps=FPS, layout="body25")
+    auto = fuse_capture(rig, dirs, method="none", fps=FPS)  # layout="auto", the default
+    assert auto.diagnostics["layout"] == "body25b"
+    det = read_openpose_folders(dirs, "body25b", warn=False)
+    points, ok, _ = triangulate_detections(det, read_rig(rig), 0.3, True, 40.0)
+    skel = auto.skeleton
+    fits = {n: layout_fit(points, ok, n, skel) for n in ("body25b", "body25")}
+    print(f"layout fit on the demo: BODY_25B {fits['body25b']:.2f}, BODY_25 {fits['body25']:.2f}")
+    assert fits["body25b"] > fits["body25"] + 0.1  # the margin of the check
     with pytest.raises(ValueError, match="fps is required"):
         fuse_capture(rig, dirs, method="none")
