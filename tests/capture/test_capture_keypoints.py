@@ -153,3 +153,23 @@ def test_zero_coordinates_are_missing_and_bad_files_are_named(tmp_path: Path) ->
         read_openpose_folders([a], layout="coco17")
     with pytest.raises(ValueError, match="does not exist"):
         read_openpose_folders([tmp_path / "nope"])
+
+
+def test_an_unreadable_file_is_a_missing_frame_not_a_lost_capture(tmp_path: Path) -> None:
+    a, b = tmp_path / "cam1", tmp_path / "cam2"
+    for f in range(4):
+        write_frame(a, f, [person(100.0 + f, 0.9)])
+        write_frame(b, f, [person(300.0 + f, 0.8)])
+    cut = b / "cam.0002.json"
+    cut.write_text(cut.read_text()[:40])  # a detector killed while writing
+    with pytest.warns(
+        UserWarning, match=r"1 detection file\(s\) could not be read.*cam\.0002\.json:1"
+    ):
+        det = read_openpose_folders([a, b], layout="coco17")
+    assert det.missing.tolist() == [[False, False], [False, False], [False, True], [False, False]]
+    assert len(det.unreadable) == 1 and "cam.0002.json:1: not valid JSON" in det.unreadable[0]
+    assert float(det.points[3, 1, 0, 0]) == 303.0  # the frames after it are read
+    (b / "cam.0000.json").write_text("")
+    (b / "cam.0001.json").write_text("{}")
+    with pytest.raises(FormatError, match=r"cam\.0000\.json:1: not valid JSON"):  # 3 of 4: refused
+        read_openpose_folders([a, b], layout="coco17")

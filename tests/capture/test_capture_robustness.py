@@ -180,10 +180,20 @@ def test_a_null_keypoint_and_a_directory_named_json(capture, tmp_path) -> None:
     data = json.loads(f.read_text())
     data["people"][0]["pose_keypoints_2d"][4] = None
     f.write_text(json.dumps(data))
-    _one_line_error(_invoke(_args(root, tmp_path / "o", "--method", "none")), str(f))
+    # one bad file of the camera's 8: a missing frame there, named in a warning and capture.json
+    r = _invoke(_args(root, tmp_path / "o", "--method", "none"))
+    assert r.exit_code == 0, r.output
+    assert "warning: 1 detection file(s) could not be read" in r.output and str(f) in r.output
+    report = json.loads((tmp_path / "o" / "capture.json").read_text())["diagnostics"]
+    assert report["unreadable_files"][0].startswith(f"{f}:1: person 0")
+    assert report["frames_without_detection"]["cam2_json"] == [3]
     shutil.copy(capture / "pose" / "cam2_json" / "cam02.0003.json", f)
-    (root / "pose" / "cam1_json" / "cam01.0009.json").mkdir()
-    _one_line_error(_invoke(_args(root, tmp_path / "o", "--method", "none")), "cam01.0009.json")
+    (root / "pose" / "cam1_json" / "cam01.0009.json").mkdir()  # a frame no other camera has
+    r = _invoke(_args(root, tmp_path / "o2", "--method", "none"))
+    assert r.exit_code == 0 and "cam01.0009.json: is a directory" in r.output, r.output
+    for g in sorted((root / "pose" / "cam2_json").glob("*.json"))[:5]:  # 5 of 8: not OpenPose
+        g.write_text("[1, 2]")
+    _one_line_error(_invoke(_args(root, tmp_path / "o3", "--method", "none")), "no 'people' list")
 
 
 def test_a_binary_calibration_a_bom_and_a_header_only_csv(capture, tmp_path) -> None:

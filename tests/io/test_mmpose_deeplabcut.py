@@ -58,6 +58,16 @@ def test_mmpose_per_image_folder(tmp_path: Path) -> None:
     assert layout_for(17) == COCO_17 and len(layout_for(133)) == 23
     with pytest.raises(ValueError, match="match no known MMPose set"):
         layout_for(18)
+    for n in (9, 10):
+        (folder / f"frame_{n:06d}.json").write_text(json.dumps([instance(26, n)]))
+    (folder / "frame_000009.json").write_text('[{"keypoints": [[1, 2]')  # cut short
+    with pytest.warns(UserWarning, match=r"1 detection file\(s\).*frame_000009\.json:1:\d+"):
+        v = read_mmpose(folder)
+    assert v.frames == [7, 8, 9, 10] and v.people[2].shape[0] == 0  # nobody seen in frame 9
+    assert float(v.people[3][0, 0, 0]) == 10.0
+    (folder / "frame_000010.json").write_text(json.dumps([{"frame_id": 0, "instances": []}]))
+    with pytest.raises(ValueError, match=r"frame_000010\.json:1: a video's predictions"):
+        read_mmpose(folder)  # the wrong kind of file is no broken frame
 
 
 @pytest.mark.parametrize(

@@ -33,7 +33,7 @@ import torch
 
 from fusepose.io.errors import FormatError
 from fusepose.io.mmpose import COCO_17, COCO_WHOLEBODY_BODY, HALPE_26
-from fusepose.io.openpose import BODY_25B, read_openpose_json
+from fusepose.io.openpose import BODY_25B, read_openpose_files, read_openpose_json
 from fusepose.skeleton import Skeleton
 
 BODY_25 = (
@@ -283,6 +283,8 @@ class CaptureDetections:
         num_people: ``(T, V)`` people in each file.
         layout: the keypoint names.
         cameras: the folder names.
+        unreadable: the errors of the files that could not be read (``file:line: ...``); their
+            frames are ``missing`` in that camera.
     """
 
     points: torch.Tensor
@@ -292,6 +294,7 @@ class CaptureDetections:
     num_people: torch.Tensor
     layout: tuple[str, ...]
     cameras: tuple[str, ...]
+    unreadable: tuple[str, ...] = ()
 
 
 _NUM = re.compile(r"(\d+)(?!.*\d)")
@@ -369,10 +372,13 @@ def _choose_people(kp: list[torch.Tensor], select: str) -> tuple[torch.Tensor, l
 
 
 def _layout_of_files(files: list[dict[int, Path]]) -> tuple[str, ...]:
-    """The preset layout of the first file with a person, by its keypoint count."""
+    """The preset layout of the first readable file with a person, by its keypoint count."""
     for by_frame in files:
         for path in by_frame.values():
-            k = read_openpose_json(path)
+            try:
+                k = read_openpose_json(path)
+            except FormatError:  # unreadable: read_openpose_folders reports it
+                continue
             if not k.numel():
                 continue
             fits = LAYOUTS_BY_COUNT.get(k.shape[1])
@@ -428,10 +434,14 @@ def read_openpose_folders(
     conf = torch.zeros(T, V, J, dtype=torch.float64)
     people = torch.zeros(T, V, dtype=torch.long)
     switched: dict[str, list[int]] = {}
+    unreadable: list[str] = []
     for v, by_frame in enumerate(files):
         kp = []
+        read, bad = read_openpose_files([by_frame[n] for n in frames if n in by_frame])
+        unreadable += bad
+        found = iter(read)
         for t, n in enumerate(frames):
-            k = read_openpose_json(by_frame[n]) if n in by_frame else torch.zeros(0, J, 3)
+            k = next(found) if n in by_frame else torch.zeros(0, J, 3)
             if k.numel() and k.shape[1] == 133 and names == COCO_WHOLEBODY_BODY:
                 k = k[:, :J]  # COCO-WholeBody: its body keypoints come first
             if k.numel() and k.shape[1] != J:
@@ -477,6 +487,8 @@ def read_openpose_folders(
             for k, v in lost.items()
         }
         warnings.warn(f"no detection (kept as NaN, confidence 0) in {short}", stacklevel=2)
+    if warn and unreadable:
+        warnings.warn(unreadable_message(unreadable), stacklevel=2)
     return CaptureDetections(
         points,
         conf,
@@ -485,4 +497,14 @@ def read_openpose_folders(
         people,
         names,
         tuple(Path(f).name for f in folders),
+        tuple(unreadable),
+    )
+
+
+def unreadable_message(errors: Sequence[str]) -> str:
+    """The warning for detection files that could not be read (their frames kept as missing)."""
+    more = f" and {len(errors) - 3} more" if len(errors) > 3 else ""
+    return (
+        f"{len(errors)} detection file(s) could not be read; their frames count as without a "
+        f"detection in that camera: {'; '.join(errors[:3])}{more}"
     )

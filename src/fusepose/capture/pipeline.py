@@ -78,6 +78,7 @@ from fusepose.capture.keypoints import (
     CaptureDetections,
     keypoint_map,
     read_openpose_folders,
+    unreadable_message,
 )
 from fusepose.capture.reprojection import fit_skeleton_reprojection
 from fusepose.capture.result import CaptureResult
@@ -405,6 +406,9 @@ def fuse_capture(
             else 0.0
         ),
     }
+    if det.unreadable:  # warned by the reader; kept in capture.json too
+        result.diagnostics["unreadable_files"] = list(det.unreadable)
+        result.diagnostics.setdefault("warnings", []).append(unreadable_message(det.unreadable))
     result.diagnostics.update(
         _quality_report(result, fit, (filter, filter_space, cutoff), max_gap, checks_done)
     )

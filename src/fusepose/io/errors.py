@@ -1,8 +1,43 @@
-"""The error every reader raises on a malformed file."""
+"""The error every reader raises on a malformed file, and reading a sequence of per-frame files
+where a few may be broken."""
 
 from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import TypeVar
+
+T = TypeVar("T")
+
+#: The largest fraction of one source's per-frame files that may be unreadable before the source
+#: is refused (more looks like files of another format, not a few broken frames).
+MAX_UNREADABLE = 0.5
 
 
 class FormatError(ValueError):
     """A malformed input file; the message starts with ``path:line:`` (and the column, or the
     camera or field, where one is known)."""
+
+
+def read_frame_files(
+    paths: Sequence[T],
+    read: Callable[[T], object],
+    empty: Callable[[], object],
+    max_unreadable: float = MAX_UNREADABLE,
+) -> tuple[list, list[str]]:
+    """``read(path)`` of each per-frame file, in order, and the messages of those that failed.
+
+    A file ``read`` refuses with a :class:`FormatError` (cut short by a killed detector, empty,
+    not JSON) gives ``empty()`` in its place and its message (``file:line: ...``) in the second
+    list: one broken frame does not lose the capture. When more than ``max_unreadable`` of the
+    files fail, the first error is raised instead."""
+    out: list = []
+    bad: list[FormatError] = []
+    for path in paths:
+        try:
+            out.append(read(path))
+        except FormatError as e:
+            bad.append(e)
+            out.append(empty())
+    if bad and len(bad) > max_unreadable * len(out):
+        raise bad[0]
+    return out, [str(e) for e in bad]

@@ -19,13 +19,14 @@ field and, where the parser gives one, the line.
 from __future__ import annotations
 
 import json
+import warnings
 from os import PathLike
 from pathlib import Path
 from typing import Any
 
 import torch
 
-from fusepose.io.errors import FormatError
+from fusepose.io.errors import FormatError, read_frame_files
 from fusepose.io.people import PeopleFrames, numbered_files
 
 COCO_17 = (
@@ -117,27 +118,41 @@ def _frames(entries: Any, path: Path) -> tuple[list[int], list[torch.Tensor]]:
     return frames, people
 
 
+class _VideoInFolder(ValueError):
+    """Not a broken frame: the wrong kind of file (never tolerated as unreadable)."""
+
+
+def _per_image(f: Path) -> torch.Tensor:
+    data = _load(f)
+    items = data.get("instances") if isinstance(data, dict) else data
+    if (
+        isinstance(items, list)
+        and items
+        and isinstance(items[0], dict)
+        and ("frame_id" in items[0] or "instances" in items[0])
+    ):
+        raise _VideoInFolder(
+            f"{f}:1: a video's predictions in a per-image folder; give the file itself"
+        )
+    return _instances(items, f, "instances")
+
+
 def read_mmpose(path: str | PathLike[str]) -> PeopleFrames:
     """One camera's MMPose predictions: a video JSON file, or a folder of per-image JSON files
     (module docstring for the layouts)."""
     path = Path(path)
     if path.is_dir():
-        frames, people = [], []
-        for n, f in numbered_files(path).items():
-            data = _load(f)
-            items = data.get("instances") if isinstance(data, dict) else data
-            if (
-                isinstance(items, list)
-                and items
-                and isinstance(items[0], dict)
-                and ("frame_id" in items[0] or "instances" in items[0])
-            ):
-                raise FormatError(
-                    f"{f}:1: a video's predictions in a per-image folder; give the file itself"
-                )
-            frames.append(n)
-            people.append(_instances(items, f, "instances"))
-        return PeopleFrames(frames, people, None, str(path))
+        files = numbered_files(path)
+        people, unreadable = read_frame_files(
+            list(files.values()), _per_image, lambda: torch.zeros(0, 0, 3).double()
+        )
+        if unreadable:
+            warnings.warn(
+                f"{len(unreadable)} detection file(s) of {path} could not be read; their frames "
+                f"count as without a detection: {'; '.join(unreadable[:3])}",
+                stacklevel=2,
+            )
+        return PeopleFrames(list(files), people, None, str(path))
     data = _load(path)
     if isinstance(data, dict) and "instance_info" in data:
         frames, people = _frames(data["instance_info"], path)

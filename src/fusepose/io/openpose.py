@@ -8,12 +8,13 @@ Malformed files raise :class:`~fusepose.io.errors.FormatError` naming the file a
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from os import PathLike
 from pathlib import Path
 
 import torch
 
-from fusepose.io.errors import FormatError
+from fusepose.io.errors import FormatError, read_frame_files
 from fusepose.io.text import read_text
 
 #: OpenPose BODY_25B keypoint order (the experimental model Pose2Sim uses).
@@ -82,3 +83,14 @@ def read_openpose_json(
     if len({r.shape[0] for r in rows}) != 1:
         raise FormatError(f"{path}:1: people have different numbers of keypoints")
     return torch.stack(rows)
+
+
+def read_openpose_files(
+    paths: Sequence[str | PathLike[str]], key: str = "pose_keypoints_2d"
+) -> tuple[list[torch.Tensor], list[str]]:
+    """Each file's ``(P, K, 3)`` keypoints (:func:`read_openpose_json`), in order, an unreadable
+    one as nobody seen and its error in the second list
+    (:func:`~fusepose.io.errors.read_frame_files`)."""
+    return read_frame_files(
+        paths, lambda p: read_openpose_json(p, key), lambda: torch.zeros(0, 0, 3).double()
+    )

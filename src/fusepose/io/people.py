@@ -14,6 +14,7 @@ detected (distorted). A missing keypoint has confidence 0 (its coordinates may b
 from __future__ import annotations
 
 import re
+import warnings
 from dataclasses import dataclass
 from os import PathLike
 from pathlib import Path
@@ -21,7 +22,7 @@ from pathlib import Path
 import torch
 
 from fusepose.io.errors import FormatError
-from fusepose.io.openpose import read_openpose_json
+from fusepose.io.openpose import read_openpose_files
 
 _LAST_NUMBER = re.compile(r"(\d+)(?!.*\d)")
 
@@ -86,8 +87,15 @@ def read_openpose_people(folder: str | PathLike[str]) -> PeopleFrames:
     folder = Path(folder)
     files = numbered_files(folder)
     people = []
-    for path in files.values():
-        k = read_openpose_json(path).to(torch.float64)
+    read, unreadable = read_openpose_files(list(files.values()))
+    if unreadable:
+        warnings.warn(
+            f"{len(unreadable)} detection file(s) of {folder} could not be read; their frames "
+            f"count as without a detection: {'; '.join(unreadable[:3])}",
+            stacklevel=2,
+        )
+    for k in read:
+        k = k.to(torch.float64)
         if k.numel():
             zero = (k[..., :2] == 0).any(-1)
             k[..., 2] = torch.where(zero, 0.0, k[..., 2])
