@@ -51,13 +51,20 @@ def write(tmp_path: Path, text: str) -> Path:
 GOOD = "time,a_qx,a_qy,a_qz,a_qw\n0.0,0,0,0,1\n"
 
 
+def test_a_last_line_cut_short_is_left_out_with_a_warning(tmp_path: Path) -> None:
+    path = write(tmp_path, GOOD + "0.1,0,0,0,1\n0.2,0,0.7")  # the logger killed mid-line
+    with pytest.warns(UserWarning, match=r"bad\.csv:4: the last line has 3 of 5 columns"):
+        stream = read_imu_csv(path)
+    assert stream.times.tolist() == [0.0, 0.1]
+
+
 @pytest.mark.parametrize(
     "text, where, what",
     [
         ("t,a_qx,a_qy,a_qz,a_qw\n", ":1:1:", "first column must be 'time'"),
         ("# comment\ntime,a_qx,a_qy,a_qw,a_qz\n", ":2:4:", "expected column 'a_qz'"),
         ("time,a_qx,a_qy,a_qz\n", ":1:4:", "4 columns per sensor"),
-        (GOOD + "0.1,0,0,0\n", ":3:5:", "expected 5 columns"),
+        (GOOD + "0.1,0,0,0\n0.2,0,0,0,1\n", ":3:5:", "expected 5 columns"),
         (GOOD + "0.1,0,0,x,1\n", ":3:4:", "not a number"),
         (GOOD + "0.1,0,,0,1\n", ":3:3:", "some empty cells"),
         (GOOD + "0.0,0,0,0,1\n", ":3:1:", "does not increase"),

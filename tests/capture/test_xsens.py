@@ -372,3 +372,11 @@ def test_dot_malformed_names_file_line_and_column(tmp_path: Path, edit, where, w
     with pytest.raises(FormatError, match=what) as err:
         read_xsens_export(p)
     assert str(err.value).startswith(f"{p}{where}"), str(err.value)
+
+
+def test_a_last_line_cut_short_is_left_out_with_a_warning(tmp_path: Path) -> None:
+    p = export(tmp_path / "MT_X_00B4212C.txt", random_quats((5,), 3), 1000)
+    p.write_text(p.read_text() + "5,1500,0.1,0.2")  # the recording stopped mid-line
+    with pytest.warns(UserWarning, match=r"00B4212C\.txt:11: the last line has 4 of 12 columns"):
+        e = read_xsens_export(p)
+    assert len(e.times) == 5

@@ -33,6 +33,7 @@ import csv
 import io
 import math
 import re
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from os import PathLike
@@ -127,9 +128,10 @@ def read_imu_csv(
 
     Readings are unit-normalised; a reading whose norm is off by more than 10 % is an error (not
     a quaternion), as are a zero quaternion, a partly empty group, non-numbers, times that do
-    not increase and a file without readings. ``time_unit`` (``"s"``, ``"ms"``, ``"us"``) is the
-    unit of the ``time`` column; the stream's times are in seconds. A UTF-8 byte-order mark is
-    ignored.
+    not increase and a file without readings; a last line cut short (fewer columns: the
+    recording stopped while writing it) is left out with a warning. ``time_unit`` (``"s"``,
+    ``"ms"``, ``"us"``) is the unit of the ``time`` column; the stream's times are in seconds.
+    A UTF-8 byte-order mark is ignored.
     """
     if time_unit not in TIME_UNITS:
         raise ValueError(f"time_unit must be one of {sorted(TIME_UNITS)}, got {time_unit!r}")
@@ -155,6 +157,13 @@ def read_imu_csv(
         raise FormatError(str(e).replace("{line}", str(head_line))) from None
     width = 1 + 4 * len(bones)
     times, quats = [], []
+    if len(rows) > 2 and 0 < len(rows[-1][1]) < width:  # the recording stopped mid-line
+        n, row = rows.pop()
+        warnings.warn(
+            f"{path}:{n}: the last line has {len(row)} of {width} columns (the recording "
+            "stopped while writing it?): left out",
+            stacklevel=2,
+        )
     for n, row in rows[1:]:
         if len(row) != width:
             raise FormatError(

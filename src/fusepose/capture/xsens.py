@@ -61,6 +61,7 @@ from __future__ import annotations
 
 import math
 import re
+import warnings
 from dataclasses import dataclass
 from os import PathLike
 from pathlib import Path
@@ -270,9 +271,17 @@ def read_xsens_export(path: str | PathLike[str], dtype: torch.dtype = torch.floa
         for k, line in enumerate(lines[n + 1 :], start=head_line + 1)
         if line.strip() and not line.lstrip().startswith("//")
     ]
-    for k, cells in body:
+    for _, cells in body:
         while len(cells) > len(header) and not cells[-1].strip():  # DOT rows end in ','
             cells.pop()
+    if len(body) > 2 and len(body[-1][1]) < len(header):  # the recording stopped mid-line
+        k, cells = body.pop()
+        warnings.warn(
+            f"{path}:{k}: the last line has {len(cells)} of {len(header)} columns (the "
+            "recording stopped while writing it?): left out",
+            stacklevel=2,
+        )
+    for k, cells in body:
         if len(cells) != len(header):
             raise FormatError(
                 f"{path}:{k}:{min(len(cells), len(header)) + 1}: expected "
