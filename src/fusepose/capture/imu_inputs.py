@@ -20,7 +20,7 @@ from fusepose.capture.imu_files import (
     read_imu_calibration,
     resample_orientations,
 )
-from fusepose.capture.imu_step import ImuStep, imu_step, read_imu_stream
+from fusepose.capture.imu_step import ImuStep, bone_sensors, imu_step, read_imu_stream
 from fusepose.capture.result import CaptureResult
 from fusepose.imu import IMU_SETS, calibrate, relative_to_rest
 from fusepose.skeleton import Skeleton
@@ -157,11 +157,12 @@ def _limb_imu_rotations(
     (:data:`fusepose.imu.IMU_SETS`, e.g. ``"limbs8"``)."""
     imus = _imu_names(imus)
     if pelvis_imu is not None and imus is None:
-        imus = [
+        others = [
             b
             for b in read_imu_stream(imu_csv, quat_order, imu_map, time_unit).bones
             if b != pelvis_imu
         ]
+        imus = list(bone_sensors(skel, others, allow_none=True))
     if imus is not None and len(imus) == 0:
         return torch.zeros(len(times), 0, 4, dtype=torch.float64), (), ()
     return imu_rotations_on_frames(

@@ -18,6 +18,7 @@ Both are reported in :meth:`ImuStep.diagnostics` (``capture.json`` and the conso
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from os import PathLike
@@ -98,9 +99,15 @@ def read_imu_stream(
     time_unit: str = "s",
 ) -> ImuStream:
     """Orientation readings from a plain CSV (:func:`~fusepose.capture.imu_files.read_imu_csv`,
-    ``quat_order``, ``time_unit`` of its time column) or a folder of Xsens MT Manager or DOT exports
-    with ``sensor_map`` (:func:`~fusepose.capture.xsens.read_xsens_folder`)."""
+    ``quat_order``, ``time_unit`` of its time column), an OpenSense orientation ``.sto``
+    (:func:`~fusepose.capture.opensim_imu.read_opensim_orientations`) or a folder of Xsens MT
+    Manager or DOT exports with ``sensor_map``
+    (:func:`~fusepose.capture.xsens.read_xsens_folder`)."""
     path = Path(path)
+    if path.suffix.lower() == ".sto":
+        from fusepose.capture.opensim_imu import read_opensim_orientations
+
+        return read_opensim_orientations(path)
     if path.is_dir():
         if sensor_map is None:
             raise ValueError(
@@ -111,6 +118,34 @@ def read_imu_stream(
 
         return read_xsens_folder(path, sensor_map).stream
     return read_imu_csv(path, quat_order=quat_order, time_unit=time_unit)
+
+
+def bone_sensors(
+    skeleton: Skeleton, sensors: Sequence[str], allow_none: bool = False
+) -> tuple[str, ...]:
+    """The ``sensors`` on bones of ``skeleton`` (:func:`fusepose.imu.resolve_imu_joints`), the
+    default IMU set of a file; the others (a suit's torso, hands, feet, a pelvis sensor) are
+    named in a warning and left out. None on a bone: ValueError unless ``allow_none``."""
+    bones, others = [], []
+    for name in sensors:
+        try:
+            resolve_imu_joints(skeleton, [name])
+        except ValueError:
+            others.append(name)
+        else:
+            bones.append(name)
+    if not bones and not allow_none:
+        raise ValueError(
+            f"no sensor of the IMU file is on a bone of the skeleton ({list(sensors)}); "
+            "name them after the bones (left_forearm, right_thigh, ...) or give imus"
+        )
+    if others:
+        warnings.warn(
+            f"IMU sensors {others} are on no bone of the skeleton and are not used "
+            "(a pelvis sensor: pelvis_imu / --pelvis-imu)",
+            stacklevel=3,
+        )
+    return tuple(bones)
 
 
 def imu_step(
@@ -145,7 +180,7 @@ def imu_step(
             :func:`~fusepose.imu.calibrate_from_vision`; not with ``auto_window_s``); None (the
             default): a linear trend; 0: one fixed heading (:func:`auto_drift`).
     """
-    bones = tuple(imus) if imus is not None else stream.bones
+    bones = tuple(imus) if imus is not None else bone_sensors(skeleton, stream.bones)
     missing = [b for b in bones if b not in stream.bones]
     if missing:
         raise ValueError(f"the IMU file has no sensors {missing}; it has {list(stream.bones)}")
