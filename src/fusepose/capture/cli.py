@@ -48,8 +48,8 @@ def fuse(
         Path | None,
         typer.Option(
             "--imu",
-            help="IMU orientation CSV, an OpenSense orientations .sto, or a folder of Xsens MT "
-            "Manager or Movella DOT exports (--imu-map)",
+            help="IMU orientation CSV, an OpenSense orientations .sto, an Xsens MVN .mvnx, or a "
+            "folder of Xsens MT Manager or Movella DOT exports (--imu-map)",
         ),
     ] = None,
     calibration: Annotated[

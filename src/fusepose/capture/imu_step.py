@@ -100,7 +100,8 @@ def read_imu_stream(
 ) -> ImuStream:
     """Orientation readings from a plain CSV (:func:`~fusepose.capture.imu_files.read_imu_csv`,
     ``quat_order``, ``time_unit`` of its time column), an OpenSense orientation ``.sto``
-    (:func:`~fusepose.capture.opensim_imu.read_opensim_orientations`) or a folder of Xsens MT
+    (:func:`~fusepose.capture.opensim_imu.read_opensim_orientations`), an Xsens MVN ``.mvnx``
+    (:func:`~fusepose.capture.mvnx.read_mvnx`) or a folder of Xsens MT
     Manager or DOT exports with ``sensor_map``
     (:func:`~fusepose.capture.xsens.read_xsens_folder`)."""
     path = Path(path)
@@ -108,6 +109,10 @@ def read_imu_stream(
         from fusepose.capture.opensim_imu import read_opensim_orientations
 
         return read_opensim_orientations(path)
+    if path.suffix.lower() == ".mvnx":
+        from fusepose.capture.mvnx import read_mvnx
+
+        return read_mvnx(path)
     if path.is_dir():
         if sensor_map is None:
             raise ValueError(
