@@ -41,7 +41,7 @@ def write_mvnx(path: Path, times_ms, bones, q_xyzw, extra=("T8",)) -> Path:
         "<sensors>",
         *(f'<sensor label="{x}"/>' for x in labels),
         "</sensors>",
-        '<frames segmentCount="2" sensorCount="%d">' % len(labels),
+        f'<frames segmentCount="2" sensorCount="{len(labels)}">',
     ]
     for kind in ("identity", "tpose", "tpose-isb"):
         lines.append(f'<frame time="0" index="" tc="" ms="" type="{kind}">')
