@@ -30,7 +30,11 @@ import typer
 
 def fuse(
     rig: Annotated[
-        Path | None, typer.Argument(help="camera calibration (.toml Pose2Sim/aniposelib, .cal)")
+        Path | None,
+        typer.Argument(
+            help="camera calibration (.toml Pose2Sim/aniposelib, .cal, or EasyMocap's "
+            "intri.yml/extri.yml folder)"
+        ),
     ] = None,
     keypoints: Annotated[
         list[Path] | None,

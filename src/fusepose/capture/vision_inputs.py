@@ -24,19 +24,26 @@ from fusepose.capture.keypoints import (
 )
 from fusepose.geometry.cameras import Camera, stack_projections
 from fusepose.geometry.triangulation import triangulate
+from fusepose.io.opencv_yaml import easymocap_pair, read_easymocap_rig
 from fusepose.io.rigs import read_toml_rig, read_totalcapture_rig
 from fusepose.skeleton import Skeleton
 
 
 def read_rig(path: str | PathLike[str]) -> list[Camera]:
     """Cameras of a rig file by suffix: ``.toml`` (aniposelib/Pose2Sim), ``.cal`` (Total
-    Capture)."""
+    Capture), or EasyMocap's ``intri.yml`` + ``extri.yml`` (their folder or either file,
+    :func:`fusepose.io.opencv_yaml.read_easymocap_rig`)."""
     path = Path(path)
+    if easymocap_pair(path) is not None:
+        return read_easymocap_rig(path)
     if path.suffix.lower() == ".toml":
         return read_toml_rig(path)
     if path.suffix.lower() == ".cal":
         return read_totalcapture_rig(path)
-    raise ValueError(f"rig file {path}: unknown format {path.suffix!r}; use .toml or .cal")
+    raise ValueError(
+        f"rig file {path}: unknown format {path.suffix!r}; use .toml, .cal or EasyMocap's "
+        "intri.yml/extri.yml"
+    )
 
 
 def triangulate_detections(
