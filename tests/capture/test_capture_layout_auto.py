@@ -12,6 +12,7 @@ from synthetic_capture import FPS, SKEL, make_capture
 
 from fusepose.capture import fuse_capture
 from fusepose.capture.keypoints import LAYOUTS
+from fusepose.capture.sources import fuse_people
 from fusepose.io.errors import FormatError
 
 #: Each detector keypoint from the skeleton's joints (the others placed near them).
@@ -100,3 +101,25 @@ def test_unknown_keypoint_count_names_the_file(capture, tmp_path: Path) -> None:
     halpe = write_layout(tmp_path / "halpe", cams, truth, LAYOUTS["halpe26"])
     with pytest.raises(FormatError, match=r"26 .* layout has 17 \(--layout halpe26, or auto\)"):
         fuse_capture(root / "rig.toml", halpe, method="none", fps=FPS, layout="coco17")
+
+
+def test_alphapose_results_fuse_by_count(capture, tmp_path: Path) -> None:
+    """One AlphaPose results file per camera (COCO-17), --format auto and --layout auto."""
+    root, cams, truth = capture
+    pts = keypoints_3d(truth, LAYOUTS["coco17"])
+    g = torch.Generator().manual_seed(6)
+    files = []
+    for v, cam in enumerate(cams):
+        uv = cam.project(pts) + torch.randn(*pts.shape[:2], 2, generator=g).double()
+        entries = []
+        for f in range(len(truth)):
+            kp = torch.cat([uv[f], torch.full((17, 1), 0.9).double()], -1).flatten().tolist()
+            entries.append({"image_id": f"{f:06d}.jpg", "category_id": 1, "keypoints": kp})
+        files.append(tmp_path / f"cam{v + 1}" / "alphapose-results.json")
+        files[-1].parent.mkdir()
+        files[-1].write_text(json.dumps(entries))
+    (result,) = fuse_people(root / "rig.toml", files, method="none", fps=FPS).values()
+    assert result.diagnostics["layout"] == "coco17"
+    err = (result.triangulated - truth).norm(dim=-1)
+    limbs = [SKEL.index(j) for j in ("lelb", "rwri", "lkne", "rank")]
+    assert float(err[:, limbs].nanmedian()) < 10.0

@@ -170,7 +170,7 @@ def fuse(
         str | None,
         typer.Option(
             "--format",
-            help="detections: auto, openpose, mmpose or deeplabcut (layout: the file's "
+            help="detections: auto, openpose, mmpose, alphapose or deeplabcut (layout: the file's "
             "own unless --layout is given)",
         ),
     ] = None,

@@ -1,8 +1,10 @@
-"""Detection sources of a capture: OpenPose, MMPose/RTMPose or DeepLabCut files, one person or all.
+"""Detection sources of a capture: OpenPose, MMPose/RTMPose, AlphaPose or DeepLabCut files, one
+person or all.
 
 :func:`read_views` reads one source per camera (:data:`INPUT_FORMATS`, or ``"auto"``: a folder
-of JSON files holding OpenPose's ``people`` key is OpenPose, other JSON is MMPose, ``.csv`` is
-DeepLabCut). :func:`resolve_layout_of` names their keypoints: a layout given by name or names,
+of JSON files holding OpenPose's ``people`` key is OpenPose, other JSON is MMPose, a JSON list of
+``image_id`` + ``keypoints`` entries AlphaPose, ``.csv`` is DeepLabCut).
+:func:`resolve_layout_of` names their keypoints: a layout given by name or names,
 or ``"auto"``: the names a file states (DeepLabCut body parts through
 :func:`fusepose.io.deeplabcut.canonical_names`, MMPose ``meta_info``), else MMPose's set by its
 keypoint count (COCO-17, HALPE-26, COCO-WholeBody 133 read as its 23 body keypoints).
@@ -22,12 +24,13 @@ from typing import Any
 from fusepose.capture.association import PeopleDetections, associate_people
 from fusepose.capture.checks import check_views_order
 from fusepose.capture.keypoints import LAYOUTS, LAYOUTS_BY_COUNT, resolve_layout
+from fusepose.io.alphapose import is_alphapose, read_alphapose
 from fusepose.io.deeplabcut import canonical_names, read_deeplabcut_csv
 from fusepose.io.mmpose import COCO_WHOLEBODY_BODY, layout_for, read_mmpose
 from fusepose.io.people import PeopleFrames, read_openpose_people
 
 #: The detection file formats :func:`read_views` reads.
-INPUT_FORMATS = ("openpose", "mmpose", "deeplabcut")
+INPUT_FORMATS = ("openpose", "mmpose", "deeplabcut", "alphapose")
 
 
 def detect_format(path: str | PathLike[str]) -> str:
@@ -48,7 +51,11 @@ def detect_format(path: str | PathLike[str]) -> str:
             return "openpose"  # its reader names the line
         return "openpose" if isinstance(data, dict) and "people" in data else "mmpose"
     if path.suffix.lower() == ".json":
-        return "mmpose"
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError, UnicodeDecodeError):
+            return "mmpose"  # its reader names the line
+        return "alphapose" if is_alphapose(data) else "mmpose"
     raise ValueError(
         f"{path}: cannot tell the detection format; give the format ({', '.join(INPUT_FORMATS)})"
     )
@@ -79,6 +86,7 @@ def read_views(
         "openpose": read_openpose_people,
         "mmpose": read_mmpose,
         "deeplabcut": read_deeplabcut_csv,
+        "alphapose": read_alphapose,
     }
     out = []
     for s in sources:

@@ -1,0 +1,49 @@
+"""AlphaPose results files: people grouped by image, frames from the image ids, errors naming the
+entry; recognised by --format auto."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from fusepose.capture.sources import detect_format
+from fusepose.io.alphapose import read_alphapose
+from fusepose.io.errors import FormatError
+
+
+def entry(image_id, x: float, k: int = 17) -> dict:
+    kp = [v for j in range(k) for v in (x + j, 50.0 + j, 0.8)]
+    return {"image_id": image_id, "category_id": 1, "keypoints": kp, "score": 2.5, "idx": [0]}
+
+
+def test_people_by_image_and_frame_numbers(tmp_path: Path) -> None:
+    p = tmp_path / "alphapose-results.json"
+    data = [entry("000007.jpg", 1.0), entry("000007.jpg", 300.0), entry("000009.jpg", 5.0)]
+    p.write_text(json.dumps(data))
+    assert detect_format(p) == "alphapose"
+    v = read_alphapose(p)
+    assert v.frames == [7, 9] and v.num_keypoints == 17
+    assert v.people[0].shape == (2, 17, 3) and float(v.people[0][1, 0, 0]) == 300.0
+    assert float(v.people[1][0, 16, 1]) == 66.0
+    q = tmp_path / "ids.json"
+    q.write_text(json.dumps([entry(3, 1.0), entry(4, 1.0)]))  # integer ids
+    assert read_alphapose(q).frames == [3, 4]
+
+
+@pytest.mark.parametrize(
+    "data, what",
+    [
+        ([entry("1.jpg", 1.0), {"image_id": "2.jpg"}], r"entry \[1\] has no 'image_id' and"),
+        ([entry("1.jpg", 1.0), entry("2.jpg", 1.0, k=26)], r"entry \[1\] has 26 keypoints"),
+        ([{**entry("1.jpg", 1.0), "keypoints": [1, 2]}], r"entry \[0\]: 'keypoints' must be"),
+        ([entry("img.jpg", 1.0)], r"entry \[0\]: no frame number in image_id 'img.jpg'"),
+    ],
+)
+def test_malformed_entries_are_named(tmp_path: Path, data, what) -> None:
+    p = tmp_path / "a.json"
+    p.write_text(json.dumps(data))
+    with pytest.raises(FormatError, match=what) as e:
+        read_alphapose(p)
+    assert str(e.value).startswith(f"{p}:1:"), str(e.value)
