@@ -162,8 +162,10 @@ def test_an_unreadable_file_is_a_missing_frame_not_a_lost_capture(tmp_path: Path
         write_frame(b, f, [person(300.0 + f, 0.8)])
     cut = b / "cam.0002.json"
     cut.write_text(cut.read_text()[:40])  # a detector killed while writing
-    with pytest.warns(
-        UserWarning, match=r"1 detection file\(s\) could not be read.*cam\.0002\.json:1"
+    unreadable = r"1 detection file\(s\) could not be read.*cam\.0002\.json:1"
+    with (
+        pytest.warns(UserWarning, match="no detection"),
+        pytest.warns(UserWarning, match=unreadable),
     ):
         det = read_openpose_folders([a, b], layout="coco17")
     assert det.missing.tolist() == [[False, False], [False, False], [False, True], [False, False]]

@@ -18,6 +18,7 @@ import os
 import random
 import re
 import signal
+import warnings
 from collections.abc import Callable
 from contextlib import contextmanager
 from pathlib import Path
@@ -226,7 +227,8 @@ def _fuzz(kind: str, source: Path, folder: Path, seed: int) -> list[str]:
     for what, mutated in _mutations(data, rng, CASES):
         target.write_bytes(mutated)
         try:
-            with _alarm(SECONDS):
+            with _alarm(SECONDS), warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)  # a cut last line: left out, warned
                 result = read(target)
         except FormatError as err:
             if str(target) not in str(err) or "\n" in str(err):
