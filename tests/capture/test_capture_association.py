@@ -152,7 +152,7 @@ def test_wrong_camera_order_of_several_people_is_an_error_before_the_association
         read_people(tmp_path / "rig.toml", dirs, layout=LAYOUT)
 
 
-def test_every_person_fused_from_files(tmp_path: Path) -> None:
+def test_every_person_fused_from_files(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     truth, cams = people(), cameras()
     write_toml_rig(cams, tmp_path / "rig.toml")
     dirs = _mmpose_dirs(tmp_path, truth, cams)
@@ -169,6 +169,23 @@ def test_every_person_fused_from_files(tmp_path: Path) -> None:
         assert float(err.median()) < 10.0, n
     with pytest.raises(ValueError, match="person must be a number or 'all'"):
         fuse_people(tmp_path / "rig.toml", dirs, person="first", layout=LAYOUT, method="none")
+    import fusepose.capture.pipeline as pipeline
+
+    real = pipeline.fuse_capture
+
+    def fails_for_b(rig, det, **kw):  # as for a person too little seen to build a skeleton
+        if not bool((det.confidences[:, 2] > 0).any()):  # B: never in camera 2
+            raise ValueError("bones ['belly'] were never triangulated")
+        return real(rig, det, **kw)
+
+    monkeypatch.setattr(pipeline, "fuse_capture", fails_for_b)
+    with pytest.warns(UserWarning, match=r"1 of 2 people not fused: person 1: bones"):
+        some = fuse_people(tmp_path / "rig.toml", dirs, person="all", layout=LAYOUT,
+                           method="none", fps=30.0)  # fmt: skip
+    assert list(some) == [0]
+    with pytest.raises(ValueError, match=r"bones \['belly'\]"):  # asked for by number: an error
+        fuse_people(tmp_path / "rig.toml", dirs, person=1, layout=LAYOUT, method="none", fps=30.0)
+    monkeypatch.undo()
     # the command line: --person all writes one folder per person
     from typer.testing import CliRunner
 
@@ -270,6 +287,10 @@ def test_pose2sim_demo_main_subject_and_a_bystander(pose2sim_demo: Path) -> None
     a, b = ours.triangulated[other], plain.triangulated[other]
     assert torch.equal(torch.isnan(a), torch.isnan(b))
     assert_close(a.nan_to_num(), b.nan_to_num(), 1e-9, "same as the one-person pipeline")
+    # everyone: the bystander, seen from two cameras only, has no shoulders to build a skeleton
+    with pytest.warns(UserWarning, match=r"1 of 2 people not fused: person 1: bones"):
+        everyone = fuse_people(rig, dirs, person="all", method="none", fps=60.0)
+    assert list(everyone) == [0]
 
 
 def _greedy_pairs(cost: torch.Tensor, limit: float) -> set[tuple[int, int]]:

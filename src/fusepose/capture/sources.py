@@ -16,6 +16,7 @@ keypoint count (COCO-17, HALPE-26, COCO-WholeBody 133 read as its 23 body keypoi
 from __future__ import annotations
 
 import json
+import warnings
 from collections.abc import Sequence
 from os import PathLike
 from pathlib import Path
@@ -168,7 +169,8 @@ def fuse_people(
     """Fuse person ``person`` (``"all"``: each tracked person) of a capture's sources.
 
     ``fuse_options`` go to :func:`fusepose.capture.fuse_capture` (its ``min_confidence`` also to
-    the association). Returns ``{person: CaptureResult}``.
+    the association). Returns ``{person: CaptureResult}``; with ``"all"``, a person who cannot
+    be fused (too little seen to build a skeleton) is left out with a warning naming why.
     """
     from fusepose.capture.pipeline import fuse_capture
 
@@ -189,4 +191,19 @@ def fuse_people(
         except ValueError:
             raise ValueError(f"person must be a number or 'all', got {person!r}") from None
     fuse_options.pop("layout", None)
-    return {n: fuse_capture(rig_file, people.person(n), **fuse_options) for n in chosen}
+    if person != "all":
+        return {n: fuse_capture(rig_file, people.person(n), **fuse_options) for n in chosen}
+    out, skipped = {}, []
+    for n in chosen:  # one person seen too little (a bystander in two views) loses no other
+        try:
+            out[n] = fuse_capture(rig_file, people.person(n), **fuse_options)
+        except ValueError as e:
+            skipped.append(f"person {n}: {e}")
+    if not out:
+        raise ValueError("no person could be fused: " + "; ".join(skipped))
+    if skipped:
+        warnings.warn(
+            f"{len(skipped)} of {len(chosen)} people not fused: " + "; ".join(skipped),
+            stacklevel=2,
+        )
+    return out
