@@ -6,6 +6,7 @@ Pose2Sim demo (a bystander seen by two of its cameras)."""
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import pytest
@@ -329,3 +330,28 @@ def test_views_are_matched_by_least_total_cost_where_greedy_fails() -> None:
     cost3[1, 3] = cost3[3, 1] = 6.0
     got = sorted(sorted(g) for g in match_views(nodes3, cost3, [seen[0]] * 3, 40.0))
     assert got == [[0, 2, 4], [1, 3, 5]]
+
+
+def test_a_camera_matched_before_the_others_could_tell_is_matched_again() -> None:
+    """Cameras A and B alone pair the two people wrongly (each with the other's detection 2 px
+    nearer its epipolar line); camera C sees them apart. The first pass keeps A's wrong pairs
+    and C cannot choose between the mixed groups (16 px either way); the passes that follow
+    re-assign each camera to the others' groups and reach the right ones (pairwise costs 14
+    against 40 px per person)."""
+    inf = math.inf
+    a0, a1, b0, b1, c0, c1 = range(6)
+    nodes = [(0, 0), (0, 1), (1, 0), (1, 1), (2, 0), (2, 1)]
+    cost = torch.full((6, 6), inf, dtype=torch.float64)
+    pairs = {
+        (a0, b0): 10, (a0, b1): 8, (a1, b1): 10, (a1, b0): 8,
+        (c0, a0): 2, (c0, b0): 2, (c0, a1): 30, (c0, b1): 30,
+        (c1, a1): 2, (c1, b1): 2, (c1, a0): 30, (c1, b0): 30,
+    }  # fmt: skip
+    for (i, j), c in pairs.items():
+        cost[i, j] = cost[j, i] = c
+    seen = [torch.ones(2, 3, dtype=torch.bool)] * 3  # two people per camera, never one's parts
+    right = [[a0, b0, c0], [a1, b1, c1]]
+    got = sorted(sorted(g) for g in match_views(nodes, cost, seen, 40.0))
+    assert got == right
+    first_pass = sorted(sorted(g) for g in match_views(nodes, cost, seen, 40.0, max_sweeps=0))
+    assert first_pass != right  # what the passes after the first are for

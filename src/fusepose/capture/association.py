@@ -12,7 +12,10 @@ the capture, each with its detection in each camera (or none).
    groups formed so far by :func:`scipy.optimize.linear_sum_assignment`, a group's cost being
    the mean cost to its members, with leaving a detection unmatched costing
    ``max_epipolar_px`` (so no match costs more). With two cameras this is the least-total-cost
-   matching; with more, each camera's step is. Groups are then merged by average linkage (least
+   matching; with more, each camera's step is, and passes then re-assign each camera's
+   detections to the groups of all the other cameras until nothing changes (a camera matched
+   early, when two people looked alike in the first pair, is matched again with the evidence
+   of the cameras after it). Groups are then merged by average linkage (least
    mean cost first, under ``max_epipolar_px``) where every two detections of one camera they
    would hold are disjoint parts of a person (no confident keypoint in common: a detector may
    split a person in two, as OpenPose does on the Pose2Sim demo; each keypoint then comes from
@@ -148,7 +151,11 @@ def _assign(cost: torch.Tensor, limit: float) -> list[tuple[int, int]]:
 
 
 def match_views(
-    nodes: list[tuple[int, int]], cost: torch.Tensor, seen: list[torch.Tensor], limit: float
+    nodes: list[tuple[int, int]],
+    cost: torch.Tensor,
+    seen: list[torch.Tensor],
+    limit: float,
+    max_sweeps: int = 10,
 ) -> list[list[int]]:
     """Detections ``nodes = [(view, person)]`` grouped into people (module docstring, step 1).
 
@@ -156,6 +163,10 @@ def match_views(
         cost: ``(n, n)`` pairwise costs (px), inf for pairs of one view or not comparable.
         seen: per view ``(P, K)`` bool, the confident keypoints of its detections.
         limit: a group's mean cost to a detection it takes is under it.
+        max_sweeps: after the cameras' first pass, at most this many passes re-assigning each
+            camera's detections to the groups of all the others (block coordinate descent: a
+            camera matched early, before the others could tell two people apart, is matched
+            again with their evidence), stopped as soon as a pass changes nothing.
 
     Returns:
         groups of node indices (a single detection is a group of one).
@@ -167,15 +178,25 @@ def match_views(
         c = cost[[k for k in g if nodes[k][0] != nodes[i][0]], i]
         return float(c.mean()) if len(c) and bool(torch.isfinite(c).all()) else float("inf")
 
-    for v in views:
+    def assign_view(v: int, groups: list[list[int]]) -> list[list[int]]:
+        """View ``v``'s detections assigned afresh to the groups of the other views."""
         mine = [i for i, (w, _) in enumerate(nodes) if w == v]
-        table = torch.tensor([[group_cost(g, i) for i in mine] for g in groups])
-        matched = _assign(table.reshape(len(groups), len(mine)), limit)
+        others = [kept for g in groups if (kept := [k for k in g if nodes[k][0] != v])]
+        table = torch.tensor([[group_cost(g, i) for i in mine] for g in others])
+        matched = _assign(table.reshape(len(others), len(mine)), limit)
         taken = {k for _, k in matched}
         for g, k in matched:
-            groups[g].append(mine[k])
-        groups += [[i] for k, i in enumerate(mine) if k not in taken]
+            others[g].append(mine[k])
+        return others + [[i] for k, i in enumerate(mine) if k not in taken]
 
+    for v in views:  # the cameras in turn, each onto the groups so far
+        groups = assign_view(v, groups)
+    for _ in range(max_sweeps):  # then each again onto all the others' groups, until stable
+        before = sorted(sorted(g) for g in groups)
+        for v in views:
+            groups = assign_view(v, groups)
+        if sorted(sorted(g) for g in groups) == before:
+            break
     return _merge_parts(nodes, cost, seen, limit, groups)
 
 
