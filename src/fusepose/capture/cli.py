@@ -41,7 +41,7 @@ def fuse(
         typer.Argument(
             help="OpenPose JSON folders, one per camera in the rig's order (or one "
             "folder holding one sub-folder per camera); MMPose JSON files or "
-            "folders, DeepLabCut CSV files"
+            "folders, AlphaPose results files, DeepLabCut CSV files"
         ),
     ] = None,
     config: Annotated[
