@@ -11,7 +11,8 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from fusepose.capture.imu_files import read_imu_csv, write_imu_csv
-from fusepose.capture.xsens import read_sensor_map, read_xsens_export, read_xsens_folder
+from fusepose.capture.xsens import read_xsens_export
+from fusepose.capture.xsens_folder import read_sensor_map, read_xsens_folder
 from fusepose.io.errors import FormatError
 from fusepose.rotations import quat_apply, quat_conj, vector_angle
 from helpers import quat_equal_up_to_sign, random_quats

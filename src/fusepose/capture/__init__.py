@@ -8,7 +8,8 @@
   (x-io's Fusion).
 - :mod:`~fusepose.capture.opensim_imu`: OpenSense orientation ``.sto`` files.
 - :mod:`~fusepose.capture.mvnx`: Xsens MVN ``.mvnx`` exports (the suit's sensor orientations).
-- :mod:`~fusepose.capture.xsens`: Xsens MT Manager and Movella DOT exports and their sensor map.
+- :mod:`~fusepose.capture.xsens`: Xsens MT Manager and Movella DOT exports;
+  :mod:`~fusepose.capture.xsens_folder`: a folder of them through a sensor map.
 - :mod:`~fusepose.capture.imu_step`: the IMU step of the pipeline (``"auto"`` offsets and clock).
 - :mod:`~fusepose.capture.pipeline`: :func:`fuse_capture`, the steps in order; its two sides
   :mod:`~fusepose.capture.vision_inputs` (rig, triangulation, joints) and

@@ -103,7 +103,7 @@ def read_imu_stream(
     (:func:`~fusepose.capture.opensim_imu.read_opensim_orientations`), an Xsens MVN ``.mvnx``
     (:func:`~fusepose.capture.mvnx.read_mvnx`) or a folder of Xsens MT
     Manager or DOT exports with ``sensor_map``
-    (:func:`~fusepose.capture.xsens.read_xsens_folder`)."""
+    (:func:`~fusepose.capture.xsens_folder.read_xsens_folder`)."""
     path = Path(path)
     if path.suffix.lower() == ".sto":
         from fusepose.capture.opensim_imu import read_opensim_orientations
@@ -119,7 +119,7 @@ def read_imu_stream(
                 f"{path} is a folder of Xsens exports: give the sensor map "
                 "(imu_map=..., --imu-map map.csv: 'sensor_id,bone' rows)"
             )
-        from fusepose.capture.xsens import read_xsens_folder
+        from fusepose.capture.xsens_folder import read_xsens_folder
 
         return read_xsens_folder(path, sensor_map).stream
     return read_imu_csv(path, quat_order=quat_order, time_unit=time_unit)

@@ -1,0 +1,156 @@
+"""A folder of Xsens exports (MT Manager or DOT, :mod:`fusepose.capture.xsens`) onto the bones
+through a map from sensor ID to bone.
+
+The map (:func:`read_sensor_map`) is a CSV of ``sensor_id,bone`` rows (``#`` comments, an optional
+``sensor,bone`` header)::
+
+    00B4212C,left_thigh
+    00B4212D,left_calf
+
+A map row names an export by the file name's last ``_`` part (MT Manager), the header's
+``DeviceTag`` (DOT), the name's first part or its stem. Errors raise
+:class:`~fusepose.io.errors.FormatError` naming ``file:line:column``; a file whose ID the map
+lacks names the map.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from os import PathLike
+from pathlib import Path
+
+import torch
+
+from fusepose.capture.ahrs import RawImu, fusion_ahrs
+from fusepose.capture.imu_files import ImuStream
+from fusepose.capture.xsens import export_header, read_xsens_export, sensor_id_of
+from fusepose.imu.resample import resample_orientations
+from fusepose.io.errors import FormatError
+
+
+def read_sensor_map(path: str | PathLike[str]) -> dict[str, str]:
+    """``{sensor_id: bone}`` from a ``sensor_id,bone`` CSV (module docstring); IDs are
+    upper-cased."""
+    path = Path(path)
+    out: dict[str, str] = {}
+    bones: dict[str, int] = {}
+    first = True
+    for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), start=1):
+        s = line.split("#", 1)[0].strip()
+        if not s:
+            continue
+        cells = [c.strip() for c in s.split(",")]
+        if first and cells[0].lower() in ("sensor", "sensor_id", "id"):
+            first = False
+            continue
+        first = False
+        if len(cells) != 2 or not all(cells):
+            raise FormatError(
+                f"{path}:{n}:{min(len(cells), 2) + (0 if len(cells) > 2 else 1)}: "
+                f"expected 'sensor_id,bone', got {s!r}"
+            )
+        sid, bone = cells[0].upper(), cells[1]
+        if sid in out:
+            raise FormatError(f"{path}:{n}:1: sensor {sid} is mapped twice")
+        if bone in bones:
+            raise FormatError(
+                f"{path}:{n}:{len(cells[0]) + 2}: bone {bone!r} already has sensor "
+                f"(line {bones[bone]})"
+            )
+        out[sid], bones[bone] = bone, n
+    if not out:
+        raise FormatError(f"{path}:1:1: no 'sensor_id,bone' rows")
+    return out
+
+
+@dataclass
+class XsensRecording:
+    """A folder of exports read through a map: the orientation stream (on the union of the
+    sensors' sample times, each sensor slerped onto it within its own gaps), the raw samples
+    per bone (``RawImu`` on each sensor's own times; None where the export has no Acc/Gyr), and
+    the bones whose export had raw samples only, their orientations computed by
+    :func:`~fusepose.capture.ahrs.fusion_ahrs`."""
+
+    stream: ImuStream
+    raw: dict[str, RawImu | None]
+    ahrs_bones: tuple[str, ...] = ()
+
+
+def _map_id(path: Path, mapping: dict[str, str], sensor_map: Path) -> str:
+    """The map's ID for an export: the file name's last ``_`` part (MT Manager), the header's
+    ``DeviceTag`` (DOT), the name's first part or its stem, whichever the map has."""
+    head = path.read_text(encoding="utf-8", errors="replace").splitlines()[:64]
+    tag = export_header(head).meta.get("devicetag")
+    stem = path.stem
+    ids = [sensor_id_of(path), tag, stem.split("_")[0], stem]
+    hits = list(dict.fromkeys(i.upper() for i in ids if i and i.upper() in mapping))
+    if len(hits) > 1:
+        raise ValueError(f"{path}: the map {sensor_map} has more than one of its names {hits}")
+    if not hits:
+        said = f"sensor ID {ids[0].upper()}" + (f" (DeviceTag {tag!r})" if tag else "")
+        raise ValueError(
+            f"{path}: {said} is not in the map {sensor_map} (it maps {sorted(mapping)}); "
+            f"add a '{(tag or ids[0]).upper()},<bone>' row"
+        )
+    return hits[0]
+
+
+def read_xsens_folder(
+    folder: str | PathLike[str], sensor_map: str | PathLike[str], dtype: torch.dtype = torch.float64
+) -> XsensRecording:
+    """Every export in ``folder`` (``*.txt``, ``*.csv``), named by sensor ID (or a DOT's
+    ``DeviceTag``), through the map.
+
+    An export without ``Quat_q0..q3`` but with ``Acc_*`` and ``Gyr_*`` (and optionally ``Mag_*``)
+    columns gets its orientations from x-io's Fusion (:func:`~fusepose.capture.ahrs.fusion_ahrs`,
+    in its own north-west-up reference: the calibration's ``q_ref`` absorbs that).
+    """
+    folder, sensor_map = Path(folder), Path(sensor_map)
+    mapping = read_sensor_map(sensor_map)
+    files = sorted(
+        p
+        for p in folder.iterdir()
+        if p.suffix.lower() in (".txt", ".csv")
+        and p.is_file()
+        and p.resolve() != sensor_map.resolve()
+    )
+    found: dict[str, Path] = {}
+    for p in files:
+        sid = _map_id(p, mapping, sensor_map)
+        if sid in found:
+            raise ValueError(f"{p}: a second export of sensor {sid} (the first: {found[sid]})")
+        found[sid] = p
+    absent = [s for s in mapping if s not in found]
+    if absent:
+        raise ValueError(f"{sensor_map}: no export in {folder} for sensors {absent}")
+    exports = {mapping[s]: read_xsens_export(found[s], dtype) for s in mapping}
+    computed: list[str] = []
+    for bone, e in exports.items():
+        if e.quaternions is None:
+            if e.gyr is None or e.acc is None:
+                raise ValueError(
+                    f"{e.path}: neither Quat_q0..q3 nor Acc and Gyr columns: no "
+                    "orientation to read or to compute"
+                )
+            # raw samples only: orientations through x-io's Fusion (heading from Mag if present)
+            mag = None if e.mag is None else e.mag[:, None]
+            e.quaternions = fusion_ahrs(e.gyr[:, None], e.acc[:, None], e.times, mag)[:, 0]
+            computed.append(bone)
+    start = min(float(e.times[0]) for e in exports.values())
+    times = torch.unique(torch.cat([e.times.to(torch.float64) - start for e in exports.values()]))
+    quats = [
+        resample_orientations(
+            e.times.to(torch.float64) - start, e.quaternions.to(torch.float64)[:, None], times
+        )[:, 0]
+        for e in exports.values()
+    ]
+    stream = ImuStream(times.to(dtype), tuple(exports), torch.stack(quats, 1).to(dtype))
+    raw = {
+        b: (
+            RawImu(e.times - start, e.gyr, e.acc, e.mag)
+            if e.gyr is not None and e.acc is not None
+            else None
+        )
+        for b, e in exports.items()
+    }
+    return XsensRecording(stream, raw, tuple(computed))
