@@ -159,7 +159,8 @@ def fuse_capture(
         threshold: the screening angle (rad, paper 0.25).
         robust: robust triangulation (outlier views excluded).
         layout, keypoints_map: the detector's layout (``"auto"``: the preset of the files'
-            keypoint count, of BODY_25B and BODY_25 the one that triangulates more joints;
+            keypoint count, of BODY_25B and BODY_25 the one that reads the triangulated
+            keypoints better, :func:`~fusepose.capture.vision_inputs.layout_fit`;
             ``diagnostics["layout"]`` says which) and an optional map override.
         fps: camera frame rate; frame ``n`` is at ``n / fps`` s on the IMU clock, plus
             ``imu_time_offset`` (seconds, or ``"auto"``: :func:`fusepose.imu.estimate_time_offset`).
@@ -267,19 +268,16 @@ def fuse_capture(
         det, cameras, min_confidence, robust, max_reprojection_error
     )
     given_lengths = bone_lengths
-    tri, joint_valid, bone_lengths = skeleton_joints(
-        points, ok, kmap, bone_lengths, max_bone_deviation
-    )
     layout_used = None
-    if layout == "auto":
+    if layout == "auto":  # chosen before the skeleton: a wrong order may build none
         layout_used = choose_layout(det.layout, points, ok, skel, keypoints_map, max_bone_deviation)
         if layout_used is not None and LAYOUTS[layout_used] != det.layout:
             det = replace(det, layout=LAYOUTS[layout_used])
             kmap = keypoint_map(det.layout, skel, keypoints_map)
-            tri, joint_valid, bone_lengths = skeleton_joints(
-                points, ok, kmap, given_lengths, max_bone_deviation
-            )
-    else:
+    tri, joint_valid, bone_lengths = skeleton_joints(
+        points, ok, kmap, bone_lengths, max_bone_deviation
+    )
+    if layout != "auto":
         _check_layout(layout, points, ok, skel, keypoints_map, max_bone_deviation)
     rest = skel.rest_pose(bone_lengths)
     times = _frame_times(det.frames, fps, frame_times)
