@@ -73,7 +73,7 @@ LAYOUTS: dict[str, tuple[str, ...]] = {
 }
 
 #: Presets by keypoint count, the first the default where two share one (BODY_25B and BODY_25:
-#: told apart by which triangulates, :func:`fusepose.capture.pipeline.fuse_capture`). OpenPose-
+#: told apart by :func:`fusepose.capture.vision_inputs.layout_fit`). OpenPose-
 #: style JSON holds any of them: Pose2Sim writes its RTMPose HALPE-26 and COCO-WholeBody 133
 #: detections in OpenPose's format (133 read as its 23 body keypoints).
 LAYOUTS_BY_COUNT: dict[int, tuple[str, ...]] = {
