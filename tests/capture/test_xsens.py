@@ -9,7 +9,9 @@ from pathlib import Path
 import pytest
 import torch
 from scipy.spatial.transform import Rotation
+from synthetic_capture import FPS, SKEL, make_capture
 
+from fusepose.capture import fuse_capture
 from fusepose.capture.imu_files import read_imu_csv, write_imu_csv
 from fusepose.capture.xsens import read_xsens_export
 from fusepose.capture.xsens_folder import read_sensor_map, read_xsens_folder
@@ -381,3 +383,34 @@ def test_a_last_line_cut_short_is_left_out_with_a_warning(tmp_path: Path) -> Non
     with pytest.warns(UserWarning, match=r"00B4212C\.txt:11: the last line has 4 of 12 columns"):
         e = read_xsens_export(p)
     assert len(e.times) == 5
+
+
+def test_a_dot_folder_fuses_as_the_same_readings_from_a_csv(tmp_path: Path) -> None:
+    """The pipeline through a folder of DOT exports and a map by DeviceTag: the microsecond clock,
+    the scalar-first quaternions and the map give the CSV's result."""
+    (tmp_path / "c").mkdir()
+    root = make_capture(tmp_path / "c")["root"]
+    stream = read_imu_csv(root / "imu.csv")  # 100 Hz from -0.2 s
+    dots = tmp_path / "dots"
+    dots.mkdir()
+    rows = []
+    for k, bone in enumerate(stream.bones):
+        q = stream.quaternions[:, k][:, [3, 0, 1, 2]]  # scalar first
+        lines = ["sep=,", f"DeviceTag:,DOT_{k}", "OutputRate:,100Hz", ""]
+        lines.append("PacketCounter,SampleTimeFine,Quat_W,Quat_X,Quat_Y,Quat_Z,")
+        for i, row in enumerate(q.tolist()):
+            lines.append(",".join([str(i), str(5_000_000 + 10_000 * i), *map(repr, row)]) + ",")
+        (dots / f"DOT_{k}_20261201_120000_000.csv").write_text("\n".join(lines) + "\n")
+        rows.append(f"DOT_{k},{bone}")
+    (tmp_path / "map.csv").write_text("\n".join(rows) + "\n")
+    dirs = sorted((root / "pose").iterdir())
+    kw = {"layout": SKEL.names, "fps": FPS}
+    cal = root / "imu_calibration.toml"
+    with pytest.warns(UserWarning):
+        ref = fuse_capture(root / "rig.toml", dirs, root / "imu.csv", cal, **kw)
+    with pytest.warns(UserWarning):  # the folder's clock starts at its first sample, 0.2 s late
+        got = fuse_capture(root / "rig.toml", dirs, dots, cal, imu_map=tmp_path / "map.csv",
+                           imu_time_offset=0.2, **kw)  # fmt: skip
+    assert got.imu_bones == ref.imu_bones
+    ok = ref.valid
+    assert float((got.fused[ok] - ref.fused[ok]).abs().max()) < 1e-6
