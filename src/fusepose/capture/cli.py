@@ -41,7 +41,7 @@ def fuse(
         typer.Argument(
             help="OpenPose JSON folders, one per camera in the rig's order (or one "
             "folder holding one sub-folder per camera); MMPose JSON files or "
-            "folders, AlphaPose results files, DeepLabCut CSV files"
+            "folders, AlphaPose results files, EasyMocap annots folders, DeepLabCut CSV files"
         ),
     ] = None,
     config: Annotated[
@@ -170,7 +170,8 @@ def fuse(
         str | None,
         typer.Option(
             "--format",
-            help="detections: auto, openpose, mmpose, alphapose or deeplabcut (layout: the file's "
+            help="detections: auto, openpose, mmpose, alphapose, easymocap or deeplabcut (layout: "
+            "the file's "
             "own unless --layout is given)",
         ),
     ] = None,

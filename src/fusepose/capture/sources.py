@@ -2,7 +2,8 @@
 person or all.
 
 :func:`read_views` reads one source per camera (:data:`INPUT_FORMATS`, or ``"auto"``: a folder
-of JSON files holding OpenPose's ``people`` key is OpenPose, other JSON is MMPose, a JSON list of
+of JSON files holding OpenPose's ``people`` key is OpenPose, EasyMocap's ``annots`` key EasyMocap,
+other JSON is MMPose, a JSON list of
 ``image_id`` + ``keypoints`` entries AlphaPose, ``.csv`` is DeepLabCut).
 :func:`resolve_layout_of` names their keypoints: a layout given by name or names,
 or ``"auto"``: the names a file states (DeepLabCut body parts through
@@ -27,11 +28,12 @@ from fusepose.capture.checks import check_views_order
 from fusepose.capture.keypoints import LAYOUTS, LAYOUTS_BY_COUNT, resolve_layout
 from fusepose.io.alphapose import is_alphapose, read_alphapose
 from fusepose.io.deeplabcut import canonical_names, read_deeplabcut_csv
+from fusepose.io.easymocap import is_easymocap_annots, read_easymocap_annots
 from fusepose.io.mmpose import COCO_WHOLEBODY_BODY, layout_for, read_mmpose
 from fusepose.io.people import PeopleFrames, read_openpose_people
 
 #: The detection file formats :func:`read_views` reads.
-INPUT_FORMATS = ("openpose", "mmpose", "deeplabcut", "alphapose")
+INPUT_FORMATS = ("openpose", "mmpose", "deeplabcut", "alphapose", "easymocap")
 
 
 def detect_format(path: str | PathLike[str]) -> str:
@@ -50,7 +52,9 @@ def detect_format(path: str | PathLike[str]) -> str:
             data = json.loads(first.read_text(encoding="utf-8"))
         except (json.JSONDecodeError, UnicodeDecodeError):
             return "openpose"  # its reader names the line
-        return "openpose" if isinstance(data, dict) and "people" in data else "mmpose"
+        if isinstance(data, dict) and "people" in data:
+            return "openpose"
+        return "easymocap" if is_easymocap_annots(data) else "mmpose"
     if path.suffix.lower() == ".json":
         try:
             data = json.loads(path.read_text(encoding="utf-8"))
@@ -88,6 +92,7 @@ def read_views(
         "mmpose": read_mmpose,
         "deeplabcut": read_deeplabcut_csv,
         "alphapose": read_alphapose,
+        "easymocap": read_easymocap_annots,
     }
     out = []
     for s in sources:

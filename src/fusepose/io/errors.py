@@ -3,6 +3,7 @@ where a few may be broken."""
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable, Sequence
 from typing import TypeVar
 
@@ -41,3 +42,15 @@ def read_frame_files(
     if bad and len(bad) > max_unreadable * len(out):
         raise bad[0]
     return out, [str(e) for e in bad]
+
+
+def warn_unreadable(source: object, messages: Sequence[str]) -> None:
+    """Warn that ``messages`` (of :func:`read_frame_files`) name files of ``source`` that count as
+    frames without a detection; nothing when there are none."""
+    if messages:
+        more = f" and {len(messages) - 3} more" if len(messages) > 3 else ""
+        warnings.warn(
+            f"{len(messages)} detection file(s) of {source} could not be read; their frames "
+            f"count as without a detection: {'; '.join(messages[:3])}{more}",
+            stacklevel=3,
+        )

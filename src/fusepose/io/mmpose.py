@@ -19,14 +19,13 @@ field and, where the parser gives one, the line.
 from __future__ import annotations
 
 import json
-import warnings
 from os import PathLike
 from pathlib import Path
 from typing import Any
 
 import torch
 
-from fusepose.io.errors import FormatError, read_frame_files
+from fusepose.io.errors import FormatError, read_frame_files, warn_unreadable
 from fusepose.io.people import PeopleFrames, numbered_files
 
 COCO_17 = (
@@ -146,12 +145,7 @@ def read_mmpose(path: str | PathLike[str]) -> PeopleFrames:
         people, unreadable = read_frame_files(
             list(files.values()), _per_image, lambda: torch.zeros(0, 0, 3).double()
         )
-        if unreadable:
-            warnings.warn(
-                f"{len(unreadable)} detection file(s) of {path} could not be read; their frames "
-                f"count as without a detection: {'; '.join(unreadable[:3])}",
-                stacklevel=2,
-            )
+        warn_unreadable(path, unreadable)
         return PeopleFrames(list(files), people, None, str(path))
     data = _load(path)
     if isinstance(data, dict) and "instance_info" in data:

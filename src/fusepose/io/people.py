@@ -14,14 +14,13 @@ detected (distorted). A missing keypoint has confidence 0 (its coordinates may b
 from __future__ import annotations
 
 import re
-import warnings
 from dataclasses import dataclass
 from os import PathLike
 from pathlib import Path
 
 import torch
 
-from fusepose.io.errors import FormatError
+from fusepose.io.errors import FormatError, warn_unreadable
 from fusepose.io.openpose import read_openpose_files
 
 _LAST_NUMBER = re.compile(r"(\d+)(?!.*\d)")
@@ -88,12 +87,7 @@ def read_openpose_people(folder: str | PathLike[str]) -> PeopleFrames:
     files = numbered_files(folder)
     people = []
     read, unreadable = read_openpose_files(list(files.values()))
-    if unreadable:
-        warnings.warn(
-            f"{len(unreadable)} detection file(s) of {folder} could not be read; their frames "
-            f"count as without a detection: {'; '.join(unreadable[:3])}",
-            stacklevel=2,
-        )
+    warn_unreadable(folder, unreadable)
     for k in read:
         k = k.to(torch.float64)
         if k.numel():
