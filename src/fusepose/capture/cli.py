@@ -198,12 +198,18 @@ def fuse(
     from fusepose.io.folders import check_output_folder, folder_transaction, relocate
 
     given: dict[str, Any] = {k: v for k, v in locals().items() if k not in ("config", "overwrite")}
+    from fusepose.capture.projects import discover_project
+
     with user_errors():
         given["keypoints"] = [str(p) for p in keypoints] if keypoints else None
         given["imus"] = _names(imus)
         given["bone_lengths"] = _numbers(bone_lengths, "--bone-lengths")
         given["imu_time_offset"] = _seconds_or_auto(imu_time_offset)
         opts = resolve_options(read_config(config) if config else {}, given)
+        if opts["rig"] is not None and not opts["keypoints"]:  # a Pose2Sim/EasyMocap folder
+            found = discover_project(opts["rig"])
+            if found is not None:
+                opts["rig"], opts["keypoints"] = str(found[0]), [str(k) for k in found[1]]
         _check_options(opts)
     out = Path(opts["out"])
     with warnings.catch_warnings(record=True) as caught, user_errors():
@@ -247,7 +253,8 @@ def _check_options(opts: dict[str, Any]) -> None:
     """The resolved options the run cannot start without: ValueError naming the option."""
     if opts["rig"] is None or not opts["keypoints"]:
         raise ValueError(
-            "give the rig file and the keypoint folders (or rig/keypoints in --config)"
+            "give the rig file and the keypoint folders (or rig/keypoints in --config), or a "
+            "Pose2Sim or EasyMocap project folder"
         )
     if opts["method"] != "none" and (opts["imu"] is None or opts["calibration"] is None):
         raise ValueError(

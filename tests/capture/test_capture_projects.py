@@ -1,0 +1,70 @@
+"""``fusepose fuse PROJECT``: the rig and the detections of a Pose2Sim or EasyMocap project folder
+found inside it."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+from synthetic_capture import FPS, SKEL, make_capture
+from typer.testing import CliRunner
+
+from fusepose.capture.projects import discover_project
+from fusepose.cli import app
+from fusepose.io.openpose import read_openpose_json
+from fusepose.io.rigs import read_toml_rig
+from rig_files import write_easymocap
+
+
+@pytest.fixture(scope="module")
+def capture(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("projects")
+    (root / "c").mkdir()
+    return make_capture(root / "c")["root"]
+
+
+def _fuse(project: Path, out: Path):
+    args = ["fuse", str(project), "--fps", str(FPS), "--method", "none"]
+    return CliRunner().invoke(app, [*args, "--layout", ",".join(SKEL.names), "--out", str(out)])
+
+
+def test_a_pose2sim_project(capture: Path, tmp_path: Path) -> None:
+    project = tmp_path / "Session"
+    (project / "calibration").mkdir(parents=True)
+    shutil.copy(capture / "rig.toml", project / "calibration" / "Calib_scene.toml")
+    (project / "calibration" / "Calib.qca.txt").write_text("not a rig\n")  # other files stay
+    shutil.copytree(capture / "pose", project / "pose")
+    rig, sources = discover_project(project)
+    assert rig.name == "Calib_scene.toml" and [s.name for s in sources][:2] == [
+        "cam1_json",
+        "cam2_json",
+    ]
+    run = _fuse(project, tmp_path / "out")
+    assert run.exit_code == 0, run.output
+    report = json.loads((tmp_path / "out" / "capture.json").read_text())["diagnostics"]
+    assert report["camera_order"].startswith("verified") and report["frames"] > 0
+    shutil.copy(capture / "rig.toml", project / "calibration" / "Calib_other.toml")
+    run = _fuse(project, tmp_path / "out2")
+    assert run.exit_code == 2 and "2 calibration .toml files" in run.output, run.output
+
+
+def test_an_easymocap_project(capture: Path, tmp_path: Path) -> None:
+    project = write_easymocap(tmp_path / "easymocap", read_toml_rig(capture / "rig.toml"))
+    for v, d in enumerate(sorted((capture / "pose").iterdir())):
+        cam = project / "annots" / f"{v + 1:02d}"
+        cam.mkdir(parents=True)
+        for f in sorted(d.glob("*.json")):
+            annots = [
+                {"personID": i, "keypoints": p.tolist()}
+                for i, p in enumerate(read_openpose_json(f))
+            ]
+            (cam / f"{f.stem.split('.')[-1]}.json").write_text(json.dumps({"annots": annots}))
+    run = _fuse(project, tmp_path / "out")
+    assert run.exit_code == 0, run.output
+    report = json.loads((tmp_path / "out" / "capture.json").read_text())["diagnostics"]
+    assert report["camera_order"] == "verified by names"  # 01 ~ annots/01
+    assert discover_project(tmp_path) is None  # no project: the usual error
+    run = _fuse(tmp_path, tmp_path / "out3")
+    assert run.exit_code == 2 and "Pose2Sim or EasyMocap project folder" in run.output, run.output
