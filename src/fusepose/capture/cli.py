@@ -33,7 +33,7 @@ def fuse(
         Path | None,
         typer.Argument(
             help="camera calibration (.toml Pose2Sim/aniposelib, .cal, or EasyMocap's "
-            "intri.yml/extri.yml folder)"
+            "intri.yml/extri.yml folder); or, alone, a Pose2Sim or EasyMocap project folder"
         ),
     ] = None,
     keypoints: Annotated[
