@@ -17,7 +17,6 @@ Hand-written: AlphaPose ships no reader of its own results; this is one JSON lis
 
 from __future__ import annotations
 
-import json
 import re
 from os import PathLike
 from pathlib import Path
@@ -26,7 +25,7 @@ import torch
 
 from fusepose.io.errors import FormatError
 from fusepose.io.people import PeopleFrames
-from fusepose.io.text import read_text
+from fusepose.io.text import read_json
 
 _LAST_NUMBER = re.compile(r"(\d+)(?!.*\d)")
 
@@ -54,10 +53,7 @@ def _frame(image_id: object, path: Path, i: int) -> int:
 def read_alphapose(path: str | PathLike[str]) -> PeopleFrames:
     """One camera's AlphaPose results file (module docstring); errors name the entry."""
     path = Path(path)
-    try:
-        data = json.loads(read_text(path, "AlphaPose results file"))
-    except json.JSONDecodeError as e:
-        raise FormatError(f"{path}:{e.lineno}:{e.colno}: invalid JSON: {e.msg}") from None
+    data = read_json(path, "AlphaPose results file")
     if not isinstance(data, list):
         raise FormatError(f"{path}:1: expected AlphaPose's list of detections")
     by_frame: dict[int, list[torch.Tensor]] = {}

@@ -18,7 +18,6 @@ Hand-written: EasyMocap reads its annotations with its own code; this is one JSO
 
 from __future__ import annotations
 
-import json
 from os import PathLike
 from pathlib import Path
 
@@ -26,7 +25,7 @@ import torch
 
 from fusepose.io.errors import FormatError, read_frame_files, warn_unreadable
 from fusepose.io.people import PeopleFrames, numbered_files
-from fusepose.io.text import read_text
+from fusepose.io.text import read_json
 
 
 def is_easymocap_annots(data: object) -> bool:
@@ -35,10 +34,7 @@ def is_easymocap_annots(data: object) -> bool:
 
 
 def _read(path: Path) -> torch.Tensor:
-    try:
-        data = json.loads(read_text(path, "EasyMocap annotation file"))
-    except json.JSONDecodeError as e:
-        raise FormatError(f"{path}:{e.lineno}:{e.colno}: invalid JSON: {e.msg}") from None
+    data = read_json(path, "EasyMocap annotation file")
     if not is_easymocap_annots(data):
         raise FormatError(f"{path}:1: no 'annots' list: not an EasyMocap annotation file")
     rows = []

@@ -18,7 +18,6 @@ field and, where the parser gives one, the line.
 
 from __future__ import annotations
 
-import json
 from os import PathLike
 from pathlib import Path
 from typing import Any
@@ -27,6 +26,7 @@ import torch
 
 from fusepose.io.errors import FormatError, read_frame_files, warn_unreadable
 from fusepose.io.people import PeopleFrames, numbered_files
+from fusepose.io.text import read_json
 
 COCO_17 = (
     "Nose", "LEye", "REye", "LEar", "REar", "LShoulder", "RShoulder", "LElbow", "RElbow", "LWrist",
@@ -53,12 +53,7 @@ def layout_for(num_keypoints: int) -> tuple[str, ...]:
 
 
 def _load(path: Path) -> Any:
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as e:
-        raise FormatError(f"{path}:{e.lineno}:{e.colno}: invalid JSON: {e.msg}") from None
-    except UnicodeDecodeError:
-        raise FormatError(f"{path}:1: not UTF-8 text") from None
+    return read_json(path, "MMPose predictions file")
 
 
 def _instances(items: Any, path: Path, where: str) -> torch.Tensor:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from os import PathLike
 from pathlib import Path
 
@@ -29,3 +30,12 @@ def read_text(path: str | PathLike[str], what: str = "text file") -> str:
     except UnicodeDecodeError as e:
         line = data[: e.start].count(b"\n") + 1
         raise FormatError(f"{path}:{line}: not UTF-8 text (byte {e.start}): not a {what}") from None
+
+
+def read_json(path: str | PathLike[str], what: str = "JSON file") -> object:
+    """The parsed JSON of ``path`` (:func:`read_text`); invalid JSON is a :class:`FormatError`
+    naming ``file:line:column``."""
+    try:
+        return json.loads(read_text(path, what))
+    except json.JSONDecodeError as e:
+        raise FormatError(f"{path}:{e.lineno}:{e.colno}: invalid JSON: {e.msg}") from None
