@@ -31,7 +31,7 @@ from pathlib import Path
 
 import torch
 
-from fusepose.io.errors import FormatError
+from fusepose.io.errors import FormatError, unreadable_message
 from fusepose.io.mmpose import COCO_17, COCO_WHOLEBODY_BODY, HALPE_26
 from fusepose.io.openpose import BODY_25B, read_openpose_files, read_openpose_json
 from fusepose.skeleton import Skeleton
@@ -498,13 +498,4 @@ def read_openpose_folders(
         names,
         tuple(Path(f).name for f in folders),
         tuple(unreadable),
-    )
-
-
-def unreadable_message(errors: Sequence[str]) -> str:
-    """The warning for detection files that could not be read (their frames kept as missing)."""
-    more = f" and {len(errors) - 3} more" if len(errors) > 3 else ""
-    return (
-        f"{len(errors)} detection file(s) could not be read; their frames count as without a "
-        f"detection in that camera: {'; '.join(errors[:3])}{more}"
     )

@@ -78,7 +78,6 @@ from fusepose.capture.keypoints import (
     CaptureDetections,
     keypoint_map,
     read_openpose_folders,
-    unreadable_message,
 )
 from fusepose.capture.reprojection import fit_skeleton_reprojection
 from fusepose.capture.result import CaptureResult
@@ -94,6 +93,7 @@ from fusepose.capture.vision_inputs import (
 from fusepose.evaluation.metrics import bone_length_std
 from fusepose.fusion import kine_fuse, naive_fuse
 from fusepose.geometry.cameras import stack_projections
+from fusepose.io.errors import unreadable_message
 from fusepose.kinematics import forward_kinematics
 from fusepose.skeleton import Skeleton
 

@@ -44,13 +44,18 @@ def read_frame_files(
     return out, [str(e) for e in bad]
 
 
+def unreadable_message(messages: Sequence[str], source: object = None) -> str:
+    """The warning for per-frame files (of ``source``, when given) that could not be read, their
+    frames kept as without a detection; ``messages`` from :func:`read_frame_files`."""
+    more = f" and {len(messages) - 3} more" if len(messages) > 3 else ""
+    of = f" of {source}" if source is not None else ""
+    return (
+        f"{len(messages)} detection file(s){of} could not be read; their frames count as "
+        f"without a detection{'' if of else ' in that camera'}: {'; '.join(messages[:3])}{more}"
+    )
+
+
 def warn_unreadable(source: object, messages: Sequence[str]) -> None:
-    """Warn that ``messages`` (of :func:`read_frame_files`) name files of ``source`` that count as
-    frames without a detection; nothing when there are none."""
+    """Warn (:func:`unreadable_message`) when ``messages`` name unreadable files of ``source``."""
     if messages:
-        more = f" and {len(messages) - 3} more" if len(messages) > 3 else ""
-        warnings.warn(
-            f"{len(messages)} detection file(s) of {source} could not be read; their frames "
-            f"count as without a detection: {'; '.join(messages[:3])}{more}",
-            stacklevel=3,
-        )
+        warnings.warn(unreadable_message(messages, source), stacklevel=3)
