@@ -33,7 +33,6 @@ import csv
 import io
 import math
 import re
-import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from os import PathLike
@@ -46,7 +45,7 @@ from fusepose.imu.calibration import ImuCalibration, default_rest_frames
 from fusepose.imu.resample import resample_orientations
 from fusepose.io.atomic import atomic_write_text
 from fusepose.io.errors import FormatError
-from fusepose.io.text import read_text
+from fusepose.io.text import read_text, without_cut_last_row
 
 __all__ = [
     "QUAT_ORDERS",
@@ -157,13 +156,7 @@ def read_imu_csv(
         raise FormatError(str(e).replace("{line}", str(head_line))) from None
     width = 1 + 4 * len(bones)
     times, quats = [], []
-    if len(rows) > 2 and 0 < len(rows[-1][1]) < width:  # the recording stopped mid-line
-        n, row = rows.pop()
-        warnings.warn(
-            f"{path}:{n}: the last line has {len(row)} of {width} columns (the recording "
-            "stopped while writing it?): left out",
-            stacklevel=2,
-        )
+    rows = rows[:1] + without_cut_last_row(rows[1:], width, path)
     for n, row in rows[1:]:
         if len(row) != width:
             raise FormatError(

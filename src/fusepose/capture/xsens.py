@@ -54,7 +54,6 @@ from __future__ import annotations
 
 import math
 import re
-import warnings
 from dataclasses import dataclass
 from os import PathLike
 from pathlib import Path
@@ -63,6 +62,7 @@ import roma
 import torch
 
 from fusepose.io.errors import FormatError
+from fusepose.io.text import without_cut_last_row
 
 _QUAT = ("Quat_q0", "Quat_q1", "Quat_q2", "Quat_q3")
 _QUAT_WXYZ = ("Quat_W", "Quat_X", "Quat_Y", "Quat_Z")  # DOT's names, scalar first too
@@ -264,13 +264,7 @@ def read_xsens_export(path: str | PathLike[str], dtype: torch.dtype = torch.floa
     for _, cells in body:
         while len(cells) > len(header) and not cells[-1].strip():  # DOT rows end in ','
             cells.pop()
-    if len(body) > 2 and len(body[-1][1]) < len(header):  # the recording stopped mid-line
-        k, cells = body.pop()
-        warnings.warn(
-            f"{path}:{k}: the last line has {len(cells)} of {len(header)} columns (the "
-            "recording stopped while writing it?): left out",
-            stacklevel=2,
-        )
+    body = without_cut_last_row(body, len(header), path)
     for k, cells in body:
         if len(cells) != len(header):
             raise FormatError(

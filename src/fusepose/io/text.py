@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import warnings
+from collections.abc import Sequence
 from os import PathLike
 from pathlib import Path
 
@@ -39,3 +41,20 @@ def read_json(path: str | PathLike[str], what: str = "JSON file") -> object:
         return json.loads(read_text(path, what))
     except json.JSONDecodeError as e:
         raise FormatError(f"{path}:{e.lineno}:{e.colno}: invalid JSON: {e.msg}") from None
+
+
+def without_cut_last_row(
+    rows: list[tuple[int, Sequence[str]]], width: int, path: str | PathLike[str]
+) -> list[tuple[int, Sequence[str]]]:
+    """``(line, cells)`` data rows without a last one of fewer than ``width`` cells (a recording
+    stopped while writing it), left out with a warning naming its line; kept when fewer than
+    three rows would make it the bulk of the file."""
+    if len(rows) > 2 and 0 < len(rows[-1][1]) < width:
+        n, cells = rows[-1]
+        warnings.warn(
+            f"{path}:{n}: the last line has {len(cells)} of {width} columns (the recording "
+            "stopped while writing it?): left out",
+            stacklevel=3,
+        )
+        return rows[:-1]
+    return rows
