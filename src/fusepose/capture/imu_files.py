@@ -73,6 +73,15 @@ class ImuStream:
 
 #: Quaternion orders of the plain CSV (``read_imu_csv(quat_order=...)``, ``--quat-order``).
 QUAT_ORDERS = ("xyzw", "wxyz")
+#: How far from 1 a reading's norm may be before it is no quaternion (files round their values).
+UNIT_NORM_TOLERANCE = 0.1
+
+
+def first_not_unit(norm: torch.Tensor) -> int | None:
+    """The index of the first of the readings' norms ``(N,)`` more than
+    :data:`UNIT_NORM_TOLERANCE` off 1 (NaN is a missing reading, not an error), or None."""
+    bad = ((norm - 1).abs() > UNIT_NORM_TOLERANCE) & torch.isfinite(norm)
+    return int(bad.nonzero()[0, 0]) if bool(bad.any()) else None
 
 
 def _bones_from_header(header: list[str], path: Path, order: str = "xyzw") -> tuple[str, ...]:
@@ -192,7 +201,7 @@ def read_imu_csv(
                 )
             if not any(empty):
                 norm = math.sqrt(sum(x * x for x in group))
-                if abs(norm - 1.0) > 0.1:
+                if abs(norm - 1.0) > UNIT_NORM_TOLERANCE:
                     raise FormatError(
                         f"{path}:{n}:{col}: sensor {bones[k]!r} quaternion has norm "
                         f"{norm:.3g}, not a unit quaternion"

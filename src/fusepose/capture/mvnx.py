@@ -26,7 +26,7 @@ from pathlib import Path
 
 import torch
 
-from fusepose.capture.imu_files import ImuStream
+from fusepose.capture.imu_files import ImuStream, first_not_unit
 from fusepose.io.errors import FormatError
 
 _LIMBS = {
@@ -141,9 +141,8 @@ def _orientations(el: ET.Element, labels: list[str], path: Path, line: int) -> t
         )
     q = torch.tensor(values, dtype=torch.float64).reshape(-1, 4)[:, [1, 2, 3, 0]]
     norm = torch.linalg.vector_norm(q, dim=-1)
-    bad = ((norm - 1).abs() > 0.1) & torch.isfinite(norm)  # NaN: a missing reading
-    if bool(bad.any()):
-        k = int(bad.nonzero()[0, 0])
+    k = first_not_unit(norm)  # NaN: a missing reading
+    if k is not None:
         raise FormatError(
             f"{where}: sensor {labels[k]!r} quaternion has norm {float(norm[k]):.3g}, not 1"
         )

@@ -33,7 +33,7 @@ from pathlib import Path
 
 import torch
 
-from fusepose.capture.imu_files import ImuStream
+from fusepose.capture.imu_files import UNIT_NORM_TOLERANCE, ImuStream
 from fusepose.io.errors import FormatError
 from fusepose.io.text import read_text
 
@@ -134,6 +134,6 @@ def _quaternion(cell: str, where: str) -> list[float]:
     if not all(math.isfinite(v) for v in q):
         return [math.nan] * 4
     norm = math.sqrt(sum(v * v for v in q))
-    if abs(norm - 1.0) > 0.1:
+    if abs(norm - 1.0) > UNIT_NORM_TOLERANCE:
         raise FormatError(f"{where}: quaternion {text!r} has norm {norm:.3g}, not 1")
     return [v / norm for v in q]

@@ -61,6 +61,7 @@ from pathlib import Path
 import roma
 import torch
 
+from fusepose.capture.imu_files import first_not_unit
 from fusepose.io.errors import FormatError
 from fusepose.io.text import without_cut_last_row
 
@@ -120,9 +121,8 @@ def _orientation(path, out, groups, line_of, header) -> torch.Tensor | None:
     if "quat" in out:
         q, first = out["quat"], groups["quat"][0]
         norm = torch.linalg.vector_norm(q, dim=-1)
-        off = ((norm - 1).abs() > 0.1) & torch.isfinite(norm)
-        if bool(off.any()):
-            k = int(off.nonzero()[0, 0])
+        k = first_not_unit(norm)
+        if k is not None:
             raise FormatError(
                 f"{path}:{line_of[k]}:{first + 1}: {header[first]}.. has norm "
                 f"{float(norm[k]):.3g}, not a unit quaternion"

@@ -33,6 +33,7 @@ dependency for a dozen lines of text.
 
 from __future__ import annotations
 
+import math
 import re
 from os import PathLike
 from pathlib import Path
@@ -138,7 +139,7 @@ def _get(table, at, key: str, shape: tuple[int, ...], path: Path) -> torch.Tenso
     value = table.get(key)
     if not isinstance(value, torch.Tensor):
         raise FormatError(f"{path}:1: no matrix {key!r}")
-    if value.numel() != int(torch.tensor(shape).prod()):
+    if value.numel() != math.prod(shape):
         raise FormatError(
             f"{path}:{at[key]}: {key!r} must hold {' x '.join(map(str, shape))} values, "
             f"got {tuple(value.shape)}"
