@@ -26,7 +26,7 @@ from typing import Any
 from fusepose.capture.association import PeopleDetections, associate_people
 from fusepose.capture.checks import check_views_order
 from fusepose.capture.keypoints import LAYOUTS, LAYOUTS_BY_COUNT, resolve_layout
-from fusepose.io.alphapose import is_alphapose, read_alphapose
+from fusepose.io.alphapose import looks_like_alphapose, read_alphapose
 from fusepose.io.deeplabcut import canonical_names, read_deeplabcut_csv
 from fusepose.io.easymocap import is_easymocap_annots, read_easymocap_annots
 from fusepose.io.mmpose import COCO_WHOLEBODY_BODY, layout_for, read_mmpose
@@ -57,10 +57,11 @@ def detect_format(path: str | PathLike[str]) -> str:
         return "easymocap" if is_easymocap_annots(data) else "mmpose"
     if path.suffix.lower() == ".json":
         try:
-            data = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, json.JSONDecodeError, UnicodeDecodeError):
-            return "mmpose"  # its reader names the line
-        return "alphapose" if is_alphapose(data) else "mmpose"
+            with path.open(encoding="utf-8", errors="replace") as f:
+                head = f.read(65536)
+        except OSError:
+            return "mmpose"  # its reader names the problem
+        return "alphapose" if looks_like_alphapose(head) else "mmpose"
     raise ValueError(
         f"{path}: cannot tell the detection format; give the format ({', '.join(INPUT_FORMATS)})"
     )

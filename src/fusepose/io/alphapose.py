@@ -30,15 +30,15 @@ from fusepose.io.text import read_json
 _LAST_NUMBER = re.compile(r"(\d+)(?!.*\d)")
 
 
-def is_alphapose(data: object) -> bool:
-    """Whether parsed JSON looks like AlphaPose results (a list of ``image_id`` + ``keypoints``)."""
-    return (
-        isinstance(data, list)
-        and bool(data)
-        and isinstance(data[0], dict)
-        and "image_id" in data[0]
-        and "keypoints" in data[0]
-    )
+def looks_like_alphapose(head: str) -> bool:
+    """Whether the start of a JSON file (a few kB are enough) is AlphaPose results: a list whose
+    first entry has an ``image_id`` (MMPose's lists have ``frame_id``/``instances``). Read this
+    way, a large results file is parsed once, by its reader."""
+    text = head.lstrip("\ufeff \t\r\n")
+    if not text.startswith("["):
+        return False
+    first = text.split("}", 1)[0]
+    return '"image_id"' in first and '"instances"' not in first
 
 
 def _frame(image_id: object, path: Path, i: int) -> int:
