@@ -168,6 +168,12 @@ def test_every_person_fused_from_files(tmp_path: Path, monkeypatch: pytest.Monke
         assert int(ok.sum()) == (T if n == 0 else T - 3)
         err = (r.triangulated[ok] - truth[n][ok]).norm(dim=-1)
         assert float(err.median()) < 10.0, n
+    auto = fuse_people(tmp_path / "rig.toml", dirs, person="all", layout=LAYOUT, method="none",
+                       fps=30.0, world_up="auto")  # fmt: skip
+    turns = [auto[n].diagnostics["world_up"]["rotation"] for n in range(2)]
+    assert turns[0] == turns[1]  # one world for everybody: the first person's up
+    assert auto[1].diagnostics["world_up"]["option"] == auto[0].diagnostics["world_up"]["rig_up"]
+    assert auto[0].diagnostics["world_up"]["subject_tilt_deg"] < 1e-6
     with pytest.raises(ValueError, match="person must be a number or 'all'"):
         fuse_people(tmp_path / "rig.toml", dirs, person="first", layout=LAYOUT, method="none")
     import fusepose.capture.pipeline as pipeline

@@ -62,6 +62,10 @@ def test_pose2sim_demo_end_to_end(demo: Path, tmp_path: Path) -> None:
     # measured: 89 % of the frames have all 16 joints, 99 % of the joints are there
     assert d["valid_fraction"] > 0.8 and d["joint_valid_fraction"] > 0.97
     assert d["reprojection_median_px"] < 10.0  # measured 6.0 px
+    # the lab's z is up: the subject's legs say so (measured 6.6 deg: the subject bends over)
+    print(f"\nthe subject's up {d['world_up']['subject_tilt_deg']:.1f} deg from the rig's z")
+    assert d["world_up"]["subject_tilt_deg"] < 15.0
+    assert not any("stands along" in w for w in d.get("warnings", []))
     # plausible adult bone lengths (mm), left/right pooled
     for j, lo, hi in (
         ("rkne", 350, 480),

@@ -314,6 +314,7 @@ VALUES = {
     "check_order": (False, "check_order"),
     "fit": ("lsq", "fit"),
     "imu_time_unit": ("ms", "imu_time_unit"),
+    "world_up": ("-y", "world_up"),
 }
 
 

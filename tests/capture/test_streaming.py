@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import torch
@@ -116,3 +118,28 @@ def test_missing_and_low_confidence_points_match_the_batch_triangulation(capture
     want, _, _ = triangulate_detections(sub, read_rig(capture["root"] / "rig.toml"))
     assert torch.equal(torch.isnan(got), torch.isnan(want))
     assert float((got - want).nan_to_num().abs().max()) < 1e-6
+
+
+def test_a_y_down_rig_streams_as_the_z_up_one_once_told(capture, tmp_path) -> None:
+    import roma
+
+    from fusepose.capture.imu_files import ImuCalibration, read_imu_calibration
+    from fusepose.capture.world_up import rotate_cameras
+    from fusepose.io.rigs import read_toml_rig, write_toml_rig
+    from fusepose.rotations import quat_mul, rotmat_to_quat
+
+    root = capture["root"]
+    B = roma.rotvec_to_rotmat(torch.tensor([math.pi / 2, 0.0, 0.0], dtype=torch.float64))
+    write_toml_rig(rotate_cameras(read_toml_rig(root / "rig.toml"), B), tmp_path / "rig.toml")
+    cal = read_imu_calibration(root / "imu_calibration.toml")
+    q_b = rotmat_to_quat(B).expand_as(cal.q_ref)  # the sensors' references in the y-down world
+    turned = ImuCalibration(cal.bones, quat_mul(q_b, cal.q_ref), cal.q_bone, cal.q_rest)
+    kw = dict(layout=SKEL.names, cutoff=None, max_gap=0)
+    bl = capture["batch"].bone_lengths
+    z_up = run(fuser(capture, cutoff=None, max_gap=0), capture)
+    told = run(Fuser(tmp_path / "rig.toml", SKEL, turned, bl, FPS, world_up="-y", **kw), capture)
+    a = np.stack([o.pose for o in z_up])
+    b = np.stack([o.pose for o in told])
+    assert np.array_equal(np.isnan(a), np.isnan(b)) and np.nanmax(np.abs(a - b)) < 1e-6
+    with pytest.raises(ValueError, match="world_up='auto' needs the whole capture"):
+        Fuser(tmp_path / "rig.toml", SKEL, turned, bl, FPS, world_up="auto", **kw)

@@ -185,6 +185,13 @@ def fuse(
     imu_time_unit: Annotated[
         str | None, typer.Option(help="unit of the IMU CSV's time column: s, ms or us")
     ] = None,
+    world_up: Annotated[
+        str | None,
+        typer.Option(
+            help="the rig's up: z (default), an axis (-y: aniposelib's first-camera world), "
+            "'ux,uy,uz', or auto (the subject's legs); the outputs are turned so that it is z"
+        ),
+    ] = None,
     overwrite: Annotated[
         bool,
         typer.Option(
@@ -309,6 +316,7 @@ def _run(opts: dict[str, Any]) -> dict[int, Any]:
         check_order=opts["check_order"],
         fit=opts["fit"],
         imu_time_unit=opts["imu_time_unit"],
+        world_up=opts["world_up"],
     )
     person, fmt, keypoints = opts["person"], opts["input_format"], opts["keypoints"]
     found = detect_format(keypoints[0]) if fmt == "auto" else fmt

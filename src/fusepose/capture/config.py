@@ -66,6 +66,7 @@ OPTIONS: dict[str, tuple[str, Any]] = {
     "trc_markers": ("str", "joints"),
     "bvh_unit": ("str", "cm"),
     "imu_time_unit": ("str", "s"),
+    "world_up": ("str", "z"),
 }
 
 

@@ -90,6 +90,7 @@ from fusepose.capture.vision_inputs import (
     skeleton_joints,
     triangulate_detections,
 )
+from fusepose.capture.world_up import orient_world, parse_world_up, turn_rotations
 from fusepose.evaluation.metrics import bone_length_std
 from fusepose.fusion import kine_fuse, naive_fuse
 from fusepose.geometry.cameras import stack_projections
@@ -138,6 +139,7 @@ def fuse_capture(
     check_order: bool = True,
     fit: str = "ik",
     imu_time_unit: str = "s",
+    world_up: str | Sequence[float] = "z",
 ) -> CaptureResult:
     """Fuse a user's capture (module docstring for the steps).
 
@@ -210,6 +212,12 @@ def fuse_capture(
             fit_skeleton_reprojection`). ``"lsq"`` and ``"reprojection"`` run the kinematic pass
             (gap filling) even with ``method="none"`` and no filter.
         imu_time_unit: unit of the IMU CSV's time column, ``"s"``, ``"ms"`` or ``"us"``.
+        world_up: the rig's up: ``"z"`` (the default), another axis (``"-y"``: aniposelib's
+            first-camera world), three numbers, or ``"auto"`` (the subject's legs, a few deg off
+            where the subject leans): the capture is turned so that it is z, fusepose's up, and
+            every output is in that turned world (:mod:`fusepose.capture.world_up`;
+            ``diagnostics["world_up"]`` holds the rotation, rig -> output). A subject standing
+            far off the z so found is warned about.
 
     Returns:
         :class:`CaptureResult`; ``diagnostics`` holds the fps, the frames without any detection
@@ -243,6 +251,7 @@ def fuse_capture(
             "filter_space='positions' filters the triangulated joints, but fit='reprojection' "
             "fits the unfiltered 2D detections: use filter_space='global' with it"
         )
+    parse_world_up(world_up)  # before reading anything
     skel = Skeleton.preset(skeleton) if isinstance(skeleton, str) else skeleton
     cameras = read_rig(rig_file)
     if isinstance(keypoints_dirs, CaptureDetections):  # read already (fusepose.capture.sources)
@@ -280,6 +289,9 @@ def fuse_capture(
     if layout != "auto":
         _check_layout(layout, points, ok, skel, keypoints_map, max_bone_deviation)
     rest = skel.rest_pose(bone_lengths)
+    cameras, tri, world, world_report, world_warning = orient_world(
+        world_up, cameras, tri, rest, skel
+    )
     times = _frame_times(det.frames, fps, frame_times)
     fps = fps if fps is not None else _rate_of(times)
     result = CaptureResult(
@@ -310,6 +322,7 @@ def fuse_capture(
             imu_map,
             imu_time_unit,
         )
+        pelvis = turn_rotations(world, pelvis)
     kinematic = method != "none" or filter != "none" or fit != "ik"
     vis = tri
     if kinematic:
@@ -346,6 +359,8 @@ def fuse_capture(
                     imu_time_unit,
                     auto_drift_knots_s,
                 )
+            if not (isinstance(calibration, str) and calibration == "auto"):
+                result.imu_rotations = turn_rotations(world, result.imu_rotations)
             G, joints = result.imu_rotations, result.imu_joints
         else:
             G, bones, joints = _limb_imu_rotations(
@@ -360,6 +375,7 @@ def fuse_capture(
                 imu_map,
                 imu_time_unit,
             )
+            G = turn_rotations(world, G)
             G, bones, joints = _with_pelvis(G, bones, joints, pelvis, pelvis_imu, skel)
             result.imu_rotations, result.imu_bones, result.imu_joints = G, bones, joints
         if method == "adadeepfuse":
@@ -404,6 +420,9 @@ def fuse_capture(
             else 0.0
         ),
     }
+    result.diagnostics["world_up"] = world_report
+    if world_warning is not None:
+        warn(result.diagnostics, world_warning)
     if det.unreadable:  # warned by the reader; kept in capture.json too
         result.diagnostics["unreadable_files"] = list(det.unreadable)
         result.diagnostics.setdefault("warnings", []).append(unreadable_message(det.unreadable))

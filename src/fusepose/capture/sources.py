@@ -205,6 +205,9 @@ def fuse_people(
             out[n] = fuse_capture(rig_file, people.person(n), **fuse_options)
         except ValueError as e:
             skipped.append(f"person {n}: {e}")
+            continue
+        if fuse_options.get("world_up") == "auto":  # one world for all: the first person's up
+            fuse_options["world_up"] = out[n].diagnostics["world_up"]["rig_up"]
     if not out:
         raise ValueError("no person could be fused: " + "; ".join(skipped))
     if skipped:

@@ -33,6 +33,7 @@ import torch
 from fusepose.capture.filtering import OneEuroFilter
 from fusepose.capture.imu_files import ImuCalibration, default_rest_frames, read_imu_calibration
 from fusepose.capture.keypoints import keypoint_map
+from fusepose.capture.world_up import parse_world_up, rotate_cameras, turn_rotations, world_rotation
 from fusepose.geometry.cameras import Camera, fisheye_undistort_normalized
 from fusepose.imu import resolve_imu_joints
 from fusepose.skeleton import Skeleton
@@ -148,6 +149,10 @@ class Fuser:
         cutoff, beta: the one-euro filter's minimum cut-off (Hz) and speed coefficient;
             ``cutoff=None`` switches filtering off.
         max_gap: frames a lost bone or root is held.
+        world_up: the rig's up, an axis or three numbers (as :func:`fuse_capture`; not
+            ``"auto"``, which needs the whole capture: take a batch run's
+            ``diagnostics["world_up"]["rig_up"]``): the rig and the IMU offsets are turned so
+            that it is z, and poses come out in that world.
     """
 
     def __init__(
@@ -171,10 +176,19 @@ class Fuser:
         cutoff: float | None = 4.0,
         beta: float = 0.01,
         max_gap: int = 10,
+        world_up: str | Sequence[float] = "z",
     ) -> None:
         from fusepose.capture.vision_inputs import read_rig
 
+        up = parse_world_up(world_up)
+        if isinstance(up, str):
+            raise ValueError(
+                "Fuser: world_up='auto' needs the whole capture; give the rig's up (an axis or "
+                "three numbers, e.g. a batch run's diagnostics['world_up']['rig_up'])"
+            )
+        self._world = world_rotation(up)
         cams = read_rig(rig) if isinstance(rig, str | PathLike) else list(rig)
+        cams = rotate_cameras(cams, self._world)
         self.skeleton = Skeleton.preset(skeleton) if isinstance(skeleton, str) else skeleton
         s = self.skeleton
         self.kmap = keypoint_map(layout, s, keypoints_map)
@@ -265,7 +279,7 @@ class Fuser:
             else default_rest_frames(self.skeleton, rest, joints)
         )
         self.imu_bones, self._imu_joints = cal.bones, np.array(joints, dtype=np.int64)
-        self._q_ref = cal.q_ref.double().numpy()
+        self._q_ref = turn_rotations(self._world, cal.q_ref.double()).numpy()
         self._q_bone_inv = qconj(cal.q_bone.double().numpy())
         self._q_rest_inv = qconj(q_rest.double().numpy())
         # G = q_ref q q_bone^-1 q_rest^-1 = C q (C orthogonal, (K, 4, 4)); the IMU bone direction
