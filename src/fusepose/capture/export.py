@@ -31,6 +31,7 @@ import torch
 from fusepose._checks import check_last_dims
 from fusepose.io.atomic import atomic_write, atomic_write_text
 from fusepose.io.errors import FormatError
+from fusepose.io.text import array_json
 
 
 def _check(poses: torch.Tensor, names: Sequence[str], frames: torch.Tensor) -> None:
@@ -197,9 +198,21 @@ def _jsonable(x: Any) -> Any:
     return x
 
 
+def _value_json(x: Any) -> str:
+    """One top-level value: an array on one line (:func:`~fusepose.io.text.array_json`),
+    anything else indented."""
+    if isinstance(x, torch.Tensor):
+        x = x.detach().cpu().numpy()
+    if isinstance(x, np.ndarray) and x.dtype.kind in "biuf":
+        return array_json(x)
+    return json.dumps(_jsonable(x), indent=1).replace("\n", "\n ")
+
+
 def write_json(path: str | PathLike[str], data: Mapping[str, Any]) -> Path:
-    """A mapping with tensors/floats inside -> JSON (NaN and inf become ``null``)."""
-    return atomic_write_text(path, json.dumps(_jsonable(data), indent=1) + "\n")
+    """A mapping with tensors/floats inside -> JSON (NaN and inf become ``null``); one key a
+    line, each array on its line."""
+    items = [f" {json.dumps(str(k))}: {_value_json(v)}" for k, v in data.items()]
+    return atomic_write_text(path, "{\n" + ",\n".join(items) + "\n}\n")
 
 
 def write_trc(

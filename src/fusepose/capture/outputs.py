@@ -74,6 +74,14 @@ def write_outputs(
     out = Path(out_dir)
     written: dict[str, Path] = {}
     skel = result.skeleton
+    cache: list[torch.Tensor] = []
+
+    def rotations() -> torch.Tensor:  # the bones' world rotations, for the .mot and the BVH
+        if not cache:
+            table = angle_table(result.fused, result.rest_pose, skel, *_imus(result))
+            cache.append(table["global_rotations"])
+        return cache[0]
+
     if "mot" in formats:
         names, values = mot_columns(result.fused, result.rest_pose, skel, *_imus(result))
         root = skel.names[skel.root]
@@ -91,9 +99,8 @@ def write_outputs(
             ],
         )
     if "mot" in formats and maps_skeleton(skel):
-        table = angle_table(result.fused, result.rest_pose, skel, *_imus(result))
         names, values = opensim_coordinates(
-            table["global_rotations"], result.fused[:, skel.root], result.rest_pose, skel
+            rotations(), result.fused[:, skel.root], result.rest_pose, skel
         )
         written["mot_opensim"] = write_mot(
             out / f"{stem}_opensim.mot",
@@ -108,14 +115,13 @@ def write_outputs(
             ],
         )
     if "bvh" in formats:
-        G = angle_table(result.fused, result.rest_pose, skel, *_imus(result))["global_rotations"]
         written["bvh"] = write_bvh(
             out / f"{stem}_fused.bvh",
             result.fused,
             result.rest_pose,
             skel,
             fps,
-            global_rotations=G,
+            global_rotations=rotations(),
             unit=bvh_unit,
         )
     if "html" in formats:

@@ -3,12 +3,17 @@
 from __future__ import annotations
 
 import json
+import re
 import warnings
 from collections.abc import Sequence
 from os import PathLike
 from pathlib import Path
 
+import numpy as np
+
 from fusepose.io.errors import FormatError
+
+_NON_FINITE = re.compile(r"-?Infinity|NaN")
 
 
 def read_text(path: str | PathLike[str], what: str = "text file") -> str:
@@ -58,3 +63,19 @@ def without_cut_last_row(
         )
         return rows[:-1]
     return rows
+
+
+def array_json(values: object, decimals: int | None = None) -> str:
+    """A numeric array (any shape) as compact JSON text, ``null`` where not finite.
+
+    Encoded by the json module's C encoder (nested lists of the numbers' shortest repr) and the
+    non-finite tokens it writes replaced after, instead of a Python walk over every number:
+    an hour of capture is millions of numbers. ``decimals`` rounds first.
+    """
+    a = np.asarray(values)
+    if a.dtype.kind not in "fc":
+        return json.dumps(a.tolist(), separators=(",", ":"))
+    a = a.astype(np.float64)
+    if decimals is not None:
+        a = np.round(a, decimals)
+    return _NON_FINITE.sub("null", json.dumps(a.tolist(), separators=(",", ":")))

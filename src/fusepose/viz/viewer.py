@@ -13,26 +13,26 @@ sets ``document.title`` to ``ERROR: ...`` on any script error and ``body[data-st
 from __future__ import annotations
 
 import json
-import math
 from importlib.resources import files
 from os import PathLike
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from fusepose.io.atomic import atomic_write_text
+from fusepose.io.text import array_json
 from fusepose.skeleton import Skeleton
 
 _PLACEHOLDER = "/*FUSEPOSE_DATA*/"
 
 
-def _points(poses: torch.Tensor) -> list[list[list[float] | None]]:
-    """``(T, J, 3)`` -> nested lists rounded to 0.1 mm, ``None`` for a missing joint."""
-    rows = poses.detach().to(torch.float64).cpu().tolist()
-    return [
-        [[round(v, 1) for v in p] if all(math.isfinite(v) for v in p) else None for p in pose]
-        for pose in rows
-    ]
+def _points(poses: torch.Tensor) -> str:
+    """``(T, J, 3)`` -> JSON text of nested lists rounded to 0.1 mm, ``null`` for a joint with
+    a missing coordinate."""
+    p = poses.detach().to(torch.float64).cpu().numpy().copy()
+    p[~np.isfinite(p).all(-1)] = np.nan
+    return array_json(p, decimals=1).replace("[null,null,null]", "null")
 
 
 def viewer_html(
@@ -66,12 +66,15 @@ def viewer_html(
         "parents": list(skeleton.parents),
         "frames": [int(f) for f in frames.tolist()],
         "fps": float(fps),
-        "triangulated": _points(triangulated),
-        "fused": _points(fused),
-        "imu_bones": [[int(b) for b in row] for row in bones.tolist()],
-        "imu_frames": [int(b) for b in bones.any(-1).tolist()],
+        "triangulated": "__fusepose_triangulated__",
+        "fused": "__fusepose_fused__",
+        "imu_bones": bones.to(torch.uint8).tolist(),
+        "imu_frames": bones.any(-1).to(torch.uint8).tolist(),
     }
     text = json.dumps(data, separators=(",", ":")).replace("</", "<\\/")
+    for key, poses in (("triangulated", triangulated), ("fused", fused)):  # numbers: no escape
+        head, _, tail = text.rpartition(f'"__fusepose_{key}__"')
+        text = head + _points(poses) + tail
     template = files("fusepose.viz").joinpath("viewer.html").read_text(encoding="utf-8")
     return template.replace(_PLACEHOLDER, text)
 
