@@ -109,6 +109,7 @@ def test_cli_auto_reports_and_writes_the_calibration(capture, tmp_path: Path) ->
     assert "IMU time offset (auto): +0.8" in res.output
     assert "IMU calibration (auto) left_forearm: residual" in res.output
     assert "IMU heading drift model (auto): linear trend over the capture" in res.output
+    assert "IMU vertical (auto): 0.0" in res.output  # the ring rig's z is up
     cal = read_imu_calibration(tmp_path / "capture_imu_calibration.toml")
     assert cal.bones == IMU_SETS["limbs8"] and cal.residual_deg is not None
     js = json.loads((tmp_path / "capture.json").read_text())["diagnostics"]

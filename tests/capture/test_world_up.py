@@ -198,3 +198,44 @@ def test_the_subjects_up_on_real_motion_clips(shared_data) -> None:
         off[path.name] = round(angle_deg(up, Z), 2)
     print(f"\nthe subject's up from the true z (deg): {off}")
     assert max(off.values()) < 12.0
+
+
+def _imu_bone_error_deg(result, truth_out: torch.Tensor) -> float:
+    """Median angle (deg) between the IMU bones' directions and the true bones (output world)."""
+    from fusepose.rotations import quat_apply
+
+    joints = list(result.imu_joints)
+    parents = [SKEL.parents[j] for j in joints]
+    rest = result.rest_pose[joints] - result.rest_pose[parents]
+    imu = quat_apply(result.imu_rotations, rest.expand_as(truth_out[:, joints]))
+    true = truth_out[:, joints] - truth_out[:, parents]
+    cos = torch.nn.functional.cosine_similarity(imu, true, dim=-1).clamp(-1, 1)
+    return math.degrees(float(torch.acos(cos).nanmedian()))
+
+
+def test_a_tilted_rig_is_levelled_by_the_imus_vertical(capture, tmp_path) -> None:  # noqa: F811
+    """A rig whose z is 4 deg off gravity (a board not level): warned about with the offsets
+    found from the capture; ``world_up="auto"`` takes the IMUs' vertical (not the legs')."""
+    root = capture["root"]
+    tilt = roma.rotvec_to_rotmat(torch.tensor([math.radians(4.0), 0.0, 0.0], dtype=torch.float64))
+    write_toml_rig(rotate_cameras(read_toml_rig(root / "rig.toml"), tilt), tmp_path / "rig.toml")
+    truth = capture["truth"]
+    with pytest.warns(UserWarning, match=r"the IMUs' vertical is 4\.\d deg from the world's z"):
+        tilted = _run(capture, str(tmp_path / "rig.toml"), "auto")
+    levelled = _run(capture, str(tmp_path / "rig.toml"), "auto", world_up="auto")
+    d = levelled.diagnostics["world_up"]
+    A = torch.tensor(d["rotation"], dtype=torch.float64)  # output = A rig = A tilt truth
+    off = angle_deg(A.T @ Z, tilt @ Z)
+    e_tilted = _imu_bone_error_deg(tilted, truth @ tilt.T)
+    e_level = _imu_bone_error_deg(levelled, truth @ (A @ tilt).T)
+    tilt_found = tilted.diagnostics["imu_vertical_tilt_deg"]
+    print(
+        f"\nrig 4 deg off gravity: the IMUs' vertical {tilt_found:.2f} deg from its z; "
+        f"world_up=auto levels it to {off:.2f} deg; the self-calibrated IMU bones' median error "
+        f"{e_tilted:.2f} deg tilted, {e_level:.2f} deg levelled"
+    )
+    assert abs(tilt_found - 4.0) < 0.3
+    assert d["up_from"] == "imus" and off < 0.3
+    assert levelled.diagnostics["imu_vertical_tilt_deg"] < 0.1
+    assert e_level < 1.0 and e_tilted > e_level + 0.5
+    assert not any("IMUs' vertical" in w for w in levelled.diagnostics.get("warnings", []))

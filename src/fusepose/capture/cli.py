@@ -389,6 +389,12 @@ def _imu_lines(diagnostics: dict) -> list[str]:
             f"{diagnostics['imu_clock_rate_ppm']:+.0f} ppm"
         )
     if diagnostics.get("imu_calibration_source") == "auto":
+        if "imu_vertical_tilt_deg" in diagnostics:
+            up = diagnostics.get("world_up", {})
+            lines.append(
+                f"IMU vertical (auto): {diagnostics['imu_vertical_tilt_deg']:.2f} deg from the "
+                "world's z" + (", the world levelled to it" if up.get("up_from") == "imus" else "")
+            )
         if "imu_drift_model" in diagnostics:
             lines.append(f"IMU heading drift model (auto): {diagnostics['imu_drift_model']}")
         for bone, c in diagnostics["imu_calibration"].items():

@@ -11,6 +11,8 @@ and turn them into the rotations relative to rest that the fusion takes.
   takes the worst arm of 3-minute captures from 1.10 to 0.83 deg (docs/imu.md).
   ``auto_drift_knots_s`` sets knots closer, ``auto_drift_knots_s=0`` keeps one fixed heading,
   ``auto_window_s`` re-estimates the heading over sliding windows instead (:func:`auto_drift`).
+  The IMUs' vertical in the cameras' world is fitted too (``ImuStep.vertical``): the heading-only
+  offsets assume it is the world's z (:mod:`fusepose.capture.world_up`).
 
 Both are reported in :meth:`ImuStep.diagnostics` (``capture.json`` and the console).
 """
@@ -36,6 +38,7 @@ from fusepose.imu import (
     resample_orientations,
     resolve_imu_joints,
 )
+from fusepose.imu.vertical import vertical_from_vision
 from fusepose.skeleton import Skeleton
 
 AUTO = "auto"
@@ -66,6 +69,8 @@ class ImuStep:
             :func:`~fusepose.imu.estimate_time_offset` found (``"auto"``), else None.
         calibration: the offsets used; ``calibration_source``: ``"file"`` or ``"auto"``.
         drift_model: with ``"auto"``, the heading-drift model (:func:`auto_drift`), else None.
+        vertical: with ``"auto"``, ``(3,)`` the world's up according to the IMUs
+            (:func:`fusepose.imu.vertical.vertical_from_vision`), else None.
     """
 
     rotations: torch.Tensor
@@ -76,6 +81,7 @@ class ImuStep:
     calibration: ImuCalibration
     calibration_source: str
     drift_model: str | None = None
+    vertical: torch.Tensor | None = None
 
     def diagnostics(self) -> dict[str, Any]:
         out: dict[str, Any] = {
@@ -89,6 +95,10 @@ class ImuStep:
         if self.drift_model is not None:
             out["imu_drift_model"] = self.drift_model
         out["imu_calibration"] = self.calibration.summary()
+        if self.vertical is not None:
+            out["imu_vertical"] = self.vertical.tolist()
+            cos = float(self.vertical[2]) / float(self.vertical.norm())
+            out["imu_vertical_tilt_deg"] = math.degrees(math.acos(max(-1.0, min(1.0, cos))))
         return out
 
 
@@ -211,8 +221,9 @@ def imu_step(
     else:
         offset = float(time_offset)
     q_frames = resample_orientations(stream.times, q, frame_times + offset, max_gap=max_gap)
-    drift_model = None
+    drift_model = vertical = None
     if isinstance(calibration, str) and calibration == AUTO:
+        vertical, _ = vertical_from_vision(q_frames, triangulated, joints, rest_pose, skeleton)
         fps = 1.0 / float(frame_times.diff().median())
         window_s, knots_s, drift_model = auto_drift(auto_window_s, auto_drift_knots_s)
         cal = calibrate_from_vision(
@@ -243,4 +254,4 @@ def imu_step(
         cal = cal.with_rest(skeleton, rest_pose, joints)
         source = "file"
     G = cal.apply(q_frames.to(cal.q_ref.dtype), times=frame_times.to(cal.q_ref.dtype)).to(q_frames)
-    return ImuStep(G, bones, joints, offset, found, cal, source, drift_model)
+    return ImuStep(G, bones, joints, offset, found, cal, source, drift_model, vertical)

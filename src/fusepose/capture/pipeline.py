@@ -90,7 +90,14 @@ from fusepose.capture.vision_inputs import (
     skeleton_joints,
     triangulate_detections,
 )
-from fusepose.capture.world_up import orient_world, parse_world_up, turn_rotations
+from fusepose.capture.world_up import (
+    check_imu_vertical,
+    orient_world,
+    parse_world_up,
+    turn_report,
+    turn_rotations,
+    world_rotation,
+)
 from fusepose.evaluation.metrics import bone_length_std
 from fusepose.fusion import kine_fuse, naive_fuse
 from fusepose.geometry.cameras import stack_projections
@@ -346,19 +353,19 @@ def fuse_capture(
         if pelvis is None:
             with warnings.catch_warnings(record=True) as imu_warned:  # into capture.json too
                 warnings.simplefilter("always")
-                step = run_imu_step(
-                    result,
-                    imu_csv,
-                    calibration,
-                    times,
-                    _imu_names(imus),
-                    imu_time_offset,
-                    quat_order,
-                    imu_map,
-                    auto_window_s,
-                    imu_time_unit,
-                    auto_drift_knots_s,
-                )
+                files = (imu_csv, calibration, times, _imu_names(imus))
+                more = (quat_order, imu_map, auto_window_s, imu_time_unit, auto_drift_knots_s)
+                step = run_imu_step(result, *files, imu_time_offset, *more)
+                if step.vertical is not None and world_report["option"] == "auto":
+                    turn = world_rotation(step.vertical)  # the IMUs' up, better than the legs'
+                    tri, vis = tri @ turn.to(tri).T, vis @ turn.to(vis).T
+                    result.triangulated, world = tri, turn @ world
+                    world_report = turn_report(world_report, turn)
+                    found = step.time_offset
+                    step = run_imu_step(result, *files, step.time_offset_s, *more)
+                    step = replace(step, time_offset=found)
+                elif step.vertical is not None:
+                    world_warning = world_warning or check_imu_vertical(step.vertical)
             if not (isinstance(calibration, str) and calibration == "auto"):
                 result.imu_rotations = turn_rotations(world, result.imu_rotations)
             G, joints = result.imu_rotations, result.imu_joints

@@ -18,7 +18,10 @@ everything after it would come out lying on its side, silently.
 - :func:`parse_world_up`: ``"z"``, ``"-y"``, ``"auto"`` or three numbers (the rig's up).
 - :func:`check_subject_up`: the warning when the subject stands far off the world's z.
 - :func:`orient_world`: all of it, as :func:`fusepose.capture.fuse_capture` runs it
-  (``world_up``).
+  (``world_up``). With ``world_up="auto"`` and the IMU offsets found from the capture, the
+  IMUs' vertical (:mod:`fusepose.imu.vertical`, tenths of a degree) then replaces the legs' up
+  (:func:`turn_report`); with another ``world_up``, one more than :data:`MAX_IMU_TILT_DEG` off z
+  is a warning (:func:`check_imu_vertical`).
 """
 
 from __future__ import annotations
@@ -37,6 +40,9 @@ from fusepose.skeleton import Skeleton
 
 #: A subject's mean up further than this from the world's z (deg) is warned about.
 MAX_SUBJECT_TILT_DEG = 30.0
+#: The IMUs' vertical further than this from the world's z (deg) is warned about: the
+#: heading-only IMU calibration assumes they agree.
+MAX_IMU_TILT_DEG = 2.0
 #: Frames further than this from the running mean (deg) do not count towards it.
 _OUTLIER_DEG = 45.0
 _AXES = {"x": 0, "y": 1, "z": 2}
@@ -235,6 +241,7 @@ def orient_world(
     A = world_rotation(option_up)
     diagnostics = up_diagnostics(world_up, A, up, frames)
     diagnostics["rig_up"] = option_up.tolist()
+    diagnostics["up_from"] = "legs" if isinstance(option, str) else "given"
     message = None if up is None else check_subject_up(A @ up, up, frames)
     if torch.equal(A, torch.eye(3, dtype=A.dtype)):
         return list(cameras), poses, A, diagnostics, message
@@ -266,3 +273,28 @@ def up_diagnostics(
         out["subject_up"] = turned.tolist()
         out["subject_tilt_deg"] = angle_deg(turned, torch.tensor([0.0, 0.0, 1.0]).to(up))
     return out
+
+
+def turn_report(report: dict[str, Any], rotation: torch.Tensor) -> dict[str, Any]:
+    """``world_up`` diagnostics (:func:`orient_world`) after the output world is turned once
+    more by ``rotation`` ``(3, 3)``, to the IMUs' vertical (``up_from = "imus"``)."""
+    z = torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64)
+    A = rotation.to(torch.float64) @ torch.tensor(report["rotation"], dtype=torch.float64)
+    out = {**report, "rotation": A.tolist(), "rig_up": (A.T @ z).tolist(), "up_from": "imus"}
+    if "subject_up" in report:
+        up = rotation.to(torch.float64) @ torch.tensor(report["subject_up"], dtype=torch.float64)
+        out["subject_up"], out["subject_tilt_deg"] = up.tolist(), angle_deg(up, z)
+    return out
+
+
+def check_imu_vertical(vertical: torch.Tensor) -> str | None:
+    """The message when the IMUs' vertical ``(3,)`` is more than :data:`MAX_IMU_TILT_DEG` off
+    the output world's z, else None."""
+    tilt = angle_deg(vertical, torch.tensor([0.0, 0.0, 1.0]).to(vertical))
+    if tilt <= MAX_IMU_TILT_DEG:
+        return None
+    return (
+        f"the IMUs' vertical is {tilt:.1f} deg from the world's z (a calibration board not "
+        "level, or a rig whose up is not z): the heading-only IMU calibration assumes they "
+        "agree; pass --world-up auto to take the IMUs' vertical as up"
+    )
