@@ -8,7 +8,9 @@ Conventions (shared with :mod:`fusepose.models.heatmaps`):
   in those coordinates, so the whole ``W x H`` image is ``(-0.5, -0.5, W - 0.5, H - 0.5)``.
 - Distortion follows OpenCV/Brown, coefficients ``(k1, k2, p1, p2, k3)`` on normalised image
   coordinates. Shorter vectors are prefixes: one coefficient is the single radial term of Total
-  Capture (``k1``), four are ``(k1, k2, p1, p2)`` as aniposelib/Pose2Sim write them.
+  Capture (``k1``), four are ``(k1, k2, p1, p2)`` as Pose2Sim writes them (aniposelib writes
+  five). OpenCV's longer vectors (rational, thin prism, tilted) are read by
+  :func:`opencv_distortion` only when their extra terms are 0.
 - A ``fisheye`` camera follows OpenCV's fisheye (equidistant) model instead, as aniposelib's
   ``fisheye = true`` cameras do: ``theta = atan(r)`` of the ideal normalised radius ``r``,
   ``theta_d = theta (1 + k1 theta^2 + k2 theta^4 + k3 theta^6 + k4 theta^8)``, the point scaled
@@ -229,6 +231,39 @@ def stack_projections(cameras: Sequence[Camera]) -> torch.Tensor:
         raise ValueError("cameras must not be empty")
     ref = cameras[0].K
     return torch.stack([c.projection_matrix().to(ref) for c in cameras])
+
+
+#: What OpenCV's distortion vectors longer than 5 add after ``k1, k2, p1, p2, k3``.
+OPENCV_EXTRA_TERMS = {
+    8: "k4, k5, k6 (the rational model)",
+    12: "k4, k5, k6, s1, s2, s3, s4 (rational and thin prism)",
+    14: "k4, k5, k6, s1, s2, s3, s4, tau_x, tau_y (rational, thin prism and tilted)",
+}
+
+
+def opencv_distortion(values: Sequence[float]) -> list[float]:
+    """An OpenCV distortion vector as the ``k1, k2, p1, p2[, k3]`` prefix fusepose models.
+
+    0, 1, 4 or 5 values are returned as they are. The 8, 12 or 14 of OpenCV's rational, thin
+    prism and tilted models (:data:`OPENCV_EXTRA_TERMS`) are accepted when every term past
+    ``k3`` is 0 (calibration tools write them so without those flags) and refused otherwise:
+    dropping them would move the points. Raises ``ValueError`` saying which terms and why.
+    """
+    values = [float(v) for v in values]
+    if len(values) in (0, 1, 4, 5):
+        return values
+    if len(values) not in OPENCV_EXTRA_TERMS:
+        raise ValueError(
+            f"{len(values)} distortion coefficients: OpenCV's are 4, 5, 8, 12 or 14 "
+            "(k1, k2, p1, p2[, k3[, k4, k5, k6[, s1..s4[, tau_x, tau_y]]]])"
+        )
+    if any(v != 0.0 for v in values[5:]):
+        raise ValueError(
+            f"{len(values)} distortion coefficients with {OPENCV_EXTRA_TERMS[len(values)]} "
+            f"not all 0 ({values[5:]}): fusepose models k1, k2, p1, p2, k3 only; calibrate "
+            "without OpenCV's CALIB_RATIONAL_MODEL, CALIB_THIN_PRISM_MODEL and CALIB_TILTED_MODEL"
+        )
+    return values[:5]
 
 
 # -------------------------------------------------------------------- distortion
