@@ -32,3 +32,63 @@ def write_easymocap(folder: Path, cams, rodrigues_only: bool = False) -> Path:
     (folder / "intri.yml").write_text("\n".join(intri) + "\n")
     (folder / "extri.yml").write_text("\n".join(extri) + "\n")
     return folder
+
+
+def _toml_list(values) -> str:
+    """A list as the ``toml`` package writes it (aniposelib's ``CameraGroup.dump``): a space
+    after ``[``, a trailing comma."""
+    if isinstance(values, (list, tuple)):
+        return "[ " + " ".join(f"{_toml_list(v)}," for v in values) + "]"
+    return repr(values)
+
+
+def write_anipose_toml(path: Path, cams, metadata: dict | None = None, scale: float = 1.0) -> Path:
+    """``calibration.toml`` as aniposelib's ``CameraGroup.dump`` writes it: ``[cam_0]``...,
+    integer ``size``, 5 distortions, no ``fisheye`` key, the translation in the board's unit
+    (Anipose: mm, ``scale=1``); ``[metadata]`` as Anipose's calibration (``adjusted``,
+    ``error``) plus ``metadata``."""
+    out = []
+    for i, c in enumerate(cams):
+        out += [
+            f"[cam_{i}]",
+            f'name = "{c.name}"',
+            f"size = {_toml_list(list(c.image_size))}",
+            f"matrix = {_toml_list(c.K.double().tolist())}",
+            f"distortions = {_toml_list(c.dist.double().tolist())}",
+            f"rotation = {_toml_list(roma.rotmat_to_rotvec(c.R.double()).tolist())}",
+            f"translation = {_toml_list((c.t.double() * scale).tolist())}",
+            "",
+        ]
+    meta = {"adjusted": True, "error": 0.412, **(metadata or {})}
+    out.append("[metadata]")
+    for k, v in meta.items():
+        value = ("true" if v else "false") if isinstance(v, bool) else v
+        out.append(f'{k} = "{value}"' if isinstance(v, str) else f"{k} = {value}")
+    path.write_text("\n".join(out) + "\n")
+    return path
+
+
+def write_pose2sim_toml(path: Path, cams) -> Path:
+    """``Calib_*.toml`` as Pose2Sim's calibration writes it: ``[cam_01]`` tables named
+    ``int_cam01_img``, float ``size``, 4 distortions, metres, ``fisheye = false``, and
+    ``[metadata]`` ``adjusted = false``, ``error = 0.0``."""
+    out = []
+    for i, c in enumerate(cams, start=1):
+        K, d = c.K.double(), c.dist.double()
+        t = (c.t.double() / 1000.0).tolist()
+        r = roma.rotmat_to_rotvec(c.R.double()).tolist()
+        out += [
+            f"[cam_{i:02d}]",
+            f'name = "int_cam{i:02d}_img"',
+            f"size = [ {float(c.image_size[0])}, {float(c.image_size[1])}]",
+            f"matrix = [ [ {float(K[0, 0])}, 0.0, {float(K[0, 2])}], "
+            f"[ 0.0, {float(K[1, 1])}, {float(K[1, 2])}], [ 0.0, 0.0, 1.0]]",
+            f"distortions = [ {float(d[0])}, {float(d[1])}, {float(d[2])}, {float(d[3])}]",
+            f"rotation = [ {r[0]}, {r[1]}, {r[2]}]",
+            f"translation = [ {t[0]}, {t[1]}, {t[2]}]",
+            "fisheye = false",
+            "",
+        ]
+    out += ["[metadata]", "adjusted = false", "error = 0.0"]
+    path.write_text("\n".join(out) + "\n")
+    return path

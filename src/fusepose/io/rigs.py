@@ -1,9 +1,13 @@
 """Camera rig files: readers that convert units once (to mm), and a TOML writer.
 
-- aniposelib / Pose2Sim TOML: one table per camera with ``name``, ``size = [width, height]``,
-  ``matrix`` (3x3 K), ``distortions`` (``k1, k2, p1, p2[, k3]``; with ``fisheye = true``
-  OpenCV's fisheye ``k1, k2, k3, k4``), ``rotation`` (Rodrigues vector, world to camera) and
-  ``translation`` (metres); other tables (``[metadata]``) are skipped.
+- aniposelib / Anipose / FreeMoCap / Pose2Sim TOML: one top-level table per camera (``[cam_0]``,
+  ``[cam_1]``, ``[cam_01]``, any name) with ``name``, ``size = [width, height]`` (``[0, 0]``:
+  unknown), ``matrix`` (3x3 K), ``distortions`` (``k1, k2, p1, p2[, k3]``, or OpenCV's 8, 12 or
+  14 when the terms past ``k3`` are 0; with ``fisheye = true`` OpenCV's fisheye
+  ``k1, k2, k3, k4``), ``rotation`` (world to camera: a Rodrigues vector, or a 3x3 matrix) and
+  ``translation`` (metres or mm, decided by :func:`fusepose.io.rig_units.translation_to_mm`:
+  Anipose and FreeMoCap write the board's mm, Pose2Sim metres). A table with none of the camera
+  keys (``[metadata]``) is skipped; cameras as sub-tables (``[cameras.0]``) are refused.
 - Total Capture ``calibration.cal``: first line ``<ncams> <dist_order>``; per camera the lines
   ``min_row max_row min_col max_col``, ``fx fy cx cy``, the radial coefficient(s), three rows of R
   and t in metres, with ``x_cam = R x_world + t``. The radial coefficient is read as OpenCV's
@@ -29,8 +33,14 @@ from typing import Any
 import roma
 import torch
 
-from fusepose.geometry.cameras import Camera, camera_problems, validate_camera
+from fusepose.geometry.cameras import (
+    Camera,
+    camera_problems,
+    opencv_distortion,
+    validate_camera,
+)
 from fusepose.io.errors import FormatError as RigFormatError
+from fusepose.io.rig_units import translation_to_mm
 from fusepose.io.text import read_text
 from fusepose.io.toml import read_toml
 
@@ -51,6 +61,7 @@ def _field(
     path: Path,
     lines: tuple[str, dict[str, int]],
     lengths: Sequence[int] | None = None,
+    any_shape: bool = False,
 ) -> torch.Tensor:
     name, line_of = lines
     if key not in table:
@@ -60,6 +71,8 @@ def _field(
         value = torch.tensor(table[key], dtype=torch.float64)
     except (TypeError, ValueError) as e:
         raise RigFormatError(f"{path}:{line}: '{key}' must be numbers: {e}") from None
+    if any_shape:
+        return value
     ok = value.shape == shape if lengths is None else value.ndim == 1 and len(value) in lengths
     if not ok:
         want = shape if lengths is None else f"one of {list(lengths)} values"
@@ -84,16 +97,111 @@ def _validate(cam: Camera, path: Path, line_of: dict[str, int], names: dict[str,
         )
 
 
-def read_toml_rig(path: str | PathLike[str], dtype: torch.dtype = torch.float64) -> list[Camera]:
-    """Cameras of an aniposelib/Pose2Sim calibration TOML, translations converted to mm."""
-    path = Path(path)
-    tables, lines = read_toml(path)
-    cams = []
+#: Keys that make a TOML table a camera; a table with none of them is not one (``[metadata]``,
+#: an Anipose ``config.toml``'s ``[calibration]``...).
+_CAMERA_KEYS = ("matrix", "distortions", "rotation", "translation", "size")
+
+
+def _camera_tables(
+    tables: dict[str, Any], lines: dict[str, int], path: Path
+) -> list[tuple[str, dict[str, Any]]]:
+    """The ``(table name, table)`` of each camera, in file order (module docstring)."""
+    out = []
     for key, table in tables.items():
-        if key == "metadata" or not isinstance(table, dict):
+        if key in ("", "metadata") or not isinstance(table, dict):
             continue
         if key not in lines:  # a dotted header ([cam.1]): the line of its first sub-table
             lines[key] = next((v for k, v in lines.items() if k.startswith(f"{key}.")), 1)
+        if any(k in table for k in _CAMERA_KEYS):
+            out.append((key, table))
+        elif table and all(
+            isinstance(v, dict) and any(k in v for k in _CAMERA_KEYS) for v in table.values()
+        ):
+            first = f"{key}.{next(iter(table))}"
+            raise RigFormatError(
+                f"{path}:{lines.get(first, lines[key])}: [{first}]: cameras as sub-tables of "
+                f"[{key}] (as Caliscope's camera_array.toml has them) are not the "
+                "aniposelib/Pose2Sim layout of one top-level table per camera, which is the one "
+                "fusepose reads"
+            )
+    if not out:
+        others = ", ".join(f"[{k}]" for k in tables if k) or "none"
+        raise RigFormatError(
+            f"{path}:1: no camera table found (a table with 'matrix', 'distortions', "
+            f"'rotation', 'translation', 'size'); tables: {others}"
+        )
+    return out
+
+
+def _rotation(table: dict[str, Any], path: Path, at: tuple[str, dict[str, int]]) -> torch.Tensor:
+    """``(3, 3)`` R from a Rodrigues vector (aniposelib, Pose2Sim: 3 values, also as a 3x1
+    column) or a 3x3 matrix (as some conversions write it)."""
+    key, lines = at
+    line = lines.get(f"{key}.rotation", lines[key])
+    value = _field(table, "rotation", (), path, at, lengths=None, any_shape=True)
+    name = str(table.get("name", key))
+    if not bool(torch.isfinite(value).all()):  # before the Rodrigues formula hides it
+        raise RigFormatError(
+            f"{path}:{line}: camera {name!r}: 'rotation' is not finite ({value.tolist()})"
+        )
+    if value.shape == (3, 3):
+        return value
+    if value.numel() == 3 and value.ndim <= 2:
+        return roma.rotvec_to_rotmat(value.reshape(3))
+    raise RigFormatError(
+        f"{path}:{line}: 'rotation' must be a Rodrigues vector (3 values) or a 3x3 matrix, "
+        f"got shape {tuple(value.shape)}"
+    )
+
+
+def _image_size(table: dict[str, Any], path: Path, at, name: str) -> tuple[int, int] | None:
+    """``(width, height)``, or None for ``[0, 0]`` (unknown, as :func:`write_toml_rig` writes a
+    camera without one)."""
+    key, lines = at
+    size = _field(table, "size", (2,), path, at)
+    if bool(torch.isfinite(size).all()) and bool((size == 0).all()):
+        return None
+    if not bool(torch.isfinite(size).all()) or bool((size <= 0).any()):
+        line = lines.get(f"{key}.size", lines[key])
+        raise RigFormatError(
+            f"{path}:{line}: camera {name!r}: 'size' must be two positive numbers "
+            f"([width, height] in pixels; [0, 0] when unknown), got {size.tolist()}"
+        )
+    return int(size[0]), int(size[1])
+
+
+def _distortions(table: dict[str, Any], path: Path, at, fisheye: bool) -> torch.Tensor:
+    key, lines = at
+    line = lines.get(f"{key}.distortions", lines[key])
+    if fisheye:
+        return _field(table, "distortions", (), path, at, lengths=(0, 4))
+    values = _field(table, "distortions", (), path, at, any_shape=True)
+    if values.ndim == 2 and 1 in values.shape:  # a 1xN row or Nx1 column as numpy writes it
+        values = values.reshape(-1)
+    if values.ndim != 1:
+        raise RigFormatError(
+            f"{path}:{line}: 'distortions' must be a list of numbers, got shape "
+            f"{tuple(values.shape)}"
+        )
+    try:
+        return torch.tensor(opencv_distortion(values.tolist()), dtype=torch.float64)
+    except ValueError as e:
+        raise RigFormatError(f"{path}:{line}: camera table [{key}]: 'distortions': {e}") from None
+
+
+def read_toml_rig(
+    path: str | PathLike[str], dtype: torch.dtype = torch.float64, units: str = "auto"
+) -> list[Camera]:
+    """Cameras of an aniposelib/Pose2Sim calibration TOML, translations converted to mm.
+
+    ``units``: the translations' unit, ``"m"``, ``"mm"`` or ``"auto"``
+    (:func:`fusepose.io.rig_units.translation_to_mm`: the file's
+    ``[metadata] translation_unit``, FreeMoCap's ``charuco_square_size``, else the rig's size).
+    """
+    path = Path(path)
+    tables, lines = read_toml(path)
+    raw = []
+    for key, table in _camera_tables(tables, lines, path):
         at = (key, lines)
         fisheye = table.get("fisheye", False)
         if not isinstance(fisheye, bool):
@@ -102,31 +210,42 @@ def read_toml_rig(path: str | PathLike[str], dtype: torch.dtype = torch.float64)
                 f"{path}:{line}: camera table [{key}]: 'fisheye' must be true or false, "
                 f"got {fisheye!r}"
             )
-        size = _field(table, "size", (2,), path, at)
         name = str(table.get("name", key))
-        rotation = _field(table, "rotation", (3,), path, at)
-        if not bool(torch.isfinite(rotation).all()):  # before the Rodrigues formula hides it
-            line = lines.get(f"{key}.rotation", lines[key])
+        t = _field(table, "translation", (), path, at, any_shape=True)
+        if t.numel() != 3 or t.ndim > 2:
+            line = lines.get(f"{key}.translation", lines[key])
             raise RigFormatError(
-                f"{path}:{line}: camera {name!r}: 'rotation' is not finite ({rotation.tolist()})"
+                f"{path}:{line}: 'translation' must have 3 values, got shape {tuple(t.shape)}"
             )
-        if not bool(torch.isfinite(size).all()) or bool((size <= 0).any()):
-            line = lines.get(f"{key}.size", lines[key])
-            raise RigFormatError(
-                f"{path}:{line}: camera {name!r}: 'size' must be two positive "
-                f"numbers, got {size.tolist()}"
+        raw.append(
+            dict(
+                K=_field(table, "matrix", (3, 3), path, at),
+                R=_rotation(table, path, at),
+                t=t.reshape(3),
+                dist=_distortions(table, path, at, fisheye),
+                image_size=_image_size(table, path, at, name),
+                name=name,
+                fisheye=fisheye,
+                key=key,
             )
-        cam = Camera(
-            K=_field(table, "matrix", (3, 3), path, at).to(dtype),
-            R=roma.rotvec_to_rotmat(rotation).to(dtype),
-            t=(_field(table, "translation", (3,), path, at) * 1000.0).to(dtype),
-            dist=_field(
-                table, "distortions", (), path, at, lengths=(0, 4) if fisheye else (0, 1, 4, 5)
-            ).to(dtype),
-            image_size=(int(size[0]), int(size[1])),
-            name=name,
-            fisheye=fisheye,
         )
+    meta = tables.get("metadata", {})
+    meta = meta if isinstance(meta, dict) else {}
+
+    def entry(field: str) -> tuple[object, int] | None:
+        line = lines.get(f"metadata.{field}", lines.get("metadata", 1))
+        return (meta[field], line) if field in meta else None
+
+    R = torch.stack([c["R"] for c in raw])
+    centres = -(R.transpose(-1, -2) @ torch.stack([c["t"] for c in raw])[..., None])[..., 0]
+    to_mm = translation_to_mm(
+        centres, path, units, entry("translation_unit"), entry("charuco_square_size")
+    )
+    cams = []
+    for c in raw:
+        key = c.pop("key")
+        cam = Camera(**{**c, "K": c["K"].to(dtype), "R": c["R"].to(dtype),
+                        "t": (c["t"] * to_mm).to(dtype), "dist": c["dist"].to(dtype)})  # fmt: skip
         _validate(
             cam,
             path,
@@ -134,8 +253,6 @@ def read_toml_rig(path: str | PathLike[str], dtype: torch.dtype = torch.float64)
             _TOML_KEYS,
         )
         cams.append(cam)
-    if not cams:
-        raise RigFormatError(f"{path}:1: no camera table found")
     return cams
 
 
@@ -146,7 +263,8 @@ def _fmt(values: torch.Tensor) -> str:
 
 
 def write_toml_rig(cameras: Sequence[Camera], path: str | PathLike[str]) -> None:
-    """Write ``cameras`` as an aniposelib/Pose2Sim TOML (translations in metres, Rodrigues R)."""
+    """Write ``cameras`` as an aniposelib/Pose2Sim TOML (translations in metres, said by
+    ``[metadata] translation_unit = "m"``; Rodrigues R; ``size = [0, 0]`` when unknown)."""
     out = []
     for i, cam in enumerate(cameras, start=1):
         c = cam.to(torch.float64)
@@ -164,7 +282,7 @@ def write_toml_rig(cameras: Sequence[Camera], path: str | PathLike[str]) -> None
             f"fisheye = {'true' if c.fisheye else 'false'}",
             "",
         ]
-    out += ["[metadata]", "adjusted = false", "error = 0.0", ""]
+    out += ["[metadata]", "adjusted = false", "error = 0.0", 'translation_unit = "m"', ""]
     Path(path).write_text("\n".join(out), encoding="utf-8")
 
 
