@@ -8,27 +8,46 @@ import roma
 import torch
 
 
-def _matrix(key: str, m: torch.Tensor) -> list[str]:
+def _matrix(key: str, m: torch.Tensor, dt: str = "d", indent: str = "   ") -> list[str]:
     """One ``!!opencv-matrix`` block, data wrapped over lines as OpenCV writes it."""
     rows, cols = (m.shape[0], m.shape[1]) if m.ndim == 2 else (m.shape[0], 1)
     values = [f"{float(v)!r}" for v in m.reshape(-1)]
     data = [", ".join(values[i : i + 4]) for i in range(0, len(values), 4)]
-    return [f"{key}: !!opencv-matrix", f"   rows: {rows}", f"   cols: {cols}", "   dt: d",
-            "   data: [ " + ",\n       ".join(data) + " ]"]  # fmt: skip
+    return [f"{key}: !!opencv-matrix", f"{indent}rows: {rows}", f"{indent}cols: {cols}",
+            f"{indent}dt: {dt}", f"{indent}data: [ " + ",\n       ".join(data) + " ]"]  # fmt: skip
 
 
-def write_easymocap(folder: Path, cams, rodrigues_only: bool = False) -> Path:
+def write_easymocap(
+    folder: Path,
+    cams,
+    rodrigues_only: bool = False,
+    dist_column: bool = False,
+    dt: str = "d",
+    header: bool = True,
+    sizes: bool = True,
+    t_scale: float = 1e-3,
+    names: list[str] | None = None,
+) -> Path:
+    """EasyMocap's ``intri.yml``/``extri.yml`` as its ``write_camera`` (OpenCV's FileStorage)
+    writes them: ``%YAML:1.0`` (``header``), ``dist`` as a 1x5 row (or, from a flat array, the
+    5x1 column: ``dist_column``), ``R_`` Rodrigues and ``Rot_`` (unless ``rodrigues_only``),
+    ``T_`` in metres (mm times ``t_scale``); without a header the 2-space indent of EasyMocap's
+    documentation."""
     folder.mkdir(parents=True, exist_ok=True)
-    names = [f"{i + 1:02d}" for i in range(len(cams))]
-    head = ["%YAML:1.0", "---", "names:", *(f'   - "{n}"' for n in names)]
+    names = names or [f"{i + 1:02d}" for i in range(len(cams))]
+    indent = "   " if header else "  "
+    head = (["%YAML:1.0", "---"] if header else []) + ["names:"]
+    head += [f'{indent}- "{n}"' for n in names]
     intri, extri = list(head), list(head)
     for n, c in zip(names, cams, strict=True):
-        intri += _matrix(f"K_{n}", c.K) + _matrix(f"dist_{n}", c.dist[None, :])
-        intri += [f"H_{n}: {c.image_size[1]}", f"W_{n}: {c.image_size[0]}"]
-        extri += _matrix(f"R_{n}", roma.rotmat_to_rotvec(c.R)[:, None])
+        d = c.dist[:, None] if dist_column else c.dist[None, :]
+        intri += _matrix(f"K_{n}", c.K, dt, indent) + _matrix(f"dist_{n}", d, dt, indent)
+        if sizes:
+            intri += [f"H_{n}: {c.image_size[1]}", f"W_{n}: {c.image_size[0]}"]
+        extri += _matrix(f"R_{n}", roma.rotmat_to_rotvec(c.R)[:, None], dt, indent)
         if not rodrigues_only:
-            extri += _matrix(f"Rot_{n}", c.R)
-        extri += _matrix(f"T_{n}", c.t[:, None] / 1000.0)
+            extri += _matrix(f"Rot_{n}", c.R, dt, indent)
+        extri += _matrix(f"T_{n}", c.t[:, None] * t_scale, dt, indent)
     (folder / "intri.yml").write_text("\n".join(intri) + "\n")
     (folder / "extri.yml").write_text("\n".join(extri) + "\n")
     return folder

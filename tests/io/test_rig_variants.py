@@ -142,7 +142,8 @@ def test_an_unclear_unit_is_settled_in_the_file_or_the_call(tmp_path: Path) -> N
     now = float(torch.cdist(*(torch.stack([c.center for c in cams]),) * 2).max())
     scaled = [Camera(c.K, c.R, c.t * (100.0 / now), c.dist, c.image_size, c.name) for c in cams]
     path = write_anipose_toml(tmp_path / "rig.toml", scaled)
-    with pytest.raises(RigFormatError, match=r"rig\.toml:1: .*translation_unit = \"m\" or \"mm\""):
+    unclear = r"rig\.toml:1: .*translation_unit = \"m\" \(or \"mm\"\) in the \[metadata\]"
+    with pytest.raises(RigFormatError, match=unclear):
         read_toml_rig(path)
     assert torch.allclose(read_toml_rig(path, units="mm")[1].t, scaled[1].t)
     assert torch.allclose(read_toml_rig(path, units="m")[1].t, scaled[1].t * 1000)

@@ -2,8 +2,9 @@
 camera pair ``intri.yml`` / ``extri.yml`` read as a rig.
 
 The subset read: top-level ``key: value`` scalars, ``key: !!opencv-matrix`` blocks (``rows``,
-``cols``, ``dt``, ``data: [ ... ]`` over one or more lines) and ``key:`` followed by ``- item``
-lines (a list of strings). That is every construct of EasyMocap's files::
+``cols``, ``dt`` (any), ``data: [ ... ]`` over one or more lines) and ``key:`` followed by
+``- item`` lines or ``key: [ a, b ]`` (a list of strings, kept as written: ``- 01`` is "01").
+That is every construct of EasyMocap's files::
 
     %YAML:1.0
     ---
@@ -24,7 +25,10 @@ lines (a list of strings). That is every construct of EasyMocap's files::
     W_01: 1920
 
 ``extri.yml`` holds per camera ``Rot_<name>`` (3x3, world to camera) or ``R_<name>`` (a
-Rodrigues vector) and ``T_<name>`` (3x1, metres; ``x_cam = R x_world + T``).
+Rodrigues vector) and ``T_<name>`` (3x1, metres as EasyMocap writes it, mm where the rig's size
+says so or a ``translation_unit: "mm"`` entry does: :mod:`fusepose.io.rig_units`;
+``x_cam = R x_world + T``). ``dist_<name>`` may be a row or a column, and OpenCV's 8, 12 or 14
+coefficients when the terms past ``k3`` are 0 (:func:`fusepose.geometry.cameras.opencv_distortion`).
 
 Hand-written: OpenCV's YAML is not YAML 1.1 that PyYAML reads without a custom tag constructor
 (``%YAML:1.0``, ``!!opencv-matrix``), and reading it through OpenCV would make a large package a
@@ -41,8 +45,9 @@ from pathlib import Path
 import roma
 import torch
 
-from fusepose.geometry.cameras import Camera, camera_problems
+from fusepose.geometry.cameras import Camera, camera_problems, opencv_distortion
 from fusepose.io.errors import FormatError
+from fusepose.io.rig_units import translation_to_mm
 from fusepose.io.text import read_text
 
 __all__ = ["read_opencv_yaml", "read_easymocap_rig", "easymocap_pair"]
@@ -50,10 +55,18 @@ __all__ = ["read_opencv_yaml", "read_easymocap_rig", "easymocap_pair"]
 _KEY = re.compile(r"^([A-Za-z_][\w.\-]*)\s*:\s*(.*)$")
 
 
-def _scalar(text: str) -> str | float:
+def _unquote(text: str) -> str:
+    """A string as written, without its quotes: a camera named ``01`` stays ``"01"``."""
     text = text.strip()
     if len(text) >= 2 and text[0] == text[-1] and text[0] in "\"'":
         return text[1:-1]
+    return text
+
+
+def _scalar(text: str) -> str | float:
+    text = text.strip()
+    if _unquote(text) != text:  # quoted: a string even if it reads as a number
+        return _unquote(text)
     try:
         return float(text)
     except ValueError:
@@ -88,9 +101,11 @@ def read_opencv_yaml(path: str | PathLike[str]) -> tuple[dict[str, object], dict
         elif rest == "":
             items = []
             while n < len(lines) and lines[n].strip().startswith("-"):
-                items.append(str(_scalar(lines[n].strip()[1:])))
+                items.append(_unquote(lines[n].strip()[1:]))
                 n += 1
             out[key] = items
+        elif rest.startswith("[") and rest.endswith("]"):  # a flow sequence: [ "01", "02" ]
+            out[key] = [_unquote(v) for v in rest[1:-1].split(",") if v.strip()]
         else:
             out[key] = _scalar(rest)
     return out, at
@@ -148,10 +163,12 @@ def _get(table, at, key: str, shape: tuple[int, ...], path: Path) -> torch.Tenso
 
 
 def read_easymocap_rig(
-    path: str | PathLike[str], dtype: torch.dtype = torch.float64
+    path: str | PathLike[str], dtype: torch.dtype = torch.float64, units: str = "auto"
 ) -> list[Camera]:
     """The cameras of EasyMocap's ``intri.yml`` + ``extri.yml`` (module docstring), in the order of
-    ``names``, translations converted to mm. ``path``: the folder or either file."""
+    ``names``, translations converted to mm. ``path``: the folder or either file. ``units``: the
+    translations' unit, ``"m"``, ``"mm"`` or ``"auto"`` (:mod:`fusepose.io.rig_units`: a
+    ``translation_unit`` entry of ``extri.yml``, else the rig's size)."""
     pair = easymocap_pair(path)
     if pair is None:
         raise ValueError(f"{path}: not an EasyMocap camera folder or intri/extri .yml file")
@@ -164,28 +181,47 @@ def read_easymocap_rig(
     names = intri.get("names", extri.get("names"))
     if not isinstance(names, list) or not names:
         raise FormatError(f"{intri_path}:1: no 'names' list of cameras")
-    cams = []
+    raw = []
     for name in names:
         K = _get(intri, at_i, f"K_{name}", (3, 3), intri_path)
-        d = intri.get(f"dist_{name}", intri.get(f"D_{name}"))
-        dist = torch.zeros(5) if d is None else d.reshape(-1)
-        if dist.numel() not in (0, 1, 4, 5):
-            line = at_i.get(f"dist_{name}", at_i.get(f"D_{name}", 1))
-            raise FormatError(
-                f"{intri_path}:{line}: 'dist_{name}' must hold 4 or 5 values (k1, k2, p1, p2"
-                f"[, k3]), got {dist.numel()}"
-            )
+        key = f"dist_{name}" if f"dist_{name}" in intri else f"D_{name}"
+        d = intri.get(key)
+        try:  # 1x5 or 5x1, OpenCV's 8, 12 or 14 when their extra terms are 0
+            dist = torch.zeros(5) if d is None else torch.tensor(opencv_distortion(d.reshape(-1)))
+        except (ValueError, AttributeError) as e:
+            raise FormatError(f"{intri_path}:{at_i.get(key, 1)}: {key!r}: {e}") from None
         if f"Rot_{name}" in extri:
-            R = _get(extri, at_e, f"Rot_{name}", (3, 3), extri_path)
+            rkey, R = f"Rot_{name}", _get(extri, at_e, f"Rot_{name}", (3, 3), extri_path)
         else:
-            R = roma.rotvec_to_rotmat(_get(extri, at_e, f"R_{name}", (3,), extri_path))
-        t = _get(extri, at_e, f"T_{name}", (3,), extri_path) * 1000.0
+            rkey = f"R_{name}"
+            R = roma.rotvec_to_rotmat(_get(extri, at_e, rkey, (3,), extri_path))
+        t = _get(extri, at_e, f"T_{name}", (3,), extri_path)
         h, w = intri.get(f"H_{name}"), intri.get(f"W_{name}")
         size = (int(w), int(h)) if isinstance(w, float) and isinstance(h, float) else None
-        cam = Camera(K=K.to(dtype), R=R.to(dtype), t=t.to(dtype), dist=dist.to(dtype),
-                     image_size=size, name=str(name))  # fmt: skip
+        if size is not None and (size[0] <= 0 or size[1] <= 0):
+            size = None  # 0 x 0: unknown
+        lines = {"K": (intri_path, at_i[f"K_{name}"]), "dist": (intri_path, at_i.get(key, 1)),
+                 "R": (extri_path, at_e[rkey]), "t": (extri_path, at_e[f"T_{name}"])}  # fmt: skip
+        raw.append((dict(K=K, R=R, t=t, dist=dist, image_size=size, name=str(name)), lines))
+    declared = extri.get("translation_unit", intri.get("translation_unit"))
+    where = at_e.get("translation_unit", at_i.get("translation_unit", 1))
+    if "translation_unit" in extri:
+        unit_file = extri_path
+    else:
+        unit_file = intri_path if declared is not None else extri_path
+    R = torch.stack([c["R"] for c, _ in raw])
+    centres = -(R.transpose(-1, -2) @ torch.stack([c["t"] for c, _ in raw])[..., None])[..., 0]
+    to_mm = translation_to_mm(
+        centres, unit_file, units, None if declared is None else (declared, where)
+    )
+    cams = []
+    for c, lines in raw:
+        cam = Camera(**{**c, **{k: c[k].to(dtype) for k in ("K", "R", "dist")},
+                        "t": (c["t"] * to_mm).to(dtype)})  # fmt: skip
         problems = camera_problems(cam)
         if problems:
-            raise FormatError(f"{intri_path}:1: camera {name!r}: " + "; ".join(problems))
+            field = problems[0].partition(":")[0]
+            file, line = lines[field]
+            raise FormatError(f"{file}:{line}: camera {cam.name!r}: " + "; ".join(problems))
         cams.append(cam)
     return cams

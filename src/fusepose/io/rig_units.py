@@ -101,6 +101,6 @@ def translation_to_mm(
     raise FormatError(
         f"{path}:1: the cameras span {span:.4g} units, a {span:.4g} m wide rig if the "
         f"translations are metres and a {span:.4g} mm one if they are mm: neither is a rig for "
-        'a person, so the unit is unclear; add translation_unit = "m" or "mm" to the '
-        "file ([metadata] of a TOML, a top-level entry of a YAML)"
+        'a person, so the unit is unclear; say it in the file: translation_unit = "m" (or '
+        '"mm") in the [metadata] table of a TOML, translation_unit: "m" in a YAML'
     )
