@@ -1,19 +1,23 @@
 """A capture in another tool's formats triangulates exactly as through the same rig in TOML and
-the same detections as OpenPose files (EasyMocap's intri.yml/extri.yml and annots)."""
+the same detections as OpenPose files (EasyMocap's intri.yml/extri.yml and annots; Anipose's and
+Pose2Sim's calibration TOMLs, whose translations are in mm and metres)."""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 from synthetic_capture import FPS, SKEL, make_capture
+from typer.testing import CliRunner
 
 from fusepose.capture import fuse_capture
 from fusepose.capture.sources import fuse_people
+from fusepose.cli import app
 from fusepose.io.openpose import read_openpose_json
 from fusepose.io.rigs import read_toml_rig
-from rig_files import write_easymocap
+from rig_files import write_anipose_toml, write_easymocap, write_pose2sim_toml
 
 
 def test_a_capture_through_the_easymocap_rig(tmp_path: Path) -> None:
@@ -55,3 +59,26 @@ def test_an_easymocap_capture_rig_and_annotations(tmp_path: Path) -> None:
     both = ref.valid & got.valid
     assert int(both.sum()) >= int(ref.valid.sum()) - 1
     assert float((got.triangulated[both] - ref.triangulated[both]).abs().max()) < 1e-6
+
+
+@pytest.mark.parametrize("writer", [write_anipose_toml, write_pose2sim_toml])
+def test_a_capture_through_anipose_and_pose2sim_calibrations(tmp_path: Path, writer) -> None:
+    """``fusepose fuse`` on the rig as Anipose (mm) and Pose2Sim (metres) write it: the same
+    poses in mm as through fusepose's own TOML. Anipose's mm were read as metres: every
+    triangulated point came out 1000 times too far from the origin, with no error."""
+    (tmp_path / "c").mkdir()
+    root = make_capture(tmp_path / "c")["root"]
+    rig = writer(tmp_path / "calibration.toml", read_toml_rig(root / "rig.toml"))
+    dirs = sorted((root / "pose").iterdir())
+    kw = {"method": "none", "fps": FPS, "layout": SKEL.names}
+    with pytest.warns(UserWarning):
+        ref = fuse_capture(root / "rig.toml", dirs, **kw)
+    out = tmp_path / "out"
+    args = ["fuse", str(rig), *map(str, dirs), "--fps", str(FPS), "--method", "none"]
+    run = CliRunner().invoke(app, [*args, "--layout", ",".join(SKEL.names), "--out", str(out)])
+    assert run.exit_code == 0, run.output
+    got = np.load(out / "capture.npz")
+    both = ref.valid.numpy() & got["valid"]
+    assert both.sum() == int(ref.valid.sum())
+    diff = np.abs(got["triangulated"][both] - ref.triangulated.numpy()[both]).max()
+    assert diff < 1e-6, diff
