@@ -272,3 +272,16 @@ def test_layouts_that_are_not_a_rig_say_so(tmp_path: Path) -> None:
     )
     with pytest.raises(RigFormatError, match=r"no camera table.*\[calibration\], \[triangulation"):
         read_toml_rig(anipose_config)
+
+
+def test_one_cameras_opencv_calibration_is_no_rig(tmp_path: Path) -> None:
+    from fusepose.capture.vision_inputs import read_rig
+
+    single = tmp_path / "camera.yml"  # OpenCV's calibration sample writes this: no extrinsics
+    single.write_text(
+        "%YAML:1.0\n---\nimage_width: 1920\nimage_height: 1080\ncamera_matrix: !!opencv-matrix\n"
+        "   rows: 3\n   cols: 3\n   dt: d\n"
+        "   data: [ 1500., 0., 960., 0., 1500., 540., 0., 0., 1. ]\n"
+    )
+    with pytest.raises(ValueError, match=r"camera\.yml: not EasyMocap's .*holds no pose"):
+        read_rig(single)

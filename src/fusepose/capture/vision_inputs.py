@@ -40,6 +40,13 @@ def read_rig(path: str | PathLike[str]) -> list[Camera]:
         return read_toml_rig(path)
     if path.suffix.lower() == ".cal":
         return read_totalcapture_rig(path)
+    if path.suffix.lower() in (".yml", ".yaml", ".json", ".xml"):
+        raise ValueError(
+            f"rig file {path}: not EasyMocap's intri.yml/extri.yml pair; one camera's OpenCV "
+            "calibration (camera_matrix, distortion_coefficients) holds no pose in a shared "
+            "world, so it is no rig: give an aniposelib/Pose2Sim .toml, a .cal or EasyMocap's "
+            "intri.yml + extri.yml"
+        )
     raise ValueError(
         f"rig file {path}: unknown format {path.suffix!r}; use .toml, .cal or EasyMocap's "
         "intri.yml/extri.yml"
