@@ -40,8 +40,12 @@ MM_ABOVE = 200.0
 
 def rig_span(centres: torch.Tensor) -> float:
     """The largest distance between two of the ``(V, 3)`` camera centres (file units); for one
-    camera, its distance from the origin."""
+    camera, its distance from the origin. Non-finite centres are left out (the camera's check
+    names them); none left is a span of 0."""
     centres = centres.to(torch.float64)
+    centres = centres[torch.isfinite(centres).all(-1)]
+    if centres.shape[0] == 0:
+        return 0.0
     if centres.shape[0] == 1:
         return float(centres.norm())
     return float(torch.cdist(centres, centres).max())
