@@ -225,6 +225,8 @@ def test_rotation_as_a_matrix_or_a_column(tmp_path: Path) -> None:
 
 def test_image_size_zero_is_unknown_and_a_negative_one_refused(tmp_path: Path) -> None:
     assert read_toml_rig(camera_toml(tmp_path, SIZE="[ 0, 0]"))[0].image_size is None
+    near = read_toml_rig(camera_toml(tmp_path, SIZE="[ 1919.9999999, 1080.0000001]"))[0]
+    assert near.image_size == (1920, 1080)  # float sizes (Pose2Sim's float32) round, not floor
     for bad in ("[ 0, 1080]", "[ -1920.0, 1080.0]"):
         with pytest.raises(RigFormatError, match=r"Calib\.toml:3: camera 'cam01': 'size' must"):
             read_toml_rig(camera_toml(tmp_path, SIZE=bad))

@@ -167,7 +167,7 @@ def _image_size(table: dict[str, Any], path: Path, at, name: str) -> tuple[int, 
             f"{path}:{line}: camera {name!r}: 'size' must be two positive numbers "
             f"([width, height] in pixels; [0, 0] when unknown), got {size.tolist()}"
         )
-    return int(size[0]), int(size[1])
+    return round(float(size[0])), round(float(size[1]))
 
 
 def _distortions(table: dict[str, Any], path: Path, at, fisheye: bool) -> torch.Tensor:
