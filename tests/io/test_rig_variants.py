@@ -287,3 +287,10 @@ def test_one_cameras_opencv_calibration_is_no_rig(tmp_path: Path) -> None:
     )
     with pytest.raises(ValueError, match=r"camera\.yml: not EasyMocap's .*holds no pose"):
         read_rig(single)
+
+
+def test_a_camera_table_cut_short_is_an_error_not_skipped(tmp_path: Path) -> None:
+    path = camera_toml(tmp_path)
+    path.write_text(path.read_text() + '\n[cam_03]\nname = "cam03"\n')  # its lines lost
+    with pytest.raises(RigFormatError, match=r"Calib\.toml:2\d: camera table \[cam_03\] has no"):
+        read_toml_rig(path)

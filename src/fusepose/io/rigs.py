@@ -97,9 +97,9 @@ def _validate(cam: Camera, path: Path, line_of: dict[str, int], names: dict[str,
         )
 
 
-#: Keys that make a TOML table a camera; a table with none of them is not one (``[metadata]``,
-#: an Anipose ``config.toml``'s ``[calibration]``...).
-_CAMERA_KEYS = ("matrix", "distortions", "rotation", "translation", "size")
+#: Keys that make a TOML table a camera (then every field must be there); a table with none of
+#: them is not one (``[metadata]``, an Anipose ``config.toml``'s ``[calibration]``...).
+_CAMERA_KEYS = ("matrix", "distortions", "rotation", "translation", "size", "name")
 
 
 def _camera_tables(
