@@ -175,3 +175,22 @@ def test_an_unreadable_file_is_a_missing_frame_not_a_lost_capture(tmp_path: Path
     (b / "cam.0001.json").write_text("{}")
     with pytest.raises(FormatError, match=r"cam\.0000\.json:1: not valid JSON"):  # 3 of 4: refused
         read_openpose_folders([a, b], layout="coco17")
+
+
+def test_folders_of_old_openpose_and_of_face_only_files(tmp_path: Path) -> None:
+    """OpenPose before 1.1 wrote ``pose_keypoints``; a run without the body (``--body 0``) gives
+    every person an empty body: the error says so instead of 'nobody was detected'."""
+    old, faces = tmp_path / "old", tmp_path / "faces"
+    old.mkdir()
+    faces.mkdir()
+    for f in range(3):
+        data = {"version": 1.0, "people": [{"pose_keypoints": person(10.0 * f, 0.9, J=25)}]}
+        (old / f"v_{f:012d}_keypoints.json").write_text(json.dumps(data))
+        face = {"pose_keypoints_2d": [], "face_keypoints_2d": person(1.0, 0.9, J=70)}
+        (faces / f"v_{f:012d}_keypoints.json").write_text(json.dumps({"people": [face]}))
+    det = read_openpose_folders([old], "auto", warn=False)
+    assert det.layout == BODY_25B and det.points[2, 0, 1].tolist() == [21.0, 101.0]
+    with pytest.raises(ValueError, match=r"nobody was detected.*000000000000_keypoints\.json:1: "):
+        read_openpose_folders([faces], "auto", warn=False)
+    with pytest.raises(FormatError, match=r"every person's 'pose_keypoints_2d' is empty"):
+        read_openpose_folders([faces], "coco17", warn=False)

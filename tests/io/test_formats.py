@@ -29,6 +29,35 @@ def test_openpose_json(tmp_path: Path) -> None:
     assert len(BODY_25B) == 25 and BODY_25B[17] == "Neck"
 
 
+def test_openpose_json_of_every_version(tmp_path: Path) -> None:
+    """1.1+: ``person_id``, ``part_candidates``, empty face/hand/3D arrays beside the body; 0.1
+    to 1.0: ``pose_keypoints``; a person without a body (face or hands only) is nobody."""
+    body = [float(i) for i in range(75)]
+    empty = {k: [] for k in ("face_keypoints_2d", "hand_left_keypoints_2d", "pose_keypoints_3d")}
+    path = tmp_path / "v_000000000003_keypoints.json"
+    path.write_text(
+        json.dumps(
+            {
+                "version": 1.3,
+                "people": [
+                    {"person_id": [-1], "pose_keypoints_2d": body, **empty},
+                    {"person_id": [-1], "pose_keypoints_2d": [], "face_keypoints_2d": [1, 2, 3]},
+                ],
+                "part_candidates": [{str(j): [1.0, 2.0, 0.5] for j in range(25)}],
+            }
+        )
+    )
+    kp = read_openpose_json(path)
+    assert kp.shape == (1, 25, 3) and kp[0, 2].tolist() == [6.0, 7.0, 8.0]
+    old = {"pose_keypoints": body, "face_keypoints": [], "hand_left_keypoints": []}
+    path.write_text(json.dumps({"version": 1.0, "people": [old]}))
+    assert read_openpose_json(path)[0, 24].tolist() == [72.0, 73.0, 74.0]
+    face_only = {"person_id": [-1], "pose_keypoints_2d": [], "face_keypoints_2d": [1.0, 2.0, 0.5]}
+    path.write_text(json.dumps({"version": 1.3, "people": [face_only]}))
+    with pytest.raises(FormatError, match=r"_keypoints\.json:1: every person's .* --body 0"):
+        read_openpose_json(path)
+
+
 @pytest.mark.parametrize(
     "text,message",
     [

@@ -373,11 +373,13 @@ def _choose_people(kp: list[torch.Tensor], select: str) -> tuple[torch.Tensor, l
 
 def _layout_of_files(files: list[dict[int, Path]]) -> tuple[str, ...]:
     """The preset layout of the first readable file with a person, by its keypoint count."""
+    unreadable: list[str] = []
     for by_frame in files:
         for path in by_frame.values():
             try:
                 k = read_openpose_json(path)
-            except FormatError:  # unreadable: read_openpose_folders reports it
+            except FormatError as e:  # unreadable: read_openpose_folders reports it
+                unreadable.append(str(e))
                 continue
             if not k.numel():
                 continue
@@ -389,7 +391,8 @@ def _layout_of_files(files: list[dict[int, Path]]) -> tuple[str, ...]:
                     "); give the layout's keypoint names"
                 )
             return LAYOUTS[fits[0]]
-    raise ValueError("nobody was detected in any camera's files: no layout to read")
+    why = f" ({unreadable_message(unreadable)})" if unreadable else ""
+    raise ValueError(f"nobody was detected in any camera's files: no layout to read{why}")
 
 
 def read_openpose_folders(

@@ -2,7 +2,12 @@
 
 Undetected keypoints are ``(0, 0, 0)`` as OpenPose writes them; ``NaN`` and ``Infinity`` (which
 Python's ``json`` writes) are read as they are and treated as missing by the capture pipeline.
-Malformed files raise :class:`~fusepose.io.errors.FormatError` naming the file and the line.
+Every version's layout is read: ``pose_keypoints_2d`` (1.1 and later, beside ``person_id``,
+``part_candidates``, the face and hand arrays, all ignored) and ``pose_keypoints`` (the files of
+the versions before, ``"version": 0.1`` to ``1.0``). A person whose body array is empty is no
+person (OpenPose run with its face or hand detector only writes that for everyone: an error,
+since fusepose needs the body). Malformed files raise :class:`~fusepose.io.errors.FormatError`
+naming the file and the line.
 """
 
 from __future__ import annotations
@@ -47,6 +52,15 @@ BODY_25B = (
 )
 
 
+def _body(person: object, key: str) -> object:
+    """``person[key]``, or the key without ``_2d`` that OpenPose wrote before version 1.1."""
+    if not isinstance(person, dict):
+        return None
+    if key not in person and key.endswith("_2d"):
+        return person.get(key.removesuffix("_2d"))
+    return person.get(key)
+
+
 def read_openpose_json(
     path: str | PathLike[str], key: str = "pose_keypoints_2d", dtype: torch.dtype = torch.float64
 ) -> torch.Tensor:
@@ -61,9 +75,11 @@ def read_openpose_json(
         raise FormatError(f"{path}:1: no 'people' list")
     rows = []
     for i, person in enumerate(people):
-        values = person.get(key) if isinstance(person, dict) else None
+        values = _body(person, key)
         if not isinstance(values, list) or len(values) % 3:
             raise FormatError(f"{path}:1: person {i} '{key}' must be a list of x, y, c triples")
+        if not values:  # no body of this person (face or hands only)
+            continue
         bad = next(
             (
                 k
@@ -78,6 +94,11 @@ def read_openpose_json(
                 f"is {json.dumps(values[bad])}, not a number"
             )
         rows.append(torch.tensor(values, dtype=dtype).reshape(-1, 3))
+    if not rows and people:
+        raise FormatError(
+            f"{path}:1: every person's '{key}' is empty: no body keypoints (OpenPose run with "
+            "--body 0, face or hands only?); fusepose needs the body"
+        )
     if not rows:
         return torch.zeros(0, 0, 3, dtype=dtype)
     if len({r.shape[0] for r in rows}) != 1:
