@@ -77,7 +77,15 @@ def capture(tmp_path_factory):
 
 @pytest.mark.parametrize(
     "name, extra",
-    [("body25b", 0), ("body25", 0), ("coco17", 0), ("halpe26", 0), ("wholebody", 110)],
+    [
+        ("body25b", 0),
+        ("body25", 0),
+        ("coco18", 0),  # OpenPose's COCO model; AlphaPose --format open
+        ("coco17", 0),
+        ("halpe26", 0),
+        ("wholebody", 110),
+        ("halpe26", 110),  # Halpe 136 (AlphaPose halpe136): its 26 body keypoints
+    ],
 )
 def test_auto_layout_reads_every_preset(capture, tmp_path: Path, name: str, extra: int) -> None:
     root, cams, truth = capture

@@ -1,10 +1,11 @@
 """Detector keypoint layouts -> fusepose skeletons, and OpenPose JSON folders -> arrays.
 
 Layouts (:data:`LAYOUTS`): OpenPose ``"body25"``, ``"body25b"`` (the experimental model Pose2Sim
-uses, :data:`fusepose.io.openpose.BODY_25B`), ``"coco17"``, ``"halpe26"`` and ``"wholebody"``
-(COCO-WholeBody's 23 body keypoints; these three in :mod:`fusepose.io.mmpose`); any other tuple
-of names works with a user map. A target joint is the mean of one or more source keypoints
-(:func:`keypoint_map`):
+uses, :data:`fusepose.io.openpose.BODY_25B`), ``"coco18"`` (OpenPose's COCO model, and AlphaPose's
+OpenPose-style output, :data:`fusepose.io.openpose.COCO_18`), ``"coco17"``, ``"halpe26"`` and
+``"wholebody"`` (COCO-WholeBody's 23 body keypoints; these three in :mod:`fusepose.io.mmpose`);
+any other tuple of names works with a user map. A target joint is the mean of one or more source
+keypoints (:func:`keypoint_map`):
 
 - ``totalcapture16``: ``root`` the hip midpoint (BODY_25's own ``MidHip``), ``belly`` the mean of
   hips and shoulders (half way from pelvis to shoulder centre), ``neck`` the detector's ``Neck``
@@ -33,7 +34,7 @@ import torch
 
 from fusepose.io.errors import FormatError, unreadable_message
 from fusepose.io.mmpose import COCO_17, COCO_WHOLEBODY_BODY, HALPE_26
-from fusepose.io.openpose import BODY_25B, read_openpose_files, read_openpose_json
+from fusepose.io.openpose import BODY_25B, COCO_18, read_openpose_files, read_openpose_json
 from fusepose.skeleton import Skeleton
 
 BODY_25 = (
@@ -67,6 +68,7 @@ BODY_25 = (
 LAYOUTS: dict[str, tuple[str, ...]] = {
     "body25": BODY_25,
     "body25b": BODY_25B,
+    "coco18": COCO_18,
     "coco17": COCO_17,
     "halpe26": HALPE_26,
     "wholebody": COCO_WHOLEBODY_BODY,
@@ -75,13 +77,28 @@ LAYOUTS: dict[str, tuple[str, ...]] = {
 #: Presets by keypoint count, the first the default where two share one (BODY_25B and BODY_25:
 #: told apart by :func:`fusepose.capture.vision_inputs.layout_fit`). OpenPose-
 #: style JSON holds any of them: Pose2Sim writes its RTMPose HALPE-26 and COCO-WholeBody 133
-#: detections in OpenPose's format (133 read as its 23 body keypoints).
+#: detections in OpenPose's format, AlphaPose its COCO-17 as OpenPose's COCO-18. Whole-body
+#: counts (:data:`WHOLE_BODY`) are read as their body keypoints.
 LAYOUTS_BY_COUNT: dict[int, tuple[str, ...]] = {
     25: ("body25b", "body25"),
+    18: ("coco18",),
     17: ("coco17",),
     26: ("halpe26",),
     133: ("wholebody",),
+    136: ("halpe26",),
 }
+
+#: Whole-body keypoint counts -> the layout of their body keypoints, which come first (face and
+#: hands follow): COCO-WholeBody 133 (its 23 body keypoints) and Halpe 136 (AlphaPose's
+#: ``halpe136`` models, MMPose's ``halpe``: HALPE-26 then 68 face and 42 hand keypoints).
+WHOLE_BODY: dict[int, str] = {133: "wholebody", 136: "halpe26"}
+
+
+def body_part(count: int, names: tuple[str, ...]) -> bool:
+    """Whether a file of ``count`` keypoints per person is read as ``names`` by keeping its first
+    ``len(names)`` (a whole-body file of :data:`WHOLE_BODY` read with its body layout)."""
+    return count in WHOLE_BODY and LAYOUTS[WHOLE_BODY[count]] == names
+
 
 _HIPS, _SHOULDERS = ("LHip", "RHip"), ("LShoulder", "RShoulder")
 _LIMBS = {
@@ -445,8 +462,8 @@ def read_openpose_folders(
         found = iter(read)
         for t, n in enumerate(frames):
             k = next(found) if n in by_frame else torch.zeros(0, J, 3)
-            if k.numel() and k.shape[1] == 133 and names == COCO_WHOLEBODY_BODY:
-                k = k[:, :J]  # COCO-WholeBody: its body keypoints come first
+            if k.numel() and body_part(k.shape[1], names):
+                k = k[:, :J]  # a whole-body file: its body keypoints come first
             if k.numel() and k.shape[1] != J:
                 fits = LAYOUTS_BY_COUNT.get(k.shape[1], ())
                 hint = f" (--layout {fits[0]}, or auto)" if fits else ""

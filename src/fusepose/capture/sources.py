@@ -8,7 +8,8 @@ other JSON is MMPose, a JSON list of
 :func:`resolve_layout_of` names their keypoints: a layout given by name or names,
 or ``"auto"``: the names a file states (DeepLabCut body parts through
 :func:`fusepose.io.deeplabcut.canonical_names`, MMPose ``meta_info``), else MMPose's set by its
-keypoint count (COCO-17, HALPE-26, COCO-WholeBody 133 read as its 23 body keypoints).
+keypoint count (:data:`fusepose.capture.keypoints.LAYOUTS_BY_COUNT`; whole-body files read as their
+body keypoints).
 :func:`read_people` associates the people across views and over time
 (:func:`fusepose.capture.association.associate_people`), and :func:`fuse_people` fuses one of them
 (``person=N``) or each (``person="all"``).
@@ -25,11 +26,11 @@ from typing import Any
 
 from fusepose.capture.association import PeopleDetections, associate_people
 from fusepose.capture.checks import check_views_order
-from fusepose.capture.keypoints import LAYOUTS, LAYOUTS_BY_COUNT, resolve_layout
+from fusepose.capture.keypoints import LAYOUTS, LAYOUTS_BY_COUNT, body_part, resolve_layout
 from fusepose.io.alphapose import looks_like_alphapose, read_alphapose
 from fusepose.io.deeplabcut import canonical_names, read_deeplabcut_csv
 from fusepose.io.easymocap import is_easymocap_annots, read_easymocap_annots
-from fusepose.io.mmpose import COCO_WHOLEBODY_BODY, layout_for, read_mmpose
+from fusepose.io.mmpose import layout_for, read_mmpose
 from fusepose.io.people import PeopleFrames, read_openpose_people
 
 #: The detection file formats :func:`read_views` reads.
@@ -105,8 +106,8 @@ def read_views(
 def resolve_layout_of(
     views: Sequence[PeopleFrames], layout: str | Sequence[str] = "auto"
 ) -> tuple[tuple[str, ...], list[PeopleFrames]]:
-    """The keypoint names of the views and the views cut to them (a COCO-WholeBody file of 133
-    keypoints read with the 23-keypoint body layout keeps its first 23)."""
+    """The keypoint names of the views and the views cut to them (a whole-body file read with its
+    body layout keeps its body keypoints, :func:`fusepose.capture.keypoints.body_part`)."""
     counts = {v.num_keypoints for v in views} - {None}
     if len(counts) > 1:
         raise ValueError(
@@ -127,7 +128,7 @@ def resolve_layout_of(
     else:
         names = resolve_layout(layout)
     if K is not None and K != len(names):
-        if not (K == 133 and names == COCO_WHOLEBODY_BODY):
+        if not body_part(K, names):
             raise ValueError(
                 f"the files have {K} keypoints per person, the layout {len(names)}; "
                 "give the detector's layout"

@@ -51,6 +51,13 @@ BODY_25B = (
     "RHeel",
 )
 
+#: OpenPose's COCO model (``--model_pose COCO``), 18 keypoints; AlphaPose's ``--format open`` and
+#: ``--format cmu`` write its COCO-17 detections in this order, ``Neck`` the shoulder midpoint.
+COCO_18 = (
+    "Nose", "Neck", "RShoulder", "RElbow", "RWrist", "LShoulder", "LElbow", "LWrist", "RHip",
+    "RKnee", "RAnkle", "LHip", "LKnee", "LAnkle", "REye", "LEye", "REar", "LEar",
+)  # fmt: skip
+
 
 def _body(person: object, key: str) -> object:
     """``person[key]``, or the key without ``_2d`` that OpenPose wrote before version 1.1."""
