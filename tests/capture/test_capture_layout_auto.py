@@ -131,3 +131,47 @@ def test_alphapose_results_fuse_by_count(capture, tmp_path: Path) -> None:
     err = (result.triangulated - truth).norm(dim=-1)
     limbs = [SKEL.index(j) for j in ("lelb", "rwri", "lkne", "rank")]
     assert float(err[:, limbs].nanmedian()) < 10.0
+
+
+def test_alphapose_format_cmu_fuses_as_coco18(capture, tmp_path: Path) -> None:
+    """AlphaPose ``--format cmu`` per camera, through ``fusepose fuse``: the results object and
+    its ``sep-json`` folder, 18 keypoints in OpenPose's COCO order (``Neck`` the shoulders'
+    midpoint, as AlphaPose makes it) read by count."""
+    from typer.testing import CliRunner
+
+    from fusepose.cli import app
+
+    root, cams, truth = capture
+    names = LAYOUTS["coco18"]
+    pts = keypoints_3d(truth, LAYOUTS["coco17"])
+    g = torch.Generator().manual_seed(7)
+    objects, folders = [], []
+    for v, cam in enumerate(cams):
+        uv17 = cam.project(pts) + torch.randn(*pts.shape[:2], 2, generator=g).double()
+        at = {n: uv17[:, i] for i, n in enumerate(LAYOUTS["coco17"])}
+        at["Neck"] = (at["LShoulder"] + at["RShoulder"]) / 2
+        uv = torch.stack([at[n] for n in names], 1)
+        kp = torch.cat([uv, torch.full((*uv.shape[:2], 1), 0.9).double()], -1).flatten(1)
+        images = {
+            f"{f}.jpg": {"version": "AlphaPose v0.3", "bodies": [{"joints": kp[f].tolist()}]}
+            for f in range(len(truth))
+        }
+        objects.append(tmp_path / f"cam{v + 1}" / "alphapose-results.json")
+        folders.append(tmp_path / f"cam{v + 1}" / "sep-json")
+        folders[-1].mkdir(parents=True)
+        objects[-1].write_text(json.dumps(images))
+        for name, image in images.items():
+            (folders[-1] / name.replace(".jpg", ".json")).write_text(json.dumps(image))
+    for sources in (objects, folders):
+        out = tmp_path / f"out_{sources[0].name}"
+        args = ["fuse", str(root / "rig.toml"), *map(str, sources), "--fps", str(FPS)]
+        run = CliRunner().invoke(app, [*args, "--method", "none", "--out", str(out)])
+        assert run.exit_code == 0, run.output
+        lines = (out / "capture_triangulated.csv").read_text().splitlines()[2:]
+        got = torch.full_like(truth, torch.nan)
+        for line in lines:
+            f, joint, *xyz = line.split(",")
+            got[int(f), SKEL.index(joint)] = torch.tensor([float(x) for x in xyz]).double()
+        err = (got - truth).norm(dim=-1)
+        limbs = [SKEL.index(j) for j in ("lelb", "rwri", "lkne", "rank")]
+        assert float(err[:, limbs].nanmedian()) < 10.0, sources[0].name

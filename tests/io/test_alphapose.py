@@ -47,3 +47,45 @@ def test_malformed_entries_are_named(tmp_path: Path, data, what) -> None:
     with pytest.raises(FormatError, match=what) as e:
         read_alphapose(p)
     assert str(e.value).startswith(f"{p}:1:"), str(e.value)
+
+
+def cmu_image(*xs: float, key: str = "bodies") -> dict:
+    joint = "joints" if key == "bodies" else "pose_keypoints_2d"
+    people = [{joint: [v for j in range(18) for v in (x + j, 50.0 + j, 0.7)]} for x in xs]
+    return {"version": "AlphaPose v0.3", key: people}
+
+
+@pytest.mark.parametrize("key", ["bodies", "people"])
+def test_format_cmu_and_open_results_object(tmp_path: Path, key: str) -> None:
+    """``--format cmu`` (``bodies[].joints``) and ``--format open`` (``people[]``) write one
+    object keyed by image name, 18 keypoints a person."""
+    p = tmp_path / "alphapose-results.json"
+    data = {"0.jpg": cmu_image(1.0, 400.0, key=key), "2.jpg": cmu_image(7.0, key=key)}
+    p.write_text(json.dumps(data))
+    assert detect_format(p) == "alphapose"
+    v = read_alphapose(p)
+    assert v.frames == [0, 2] and v.num_keypoints == 18
+    assert v.people[0].shape == (2, 18, 3) and v.people[0][1, 3].tolist() == [403.0, 53.0, 0.7]
+    data["3.jpg"] = {"version": "AlphaPose v0.3", key: [{"joints": [1, 2]}]}
+    p.write_text(json.dumps(data))
+    with pytest.raises(FormatError, match=rf"{p}:1: \['3.jpg'\]\.{key}\[0\]\.\w+ must be x, y"):
+        read_alphapose(p)
+
+
+def test_format_cmu_sep_json_folder(tmp_path: Path) -> None:
+    """``sep-json/``: one ``{"version", "bodies"}`` file per image; a broken one is a frame
+    nobody was seen in, the wrong kind of file is named."""
+    folder = tmp_path / "sep-json"
+    folder.mkdir()
+    for n in range(4):
+        (folder / f"{n}.json").write_text(json.dumps(cmu_image(10.0 * n)))
+    (folder / "2.json").write_text('{"version": "AlphaPose v0.3", "bodies": [{"joi')
+    assert detect_format(folder) == "alphapose"
+    with pytest.warns(UserWarning, match=r"1 detection file\(s\).*2\.json:1:\d+: invalid JSON"):
+        v = read_alphapose(folder)
+    assert v.frames == [0, 1, 2, 3] and [p.shape[0] for p in v.people] == [1, 1, 0, 1]
+    assert float(v.people[3][0, 0, 0]) == 30.0
+    for n in range(4):
+        (folder / f"{n}.json").write_text(json.dumps({"people": []}))
+    with pytest.raises(FormatError, match=r"0\.json:1: no 'bodies' list"):
+        read_alphapose(folder)

@@ -3,8 +3,9 @@ person or all.
 
 :func:`read_views` reads one source per camera (:data:`INPUT_FORMATS`, or ``"auto"``: a folder
 of JSON files holding OpenPose's ``people`` key is OpenPose, EasyMocap's ``annots`` key EasyMocap,
-other JSON is MMPose, a JSON list of
-``image_id`` + ``keypoints`` entries AlphaPose, ``.csv`` is DeepLabCut).
+AlphaPose's ``bodies`` key (``--format cmu``) AlphaPose, other JSON is MMPose; a JSON list of
+``image_id`` + ``keypoints`` entries, or an object of images whose ``version`` names AlphaPose,
+is AlphaPose; ``.csv`` is DeepLabCut).
 :func:`resolve_layout_of` names their keypoints: a layout given by name or names,
 or ``"auto"``: the names a file states (DeepLabCut body parts through
 :func:`fusepose.io.deeplabcut.canonical_names`, MMPose ``meta_info``), else MMPose's set by its
@@ -27,7 +28,7 @@ from typing import Any
 from fusepose.capture.association import PeopleDetections, associate_people
 from fusepose.capture.checks import check_views_order
 from fusepose.capture.keypoints import LAYOUTS, LAYOUTS_BY_COUNT, body_part, resolve_layout
-from fusepose.io.alphapose import looks_like_alphapose, read_alphapose
+from fusepose.io.alphapose import is_alphapose_image, looks_like_alphapose, read_alphapose
 from fusepose.io.deeplabcut import canonical_names, read_deeplabcut_csv
 from fusepose.io.easymocap import is_easymocap_annots, read_easymocap_annots
 from fusepose.io.mmpose import layout_for, read_mmpose
@@ -55,6 +56,8 @@ def detect_format(path: str | PathLike[str]) -> str:
             return "openpose"  # its reader names the line
         if isinstance(data, dict) and "people" in data:
             return "openpose"
+        if is_alphapose_image(data):
+            return "alphapose"
         return "easymocap" if is_easymocap_annots(data) else "mmpose"
     if path.suffix.lower() == ".json":
         try:
