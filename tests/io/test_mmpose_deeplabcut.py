@@ -70,6 +70,30 @@ def test_mmpose_per_image_folder(tmp_path: Path) -> None:
         read_mmpose(folder)  # the wrong kind of file is no broken frame
 
 
+def test_mmpose_image_predictions_file_and_folder(tmp_path: Path) -> None:
+    """``topdown_demo_with_mmdet.py --save-predictions`` of an image: ``instance_info`` is the
+    image's list of instances (not of frames); one file per image in a folder is a camera."""
+    image = {"meta_info": {"dataset_name": "coco"}, "instance_info": [instance(17, 5.0)]}
+    one = tmp_path / "results_000012.json"
+    one.write_text(json.dumps(image))
+    v = read_mmpose(one)
+    assert v.frames == [12] and v.people[0].shape == (1, 17, 3)
+    assert v.people[0][0, 3].tolist() == [8.0, 6.0, 0.53]
+    folder = tmp_path / "cam1"
+    folder.mkdir()
+    for n in range(3):
+        shifted = {**image, "instance_info": [instance(17, 10.0 * n)] if n != 1 else []}
+        (folder / f"results_img{n:04d}.json").write_text(json.dumps(shifted))
+    v = read_mmpose(folder)
+    assert v.frames == [0, 1, 2] and [p.shape[0] for p in v.people] == [1, 0, 1]
+    assert float(v.people[2][0, 0, 0]) == 20.0
+    bad = {**image, "instance_info": [{"bbox": [[0, 0, 1, 1]]}]}
+    one.write_text(json.dumps(bad))
+    no_keypoints = r"results_000012\.json:1: instance_info\[0\] has no 'keypoints'"
+    with pytest.raises(FormatError, match=no_keypoints):
+        read_mmpose(one)
+
+
 @pytest.mark.parametrize(
     "text, message",
     [

@@ -6,8 +6,14 @@ The layouts MMPose writes, all read by :func:`read_mmpose`:
   ``meta_info`` (optional; ``keypoint_id2name`` names the keypoints) and ``instance_info``, a list
   of ``{"frame_id": n, "instances": [...]}``;
 - the inferencer's video output: that list of ``{"frame_id", "instances"}`` alone;
+- an image's predictions (``topdown_demo_with_mmdet.py --save-predictions`` of one image,
+  ``results_<image>.json``): ``meta_info`` and ``instance_info``, the list of the image's
+  instances; a folder of them is one camera, one file per frame;
 - the inferencer's per-image output, one file per frame in a folder: a list of instances (or an
-  object with ``instances``), the frame number taken from the file name.
+  object with ``instances``).
+
+In a folder, the frame number is taken from each file's name (one image's file alone: from its
+name too, else frame 0).
 
 An instance holds ``keypoints`` (``K x [x, y]``) and ``keypoint_scores`` (``K``). The keypoint
 sets: COCO-17, HALPE-26 (COCO-17 then ``Head, Neck, Hip`` and the feet) and COCO-WholeBody (133:
@@ -18,6 +24,7 @@ field and, where the parser gives one, the line.
 
 from __future__ import annotations
 
+import re
 from os import PathLike
 from pathlib import Path
 from typing import Any
@@ -40,6 +47,7 @@ HALPE_26 = COCO_17 + (
 #: The body part of COCO-WholeBody's 133 keypoints: COCO-17, then the six foot keypoints.
 COCO_WHOLEBODY_BODY = COCO_17 + _FEET
 _BY_COUNT = {17: COCO_17, 26: HALPE_26, 133: COCO_WHOLEBODY_BODY}
+_LAST_NUMBER = re.compile(r"(\d+)(?!.*\d)")
 
 
 def layout_for(num_keypoints: int) -> tuple[str, ...]:
@@ -94,6 +102,16 @@ def _names(meta: Any, path: Path) -> tuple[str, ...] | None:
         raise FormatError(f"{path}:1: meta_info.keypoint_id2name keys must be numbers") from None
 
 
+def _is_image(data: Any) -> bool:
+    """Whether a parsed file is one image's ``{"instance_info": [instance, ...]}``."""
+    items = data.get("instance_info") if isinstance(data, dict) else None
+    return (
+        isinstance(items, list)
+        and bool(items)
+        and not any(isinstance(e, dict) and ("instances" in e or "frame_id" in e) for e in items)
+    )
+
+
 def _frames(entries: Any, path: Path) -> tuple[list[int], list[torch.Tensor]]:
     if not isinstance(entries, list):
         raise FormatError(f"{path}:1: instance_info must be a list of frames")
@@ -118,7 +136,8 @@ class _VideoInFolder(ValueError):
 
 def _per_image(f: Path) -> torch.Tensor:
     data = _load(f)
-    items = data.get("instances") if isinstance(data, dict) else data
+    key = "instance_info" if isinstance(data, dict) and "instance_info" in data else "instances"
+    items = data.get(key) if isinstance(data, dict) else data
     if (
         isinstance(items, list)
         and items
@@ -128,7 +147,7 @@ def _per_image(f: Path) -> torch.Tensor:
         raise _VideoInFolder(
             f"{f}:1: a video's predictions in a per-image folder; give the file itself"
         )
-    return _instances(items, f, "instances")
+    return _instances(items, f, key)
 
 
 def read_mmpose(path: str | PathLike[str]) -> PeopleFrames:
@@ -143,6 +162,10 @@ def read_mmpose(path: str | PathLike[str]) -> PeopleFrames:
         warn_unreadable(path, unreadable)
         return PeopleFrames(list(files), people, None, str(path))
     data = _load(path)
+    if _is_image(data):
+        frame = int(m.group(1)) if (m := _LAST_NUMBER.search(path.stem)) else 0
+        people = [_instances(data["instance_info"], path, "instance_info")]
+        return PeopleFrames([frame], people, _names(data.get("meta_info"), path), str(path))
     if isinstance(data, dict) and "instance_info" in data:
         frames, people = _frames(data["instance_info"], path)
         return PeopleFrames(frames, people, _names(data.get("meta_info"), path), str(path))
