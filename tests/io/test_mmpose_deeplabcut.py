@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+from fusepose.capture.sources import detect_format, read_views
 from fusepose.io.deeplabcut import canonical_names, read_deeplabcut_csv
 from fusepose.io.errors import FormatError
 from fusepose.io.mmpose import COCO_17, HALPE_26, layout_for, read_mmpose
@@ -163,6 +164,35 @@ def test_deeplabcut_single_and_multi_animal(tmp_path: Path) -> None:
     )
     assert read_deeplabcut_csv(labelled).people[0].tolist() == [[[7.0, 8.0, 1.0]]]
     assert read_deeplabcut_csv(labelled).frames == [12]
+
+
+def test_deeplabcut_unique_parts_h5_and_missing_files(tmp_path: Path) -> None:
+    """A multi-animal file's ``single`` individual (the unique body parts) is no person; an
+    ``.h5`` file or a missing CSV is one error naming the file (the h5 one saying how to get
+    the CSV)."""
+    multi = tmp_path / "ma.csv"
+    multi.write_text(
+        "scorer,S,S,S,S,S,S,S,S,S\n"
+        "individuals,ind1,ind1,ind1,ind2,ind2,ind2,single,single,single\n"
+        "bodyparts,nose,nose,nose,nose,nose,nose,ball,ball,ball\n"
+        "coords,x,y,likelihood,x,y,likelihood,x,y,likelihood\n"
+        "0,1,2,0.9,5,6,0.8,40,41,0.99\n"
+        "1,,,,7,8,0.7,42,43,0.99\n"
+    )
+    v = read_deeplabcut_csv(multi)
+    assert v.keypoints == ("nose",) and [p.shape for p in v.people] == [(2, 1, 3), (1, 1, 3)]
+    assert v.people[1].tolist() == [[[7.0, 8.0, 0.7]]]
+    ball = read_deeplabcut_csv(multi, individual="single")
+    assert ball.keypoints == ("nose", "ball") and ball.people[0][0, 1].tolist() == [40, 41, 0.99]
+    h5 = tmp_path / "camA_DLC_resnet50.h5"
+    h5.write_bytes(b"\x89HDF\r\n\x1a\n")
+    assert detect_format(h5) == "deeplabcut"
+    with pytest.raises(FormatError, match=r"DLC_resnet50\.h5: .*save_as_csv=True"):
+        read_views([h5])
+    with pytest.raises(FormatError, match=r"nope\.csv: no such file"):
+        read_deeplabcut_csv(tmp_path / "nope.csv")
+    halpe = [n.lower() for n in HALPE_26[:17]] + ["head", "neck", "hip"]
+    assert canonical_names(halpe)[17:] == ("Head", "Neck", "Hip")  # MMPose's HALPE-26 names
 
 
 @pytest.mark.parametrize(

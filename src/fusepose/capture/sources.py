@@ -41,8 +41,8 @@ INPUT_FORMATS = ("openpose", "mmpose", "deeplabcut", "alphapose", "easymocap")
 def detect_format(path: str | PathLike[str]) -> str:
     """The format of one camera's source (module docstring)."""
     path = Path(path)
-    if path.suffix.lower() == ".csv":
-        return "deeplabcut"
+    if path.suffix.lower() in (".csv", ".h5", ".hdf5"):
+        return "deeplabcut"  # its reader refuses .h5 with the way to export a CSV
     if path.is_dir():
         first = next(iter(sorted(path.glob("*.json"))), None)
         subs = sorted(p for p in path.iterdir() if p.is_dir())

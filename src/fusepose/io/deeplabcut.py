@@ -6,7 +6,11 @@ as likelihood 1). The first columns index the frames: a frame number, or an imag
 three columns, ``labeled-data/<video>/img0042.png``) whose last number is the frame. Empty or
 ``NaN`` cells are missing keypoints. Body part names are kept as written; :func:`canonical_names`
 turns the usual ones (``left_shoulder``, ``LShoulder``, ``r_knee``...) into the OpenPose-style
-names of :mod:`fusepose.capture.keypoints`.
+names of :mod:`fusepose.capture.keypoints`. In a multi-animal file, the ``single`` individual
+(the project's unique body parts, not an animal or person) is left out beside the others.
+
+DeepLabCut's ``.h5`` output needs pandas and PyTables, which fusepose does not depend on: it is
+refused with the way to export the same predictions as CSV.
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ import torch
 
 from fusepose.io.errors import FormatError
 from fusepose.io.people import PeopleFrames
+from fusepose.io.text import read_text
 
 _LAST_NUMBER = re.compile(r"(\d+)(?!.*\d)")
 _PARTS = {
@@ -30,7 +35,17 @@ _PARTS = {
     "ankle": "Ankle", "eye": "Eye", "ear": "Ear", "heel": "Heel", "bigtoe": "BigToe",
     "smalltoe": "SmallToe",
 }  # fmt: skip
-_SINGLE = {"nose": "Nose", "neck": "Neck", "head": "Head", "midhip": "MidHip", "pelvis": "MidHip"}
+_SINGLE = {
+    "nose": "Nose", "neck": "Neck", "head": "Head", "midhip": "MidHip", "pelvis": "MidHip",
+    "hip": "Hip",  # HALPE-26's hip midpoint (MMPose's meta_info names it 'hip')
+}  # fmt: skip
+#: The individual of a multi-animal file that holds the unique body parts.
+UNIQUE_PARTS = "single"
+#: How to get a CSV from DeepLabCut instead of its ``.h5`` file.
+EXPORT_CSV = (
+    "deeplabcut.analyze_videos(..., save_as_csv=True), or "
+    "deeplabcut.analyze_videos_converth5_to_csv(<video folder>) for the .h5 files already made"
+)
 
 
 def canonical_names(names: Sequence[str]) -> tuple[str, ...]:
@@ -58,10 +73,12 @@ def read_deeplabcut_csv(path: str | PathLike[str], individual: str | None = None
         individual: keep only this individual of a multi-animal file.
     """
     path = Path(path)
-    try:
-        rows = list(csv.reader(io.StringIO(path.read_text(encoding="utf-8-sig"))))
-    except UnicodeDecodeError:
-        raise FormatError(f"{path}:1: not UTF-8 text") from None
+    if path.suffix.lower() in (".h5", ".hdf5"):
+        raise FormatError(
+            f"{path}: DeepLabCut's .h5 predictions need pandas and PyTables; give the CSV of "
+            f"the same predictions: {EXPORT_CSV}"
+        )
+    rows = list(csv.reader(io.StringIO(read_text(path, "DeepLabCut CSV file"))))
     heads = {}
     for n, row in enumerate(rows[:4]):
         if row and row[0].strip().lower() in ("scorer", "individuals", "bodyparts", "coords"):
@@ -99,6 +116,9 @@ def read_deeplabcut_csv(path: str | PathLike[str], individual: str | None = None
             raise FormatError(f"{path}:{heads['coords'] + 1}:{k + 1}: {what} of {key[1]!r} repeats")
         columns[key][what] = k
     individuals = list(dict.fromkeys(i for i, _ in columns))
+    if "individuals" in heads and len(individuals) > 1 and individual != UNIQUE_PARTS:
+        individuals = [i for i in individuals if i != UNIQUE_PARTS]
+        columns = {k: v for k, v in columns.items() if k[0] != UNIQUE_PARTS}
     parts = list(dict.fromkeys(p for _, p in columns))
     if individual is not None:
         if individual not in individuals:
