@@ -85,6 +85,7 @@ def capture(tmp_path_factory):
         ("halpe26", 0),
         ("wholebody", 110),
         ("halpe26", 110),  # Halpe 136 (AlphaPose halpe136): its 26 body keypoints
+        ("body25b", 110),  # OpenPose BODY_135: BODY_25B's 25 body keypoints
     ],
 )
 def test_auto_layout_reads_every_preset(capture, tmp_path: Path, name: str, extra: int) -> None:

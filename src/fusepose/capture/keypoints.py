@@ -85,13 +85,15 @@ LAYOUTS_BY_COUNT: dict[int, tuple[str, ...]] = {
     17: ("coco17",),
     26: ("halpe26",),
     133: ("wholebody",),
+    135: ("body25b",),
     136: ("halpe26",),
 }
 
-#: Whole-body keypoint counts -> the layout of their body keypoints, which come first (face and
-#: hands follow): COCO-WholeBody 133 (its 23 body keypoints) and Halpe 136 (AlphaPose's
-#: ``halpe136`` models, MMPose's ``halpe``: HALPE-26 then 68 face and 42 hand keypoints).
-WHOLE_BODY: dict[int, str] = {133: "wholebody", 136: "halpe26"}
+#: Whole-body keypoint counts -> the layout of their body keypoints, which come first (hands and
+#: face follow): COCO-WholeBody 133 (its 23 body keypoints), OpenPose's BODY_135 (BODY_25B's 25)
+#: and Halpe 136 (AlphaPose's ``halpe136`` models, MMPose's ``halpe``: HALPE-26, then 68 face and
+#: 42 hand keypoints).
+WHOLE_BODY: dict[int, str] = {133: "wholebody", 135: "body25b", 136: "halpe26"}
 
 
 def body_part(count: int, names: tuple[str, ...]) -> bool:
