@@ -56,6 +56,45 @@ def test_swapped_unnamed_cameras_are_caught_by_reprojection(capture, tmp_path: P
         run(capture, [anon[1], anon[0], anon[2], anon[3]])
 
 
+def test_normalised_coordinates_are_named_not_left_to_fail_triangulation(
+    capture, tmp_path: Path
+) -> None:
+    """OpenPose ``--keypoint_scale 3`` writes x, y in [0, 1]: without the check every bone
+    'was never triangulated'; through one person's folders and through the several-person path
+    (``fusepose fuse --person all``) the error names the cameras and the option."""
+    import json
+
+    from typer.testing import CliRunner
+
+    from fusepose.capture.checks import check_pixel_coordinates
+    from fusepose.cli import app
+
+    scaled = []
+    for d in dirs_of(capture):
+        new = tmp_path / d.name
+        new.mkdir()
+        for f in d.glob("*.json"):
+            data = json.loads(f.read_text())
+            for person in data["people"]:
+                k = person["pose_keypoints_2d"]
+                k[0::3] = [x / 1920.0 for x in k[0::3]]
+                k[1::3] = [y / 1080.0 for y in k[1::3]]
+            (new / f.name).write_text(json.dumps(data))
+        scaled.append(new)
+    with pytest.raises(ValueError, match=r"cam1_json \(\d+ keypoints\).* --keypoint_scale 3"):
+        run(capture, scaled)
+    rig = str(capture["root"] / "rig.toml")
+    args = ["fuse", rig, *map(str, scaled), "--layout", ",".join(SKEL.names), "--fps", str(FPS)]
+    out = CliRunner().invoke(app, [*args, "--method", "none", "--person", "all"])
+    assert out.exit_code == 2 and "lies within [-1, 1]" in out.output, out.output
+    pixels = torch.tensor([[[500.0, 0.5, 0.9]] * 20])
+    check_pixel_coordinates(["cam"], [pixels])  # one coordinate over 1: pixels
+    centred = torch.tensor([[[-0.5, 0.9, 0.9]] * 20])
+    with pytest.raises(ValueError, match=r"in cam \(20 keypoints\)"):  # --keypoint_scale 4
+        check_pixel_coordinates(["cam"], [centred])
+    check_pixel_coordinates(["cam"], [centred[:, :9]])  # too few to say
+
+
 def test_few_triangulated_joints_warn(capture) -> None:
     r = run(capture)
     assert r.diagnostics["joint_valid_fraction"] > 0.9 and "warnings" not in r.diagnostics

@@ -7,6 +7,9 @@
   a permutation of it is an error suggesting that permutation.
 - :func:`check_views_order`: the same before the people of several-person detections are
   associated (the association needs the right order), on each camera's most confident person.
+- :func:`check_pixel_coordinates`: detections in normalised coordinates (OpenPose's
+  ``--keypoint_scale 3`` or ``4``) are an error saying so, not a capture where no bone
+  triangulates.
 - :func:`suggest_layout`: a layout whose joints do not triangulate (BODY_25 read as BODY_25B...)
   is an error naming the layout that does.
 - :func:`imu_warnings`: IMU coverage, time overlap and replacement rate outside sane ranges.
@@ -218,6 +221,37 @@ def check_views_order(
         return "not checked"
     uv, conf = best_single_person(views, cameras, min_confidence)
     return check_camera_order(cameras, sources, uv, conf)
+
+
+def check_pixel_coordinates(
+    names: Sequence[str], keypoints: Sequence[torch.Tensor], min_points: int = 10
+) -> None:
+    """Refuse cameras whose detections are not in pixels.
+
+    Args:
+        names: the ``V`` cameras' sources (their names go into the message).
+        keypoints: per camera ``(..., 3)`` ``x, y, confidence`` of all its detections.
+        min_points: fewer seen keypoints (finite, confidence > 0, not OpenPose's ``(0, 0)``) than
+            this say nothing.
+
+    Raises:
+        ValueError: naming the cameras every seen keypoint of which lies within ``[-1, 1]``: a
+            person is never that small in pixels; OpenPose writes ``[0, 1]`` or ``[-1, 1]`` with
+            ``--keypoint_scale 3`` or ``4``.
+    """
+    bad = []
+    for name, k in zip(names, keypoints, strict=True):
+        k = k.reshape(-1, 3)
+        seen = torch.isfinite(k).all(-1) & (k[:, 2] > 0) & (k[:, :2] != 0).any(-1)
+        xy = k[seen, :2]
+        if xy.shape[0] >= min_points and bool((xy.abs() <= 1.0).all()):
+            bad.append(f"{name} ({xy.shape[0]} keypoints)")
+    if bad:
+        raise ValueError(
+            f"every keypoint detected in {', '.join(bad)} lies within [-1, 1]: normalised "
+            "coordinates, not pixels (OpenPose --keypoint_scale 3 or 4?); fusepose needs the "
+            "detector's pixels in the source images (OpenPose's default, --keypoint_scale 0)"
+        )
 
 
 # ------------------------------------------------------------------ layout

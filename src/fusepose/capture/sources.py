@@ -25,8 +25,10 @@ from os import PathLike
 from pathlib import Path
 from typing import Any
 
+import torch
+
 from fusepose.capture.association import PeopleDetections, associate_people
-from fusepose.capture.checks import check_views_order
+from fusepose.capture.checks import check_pixel_coordinates, check_views_order
 from fusepose.capture.keypoints import LAYOUTS, LAYOUTS_BY_COUNT, body_part, resolve_layout
 from fusepose.io.alphapose import is_alphapose_image, looks_like_alphapose, read_alphapose
 from fusepose.io.deeplabcut import canonical_names, read_deeplabcut_csv
@@ -162,6 +164,8 @@ def read_people(
     cameras = read_rig(rig_file)
     views = read_views(sources, input_format)
     names, views = resolve_layout_of(views, layout)
+    every = [torch.cat([torch.zeros(0, 3), *(p.reshape(-1, 3) for p in v.people)]) for v in views]
+    check_pixel_coordinates([v.source for v in views], every)
     if check_order:
         conf = association.get("min_confidence", 0.3)
         check_views_order(cameras, camera_sources(sources), views, conf)

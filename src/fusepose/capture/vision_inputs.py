@@ -12,6 +12,7 @@ import torch
 
 from fusepose.capture.checks import (
     check_camera_order,
+    check_pixel_coordinates,
     suggest_layout,
 )
 from fusepose.capture.keypoints import (
@@ -116,7 +117,12 @@ def _check_detections(
     min_confidence: float,
     check_order: bool,
 ) -> dict[str, Any]:
-    """Camera count and order (:func:`fusepose.capture.checks.check_camera_order`)."""
+    """Pixel coordinates (:func:`fusepose.capture.checks.check_pixel_coordinates`), camera
+    count and order (:func:`fusepose.capture.checks.check_camera_order`)."""
+    keypoints = torch.cat([det.points, det.confidences[..., None]], -1)
+    check_pixel_coordinates(
+        [str(d) for d in dirs], [keypoints[:, v] for v in range(keypoints.shape[1])]
+    )
     if not check_order or len(cameras) != det.points.shape[1]:
         return {"camera_order": "not checked"}
     uv, conf = undistorted_detections(det, cameras, min_confidence)
