@@ -135,9 +135,9 @@ def test_alphapose_results_fuse_by_count(capture, tmp_path: Path) -> None:
 
 
 def test_alphapose_format_cmu_fuses_as_coco18(capture, tmp_path: Path) -> None:
-    """AlphaPose ``--format cmu`` per camera, through ``fusepose fuse``: the results object and
-    its ``sep-json`` folder, 18 keypoints in OpenPose's COCO order (``Neck`` the shoulders'
-    midpoint, as AlphaPose makes it) read by count."""
+    """AlphaPose ``--format cmu`` per camera, through ``fusepose fuse``: the results object, its
+    ``sep-json`` folder and the output folder holding both, 18 keypoints in OpenPose's COCO
+    order (``Neck`` the shoulders' midpoint, as AlphaPose makes it) read by count."""
     from typer.testing import CliRunner
 
     from fusepose.cli import app
@@ -163,7 +163,7 @@ def test_alphapose_format_cmu_fuses_as_coco18(capture, tmp_path: Path) -> None:
         objects[-1].write_text(json.dumps(images))
         for name, image in images.items():
             (folders[-1] / name.replace(".jpg", ".json")).write_text(json.dumps(image))
-    for sources in (objects, folders):
+    for sources in (objects, folders, [o.parent for o in objects]):
         out = tmp_path / f"out_{sources[0].name}"
         args = ["fuse", str(root / "rig.toml"), *map(str, sources), "--fps", str(FPS)]
         run = CliRunner().invoke(app, [*args, "--method", "none", "--out", str(out)])

@@ -89,3 +89,19 @@ def test_format_cmu_sep_json_folder(tmp_path: Path) -> None:
         (folder / f"{n}.json").write_text(json.dumps({"people": []}))
     with pytest.raises(FormatError, match=r"0\.json:1: no 'bodies' list"):
         read_alphapose(folder)
+
+
+def test_the_output_folder_stands_for_its_results_file(tmp_path: Path) -> None:
+    """AlphaPose's ``--outdir`` holds ``alphapose-results.json`` (and ``vis/``, ``sep-json/``):
+    given the folder, the file is read; a results file among per-image files is named."""
+    out = tmp_path / "alphapose_cam1"
+    (out / "vis").mkdir(parents=True)
+    (out / "alphapose-results.json").write_text(json.dumps([entry("5.jpg", 1.0)]))
+    assert detect_format(out) == "alphapose"
+    assert read_alphapose(out).frames == [5]
+    images = tmp_path / "sep-json"
+    images.mkdir()
+    (images / "0.json").write_text(json.dumps(cmu_image(1.0)))
+    (images / "1.json").write_text(json.dumps({"1.jpg": cmu_image(1.0)}))
+    with pytest.raises(ValueError, match=r"1\.json:1: AlphaPose results of several images"):
+        read_alphapose(images)

@@ -30,6 +30,7 @@ import torch
 from fusepose.capture.association import PeopleDetections, associate_people
 from fusepose.capture.checks import check_pixel_coordinates, check_views_order
 from fusepose.capture.keypoints import LAYOUTS, LAYOUTS_BY_COUNT, body_part, resolve_layout
+from fusepose.io.alphapose import RESULTS_FILE as ALPHAPOSE_RESULTS
 from fusepose.io.alphapose import is_alphapose_image, looks_like_alphapose, read_alphapose
 from fusepose.io.deeplabcut import canonical_names, read_deeplabcut_csv
 from fusepose.io.easymocap import is_easymocap_annots, read_easymocap_annots
@@ -52,6 +53,8 @@ def detect_format(path: str | PathLike[str]) -> str:
             return detect_format(subs[0])
         if first is None:
             raise ValueError(f"keypoints folder {path} holds no .json files")
+        if (path / ALPHAPOSE_RESULTS).is_file():  # AlphaPose's output folder
+            return "alphapose"
         try:
             data = json.loads(first.read_text(encoding="utf-8"))
         except (json.JSONDecodeError, UnicodeDecodeError):

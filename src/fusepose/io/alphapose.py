@@ -13,7 +13,8 @@ without a detection are absent (the frame, if another camera has it, counts as n
 
 ``--format cmu`` writes instead one object keyed by image name, ``{"000042.jpg": {"version":
 "AlphaPose v0.3", "bodies": [{"joints": [x1, y1, c1, ...]}, ...]}, ...}``, and the same per image
-in ``sep-json/`` (``000042.json``, one file a frame: give the folder); ``--format open`` the same
+in ``sep-json/`` (``000042.json``, one file a frame: give the folder; AlphaPose's output folder
+itself stands for its ``alphapose-results.json``); ``--format open`` the same
 with ``people[].pose_keypoints_2d`` (its ``sep-json/`` folder is read as OpenPose). Both hold 18
 keypoints in OpenPose's COCO order (:data:`fusepose.io.openpose.COCO_18`, ``Neck`` the shoulder
 midpoint), taken from a COCO-17 model.
@@ -36,6 +37,8 @@ from fusepose.io.text import read_json
 _LAST_NUMBER = re.compile(r"(\d+)(?!.*\d)")
 #: The start of a ``--format cmu``/``open`` results object: its first image's ``version``.
 _BY_IMAGE = re.compile(r'^\{\s*"[^"]*"\s*:\s*\{\s*"version"\s*:\s*"AlphaPose')
+#: The results file AlphaPose writes into its output folder.
+RESULTS_FILE = "alphapose-results.json"
 #: The per-person list and keypoint key of an image's object, by ``--format``.
 _FORMS = (("bodies", "joints"), ("people", "pose_keypoints_2d"))
 
@@ -98,6 +101,16 @@ def _image(data: object, path: Path, at: str = "") -> torch.Tensor:
     raise FormatError(f"{path}:1: {at or 'the file'} has no 'bodies' list (AlphaPose --format cmu)")
 
 
+def _is_by_image(data: object) -> bool:
+    """Whether parsed JSON is the results object of ``--format cmu``/``open`` (image objects)."""
+    return (
+        isinstance(data, dict)
+        and bool(data)
+        and all(isinstance(v, dict) for v in data.values())
+        and any(isinstance(v.get(p), list) for v in data.values() for p, _ in _FORMS)
+    )
+
+
 def _by_image(data: dict, path: Path) -> PeopleFrames:
     """The results object of ``--format cmu``/``open``: ``{image name: image object}``."""
     by_frame: dict[int, torch.Tensor] = {}
@@ -113,17 +126,29 @@ def _by_image(data: dict, path: Path) -> PeopleFrames:
     return PeopleFrames(frames, [by_frame[n] for n in frames], None, str(path))
 
 
+class _ResultsInFolder(ValueError):
+    """Not a broken frame: a whole results file among per-image files (never tolerated)."""
+
+
 def _image_file(path: Path) -> torch.Tensor:
     data = read_json(path, "AlphaPose --format cmu image file")
+    if isinstance(data, list) or _is_by_image(data):
+        raise _ResultsInFolder(
+            f"{path}:1: AlphaPose results of several images in a folder of one file per image; "
+            "give the file itself"
+        )
     if not is_alphapose_image(data):
         raise FormatError(f"{path}:1: no 'bodies' list: not an AlphaPose --format cmu image file")
     return _image(data, path)
 
 
 def read_alphapose(path: str | PathLike[str]) -> PeopleFrames:
-    """One camera's AlphaPose results (module docstring): the results file of any ``--format``,
-    or ``--format cmu``'s ``sep-json`` folder of one file a frame; errors name the entry."""
+    """One camera's AlphaPose results (module docstring): the results file of any ``--format``
+    (or the output folder holding it), or ``--format cmu``'s ``sep-json`` folder of one file a
+    frame; errors name the entry."""
     path = Path(path)
+    if path.is_dir() and (path / RESULTS_FILE).is_file():
+        return read_alphapose(path / RESULTS_FILE)
     if path.is_dir():
         files = numbered_files(path)
         people, unreadable = read_frame_files(
@@ -132,7 +157,7 @@ def read_alphapose(path: str | PathLike[str]) -> PeopleFrames:
         warn_unreadable(path, unreadable)
         return PeopleFrames(list(files), people, None, str(path))
     data = read_json(path, "AlphaPose results file")
-    if isinstance(data, dict) and data and all(isinstance(v, dict) for v in data.values()):
+    if _is_by_image(data):
         return _by_image(data, path)
     if not isinstance(data, list):
         raise FormatError(
