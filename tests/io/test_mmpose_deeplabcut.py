@@ -71,6 +71,22 @@ def test_mmpose_per_image_folder(tmp_path: Path) -> None:
         read_mmpose(folder)  # the wrong kind of file is no broken frame
 
 
+def test_mmpose_pred_out_dir_of_a_video(tmp_path: Path) -> None:
+    """``inferencer_demo.py video.mp4 --pred-out-dir preds`` writes ``preds/video.json`` alone:
+    the folder stands for it (its name has no frame number to read)."""
+    preds = tmp_path / "preds"
+    preds.mkdir()
+    frames = [{"frame_id": n, "instances": [instance(17, 3.0 * n)]} for n in range(3)]
+    (preds / "video.json").write_text(json.dumps(frames))
+    (preds / "vis").mkdir()
+    v = read_mmpose(preds)
+    assert v.frames == [0, 1, 2] and v.source.endswith("video.json")
+    assert float(v.people[2][0, 0, 0]) == 6.0
+    (preds / "other.json").write_text(json.dumps(frames))
+    with pytest.raises(FormatError, match=r"other\.json:1: no frame number"):
+        read_mmpose(preds)  # two files: a folder of per-image files, each needing a number
+
+
 def test_mmpose_image_predictions_file_and_folder(tmp_path: Path) -> None:
     """``topdown_demo_with_mmdet.py --save-predictions`` of an image: ``instance_info`` is the
     image's list of instances (not of frames); one file per image in a folder is a camera."""

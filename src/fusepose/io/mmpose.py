@@ -150,18 +150,8 @@ def _per_image(f: Path) -> torch.Tensor:
     return _instances(items, f, key)
 
 
-def read_mmpose(path: str | PathLike[str]) -> PeopleFrames:
-    """One camera's MMPose predictions: a video JSON file, or a folder of per-image JSON files
-    (module docstring for the layouts)."""
-    path = Path(path)
-    if path.is_dir():
-        files = numbered_files(path)
-        people, unreadable = read_frame_files(
-            list(files.values()), _per_image, lambda: torch.zeros(0, 0, 3).double()
-        )
-        warn_unreadable(path, unreadable)
-        return PeopleFrames(list(files), people, None, str(path))
-    data = _load(path)
+def _video(data: Any, path: Path) -> PeopleFrames | None:
+    """A parsed video's (or one image's) predictions file, None when it is neither."""
     if _is_image(data):
         frame = int(m.group(1)) if (m := _LAST_NUMBER.search(path.stem)) else 0
         people = [_instances(data["instance_info"], path, "instance_info")]
@@ -172,7 +162,38 @@ def read_mmpose(path: str | PathLike[str]) -> PeopleFrames:
     if isinstance(data, list) and all(isinstance(e, dict) and "instances" in e for e in data):
         frames, people = _frames(data, path)
         return PeopleFrames(frames, people, None, str(path))
+    return None
+
+
+def read_mmpose(path: str | PathLike[str]) -> PeopleFrames:
+    """One camera's MMPose predictions: a video JSON file, or a folder of per-image JSON files
+    (module docstring for the layouts); a folder holding one video's file alone (the
+    inferencer's ``--pred-out-dir`` of a video) stands for that file."""
+    path = Path(path)
+    if path.is_dir():
+        found = [f for f in path.glob("*.json") if f.is_file()]
+        if len(found) == 1 and (data := _load(found[0])) and _is_video_file(data):
+            return _video(data, found[0])
+        files = numbered_files(path)
+        people, unreadable = read_frame_files(
+            list(files.values()), _per_image, lambda: torch.zeros(0, 0, 3).double()
+        )
+        warn_unreadable(path, unreadable)
+        return PeopleFrames(list(files), people, None, str(path))
+    found = _video(_load(path), path)
+    if found is not None:
+        return found
     raise FormatError(
         f"{path}:1: not MMPose predictions: expected 'instance_info' or a list of "
         "{frame_id, instances}; a per-image file goes in a folder, one per frame"
+    )
+
+
+def _is_video_file(data: Any) -> bool:
+    """Whether parsed JSON is a video's list of frames (alone or as ``instance_info``)."""
+    frames = data.get("instance_info") if isinstance(data, dict) else data
+    return (
+        isinstance(frames, list)
+        and bool(frames)
+        and all(isinstance(e, dict) and "instances" in e for e in frames)
     )
