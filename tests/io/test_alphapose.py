@@ -105,3 +105,12 @@ def test_the_output_folder_stands_for_its_results_file(tmp_path: Path) -> None:
     (images / "1.json").write_text(json.dumps({"1.jpg": cmu_image(1.0)}))
     with pytest.raises(ValueError, match=r"1\.json:1: AlphaPose results of several images"):
         read_alphapose(images)
+
+
+def test_a_directory_named_json_first_in_a_folder_is_not_its_format(tmp_path: Path) -> None:
+    """``--format auto`` looks at the first JSON *file*: a sub-folder named ``0.json`` sorted
+    before it neither hides the format nor raises a bare IsADirectoryError."""
+    folder = tmp_path / "sep-json"
+    (folder / "0.json").mkdir(parents=True)
+    (folder / "1.json").write_text(json.dumps(cmu_image(1.0)))
+    assert detect_format(folder) == "alphapose"

@@ -47,7 +47,7 @@ def detect_format(path: str | PathLike[str]) -> str:
     if path.suffix.lower() in (".csv", ".h5", ".hdf5"):
         return "deeplabcut"  # its reader refuses .h5 with the way to export a CSV
     if path.is_dir():
-        first = next(iter(sorted(path.glob("*.json"))), None)
+        first = next((p for p in sorted(path.glob("*.json")) if p.is_file()), None)
         subs = sorted(p for p in path.iterdir() if p.is_dir())
         if first is None and subs:  # one folder per camera inside
             return detect_format(subs[0])
@@ -57,7 +57,7 @@ def detect_format(path: str | PathLike[str]) -> str:
             return "alphapose"
         try:
             data = json.loads(first.read_text(encoding="utf-8"))
-        except (json.JSONDecodeError, UnicodeDecodeError):
+        except (OSError, json.JSONDecodeError, UnicodeDecodeError):
             return "openpose"  # its reader names the line
         if isinstance(data, dict) and "people" in data:
             return "openpose"
