@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+from fusepose.capture.sources import detect_format, read_views
 from fusepose.io.deeplabcut import canonical_names, read_deeplabcut_csv
 from fusepose.io.errors import FormatError
 from fusepose.io.mmpose import COCO_17, HALPE_26, layout_for, read_mmpose
@@ -68,6 +69,46 @@ def test_mmpose_per_image_folder(tmp_path: Path) -> None:
     (folder / "frame_000010.json").write_text(json.dumps([{"frame_id": 0, "instances": []}]))
     with pytest.raises(ValueError, match=r"frame_000010\.json:1: a video's predictions"):
         read_mmpose(folder)  # the wrong kind of file is no broken frame
+
+
+def test_mmpose_pred_out_dir_of_a_video(tmp_path: Path) -> None:
+    """``inferencer_demo.py video.mp4 --pred-out-dir preds`` writes ``preds/video.json`` alone:
+    the folder stands for it (its name has no frame number to read)."""
+    preds = tmp_path / "preds"
+    preds.mkdir()
+    frames = [{"frame_id": n, "instances": [instance(17, 3.0 * n)]} for n in range(3)]
+    (preds / "video.json").write_text(json.dumps(frames))
+    (preds / "vis").mkdir()
+    v = read_mmpose(preds)
+    assert v.frames == [0, 1, 2] and v.source.endswith("video.json")
+    assert float(v.people[2][0, 0, 0]) == 6.0
+    (preds / "other.json").write_text(json.dumps(frames))
+    with pytest.raises(FormatError, match=r"other\.json:1: no frame number"):
+        read_mmpose(preds)  # two files: a folder of per-image files, each needing a number
+
+
+def test_mmpose_image_predictions_file_and_folder(tmp_path: Path) -> None:
+    """``topdown_demo_with_mmdet.py --save-predictions`` of an image: ``instance_info`` is the
+    image's list of instances (not of frames); one file per image in a folder is a camera."""
+    image = {"meta_info": {"dataset_name": "coco"}, "instance_info": [instance(17, 5.0)]}
+    one = tmp_path / "results_000012.json"
+    one.write_text(json.dumps(image))
+    v = read_mmpose(one)
+    assert v.frames == [12] and v.people[0].shape == (1, 17, 3)
+    assert v.people[0][0, 3].tolist() == [8.0, 6.0, 0.53]
+    folder = tmp_path / "cam1"
+    folder.mkdir()
+    for n in range(3):
+        shifted = {**image, "instance_info": [instance(17, 10.0 * n)] if n != 1 else []}
+        (folder / f"results_img{n:04d}.json").write_text(json.dumps(shifted))
+    v = read_mmpose(folder)
+    assert v.frames == [0, 1, 2] and [p.shape[0] for p in v.people] == [1, 0, 1]
+    assert float(v.people[2][0, 0, 0]) == 20.0
+    bad = {**image, "instance_info": [{"bbox": [[0, 0, 1, 1]]}]}
+    one.write_text(json.dumps(bad))
+    no_keypoints = r"results_000012\.json:1: instance_info\[0\] has no 'keypoints'"
+    with pytest.raises(FormatError, match=no_keypoints):
+        read_mmpose(one)
 
 
 @pytest.mark.parametrize(
@@ -139,6 +180,35 @@ def test_deeplabcut_single_and_multi_animal(tmp_path: Path) -> None:
     )
     assert read_deeplabcut_csv(labelled).people[0].tolist() == [[[7.0, 8.0, 1.0]]]
     assert read_deeplabcut_csv(labelled).frames == [12]
+
+
+def test_deeplabcut_unique_parts_h5_and_missing_files(tmp_path: Path) -> None:
+    """A multi-animal file's ``single`` individual (the unique body parts) is no person; an
+    ``.h5`` file or a missing CSV is one error naming the file (the h5 one saying how to get
+    the CSV)."""
+    multi = tmp_path / "ma.csv"
+    multi.write_text(
+        "scorer,S,S,S,S,S,S,S,S,S\n"
+        "individuals,ind1,ind1,ind1,ind2,ind2,ind2,single,single,single\n"
+        "bodyparts,nose,nose,nose,nose,nose,nose,ball,ball,ball\n"
+        "coords,x,y,likelihood,x,y,likelihood,x,y,likelihood\n"
+        "0,1,2,0.9,5,6,0.8,40,41,0.99\n"
+        "1,,,,7,8,0.7,42,43,0.99\n"
+    )
+    v = read_deeplabcut_csv(multi)
+    assert v.keypoints == ("nose",) and [p.shape for p in v.people] == [(2, 1, 3), (1, 1, 3)]
+    assert v.people[1].tolist() == [[[7.0, 8.0, 0.7]]]
+    ball = read_deeplabcut_csv(multi, individual="single")
+    assert ball.keypoints == ("nose", "ball") and ball.people[0][0, 1].tolist() == [40, 41, 0.99]
+    h5 = tmp_path / "camA_DLC_resnet50.h5"
+    h5.write_bytes(b"\x89HDF\r\n\x1a\n")
+    assert detect_format(h5) == "deeplabcut"
+    with pytest.raises(FormatError, match=r"DLC_resnet50\.h5: .*save_as_csv=True"):
+        read_views([h5])
+    with pytest.raises(FormatError, match=r"nope\.csv: no such file"):
+        read_deeplabcut_csv(tmp_path / "nope.csv")
+    halpe = [n.lower() for n in HALPE_26[:17]] + ["head", "neck", "hip"]
+    assert canonical_names(halpe)[17:] == ("Head", "Neck", "Hip")  # MMPose's HALPE-26 names
 
 
 @pytest.mark.parametrize(

@@ -1,10 +1,11 @@
 """Detector keypoint layouts -> fusepose skeletons, and OpenPose JSON folders -> arrays.
 
 Layouts (:data:`LAYOUTS`): OpenPose ``"body25"``, ``"body25b"`` (the experimental model Pose2Sim
-uses, :data:`fusepose.io.openpose.BODY_25B`), ``"coco17"``, ``"halpe26"`` and ``"wholebody"``
-(COCO-WholeBody's 23 body keypoints; these three in :mod:`fusepose.io.mmpose`); any other tuple
-of names works with a user map. A target joint is the mean of one or more source keypoints
-(:func:`keypoint_map`):
+uses, :data:`fusepose.io.openpose.BODY_25B`), ``"coco18"`` (OpenPose's COCO model, and AlphaPose's
+OpenPose-style output, :data:`fusepose.io.openpose.COCO_18`), ``"coco17"``, ``"halpe26"`` and
+``"wholebody"`` (COCO-WholeBody's 23 body keypoints; these three in :mod:`fusepose.io.mmpose`);
+any other tuple of names works with a user map. A target joint is the mean of one or more source
+keypoints (:func:`keypoint_map`):
 
 - ``totalcapture16``: ``root`` the hip midpoint (BODY_25's own ``MidHip``), ``belly`` the mean of
   hips and shoulders (half way from pelvis to shoulder centre), ``neck`` the detector's ``Neck``
@@ -33,7 +34,7 @@ import torch
 
 from fusepose.io.errors import FormatError, unreadable_message
 from fusepose.io.mmpose import COCO_17, COCO_WHOLEBODY_BODY, HALPE_26
-from fusepose.io.openpose import BODY_25B, read_openpose_files, read_openpose_json
+from fusepose.io.openpose import BODY_25B, COCO_18, read_openpose_files, read_openpose_json
 from fusepose.skeleton import Skeleton
 
 BODY_25 = (
@@ -67,6 +68,7 @@ BODY_25 = (
 LAYOUTS: dict[str, tuple[str, ...]] = {
     "body25": BODY_25,
     "body25b": BODY_25B,
+    "coco18": COCO_18,
     "coco17": COCO_17,
     "halpe26": HALPE_26,
     "wholebody": COCO_WHOLEBODY_BODY,
@@ -75,13 +77,30 @@ LAYOUTS: dict[str, tuple[str, ...]] = {
 #: Presets by keypoint count, the first the default where two share one (BODY_25B and BODY_25:
 #: told apart by :func:`fusepose.capture.vision_inputs.layout_fit`). OpenPose-
 #: style JSON holds any of them: Pose2Sim writes its RTMPose HALPE-26 and COCO-WholeBody 133
-#: detections in OpenPose's format (133 read as its 23 body keypoints).
+#: detections in OpenPose's format, AlphaPose its COCO-17 as OpenPose's COCO-18. Whole-body
+#: counts (:data:`WHOLE_BODY`) are read as their body keypoints.
 LAYOUTS_BY_COUNT: dict[int, tuple[str, ...]] = {
     25: ("body25b", "body25"),
+    18: ("coco18",),
     17: ("coco17",),
     26: ("halpe26",),
     133: ("wholebody",),
+    135: ("body25b",),
+    136: ("halpe26",),
 }
+
+#: Whole-body keypoint counts -> the layout of their body keypoints, which come first (hands and
+#: face follow): COCO-WholeBody 133 (its 23 body keypoints), OpenPose's BODY_135 (BODY_25B's 25)
+#: and Halpe 136 (AlphaPose's ``halpe136`` models, MMPose's ``halpe``: HALPE-26, then 68 face and
+#: 42 hand keypoints).
+WHOLE_BODY: dict[int, str] = {133: "wholebody", 135: "body25b", 136: "halpe26"}
+
+
+def body_part(count: int, names: tuple[str, ...]) -> bool:
+    """Whether a file of ``count`` keypoints per person is read as ``names`` by keeping its first
+    ``len(names)`` (a whole-body file of :data:`WHOLE_BODY` read with its body layout)."""
+    return count in WHOLE_BODY and LAYOUTS[WHOLE_BODY[count]] == names
+
 
 _HIPS, _SHOULDERS = ("LHip", "RHip"), ("LShoulder", "RShoulder")
 _LIMBS = {
@@ -373,11 +392,13 @@ def _choose_people(kp: list[torch.Tensor], select: str) -> tuple[torch.Tensor, l
 
 def _layout_of_files(files: list[dict[int, Path]]) -> tuple[str, ...]:
     """The preset layout of the first readable file with a person, by its keypoint count."""
+    unreadable: list[str] = []
     for by_frame in files:
         for path in by_frame.values():
             try:
                 k = read_openpose_json(path)
-            except FormatError:  # unreadable: read_openpose_folders reports it
+            except FormatError as e:  # unreadable: read_openpose_folders reports it
+                unreadable.append(str(e))
                 continue
             if not k.numel():
                 continue
@@ -389,7 +410,8 @@ def _layout_of_files(files: list[dict[int, Path]]) -> tuple[str, ...]:
                     "); give the layout's keypoint names"
                 )
             return LAYOUTS[fits[0]]
-    raise ValueError("nobody was detected in any camera's files: no layout to read")
+    why = f" ({unreadable_message(unreadable)})" if unreadable else ""
+    raise ValueError(f"nobody was detected in any camera's files: no layout to read{why}")
 
 
 def read_openpose_folders(
@@ -442,8 +464,8 @@ def read_openpose_folders(
         found = iter(read)
         for t, n in enumerate(frames):
             k = next(found) if n in by_frame else torch.zeros(0, J, 3)
-            if k.numel() and k.shape[1] == 133 and names == COCO_WHOLEBODY_BODY:
-                k = k[:, :J]  # COCO-WholeBody: its body keypoints come first
+            if k.numel() and body_part(k.shape[1], names):
+                k = k[:, :J]  # a whole-body file: its body keypoints come first
             if k.numel() and k.shape[1] != J:
                 fits = LAYOUTS_BY_COUNT.get(k.shape[1], ())
                 hint = f" (--layout {fits[0]}, or auto)" if fits else ""

@@ -3,12 +3,14 @@ person or all.
 
 :func:`read_views` reads one source per camera (:data:`INPUT_FORMATS`, or ``"auto"``: a folder
 of JSON files holding OpenPose's ``people`` key is OpenPose, EasyMocap's ``annots`` key EasyMocap,
-other JSON is MMPose, a JSON list of
-``image_id`` + ``keypoints`` entries AlphaPose, ``.csv`` is DeepLabCut).
+AlphaPose's ``bodies`` key (``--format cmu``) AlphaPose, other JSON is MMPose; a JSON list of
+``image_id`` + ``keypoints`` entries, or an object of images whose ``version`` names AlphaPose,
+is AlphaPose; ``.csv`` is DeepLabCut).
 :func:`resolve_layout_of` names their keypoints: a layout given by name or names,
 or ``"auto"``: the names a file states (DeepLabCut body parts through
 :func:`fusepose.io.deeplabcut.canonical_names`, MMPose ``meta_info``), else MMPose's set by its
-keypoint count (COCO-17, HALPE-26, COCO-WholeBody 133 read as its 23 body keypoints).
+keypoint count (:data:`fusepose.capture.keypoints.LAYOUTS_BY_COUNT`; whole-body files read as their
+body keypoints).
 :func:`read_people` associates the people across views and over time
 (:func:`fusepose.capture.association.associate_people`), and :func:`fuse_people` fuses one of them
 (``person=N``) or each (``person="all"``).
@@ -23,13 +25,16 @@ from os import PathLike
 from pathlib import Path
 from typing import Any
 
+import torch
+
 from fusepose.capture.association import PeopleDetections, associate_people
-from fusepose.capture.checks import check_views_order
-from fusepose.capture.keypoints import LAYOUTS, LAYOUTS_BY_COUNT, resolve_layout
-from fusepose.io.alphapose import looks_like_alphapose, read_alphapose
+from fusepose.capture.checks import check_pixel_coordinates, check_views_order
+from fusepose.capture.keypoints import LAYOUTS, LAYOUTS_BY_COUNT, body_part, resolve_layout
+from fusepose.io.alphapose import RESULTS_FILE as ALPHAPOSE_RESULTS
+from fusepose.io.alphapose import is_alphapose_image, looks_like_alphapose, read_alphapose
 from fusepose.io.deeplabcut import canonical_names, read_deeplabcut_csv
 from fusepose.io.easymocap import is_easymocap_annots, read_easymocap_annots
-from fusepose.io.mmpose import COCO_WHOLEBODY_BODY, layout_for, read_mmpose
+from fusepose.io.mmpose import layout_for, read_mmpose
 from fusepose.io.people import PeopleFrames, read_openpose_people
 
 #: The detection file formats :func:`read_views` reads.
@@ -39,21 +44,25 @@ INPUT_FORMATS = ("openpose", "mmpose", "deeplabcut", "alphapose", "easymocap")
 def detect_format(path: str | PathLike[str]) -> str:
     """The format of one camera's source (module docstring)."""
     path = Path(path)
-    if path.suffix.lower() == ".csv":
-        return "deeplabcut"
+    if path.suffix.lower() in (".csv", ".h5", ".hdf5"):
+        return "deeplabcut"  # its reader refuses .h5 with the way to export a CSV
     if path.is_dir():
-        first = next(iter(sorted(path.glob("*.json"))), None)
+        first = next((p for p in sorted(path.glob("*.json")) if p.is_file()), None)
         subs = sorted(p for p in path.iterdir() if p.is_dir())
         if first is None and subs:  # one folder per camera inside
             return detect_format(subs[0])
         if first is None:
             raise ValueError(f"keypoints folder {path} holds no .json files")
+        if (path / ALPHAPOSE_RESULTS).is_file():  # AlphaPose's output folder
+            return "alphapose"
         try:
             data = json.loads(first.read_text(encoding="utf-8"))
-        except (json.JSONDecodeError, UnicodeDecodeError):
+        except (OSError, json.JSONDecodeError, UnicodeDecodeError):
             return "openpose"  # its reader names the line
         if isinstance(data, dict) and "people" in data:
             return "openpose"
+        if is_alphapose_image(data):
+            return "alphapose"
         return "easymocap" if is_easymocap_annots(data) else "mmpose"
     if path.suffix.lower() == ".json":
         try:
@@ -105,8 +114,8 @@ def read_views(
 def resolve_layout_of(
     views: Sequence[PeopleFrames], layout: str | Sequence[str] = "auto"
 ) -> tuple[tuple[str, ...], list[PeopleFrames]]:
-    """The keypoint names of the views and the views cut to them (a COCO-WholeBody file of 133
-    keypoints read with the 23-keypoint body layout keeps its first 23)."""
+    """The keypoint names of the views and the views cut to them (a whole-body file read with its
+    body layout keeps its body keypoints, :func:`fusepose.capture.keypoints.body_part`)."""
     counts = {v.num_keypoints for v in views} - {None}
     if len(counts) > 1:
         raise ValueError(
@@ -127,7 +136,7 @@ def resolve_layout_of(
     else:
         names = resolve_layout(layout)
     if K is not None and K != len(names):
-        if not (K == 133 and names == COCO_WHOLEBODY_BODY):
+        if not body_part(K, names):
             raise ValueError(
                 f"the files have {K} keypoints per person, the layout {len(names)}; "
                 "give the detector's layout"
@@ -158,6 +167,8 @@ def read_people(
     cameras = read_rig(rig_file)
     views = read_views(sources, input_format)
     names, views = resolve_layout_of(views, layout)
+    every = [torch.cat([torch.zeros(0, 3), *(p.reshape(-1, 3) for p in v.people)]) for v in views]
+    check_pixel_coordinates([v.source for v in views], every)
     if check_order:
         conf = association.get("min_confidence", 0.3)
         check_views_order(cameras, camera_sources(sources), views, conf)
