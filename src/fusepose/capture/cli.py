@@ -183,7 +183,7 @@ def fuse(
     ] = None,
     bvh_unit: Annotated[str | None, typer.Option(help="BVH length unit: cm, m or mm")] = None,
     imu_time_unit: Annotated[
-        str | None, typer.Option(help="unit of the IMU CSV's time column: s, ms or us")
+        str | None, typer.Option(help="unit of the IMU CSV's time column: s, ms, us or ns")
     ] = None,
     overwrite: Annotated[
         bool,

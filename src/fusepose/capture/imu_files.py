@@ -12,6 +12,10 @@ Orientation CSV (:func:`read_imu_csv`, :func:`write_imu_csv`)::
   fusepose): raw sensor orientations in the sensor's reference frame (Eq. 5's ``q_sensor``).
 - ``<bone>`` is an anatomical bone name (``left_forearm``, see :data:`fusepose.imu.IMU_SETS`) or the
   name of the joint owning the bone (``lwri``), as :func:`fusepose.imu.resolve_imu_joints` accepts.
+- The separator is the header's: ``,``, ``;`` or a tab (a spreadsheet's ``sep=;`` first line
+  names it); with ``;`` or a tab a decimal comma (``0,71``, as a European locale saves it) is
+  read as a point. A row of units under the header (``s;;;;`` or ``[ms],[-],...``: no cell a
+  number) is skipped; a time unit it names must be the one the file is read with.
 
 Calibration file (:func:`read_imu_calibration`, :func:`write_imu_calibration`), TOML or JSON (by
 suffix), one table per sensor, the offsets of :func:`fusepose.imu.calibrate`::
@@ -85,8 +89,9 @@ def first_not_unit(norm: torch.Tensor) -> int | None:
 
 
 def _bones_from_header(header: list[str], path: Path, order: str = "xyzw") -> tuple[str, ...]:
-    if not header or header[0].strip() != "time":
-        raise FormatError(f"{path}:{{line}}:1: the first column must be 'time'")
+    if not header or header[0].strip().lower() != "time":
+        got = header[0].strip() if header else ""
+        raise FormatError(f"{path}:{{line}}:1: the first column must be 'time', got {got!r}")
     cols = [h.strip() for h in header[1:]]
     if len(cols) % 4:
         raise FormatError(
@@ -119,7 +124,62 @@ def _bones_from_header(header: list[str], path: Path, order: str = "xyzw") -> tu
 
 
 #: Seconds per unit of the ``time`` column (``time_unit`` of :func:`read_imu_csv`).
-TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6}
+TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
+#: How a units row may write them (lower case, brackets stripped).
+_UNIT_SPELLINGS = {"s": "s", "sec": "s", "ms": "ms", "us": "us", "\u00b5s": "us", "ns": "ns"}
+_SEPARATORS = (",", ";", "\t")
+
+
+def _table(text: str, path: Path) -> tuple[list[tuple[int, list[str]]], str]:
+    """The rows ``(line, cells)`` of a CSV's text (comments, blank rows and a ``sep=`` line left
+    out) and its separator: the ``sep=`` line's, else whichever splits the header most."""
+    lines = text.splitlines()
+    sep = None
+    for n, line in enumerate(lines):
+        s = line.strip()
+        if not s or s.startswith("#"):
+            continue
+        if s.lower().startswith("sep=") and len(s) == 5:
+            sep, lines[n] = s[4], ""
+        else:
+            sep = sep or max(_SEPARATORS, key=lambda d: len(line.split(d)))
+        break
+    sep = sep or ","
+    reader = csv.reader(io.StringIO("\n".join(lines)), delimiter=sep)
+    try:
+        rows = [
+            (n, r)
+            for n, r in enumerate(reader, start=1)
+            if r and not r[0].lstrip().startswith("#") and any(c.strip() for c in r)
+        ]
+    except csv.Error as e:
+        raise FormatError(f"{path}:{reader.line_num}:1: not a CSV row: {e}") from None
+    return rows, sep
+
+
+def _number(cell: str, comma: bool) -> float:
+    return float(cell.replace(",", ".") if comma else cell)
+
+
+def _units_row(row: list[str], comma: bool) -> bool:
+    """Whether a row is a row of units: no cell a number."""
+    for cell in row:
+        try:
+            _number(cell.strip(), comma)
+        except ValueError:
+            continue
+        return False
+    return True
+
+
+def _check_time_unit(cell: str, time_unit: str, where: str) -> None:
+    """A units row's time cell (``s``, ``[ms]``, ``(us)``...) against the unit read with."""
+    unit = _UNIT_SPELLINGS.get(cell.strip().strip("[]()").strip().lower())
+    if unit is not None and unit != time_unit:
+        raise FormatError(
+            f"{where}: the units row gives the time in {unit!r}, the file is read with "
+            f"time_unit={time_unit!r}: give --imu-time-unit {unit} (time_unit={unit!r})"
+        )
 
 
 def read_imu_csv(
@@ -138,22 +198,15 @@ def read_imu_csv(
     a quaternion), as are a zero quaternion, a partly empty group, non-numbers, times that do
     not increase and a file without readings; a last line cut short (fewer columns: the
     recording stopped while writing it) is left out with a warning. ``time_unit`` (``"s"``,
-    ``"ms"``, ``"us"``) is the unit of the ``time`` column; the stream's times are in seconds.
-    A UTF-8 byte-order mark is ignored.
+    ``"ms"``, ``"us"``, ``"ns"``) is the unit of the ``time`` column; the stream's times are in
+    seconds. A UTF-8 byte-order mark is ignored; separators, decimal commas and a units row as
+    in the module docstring.
     """
     if time_unit not in TIME_UNITS:
         raise ValueError(f"time_unit must be one of {sorted(TIME_UNITS)}, got {time_unit!r}")
     path = Path(path)
-    text = read_text(path, "IMU orientation CSV")
-    reader = csv.reader(io.StringIO(text))
-    try:
-        rows = [
-            (n, r)
-            for n, r in enumerate(reader, start=1)
-            if r and not r[0].lstrip().startswith("#") and any(c.strip() for c in r)
-        ]
-    except csv.Error as e:
-        raise FormatError(f"{path}:{reader.line_num}:1: not a CSV row: {e}") from None
+    rows, sep = _table(read_text(path, "IMU orientation CSV"), path)
+    comma = sep != ","  # a decimal comma is possible
     if not rows:
         raise FormatError(f"{path}:1:1: empty file, expected a 'time,...' header")
     if quat_order not in QUAT_ORDERS:
@@ -164,6 +217,9 @@ def read_imu_csv(
     except FormatError as e:
         raise FormatError(str(e).replace("{line}", str(head_line))) from None
     width = 1 + 4 * len(bones)
+    if len(rows) > 1 and _units_row(rows[1][1], comma):
+        _check_time_unit(rows[1][1][0], time_unit, f"{path}:{rows[1][0]}:1")
+        rows = rows[:1] + rows[2:]
     times, quats = [], []
     rows = rows[:1] + without_cut_last_row(rows[1:], width, path)
     for n, row in rows[1:]:
@@ -178,7 +234,7 @@ def read_imu_csv(
                 values.append(math.nan)
                 continue
             try:
-                values.append(float(cell))
+                values.append(_number(cell, comma))
             except ValueError:
                 raise FormatError(f"{path}:{n}:{c}: not a number: {cell!r}") from None
             if not math.isfinite(values[-1]):
@@ -263,10 +319,19 @@ def write_imu_calibration(path: str | PathLike[str], calibration: ImuCalibration
 IMU_RATE_RANGE = (1.0, 20000.0)
 
 
+def _unit_guess(rate: float) -> str:
+    """The unit of a time column read as seconds at ``rate`` Hz (too slow for an IMU) that
+    makes it the likeliest IMU rate: in :data:`IMU_RATE_RANGE`, nearest 100 Hz."""
+    lo, hi = IMU_RATE_RANGE
+    fits = [u for u in ("ms", "us", "ns") if lo <= rate / TIME_UNITS[u] <= hi]
+    return min(fits or ["ms"], key=lambda u: abs(math.log(rate / TIME_UNITS[u] / 100.0)))
+
+
 def check_imu_timing(
     path: str | PathLike[str], times: torch.Tensor, frame_times: torch.Tensor
 ) -> None:
-    """Refuse IMU readings whose clock cannot be the camera's (``time`` in ms or us read as s).
+    """Refuse IMU readings whose clock cannot be the camera's (``time`` in ms, us or ns read as
+    s).
 
     Checks: the readings' own rate (the median interval) lies in :data:`IMU_RATE_RANGE`, and,
     where the readings overlap the camera frames' time span ``frame_times (T,)`` s (with the
@@ -285,7 +350,7 @@ def check_imu_timing(
         rate = 1.0 / dt
         lo, hi = IMU_RATE_RANGE
         if not lo <= rate <= hi:
-            guess = "ms" if rate < lo and rate * 1e3 >= lo else "us" if rate < lo else "s"
+            guess = _unit_guess(rate) if rate < lo else "s"
             raise ValueError(
                 f"{path}: IMU readings at {rate:.3g} Hz (median interval {dt:.3g} s) is not an "
                 f"IMU rate ({lo:g} to {hi:g} Hz): is the time column in another unit? Try "

@@ -209,7 +209,7 @@ def fuse_capture(
             every view's detections (:func:`fusepose.capture.reprojection.
             fit_skeleton_reprojection`). ``"lsq"`` and ``"reprojection"`` run the kinematic pass
             (gap filling) even with ``method="none"`` and no filter.
-        imu_time_unit: unit of the IMU CSV's time column, ``"s"``, ``"ms"`` or ``"us"``.
+        imu_time_unit: unit of the IMU CSV's time column, ``"s"``, ``"ms"``, ``"us"`` or ``"ns"``.
 
     Returns:
         :class:`CaptureResult`; ``diagnostics`` holds the fps, the frames without any detection

@@ -1,0 +1,146 @@
+"""The plain IMU CSV as spreadsheets and loggers save it: ``;`` or tab separators, a decimal
+comma, Excel's ``sep=`` line, a byte-order mark, CRLF line ends, a units row, times in ns; each
+read back to the readings written, and through ``fusepose fuse`` to the result of the plain file."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+import typer
+from synthetic_capture import fuse_args, make_capture
+from typer.testing import CliRunner
+
+from fusepose.capture.cli import fuse
+from fusepose.capture.imu_files import check_imu_timing, read_imu_csv
+from fusepose.io.errors import FormatError
+from helpers import random_quats
+
+BONES = ("left_forearm", "right_thigh")
+
+
+def variant(
+    path: Path,
+    times: list[float],
+    bones: tuple[str, ...],
+    q: torch.Tensor,
+    sep: str = ",",
+    decimal: str = ".",
+    head: tuple[str, ...] = (),
+    units: str | None = None,
+    newline: str = "\n",
+    bom: bool = False,
+) -> Path:
+    """``q (N, K, 4)`` xyzw at ``times`` written as a CSV with the given separator, decimal mark,
+    lines before the header, units row, line ends and byte-order mark."""
+    lines = list(head)
+    lines.append(sep.join(["time"] + [f"{b}_{a}" for b in bones for a in ("qx", "qy", "qz", "qw")]))
+    if units is not None:
+        lines.append(sep.join([units] + ["[-]"] * (4 * len(bones))))
+    for t, row in zip(times, q.reshape(len(times), -1).tolist(), strict=True):
+        cells = [repr(float(t))] + ["" if x != x else repr(x) for x in row]
+        lines.append(sep.join(c.replace(".", decimal) for c in cells))
+    data = (newline.join(lines) + newline).encode("utf-8")
+    path.write_bytes(b"\xef\xbb\xbf" + data if bom else data)
+    return path
+
+
+VARIANTS = {
+    "european": dict(sep=";", decimal=",", newline="\r\n", bom=True),
+    "excel_sep_line": dict(sep=";", decimal=",", head=("sep=;",)),
+    "tab_comma_decimal": dict(sep="\t", decimal=","),
+    "tab_point": dict(sep="\t"),
+    "units_row": dict(units="s"),
+    "units_row_european": dict(sep=";", decimal=",", units="[s]", head=("# logger v2",)),
+}
+
+
+@pytest.mark.parametrize("name", sorted(VARIANTS))
+def test_variants_read_the_readings_written(tmp_path: Path, name: str) -> None:
+    q = random_quats((5, 2), 11)
+    q[3, 1] = torch.nan  # a missing reading: four empty cells
+    times = [10.0 + 0.01 * i for i in range(5)]
+    p = variant(tmp_path / "imu.csv", times, BONES, q, **VARIANTS[name])
+    s = read_imu_csv(p)
+    assert s.bones == BONES
+    assert torch.equal(s.times, torch.tensor(times, dtype=torch.float64))
+    ok = torch.isfinite(q).all(-1)
+    assert torch.equal(torch.isfinite(s.quaternions).all(-1), ok)
+    assert float((s.quaternions[ok] - q[ok]).abs().max()) < 1e-15  # same sign: as written
+
+
+def test_times_in_nanoseconds(tmp_path: Path) -> None:
+    q = random_quats((4, 2), 12)
+    ns = [1_700_000_000_000_000_000 + 10_000_000 * i for i in range(4)]  # Unix ns, 100 Hz
+    lines = ["time,left_forearm_qx,left_forearm_qy,left_forearm_qz,left_forearm_qw"]
+    lines += [",".join([str(t), *map(repr, q[i, 0].tolist())]) for i, t in enumerate(ns)]
+    p = tmp_path / "imu.csv"
+    p.write_text("\n".join(lines) + "\n")
+    s = read_imu_csv(p, time_unit="ns")
+    assert float(s.times[0]) == 1.7e9
+    # float64 seconds of a Unix time resolve 0.24 us
+    step = torch.arange(4, dtype=torch.float64) * 0.01
+    assert float((s.times - s.times[0] - step).abs().max()) < 5e-7
+    # read as seconds, the timing check names the unit to give
+    with pytest.raises(ValueError, match=r"--imu-time-unit ns \(time_unit='ns'\)"):
+        check_imu_timing(p, read_imu_csv(p).times, torch.zeros(0))
+
+
+@pytest.mark.parametrize(
+    "rate_hz, unit", [(100.0, "ms"), (1000.0, "us"), (60.0, "ns"), (2000.0, "us"), (40.0, "ms")]
+)
+def test_the_timing_check_names_the_unit_that_gives_an_imu_rate(rate_hz, unit) -> None:
+    scale = {"ms": 1e3, "us": 1e6, "ns": 1e9}[unit]
+    t = torch.arange(10, dtype=torch.float64) / rate_hz * scale  # that unit read as seconds
+    with pytest.raises(ValueError, match=rf"--imu-time-unit {unit} "):
+        check_imu_timing("imu.csv", t, torch.zeros(0))
+
+
+@pytest.mark.parametrize(
+    "edit, where, what",
+    [
+        (  # a units row in ms read as seconds: refused, naming the option
+            lambda L: L[:1] + ["[ms];[-];[-];[-];[-]"] + L[1:],
+            ":2:1:",
+            r"units row gives the time in 'ms'.*--imu-time-unit ms",
+        ),
+        (lambda L: L[:2] + ["0,02;0;0;x;1"] + L[3:], ":3:4:", "not a number: 'x'"),
+        (lambda L: [L[0].replace("time", "Time (s)")] + L[1:], ":1:1:", "got 'Time \\(s\\)'"),
+        (lambda L: L[:2] + ["0,02;0;0,1"] + L[3:], ":3:4:", "expected 5 columns, got 3"),
+    ],
+)
+def test_malformed_variants_name_file_line_and_column(tmp_path: Path, edit, where, what) -> None:
+    q = random_quats((4, 1), 13)
+    p = variant(tmp_path / "imu.csv", [0.0, 0.01, 0.02, 0.03], ("a",), q, sep=";", decimal=",")
+    p.write_text("\n".join(edit(p.read_text().splitlines())) + "\n")
+    with pytest.raises(FormatError, match=what) as e:
+        read_imu_csv(p)
+    assert str(e.value).startswith(f"{p}{where}"), str(e.value)
+
+
+def test_a_european_csv_fuses_as_the_plain_one(tmp_path: Path) -> None:
+    (tmp_path / "c").mkdir()
+    root = make_capture(tmp_path / "c")["root"]
+    s = read_imu_csv(root / "imu.csv")
+    eu = variant(
+        tmp_path / "imu_eu.csv",
+        s.times.tolist(),
+        s.bones,
+        s.quaternions,
+        **VARIANTS["units_row_european"],
+    )
+    app = typer.Typer()
+    app.command()(fuse)
+    cal = str(root / "imu_calibration.toml")
+    fused = {}
+    for name, imu in (("plain", root / "imu.csv"), ("eu", eu)):
+        res = CliRunner().invoke(
+            app, fuse_args(root, tmp_path / name, "--imu", str(imu), "--imu-calibration", cal)
+        )
+        assert res.exit_code == 0, res.output
+        fused[name] = (tmp_path / name / "capture_fused.csv").read_text()
+    assert fused["eu"] == fused["plain"]
+    report = json.loads((tmp_path / "eu" / "capture.json").read_text())
+    assert report["diagnostics"]["imu_coverage"] > 0.5
