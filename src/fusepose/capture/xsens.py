@@ -30,9 +30,10 @@ A DOT export (the Movella DOT app's CSV, one per sensor) has ``Key:,value`` line
   lists them column by column), ``Roll Pitch Yaw`` or ``Euler_X..Z`` (degrees,
   ``R_GS = Rz(yaw) Ry(pitch) Rx(roll)``), all converted to fusepose's xyzw; an export with raw
   samples only goes through x-io's Fusion. ``Acc_*`` m/s^2, ``Gyr_*`` rad/s (MT Manager) or
-  deg/s (DOT, converted to rad/s), ``Mag_*`` the normalised field (arbitrary units); a DOT export
-  with ``dq_W..Z``/``dv[1..3]`` (orientation and velocity increments per sample) and no
-  ``Gyr``/``Acc`` has them turned into rates. Other columns (``Year``, ``UTC_*``, ``FreeAcc_*``,
+  deg/s (DOT, converted to rad/s), ``Mag_*`` the normalised field (arbitrary units); an export
+  with the orientation and velocity increments per sample (a DOT's ``dq_W..Z``/``dv[1..3]``,
+  MT Manager's ``OriInc_q0..q3``/``VelInc_X..Z``, scalar first) and no ``Gyr``/``Acc`` has
+  them turned into rates. Other columns (``Year``, ``UTC_*``, ``FreeAcc_*``,
   ``Status``...) are ignored. An empty cell is a gap (a missing packet's orientation is NaN);
   with tab or semicolon separators a decimal comma (``0,61``) is read as a point.
 - Time: ``SampleTimeFine`` (wrapping at 2^32; ticks of 100 us on MT Manager's MTw/MTi, shared
@@ -79,7 +80,9 @@ _GROUPS = (
     ("gyr", ("Gyr_X", "Gyr_Y", "Gyr_Z")),
     ("mag", ("Mag_X", "Mag_Y", "Mag_Z")),
     ("dq", ("dq_W", "dq_X", "dq_Y", "dq_Z")),
+    ("dq", ("OriInc_q0", "OriInc_q1", "OriInc_q2", "OriInc_q3")),  # MT Manager's names
     ("dv", ("dv[1]", "dv[2]", "dv[3]")),
+    ("dv", ("VelInc_X", "VelInc_Y", "VelInc_Z")),
 )
 #: Cells that make a line the column header (lower case).
 _COLUMN_NAMES = {n.lower() for _, names in _GROUPS for n in names} | {
@@ -233,6 +236,17 @@ def export_header(lines: list[str]) -> ExportHeader:
     return ExportHeader(meta, sep, len(lines) if fallback is None else fallback)
 
 
+def export_lines(path: Path) -> list[str]:
+    """The lines of an export: UTF-8 (a byte-order mark dropped; a byte of another encoding, as
+    in a ``(c)`` line, replaced: the header's keys and the numbers are ASCII)."""
+    try:
+        return path.read_bytes().decode("utf-8-sig", errors="replace").splitlines()
+    except FileNotFoundError:
+        raise FormatError(f"{path}: no such file") from None
+    except OSError as e:
+        raise FormatError(f"{path}: cannot read: {e.strerror or e}") from None
+
+
 def _tick_s(steps: torch.Tensor, rate: float | None, device: str) -> float:
     """Seconds per ``SampleTimeFine`` tick: the one that fits the header's rate, else the
     device's (100 us MT, 1 us DOT)."""
@@ -245,7 +259,7 @@ def _tick_s(steps: torch.Tensor, rate: float | None, device: str) -> float:
 def read_xsens_export(path: str | PathLike[str], dtype: torch.dtype = torch.float64) -> XsensExport:
     """Read one MT Manager text export or DOT CSV (module docstring)."""
     path = Path(path)
-    lines = path.read_text(encoding="utf-8", errors="replace").splitlines()
+    lines = export_lines(path)
     pre = export_header(lines)
     n, rate, device = pre.header_at, pre.rate, pre.device
     if n == len(lines):
@@ -287,7 +301,8 @@ def read_xsens_export(path: str | PathLike[str], dtype: torch.dtype = torch.floa
     if not groups:
         raise FormatError(
             f"{path}:{head_line}:1: no orientation (Quat_q0..q3 or Quat_W..Z, "
-            "Mat[1][1]..Mat[3][3], Roll/Pitch/Yaw, Euler_X..Z) and no Acc, Gyr or Mag columns"
+            "Mat[1][1]..Mat[3][3], Roll/Pitch/Yaw, Euler_X..Z) and no Acc, Gyr, Mag or "
+            "increment (OriInc_q0..q3, VelInc_X..Z, dq_W..Z, dv[1..3]) columns"
         )
     used = [col[clock.lower()]] + [i for idx in groups.values() for i in idx]
     comma_decimal = delim != ","

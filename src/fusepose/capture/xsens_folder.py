@@ -2,7 +2,7 @@
 through a map from sensor ID to bone.
 
 The map (:func:`read_sensor_map`) is a CSV of ``sensor_id,bone`` rows (``#`` comments, an optional
-``sensor,bone`` header)::
+``sensor,bone`` header; ``;`` or a tab separate as well, as a spreadsheet may save it)::
 
     00B4212C,left_thigh
     00B4212D,left_calf
@@ -15,6 +15,7 @@ lacks names the map.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from os import PathLike
 from pathlib import Path
@@ -23,9 +24,15 @@ import torch
 
 from fusepose.capture.ahrs import RawImu, fusion_ahrs
 from fusepose.capture.imu_files import ImuStream
-from fusepose.capture.xsens import export_header, read_xsens_export, sensor_id_of
+from fusepose.capture.xsens import (
+    export_header,
+    export_lines,
+    read_xsens_export,
+    sensor_id_of,
+)
 from fusepose.imu.resample import resample_orientations
 from fusepose.io.errors import FormatError
+from fusepose.io.text import read_text
 
 
 def read_sensor_map(path: str | PathLike[str]) -> dict[str, str]:
@@ -35,20 +42,18 @@ def read_sensor_map(path: str | PathLike[str]) -> dict[str, str]:
     out: dict[str, str] = {}
     bones: dict[str, int] = {}
     first = True
-    for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), start=1):
+    for n, line in enumerate(read_text(path, "sensor map").splitlines(), start=1):
         s = line.split("#", 1)[0].strip()
         if not s:
             continue
-        cells = [c.strip() for c in s.split(",")]
+        cells = [c.strip() for c in re.split(r"[,;\t]", s)]
         if first and cells[0].lower() in ("sensor", "sensor_id", "id"):
             first = False
             continue
         first = False
         if len(cells) != 2 or not all(cells):
-            raise FormatError(
-                f"{path}:{n}:{min(len(cells), 2) + (0 if len(cells) > 2 else 1)}: "
-                f"expected 'sensor_id,bone', got {s!r}"
-            )
+            field = 3 if len(cells) > 2 else (cells + [""]).index("") + 1  # the one wrong
+            raise FormatError(f"{path}:{n}:{field}: expected 'sensor_id,bone', got {s!r}")
         sid, bone = cells[0].upper(), cells[1]
         if sid in out:
             raise FormatError(f"{path}:{n}:1: sensor {sid} is mapped twice")
@@ -79,7 +84,7 @@ class XsensRecording:
 def _map_id(path: Path, mapping: dict[str, str], sensor_map: Path) -> str:
     """The map's ID for an export: the file name's last ``_`` part (MT Manager), the header's
     ``DeviceTag`` (DOT), the name's first part or its stem, whichever the map has."""
-    head = path.read_text(encoding="utf-8", errors="replace").splitlines()[:64]
+    head = export_lines(path)[:64]
     tag = export_header(head).meta.get("devicetag")
     stem = path.stem
     ids = [sensor_id_of(path), tag, stem.split("_")[0], stem]
@@ -129,8 +134,9 @@ def read_xsens_folder(
         if e.quaternions is None:
             if e.gyr is None or e.acc is None:
                 raise ValueError(
-                    f"{e.path}: neither Quat_q0..q3 nor Acc and Gyr columns: no "
-                    "orientation to read or to compute"
+                    f"{e.path}: neither an orientation (Quat_q0..q3, Mat, Roll/Pitch/Yaw) nor "
+                    "Acc and Gyr (or OriInc and VelInc) columns: no orientation to read or "
+                    "to compute"
                 )
             # raw samples only: orientations through x-io's Fusion (heading from Mag if present)
             mag = None if e.mag is None else e.mag[:, None]
