@@ -118,3 +118,51 @@ def test_fused_as_the_same_readings_from_a_csv(tmp_path: Path) -> None:
     args = fuse_args(root, tmp_path / "o", "--imu", str(sto), "--imu-calibration")
     res = CliRunner().invoke(app, [*args, str(root / "imu_calibration.toml")])
     assert res.exit_code == 0 and "are on no bone" in res.output, res.output
+
+
+def windows_variant(p: Path, nan: str) -> Path:
+    """The file as OpenSim on Windows leaves it: CRLF line ends, a tab after the last cell of
+    each line (OpenSim's reader skips empty cells), a title line above the keys, NaN printed
+    by MSVC's stream in a missing reading."""
+    lines = p.read_text().splitlines()
+    lines = ["orientations"] + [x + "\t" if "\t" in x else x for x in lines]
+    lines = [x.replace("\t\t", "\t" + ",".join([nan] * 4) + "\t") for x in lines]
+    p.write_bytes(("\r\n".join(lines) + "\r\n").encode())
+    return p
+
+
+@pytest.mark.parametrize("nan", ["-nan(ind)", "nan(ind)", "-1.#IND", "1.#QNAN", "nan", "-nan"])
+def test_as_opensim_writes_it_on_windows(tmp_path: Path, nan: str) -> None:
+    t = torch.arange(4, dtype=torch.float64) * 0.01
+    bones = ("right_thigh", "right_calf")
+    q = random_quats((4, 2), 3)
+    q[2, 0] = torch.nan
+    p = windows_variant(write_sto(tmp_path / "o.sto", t, bones, q), nan)
+    assert nan.encode() in p.read_bytes() and b"\t\r\n" in p.read_bytes()
+    s = read_opensim_orientations(p)
+    assert s.bones == bones and torch.equal(s.times, t)
+    assert bool(s.quaternions[2, 0].isnan().all()) and not bool(s.quaternions[3].isnan().any())
+    ok = ~q.isnan().any(-1)
+    assert float(quat_equal_up_to_sign(s.quaternions[ok], q[ok]).max()) < 1e-12
+
+
+def test_a_windows_file_fuses_as_the_plain_one(tmp_path: Path) -> None:
+    (tmp_path / "c").mkdir()
+    root = make_capture(tmp_path / "c")["root"]
+    stream = read_imu_csv(root / "imu.csv")
+    q = stream.quaternions.clone()
+    q[5, 0] = torch.nan  # one missing reading, slerped over in both
+    plain = write_sto(tmp_path / "plain.sto", stream.times, stream.bones, q)
+    win = windows_variant(
+        write_sto(tmp_path / "win.sto", stream.times, stream.bones, q), "-nan(ind)"
+    )
+    app = typer.Typer()
+    app.command()(fuse)
+    cal = str(root / "imu_calibration.toml")
+    fused = {}
+    for sto in (plain, win):
+        args = fuse_args(root, tmp_path / f"out_{sto.stem}", "--imu", str(sto))
+        res = CliRunner().invoke(app, [*args, "--imu-calibration", cal])
+        assert res.exit_code == 0, res.output
+        fused[sto.stem] = (tmp_path / f"out_{sto.stem}" / "capture_fused.csv").read_text()
+    assert fused["win"] == fused["plain"]

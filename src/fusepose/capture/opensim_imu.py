@@ -12,9 +12,11 @@ orientations as a storage file::
     0.000<TAB>0.99,0.01,-0.02,0.05<TAB>...
 
 Each cell holds one quaternion ``w,x,y,z`` (scalar first, as SimTK writes it); an empty cell or a
-``nan`` component is a missing reading. A column is named ``<body>_imu`` after the OpenSim body
-the sensor is placed on (the full-body models' names): ``femur``/``tibia``/``humerus`` and
-``radius`` or ``ulna`` with ``_r``/``_l`` become fusepose's ``right_thigh``, ``right_calf``,
+``nan`` component (``-nan(ind)`` as OpenSim writes it on Windows) is a missing reading. A
+trailing tab on a line, which OpenSim's reader ignores, is ignored; CRLF line ends are read.
+A column is named ``<body>_imu`` after the OpenSim body the sensor is placed on (the full-body
+models' names): ``femur``/``tibia``/``humerus`` and ``radius`` or ``ulna`` with ``_r``/``_l``
+become fusepose's ``right_thigh``, ``right_calf``,
 ``right_upper_arm``, ``right_forearm`` ...; ``pelvis_imu`` is ``pelvis`` (for ``pelvis_imu=``);
 other bodies (``torso``, ``calcn_r``, ``hand_l``...) keep their body name and are no bone of
 fusepose's skeletons. The orientations are of each sensor in its own reference frame, as any
@@ -77,7 +79,9 @@ def read_opensim_orientations(
         head += 1
     if head == len(lines):
         raise FormatError(f"{path}:{end + 2}:1: no column header after 'endheader'")
-    header = lines[head].rstrip("\n").split("\t")
+    header = lines[head].split("\t")
+    while len(header) > 1 and not header[-1].strip():  # OpenSim drops empty labels
+        header.pop()
     if header[0].strip().lower() != "time" or len(header) < 2:
         raise FormatError(f"{path}:{head + 1}:1: the first column must be 'time', then sensors")
     bones, seen = [], {}
@@ -97,6 +101,8 @@ def read_opensim_orientations(
         if not line.strip():
             continue
         cells = line.split("\t")
+        while len(cells) > len(header) and not cells[-1].strip():  # a trailing tab
+            cells.pop()
         if len(cells) != len(header):
             raise FormatError(
                 f"{path}:{n}:{min(len(cells), len(header)) + 1}: expected {len(header)} "
@@ -120,6 +126,15 @@ def read_opensim_orientations(
     )
 
 
+#: How C++ streams print NaN on Windows (MSVC), which OpenSim's reader takes as NaN.
+_MSVC_NAN = re.compile(r"\s*[-+]?(nan\((ind|snan|qnan)\)|1\.#(qnan|ind|snan)0*)\s*", re.IGNORECASE)
+
+
+def _float(text: str) -> float:
+    """A number as OpenSim writes it, NaN as MSVC prints it (``-nan(ind)``, ``1.#QNAN``)."""
+    return math.nan if _MSVC_NAN.fullmatch(text) else float(text)
+
+
 def _quaternion(cell: str, where: str) -> list[float]:
     """One ``w,x,y,z`` cell -> xyzw (NaN: missing)."""
     text = cell.strip()
@@ -127,7 +142,7 @@ def _quaternion(cell: str, where: str) -> list[float]:
         return [math.nan] * 4
     parts = text.split(",")
     try:
-        w, x, y, z = (float(p) for p in parts)
+        w, x, y, z = (_float(p) for p in parts)
     except ValueError:
         raise FormatError(f"{where}: expected a quaternion 'w,x,y,z', got {text!r}") from None
     q = [x, y, z, w]
