@@ -15,6 +15,7 @@ from typer.testing import CliRunner
 
 from fusepose.capture.cli import fuse
 from fusepose.capture.imu_files import check_imu_timing, read_imu_csv
+from fusepose.capture.imu_step import read_imu_stream
 from fusepose.io.errors import FormatError
 from helpers import random_quats
 
@@ -144,3 +145,36 @@ def test_a_european_csv_fuses_as_the_plain_one(tmp_path: Path) -> None:
     assert fused["eu"] == fused["plain"]
     report = json.loads((tmp_path / "eu" / "capture.json").read_text())
     assert report["diagnostics"]["imu_coverage"] > 0.5
+
+
+@pytest.mark.parametrize(
+    "text, what",
+    [
+        (
+            "// Start Time: Unknown\n// Update Rate: 100.0Hz\nPacketCounter\tQuat_q0\n",
+            r":1:1: the first column must be 'time', got '// Start Time: Unknown': this looks "
+            r"like an Xsens MT Manager or DOT export; .*--imu-map",
+        ),
+        (
+            "sep=,\nDeviceTag:,DOT_Thigh_R\nPacketCounter,SampleTimeFine,Quat_W\n",
+            r":2:1: .*got 'DeviceTag:': this looks like an Xsens .*--imu-map",
+        ),
+        (
+            "Time (s),Gyroscope X (deg/s),Gyroscope Y (deg/s),Gyroscope Z (deg/s)\n0,0,0,0\n",
+            r":1:1: .*x-io raw sensor file .*fusion_ahrs",
+        ),
+    ],
+)
+def test_other_imu_formats_given_as_the_csv_say_where_they_go(tmp_path: Path, text, what) -> None:
+    p = tmp_path / "imu.csv"
+    p.write_text(text)
+    with pytest.raises(FormatError, match=what) as e:
+        read_imu_csv(p)
+    assert str(e.value).startswith(f"{p}:"), str(e.value)
+
+
+def test_an_hdf5_recording_is_refused_by_name(tmp_path: Path) -> None:
+    p = tmp_path / "opal.h5"
+    p.write_bytes(b"\x89HDF\r\n\x1a\n" + bytes(64))
+    with pytest.raises(FormatError, match=r"opal\.h5: an HDF5 file .* is not read"):
+        read_imu_stream(p)

@@ -157,6 +157,24 @@ def _table(text: str, path: Path) -> tuple[list[tuple[int, list[str]]], str]:
     return rows, sep
 
 
+def _other_format(header: list[str]) -> str:
+    """What a header that is no orientation CSV's looks like, and where that file goes."""
+    names = {c.strip().lower() for c in header}
+    first = header[0].strip().lower() if header else ""
+    if first.startswith("//") or names & {"packetcounter", "sampletimefine", "devicetag:"}:
+        return (
+            ": this looks like an Xsens MT Manager or DOT export; give the folder of exports "
+            "with a sensor map (--imu folder/ --imu-map map.csv)"
+        )
+    if first == "time (s)" and any(n.startswith("gyroscope") for n in names):
+        return (
+            ": this looks like an x-io raw sensor file (gyroscope, accelerometer, no "
+            "orientation); compute the orientations with fusepose.capture.ahrs.read_xio_csv and "
+            "fusion_ahrs and write them with write_imu_csv"
+        )
+    return ""
+
+
 def _number(cell: str, comma: bool) -> float:
     return float(cell.replace(",", ".") if comma else cell)
 
@@ -215,7 +233,9 @@ def read_imu_csv(
     try:
         bones = _bones_from_header(header, path, quat_order)
     except FormatError as e:
-        raise FormatError(str(e).replace("{line}", str(head_line))) from None
+        raise FormatError(
+            str(e).replace("{line}", str(head_line)) + _other_format(header)
+        ) from None
     width = 1 + 4 * len(bones)
     if len(rows) > 1 and _units_row(rows[1][1], comma):
         _check_time_unit(rows[1][1][0], time_unit, f"{path}:{rows[1][0]}:1")

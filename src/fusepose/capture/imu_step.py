@@ -36,6 +36,7 @@ from fusepose.imu import (
     resample_orientations,
     resolve_imu_joints,
 )
+from fusepose.io.errors import FormatError
 from fusepose.skeleton import Skeleton
 
 AUTO = "auto"
@@ -105,6 +106,11 @@ def read_imu_stream(
     Manager or DOT exports with ``sensor_map``
     (:func:`~fusepose.capture.xsens_folder.read_xsens_folder`)."""
     path = Path(path)
+    if path.suffix.lower() in (".h5", ".hdf5"):
+        raise FormatError(
+            f"{path}: an HDF5 file (an APDM Opal recording?) is not read: write the sensor "
+            "orientations as fusepose's IMU CSV (docs/imu.md, 'Files')"
+        )
     if path.suffix.lower() == ".sto":
         from fusepose.capture.opensim_imu import read_opensim_orientations
 
