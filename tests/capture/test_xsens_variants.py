@@ -6,6 +6,7 @@ through ``fusepose fuse``, fused as the same readings from the plain CSV."""
 from __future__ import annotations
 
 import math
+from datetime import datetime, timedelta, timezone
 from pathlib import Path
 
 import pytest
@@ -28,7 +29,10 @@ HEAD = [
     "// Option Flags: AHS Disabled ICC Disabled ",
     "// Firmware Version: 4.0.2",
 ]
-COLS = ["PacketCounter", "Quat_q0", "Quat_q1", "Quat_q2", "Quat_q3", "StatusWord"]
+QUAT = ["Quat_q0", "Quat_q1", "Quat_q2", "Quat_q3", "StatusWord"]
+UTC = ["UTC_Nano", "UTC_Year", "UTC_Month", "UTC_Day", "UTC_Hour", "UTC_Minute", "UTC_Second"]
+#: A UTC start 0.03 s before a new year: the UTC clock crosses a day, a month and a year.
+NEW_YEAR = datetime(2021, 12, 31, 23, 59, 59, 970000, tzinfo=timezone.utc)
 
 
 def mt_export(
@@ -39,12 +43,20 @@ def mt_export(
     newline: str = "\n",
     bom: bool = False,
     head: list[str] = HEAD,
+    utc: datetime | None = None,
 ) -> Path:
-    """``q_xyzw (N, 4)`` as an MT Manager export timed by PacketCounter (zero-padded) and the
-    header's update rate, with a StatusWord column of 32 binary digits."""
-    lines = [*head, sep.join(COLS)]
+    """``q_xyzw (N, 4)`` as an MT Manager export with a StatusWord column of 32 binary digits,
+    timed by PacketCounter (zero-padded) and the header's update rate, or with ``utc`` (the
+    first sample's) by the UTC columns alone, 100 Hz."""
+    lines = [*head, sep.join((UTC + ["UTC_Valid"] if utc else ["PacketCounter"]) + QUAT)]
     for i, q in enumerate(q_xyzw.tolist()):
-        cells = [f"{i:05d}", *(repr(x).replace(".", decimal) for x in (q[3], q[0], q[1], q[2]))]
+        if utc is None:
+            clock = [f"{i:05d}"]
+        else:
+            t = utc + timedelta(milliseconds=10 * i)
+            ymd = [t.year, t.month, t.day, t.hour, t.minute, t.second, 7]
+            clock = [str(t.microsecond * 1000), *map(str, ymd)]
+        cells = [*clock, *(repr(x).replace(".", decimal) for x in (q[3], q[0], q[1], q[2]))]
         lines.append(sep.join([*cells, "00000000000000000000000000000011"]))
     data = (newline.join(lines) + newline).encode("utf-8")
     path.write_bytes(b"\xef\xbb\xbf" + data if bom else data)
@@ -111,7 +123,8 @@ def test_a_map_saved_by_a_spreadsheet(tmp_path: Path) -> None:
     assert str(err.value).startswith(f"{m}:1:3:"), str(err.value)
 
 
-def test_a_folder_of_european_exports_fuses_as_the_plain_csv(tmp_path: Path) -> None:
+@pytest.mark.parametrize("clock", ["counter", "utc"])
+def test_a_folder_of_european_exports_fuses_as_the_plain_csv(tmp_path: Path, clock: str) -> None:
     (tmp_path / "c").mkdir()
     root = make_capture(tmp_path / "c")["root"]
     s = read_imu_csv(root / "imu.csv")  # 100 Hz from -0.2 s
@@ -121,6 +134,7 @@ def test_a_folder_of_european_exports_fuses_as_the_plain_csv(tmp_path: Path) -> 
     for k, bone in enumerate(s.bones):
         sid = f"00B421{k:02X}"
         kw = dict(sep=";", decimal=",", newline="\r\n", bom=True)
+        kw["utc"] = NEW_YEAR if clock == "utc" else None
         mt_export(folder / f"MT_012005D6_031-000_{sid}.txt", s.quaternions[:, k], **kw)
         rows.append(f"{sid};{bone}")
     (tmp_path / "map.csv").write_text("\n".join(rows) + "\n")
@@ -142,3 +156,42 @@ def test_a_folder_of_european_exports_fuses_as_the_plain_csv(tmp_path: Path) -> 
     assert len(out["mt"]) == len(out["plain"]) > 0
     diff = torch.tensor(out["mt"]) - torch.tensor(out["plain"])
     assert float(diff.abs().max()) < 1e-3  # mm, as written (the CSV's rounding)
+
+
+def test_the_utc_columns_alone_give_the_times(tmp_path: Path) -> None:
+    """An export of UTC time only (no PacketCounter, no SampleTimeFine): a folder's sensors
+    share that clock, so one started 50 ms later is 50 ms later on the stream."""
+    qa, qb = random_quats((8,), 23), random_quats((8,), 24)
+    a = mt_export(tmp_path / "MT_X_00B4212C.txt", qa, utc=NEW_YEAR, head=[])  # no rate either
+    mt_export(tmp_path / "MT_X_00B4212D.txt", qb, utc=NEW_YEAR + timedelta(milliseconds=50))
+    e = read_xsens_export(a)
+    assert float(e.times[0]) == NEW_YEAR.timestamp()  # seconds since 1970, to 0.24 us
+    step = torch.arange(8, dtype=torch.float64) * 0.01
+    assert float((e.times - e.times[0] - step).abs().max()) < 1e-6  # across the new year
+    m = tmp_path / "map.csv"
+    m.write_text("00B4212C,left_thigh\n00B4212D,left_calf\n")
+    rec = read_xsens_folder(tmp_path, m)
+    t = rec.stream.times
+    assert len(t) == 13 and float((t[:8] - step).abs().max()) < 1e-6  # 8 + 5 new
+    assert float((t[-1] - 0.12).abs()) < 1e-6  # the second sensor's last sample
+    at_b = (t - 0.05).abs() < 1e-6
+    assert float(quat_equal_up_to_sign(rec.stream.quaternions[at_b, 1], qb[0]).max()) < 1e-12
+
+
+@pytest.mark.parametrize(
+    "edit, where, what",
+    [
+        (lambda c: c[:2] + ["13"] + c[3:], ":3:2:", "not a UTC time: month must be in 1..12"),
+        (lambda c: c[:2] + ["1.5"] + c[3:], ":3:3:", "not a whole number in 'UTC_Month'"),
+        (lambda c: c[:6] + ["x"] + c[7:], ":3:7:", "not a number in 'UTC_Second'"),
+        (lambda c: ["0"] + c[1:6] + ["58"] + c[7:], ":3:7:", "UTC does not increase"),
+    ],
+)
+def test_malformed_utc_names_file_line_and_column(tmp_path: Path, edit, where, what) -> None:
+    p = mt_export(tmp_path / "MT_X_00B4212C.txt", random_quats((3,), 25), utc=NEW_YEAR, head=[])
+    lines = p.read_text().splitlines()
+    lines[2] = "\t".join(edit(lines[2].split("\t")))
+    p.write_text("\n".join(lines) + "\n")
+    with pytest.raises(FormatError, match=what) as err:
+        read_xsens_export(p)
+    assert str(err.value).startswith(f"{p}{where}"), str(err.value)

@@ -39,8 +39,9 @@ A DOT export (the Movella DOT app's CSV, one per sensor) has ``Key:,value`` line
 - Time: ``SampleTimeFine`` (wrapping at 2^32; ticks of 100 us on MT Manager's MTw/MTi, shared
   by the sensors of one Awinda master, of 1 us on a DOT; where the header states the rate the
   tick that fits it is taken) when every row has it, else ``PacketCounter`` (wrapping at 2^16,
-  2^32 on a DOT; a jump is a run of missing packets) over the header's update rate; a folder's
-  times start at its earliest sample.
+  2^32 on a DOT; a jump is a run of missing packets) over the header's update rate, else the
+  UTC time (``UTC_Year .. UTC_Second`` and ``UTC_Nano``, the nanoseconds of the second) when
+  every row has it; a folder's times start at its earliest sample.
 - The sensor ID: an MT Manager file is named by it, the last ``_``-separated part of its name
   (``MT_01200627-000_00B4212C.txt`` is sensor ``00B4212C``); a DOT export by its ``DeviceTag``.
 
@@ -56,6 +57,7 @@ from __future__ import annotations
 import math
 import re
 from dataclasses import dataclass
+from datetime import datetime, timezone
 from os import PathLike
 from pathlib import Path
 
@@ -91,19 +93,31 @@ _COLUMN_NAMES = {n.lower() for _, names in _GROUPS for n in names} | {
 }
 #: Header keys only a DOT export writes (``DeviceTag:,...``), lower case without spaces.
 _DOT_KEYS = {"devicetag", "outputrate", "appversion", "syncstatus", "measurementmode"}
+#: MT Manager's UTC time columns, in the order they make a time (``UTC_Nano``: ns of the second).
+_UTC = ("UTC_Year", "UTC_Month", "UTC_Day", "UTC_Hour", "UTC_Minute", "UTC_Second", "UTC_Nano")
 _TICKS_S = (1e-4, 1e-6)  # SampleTimeFine: MTw/MTi (10 kHz), DOT (1 MHz)
 _ORIENTATIONS = {"quat", "mat", "rpy", "euler"}
 
 
 def _clock(path, head_line, header, col, body, rate) -> str:
-    """``SampleTimeFine`` when every row has it, else ``PacketCounter`` (with the update rate)."""
+    """``SampleTimeFine`` when every row has it, else ``PacketCounter`` (with the update rate),
+    else the ``UTC_*`` time when every row has it."""
     fine, counter = col.get("sampletimefine"), col.get("packetcounter")
-    if fine is None and counter is None:
-        raise FormatError(
-            f"{path}:{head_line}:1: no 'SampleTimeFine' or 'PacketCounter' column (got {header})"
-        )
     if fine is not None and all(cells[fine].strip() for _, cells in body):
         return "SampleTimeFine"
+
+    def full(i: int | None) -> bool:
+        return i is not None and all(cells[i].strip() for _, cells in body)
+
+    if full(counter) and rate is not None:
+        return "PacketCounter"
+    if all(full(col.get(c.lower())) for c in _UTC):
+        return "UTC"
+    if fine is None and counter is None:
+        raise FormatError(
+            f"{path}:{head_line}:1: no 'SampleTimeFine' or 'PacketCounter' column, and no "
+            f"complete UTC time ({', '.join(_UTC)}) (got {header})"
+        )
     if counter is None:
         k = next(k for k, cells in body if not cells[fine].strip())
         raise FormatError(f"{path}:{k}:{fine + 1}: empty SampleTimeFine and no PacketCounter")
@@ -304,7 +318,8 @@ def read_xsens_export(path: str | PathLike[str], dtype: torch.dtype = torch.floa
             "Mat[1][1]..Mat[3][3], Roll/Pitch/Yaw, Euler_X..Z) and no Acc, Gyr, Mag or "
             "increment (OriInc_q0..q3, VelInc_X..Z, dq_W..Z, dv[1..3]) columns"
         )
-    used = [col[clock.lower()]] + [i for idx in groups.values() for i in idx]
+    clock_col = col["utc_second" if clock == "UTC" else clock.lower()]
+    used = [clock_col] + [i for idx in groups.values() for i in idx]
     comma_decimal = delim != ","
     rows, line_of = [], []
     for k, cells in body:
@@ -325,19 +340,22 @@ def read_xsens_export(path: str | PathLike[str], dtype: torch.dtype = torch.floa
     if len(rows) < 2:
         raise FormatError(f"{path}:{head_line}:1: fewer than 2 samples")
     data = torch.tensor(rows, dtype=torch.float64)
-    ticks = data[:, 0]
+    ticks = _utc_seconds(path, body, col) if clock == "UTC" else data[:, 0]
     wrap = 2.0**32 if clock == "SampleTimeFine" or device == "dot" else 2.0**16
     step = ticks.diff()
-    step = torch.where(step < -wrap / 2, step + wrap, step)  # a counter wrapped around
+    if clock != "UTC":
+        step = torch.where(step < -wrap / 2, step + wrap, step)  # a counter wrapped around
     bad = (step <= 0).nonzero()
     if bad.numel():
         k = int(bad[0, 0]) + 1
         raise FormatError(
-            f"{path}:{line_of[k]}:{col[clock.lower()] + 1}: {clock} does not increase "
-            f"({int(ticks[k - 1])} then {int(ticks[k])})"
+            f"{path}:{line_of[k]}:{clock_col + 1}: {clock} does not increase "
+            f"({ticks[k - 1].item():.10g} then {ticks[k].item():.10g})"
         )
     ticks = ticks[0] + torch.cat([ticks.new_zeros(1), torch.cumsum(step, 0)])
-    if clock == "SampleTimeFine":
+    if clock == "UTC":
+        times = ticks
+    elif clock == "SampleTimeFine":
         times = ticks * _tick_s(step, rate, device)
     else:
         times = ticks / rate
@@ -363,6 +381,28 @@ def read_xsens_export(path: str | PathLike[str], dtype: torch.dtype = torch.floa
         device,
         pre.meta.get("devicetag") or None,
     )
+
+
+def _utc_seconds(path: Path, body, col: dict[str, int]) -> torch.Tensor:
+    """``(N,)`` seconds since 1970 of the rows' ``UTC_*`` cells (float64: to 0.24 us)."""
+    epoch = datetime(1970, 1, 1, tzinfo=timezone.utc)
+    out = []
+    for k, cells in body:
+        parts = []
+        for c in _UTC:
+            cell = cells[col[c.lower()]].strip()
+            try:
+                parts.append(int(cell))
+            except ValueError:
+                raise FormatError(
+                    f"{path}:{k}:{col[c.lower()] + 1}: not a whole number in {c!r}: {cell!r}"
+                ) from None
+        try:
+            t = datetime(*parts[:6], tzinfo=timezone.utc)
+        except ValueError as e:
+            raise FormatError(f"{path}:{k}:{col['utc_year'] + 1}: not a UTC time: {e}") from None
+        out.append((t - epoch).total_seconds() + parts[6] * 1e-9)
+    return torch.tensor(out, dtype=torch.float64)
 
 
 def _rates_from_increments(out: dict[str, torch.Tensor], times: torch.Tensor) -> None:
