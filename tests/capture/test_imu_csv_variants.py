@@ -33,9 +33,11 @@ def variant(
     units: str | None = None,
     newline: str = "\n",
     bom: bool = False,
+    end: str = "",
 ) -> Path:
     """``q (N, K, 4)`` xyzw at ``times`` written as a CSV with the given separator, decimal mark,
-    lines before the header, units row, line ends and byte-order mark."""
+    lines before the header, units row, line ends, byte-order mark and ``end`` after each line
+    of the table."""
     lines = list(head)
     lines.append(sep.join(["time"] + [f"{b}_{a}" for b in bones for a in ("qx", "qy", "qz", "qw")]))
     if units is not None:
@@ -43,6 +45,7 @@ def variant(
     for t, row in zip(times, q.reshape(len(times), -1).tolist(), strict=True):
         cells = [repr(float(t))] + ["" if x != x else repr(x) for x in row]
         lines.append(sep.join(c.replace(".", decimal) for c in cells))
+    lines = lines[: len(head)] + [x + end for x in lines[len(head) :]]
     data = (newline.join(lines) + newline).encode("utf-8")
     path.write_bytes(b"\xef\xbb\xbf" + data if bom else data)
     return path
@@ -55,6 +58,8 @@ VARIANTS = {
     "tab_point": dict(sep="\t"),
     "units_row": dict(units="s"),
     "units_row_european": dict(sep=";", decimal=",", units="[s]", head=("# logger v2",)),
+    "trailing_separator": dict(end=","),
+    "trailing_separator_european": dict(sep=";", decimal=",", end=";", newline="\r\n"),
 }
 
 

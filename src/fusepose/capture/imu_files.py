@@ -15,7 +15,8 @@ Orientation CSV (:func:`read_imu_csv`, :func:`write_imu_csv`)::
 - The separator is the header's: ``,``, ``;`` or a tab (a spreadsheet's ``sep=;`` first line
   names it); with ``;`` or a tab a decimal comma (``0,71``, as a European locale saves it) is
   read as a point. A row of units under the header (``s;;;;`` or ``[ms],[-],...``: no cell a
-  number) is skipped; a time unit it names must be the one the file is read with.
+  number) is skipped; a time unit it names must be the one the file is read with. Lines may end
+  in a separator.
 
 Calibration file (:func:`read_imu_calibration`, :func:`write_imu_calibration`), TOML or JSON (by
 suffix), one table per sensor, the offsets of :func:`fusepose.imu.calibrate`::
@@ -230,6 +231,8 @@ def read_imu_csv(
     if quat_order not in QUAT_ORDERS:
         raise ValueError(f"quat_order must be one of {QUAT_ORDERS}, got {quat_order!r}")
     head_line, header = rows[0]
+    while len(header) > 1 and not header[-1].strip():  # every line ends in a separator
+        header = header[:-1]
     try:
         bones = _bones_from_header(header, path, quat_order)
     except FormatError as e:
@@ -241,6 +244,9 @@ def read_imu_csv(
         _check_time_unit(rows[1][1][0], time_unit, f"{path}:{rows[1][0]}:1")
         rows = rows[:1] + rows[2:]
     times, quats = [], []
+    for _, row in rows[1:]:
+        while len(row) > width and not row[-1].strip():
+            row.pop()
     rows = rows[:1] + without_cut_last_row(rows[1:], width, path)
     for n, row in rows[1:]:
         if len(row) != width:
