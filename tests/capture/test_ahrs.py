@@ -110,6 +110,14 @@ def test_xio_reader_names_the_bad_cell(tmp_path: Path) -> None:
     p.write_text(header.replace("Gyroscope Y", "Gyro Y") + "\n")
     with pytest.raises(FormatError, match=r":1:3: expected column 'Gyroscope Y"):
         read_xio_csv(p)
+    # an NGIMU session's sensors.csv: the magnetometer, then a barometer column, ignored
+    mag = ",Magnetometer X (uT),Magnetometer Y (uT),Magnetometer Z (uT),Barometer (hPa)"
+    p.write_text(
+        header + mag + "\n0,0,0,0,0,0,1,20,0,-40,1013.2\n0.01,0,90,0,0,0,1,20,1,-40,1013.3\n"
+    )
+    d = read_xio_csv(p)
+    assert d.mag is not None and d.mag[1].tolist() == [20.0, 1.0, -40.0]
+    assert math.isclose(float(d.gyro[1, 1]), math.pi / 2)
 
 
 def test_still_segments_are_the_windows_without_turn_or_acceleration() -> None:

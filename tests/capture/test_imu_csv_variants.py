@@ -168,6 +168,10 @@ def test_a_european_csv_fuses_as_the_plain_one(tmp_path: Path) -> None:
             "Time (s),Gyroscope X (deg/s),Gyroscope Y (deg/s),Gyroscope Z (deg/s)\n0,0,0,0\n",
             r":1:1: .*x-io raw sensor file .*fusion_ahrs",
         ),
+        (
+            "Time (s),W,X,Y,Z\n0.0,1,0,0,0\n",
+            r":1:1: .*NGIMU quaternion\.csv .*<bone>_qw.*--quat-order wxyz",
+        ),
     ],
 )
 def test_other_imu_formats_given_as_the_csv_say_where_they_go(tmp_path: Path, text, what) -> None:

@@ -228,15 +228,20 @@ class RawImu:
     mag: torch.Tensor | None
 
 
+#: The last column of an NGIMU session's ``sensors.csv`` (after :data:`XIO_COLUMNS`), ignored.
+NGIMU_BAROMETER = "Barometer (hPa)"
+
+
 def read_xio_csv(path: str | PathLike[str], dtype: torch.dtype = torch.float64) -> RawImu:
     """Read an x-io Technologies ``sensor_data.csv`` (header :data:`XIO_COLUMNS`; the magnetometer
-    columns are optional). Gyroscope degrees/s are converted to rad/s."""
+    columns are optional) or an NGIMU session's ``sensors.csv`` (the same columns, then
+    :data:`NGIMU_BAROMETER`, ignored). Gyroscope degrees/s are converted to rad/s."""
     path = Path(path)
     lines = read_text(path, "x-io sensor CSV").splitlines()
     if not lines:
         raise FormatError(f"{path}:1:1: empty file")
     header = [h.strip() for h in lines[0].split(",")]
-    if tuple(header) not in (XIO_COLUMNS, XIO_COLUMNS[:7]):
+    if tuple(header) not in (XIO_COLUMNS, XIO_COLUMNS[:7], (*XIO_COLUMNS, NGIMU_BAROMETER)):
         for c, (got, want) in enumerate(zip(header, XIO_COLUMNS, strict=False), start=1):
             if got != want:
                 raise FormatError(f"{path}:1:{c}: expected column {want!r}, got {got!r}")
@@ -268,7 +273,7 @@ def read_xio_csv(path: str | PathLike[str], dtype: torch.dtype = torch.float64) 
         times=data[:, 0].to(dtype),
         gyro=torch.deg2rad(data[:, 1:4]).to(dtype),
         accel=data[:, 4:7].to(dtype),
-        mag=data[:, 7:10].to(dtype) if width == 10 else None,
+        mag=data[:, 7:10].to(dtype) if width >= 10 else None,
     )
 
 

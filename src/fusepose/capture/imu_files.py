@@ -167,6 +167,12 @@ def _other_format(header: list[str]) -> str:
             ": this looks like an Xsens MT Manager or DOT export; give the folder of exports "
             "with a sensor map (--imu folder/ --imu-map map.csv)"
         )
+    if first == "time (s)" and [c.strip().lower() for c in header[1:]] == ["w", "x", "y", "z"]:
+        return (
+            ": this looks like an x-io NGIMU quaternion.csv (one sensor, scalar first); name "
+            "its columns time,<bone>_qw,<bone>_qx,<bone>_qy,<bone>_qz and read it with "
+            "--quat-order wxyz"
+        )
     if first == "time (s)" and any(n.startswith("gyroscope") for n in names):
         return (
             ": this looks like an x-io raw sensor file (gyroscope, accelerometer, no "
