@@ -187,3 +187,19 @@ def test_an_hdf5_recording_is_refused_by_name(tmp_path: Path) -> None:
     p.write_bytes(b"\x89HDF\r\n\x1a\n" + bytes(64))
     with pytest.raises(FormatError, match=r"opal\.h5: an HDF5 file .* is not read"):
         read_imu_stream(p)
+
+
+@pytest.mark.parametrize("order", ["xyzw", "wxyz"])
+def test_columns_named_without_the_q(tmp_path: Path, order: str) -> None:
+    q = random_quats((3, 2), 14)
+    cols = [f"{b}_{a}" for b in BONES for a in order]
+    rows = [q[i][:, [{"x": 0, "y": 1, "z": 2, "w": 3}[a] for a in order]] for i in range(3)]
+    lines = [",".join(["time", *cols])]
+    lines += [",".join(map(repr, [0.01 * i, *r.reshape(-1).tolist()])) for i, r in enumerate(rows)]
+    p = tmp_path / "imu.csv"
+    p.write_text("\n".join(lines) + "\n")
+    s = read_imu_csv(p, quat_order=order)
+    assert s.bones == BONES and float((s.quaternions - q).abs().max()) < 1e-15
+    other = "wxyz" if order == "xyzw" else "xyzw"
+    with pytest.raises(FormatError, match=rf"imu\.csv:1:2: .*--quat-order {order}\)"):
+        read_imu_csv(p, quat_order=other)

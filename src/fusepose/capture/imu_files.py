@@ -8,8 +8,9 @@ Orientation CSV (:func:`read_imu_csv`, :func:`write_imu_csv`)::
     0.010,,,,,...                  <- four empty cells: that sensor's reading is missing
 
 - ``time`` in seconds, strictly increasing; then four columns per sensor, named
-  ``<bone>_qx, <bone>_qy, <bone>_qz, <bone>_qw`` in that order (scalar-last, as everywhere in
-  fusepose): raw sensor orientations in the sensor's reference frame (Eq. 5's ``q_sensor``).
+  ``<bone>_qx, <bone>_qy, <bone>_qz, <bone>_qw`` (or ``<bone>_x .. _w``) in that order
+  (scalar-last, as everywhere in fusepose): raw sensor orientations in the sensor's reference
+  frame (Eq. 5's ``q_sensor``).
 - ``<bone>`` is an anatomical bone name (``left_forearm``, see :data:`fusepose.imu.IMU_SETS`) or the
   name of the joint owning the bone (``lwri``), as :func:`fusepose.imu.resolve_imu_joints` accepts.
 - The separator is the header's: ``,``, ``;`` or a tab (a spreadsheet's ``sep=;`` first line
@@ -99,19 +100,19 @@ def _bones_from_header(header: list[str], path: Path, order: str = "xyzw") -> tu
             f"{path}:{{line}}:{len(header)}: after 'time' come 4 columns per sensor, "
             f"got {len(cols)}"
         )
-    named = tuple(f"q{a}" for a in order)
     bones = []
     for k in range(len(cols) // 4):
         group = cols[4 * k : 4 * k + 4]
         generic = group[0].endswith("_q0")
-        suffixes = ("q0", "q1", "q2", "q3") if generic else named
-        bone = re.sub(r"_q[xyzw0-3]$", "", group[0])
+        q = "" if re.search(r"[^_]_[xyzw]$", group[0]) else "q"  # <bone>_x as well as _qx
+        suffixes = ("q0", "q1", "q2", "q3") if generic else tuple(q + a for a in order)
+        bone = re.sub(r"_q[xyzw0-3]$" if q else r"_[xyzw]$", "", group[0])
         for a, (name, axis) in enumerate(zip(group, suffixes, strict=True)):
             if name != f"{bone}_{axis}":
                 other = [o for o in QUAT_ORDERS if o != order][0]
                 hint = (
                     f" (a {other} file? quat_order={other!r}, --quat-order {other})"
-                    if not generic and group[0] == f"{bone}_q{other[0]}"
+                    if not generic and group[0] == f"{bone}_{q}{other[0]}"
                     else ""
                 )
                 raise FormatError(
