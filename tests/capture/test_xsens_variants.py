@@ -195,3 +195,32 @@ def test_malformed_utc_names_file_line_and_column(tmp_path: Path, edit, where, w
     with pytest.raises(FormatError, match=what) as err:
         read_xsens_export(p)
     assert str(err.value).startswith(f"{p}{where}"), str(err.value)
+
+
+#: MT Manager 2022's header: indented keys under section lines, the device's ID among them.
+LONG_HEAD = [
+    "// General information:",
+    "//  MT Manager version: 2022.2.0",
+    "//  XDA version: 2022.2.0 build 7381",
+    "// Device information:",
+    "//  DeviceId: 00B4D6D1",
+    "//  ProductCode: MTW2-3A7G6",
+    "//  Firmware Version: 4.6.0",
+    "// Device settings:",
+    "//  Filter Profile: human(46.1)",
+    "//  Update Rate: 60.0Hz",
+    "// Coordinate system: ENU",
+]
+
+
+def test_the_2022_header_gives_the_rate_and_the_device_id(tmp_path: Path) -> None:
+    q = random_quats((5,), 26)
+    p = mt_export(tmp_path / "walking_trial.txt", q, head=LONG_HEAD)  # no ID in the name
+    e = read_xsens_export(p)
+    assert e.rate_hz == 60.0
+    assert torch.allclose(e.times, torch.arange(5, dtype=torch.float64) / 60.0)
+    m = tmp_path / "map.csv"
+    m.write_text("00B4D6D1,right_forearm\n")
+    rec = read_xsens_folder(tmp_path, m)
+    assert rec.stream.bones == ("right_forearm",)
+    assert float(quat_equal_up_to_sign(rec.stream.quaternions[:, 0], q).max()) < 1e-15

@@ -8,9 +8,9 @@ The map (:func:`read_sensor_map`) is a CSV of ``sensor_id,bone`` rows (``#`` com
     00B4212D,left_calf
 
 A map row names an export by the file name's last ``_`` part (MT Manager), the header's
-``DeviceTag`` (DOT), the name's first part or its stem. Errors raise
-:class:`~fusepose.io.errors.FormatError` naming ``file:line:column``; a file whose ID the map
-lacks names the map.
+``DeviceTag`` (DOT) or ``DeviceId`` (MT Manager 2022), the name's first part or its stem.
+Errors raise :class:`~fusepose.io.errors.FormatError` naming ``file:line:column``; a file whose
+ID the map lacks names the map.
 """
 
 from __future__ import annotations
@@ -83,11 +83,12 @@ class XsensRecording:
 
 def _map_id(path: Path, mapping: dict[str, str], sensor_map: Path) -> str:
     """The map's ID for an export: the file name's last ``_`` part (MT Manager), the header's
-    ``DeviceTag`` (DOT), the name's first part or its stem, whichever the map has."""
-    head = export_lines(path)[:64]
-    tag = export_header(head).meta.get("devicetag")
+    ``DeviceTag`` (DOT) or ``DeviceId`` (MT Manager 2022's ``//  DeviceId: 00B4D6D1``), the
+    name's first part or its stem, whichever the map has."""
+    meta = export_header(export_lines(path)[:64]).meta
+    tag = meta.get("devicetag")
     stem = path.stem
-    ids = [sensor_id_of(path), tag, stem.split("_")[0], stem]
+    ids = [sensor_id_of(path), tag, meta.get("deviceid"), stem.split("_")[0], stem]
     hits = list(dict.fromkeys(i.upper() for i in ids if i and i.upper() in mapping))
     if len(hits) > 1:
         raise ValueError(f"{path}: the map {sensor_map} has more than one of its names {hits}")
