@@ -34,16 +34,17 @@ def variant(
     newline: str = "\n",
     bom: bool = False,
     end: str = "",
+    missing: str = "",
 ) -> Path:
     """``q (N, K, 4)`` xyzw at ``times`` written as a CSV with the given separator, decimal mark,
     lines before the header, units row, line ends, byte-order mark and ``end`` after each line
-    of the table."""
+    of the table, ``missing`` in each cell of a missing reading."""
     lines = list(head)
     lines.append(sep.join(["time"] + [f"{b}_{a}" for b in bones for a in ("qx", "qy", "qz", "qw")]))
     if units is not None:
         lines.append(sep.join([units] + ["[-]"] * (4 * len(bones))))
     for t, row in zip(times, q.reshape(len(times), -1).tolist(), strict=True):
-        cells = [repr(float(t))] + ["" if x != x else repr(x) for x in row]
+        cells = [repr(float(t))] + [missing if x != x else repr(x) for x in row]
         lines.append(sep.join(c.replace(".", decimal) for c in cells))
     lines = lines[: len(head)] + [x + end for x in lines[len(head) :]]
     data = (newline.join(lines) + newline).encode("utf-8")
@@ -59,6 +60,8 @@ VARIANTS = {
     "units_row": dict(units="s"),
     "units_row_european": dict(sep=";", decimal=",", units="[s]", head=("# logger v2",)),
     "trailing_separator": dict(end=","),
+    "nan_for_missing": dict(missing="NaN"),
+    "nan_for_missing_european": dict(sep=";", decimal=",", missing="nan"),
     "trailing_separator_european": dict(sep=";", decimal=",", end=";", newline="\r\n"),
 }
 
@@ -115,6 +118,8 @@ def test_the_timing_check_names_the_unit_that_gives_an_imu_rate(rate_hz, unit) -
         (lambda L: L[:2] + ["0,02;0;0;x;1"] + L[3:], ":3:4:", "not a number: 'x'"),
         (lambda L: [L[0].replace("time", "Time (s)")] + L[1:], ":1:1:", "got 'Time \\(s\\)'"),
         (lambda L: L[:2] + ["0,02;0;0,1"] + L[3:], ":3:4:", "expected 5 columns, got 3"),
+        (lambda L: L[:2] + ["0,02;0;NaN;0;1"] + L[3:], ":3:3:", "four empty or NaN cells"),
+        (lambda L: L[:2] + ["0,02;0;0;0;inf"] + L[3:], ":3:5:", "not finite: 'inf'"),
     ],
 )
 def test_malformed_variants_name_file_line_and_column(tmp_path: Path, edit, where, what) -> None:

@@ -5,7 +5,7 @@ Orientation CSV (:func:`read_imu_csv`, :func:`write_imu_csv`)::
     # optional comment lines start with '#'
     time,left_forearm_qx,left_forearm_qy,left_forearm_qz,left_forearm_qw,right_thigh_qx,...
     0.000,0.01,0.70,0.02,0.71,...
-    0.010,,,,,...                  <- four empty cells: that sensor's reading is missing
+    0.010,,,,,...                  <- four empty (or NaN) cells: that sensor's reading is missing
 
 - ``time`` in seconds, strictly increasing; then four columns per sensor, named
   ``<bone>_qx, <bone>_qy, <bone>_qz, <bone>_qw`` (or ``<bone>_x .. _w``) in that order
@@ -221,7 +221,8 @@ def read_imu_csv(
     ``<bone>_q0 .. _q3`` are read in that order too.
 
     Readings are unit-normalised; a reading whose norm is off by more than 10 % is an error (not
-    a quaternion), as are a zero quaternion, a partly empty group, non-numbers, times that do
+    a quaternion), as are a zero quaternion, a partly empty (or NaN) group (four empty or NaN
+    cells are a missing reading), non-numbers, times that do
     not increase and a file without readings; a last line cut short (fewer columns: the
     recording stopped while writing it) is left out with a warning. ``time_unit`` (``"s"``,
     ``"ms"``, ``"us"``, ``"ns"``) is the unit of the ``time`` column; the stream's times are in
@@ -260,7 +261,7 @@ def read_imu_csv(
             raise FormatError(
                 f"{path}:{n}:{min(len(row), width) + 1}: expected {width} columns, got {len(row)}"
             )
-        values = []
+        values, nan_at = [], set()
         for c, cell in enumerate(row, start=1):
             cell = cell.strip()
             if not cell and c > 1:
@@ -270,7 +271,9 @@ def read_imu_csv(
                 values.append(_number(cell, comma))
             except ValueError:
                 raise FormatError(f"{path}:{n}:{c}: not a number: {cell!r}") from None
-            if not math.isfinite(values[-1]):
+            if math.isnan(values[-1]) and c > 1:
+                nan_at.add(c)  # as numpy or MATLAB write a missing reading
+            elif not math.isfinite(values[-1]):
                 raise FormatError(f"{path}:{n}:{c}: not finite: {cell!r} (leave the cell empty)")
         if times and values[0] <= times[-1][0]:
             raise FormatError(
@@ -284,6 +287,12 @@ def read_imu_csv(
             empty = [math.isnan(x) for x in group]
             col = 2 + 4 * k
             if any(empty) and not all(empty):
+                nan = sorted(nan_at & set(range(col, col + 4)))
+                if nan:
+                    raise FormatError(
+                        f"{path}:{n}:{nan[0]}: not finite: {row[nan[0] - 1].strip()!r} "
+                        f"(sensor {bones[k]!r}: a missing reading is four empty or NaN cells)"
+                    )
                 raise FormatError(
                     f"{path}:{n}:{col + empty.index(True)}: sensor {bones[k]!r} "
                     "has some empty cells: leave all four empty for a missing reading"
