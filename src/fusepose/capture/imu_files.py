@@ -222,9 +222,9 @@ def read_imu_csv(
 
     Readings are unit-normalised; a reading whose norm is off by more than 10 % is an error (not
     a quaternion), as are a zero quaternion, a partly empty (or NaN) group (four empty or NaN
-    cells are a missing reading), non-numbers, times that do
-    not increase and a file without readings; a last line cut short (fewer columns: the
-    recording stopped while writing it) is left out with a warning. ``time_unit`` (``"s"``,
+    cells are a missing reading), non-numbers, times that do not increase and a file without
+    readings; a last line cut short (fewer columns: the recording stopped while writing it) is
+    left out with a warning. ``time_unit`` (``"s"``,
     ``"ms"``, ``"us"``, ``"ns"``) is the unit of the ``time`` column; the stream's times are in
     seconds. A UTF-8 byte-order mark is ignored; separators, decimal commas and a units row as
     in the module docstring.
