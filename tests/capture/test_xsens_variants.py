@@ -182,6 +182,7 @@ def test_the_utc_columns_alone_give_the_times(tmp_path: Path) -> None:
     "edit, where, what",
     [
         (lambda c: c[:2] + ["13"] + c[3:], ":3:2:", "not a UTC time: month must be in 1..12"),
+        (lambda c: c[:2] + ["9" * 30] + c[3:], ":3:2:", "not a UTC time"),  # overflows C long
         (lambda c: c[:2] + ["1.5"] + c[3:], ":3:3:", "not a whole number in 'UTC_Month'"),
         (lambda c: c[:6] + ["x"] + c[7:], ":3:7:", "not a number in 'UTC_Second'"),
         (lambda c: ["0"] + c[1:6] + ["58"] + c[7:], ":3:7:", "UTC does not increase"),

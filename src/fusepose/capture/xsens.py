@@ -399,7 +399,7 @@ def _utc_seconds(path: Path, body, col: dict[str, int]) -> torch.Tensor:
                 ) from None
         try:
             t = datetime(*parts[:6], tzinfo=timezone.utc)
-        except ValueError as e:
+        except (ValueError, OverflowError) as e:
             raise FormatError(f"{path}:{k}:{col['utc_year'] + 1}: not a UTC time: {e}") from None
         out.append((t - epoch).total_seconds() + parts[6] * 1e-9)
     return torch.tensor(out, dtype=torch.float64)
