@@ -5,13 +5,19 @@ Orientation CSV (:func:`read_imu_csv`, :func:`write_imu_csv`)::
     # optional comment lines start with '#'
     time,left_forearm_qx,left_forearm_qy,left_forearm_qz,left_forearm_qw,right_thigh_qx,...
     0.000,0.01,0.70,0.02,0.71,...
-    0.010,,,,,...                  <- four empty cells: that sensor's reading is missing
+    0.010,,,,,...                  <- four empty (or NaN) cells: that sensor's reading is missing
 
 - ``time`` in seconds, strictly increasing; then four columns per sensor, named
-  ``<bone>_qx, <bone>_qy, <bone>_qz, <bone>_qw`` in that order (scalar-last, as everywhere in
-  fusepose): raw sensor orientations in the sensor's reference frame (Eq. 5's ``q_sensor``).
+  ``<bone>_qx, <bone>_qy, <bone>_qz, <bone>_qw`` (or ``<bone>_x .. _w``) in that order
+  (scalar-last, as everywhere in fusepose): raw sensor orientations in the sensor's reference
+  frame (Eq. 5's ``q_sensor``).
 - ``<bone>`` is an anatomical bone name (``left_forearm``, see :data:`fusepose.imu.IMU_SETS`) or the
   name of the joint owning the bone (``lwri``), as :func:`fusepose.imu.resolve_imu_joints` accepts.
+- The separator is the header's: ``,``, ``;`` or a tab (a spreadsheet's ``sep=;`` first line
+  names it); with ``;`` or a tab a decimal comma (``0,71``, as a European locale saves it) is
+  read as a point. A row of units under the header (``s;;;;`` or ``[ms],[-],...``: no cell a
+  number) is skipped; a time unit it names must be the one the file is read with. Lines may end
+  in a separator.
 
 Calibration file (:func:`read_imu_calibration`, :func:`write_imu_calibration`), TOML or JSON (by
 suffix), one table per sensor, the offsets of :func:`fusepose.imu.calibrate`::
@@ -85,27 +91,28 @@ def first_not_unit(norm: torch.Tensor) -> int | None:
 
 
 def _bones_from_header(header: list[str], path: Path, order: str = "xyzw") -> tuple[str, ...]:
-    if not header or header[0].strip() != "time":
-        raise FormatError(f"{path}:{{line}}:1: the first column must be 'time'")
+    if not header or header[0].strip().lower() != "time":
+        got = header[0].strip() if header else ""
+        raise FormatError(f"{path}:{{line}}:1: the first column must be 'time', got {got!r}")
     cols = [h.strip() for h in header[1:]]
     if len(cols) % 4:
         raise FormatError(
             f"{path}:{{line}}:{len(header)}: after 'time' come 4 columns per sensor, "
             f"got {len(cols)}"
         )
-    named = tuple(f"q{a}" for a in order)
     bones = []
     for k in range(len(cols) // 4):
         group = cols[4 * k : 4 * k + 4]
         generic = group[0].endswith("_q0")
-        suffixes = ("q0", "q1", "q2", "q3") if generic else named
-        bone = re.sub(r"_q[xyzw0-3]$", "", group[0])
+        q = "" if re.search(r"[^_]_[xyzw]$", group[0]) else "q"  # <bone>_x as well as _qx
+        suffixes = ("q0", "q1", "q2", "q3") if generic else tuple(q + a for a in order)
+        bone = re.sub(r"_q[xyzw0-3]$" if q else r"_[xyzw]$", "", group[0])
         for a, (name, axis) in enumerate(zip(group, suffixes, strict=True)):
             if name != f"{bone}_{axis}":
                 other = [o for o in QUAT_ORDERS if o != order][0]
                 hint = (
                     f" (a {other} file? quat_order={other!r}, --quat-order {other})"
-                    if not generic and group[0] == f"{bone}_q{other[0]}"
+                    if not generic and group[0] == f"{bone}_{q}{other[0]}"
                     else ""
                 )
                 raise FormatError(
@@ -119,7 +126,86 @@ def _bones_from_header(header: list[str], path: Path, order: str = "xyzw") -> tu
 
 
 #: Seconds per unit of the ``time`` column (``time_unit`` of :func:`read_imu_csv`).
-TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6}
+TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
+#: How a units row may write them (lower case, brackets stripped).
+_UNIT_SPELLINGS = {"s": "s", "sec": "s", "ms": "ms", "us": "us", "\u00b5s": "us", "ns": "ns"}
+_SEPARATORS = (",", ";", "\t")
+
+
+def _table(text: str, path: Path) -> tuple[list[tuple[int, list[str]]], str]:
+    """The rows ``(line, cells)`` of a CSV's text (comments, blank rows and a ``sep=`` line left
+    out) and its separator: the ``sep=`` line's, else whichever splits the header most."""
+    lines = text.splitlines()
+    sep = None
+    for n, line in enumerate(lines):
+        s = line.strip()
+        if not s or s.startswith("#"):
+            continue
+        if s.lower().startswith("sep=") and len(s) == 5:
+            sep, lines[n] = s[4], ""
+        else:
+            sep = sep or max(_SEPARATORS, key=lambda d: len(line.split(d)))
+        break
+    sep = sep or ","
+    reader = csv.reader(io.StringIO("\n".join(lines)), delimiter=sep)
+    try:
+        rows = [
+            (n, r)
+            for n, r in enumerate(reader, start=1)
+            if r and not r[0].lstrip().startswith("#") and any(c.strip() for c in r)
+        ]
+    except csv.Error as e:
+        raise FormatError(f"{path}:{reader.line_num}:1: not a CSV row: {e}") from None
+    return rows, sep
+
+
+def _other_format(header: list[str]) -> str:
+    """What a header that is no orientation CSV's looks like, and where that file goes."""
+    names = {c.strip().lower() for c in header}
+    first = header[0].strip().lower() if header else ""
+    if first.startswith("//") or names & {"packetcounter", "sampletimefine", "devicetag:"}:
+        return (
+            ": this looks like an Xsens MT Manager or DOT export; give the folder of exports "
+            "with a sensor map (--imu folder/ --imu-map map.csv)"
+        )
+    if first == "time (s)" and [c.strip().lower() for c in header[1:]] == ["w", "x", "y", "z"]:
+        return (
+            ": this looks like an x-io NGIMU quaternion.csv (one sensor, scalar first); name "
+            "its columns time,<bone>_qw,<bone>_qx,<bone>_qy,<bone>_qz and read it with "
+            "--quat-order wxyz"
+        )
+    if first == "time (s)" and any(n.startswith("gyroscope") for n in names):
+        return (
+            ": this looks like an x-io raw sensor file (gyroscope, accelerometer, no "
+            "orientation); compute the orientations with fusepose.capture.ahrs.read_xio_csv and "
+            "fusion_ahrs and write them with write_imu_csv"
+        )
+    return ""
+
+
+def _number(cell: str, comma: bool) -> float:
+    return float(cell.replace(",", ".") if comma else cell)
+
+
+def _units_row(row: list[str], comma: bool) -> bool:
+    """Whether a row is a row of units: no cell a number."""
+    for cell in row:
+        try:
+            _number(cell.strip(), comma)
+        except ValueError:
+            continue
+        return False
+    return True
+
+
+def _check_time_unit(cell: str, time_unit: str, where: str) -> None:
+    """A units row's time cell (``s``, ``[ms]``, ``(us)``...) against the unit read with."""
+    unit = _UNIT_SPELLINGS.get(cell.strip().strip("[]()").strip().lower())
+    if unit is not None and unit != time_unit:
+        raise FormatError(
+            f"{where}: the units row gives the time in {unit!r}, the file is read with "
+            f"time_unit={time_unit!r}: give --imu-time-unit {unit} (time_unit={unit!r})"
+        )
 
 
 def read_imu_csv(
@@ -135,53 +221,59 @@ def read_imu_csv(
     ``<bone>_q0 .. _q3`` are read in that order too.
 
     Readings are unit-normalised; a reading whose norm is off by more than 10 % is an error (not
-    a quaternion), as are a zero quaternion, a partly empty group, non-numbers, times that do
-    not increase and a file without readings; a last line cut short (fewer columns: the
-    recording stopped while writing it) is left out with a warning. ``time_unit`` (``"s"``,
-    ``"ms"``, ``"us"``) is the unit of the ``time`` column; the stream's times are in seconds.
-    A UTF-8 byte-order mark is ignored.
+    a quaternion), as are a zero quaternion, a partly empty (or NaN) group (four empty or NaN
+    cells are a missing reading), non-numbers, times that do not increase and a file without
+    readings; a last line cut short (fewer columns: the recording stopped while writing it) is
+    left out with a warning. ``time_unit`` (``"s"``,
+    ``"ms"``, ``"us"``, ``"ns"``) is the unit of the ``time`` column; the stream's times are in
+    seconds. A UTF-8 byte-order mark is ignored; separators, decimal commas and a units row as
+    in the module docstring.
     """
     if time_unit not in TIME_UNITS:
         raise ValueError(f"time_unit must be one of {sorted(TIME_UNITS)}, got {time_unit!r}")
     path = Path(path)
-    text = read_text(path, "IMU orientation CSV")
-    reader = csv.reader(io.StringIO(text))
-    try:
-        rows = [
-            (n, r)
-            for n, r in enumerate(reader, start=1)
-            if r and not r[0].lstrip().startswith("#") and any(c.strip() for c in r)
-        ]
-    except csv.Error as e:
-        raise FormatError(f"{path}:{reader.line_num}:1: not a CSV row: {e}") from None
+    rows, sep = _table(read_text(path, "IMU orientation CSV"), path)
+    comma = sep != ","  # a decimal comma is possible
     if not rows:
         raise FormatError(f"{path}:1:1: empty file, expected a 'time,...' header")
     if quat_order not in QUAT_ORDERS:
         raise ValueError(f"quat_order must be one of {QUAT_ORDERS}, got {quat_order!r}")
     head_line, header = rows[0]
+    while len(header) > 1 and not header[-1].strip():  # every line ends in a separator
+        header = header[:-1]
     try:
         bones = _bones_from_header(header, path, quat_order)
     except FormatError as e:
-        raise FormatError(str(e).replace("{line}", str(head_line))) from None
+        raise FormatError(
+            str(e).replace("{line}", str(head_line)) + _other_format(header)
+        ) from None
     width = 1 + 4 * len(bones)
+    if len(rows) > 1 and _units_row(rows[1][1], comma):
+        _check_time_unit(rows[1][1][0], time_unit, f"{path}:{rows[1][0]}:1")
+        rows = rows[:1] + rows[2:]
     times, quats = [], []
+    for _, row in rows[1:]:
+        while len(row) > width and not row[-1].strip():
+            row.pop()
     rows = rows[:1] + without_cut_last_row(rows[1:], width, path)
     for n, row in rows[1:]:
         if len(row) != width:
             raise FormatError(
                 f"{path}:{n}:{min(len(row), width) + 1}: expected {width} columns, got {len(row)}"
             )
-        values = []
+        values, nan_at = [], set()
         for c, cell in enumerate(row, start=1):
             cell = cell.strip()
             if not cell and c > 1:
                 values.append(math.nan)
                 continue
             try:
-                values.append(float(cell))
+                values.append(_number(cell, comma))
             except ValueError:
                 raise FormatError(f"{path}:{n}:{c}: not a number: {cell!r}") from None
-            if not math.isfinite(values[-1]):
+            if math.isnan(values[-1]) and c > 1:
+                nan_at.add(c)  # as numpy or MATLAB write a missing reading
+            elif not math.isfinite(values[-1]):
                 raise FormatError(f"{path}:{n}:{c}: not finite: {cell!r} (leave the cell empty)")
         if times and values[0] <= times[-1][0]:
             raise FormatError(
@@ -195,6 +287,12 @@ def read_imu_csv(
             empty = [math.isnan(x) for x in group]
             col = 2 + 4 * k
             if any(empty) and not all(empty):
+                nan = sorted(nan_at & set(range(col, col + 4)))
+                if nan:
+                    raise FormatError(
+                        f"{path}:{n}:{nan[0]}: not finite: {row[nan[0] - 1].strip()!r} "
+                        f"(sensor {bones[k]!r}: a missing reading is four empty or NaN cells)"
+                    )
                 raise FormatError(
                     f"{path}:{n}:{col + empty.index(True)}: sensor {bones[k]!r} "
                     "has some empty cells: leave all four empty for a missing reading"
@@ -263,10 +361,19 @@ def write_imu_calibration(path: str | PathLike[str], calibration: ImuCalibration
 IMU_RATE_RANGE = (1.0, 20000.0)
 
 
+def _unit_guess(rate: float) -> str:
+    """The unit of a time column read as seconds at ``rate`` Hz (too slow for an IMU) that
+    makes it the likeliest IMU rate: in :data:`IMU_RATE_RANGE`, nearest 100 Hz."""
+    lo, hi = IMU_RATE_RANGE
+    fits = [u for u in ("ms", "us", "ns") if lo <= rate / TIME_UNITS[u] <= hi]
+    return min(fits or ["ms"], key=lambda u: abs(math.log(rate / TIME_UNITS[u] / 100.0)))
+
+
 def check_imu_timing(
     path: str | PathLike[str], times: torch.Tensor, frame_times: torch.Tensor
 ) -> None:
-    """Refuse IMU readings whose clock cannot be the camera's (``time`` in ms or us read as s).
+    """Refuse IMU readings whose clock cannot be the camera's (``time`` in ms, us or ns read as
+    s).
 
     Checks: the readings' own rate (the median interval) lies in :data:`IMU_RATE_RANGE`, and,
     where the readings overlap the camera frames' time span ``frame_times (T,)`` s (with the
@@ -285,7 +392,7 @@ def check_imu_timing(
         rate = 1.0 / dt
         lo, hi = IMU_RATE_RANGE
         if not lo <= rate <= hi:
-            guess = "ms" if rate < lo and rate * 1e3 >= lo else "us" if rate < lo else "s"
+            guess = _unit_guess(rate) if rate < lo else "s"
             raise ValueError(
                 f"{path}: IMU readings at {rate:.3g} Hz (median interval {dt:.3g} s) is not an "
                 f"IMU rate ({lo:g} to {hi:g} Hz): is the time column in another unit? Try "

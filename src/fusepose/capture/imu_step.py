@@ -39,6 +39,7 @@ from fusepose.imu import (
     resolve_imu_joints,
 )
 from fusepose.imu.vertical import vertical_from_vision
+from fusepose.io.errors import FormatError
 from fusepose.skeleton import Skeleton
 
 AUTO = "auto"
@@ -115,6 +116,11 @@ def read_imu_stream(
     Manager or DOT exports with ``sensor_map``
     (:func:`~fusepose.capture.xsens_folder.read_xsens_folder`)."""
     path = Path(path)
+    if path.suffix.lower() in (".h5", ".hdf5"):
+        raise FormatError(
+            f"{path}: an HDF5 file (an APDM Opal recording?) is not read: write the sensor "
+            "orientations as fusepose's IMU CSV (docs/imu.md, 'Files')"
+        )
     if path.suffix.lower() == ".sto":
         from fusepose.capture.opensim_imu import read_opensim_orientations
 

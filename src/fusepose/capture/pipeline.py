@@ -218,7 +218,7 @@ def fuse_capture(
             every view's detections (:func:`fusepose.capture.reprojection.
             fit_skeleton_reprojection`). ``"lsq"`` and ``"reprojection"`` run the kinematic pass
             (gap filling) even with ``method="none"`` and no filter.
-        imu_time_unit: unit of the IMU CSV's time column, ``"s"``, ``"ms"`` or ``"us"``.
+        imu_time_unit: unit of the IMU CSV's time column, ``"s"``, ``"ms"``, ``"us"`` or ``"ns"``.
         world_up: the rig's up: ``"z"`` (the default), another axis (``"-y"``: aniposelib's
             first-camera world), three numbers, or ``"auto"`` (the subject's legs, a few deg off
             where the subject leans): the capture is turned so that it is z, fusepose's up, and
