@@ -315,6 +315,7 @@ VALUES = {
     "fit": ("lsq", "fit"),
     "imu_time_unit": ("ms", "imu_time_unit"),
     "world_up": ("-y", "world_up"),
+    "camera_offsets": ("0,0,3,0", "camera_offsets"),
 }
 
 

@@ -192,6 +192,14 @@ def fuse(
             "'ux,uy,uz', or auto (the subject's legs); the outputs are turned so that it is z"
         ),
     ] = None,
+    camera_offsets: Annotated[
+        str | None,
+        typer.Option(
+            help="cameras not started together: how many frames each camera's numbering runs "
+            "ahead ('0,0,3,0': the third camera's frame f+3 is the others' f) or auto (found "
+            "from the detections); unset, they are checked"
+        ),
+    ] = None,
     overwrite: Annotated[
         bool,
         typer.Option(
@@ -317,6 +325,7 @@ def _run(opts: dict[str, Any]) -> dict[int, Any]:
         fit=opts["fit"],
         imu_time_unit=opts["imu_time_unit"],
         world_up=opts["world_up"],
+        camera_offsets=opts["camera_offsets"],
     )
     person, fmt, keypoints = opts["person"], opts["input_format"], opts["keypoints"]
     found = detect_format(keypoints[0]) if fmt == "auto" else fmt

@@ -67,6 +67,7 @@ OPTIONS: dict[str, tuple[str, Any]] = {
     "bvh_unit": ("str", "cm"),
     "imu_time_unit": ("str", "s"),
     "world_up": ("str", "z"),
+    "camera_offsets": ("str", None),
 }
 
 

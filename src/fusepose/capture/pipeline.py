@@ -46,6 +46,7 @@ from typing import Any
 import torch
 
 from fusepose.capture.angles import twisted_local_rotations
+from fusepose.capture.camera_sync import parse_camera_offsets, sync_cameras
 from fusepose.capture.checks import (
     MIN_JOINT_VALID_FRACTION,
     resolve_fps,
@@ -147,6 +148,7 @@ def fuse_capture(
     fit: str = "ik",
     imu_time_unit: str = "s",
     world_up: str | Sequence[float] = "z",
+    camera_offsets: str | Sequence[int] | None = None,
 ) -> CaptureResult:
     """Fuse a user's capture (module docstring for the steps).
 
@@ -225,6 +227,11 @@ def fuse_capture(
             every output is in that turned world (:mod:`fusepose.capture.world_up`;
             ``diagnostics["world_up"]`` holds the rotation, rig -> output). A subject standing
             far off the z so found is warned about.
+        camera_offsets: cameras not started together: each camera's offset in frames (camera
+            ``v``'s detection of frame ``f`` is its file's frame ``f + offset``), ``"auto"``
+            (found from the detections: :mod:`fusepose.capture.camera_sync`) or None (checked:
+            a warning where shifting a camera makes the views agree far better).
+            ``diagnostics["camera_offsets"]`` says what was used.
 
     Returns:
         :class:`CaptureResult`; ``diagnostics`` holds the fps, the frames without any detection
@@ -259,6 +266,7 @@ def fuse_capture(
             "fits the unfiltered 2D detections: use filter_space='global' with it"
         )
     parse_world_up(world_up)  # before reading anything
+    parse_camera_offsets(camera_offsets)
     skel = Skeleton.preset(skeleton) if isinstance(skeleton, str) else skeleton
     cameras = read_rig(rig_file)
     if isinstance(keypoints_dirs, CaptureDetections):  # read already (fusepose.capture.sources)
@@ -280,6 +288,7 @@ def fuse_capture(
         frame_times = getattr(det, "times", None)
     fps = resolve_fps(fps, frame_times)
     checks_done = _check_detections(det, cameras, dirs, min_confidence, check_order)
+    det, sync_report, sync_warning = sync_cameras(det, cameras, camera_offsets, min_confidence)
     points, ok, reproj = triangulate_detections(
         det, cameras, min_confidence, robust, max_reprojection_error
     )
@@ -428,6 +437,9 @@ def fuse_capture(
         ),
     }
     result.diagnostics["world_up"] = world_report
+    result.diagnostics["camera_offsets"] = sync_report
+    if sync_warning is not None:
+        warn(result.diagnostics, sync_warning)
     if world_warning is not None:
         warn(result.diagnostics, world_warning)
     if det.unreadable:  # warned by the reader; kept in capture.json too

@@ -1,0 +1,265 @@
+"""Cameras that did not start together: each camera's frame offset, checked and found from the
+detections themselves.
+
+Rigs of consumer cameras are synchronised by hand (a clap, a flash, started one by one). A camera
+whose files run some frames behind the others still triangulates (every frame has its views),
+but each keypoint is seen at two moments: the reprojection errors grow with the motion and the
+poses blur, without a word. What tells: shifting that camera's detections by the right number of
+frames makes every view agree again.
+
+- :func:`sync_errors`: a camera's median reprojection error (px) with its detections taken ``d``
+  frames later, for each ``d`` in the search range, every view triangulated by the plain
+  confidence-weighted DLT (not the robust one, which would drop the shifted view and hide it),
+  over at most :data:`SAMPLE_FRAMES` frames spread over the capture. On the real 4-camera
+  capture of the tests a camera shifted by 5 frames (60 fps, slow motion) goes from 8-20 px at
+  its best shift to 12-31 px unshifted;
+- :func:`camera_offsets`: greedily, the camera whose best shift lowers its error most (by a
+  quarter and :data:`MIN_GAIN_PX` at least) is shifted, and the others searched again; the
+  most common offset is then made 0 (a first camera late shows as the others early);
+- :func:`shift_views`: the detections with each camera's frames shifted (by frame number; frames
+  a shift moves past the end are missing);
+- :func:`check_camera_sync`: the warning when cameras look out of sync and no offsets were given;
+- :func:`sync_cameras`: the step of :func:`fusepose.capture.fuse_capture` (``camera_offsets``).
+
+Whole frames only: a sub-frame offset (a half frame at most once shifted) is left.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import replace
+
+import torch
+
+from fusepose.capture.keypoints import CaptureDetections
+from fusepose.geometry.cameras import Camera, stack_projections
+from fusepose.geometry.triangulation import triangulate
+
+#: Frames the search triangulates (evenly spread over the capture).
+SAMPLE_FRAMES = 200
+#: A shift must lower the median reprojection error by this much (px) and by a quarter.
+MIN_GAIN_PX = 1.0
+_GAIN_RATIO = 0.75
+_POINTS_PER_CALL = 200_000
+#: How far (frames) :func:`sync_cameras` searches.
+MAX_OFFSET_FRAMES = 30
+
+
+def _sample_rows(T: int, max_offset: int) -> torch.Tensor:
+    lo, hi = max_offset, T - 1 - max_offset
+    if hi < lo:
+        return torch.zeros(0, dtype=torch.long)
+    return torch.linspace(lo, hi, min(SAMPLE_FRAMES, hi - lo + 1)).round().long().unique()
+
+
+def _errors(uv, conf, P, rows, shifts: torch.Tensor, view: int | None) -> torch.Tensor:
+    """``(D,)`` median reprojection errors (px) for each row of ``shifts`` ``(D, V)``: the views
+    at ``rows + shifts[:, v]``, the errors of every view or of ``view``'s alone."""
+    out = torch.full((shifts.shape[0],), float("nan"), dtype=torch.float64)
+    views = torch.arange(uv.shape[1])
+    chunk = max(1, _POINTS_PER_CALL // max(1, len(rows) * uv.shape[2]))
+    for lo in range(0, shifts.shape[0], chunk):
+        idx = rows[None, :, None] + shifts[lo : lo + chunk, None, :]  # (D, F, V)
+        u, c = uv[idx, views], conf[idx, views]  # (D, F, V, J, 2), (D, F, V, J)
+        r = triangulate(u, P, c, return_details=True)
+        seen = (c > 0) & r.valid[..., None, :]
+        if view is not None:
+            seen[..., [w for w in range(uv.shape[1]) if w != view], :] = False
+        err = torch.where(seen, r.reprojection_error, torch.nan)
+        out[lo : lo + chunk] = err.flatten(1).nanmedian(dim=1).values
+    return out
+
+
+def sync_errors(
+    uv: torch.Tensor,
+    conf: torch.Tensor,
+    P: torch.Tensor,
+    view: int,
+    max_offset: int,
+    offsets: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """``(2 max_offset + 1,)`` the median reprojection error (px) of camera ``view`` with its
+    detections shifted by ``-max_offset .. max_offset`` frames, the other cameras at ``offsets``
+    (zeros by default), every view triangulated by the plain DLT.
+
+    ``uv`` ``(T, V, J, 2)`` undistorted pixels (NaN: missing), ``conf`` ``(T, V, J)`` (0:
+    missing), ``P`` ``(V, 3, 4)``.
+    """
+    T, V = uv.shape[:2]
+    base = torch.zeros(V, dtype=torch.long) if offsets is None else offsets.clone().long()
+    rows = _sample_rows(T, max_offset + int(base.abs().max()))
+    if rows.numel() == 0:
+        return torch.full((2 * max_offset + 1,), float("nan"), dtype=torch.float64)
+    shifts = base.expand(2 * max_offset + 1, V).clone()
+    shifts[:, view] = torch.arange(-max_offset, max_offset + 1)
+    return _errors(uv, conf, P, rows, shifts, view)
+
+
+def pair_offset(uv, conf, P, u: int, v: int, max_offset: int) -> tuple[int, float]:
+    """Camera ``v``'s offset relative to camera ``u`` from their two-view DLT alone: the shift of
+    ``v`` (``-max_offset .. max_offset`` frames) with the least median reprojection error, and
+    how sharp that minimum is (the errors' median over the shifts / the least, minus 1; 0 where
+    they share no frame or the motion does not tell)."""
+    rows = _sample_rows(uv.shape[0], max_offset)
+    if rows.numel() == 0:
+        return 0, 0.0
+    pair = [u, v]
+    shifts = torch.zeros(2 * max_offset + 1, 2, dtype=torch.long)
+    shifts[:, 1] = torch.arange(-max_offset, max_offset + 1)
+    errs = _errors(uv[:, pair], conf[:, pair], P[pair], rows, shifts, None)
+    if not bool(torch.isfinite(errs).any()):
+        return 0, 0.0
+    i = int(torch.nan_to_num(errs, nan=float("inf")).argmin())
+    sharp = float(errs.nanmedian()) / max(float(errs[i]), 1e-9) - 1.0
+    return i - max_offset, max(sharp, 0.0)
+
+
+def _solve(V: int, pairs: list[tuple[int, int, int, float]]) -> torch.Tensor:
+    """Offsets ``(V,)`` (camera 0 at 0) agreeing best with the pairs' ``o_v - o_u = d``, weighted
+    by sharpness; pairs more than 2 frames off the fit are dropped and it is fitted again."""
+    keep = [p for p in pairs if p[3] > 0]
+    solved = torch.zeros(V, dtype=torch.float64)
+    for _ in range(3):
+        if not keep:
+            break
+        A = torch.zeros(len(keep), V, dtype=torch.float64)
+        for k, (u, v, _, _) in enumerate(keep):
+            A[k, u], A[k, v] = -1.0, 1.0
+        w = torch.tensor([p[3] for p in keep], dtype=torch.float64).sqrt()[:, None]
+        b = torch.tensor([float(p[2]) for p in keep], dtype=torch.float64)[:, None]
+        solved[1:] = torch.linalg.lstsq(A[:, 1:] * w, b * w).solution[:, 0]
+        residual = (A @ solved[:, None] - b).abs()[:, 0]
+        if not bool((residual > 2.0).any()):
+            break
+        keep = [p for p, r in zip(keep, residual.tolist(), strict=True) if r <= 2.0]
+    return solved.round().long()
+
+
+def camera_offsets(
+    uv: torch.Tensor, conf: torch.Tensor, cameras: Sequence[Camera], max_offset: int
+) -> tuple[torch.Tensor, float, float]:
+    """Each camera's frame offset (module docstring): ``(V,)`` ints (camera ``v``'s detection of
+    row ``t`` is its row ``t + offset``; the most common offset is 0), and the median
+    reprojection error (px, every view) before and after. Zeros unless the offsets lower that
+    error by a quarter and :data:`MIN_GAIN_PX`.
+
+    ``uv`` ``(T, V, J, 2)`` undistorted pixels, ``conf`` ``(T, V, J)``, ``max_offset`` frames.
+    """
+    P = stack_projections([c.to(torch.float64) for c in cameras])
+    V = uv.shape[1]
+    zeros = torch.zeros(V, dtype=torch.long)
+    if V < 2 or _sample_rows(uv.shape[0], 2 * max_offset).numel() == 0:
+        return zeros, float("nan"), float("nan")
+    pairs = [(u, v, *pair_offset(uv, conf, P, u, v, max_offset)) for u in range(V)
+             for v in range(u + 1, V)]  # fmt: skip
+    offsets = _solve(V, pairs).clamp(-max_offset, max_offset)
+    for _ in range(3):  # each camera against all the others, a few frames around
+        before_pass = offsets.clone()
+        for v in range(1, V):
+            errs = sync_errors(uv, conf, P, v, max_offset, offsets)
+            lo, hi = int(offsets[v]) - 3 + max_offset, int(offsets[v]) + 4 + max_offset
+            window = torch.nan_to_num(errs[max(lo, 0) : hi], nan=float("inf"))
+            if window.numel() and bool(torch.isfinite(window).any()):
+                offsets[v] = max(lo, 0) + int(window.argmin()) - max_offset
+        if torch.equal(offsets, before_pass):
+            break
+    values, counts = offsets.unique(return_counts=True)
+    common = values[counts == counts.max()]
+    offsets -= 0 if bool((common == 0).any()) else int(common[0])
+    both = torch.stack([zeros, offsets])
+    reach = int(offsets.abs().max())
+    before, after = _errors(uv, conf, P, _sample_rows(uv.shape[0], reach), both, None).tolist()
+    if not (after < _GAIN_RATIO * before and before - after > MIN_GAIN_PX):
+        return zeros, before, before
+    return offsets, before, after
+
+
+def shift_views(det: CaptureDetections, offsets: Sequence[int]) -> CaptureDetections:
+    """``det`` with camera ``v``'s detections of frame ``f`` taken from its frame ``f +
+    offsets[v]`` (missing where it has none)."""
+    offs = [int(o) for o in offsets]
+    V = det.points.shape[1]
+    if len(offs) != V:
+        raise ValueError(f"camera offsets: {len(offs)} values for {V} cameras")
+    if not any(offs):
+        return det
+    frames = det.frames.long()
+    points, conf = det.points.clone(), det.confidences.clone()
+    missing, people = det.missing.clone(), det.num_people.clone()
+    for v, d in enumerate(offs):
+        if d == 0:
+            continue
+        want = frames + d
+        at = torch.searchsorted(frames, want).clamp(max=len(frames) - 1)
+        found = frames[at] == want
+        points[:, v] = torch.where(found[:, None, None], det.points[at, v], torch.nan)
+        conf[:, v] = torch.where(found[:, None], det.confidences[at, v], 0.0)
+        missing[:, v] = torch.where(found, det.missing[at, v], True)
+        people[:, v] = torch.where(found, det.num_people[at, v], 0)
+    return replace(det, points=points, confidences=conf, missing=missing, num_people=people)
+
+
+def check_camera_sync(
+    names: Sequence[str], offsets: torch.Tensor, before: float, after: float
+) -> str | None:
+    """The message when some camera looks out of sync (offsets found, none given)."""
+    if not bool(offsets.ne(0).any()):
+        return None
+    late = ", ".join(f"{n} {int(d):+d}" for n, d in zip(names, offsets.tolist(), strict=True) if d)
+    given = ",".join(str(int(d)) for d in offsets.tolist())
+    return (
+        f"the cameras look out of sync: shifted by {late} frames, the views agree at "
+        f"{after:.1f} px median reprojection error against {before:.1f} px as given; pass "
+        f"--camera-offsets {given} (or auto) if the cameras were not synchronised"
+    )
+
+
+def parse_camera_offsets(value: str | Sequence[int] | None) -> str | list[int] | None:
+    """``None`` (check only), ``"auto"``, or the offsets as ints (a sequence or their text
+    separated by commas). ValueError names what was given."""
+    if value is None:
+        return None
+    if isinstance(value, str):
+        if value.strip().lower() == "auto":
+            return "auto"
+        parts = [p.strip() for p in value.split(",")]
+    else:
+        parts = list(value)
+    try:
+        out = [int(p) for p in parts]
+        if any(float(p) != o for p, o in zip(parts, out, strict=True)):
+            raise ValueError
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"camera_offsets must be 'auto' or whole frames per camera ('0,0,3,0'), got {value!r}"
+        ) from None
+    return out
+
+
+def sync_cameras(
+    det: CaptureDetections,
+    cameras: Sequence[Camera],
+    option: str | Sequence[int] | None,
+    min_confidence: float,
+) -> tuple[CaptureDetections, dict, str | None]:
+    """The detections with the cameras' frame offsets applied: ``option`` given (ints), found
+    (``"auto"``) or only checked (None: the warning of :func:`check_camera_sync`). Returns the
+    detections, the ``camera_offsets`` diagnostics and the warning or None. The search reaches
+    :data:`MAX_OFFSET_FRAMES` frames, or an eighth of a short capture."""
+    from fusepose.capture.vision_inputs import undistorted_detections
+
+    parsed = parse_camera_offsets(option)
+    if isinstance(parsed, list):
+        return shift_views(det, parsed), {"offsets": parsed, "source": "given"}, None
+    reach = min(MAX_OFFSET_FRAMES, det.points.shape[0] // 8)
+    uv, conf = undistorted_detections(det, cameras, min_confidence)
+    offsets, before, after = camera_offsets(uv, conf, cameras, reach)
+    report = {
+        "offsets": offsets.tolist(),
+        "source": "auto" if parsed == "auto" else "checked",
+        "searched_frames": reach,
+        "reprojection_median_px": [before, after],
+    }
+    if parsed == "auto":
+        return shift_views(det, offsets.tolist()), report, None
+    return det, report, check_camera_sync(det.cameras, offsets, before, after)
