@@ -153,3 +153,22 @@ def test_imus_replacing_most_bones_warn(capture, tmp_path: Path) -> None:
     r, msgs = imu_run(capture, imu=tmp_path / "imu.csv")
     assert r.diagnostics["imu_replaced_fraction"] > 0.5
     assert any("the IMUs replaced" in m for m in msgs)
+
+
+@pytest.mark.parametrize("factor", [1000.0, 0.001])
+def test_a_rig_read_in_the_wrong_unit_warns(capture, tmp_path: Path, factor: float) -> None:
+    """Every camera translation ``factor`` times too large: the triangulated subject is scaled by
+    it, and its bone lengths say so (the rig declares metres, so its own unit check passes)."""
+    import dataclasses
+
+    from fusepose.io.rigs import read_toml_rig, write_toml_rig
+
+    cams = read_toml_rig(capture["root"] / "rig.toml")
+    scaled = [dataclasses.replace(c, t=c.t * factor) for c in cams]
+    write_toml_rig(scaled, tmp_path / "rig.toml")
+    kw = {"layout": SKEL.names, "fps": FPS, "method": "none", "max_bone_deviation": None}
+    with pytest.warns(UserWarning, match=r"bones are .* times a typical adult's: the rig's"):
+        r = fuse_capture(tmp_path / "rig.toml", dirs_of(capture), **kw)
+    assert any("another unit" in w for w in r.diagnostics["warnings"])
+    plain = run(capture)  # the true scale: no such warning
+    assert not any("another unit" in w for w in plain.diagnostics.get("warnings", []))

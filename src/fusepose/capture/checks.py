@@ -14,6 +14,8 @@
   is an error naming the layout that does.
 - :func:`imu_warnings`: IMU coverage, time overlap and replacement rate outside sane ranges.
 - :func:`resolve_fps`: the frame rate is required unless the detections carry timestamps.
+- :func:`check_scale`: bone lengths far from the skeleton's typical ones (a rig read in the
+  wrong unit: every length 1000x or 0.001x).
 
 Warnings are :class:`CaptureWarning` and go into ``capture.json`` too (:func:`warn`).
 """
@@ -32,12 +34,16 @@ import torch
 from fusepose.geometry.cameras import Camera, stack_projections
 from fusepose.geometry.triangulation import triangulate
 from fusepose.io.people import PeopleFrames
+from fusepose.skeleton import Skeleton
 
 #: Sane ranges: below / above these a capture is reported.
 MIN_IMU_COVERAGE = 0.5
 MIN_TIME_OVERLAP = 0.9
 MAX_REPLACED_FRACTION = 0.5
 MIN_JOINT_VALID_FRACTION = 0.5
+#: The subject's bone lengths over the skeleton's typical ones (median ratio) outside this range
+#: are reported: a child is about 0.6, a tall adult 1.2; a unit error is 1000, 10 or 25.4 off.
+SCALE_RANGE = (0.4, 2.5)
 
 
 class CaptureWarning(UserWarning):
@@ -335,3 +341,20 @@ def resolve_fps(fps: float | None, frame_times: torch.Tensor | None) -> float | 
             "wrong rate silently shifts IMUs and TRC times"
         )
     return fps
+
+
+def check_scale(bone_lengths: torch.Tensor, skeleton: Skeleton) -> str | None:
+    """The message when the median of ``bone_lengths`` ``(J,)`` mm over the skeleton's typical
+    lengths is outside :data:`SCALE_RANGE`; None when inside or the skeleton has none."""
+    if skeleton.default_lengths is None:
+        return None
+    typical = skeleton.default_bone_lengths(torch.float64)
+    bones = torch.tensor([p >= 0 for p in skeleton.parents]) & (typical > 0)
+    ratio = (bone_lengths.to(torch.float64)[bones] / typical[bones]).nanmedian()
+    if not bool(torch.isfinite(ratio)) or SCALE_RANGE[0] <= float(ratio) <= SCALE_RANGE[1]:
+        return None
+    return (
+        f"the subject's bones are {float(ratio):.3g} times a typical adult's: the rig's "
+        "translations (or the bone lengths given) are likely in another unit than read (mm for "
+        'the bone lengths; for the rig, translation_unit = "m" or "mm" in its file)'
+    )

@@ -49,6 +49,7 @@ from fusepose.capture.angles import twisted_local_rotations
 from fusepose.capture.camera_sync import parse_camera_offsets, sync_cameras
 from fusepose.capture.checks import (
     MIN_JOINT_VALID_FRACTION,
+    check_scale,
     resolve_fps,
     warn,
 )
@@ -440,6 +441,9 @@ def fuse_capture(
     result.diagnostics["camera_offsets"] = sync_report
     if sync_warning is not None:
         warn(result.diagnostics, sync_warning)
+    scale_warning = check_scale(result.bone_lengths, skel)
+    if scale_warning is not None:
+        warn(result.diagnostics, scale_warning)
     if world_warning is not None:
         warn(result.diagnostics, world_warning)
     if det.unreadable:  # warned by the reader; kept in capture.json too
