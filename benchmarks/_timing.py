@@ -34,3 +34,23 @@ def print_table(header: list[str], rows: list[list[str]]) -> None:
     print("|" + "|".join("-" * (w + 2) for w in widths) + "|")
     for r in rows:
         print(line(r))
+
+
+def cpu_seconds_per_call(fn, min_time: float = 0.3, repeats: int = 5) -> float:
+    """Like ``_timing.seconds_per_call`` but in process CPU time: on a shared machine the time
+    the process waits for a core is not counted (one thread: CPU time = time on one core)."""
+    fn()
+    start = time.process_time()
+    n = 0
+    while time.process_time() - start < 0.05:
+        fn()
+        n += 1
+    per = (time.process_time() - start) / n
+    n = max(1, int(min_time / max(per, 1e-7)))
+    times = []
+    for _ in range(repeats):
+        start = time.process_time()
+        for _ in range(n):
+            fn()
+        times.append((time.process_time() - start) / n)
+    return sorted(times)[len(times) // 2]

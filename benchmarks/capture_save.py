@@ -15,11 +15,10 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import time
 
 import numpy as np
 
-from _timing import print_table
+from _timing import cpu_seconds_per_call, print_table
 from fusepose.io.text import array_json
 
 
@@ -34,15 +33,6 @@ def plain_json(poses: np.ndarray) -> str:
     return json.dumps(clean(poses.tolist()), indent=1)
 
 
-def cpu_seconds(fn, repeats: int = 3) -> float:
-    times = []
-    for _ in range(repeats):
-        start = time.process_time()
-        fn()
-        times.append(time.process_time() - start)
-    return sorted(times)[len(times) // 2]
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--minutes", type=float, default=1.0)
@@ -53,8 +43,8 @@ def main() -> None:
     poses = rng.normal(size=(T, 16, 3)) * 300 + np.array([0.0, 0.0, 900.0])
     poses[rng.random((T, 16)) < 0.02] = np.nan
     assert json.loads(array_json(poses)) == json.loads(plain_json(poses))
-    fast = cpu_seconds(lambda: array_json(poses))
-    plain = cpu_seconds(lambda: plain_json(poses))
+    fast = cpu_seconds_per_call(lambda: array_json(poses), min_time=0.0, repeats=3)
+    plain = cpu_seconds_per_call(lambda: plain_json(poses), min_time=0.0, repeats=3)
     print(f"{T} frames x 16 joints, float64; process CPU seconds, median of 3")
     print_table(
         ["encoder", "s", "ratio"],

@@ -21,11 +21,10 @@ from __future__ import annotations
 
 import argparse
 import math
-import time
 
 import torch
 
-from _timing import print_table, seconds_per_call
+from _timing import cpu_seconds_per_call, print_table, seconds_per_call
 from fusepose import Skeleton, forward_kinematics, kine_fuse, triangulate
 from fusepose.capture import Fuser
 from fusepose.capture.imu_files import ImuCalibration
@@ -33,26 +32,6 @@ from fusepose.data.synthetic.rig import RingRigConfig, ring_rig
 from fusepose.geometry.cameras import stack_projections
 from fusepose.imu import IMU_SETS, calibrate, relative_to_rest, resolve_imu_joints
 from fusepose.rotations import rotvec_to_quat
-
-
-def cpu_seconds_per_call(fn, min_time: float = 0.3, repeats: int = 5) -> float:
-    """Like ``_timing.seconds_per_call`` but in process CPU time: on a shared machine the time
-    the process waits for a core is not counted (one thread: CPU time = time on one core)."""
-    fn()
-    start = time.process_time()
-    n = 0
-    while time.process_time() - start < 0.05:
-        fn()
-        n += 1
-    per = (time.process_time() - start) / n
-    n = max(1, int(min_time / max(per, 1e-7)))
-    times = []
-    for _ in range(repeats):
-        start = time.process_time()
-        for _ in range(n):
-            fn()
-        times.append((time.process_time() - start) / n)
-    return sorted(times)[len(times) // 2]
 
 
 def main() -> None:

@@ -89,6 +89,13 @@ def make_capture(root: Path) -> dict:
     return {"root": root, "truth": truth, "bad": bad, "gap_frames": (t > 0.5) & (t < 0.7)}
 
 
+def capture_root(tmp_path: Path) -> Path:
+    """:func:`make_capture` into ``tmp_path / "c"``: the capture's folder (its IMU CSV is 100 Hz
+    from -0.2 s)."""
+    (tmp_path / "c").mkdir()
+    return make_capture(tmp_path / "c")["root"]
+
+
 def fuse_args(root: Path, out: Path, *more: str) -> list[str]:
     """The ``fusepose fuse`` arguments of the capture under ``root`` (rig, one folder a view, its
     layout and rate) writing into ``out``, then ``more``."""

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from synthetic_capture import FPS, SKEL, make_capture
+from synthetic_capture import FPS, SKEL, capture_root
 from typer.testing import CliRunner
 
 from fusepose.capture import fuse_capture
@@ -21,8 +21,7 @@ from rig_files import write_anipose_toml, write_easymocap, write_pose2sim_toml
 
 
 def test_a_capture_through_the_easymocap_rig(tmp_path: Path) -> None:
-    (tmp_path / "c").mkdir()
-    root = make_capture(tmp_path / "c")["root"]
+    root = capture_root(tmp_path)
     folder = write_easymocap(tmp_path / "calib", read_toml_rig(root / "rig.toml"))
     dirs = sorted((root / "pose").iterdir())
     kw = {"method": "none", "fps": FPS, "layout": SKEL.names}
@@ -40,8 +39,7 @@ def test_a_capture_through_the_easymocap_rig(tmp_path: Path) -> None:
 def test_an_easymocap_capture_rig_and_annotations(tmp_path: Path) -> None:
     """EasyMocap's layout: ``intri.yml``/``extri.yml`` and ``annots/<camera>/<frame>.json`` with
     the cameras named ``01``...; fused (person 0) as the OpenPose files through the TOML rig."""
-    (tmp_path / "c").mkdir()
-    root = make_capture(tmp_path / "c")["root"]
+    root = capture_root(tmp_path)
     folder = write_easymocap(tmp_path / "calib", read_toml_rig(root / "rig.toml"))
     dirs = sorted((root / "pose").iterdir())
     for v, d in enumerate(dirs):  # the same detections as EasyMocap annotation files
@@ -66,8 +64,7 @@ def test_a_capture_through_anipose_and_pose2sim_calibrations(tmp_path: Path, wri
     """``fusepose fuse`` on the rig as Anipose (mm) and Pose2Sim (metres) write it: the same
     poses in mm as through fusepose's own TOML. Anipose's mm were read as metres: every
     triangulated point came out 1000 times too far from the origin, with no error."""
-    (tmp_path / "c").mkdir()
-    root = make_capture(tmp_path / "c")["root"]
+    root = capture_root(tmp_path)
     rig = writer(tmp_path / "calibration.toml", read_toml_rig(root / "rig.toml"))
     dirs = sorted((root / "pose").iterdir())
     kw = {"method": "none", "fps": FPS, "layout": SKEL.names}

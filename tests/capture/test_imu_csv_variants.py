@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 import torch
 import typer
-from synthetic_capture import fuse_args, make_capture
+from synthetic_capture import capture_root, fuse_args
 from typer.testing import CliRunner
 
 from fusepose.capture.cli import fuse
@@ -132,8 +132,7 @@ def test_malformed_variants_name_file_line_and_column(tmp_path: Path, edit, wher
 
 
 def test_a_european_csv_fuses_as_the_plain_one(tmp_path: Path) -> None:
-    (tmp_path / "c").mkdir()
-    root = make_capture(tmp_path / "c")["root"]
+    root = capture_root(tmp_path)
     s = read_imu_csv(root / "imu.csv")
     eu = variant(
         tmp_path / "imu_eu.csv",

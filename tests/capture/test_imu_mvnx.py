@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from synthetic_capture import FPS, SKEL, make_capture
+from synthetic_capture import FPS, SKEL, capture_root
 
 from fusepose.capture import fuse_capture
 from fusepose.capture.imu_files import read_imu_csv
@@ -101,8 +101,7 @@ def test_malformed_files_name_file_and_line(tmp_path: Path, edit, where, what) -
 
 
 def test_fused_as_the_same_readings_from_a_csv(tmp_path: Path) -> None:
-    (tmp_path / "c").mkdir()
-    root = make_capture(tmp_path / "c")["root"]
+    root = capture_root(tmp_path)
     stream = read_imu_csv(root / "imu.csv")  # 100 Hz from -0.2 s
     ms = [round((float(t) + 0.2) * 1000) for t in stream.times]  # MVN counts from 0
     mvnx = write_mvnx(tmp_path / "take.mvnx", ms, stream.bones, stream.quaternions)

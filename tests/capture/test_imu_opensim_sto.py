@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 import torch
 import typer
-from synthetic_capture import FPS, SKEL, fuse_args, make_capture
+from synthetic_capture import FPS, SKEL, capture_root, fuse_args, make_capture
 from typer.testing import CliRunner
 
 from fusepose.capture import fuse_capture
@@ -147,8 +147,7 @@ def test_as_opensim_writes_it_on_windows(tmp_path: Path, nan: str) -> None:
 
 
 def test_a_windows_file_fuses_as_the_plain_one(tmp_path: Path) -> None:
-    (tmp_path / "c").mkdir()
-    root = make_capture(tmp_path / "c")["root"]
+    root = capture_root(tmp_path)
     stream = read_imu_csv(root / "imu.csv")
     q = stream.quaternions.clone()
     q[5, 0] = torch.nan  # one missing reading, slerped over in both

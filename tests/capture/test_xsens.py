@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 import torch
 from scipy.spatial.transform import Rotation
-from synthetic_capture import FPS, SKEL, make_capture
+from synthetic_capture import FPS, SKEL, capture_root
 
 from fusepose.capture import fuse_capture
 from fusepose.capture.imu_files import read_imu_csv, write_imu_csv
@@ -388,8 +388,7 @@ def test_a_last_line_cut_short_is_left_out_with_a_warning(tmp_path: Path) -> Non
 def test_a_dot_folder_fuses_as_the_same_readings_from_a_csv(tmp_path: Path) -> None:
     """The pipeline through a folder of DOT exports and a map by DeviceTag: the microsecond clock,
     the scalar-first quaternions and the map give the CSV's result."""
-    (tmp_path / "c").mkdir()
-    root = make_capture(tmp_path / "c")["root"]
+    root = capture_root(tmp_path)
     stream = read_imu_csv(root / "imu.csv")  # 100 Hz from -0.2 s
     dots = tmp_path / "dots"
     dots.mkdir()

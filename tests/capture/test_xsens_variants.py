@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 import torch
 import typer
-from synthetic_capture import fuse_args, make_capture
+from synthetic_capture import capture_root, fuse_args
 from typer.testing import CliRunner
 
 from fusepose.capture.cli import fuse
@@ -125,8 +125,7 @@ def test_a_map_saved_by_a_spreadsheet(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("clock", ["counter", "utc"])
 def test_a_folder_of_european_exports_fuses_as_the_plain_csv(tmp_path: Path, clock: str) -> None:
-    (tmp_path / "c").mkdir()
-    root = make_capture(tmp_path / "c")["root"]
+    root = capture_root(tmp_path)
     s = read_imu_csv(root / "imu.csv")  # 100 Hz from -0.2 s
     folder = tmp_path / "mt"
     folder.mkdir()
