@@ -249,6 +249,8 @@ def sync_cameras(
     from fusepose.capture.vision_inputs import undistorted_detections
 
     parsed = parse_camera_offsets(option)
+    if len(cameras) != det.points.shape[1]:  # triangulate_detections names that mismatch
+        return det, {"offsets": None, "source": "not checked"}, None
     if isinstance(parsed, list):
         return shift_views(det, parsed), {"offsets": parsed, "source": "given"}, None
     reach = min(MAX_OFFSET_FRAMES, det.points.shape[0] // 8)
