@@ -22,10 +22,11 @@
 6. ``kinefuse`` (:func:`fusepose.kine_fuse`), ``naivefuse`` (:func:`fusepose.naive_fuse`) or
    ``none`` (the triangulated pose, for a capture without IMUs).
 
-Around them (:mod:`fusepose.capture.checks`, :mod:`~fusepose.capture.gaps`,
-:mod:`~fusepose.capture.fitting`, :mod:`~fusepose.capture.filtering`): the camera order, the
-layout and the frame rate are checked before anything is computed (errors), the IMU figures after
-(warnings, also in ``diagnostics["warnings"]``); a lost root is put back from the hips or a pelvis
+Around them (:mod:`fusepose.capture.checks`, :mod:`~fusepose.capture.camera_sync`,
+:mod:`~fusepose.capture.world_up`, :mod:`~fusepose.capture.gaps`,
+:mod:`~fusepose.capture.kinematic_pass`): the camera order, the layout and the frame rate are
+checked before anything is computed (errors), the cameras' sync, the world's up, the subject's
+scale and the IMU figures after (warnings, also in ``diagnostics["warnings"]``); a lost root is put back from the hips or a pelvis
 IMU before fusion, the vision pose optionally fitted by least squares (``fit="lsq"``); after
 fusion short gaps are filled and the temporal filter runs, both in kinematic space.
 
@@ -41,7 +42,6 @@ from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from os import PathLike
 from pathlib import Path
-from typing import Any
 
 import torch
 
@@ -56,15 +56,10 @@ from fusepose.capture.checks import (
 from fusepose.capture.filtering import (
     FILTERS,
     SPACES,
-    jitter,
-    local_from_global,
-    smooth_kinematic,
     smooth_positions,
     smooth_rotations,
-    to_kinematic,
 )
-from fusepose.capture.fitting import fit_skeleton, fit_skeleton_lengths
-from fusepose.capture.gaps import fill_gaps, recover_root
+from fusepose.capture.gaps import recover_root
 from fusepose.capture.imu_inputs import (
     _imu_names,
     _limb_imu_rotations,
@@ -81,6 +76,7 @@ from fusepose.capture.keypoints import (
     keypoint_map,
     read_openpose_folders,
 )
+from fusepose.capture.kinematic_pass import FITS, fitted_vision, kinematic_pass, quality_report
 from fusepose.capture.reprojection import fit_skeleton_reprojection
 from fusepose.capture.result import CaptureResult
 from fusepose.capture.vision_inputs import (
@@ -104,11 +100,9 @@ from fusepose.evaluation.metrics import bone_length_std
 from fusepose.fusion import kine_fuse, naive_fuse
 from fusepose.geometry.cameras import stack_projections
 from fusepose.io.errors import unreadable_message
-from fusepose.kinematics import forward_kinematics
 from fusepose.skeleton import Skeleton
 
 METHODS = ("kinefuse", "naivefuse", "adadeepfuse", "none")
-FITS = ("ik", "lsq", "reprojection")
 #: Where the temporal filter runs: on the bone rotations after the fusion (``global``, ``local``)
 #: or on the triangulated joints before the skeleton fit (``positions``).
 FILTER_SPACES = (*SPACES, "positions")
@@ -346,7 +340,7 @@ def fuse_capture(
         vis, result.root_recovered = recover_root(tri, rest, skel, pelvis, max_gap)
         if filter_space == "positions" and filter != "none":  # low-pass, then fit (Pose2Sim)
             vis = smooth_positions(vis, fps, filter, cutoff)
-        vis, fitted_lengths = _fitted(vis, rest, skel, fit, fit_lengths=given_lengths is None)
+        vis, fitted_lengths = fitted_vision(vis, rest, skel, fit, fit_lengths=given_lengths is None)
         if fit == "reprojection":
             uv, conf = _joint_detections(det, cameras, kmap, min_confidence)
             P = stack_projections([c.to(torch.float64) for c in cameras])
@@ -404,7 +398,7 @@ def fuse_capture(
     else:
         result.fused = vis.clone()
     if kinematic:
-        _kinematic_pass(result, fps, filter, cutoff, filter_space, max_gap)
+        kinematic_pass(result, fps, filter, cutoff, filter_space, max_gap)
     if method != "none" and result.local_rotations is not None:  # the IMU twist positions lack
         if filter != "none" and filter_space != "positions":  # smoothed like the rest
             result.twist_rotations = smooth_rotations(result.imu_rotations, fps, filter, cutoff)
@@ -450,7 +444,7 @@ def fuse_capture(
         result.diagnostics["unreadable_files"] = list(det.unreadable)
         result.diagnostics.setdefault("warnings", []).append(unreadable_message(det.unreadable))
     result.diagnostics.update(
-        _quality_report(result, fit, (filter, filter_space, cutoff), max_gap, checks_done)
+        quality_report(result, fit, (filter, filter_space, cutoff), max_gap, checks_done)
     )
     if step is not None:
         result.diagnostics.update(step.diagnostics())
@@ -530,75 +524,3 @@ def _rate_of(times: torch.Tensor) -> float:
     if len(dt) == 0 or not bool((dt > 0).all()):
         raise ValueError("frame_times must be strictly increasing")
     return float(1.0 / dt.median())
-
-
-def _fitted(
-    vis: torch.Tensor, rest: torch.Tensor, skel: Skeleton, fit: str, fit_lengths: bool
-) -> tuple[torch.Tensor, torch.Tensor | None]:
-    """The vision pose as the fusion sees it: as triangulated (``"ik"``) or the least-squares
-    constant-length fit (``"lsq"``), with the bone lengths fitted too (``fit_lengths``; else
-    None: the rest pose's)."""
-    if fit == "ik":
-        return vis, None
-    if fit in ("lsq", "reprojection"):  # the reprojection fit starts from this one
-        if fit_lengths:
-            return fit_skeleton_lengths(vis, rest, skel, symmetric=True)
-        return fit_skeleton(vis, rest, skel), None
-    raise ValueError(f"fit must be one of {FITS}, got {fit!r}")
-
-
-def _kinematic_pass(
-    result: CaptureResult, fps: float, filter: str, cutoff: float, space: str, max_gap: int
-) -> None:
-    """Short gaps filled and the temporal filter, both in kinematic space (bone lengths kept)."""
-    skel, rest = result.skeleton, result.rest_pose
-    before = result.fused
-    root, G = to_kinematic(before, rest, skel)
-    root, G, _, _ = fill_gaps(root, G, max_gap)
-    filled_pose = forward_kinematics(local_from_global(G, skel), rest, skel, root_position=root)
-    seen = torch.isfinite(result.triangulated).all(-1)
-    result.filled = ~seen & torch.isfinite(filled_pose).all(-1)
-    result.unfiltered = filled_pose
-    if filter != "none" and space != "positions":  # "positions": filtered before the fit
-        if space == "local":
-            root, L = smooth_kinematic(root, local_from_global(G, skel), fps, filter, cutoff)
-        else:
-            root, G = smooth_kinematic(root, G, fps, filter, cutoff)
-            L = local_from_global(G, skel)
-    else:
-        L = local_from_global(G, skel)
-    result.fused = forward_kinematics(L, rest, skel, root_position=root)
-    result.root_positions, result.local_rotations = root, L
-
-
-def _quality_report(
-    result: CaptureResult,
-    fit: str,
-    filtering: tuple[str, str, float],
-    max_gap: int,
-    checks_done: dict[str, Any],
-) -> dict[str, Any]:
-    """The kinematic pass's figures: fit, filter ``(method, space, cutoff)``, jitter
-    before/after, frames recovered and filled."""
-    filter, space, cutoff = filtering
-    out: dict[str, Any] = dict(checks_done)
-    out.update(
-        {
-            "fit": fit,
-            "filter": filter,
-            "filter_space": space if filter != "none" else None,
-            "cutoff_hz": cutoff if filter != "none" else None,
-            "max_gap_frames": max_gap,
-            "jitter_triangulated_mm": jitter(result.triangulated),
-            "jitter_fused_mm": jitter(result.fused),
-        }
-    )
-    if result.root_recovered is not None:
-        out["root_recovered_frames"] = result.root_recovered.nonzero()[:, 0].tolist()
-    if result.filled is not None:
-        out["filled_joints"] = int(result.filled.sum())
-        out["filled_frames"] = result.filled.any(-1).nonzero()[:, 0].tolist()
-    out["output_complete_fraction"] = float(
-        torch.isfinite(result.fused).all(-1).all(-1).float().mean()
-    )
-    return out
