@@ -26,9 +26,10 @@ Around them (:mod:`fusepose.capture.checks`, :mod:`~fusepose.capture.camera_sync
 :mod:`~fusepose.capture.world_up`, :mod:`~fusepose.capture.gaps`,
 :mod:`~fusepose.capture.kinematic_pass`): the camera order, the layout and the frame rate are
 checked before anything is computed (errors), the cameras' sync, the world's up, the subject's
-scale and the IMU figures after (warnings, also in ``diagnostics["warnings"]``); a lost root is put back from the hips or a pelvis
-IMU before fusion, the vision pose optionally fitted by least squares (``fit="lsq"``); after
-fusion short gaps are filled and the temporal filter runs, both in kinematic space.
+scale and the IMU figures after (warnings, also in ``diagnostics["warnings"]``); a lost root
+is put back from the hips or a pelvis IMU before fusion, the vision pose optionally fitted by
+least squares (``fit="lsq"``); after fusion short gaps are filled and the temporal filter runs,
+both in kinematic space.
 
 Frames where triangulation fails keep NaN joints in ``triangulated`` and are flagged
 (``joint_valid``, ``valid``); the fused output fills short gaps (``filled``).
