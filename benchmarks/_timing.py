@@ -6,21 +6,28 @@ import time
 from collections.abc import Callable
 
 
-def seconds_per_call(fn: Callable[[], object], min_time: float = 0.3, repeats: int = 5) -> float:
-    """Median over ``repeats`` of the mean time of a call, each repeat running >= ``min_time``."""
+def seconds_per_call(
+    fn: Callable[[], object],
+    min_time: float = 0.3,
+    repeats: int = 5,
+    clock: Callable[[], float] = time.perf_counter,
+) -> float:
+    """Median over ``repeats`` of the mean time of a call on ``clock``, each repeat running
+    >= ``min_time`` (the calls per repeat estimated over 0.05 s, enough for a coarse clock)."""
     fn()
-    n, start = 1, time.perf_counter()
-    fn()
-    once = max(time.perf_counter() - start, 1e-7)
-    n = max(1, int(min_time / once))
+    start, n = clock(), 0
+    while n == 0 or clock() - start < 0.05:
+        fn()
+        n += 1
+    per = max((clock() - start) / n, 1e-7)
+    n = max(1, int(min_time / per))
     times = []
     for _ in range(repeats):
-        start = time.perf_counter()
+        start = clock()
         for _ in range(n):
             fn()
-        times.append((time.perf_counter() - start) / n)
-    times.sort()
-    return times[len(times) // 2]
+        times.append((clock() - start) / n)
+    return sorted(times)[len(times) // 2]
 
 
 def print_table(header: list[str], rows: list[list[str]]) -> None:
@@ -37,20 +44,6 @@ def print_table(header: list[str], rows: list[list[str]]) -> None:
 
 
 def cpu_seconds_per_call(fn, min_time: float = 0.3, repeats: int = 5) -> float:
-    """Like ``_timing.seconds_per_call`` but in process CPU time: on a shared machine the time
-    the process waits for a core is not counted (one thread: CPU time = time on one core)."""
-    fn()
-    start = time.process_time()
-    n = 0
-    while time.process_time() - start < 0.05:
-        fn()
-        n += 1
-    per = (time.process_time() - start) / n
-    n = max(1, int(min_time / max(per, 1e-7)))
-    times = []
-    for _ in range(repeats):
-        start = time.process_time()
-        for _ in range(n):
-            fn()
-        times.append((time.process_time() - start) / n)
-    return sorted(times)[len(times) // 2]
+    """:func:`seconds_per_call` in process CPU time: on a shared machine the time the process
+    waits for a core is not counted (one thread: CPU time = time on one core)."""
+    return seconds_per_call(fn, min_time, repeats, clock=time.process_time)

@@ -11,13 +11,13 @@ import torch
 
 from fusepose.imu import resample_orientations
 from fusepose.imu.vertical import vertical_from_vision
+from fusepose.rotations import vector_angle
 
 Z = torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64)
 
 
 def _deg(a: torch.Tensor, b: torch.Tensor) -> float:
-    c = float((a / a.norm()) @ (b / b.norm()))
-    return math.degrees(math.acos(max(-1.0, min(1.0, c))))
+    return math.degrees(float(vector_angle(a, b)))
 
 
 def test_the_imus_vertical_in_a_tilted_world(studio_scene, vision) -> None:

@@ -153,14 +153,17 @@ def camera_offsets(
     pairs = [(u, v, *pair_offset(uv, conf, P, u, v, max_offset)) for u in range(V)
              for v in range(u + 1, V)]  # fmt: skip
     offsets = _solve(V, pairs).clamp(-max_offset, max_offset)
+    rows = _sample_rows(uv.shape[0], 2 * max_offset)
     for _ in range(3):  # each camera against all the others, a few frames around
         before_pass = offsets.clone()
         for v in range(1, V):
-            errs = sync_errors(uv, conf, P, v, max_offset, offsets)
-            lo, hi = int(offsets[v]) - 3 + max_offset, int(offsets[v]) + 4 + max_offset
-            window = torch.nan_to_num(errs[max(lo, 0) : hi], nan=float("inf"))
-            if window.numel() and bool(torch.isfinite(window).any()):
-                offsets[v] = max(lo, 0) + int(window.argmin()) - max_offset
+            near = torch.arange(int(offsets[v]) - 3, int(offsets[v]) + 4)
+            near = near[near.abs() <= max_offset]
+            shifts = offsets.expand(len(near), V).clone()
+            shifts[:, v] = near
+            errs = torch.nan_to_num(_errors(uv, conf, P, rows, shifts, v), nan=float("inf"))
+            if bool(torch.isfinite(errs).any()):
+                offsets[v] = near[int(errs.argmin())]
         if torch.equal(offsets, before_pass):
             break
     values, counts = offsets.unique(return_counts=True)

@@ -40,6 +40,7 @@ from fusepose.imu import (
 )
 from fusepose.imu.vertical import vertical_from_vision
 from fusepose.io.errors import FormatError
+from fusepose.rotations import vector_angle
 from fusepose.skeleton import Skeleton
 
 AUTO = "auto"
@@ -98,8 +99,8 @@ class ImuStep:
         out["imu_calibration"] = self.calibration.summary()
         if self.vertical is not None:
             out["imu_vertical"] = self.vertical.tolist()
-            cos = float(self.vertical[2]) / float(self.vertical.norm())
-            out["imu_vertical_tilt_deg"] = math.degrees(math.acos(max(-1.0, min(1.0, cos))))
+            z = torch.tensor([0.0, 0.0, 1.0], dtype=self.vertical.dtype)
+            out["imu_vertical_tilt_deg"] = math.degrees(float(vector_angle(self.vertical, z)))
         return out
 
 

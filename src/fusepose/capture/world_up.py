@@ -35,7 +35,7 @@ import roma
 import torch
 
 from fusepose.geometry.cameras import Camera
-from fusepose.rotations import quat_mul, rotmat_to_quat
+from fusepose.rotations import quat_mul, rotmat_to_quat, vector_angle
 from fusepose.skeleton import Skeleton
 
 #: A subject's mean up further than this from the world's z (deg) is warned about.
@@ -46,6 +46,7 @@ MAX_IMU_TILT_DEG = 2.0
 #: Frames further than this from the running mean (deg) do not count towards it.
 _OUTLIER_DEG = 45.0
 _AXES = {"x": 0, "y": 1, "z": 2}
+_Z = torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64)
 
 
 def parse_world_up(value: str | Sequence[float]) -> str | torch.Tensor:
@@ -86,7 +87,7 @@ def world_rotation(up: torch.Tensor) -> torch.Tensor:
     ``up = -z`` (no smallest one) turns half a turn about x.
     """
     u = up.to(torch.float64) / up.to(torch.float64).norm()
-    z = torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64)
+    z = _Z
     axis = torch.linalg.cross(u, z, dim=-1)
     s, c = float(axis.norm()), float(u @ z)
     if s < 1e-12:
@@ -179,9 +180,8 @@ def subject_up(
 
 
 def angle_deg(a: torch.Tensor, b: torch.Tensor) -> float:
-    """The angle between two ``(3,)`` directions, degrees."""
-    c = float((a / a.norm()) @ (b / b.norm()))
-    return math.degrees(math.acos(max(-1.0, min(1.0, c))))
+    """The angle between two ``(3,)`` directions, degrees (``rotations.vector_angle``)."""
+    return math.degrees(float(vector_angle(a.to(torch.float64), b.to(torch.float64))))
 
 
 def nearest_axis(up: torch.Tensor) -> str:
@@ -194,7 +194,7 @@ def check_subject_up(up_out: torch.Tensor, up_rig: torch.Tensor, frames: int) ->
     """The message when the subject's up in the output world ``up_out`` is more than
     :data:`MAX_SUBJECT_TILT_DEG` off z (a rig whose world is not z up, or a wrong
     ``world_up``), naming the rig's axis nearest to its up there, ``up_rig``; else None."""
-    z = torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64)
+    z = _Z
     tilt = angle_deg(up_out, z)
     if tilt <= MAX_SUBJECT_TILT_DEG:
         return None
@@ -271,14 +271,14 @@ def up_diagnostics(
     if up is not None:
         turned = rotation.to(up) @ up
         out["subject_up"] = turned.tolist()
-        out["subject_tilt_deg"] = angle_deg(turned, torch.tensor([0.0, 0.0, 1.0]).to(up))
+        out["subject_tilt_deg"] = angle_deg(turned, _Z)
     return out
 
 
 def turn_report(report: dict[str, Any], rotation: torch.Tensor) -> dict[str, Any]:
     """``world_up`` diagnostics (:func:`orient_world`) after the output world is turned once
     more by ``rotation`` ``(3, 3)``, to the IMUs' vertical (``up_from = "imus"``)."""
-    z = torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64)
+    z = _Z
     A = rotation.to(torch.float64) @ torch.tensor(report["rotation"], dtype=torch.float64)
     out = {**report, "rotation": A.tolist(), "rig_up": (A.T @ z).tolist(), "up_from": "imus"}
     if "subject_up" in report:
@@ -290,7 +290,7 @@ def turn_report(report: dict[str, Any], rotation: torch.Tensor) -> dict[str, Any
 def check_imu_vertical(vertical: torch.Tensor) -> str | None:
     """The message when the IMUs' vertical ``(3,)`` is more than :data:`MAX_IMU_TILT_DEG` off
     the output world's z, else None."""
-    tilt = angle_deg(vertical, torch.tensor([0.0, 0.0, 1.0]).to(vertical))
+    tilt = angle_deg(vertical, _Z)
     if tilt <= MAX_IMU_TILT_DEG:
         return None
     return (

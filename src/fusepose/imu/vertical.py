@@ -18,7 +18,7 @@ from collections.abc import Sequence
 import torch
 
 from fusepose.imu.vision_calibration import calibrate_from_vision
-from fusepose.rotations import quat_apply
+from fusepose.rotations import quat_apply, vector_angle
 from fusepose.skeleton import Skeleton
 
 #: A sensor whose vertical is further than this (deg) from the sensors' median is left out.
@@ -65,5 +65,5 @@ def vertical_from_vision(
         near = ok
     up = ups[near].mean(0)
     up = up / up.norm()
-    angles = torch.rad2deg(torch.acos((ups @ up).clamp(-1.0, 1.0)))
+    angles = torch.rad2deg(vector_angle(ups, up.expand_as(ups)))
     return up, torch.where(near, angles, torch.nan)
