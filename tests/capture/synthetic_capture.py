@@ -110,3 +110,35 @@ def fuse_args(root: Path, out: Path, *more: str) -> list[str]:
         str(out),
         *more,
     ]
+
+
+#: Each detector keypoint from the skeleton's joints (the others placed near them).
+_ONE_TO_ONE = {
+    "Nose": "nose", "Neck": "neck", "LShoulder": "lsho", "RShoulder": "rsho",
+    "LElbow": "lelb", "RElbow": "relb", "LWrist": "lwri", "RWrist": "rwri",
+    "LHip": "lhip", "RHip": "rhip", "LKnee": "lkne", "RKnee": "rkne",
+    "LAnkle": "lank", "RAnkle": "rank", "MidHip": "root", "Hip": "root",
+}  # fmt: skip
+_NEAR = {"Eye": ("nose", 30.0), "Ear": ("nose", 60.0), "Head": ("nose", 120.0)}
+_FEET = ("BigToe", "SmallToe", "Heel")
+
+
+def keypoints_3d(truth: torch.Tensor, names: tuple[str, ...]) -> torch.Tensor:
+    """``(T, K, 3)`` mm: the named detector keypoints of the skeleton poses ``truth``."""
+    at = {n: truth[:, SKEL.index(j)] for n, j in _ONE_TO_ONE.items()}
+    out = []
+    for i, n in enumerate(names):
+        if n in at:
+            out.append(at[n])
+            continue
+        side = n[0] if n[0] in "LR" and n[1:2].isupper() else ""
+        part = n[len(side) :]
+        sign = -1.0 if side == "R" else 1.0
+        if part in _FEET:
+            ankle = truth[:, SKEL.index(f"{side.lower()}ank")]
+            out.append(ankle + torch.tensor([40.0 + 20 * _FEET.index(part), 0.0, -60.0]).double())
+        else:
+            joint, dz = _NEAR.get(part, ("nose", 10.0 * i))
+            shift = torch.tensor([0.0, 25.0 * sign, dz], dtype=torch.float64)
+            out.append(truth[:, SKEL.index(joint)] + shift)
+    return torch.stack(out, 1)

@@ -8,43 +8,12 @@ from pathlib import Path
 
 import pytest
 import torch
-from synthetic_capture import FPS, SKEL, make_capture
+from synthetic_capture import FPS, SKEL, keypoints_3d, make_capture
 
 from fusepose.capture import fuse_capture
 from fusepose.capture.keypoints import LAYOUTS
 from fusepose.capture.sources import fuse_people
 from fusepose.io.errors import FormatError
-
-#: Each detector keypoint from the skeleton's joints (the others placed near them).
-_ONE_TO_ONE = {
-    "Nose": "nose", "Neck": "neck", "LShoulder": "lsho", "RShoulder": "rsho",
-    "LElbow": "lelb", "RElbow": "relb", "LWrist": "lwri", "RWrist": "rwri",
-    "LHip": "lhip", "RHip": "rhip", "LKnee": "lkne", "RKnee": "rkne",
-    "LAnkle": "lank", "RAnkle": "rank", "MidHip": "root", "Hip": "root",
-}  # fmt: skip
-_NEAR = {"Eye": ("nose", 30.0), "Ear": ("nose", 60.0), "Head": ("nose", 120.0)}
-_FEET = ("BigToe", "SmallToe", "Heel")
-
-
-def keypoints_3d(truth: torch.Tensor, names: tuple[str, ...]) -> torch.Tensor:
-    """``(T, K, 3)`` mm: the named detector keypoints of the skeleton poses ``truth``."""
-    at = {n: truth[:, SKEL.index(j)] for n, j in _ONE_TO_ONE.items()}
-    out = []
-    for i, n in enumerate(names):
-        if n in at:
-            out.append(at[n])
-            continue
-        side = n[0] if n[0] in "LR" and n[1:2].isupper() else ""
-        part = n[len(side) :]
-        sign = -1.0 if side == "R" else 1.0
-        if part in _FEET:
-            ankle = truth[:, SKEL.index(f"{side.lower()}ank")]
-            out.append(ankle + torch.tensor([40.0 + 20 * _FEET.index(part), 0.0, -60.0]).double())
-        else:
-            joint, dz = _NEAR.get(part, ("nose", 10.0 * i))
-            shift = torch.tensor([0.0, 25.0 * sign, dz], dtype=torch.float64)
-            out.append(truth[:, SKEL.index(joint)] + shift)
-    return torch.stack(out, 1)
 
 
 def write_layout(root: Path, cams, truth: torch.Tensor, names, extra: int = 0) -> list[Path]:
@@ -87,6 +56,8 @@ def capture(tmp_path_factory):
         ("wholebody", 110),
         ("halpe26", 110),  # Halpe 136 (AlphaPose halpe136): its 26 body keypoints
         ("body25b", 110),  # OpenPose BODY_135: BODY_25B's 25 body keypoints
+        ("blazepose", 0),  # MediaPipe Pose's 33 landmarks
+        ("blazepose", 520),  # MediaPipe Holistic's 553: the body's 33
     ],
 )
 def test_auto_layout_reads_every_preset(capture, tmp_path: Path, name: str, extra: int) -> None:

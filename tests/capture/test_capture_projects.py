@@ -67,4 +67,5 @@ def test_an_easymocap_project(capture: Path, tmp_path: Path) -> None:
     assert report["camera_order"] == "verified by names"  # 01 ~ annots/01
     assert discover_project(tmp_path) is None  # no project: the usual error
     run = _fuse(tmp_path, tmp_path / "out3")
-    assert run.exit_code == 2 and "Pose2Sim or EasyMocap project folder" in run.output, run.output
+    assert run.exit_code == 2, run.output
+    assert "Pose2Sim, EasyMocap or FreeMoCap project folder" in run.output, run.output

@@ -33,8 +33,8 @@ def fuse(
         Path | None,
         typer.Argument(
             help="camera calibration (.toml Pose2Sim/aniposelib/Caliscope, .cal, a Qualisys "
-            ".qca.txt, or EasyMocap's intri.yml/extri.yml folder); or, alone, a Pose2Sim or "
-            "EasyMocap project folder"
+            ".qca.txt, or EasyMocap's intri.yml/extri.yml folder); or, alone, a Pose2Sim, "
+            "EasyMocap or FreeMoCap recording folder"
         ),
     ] = None,
     keypoints: Annotated[
@@ -42,7 +42,8 @@ def fuse(
         typer.Argument(
             help="OpenPose JSON folders, one per camera in the rig's order (or one "
             "folder holding one sub-folder per camera); MMPose JSON files or "
-            "folders, AlphaPose results files, EasyMocap annots folders, DeepLabCut CSV files"
+            "folders, AlphaPose results files, EasyMocap annots folders, DeepLabCut CSV files; "
+            "or one FreeMoCap 2D .npy of every camera"
         ),
     ] = None,
     config: Annotated[
@@ -181,7 +182,8 @@ def fuse(
         str | None,
         typer.Option(
             "--format",
-            help="detections: auto, openpose, mmpose, alphapose, easymocap or deeplabcut (layout: "
+            help="detections: auto, openpose, mmpose, alphapose, easymocap, deeplabcut or "
+            "freemocap (layout: "
             "the file's "
             "own unless --layout is given)",
         ),
@@ -312,7 +314,7 @@ def _check_options(opts: dict[str, Any]) -> None:
     if opts["rig"] is None or not opts["keypoints"]:
         raise ValueError(
             "give the rig file and the keypoint folders (or rig/keypoints in --config), or a "
-            "Pose2Sim or EasyMocap project folder"
+            "Pose2Sim, EasyMocap or FreeMoCap project folder"
         )
     if opts["method"] != "none" and (opts["imu"] is None or opts["calibration"] is None):
         raise ValueError(

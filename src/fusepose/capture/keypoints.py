@@ -3,8 +3,9 @@
 Layouts (:data:`LAYOUTS`): OpenPose ``"body25"``, ``"body25b"`` (the experimental model Pose2Sim
 uses, :data:`fusepose.io.openpose.BODY_25B`), ``"coco18"`` (OpenPose's COCO model, and AlphaPose's
 OpenPose-style output, :data:`fusepose.io.openpose.COCO_18`), ``"coco17"``, ``"halpe26"`` and
-``"wholebody"`` (COCO-WholeBody's 23 body keypoints; these three in :mod:`fusepose.io.mmpose`);
-any other tuple of names works with a user map. A target joint is the mean of one or more source
+``"wholebody"`` (COCO-WholeBody's 23 body keypoints; these three in :mod:`fusepose.io.mmpose`),
+``"blazepose"`` (MediaPipe Pose's 33 landmarks, :data:`fusepose.io.freemocap.BLAZEPOSE_33`); any
+other tuple of names works with a user map. A target joint is the mean of one or more source
 keypoints (:func:`keypoint_map`):
 
 - ``totalcapture16``: ``root`` the hip midpoint (BODY_25's own ``MidHip``), ``belly`` the mean of
@@ -36,6 +37,7 @@ from pathlib import Path
 import torch
 
 from fusepose.io.errors import FormatError, unreadable_message
+from fusepose.io.freemocap import BLAZEPOSE_33
 from fusepose.io.mmpose import COCO_17, COCO_WHOLEBODY_BODY, HALPE_26
 from fusepose.io.openpose import BODY_25B, COCO_18, MPI_15, read_openpose_files, read_openpose_json
 from fusepose.skeleton import Skeleton
@@ -76,13 +78,15 @@ LAYOUTS: dict[str, tuple[str, ...]] = {
     "coco17": COCO_17,
     "halpe26": HALPE_26,
     "wholebody": COCO_WHOLEBODY_BODY,
+    "blazepose": BLAZEPOSE_33,
 }
 
 #: Presets by keypoint count, the first the default where two share one (BODY_25B and BODY_25:
 #: told apart by :func:`fusepose.capture.vision_inputs.layout_fit`). OpenPose-
 #: style JSON holds any of them: Pose2Sim writes its RTMPose HALPE-26 and COCO-WholeBody 133
-#: detections in OpenPose's format, AlphaPose its COCO-17 as OpenPose's COCO-18. Whole-body
-#: counts (:data:`WHOLE_BODY`) are read as their body keypoints.
+#: detections in OpenPose's format, AlphaPose its COCO-17 as OpenPose's COCO-18; MediaPipe's 33
+#: BlazePose landmarks may come that way too. Whole-body counts (:data:`WHOLE_BODY`) are read as
+#: their body keypoints.
 LAYOUTS_BY_COUNT: dict[int, tuple[str, ...]] = {
     25: ("body25b", "body25"),
     18: ("coco18",),
@@ -92,13 +96,22 @@ LAYOUTS_BY_COUNT: dict[int, tuple[str, ...]] = {
     133: ("wholebody",),
     135: ("body25b",),
     136: ("halpe26",),
+    33: ("blazepose",),
+    543: ("blazepose",),
+    553: ("blazepose",),
 }
 
 #: Whole-body keypoint counts -> the layout of their body keypoints, which come first (hands and
 #: face follow): COCO-WholeBody 133 (its 23 body keypoints), OpenPose's BODY_135 (BODY_25B's 25)
 #: and Halpe 136 (AlphaPose's ``halpe136`` models, MMPose's ``halpe``: HALPE-26, then 68 face and
-#: 42 hand keypoints).
-WHOLE_BODY: dict[int, str] = {133: "wholebody", 135: "body25b", 136: "halpe26"}
+#: 42 hand keypoints) and MediaPipe Holistic's 543 or 553 (BlazePose's 33, then hands and face).
+WHOLE_BODY: dict[int, str] = {
+    133: "wholebody",
+    135: "body25b",
+    136: "halpe26",
+    543: "blazepose",
+    553: "blazepose",
+}
 
 
 def body_part(count: int, names: tuple[str, ...]) -> bool:

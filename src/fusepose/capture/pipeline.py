@@ -287,6 +287,13 @@ def fuse_capture(
     else:
         one = isinstance(keypoints_dirs, str | PathLike)
         dirs = [keypoints_dirs] if one else list(keypoints_dirs)
+        files = [str(d) for d in dirs if Path(d).is_file()]
+        if files:
+            raise ValueError(
+                f"{files[0]} is a file: fuse_capture reads OpenPose JSON folders; other "
+                "detection files (MMPose, AlphaPose, DeepLabCut, FreeMoCap) through "
+                "fusepose.capture.sources.fuse_people (fusepose fuse reads them all)"
+            )
         if len(dirs) == 1 and not list(Path(dirs[0]).glob("*.json")):
             dirs = sorted(p for p in Path(dirs[0]).iterdir() if p.is_dir())
         show_step("reading detections")

@@ -5,6 +5,11 @@ inside (``fusepose fuse PROJECT --fps 60``).
   folder of OpenPose-format JSON per camera (``cam01_json``...), in name order.
 - **EasyMocap**: ``PROJECT/intri.yml`` and ``PROJECT/extri.yml`` and ``PROJECT/annots/`` holding
   one folder per camera (``01``...).
+- **FreeMoCap**: a recording folder, its calibration TOML (``<name>_camera_calibration.toml``, or
+  ``camera_calibration_data.toml`` in older versions) and ``output_data/`` holding one 2D array
+  of every camera (``<tracker>_2dData_numCams_numFrames_numTrackedPoints_pixelXY.npy``, in
+  ``raw_data/`` or ``<tracker>/raw_data/``; the calibration board's ``charuco_`` array is not a
+  person's; :mod:`fusepose.io.freemocap`). Several trackers' arrays are an error naming them.
 
 The cameras' order is then checked against the rig's names as for folders given one by one.
 """
@@ -14,6 +19,7 @@ from __future__ import annotations
 from os import PathLike
 from pathlib import Path
 
+from fusepose.io.freemocap import ARRAY_SUFFIX
 from fusepose.io.opencv_yaml import easymocap_pair
 
 
@@ -25,9 +31,10 @@ def _camera_folders(folder: Path) -> list[Path]:
 
 
 def discover_project(folder: str | PathLike[str]) -> tuple[Path, list[Path]] | None:
-    """``(rig file or folder, one detection folder per camera)`` of a Pose2Sim or EasyMocap
-    project folder (module docstring); None when ``folder`` is neither. A Pose2Sim project with
-    several calibration files is a ValueError naming them."""
+    """``(rig file or folder, one detection source per camera)`` of a Pose2Sim, EasyMocap or
+    FreeMoCap project folder (module docstring; FreeMoCap's one array stands for every camera);
+    None when ``folder`` is none of them. A project with several calibration files (or
+    FreeMoCap arrays) is a ValueError naming them."""
     folder = Path(folder)
     if not folder.is_dir():
         return None
@@ -43,4 +50,30 @@ def discover_project(folder: str | PathLike[str]) -> tuple[Path, list[Path]] | N
     annots = folder / "annots"
     if easymocap_pair(folder) is not None and annots.is_dir():
         return folder, _camera_folders(annots)
+    if (folder / "output_data").is_dir():
+        return _freemocap_recording(folder)
     return None
+
+
+def _freemocap_recording(folder: Path) -> tuple[Path, list[Path]] | None:
+    arrays = sorted(
+        p
+        for p in (folder / "output_data").rglob(f"*{ARRAY_SUFFIX}")
+        if not p.name.lower().startswith("charuco")
+    )
+    if not arrays:
+        return None
+    tomls = sorted(folder.glob("*calibration*.toml"))
+    where = folder / "output_data"
+    if len(arrays) != 1:
+        found = [str(p.relative_to(where)) for p in arrays]
+        raise ValueError(
+            f"{where}: {len(arrays)} trackers' 2D arrays ({found}); give the rig file and one "
+            "of them"
+        )
+    if len(tomls) != 1:
+        raise ValueError(
+            f"{folder}: {len(tomls)} calibration .toml files ({[t.name for t in tomls]}) beside "
+            f"output_data/; give the rig file and {arrays[0]}"
+        )
+    return tomls[0], arrays

@@ -5,7 +5,8 @@ person or all.
 of JSON files holding OpenPose's ``people`` key is OpenPose, EasyMocap's ``annots`` key EasyMocap,
 AlphaPose's ``bodies`` key (``--format cmu``) AlphaPose, other JSON is MMPose; a JSON list of
 ``image_id`` + ``keypoints`` entries, or an object of images whose ``version`` names AlphaPose,
-is AlphaPose; ``.csv`` is DeepLabCut).
+is AlphaPose; ``.csv`` is DeepLabCut; ``.npy`` is FreeMoCap's array of every camera,
+:mod:`fusepose.io.freemocap`, which stands for all the rig's cameras).
 :func:`resolve_layout_of` names their keypoints: a layout given by name or names,
 or ``"auto"``: the names a file states (DeepLabCut body parts through
 :func:`fusepose.io.deeplabcut.canonical_names`, MMPose ``meta_info``), else MMPose's set by its
@@ -38,11 +39,14 @@ from fusepose.io.alphapose import RESULTS_FILE as ALPHAPOSE_RESULTS
 from fusepose.io.alphapose import is_alphapose_image, looks_like_alphapose, read_alphapose
 from fusepose.io.deeplabcut import canonical_names, read_deeplabcut_csv
 from fusepose.io.easymocap import is_easymocap_annots, read_easymocap_annots
+from fusepose.io.freemocap import is_freemocap_array, read_freemocap_npy
 from fusepose.io.mmpose import layout_for, read_mmpose
 from fusepose.io.people import PeopleFrames, read_openpose_people
 
 #: The detection file formats :func:`read_views` reads.
-INPUT_FORMATS = ("openpose", "mmpose", "deeplabcut", "alphapose", "easymocap")
+INPUT_FORMATS = ("openpose", "mmpose", "deeplabcut", "alphapose", "easymocap", "freemocap")
+#: The formats one file of which holds every camera.
+ALL_CAMERAS_FORMATS = ("freemocap",)
 
 
 def detect_format(path: str | PathLike[str]) -> str:
@@ -50,6 +54,8 @@ def detect_format(path: str | PathLike[str]) -> str:
     path = Path(path)
     if path.suffix.lower() in (".csv", ".h5", ".hdf5"):
         return "deeplabcut"  # .h5 through pandas and PyTables where installed
+    if is_freemocap_array(path):
+        return "freemocap"
     if path.is_dir():
         first = next((p for p in sorted(path.glob("*.json")) if p.is_file()), None)
         subs = sorted(p for p in path.iterdir() if p.is_dir())
@@ -94,8 +100,9 @@ def camera_sources(sources: Sequence[str | PathLike[str]]) -> list[str | PathLik
 def read_views(
     sources: Sequence[str | PathLike[str]], input_format: str = "auto"
 ) -> list[PeopleFrames]:
-    """One :class:`PeopleFrames` per camera source, in the rig's order (one folder of camera
-    sub-folders: :func:`camera_sources`)."""
+    """One :class:`PeopleFrames` per camera, in the rig's order: one per source (one folder of
+    camera sub-folders: :func:`camera_sources`), or each camera of a source that holds them all
+    (:data:`ALL_CAMERAS_FORMATS`)."""
     sources = camera_sources(sources)
     if input_format not in ("auto", *INPUT_FORMATS):
         raise ValueError(
@@ -111,7 +118,10 @@ def read_views(
     out = []
     for s in sources:
         fmt = detect_format(s) if input_format == "auto" else input_format
-        out.append(readers[fmt](s))
+        if fmt in ALL_CAMERAS_FORMATS:
+            out.extend(read_freemocap_npy(s))
+        else:
+            out.append(readers[fmt](s))
     return out
 
 
@@ -181,7 +191,10 @@ def read_people(
     check_pixel_coordinates([v.source for v in views], every)
     conf = association.get("min_confidence", 0.3)
     if check_order:
-        check_views_order(cameras, camera_sources(sources), views, conf)
+        named = camera_sources(sources)
+        if len(named) != len(views):  # a file of every camera: each view named by its source
+            named = [v.source for v in views]
+        check_views_order(cameras, named, views, conf)
     people = associate_people(views, cameras, names, **association)
     whole = association_offsets(people, cameras, camera_offsets, conf)
     if any(whole):  # camera v's frame f + whole[v] shows the moment of frame f
