@@ -255,3 +255,72 @@ def write_qualisys(path: Path, cameras: list[str]) -> Path:
     ]
     path.write_text("\n".join([*head, *cameras, "  </cameras>", "</calibration>", ""]))
     return path
+
+
+def vicon_camera(c, device: str, radial: tuple[float, ...] | None = None, attrs: str = "") -> str:
+    """One ``<Camera>`` of a Vicon ``.xcp`` for the pinhole fusepose camera ``c``: ``ORIENTATION``
+    the scalar-last quaternion of ``R`` (world to camera), ``POSITION`` its centre in mm, and
+    ``VICON_RADIAL2`` ``radial`` (``cx, cy, w0, w1, w2``) when given."""
+    c = c.to(torch.float64)
+    q = roma.rotmat_to_unitquat(c.R)  # x, y, z, w
+    C = c.center
+    K = c.K
+    W, H = c.image_size
+    lens = (
+        "" if radial is None else f' VICON_RADIAL2="Vicon3Parameter {" ".join(map(repr, radial))}"'
+    )
+    return "\n".join(
+        [
+            f'  <Camera DEVICEID="{device}" DISPLAY_TYPE="VideoInputDevice:Vue" ISDV="1" '
+            f'ISHW="1" NAME="" PIXEL_ASPECT_RATIO="1" SENSOR="Vue" SENSOR_SIZE="{W} {H}" '
+            f'SKEW="0" SYSTEM="" TYPE="Vue" USERID="{device[-1]}"{attrs}>',
+            "    <ControlFrames/>",
+            "    <KeyFrames>",
+            f'      <KeyFrame FOCAL_LENGTH="{float(K[0, 0])!r}" FRAME="1" IMAGE_ERROR="0.21"'
+            f' ORIENTATION="{" ".join(repr(float(v)) for v in q)}"'
+            f' POSITION="{" ".join(repr(float(v)) for v in C)}"'
+            f' PRINCIPAL_POINT="{float(K[0, 2])!r} {float(K[1, 2])!r}"{lens} WORLD_ERROR="0.3"/>',
+            "    </KeyFrames>",
+            "  </Camera>",
+        ]
+    )
+
+
+def optical_vicon_camera(device: str) -> str:
+    """A Vicon optical (marker) camera: no video."""
+    return (
+        f'  <Camera DEVICEID="{device}" DISPLAY_TYPE="Vantage V5" ISDV="0" PIXEL_ASPECT_RATIO="1" '
+        'SENSOR_SIZE="2048 1088">\n    <KeyFrames>\n      <KeyFrame FOCAL_LENGTH="2000" '
+        'ORIENTATION="0 0 0 1" POSITION="0 0 3000" PRINCIPAL_POINT="1024 544"/>\n'
+        "    </KeyFrames>\n  </Camera>"
+    )
+
+
+def write_vicon(path: Path, cameras: list[str]) -> Path:
+    """A Vicon ``.xcp`` holding the ``<Camera>`` elements given (:func:`vicon_camera`)."""
+    head = ['<?xml version="1.0" encoding="UTF-8" standalone="no" ?>', '<Cameras VERSION="1.0">']
+    path.write_text("\n".join([*head, *cameras, "</Cameras>", ""]))
+    return path
+
+
+def vicon_ideal(p: torch.Tensor, radial: tuple[float, ...]) -> torch.Tensor:
+    """``(..., 2)`` distorted pixels -> ideal ones by Vicon's formula for ``radial`` (``cx, cy,
+    w0, w1, w2``; pixel aspect 1)."""
+    centre = torch.tensor(radial[:2], dtype=torch.float64)
+    w0, w1, w2 = radial[2:]
+    r2 = ((p - centre) ** 2).sum(-1, keepdim=True)
+    return centre + (p - centre) * (1 + w0 * r2 + w1 * r2**2 + w2 * r2**3)
+
+
+def vicon_project(c, X: torch.Tensor, radial: tuple[float, ...]) -> torch.Tensor:
+    """``(..., 3)`` mm -> ``(..., 2)`` pixels of camera ``c`` (pinhole) through Vicon's lens
+    ``radial``, the reference: Vicon maps a distorted pixel to the ideal one, inverted here by
+    fixed-point steps on the distorted pixel."""
+    ideal = c.to(torch.float64).project(X.double(), distort=False)
+    centre = torch.tensor(radial[:2], dtype=torch.float64)
+    w0, w1, w2 = radial[2:]
+    d = ideal - centre
+    for _ in range(200):
+        r2 = (d * d).sum(-1, keepdim=True)
+        d = (ideal - centre) / (1 + w0 * r2 + w1 * r2**2 + w2 * r2**3)
+    return centre + d

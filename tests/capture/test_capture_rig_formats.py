@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 from synthetic_capture import FPS, SKEL, capture_root
 from typer.testing import CliRunner
 
@@ -165,3 +166,47 @@ def test_a_capture_through_caliscope_and_qualisys_calibrations(
     assert both.sum() == int(ref.valid.sum())
     diff = np.abs(got["triangulated"][both] - ref.triangulated.numpy()[both]).max()
     assert diff < 1e-6, diff
+
+
+def test_a_capture_through_a_vicon_calibration(tmp_path: Path) -> None:
+    """Noise-free detections made by Vicon's lens (its own formula, inverted step by step), fused
+    through the ``.xcp`` (an optical camera in it left out): the poses within a fraction of a mm
+    of the truth, several times closer than the same rig read without its lens."""
+    from synthetic_capture import make_capture
+
+    from fusepose.geometry.cameras import Camera
+    from rig_files import optical_vicon_camera, vicon_camera, vicon_project, write_vicon
+
+    (tmp_path / "c").mkdir()
+    truth = make_capture(tmp_path / "c")["truth"]
+    pinholes = [
+        Camera(c.K, c.R, c.t, image_size=c.image_size, name=c.name)
+        for c in read_toml_rig(tmp_path / "c" / "rig.toml")
+    ]
+    lenses = [(960.0 + 4 * i, 540.0 - 3 * i, -8e-8, 1e-14, 0.0) for i in range(len(pinholes))]
+    elems = [optical_vicon_camera("2200001")]
+    elems += [
+        vicon_camera(c, f"210734{i}", lens)
+        for i, (c, lens) in enumerate(zip(pinholes, lenses, strict=True))
+    ]
+    rig = write_vicon(tmp_path / "Calibration.xcp", elems)
+    dirs = []
+    for v, (cam, lens) in enumerate(zip(pinholes, lenses, strict=True)):
+        uv = vicon_project(cam, truth, lens)
+        dirs.append(tmp_path / "pose" / f"cam{v + 1}_json")
+        dirs[-1].mkdir(parents=True)
+        for f in range(truth.shape[0]):
+            kp = torch.cat([uv[f], torch.full((SKEL.num_joints, 1), 0.9).double()], -1)
+            data = {"people": [{"pose_keypoints_2d": kp.flatten().tolist()}]}
+            (dirs[-1] / f"cam{v + 1:02d}.{f:04d}.json").write_text(json.dumps(data))
+    kw = {"method": "none", "fps": FPS, "layout": SKEL.names}
+    with pytest.warns(UserWarning, match="1 Vicon camera"):
+        got = fuse_capture(rig, dirs, **kw)
+    err = (got.triangulated - truth).norm(dim=-1)
+    plain = write_vicon(
+        tmp_path / "plain.xcp", [vicon_camera(c, f"{i}") for i, c in enumerate(pinholes)]
+    )
+    without = (fuse_capture(plain, dirs, **kw).triangulated - truth).norm(dim=-1)
+    print(f"Vicon lens: {float(err.nanmedian()):.3f} mm median from the truth, read without it "
+          f"{float(without.nanmedian()):.2f} mm")  # fmt: skip
+    assert float(err.nanmedian()) < 0.1 and float(without.nanmedian()) > 10 * float(err.nanmedian())

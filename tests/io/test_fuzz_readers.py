@@ -42,8 +42,16 @@ from fusepose.io.errors import FormatError
 from fusepose.io.openpose import read_openpose_json
 from fusepose.io.qualisys import read_qualisys_rig
 from fusepose.io.rigs import read_toml_rig, read_totalcapture_rig, write_toml_rig
+from fusepose.io.vicon import read_vicon_rig
 from helpers import random_quats
-from rig_files import qualisys_camera, write_caliscope_array, write_caliscope_config, write_qualisys
+from rig_files import (
+    qualisys_camera,
+    vicon_camera,
+    write_caliscope_array,
+    write_caliscope_config,
+    write_qualisys,
+    write_vicon,
+)
 
 CASES = int(os.environ.get("FUSEPOSE_FUZZ_CASES", 30))  # mutations per seed file (CI: 30)
 SECONDS = 10  # a case taking longer is a hang
@@ -155,6 +163,7 @@ READERS: dict[str, tuple[Callable, Callable]] = {
     "cal rig": (read_totalcapture_rig, _check_cameras),
     "caliscope rig": (read_caliscope_rig, _check_cameras),
     "qualisys rig": (read_qualisys_rig, _check_cameras),
+    "vicon rig": (read_vicon_rig, _check_cameras),
     "openpose": (read_openpose_json, _check_openpose),
     "imu csv": (read_imu_csv, _check_imu),
     "calibration": (read_imu_calibration, _check_calibration),
@@ -170,6 +179,10 @@ def _own_files(folder: Path) -> list[tuple[str, Path]]:
     write_caliscope_array(folder / "camera_array.toml", cams)
     write_caliscope_config(folder / "config.toml", cams)
     write_qualisys(folder / "rig.qca.txt", [qualisys_camera(c, c.name, (8, 4)) for c in cams])
+    lens = (962.0, 538.0, -3e-8, 2e-15, 0.0)
+    write_vicon(
+        folder / "rig.xcp", [vicon_camera(c, f"21073{i}", lens) for i, c in enumerate(cams)]
+    )
     (folder / "rig.cal").write_text(
         "2 1\n0 1079 0 1919\n1080.5 1081.5 960.2 540.3\n-0.21\n1 0 0\n0 1 0\n0 0 1\n0.1 -0.2 4.5\n"
         "0 1079 0 1919\n1000 1000 950 530\n0.05\n0 0 -1\n0 1 0\n1 0 0\n0 0 5\n"
@@ -202,6 +215,7 @@ def _own_files(folder: Path) -> list[tuple[str, Path]]:
         ("caliscope rig", folder / "camera_array.toml"),
         ("caliscope rig", folder / "config.toml"),
         ("qualisys rig", folder / "rig.qca.txt"),
+        ("vicon rig", folder / "rig.xcp"),
         ("openpose", folder / "frame.0001.json"),
         ("imu csv", folder / "imu.csv"),
         ("calibration", folder / "calib.toml"),

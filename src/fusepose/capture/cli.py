@@ -33,8 +33,8 @@ def fuse(
         Path | None,
         typer.Argument(
             help="camera calibration (.toml Pose2Sim/aniposelib/Caliscope, .cal, a Qualisys "
-            ".qca.txt, or EasyMocap's intri.yml/extri.yml folder); or, alone, a Pose2Sim, "
-            "EasyMocap or FreeMoCap recording folder"
+            ".qca.txt, a Vicon .xcp, or EasyMocap's intri.yml/extri.yml folder); or, alone, a "
+            "Pose2Sim, EasyMocap or FreeMoCap recording folder"
         ),
     ] = None,
     keypoints: Annotated[

@@ -31,6 +31,7 @@ from fusepose.io.qualisys import is_qualisys_calibration, read_qualisys_rig
 from fusepose.io.rig_units import UNITS
 from fusepose.io.rigs import read_toml_rig, read_totalcapture_rig
 from fusepose.io.toml import read_toml
+from fusepose.io.vicon import is_vicon_calibration, read_vicon_rig
 from fusepose.skeleton import Skeleton
 
 
@@ -39,13 +40,14 @@ def read_rig(path: str | PathLike[str], units: str = "auto") -> list[Camera]:
     ``camera_array.toml`` or project ``config.toml`` by their tables,
     :mod:`fusepose.io.caliscope`; else aniposelib/Pose2Sim), ``.cal`` (Total Capture), a
     Qualisys ``.qca.txt`` (or any XML whose root is ``<calibration>``,
-    :mod:`fusepose.io.qualisys`), or EasyMocap's ``intri.yml`` + ``extri.yml`` (their folder or
+    :mod:`fusepose.io.qualisys`), a Vicon ``.xcp`` (or any XML whose root is ``<Cameras>``,
+    :mod:`fusepose.io.vicon`), or EasyMocap's ``intri.yml`` + ``extri.yml`` (their folder or
     either file, :func:`fusepose.io.opencv_yaml.read_easymocap_rig`).
 
     ``units``: the translations' unit, ``"m"``, ``"mm"`` or ``"auto"`` (the file's
     ``translation_unit`` entry, else its cameras' span: :mod:`fusepose.io.rig_units`); a Total
-    Capture ``.cal`` and a Caliscope rig are metres by their format, a Qualisys calibration mm:
-    a unit that contradicts the format is an error."""
+    Capture ``.cal`` and a Caliscope rig are metres by their format, a Qualisys or Vicon
+    calibration mm: a unit that contradicts the format is an error."""
     path = Path(path)
     if units not in ("auto", *UNITS):
         raise ValueError(f"rig units must be 'auto', 'm' or 'mm', got {units!r}")
@@ -71,16 +73,19 @@ def read_rig(path: str | PathLike[str], units: str = "auto") -> list[Camera]:
     if suffix in (".txt", ".xml", ".qca") and is_qualisys_calibration(path):
         fixed("mm", "a Qualisys calibration")
         return read_qualisys_rig(path)
+    if suffix in (".xcp", ".xml") and is_vicon_calibration(path):
+        fixed("mm", "a Vicon calibration")
+        return read_vicon_rig(path)
     if suffix in (".yml", ".yaml", ".json", ".xml"):
         raise ValueError(
             f"rig file {path}: not EasyMocap's intri.yml/extri.yml pair; one camera's OpenCV "
             "calibration (camera_matrix, distortion_coefficients) holds no pose in a shared "
             "world, so it is no rig: give an aniposelib/Pose2Sim/Caliscope .toml, a .cal, a "
-            "Qualisys .qca.txt or EasyMocap's intri.yml + extri.yml"
+            "Qualisys .qca.txt, a Vicon .xcp or EasyMocap's intri.yml + extri.yml"
         )
     raise ValueError(
         f"rig file {path}: unknown format {path.suffix!r}; use .toml (aniposelib, Pose2Sim, "
-        "Caliscope), .cal, a Qualisys .qca.txt or EasyMocap's intri.yml/extri.yml"
+        "Caliscope), .cal, a Qualisys .qca.txt, a Vicon .xcp or EasyMocap's intri.yml/extri.yml"
     )
 
 

@@ -53,14 +53,14 @@ every file seen), and cameras with ``viewrotation`` other than 0 (portrait camer
 exported, with a warning).
 
 Parsed with the standard library's :mod:`xml.etree.ElementTree` (a local calibration file, not
-untrusted input: ``defusedxml`` is not needed), fed line by line to know each element's line.
+untrusted input: ``defusedxml`` is not needed), fed line by line to know each element's line
+(:class:`fusepose.io.xml_lines.LinedXml`).
 Errors are :class:`~fusepose.io.errors.FormatError` naming the file, the line, the camera's serial
 and the attribute.
 """
 
 from __future__ import annotations
 
-import math
 import re
 import warnings
 import xml.etree.ElementTree as ET
@@ -72,7 +72,7 @@ import torch
 from fusepose.geometry.cameras import Camera, camera_problems, rotation_problem
 from fusepose.geometry.distortion import opencv_distortion
 from fusepose.io.errors import FormatError
-from fusepose.io.text import read_bytes
+from fusepose.io.xml_lines import LinedXml
 
 __all__ = ["SUBPIXELS", "is_qualisys_calibration", "read_qualisys_rig"]
 
@@ -101,70 +101,18 @@ def is_qualisys_calibration(path: str | PathLike[str]) -> bool:
     return head.lstrip().startswith(b"<calibration")
 
 
-class _Parsed:
-    """An XML file's elements with the line each start tag ends on."""
-
-    def __init__(self, path: Path) -> None:
-        data = read_bytes(path, "Qualisys calibration")
-        self.path = path
-        self.text = data.decode("utf-8", errors="replace").splitlines()
-        self.line_of: dict[ET.Element, int] = {}
-        parser = ET.XMLPullParser(events=("start",))
-        root = None
-        try:
-            for n, chunk in enumerate(data.splitlines(keepends=True), start=1):
-                parser.feed(chunk)
-                for _, elem in parser.read_events():
-                    self.line_of[elem] = n
-                    root = elem if root is None else root
-            parser.close()
-        except ET.ParseError as e:
-            line, col = e.position
-            msg = re.sub(r": line \d+, column \d+$", "", str(e))
-            raise FormatError(f"{path}:{line}:{col + 1}: invalid XML: {msg}") from None
-        except LookupError as e:  # the XML declaration names an encoding Python lacks
-            raise FormatError(f"{path}:1: cannot read the XML: {e}") from None
-        if root is None:
-            raise FormatError(f"{path}:1: empty: no XML element")
-        self.root = root
-
-    def attr_line(self, elem: ET.Element, name: str) -> int:
-        """The line of ``name=`` in ``elem``'s start tag (attributes over several lines)."""
-        end = self.line_of.get(elem, 1)
-        pattern = re.compile(rf"(^|\s){re.escape(name)}\s*=")
-        for n in range(end, max(end - 40, 0), -1):
-            if pattern.search(self.text[n - 1]):
-                return n
-        return end
-
-    def number(self, elem: ET.Element, name: str, serial: str, default: float | None = None):
-        value = elem.get(name)
-        if value is None and default is not None:
-            return default
-        where = f"{self.path}:{self.attr_line(elem, name)}: camera {serial!r}: <{elem.tag}>"
-        if value is None:
-            raise FormatError(f"{where} has no '{name}'")
-        try:
-            number = float(value)
-        except ValueError:
-            raise FormatError(f"{where} '{name}' must be a number, got {value!r}") from None
-        if not math.isfinite(number):
-            raise FormatError(f"{where} '{name}' is not finite ({value!r})")
-        return number
-
-
 def _is_true(value: str | None) -> bool:
     return value is None or value.strip().lower() not in ("0", "false", "no")
 
 
-def _child(doc: _Parsed, cam: ET.Element, tag: str, serial: str) -> ET.Element:
+def _child(doc: LinedXml, cam: ET.Element, tag: str, serial: str) -> ET.Element:
     elem = cam.find(tag)
     if elem is None:
         raise FormatError(f"{doc.path}:{doc.line_of[cam]}: camera {serial!r} has no <{tag}>")
     return elem
 
 
-def _box(doc: _Parsed, cam: ET.Element, tag: str, serial: str) -> tuple[float, ...] | None:
+def _box(doc: LinedXml, cam: ET.Element, tag: str, serial: str) -> tuple[float, ...] | None:
     """``(left, top, right, bottom)`` of a field of view, None when absent."""
     elem = cam.find(tag)
     if elem is None:
@@ -178,7 +126,7 @@ def _box(doc: _Parsed, cam: ET.Element, tag: str, serial: str) -> tuple[float, .
     return box
 
 
-def _scale(doc: _Parsed, cam: ET.Element, serial: str, fov, fov_max) -> float:
+def _scale(doc: LinedXml, cam: ET.Element, serial: str, fov, fov_max) -> float:
     """The video's pixels per sensor pixel (module docstring): 1 unless ``video_resolution``
     is below the sensor grid's nominal height."""
     value = cam.get("video_resolution")
@@ -196,7 +144,7 @@ def _scale(doc: _Parsed, cam: ET.Element, serial: str, fov, fov_max) -> float:
     return min(int(m.group(1)) / nominal, 1.0)
 
 
-def _camera(doc: _Parsed, cam: ET.Element, serial: str, dtype: torch.dtype) -> Camera:
+def _camera(doc: LinedXml, cam: ET.Element, serial: str, dtype: torch.dtype) -> Camera:
     transform = _child(doc, cam, "transform", serial)
     intrinsic = _child(doc, cam, "intrinsic", serial)
     C = [doc.number(transform, k, serial) for k in ("x", "y", "z")]
@@ -256,7 +204,7 @@ def read_qualisys_rig(
             attribute (file, line, camera serial and attribute named), a transform that is no
             rotation, or no calibrated video camera.
     """
-    doc = _Parsed(Path(path))
+    doc = LinedXml(Path(path), "Qualisys calibration")
     cams_elems = [c for group in doc.root.iter("cameras") for c in group.findall("camera")]
     if doc.root.find(".//calibration") is None and doc.root.tag != "calibration":
         raise FormatError(
