@@ -69,3 +69,43 @@ def test_an_easymocap_project(capture: Path, tmp_path: Path) -> None:
     run = _fuse(tmp_path, tmp_path / "out3")
     assert run.exit_code == 2, run.output
     assert "Pose2Sim, EasyMocap or FreeMoCap project folder" in run.output, run.output
+
+
+def test_a_trial_of_a_pose2sim_batch_session(capture: Path, tmp_path: Path) -> None:
+    """Pose2Sim's batch layout: the calibration folder (``Calibration``) beside the trials, the
+    trial's synchronised detections (``pose-sync``) taken before its raw ones, as Pose2Sim's
+    triangulation takes them."""
+    session = tmp_path / "BatchSession"
+    (session / "Calibration").mkdir(parents=True)
+    shutil.copy(capture / "rig.toml", session / "Calibration" / "Calib_board.toml")
+    trial = session / "Trial_1"
+    shutil.copytree(capture / "pose", trial / "pose-sync")
+    (trial / "pose" / "cam1_json").mkdir(parents=True)  # the raw detections: not these
+    (trial / "pose-sync" / "cam1_img").mkdir()  # a folder without 'json' in its name: no camera
+    rig, sources = discover_project(trial)
+    assert rig == session / "Calibration" / "Calib_board.toml"
+    assert [s.parent.name for s in sources] == ["pose-sync"] * 4
+    assert [s.name for s in sources] == ["cam1_json", "cam2_json", "cam3_json", "cam4_json"]
+    run = _fuse(trial, tmp_path / "out")
+    assert run.exit_code == 0, run.output
+    (session / "calibration").mkdir()  # two in the session: which is meant is unclear
+    with pytest.raises(ValueError, match=r"2 calibration folders \(\['Calibration', 'calib"):
+        discover_project(trial)
+    (trial / "calibration").mkdir()  # the trial's own comes first, and it holds no rig
+    with pytest.raises(ValueError, match=r"Trial_1/calibration: 0 calibration \.toml files"):
+        discover_project(trial)
+
+
+def test_camera_folders_in_their_numbers_order(tmp_path: Path) -> None:
+    from fusepose.io.people import camera_folders
+
+    for n in (10, 2, 1, 11):
+        (tmp_path / "pose" / f"cam{n}_json").mkdir(parents=True)
+    assert [p.name for p in camera_folders(tmp_path / "pose")] == [
+        "cam1_json",
+        "cam2_json",
+        "cam10_json",
+        "cam11_json",
+    ]
+    (tmp_path / "pose" / "extra").mkdir()  # one without a number: by name
+    assert camera_folders(tmp_path / "pose")[0].name == "cam10_json"

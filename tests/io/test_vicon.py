@@ -108,7 +108,11 @@ def test_marker_cameras_are_left_out(tmp_path: Path) -> None:
         ('ORIENTATION="', 'ORIENTATION="0.5 ', r"'ORIENTATION' must be 4 finite numbers"),
         ("Vicon3Parameter", "ThirdOrder", r"names the lens model 'ThirdOrder'"),
         ("VICON_RADIAL2", "VICON_RADIAL", r"'VICON_RADIAL' \(Vicon's older lens model\)"),
-        (" -8e-08 ", " -8e-06 ", r":6: camera '1': <KeyFrame> 'VICON_RADIAL2' .* folds or overflows"),
+        (
+            " -8e-08 ",
+            " -8e-06 ",
+            r":6: camera '1': <KeyFrame> 'VICON_RADIAL2' .* folds or overflows",
+        ),
         ('SENSOR_SIZE="1920', 'SENSOR_SIZE="-1920', r":3: camera '1': <Camera> 'SENSOR_SIZE' must"),
         ('PRINCIPAL_POINT="', 'PRINCIPAL_POINT="nan ', r"'PRINCIPAL_POINT' must be 2 finite"),
         ('DEVICEID="1"', 'DEVICEID=""', r":3: camera 1 has no 'DEVICEID'"),

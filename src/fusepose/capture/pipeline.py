@@ -102,6 +102,7 @@ from fusepose.evaluation.metrics import bone_length_std
 from fusepose.fusion import kine_fuse, naive_fuse
 from fusepose.geometry.cameras import stack_projections
 from fusepose.io.errors import unreadable_message
+from fusepose.io.people import camera_folders
 from fusepose.io.progress import step as show_step
 from fusepose.skeleton import Skeleton
 
@@ -295,7 +296,7 @@ def fuse_capture(
                 "fusepose.capture.sources.fuse_people (fusepose fuse reads them all)"
             )
         if len(dirs) == 1 and not list(Path(dirs[0]).glob("*.json")):
-            dirs = sorted(p for p in Path(dirs[0]).iterdir() if p.is_dir())
+            dirs = camera_folders(Path(dirs[0]))
         show_step("reading detections")
         if layout == "auto":  # by the files' keypoint count, checked below where two fit
             det = read_openpose_folders(dirs, "auto", select=select)

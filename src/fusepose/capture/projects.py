@@ -1,8 +1,13 @@
 """A capture given as the folder of the tool that recorded it: the rig and the detections found
 inside (``fusepose fuse PROJECT --fps 60``).
 
-- **Pose2Sim**: ``PROJECT/calibration/`` holding one ``.toml`` and ``PROJECT/pose/`` holding one
-  folder of OpenPose-format JSON per camera (``cam01_json``...), in name order.
+- **Pose2Sim**: a calibration folder (a name holding ``calib``, as Pose2Sim finds it:
+  ``calibration/``, ``Calibration/``) holding one ``.toml``, in the project or, for a trial of a
+  batch session, in the session folder above it; and the detections as Pose2Sim's triangulation
+  takes them: ``pose-associated/`` (after its person association) if there, else ``pose-sync/``
+  (after its synchronisation), else ``pose/``, each holding one folder of OpenPose-format JSON
+  per camera (those named ``*json*`` where any is, in the order of their last number: ``cam2_json``
+  before ``cam10_json``).
 - **EasyMocap**: ``PROJECT/intri.yml`` and ``PROJECT/extri.yml`` and ``PROJECT/annots/`` holding
   one folder per camera (``01``...).
 - **FreeMoCap**: a recording folder, its calibration TOML (``<name>_camera_calibration.toml``, or
@@ -21,13 +26,43 @@ from pathlib import Path
 
 from fusepose.io.freemocap import ARRAY_SUFFIX
 from fusepose.io.opencv_yaml import easymocap_pair
+from fusepose.io.people import camera_folders
+
+#: Pose2Sim's detection folders, in the order its triangulation prefers them.
+POSE2SIM_POSE_FOLDERS = ("pose-associated", "pose-sync", "pose")
 
 
 def _camera_folders(folder: Path) -> list[Path]:
-    subs = sorted(p for p in folder.iterdir() if p.is_dir())
+    subs = camera_folders(folder)
     if not subs:
         raise ValueError(f"{folder} holds no camera folders")
-    return subs
+    named = [p for p in subs if "json" in p.name.lower()]
+    return named or subs
+
+
+def _calibration_folders(folder: Path) -> list[Path]:
+    return sorted(p for p in folder.iterdir() if p.is_dir() and "calib" in p.name.lower())
+
+
+def _pose2sim_project(folder: Path) -> tuple[Path, list[Path]] | None:
+    poses = [folder / n for n in POSE2SIM_POSE_FOLDERS if (folder / n).is_dir()]
+    if not poses:
+        return None
+    found = _calibration_folders(folder) or _calibration_folders(folder.parent)
+    if not found:
+        return None
+    if len(found) > 1:
+        raise ValueError(
+            f"{found[0].parent}: {len(found)} calibration folders ({[f.name for f in found]}); "
+            "give the rig file and the keypoint folders"
+        )
+    tomls = sorted(found[0].glob("*.toml"))
+    if len(tomls) != 1:
+        raise ValueError(
+            f"{found[0]}: {len(tomls)} calibration .toml files "
+            f"({[t.name for t in tomls]}); give the rig file and the keypoint folders"
+        )
+    return tomls[0], _camera_folders(poses[0])
 
 
 def discover_project(folder: str | PathLike[str]) -> tuple[Path, list[Path]] | None:
@@ -38,15 +73,9 @@ def discover_project(folder: str | PathLike[str]) -> tuple[Path, list[Path]] | N
     folder = Path(folder)
     if not folder.is_dir():
         return None
-    calibration, pose = folder / "calibration", folder / "pose"
-    if calibration.is_dir() and pose.is_dir():
-        tomls = sorted(calibration.glob("*.toml"))
-        if len(tomls) != 1:
-            raise ValueError(
-                f"{calibration}: {len(tomls)} calibration .toml files "
-                f"({[t.name for t in tomls]}); give the rig file and the keypoint folders"
-            )
-        return tomls[0], _camera_folders(pose)
+    pose2sim = _pose2sim_project(folder)
+    if pose2sim is not None:
+        return pose2sim
     annots = folder / "annots"
     if easymocap_pair(folder) is not None and annots.is_dir():
         return folder, _camera_folders(annots)

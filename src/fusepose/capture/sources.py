@@ -41,7 +41,7 @@ from fusepose.io.deeplabcut import canonical_names, read_deeplabcut_csv
 from fusepose.io.easymocap import is_easymocap_annots, read_easymocap_annots
 from fusepose.io.freemocap import is_freemocap_array, read_freemocap_npy
 from fusepose.io.mmpose import layout_for, read_mmpose
-from fusepose.io.people import PeopleFrames, read_openpose_people
+from fusepose.io.people import PeopleFrames, camera_folders, read_openpose_people
 
 #: The detection file formats :func:`read_views` reads.
 INPUT_FORMATS = ("openpose", "mmpose", "deeplabcut", "alphapose", "easymocap", "freemocap")
@@ -88,10 +88,11 @@ def detect_format(path: str | PathLike[str]) -> str:
 
 def camera_sources(sources: Sequence[str | PathLike[str]]) -> list[str | PathLike[str]]:
     """The per-camera sources: one folder holding no JSON file but one sub-folder per camera
-    stands for its sub-folders (sorted), as in :func:`fusepose.capture.fuse_capture`."""
+    stands for its sub-folders (in their numbers' order,
+    :func:`fusepose.io.people.camera_folders`), as in :func:`fusepose.capture.fuse_capture`."""
     if len(sources) == 1 and Path(sources[0]).is_dir():
         folder = Path(sources[0])
-        subs = sorted(p for p in folder.iterdir() if p.is_dir())
+        subs = camera_folders(folder)
         if subs and not any(folder.glob("*.json")):
             return list(subs)
     return list(sources)

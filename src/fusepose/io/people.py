@@ -8,7 +8,8 @@ detected (distorted). A missing keypoint has confidence 0 (its coordinates may b
 - :func:`fusepose.io.mmpose.read_mmpose`: MMPose/RTMPose JSON.
 - :func:`fusepose.io.deeplabcut.read_deeplabcut_csv`: a DeepLabCut CSV.
 
-:func:`frame_number` reads the frame number of a file name (its last number).
+:func:`frame_number` reads the frame number of a file name (its last number);
+:func:`camera_folders` lists a folder's camera sub-folders in their numbers' order.
 """
 
 from __future__ import annotations
@@ -60,6 +61,16 @@ def frame_number(path: Path, suffixes: tuple[str, ...] = (".json", "_keypoints")
     if m is None:
         raise FormatError(f"{path}:1: no frame number in the file name")
     return int(m.group(1))
+
+
+def camera_folders(folder: Path) -> list[Path]:
+    """The sub-folders of ``folder``, by the last number in their names where each has one
+    (``cam2_json`` before ``cam10_json``, as Pose2Sim orders them), else by name."""
+    subs = sorted(p for p in folder.iterdir() if p.is_dir())
+    numbers = [_LAST_NUMBER.search(p.name) for p in subs]
+    if subs and all(numbers):
+        return [p for _, p in sorted(zip((int(m.group(1)) for m in numbers), subs, strict=True))]
+    return subs
 
 
 def numbered_files(folder: Path, pattern: str = "*.json") -> dict[int, Path]:
