@@ -106,6 +106,38 @@ def test_two_people_are_matched_across_views_and_tracked() -> None:
     assert associate_people(views(truth, cams), cams, LAYOUT, max_people=1).num_tracks == 1
 
 
+def test_one_person_a_frame_is_associated_as_the_matching_would() -> None:
+    """Views of at most one detection a frame take the shortcut (one track, every frame at once):
+    the same person as the frame-by-frame matching gives, where a second detection in one frame
+    sends the views through that matching."""
+    truth, cams = people()[0], cameras()
+    g = torch.Generator().manual_seed(5)
+    one = []
+    for v, cam in enumerate(cams):  # A alone; nobody in any camera at every fifth frame
+        uv = cam.project(truth) + torch.randn(T, 16, 2, generator=g, dtype=torch.float64)
+        dets = torch.cat([uv, torch.full((T, 16, 1), 0.9, dtype=torch.float64)], -1)
+        nobody = torch.zeros(0, 16, 3, dtype=torch.float64)
+        seen = [dets[t : t + 1] if t % 5 else nobody for t in range(T)]
+        one.append(PeopleFrames(list(range(10, 10 + T)), seen, None, f"cam{v}"))
+
+    one[1].people[3] = one[1].people[3][:0]  # frame 3 seen by cameras 0, 2, 3 only
+    for v in (1, 2, 3):
+        one[v].people[8] = one[v].people[8][:0]  # frame 8 by camera 0 alone: nobody
+    fast = associate_people(one, cams, LAYOUT)
+    junk = torch.cat([torch.full((1, 16, 2), 5000.0), torch.full((1, 16, 1), 0.05)], -1).double()
+    slow_views = [PeopleFrames(v.frames, list(v.people), None, v.source) for v in one]
+    slow_views[2].people[7] = torch.cat([slow_views[2].people[7], junk])  # two in one frame
+    slow = associate_people(slow_views, cams, LAYOUT)
+    assert fast.num_tracks == slow.num_tracks == 1
+    assert torch.equal(fast.confidences, slow.confidences)
+    assert torch.allclose(fast.points.nan_to_num(-1), slow.points.nan_to_num(-1))
+    assert torch.allclose(fast.centres.nan_to_num(-1), slow.centres.nan_to_num(-1), atol=1e-9)
+    assert bool(torch.isnan(fast.centres[[0, 5, 8, 10, 15], 0]).all())  # no two cameras saw A
+    assert bool(torch.isfinite(fast.centres[3, 0]).all()) and not bool(fast.confidences[8].any())
+    gone = [PeopleFrames(v.frames, [p[:0] for p in v.people], None, v.source) for v in one]
+    assert associate_people(gone, cams, LAYOUT).num_tracks == 0
+
+
 def _mmpose_dirs(root: Path, truth: torch.Tensor, cams, prefix: str = "cam") -> list[Path]:
     dirs = []
     for v, view in enumerate(views(truth, cams)):  # as MMPose per-image files

@@ -28,6 +28,15 @@ the capture, each with its detection in each camera (or none).
 
 Tracks are numbered by the number of frames they cover, most first (person 0 is the one seen
 longest), ties by first appearance.
+
+Where no camera has more than one detection in any frame (a capture of one person, as a
+FreeMoCap array or a single-person detector gives it), there is nothing to match: each frame's
+detections seen by at least two cameras are the one person, one track over the capture
+(:func:`_one_person`, all frames at once: a 10-minute capture at 30 fps is associated in a
+fraction of a second where matching frame by frame takes minutes). Unlike the matching, this
+keeps a camera whose detection disagrees with the others' in a frame: the robust triangulation
+of :func:`fusepose.capture.fuse_capture` then leaves it out, as it does for one person's OpenPose
+folders.
 """
 
 from __future__ import annotations
@@ -308,6 +317,12 @@ def associate_people(
         ok, uv = ok & fine, torch.where(fine[..., None], uv, 0.0)
         und = torch.cat([uv, torch.where(ok, flat[..., 2], 0.0)[..., None]], -1)
         clean.append(dict(zip(frames, und.split([d.shape[0] for d in dets]), strict=True)))
+    names = tuple(
+        view.source or c.name or f"cam{v + 1}"
+        for v, (view, c) in enumerate(zip(views, cameras, strict=True))
+    )  # the sources, not the rig's names: fuse_capture checks the camera order against them
+    if all(p.shape[0] <= 1 for v in views for p in v.people):
+        return _one_person(views, P, frames, clean, tuple(layout), names)
     for t, n in enumerate(frames):
         dets = [index[v].get(n, empty) for v in range(V)]
         und = [clean[v][n] for v in range(V)]
@@ -391,9 +406,47 @@ def associate_people(
                 pts[t, rank[k]] = torch.where(ok[..., None], d[..., :2], torch.nan)
                 cf[t, rank[k]] = torch.where(ok, d[..., 2], 0.0)
                 ctr[t, rank[k]] = centres[t][i]
-    # the sources, not the rig's names: fuse_capture checks the camera order against them
-    names = tuple(
-        view.source or c.name or f"cam{v + 1}"
-        for v, (view, c) in enumerate(zip(views, cameras, strict=True))
-    )
     return PeopleDetections(pts, cf, torch.tensor(frames), counts, ctr, tuple(layout), names)
+
+
+def _one_person(
+    views: Sequence[PeopleFrames],
+    P: torch.Tensor,
+    frames: list[int],
+    clean: list[dict[int, torch.Tensor]],
+    layout: tuple[str, ...],
+    names: tuple[str, ...],
+) -> PeopleDetections:
+    """Views of at most one detection a frame as one person (module docstring), with what the
+    matching would give such views: the person in the frames two cameras see, its keypoints
+    where their confidence is positive, finite and not OpenPose's ``(0, 0)``."""
+    T, V, K = len(frames), len(views), len(layout)
+    row = {n: t for t, n in enumerate(frames)}
+    raw = torch.full((T, V, K, 3), torch.nan, dtype=torch.float64)
+    raw[..., 2] = 0.0
+    und = torch.zeros(T, V, K, 3, dtype=torch.float64)
+    counts = torch.zeros(T, V, dtype=torch.long)
+    for v, view in enumerate(views):
+        rows = [row[n] for n, p in zip(view.frames, view.people, strict=True) if p.shape[0]]
+        if rows:
+            at = torch.tensor(rows)
+            raw[at, v] = torch.cat([p for p in view.people if p.shape[0]])
+            und[at, v] = torch.cat([clean[v][frames[t]] for t in rows])
+            counts[at, v] = 1
+    person = counts.sum(-1) >= 2  # (T,): a person where two cameras saw one
+    X = triangulate(und[..., :2], P, und[..., 2])  # (T, K, 3)
+    centre = torch.where(person[:, None], X.nanmean(dim=-2), torch.nan)
+    ok = (raw[..., 2] > 0) & torch.isfinite(raw).all(-1) & (raw[..., :2] != 0).all(-1)
+    ok &= person[:, None, None]
+    pts = torch.where(ok[..., None], raw[..., :2], torch.nan)[:, None]
+    cf = torch.where(ok, raw[..., 2], 0.0)[:, None]
+    M = 1 if bool(person.any()) else 0
+    return PeopleDetections(
+        pts[:, :M],
+        cf[:, :M],
+        torch.tensor(frames),
+        counts,
+        centre[:, None, :][:, :M],
+        layout,
+        names,
+    )
