@@ -89,6 +89,7 @@ def test_two_people_are_matched_across_views_and_tracked() -> None:
     back = [t for t in range(T) if not 6 <= t < 9]
     assert_close(got.centres[back, 1], centre[1, back], 5.0, "B's centre")
     assert bool(torch.isnan(got.centres[6:9, 1]).all())
+    assert got.tracks[1].rows.tolist() == back  # each person kept on the frames seen only
     # each person's detections are his own in every camera
     for n in range(2):
         for v, cam in enumerate(cams):

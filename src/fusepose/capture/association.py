@@ -54,24 +54,42 @@ from fusepose.geometry.triangulation import triangulate
 from fusepose.io.people import PeopleFrames
 
 
+@dataclass(frozen=True)
+class Track:
+    """One tracked person, on the frames where a group of cameras saw them.
+
+    Attributes:
+        rows: ``(n,)`` indices into the capture's frames, increasing.
+        points: ``(n, V, K, 2)`` pixels as detected (distorted), NaN where missing.
+        confidences: ``(n, V, K)``, 0 where missing.
+        centres: ``(n, 3)`` world mm, the triangulated centre.
+    """
+
+    rows: torch.Tensor
+    points: torch.Tensor
+    confidences: torch.Tensor
+    centres: torch.Tensor
+
+
 @dataclass
 class PeopleDetections:
     """``N`` tracked people over ``T`` frames and ``V`` cameras, ``K`` keypoints.
 
+    Each person is kept on the frames they were seen (:class:`Track`): a long capture whose
+    people split into many tracks (someone out of view for more than ``max_gap`` frames starts
+    a new one) costs memory by its detections, not by ``T x N``. :meth:`person` gives one person
+    over the whole capture; ``points``, ``confidences`` and ``centres`` everyone at once, dense.
+
     Attributes:
-        points: ``(T, N, V, K, 2)`` pixels as detected (distorted), NaN where missing.
-        confidences: ``(T, N, V, K)``, 0 where missing.
+        tracks: the ``N`` people, person 0 first.
         frames: ``(T,)`` frame numbers.
         num_people: ``(T, V)`` detections in each camera's frame.
-        centres: ``(T, N, 3)`` world mm, each person's triangulated centre (NaN: not seen).
-        layout: the keypoint names; ``cameras`` the camera (source) names.
+        layout: the ``K`` keypoint names; ``cameras`` the camera (source) names.
     """
 
-    points: torch.Tensor
-    confidences: torch.Tensor
+    tracks: tuple[Track, ...]
     frames: torch.Tensor
     num_people: torch.Tensor
-    centres: torch.Tensor
     layout: tuple[str, ...]
     cameras: tuple[str, ...]
     #: Each camera's whole-frame offset applied to its frame numbers before the association
@@ -80,18 +98,47 @@ class PeopleDetections:
 
     @property
     def num_tracks(self) -> int:
-        return self.points.shape[1]
+        return len(self.tracks)
+
+    def _dense(self, field: str, fill: float, tail: tuple[int, ...]) -> torch.Tensor:
+        out = torch.full((len(self.frames), self.num_tracks, *tail), fill, dtype=torch.float64)
+        for n, track in enumerate(self.tracks):
+            out[track.rows, n] = getattr(track, field)
+        return out
+
+    @property
+    def points(self) -> torch.Tensor:
+        """``(T, N, V, K, 2)`` pixels as detected (distorted), NaN where missing."""
+        return self._dense("points", torch.nan, (self.num_people.shape[1], len(self.layout), 2))
+
+    @property
+    def confidences(self) -> torch.Tensor:
+        """``(T, N, V, K)``, 0 where missing."""
+        return self._dense("confidences", 0.0, (self.num_people.shape[1], len(self.layout)))
+
+    @property
+    def centres(self) -> torch.Tensor:
+        """``(T, N, 3)`` world mm, each person's triangulated centre (NaN: not seen)."""
+        return self._dense("centres", torch.nan, (3,))
+
+    def keypoints_seen(self) -> torch.Tensor:
+        """``(N,)`` each person's detected keypoints over the capture and the cameras."""
+        return torch.tensor([int((t.confidences > 0).sum()) for t in self.tracks])
 
     def person(self, n: int) -> CaptureDetections:
-        """Person ``n``'s detections, for :func:`fusepose.capture.fuse_capture`."""
+        """Person ``n``'s detections over the whole capture, for
+        :func:`fusepose.capture.fuse_capture`."""
         if not 0 <= n < self.num_tracks:
             raise ValueError(
                 f"person {n} does not exist: {self.num_tracks} people were tracked "
                 f"(0 to {self.num_tracks - 1})"
             )
-        conf = self.confidences[:, n]
+        track, T = self.tracks[n], len(self.frames)
+        points = torch.full((T, *track.points.shape[1:]), torch.nan, dtype=torch.float64)
+        conf = torch.zeros(T, *track.confidences.shape[1:], dtype=torch.float64)
+        points[track.rows], conf[track.rows] = track.points, track.confidences
         return CaptureDetections(
-            self.points[:, n],
+            points,
             conf,
             self.frames,
             ~(conf > 0).any(-1),
@@ -393,20 +440,24 @@ def associate_people(
     order = sorted(range(N), key=lambda k: (-int(seen[k]), int(first[k])))
     if max_people is not None:
         order = order[:max_people]
-    rank = {k: r for r, k in enumerate(order)}
-    T, M = len(frames), len(order)
-    pts = torch.full((T, M, V, K, 2), torch.nan, dtype=torch.float64)
-    cf = torch.zeros(T, M, V, K, dtype=torch.float64)
-    ctr = torch.full((T, M, 3), torch.nan, dtype=torch.float64)
+    rows: dict[int, list[tuple[int, int]]] = {k: [] for k in order}  # track: (frame, group)
     for t, ids in enumerate(track_of):
         for i, k in enumerate(ids):
-            if k in rank:
-                d = per_frame[t][i]
-                ok = (d[..., 2] > 0) & torch.isfinite(d).all(-1) & (d[..., :2] != 0).all(-1)
-                pts[t, rank[k]] = torch.where(ok[..., None], d[..., :2], torch.nan)
-                cf[t, rank[k]] = torch.where(ok, d[..., 2], 0.0)
-                ctr[t, rank[k]] = centres[t][i]
-    return PeopleDetections(pts, cf, torch.tensor(frames), counts, ctr, tuple(layout), names)
+            if k in rows:
+                rows[k].append((t, i))
+    tracks = []
+    for k in order:
+        d = torch.stack([per_frame[t][i] for t, i in rows[k]])  # (n, V, K, 3)
+        ok = (d[..., 2] > 0) & torch.isfinite(d).all(-1) & (d[..., :2] != 0).all(-1)
+        tracks.append(
+            Track(
+                torch.tensor([t for t, _ in rows[k]]),
+                torch.where(ok[..., None], d[..., :2], torch.nan),
+                torch.where(ok, d[..., 2], 0.0),
+                torch.stack([centres[t][i] for t, i in rows[k]]),
+            )
+        )
+    return PeopleDetections(tuple(tracks), torch.tensor(frames), counts, tuple(layout), names)
 
 
 def _one_person(
@@ -434,19 +485,16 @@ def _one_person(
             und[at, v] = torch.cat([clean[v][frames[t]] for t in rows])
             counts[at, v] = 1
     person = counts.sum(-1) >= 2  # (T,): a person where two cameras saw one
-    X = triangulate(und[..., :2], P, und[..., 2])  # (T, K, 3)
-    centre = torch.where(person[:, None], X.nanmean(dim=-2), torch.nan)
-    ok = (raw[..., 2] > 0) & torch.isfinite(raw).all(-1) & (raw[..., :2] != 0).all(-1)
-    ok &= person[:, None, None]
-    pts = torch.where(ok[..., None], raw[..., :2], torch.nan)[:, None]
-    cf = torch.where(ok, raw[..., 2], 0.0)[:, None]
-    M = 1 if bool(person.any()) else 0
-    return PeopleDetections(
-        pts[:, :M],
-        cf[:, :M],
-        torch.tensor(frames),
-        counts,
-        centre[:, None, :][:, :M],
-        layout,
-        names,
+    at = person.nonzero()[:, 0]
+    if not len(at):
+        return PeopleDetections((), torch.tensor(frames), counts, layout, names)
+    X = triangulate(und[at, ..., :2], P, und[at, ..., 2])  # (n, K, 3)
+    d = raw[at]
+    ok = (d[..., 2] > 0) & torch.isfinite(d).all(-1) & (d[..., :2] != 0).all(-1)
+    track = Track(
+        at,
+        torch.where(ok[..., None], d[..., :2], torch.nan),
+        torch.where(ok, d[..., 2], 0.0),
+        X.nanmean(dim=-2),
     )
+    return PeopleDetections((track,), torch.tensor(frames), counts, layout, names)

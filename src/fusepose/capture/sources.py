@@ -229,7 +229,7 @@ def association_offsets(
         return [math.floor(o + 0.5) for o in parsed]
     if parsed is None or people.num_tracks == 0:
         return [0] * V
-    seen = (people.confidences > 0).sum(dim=(0, 2, 3))  # (N,) keypoints seen over the capture
+    seen = people.keypoints_seen()  # (N,) keypoints seen over the capture
     det = people.person(int(seen.argmax()))
     uv, conf = undistorted_detections(det, cameras, min_confidence)
     reach = search_reach(det.points.shape[0])
