@@ -6,9 +6,10 @@ they were seen against the dense ``T x N`` arrays (the reference layout), in the
 
 The capture: a skeleton walking in circles in a ring of cameras, 1 px of noise, seen by every
 camera. One person: every frame one detection a camera (the shortcut), and the same with one
-extra detection in one frame (every frame then goes through the matching). Two people, both out
-of view 11 frames in every 60, so that each comes back as a new track: the tracks' bytes against
-the dense arrays of every track over the whole capture.
+extra detection in one frame (every frame then goes through the matching). Two people on opposite
+sides of the circle, both out of view 11 frames in every 60, so that each comes back as a new
+track (not joined again, as with many people coming and going): the tracks' bytes against the
+dense arrays of every track over the whole capture.
 """
 
 from __future__ import annotations
@@ -78,9 +79,9 @@ def main() -> None:
     t_slow = time.perf_counter() - start
     same = torch.allclose(fast.points.nan_to_num(-1), slow.points.nan_to_num(-1))
     gone = [t % 60 < 11 for t in range(T)]
-    two = associate_people(
-        views_of([walking(T), walking(T, math.pi)], cams, gone), cams, SKEL.names
-    )
+    two_views = views_of([walking(T), walking(T, math.pi)], cams, gone)
+    # not joined again (max_rejoin_gap=0): the many tracks of people coming and going
+    two = associate_people(two_views, cams, SKEL.names, max_rejoin_gap=0)
     sparse = sum(
         sum(x.numel() * x.element_size() for x in (k.rows, k.points, k.confidences, k.centres))
         for k in two.tracks

@@ -107,6 +107,18 @@ def test_two_people_are_matched_across_views_and_tracked() -> None:
     assert associate_people(views(truth, cams), cams, LAYOUT, max_people=1).num_tracks == 1
 
 
+def test_a_person_hidden_longer_than_the_tracking_bridges_is_one_track() -> None:
+    """B is out of view 3 frames: tracking that bridges only 1 splits him in two, joined again
+    (his return where he left, A seen all the while: never A's); without joining, 3 tracks."""
+    truth, cams = people(), cameras()
+    got = associate_people(views(truth, cams), cams, LAYOUT, max_gap=1)
+    back = [t for t in range(T) if not 6 <= t < 9]
+    assert got.num_tracks == 2 and got.tracks[1].rows.tolist() == back
+    split = associate_people(views(truth, cams), cams, LAYOUT, max_gap=1, max_rejoin_gap=0)
+    assert split.num_tracks == 3
+    assert [t.rows.tolist() for t in split.tracks[1:]] == [back[6:], back[:6]]  # longest first
+
+
 def test_one_person_a_frame_is_associated_as_the_matching_would() -> None:
     """Views of at most one detection a frame take the shortcut (one track, every frame at once):
     the same person as the frame-by-frame matching gives, where a second detection in one frame

@@ -24,7 +24,9 @@ the capture, each with its detection in each camera (or none).
    (:func:`fusepose.triangulate`) for its 3D centre (the mean of its keypoints).
 2. **Over time.** A frame's people continue the tracks by optimal assignment of the distances
    between their centres and the tracks' last centres (pairs further than ``max_jump_mm`` or
-   last seen more than ``max_gap`` frames ago excluded); the others start new tracks.
+   last seen more than ``max_gap`` frames ago excluded); the others start new tracks. A track
+   that begins after another ended, where its person could have walked in between, continues
+   it (:mod:`fusepose.capture.track_joining`).
 
 Tracks are numbered by the number of frames they cover, most first (person 0 is the one seen
 longest), ties by first appearance.
@@ -49,6 +51,7 @@ import torch
 from scipy.optimize import linear_sum_assignment
 
 from fusepose.capture.keypoints import CaptureDetections
+from fusepose.capture.track_joining import join_tracks
 from fusepose.geometry.cameras import Camera, stack_projections
 from fusepose.geometry.triangulation import triangulate
 from fusepose.io.people import PeopleFrames
@@ -310,6 +313,8 @@ def associate_people(
     min_common: int = 3,
     max_jump_mm: float = 500.0,
     max_gap: int = 10,
+    max_rejoin_gap: int = 90,
+    rejoin_mm_per_frame: float = 50.0,
     max_people: int | None = None,
 ) -> PeopleDetections:
     """Match detections across cameras and track people over time (module docstring).
@@ -323,6 +328,10 @@ def associate_people(
         max_epipolar_px: the largest mean epipolar cost of two merged groups.
         min_common: keypoints two detections must share to be compared.
         max_jump_mm, max_gap: how far (mm) and how many frames later a track may continue.
+        max_rejoin_gap, rejoin_mm_per_frame: a track that begins at most ``max_rejoin_gap``
+            frames after another ended, within ``max_jump_mm + rejoin_mm_per_frame`` mm per
+            frame of the gap, is the same person (:mod:`fusepose.capture.track_joining`; 0:
+            never).
         max_people: keep only this many tracks (the longest).
 
     Returns:
@@ -430,21 +439,17 @@ def associate_people(
             elif bool(torch.isfinite(cs[i]).all()):
                 last[ids[i]] = (t, cs[i])
         track_of.append(ids)
-    N = len(last)
-    seen = torch.zeros(N, dtype=torch.long)
-    first = torch.full((N,), len(frames), dtype=torch.long)
-    for t, ids in enumerate(track_of):
-        for k in ids:
-            seen[k] += 1
-            first[k] = min(int(first[k]), t)
-    order = sorted(range(N), key=lambda k: (-int(seen[k]), int(first[k])))
-    if max_people is not None:
-        order = order[:max_people]
-    rows: dict[int, list[tuple[int, int]]] = {k: [] for k in order}  # track: (frame, group)
+    pieces: list[list[tuple[int, int]]] = [[] for _ in last]  # per track: (frame, group)
     for t, ids in enumerate(track_of):
         for i, k in enumerate(ids):
-            if k in rows:
-                rows[k].append((t, i))
+            pieces[k].append((t, i))
+    rows = [
+        sorted(r for k in chain for r in pieces[k])
+        for chain in _joined(pieces, centres, max_rejoin_gap, rejoin_mm_per_frame, max_jump_mm)
+    ]
+    order = sorted(range(len(rows)), key=lambda k: (-len(rows[k]), rows[k][0][0]))
+    if max_people is not None:
+        order = order[:max_people]
     tracks = []
     for k in order:
         d = torch.stack([per_frame[t][i] for t, i in rows[k]])  # (n, V, K, 3)
@@ -458,6 +463,21 @@ def associate_people(
             )
         )
     return PeopleDetections(tuple(tracks), torch.tensor(frames), counts, tuple(layout), names)
+
+
+def _joined(pieces, centres, max_rejoin_gap: int, per_frame_mm: float, jump_mm: float):
+    """:func:`fusepose.capture.track_joining.join_tracks` of the tracks ``pieces`` (per track,
+    its ``(frame, group)``), by their first and last finite centres."""
+    nan = torch.full((3,), torch.nan, dtype=torch.float64)
+    ends = []
+    for rows in pieces:
+        finite = [(t, centres[t][i]) for t, i in rows if bool(torch.isfinite(centres[t][i]).all())]
+        ends.append((finite[0], finite[-1]) if finite else ((rows[0][0], nan), (rows[-1][0], nan)))
+    first = torch.stack([c for (_, c), _ in ends]) if ends else torch.zeros(0, 3)
+    last = torch.stack([c for _, (_, c) in ends]) if ends else torch.zeros(0, 3)
+    start = torch.tensor([t for (t, _), _ in ends], dtype=torch.long)
+    end = torch.tensor([t for _, (t, _) in ends], dtype=torch.long)
+    return join_tracks(first, last, start, end, max_rejoin_gap, per_frame_mm, jump_mm)
 
 
 def _one_person(
