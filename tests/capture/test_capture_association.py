@@ -12,7 +12,12 @@ from pathlib import Path
 import pytest
 import torch
 
-from fusepose.capture.association import associate_people, fundamental_matrix, match_views
+from fusepose.capture.association import (
+    associate_people,
+    epipolar_costs,
+    fundamental_matrix,
+    match_views,
+)
 from fusepose.capture.keypoints import keypoint_map
 from fusepose.capture.sources import fuse_people, read_people, read_views, resolve_layout_of
 from fusepose.data.bvh import read_bvh
@@ -76,6 +81,34 @@ def test_fundamental_matrix_holds_for_projected_points() -> None:
     xa = torch.cat([a.project(X, distort=False), torch.ones(2, 1, dtype=torch.float64)], -1)
     xb = torch.cat([b.project(X, distort=False), torch.ones(2, 1, dtype=torch.float64)], -1)
     assert float(torch.einsum("ni,ij,nj->n", xb, fundamental_matrix(a, b), xa).abs().max()) < 1e-9
+
+
+def test_epipolar_costs_are_the_median_distance_over_common_keypoints() -> None:
+    """Against a loop over the pairs and keypoints: the symmetric epipolar distance of each
+    keypoint both detections see, its median (an even count: the mean of the middle two), inf
+    under ``min_common`` keypoints."""
+    g = torch.Generator().manual_seed(3)
+    cams = cameras()
+    F = fundamental_matrix(cams[0], cams[1])
+    for K in (1, 4, 16):
+        xa, xb = torch.rand(3, K, 2, generator=g) * 1000, torch.rand(4, K, 2, generator=g) * 1000
+        ca, cb = torch.rand(3, K, generator=g) - 0.3, torch.rand(4, K, generator=g) - 0.3
+        got = epipolar_costs(xa.double(), ca, xb.double(), cb, F, min_common=2)
+        for a in range(3):
+            for b in range(4):
+                d = []
+                for k in range(K):
+                    if ca[a, k] > 0 and cb[b, k] > 0:
+                        pa, pb = (torch.cat([x[k], torch.ones(1)]).double() for x in (xa[a], xb[b]))
+                        lb, la = F @ pa, F.T @ pb
+                        n = float((pb @ lb).abs())
+                        d.append(0.5 * (n / float(la[:2].norm()) + n / float(lb[:2].norm())))
+                want = (
+                    float(torch.tensor(d, dtype=torch.float64).quantile(0.5))
+                    if len(d) >= 2
+                    else math.inf
+                )
+                assert math.isclose(float(got[a, b]), want, rel_tol=1e-9), (K, a, b)
 
 
 def test_two_people_are_matched_across_views_and_tracked() -> None:

@@ -47,6 +47,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from scipy.optimize import linear_sum_assignment
 
@@ -176,39 +177,45 @@ def epipolar_costs(
         xa, xb: ``(Pa, K, 2)``, ``(Pb, K, 2)`` undistorted pixels; ``ca``, ``cb`` ``(P, K)`` > 0
             where seen. Pairs with fewer than ``min_common`` common keypoints cost inf.
     """
-    ha = torch.cat([xa, torch.ones_like(xa[..., :1])], -1)  # (Pa, K, 3)
-    hb = torch.cat([xb, torch.ones_like(xb[..., :1])], -1)
-    lb = ha @ F.T  # epipolar lines in b of a's points (Pa, K, 3)
-    la = hb @ F  # lines in a of b's points (Pb, K, 3)
-    num = torch.einsum("bkc,akc->abk", hb, lb).abs()  # (Pa, Pb, K)
-    da = num / la[None, :, :, :2].norm(dim=-1).clamp_min(1e-12)
-    db = num / lb[:, None, :, :2].norm(dim=-1).clamp_min(1e-12)
-    d = 0.5 * (da + db)
-    both = (ca > 0)[:, None] & (cb > 0)[None] & torch.isfinite(d)
-    d = torch.where(both, d, torch.nan)
-    med = d.nanmedian(dim=-1).values
-    return torch.where(both.sum(-1) >= min_common, med, torch.inf)
+    xa_, xb_, F_ = xa.detach().numpy(), xb.detach().numpy(), F.detach().numpy()
+    ha = np.concatenate([xa_, np.ones_like(xa_[..., :1])], -1)  # (Pa, K, 3)
+    hb = np.concatenate([xb_, np.ones_like(xb_[..., :1])], -1)
+    lb = ha @ F_.T  # epipolar lines in b of a's points (Pa, K, 3)
+    la = hb @ F_  # lines in a of b's points (Pb, K, 3)
+    num = np.abs(np.einsum("bkc,akc->abk", hb, lb))  # (Pa, Pb, K)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        da = num / np.maximum(np.hypot(la[None, :, :, 0], la[None, :, :, 1]), 1e-12)
+        db = num / np.maximum(np.hypot(lb[:, None, :, 0], lb[:, None, :, 1]), 1e-12)
+        d = 0.5 * (da + db)
+    both = (ca.numpy() > 0)[:, None] & (cb.numpy() > 0)[None] & np.isfinite(d)
+    count = both.sum(-1)
+    d = np.sort(np.where(both, d, np.inf), axis=-1)  # the keypoints both see first
+    lo = np.take_along_axis(d, np.maximum(count - 1, 0)[..., None] // 2, -1)[..., 0]
+    hi = np.take_along_axis(d, np.maximum(count, 1)[..., None] // 2, -1)[..., 0]
+    med = 0.5 * (lo + hi) if d.shape[-1] else np.zeros(count.shape)
+    return torch.from_numpy(np.where(count >= min_common, med, np.inf))
 
 
-def _assign(cost: torch.Tensor, limit: float) -> list[tuple[int, int]]:
+def _assign(cost: torch.Tensor | np.ndarray, limit: float) -> list[tuple[int, int]]:
     """The least-total-cost matching of rows to columns of ``cost (R, C)`` where leaving a row
     or a column unmatched costs ``limit`` / 2 each (a pair is matched only under ``limit``);
     inf entries are never matched."""
-    R, C = cost.shape
+    c = cost.detach().cpu().numpy() if isinstance(cost, torch.Tensor) else np.asarray(cost)
+    c = c.astype(np.float64, copy=False)
+    R, C = c.shape
     if R == 0 or C == 0:
         return []
-    c = cost.detach().to(torch.float64).cpu()
-    finite = c[torch.isfinite(c)]
+    finite = c[np.isfinite(c)]
     if not math.isfinite(limit):  # every finite pair may match
-        limit = 2.0 * float(finite.abs().max()) + 1.0 if len(finite) else 1.0
+        limit = 2.0 * float(np.abs(finite).max()) + 1.0 if len(finite) else 1.0
     big = 1e6 * (1.0 + limit)
     # (R + C) x (C + R): real pairs, then each row's and each column's "unmatched" slot
-    full = torch.full((R + C, C + R), big, dtype=torch.float64)
-    full[:R, :C] = torch.where(torch.isfinite(c) & (c < limit), c, big)
-    full[:R, C:] = torch.where(torch.eye(R, dtype=torch.bool), limit / 2, big)
-    full[R:, :C] = torch.where(torch.eye(C, dtype=torch.bool), limit / 2, big)
+    full = np.full((R + C, C + R), big)
+    full[:R, :C] = np.where(np.isfinite(c) & (c < limit), c, big)
+    full[:R, C:][np.diag_indices(R)] = limit / 2
+    full[R:, :C][np.diag_indices(C)] = limit / 2
     full[R:, C:] = 0.0
-    rows, cols = linear_sum_assignment(full.numpy())
+    rows, cols = linear_sum_assignment(full)
     return [(int(r), int(k)) for r, k in zip(rows, cols, strict=True) if r < R and k < C]
 
 
@@ -235,16 +242,17 @@ def match_views(
     """
     views = sorted({v for v, _ in nodes}, key=lambda v: (-sum(w == v for w, _ in nodes), v))
     groups: list[list[int]] = []
+    cost_ = cost.detach().numpy()  # small arrays, many steps: NumPy's per-call cost is lower
 
     def group_cost(g: list[int], i: int) -> float:
-        c = cost[[k for k in g if nodes[k][0] != nodes[i][0]], i]
-        return float(c.mean()) if len(c) and bool(torch.isfinite(c).all()) else float("inf")
+        c = cost_[[k for k in g if nodes[k][0] != nodes[i][0]], i]
+        return float(c.mean()) if len(c) and bool(np.isfinite(c).all()) else float("inf")
 
     def assign_view(v: int, groups: list[list[int]]) -> list[list[int]]:
         """View ``v``'s detections assigned afresh to the groups of the other views."""
         mine = [i for i, (w, _) in enumerate(nodes) if w == v]
         others = [kept for g in groups if (kept := [k for k in g if nodes[k][0] != v])]
-        table = torch.tensor([[group_cost(g, i) for i in mine] for g in others])
+        table = np.array([[group_cost(g, i) for i in mine] for g in others], dtype=np.float64)
         matched = _assign(table.reshape(len(others), len(mine)), limit)
         taken = {k for _, k in matched}
         for g, k in matched:
@@ -259,13 +267,13 @@ def match_views(
             groups = assign_view(v, groups)
         if sorted(sorted(g) for g in groups) == before:
             break
-    return _merge_parts(nodes, cost, seen, limit, groups)
+    return _merge_parts(nodes, cost_, [x.numpy() for x in seen], limit, groups)
 
 
 def _merge_parts(
     nodes: list[tuple[int, int]],
-    cost: torch.Tensor,
-    seen: list[torch.Tensor],
+    cost: np.ndarray,
+    seen: list[np.ndarray],
     limit: float,
     groups: list[list[int]],
 ) -> list[list[int]]:
@@ -292,7 +300,7 @@ def _merge_parts(
                 if not pairs:
                     continue
                 c = cost[[i for i, _ in pairs], [j for _, j in pairs]]
-                if not bool(torch.isfinite(c).all()) or float(c.mean()) >= best:
+                if not bool(np.isfinite(c).all()) or float(c.mean()) >= best:
                     continue
                 if parts(a, b):
                     best, pair = float(c.mean()), (gi, gj)
@@ -360,7 +368,8 @@ def associate_people(
         for v in views
     ]
     per_frame: list[list[torch.Tensor]] = []  # per frame: per person (V, K, 3) raw or NaN rows
-    centres: list[torch.Tensor] = []
+    groups: list[torch.Tensor] = []  # per frame: (G, V, K, 3) its groups, undistorted
+    empty_groups = torch.zeros(0, V, K, 3, dtype=torch.float64)
     counts = torch.zeros(len(frames), V, dtype=torch.long)
     # every detection of a camera undistorted at once: (x, y) undistorted, confidence (or 0)
     clean: list[dict[int, torch.Tensor]] = []
@@ -414,13 +423,14 @@ def associate_people(
                 good[v] = torch.where(take[:, None], und[v][p], good[v])
             frame_people.append(full)
             frame_clean.append(good)
-        if frame_people:
-            good = torch.stack(frame_clean)  # (G, V, K, 3)
-            X = triangulate(good[..., :2], P, good[..., 2])
-            centres.append(X.nanmean(dim=-2))
-        else:
-            centres.append(torch.zeros(0, 3, dtype=torch.float64))
+        groups.append(torch.stack(frame_clean) if frame_clean else empty_groups)
         per_frame.append(frame_people)
+    # every frame's groups triangulated at once, for their centres
+    everyone = torch.cat([empty_groups, *groups])  # (sum G, V, K, 3)
+    X = torch.zeros(0, K, 3, dtype=torch.float64)
+    if len(everyone):
+        X = triangulate(everyone[..., :2], P, everyone[..., 2])
+    centres = list(X.nanmean(dim=-2).split([len(g) for g in groups]))
     # tracking: optimal assignment of the centres to the tracks' last centres
     track_of: list[list[int]] = []
     last: list[tuple[int, torch.Tensor]] = []  # per track: (frame index, centre)
