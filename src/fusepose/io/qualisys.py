@@ -72,7 +72,7 @@ import torch
 from fusepose.geometry.cameras import Camera, camera_problems, rotation_problem
 from fusepose.geometry.distortion import opencv_distortion
 from fusepose.io.errors import FormatError
-from fusepose.io.xml_lines import LinedXml
+from fusepose.io.xml_lines import LinedXml, root_is
 
 __all__ = ["SUBPIXELS", "is_qualisys_calibration", "read_qualisys_rig"]
 
@@ -89,16 +89,7 @@ def is_qualisys_calibration(path: str | PathLike[str]) -> bool:
     """Whether ``path`` is a QTM calibration export: named ``*.qca.txt``, or XML whose root is
     ``<calibration>`` (read from its first 4 kB)."""
     path = Path(path)
-    if path.name.lower().endswith(".qca.txt"):
-        return True
-    try:
-        with path.open("rb") as f:
-            head = f.read(4096)
-    except OSError:
-        return False
-    head = head.removeprefix(b"\xef\xbb\xbf")
-    head = re.sub(rb"<\?.*?\?>|<!--.*?-->", b"", head, flags=re.DOTALL)
-    return head.lstrip().startswith(b"<calibration")
+    return path.name.lower().endswith(".qca.txt") or root_is(path, b"<calibration")
 
 
 def _is_true(value: str | None) -> bool:

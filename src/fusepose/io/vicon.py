@@ -58,7 +58,6 @@ Parsed by :class:`fusepose.io.xml_lines.LinedXml`; errors are
 from __future__ import annotations
 
 import math
-import re
 import warnings
 import xml.etree.ElementTree as ET
 from os import PathLike
@@ -70,7 +69,7 @@ import torch
 from fusepose.geometry.cameras import Camera, camera_problems
 from fusepose.geometry.distortion import distort_normalized, opencv_distortion
 from fusepose.io.errors import FormatError
-from fusepose.io.xml_lines import LinedXml
+from fusepose.io.xml_lines import LinedXml, root_is
 
 __all__ = ["MAX_FIT_PX", "is_vicon_calibration", "read_vicon_rig", "vicon_lens"]
 
@@ -84,15 +83,7 @@ def is_vicon_calibration(path: str | PathLike[str]) -> bool:
     """Whether ``path`` is a Vicon calibration: named ``*.xcp``, or XML whose root is
     ``<Cameras>`` (read from its first 4 kB)."""
     path = Path(path)
-    if path.suffix.lower() == ".xcp":
-        return True
-    try:
-        with path.open("rb") as f:
-            head = f.read(4096)
-    except OSError:
-        return False
-    head = re.sub(rb"<\?.*?\?>|<!--.*?-->", b"", head.removeprefix(b"\xef\xbb\xbf"), flags=re.S)
-    return head.lstrip().startswith(b"<Cameras")
+    return path.suffix.lower() == ".xcp" or root_is(path, b"<Cameras")
 
 
 def _vicon_undistort(p: np.ndarray, centre, w, aspect: float) -> np.ndarray:

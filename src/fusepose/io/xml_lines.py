@@ -3,7 +3,8 @@
 :class:`LinedXml` feeds the standard library's :mod:`xml.etree.ElementTree` pull parser line by
 line (a local calibration file, not untrusted input: ``defusedxml`` is not needed) and keeps the
 line each start tag ends on; :meth:`LinedXml.number` reads a numeric attribute with an error
-naming the file, the line, the camera and the attribute.
+naming the file, the line, the camera and the attribute. :func:`root_is` tells a file's kind by
+its root element without parsing it.
 """
 
 from __future__ import annotations
@@ -15,6 +16,18 @@ from pathlib import Path
 
 from fusepose.io.errors import FormatError
 from fusepose.io.text import read_bytes
+
+
+def root_is(path: Path, tag: bytes) -> bool:
+    """Whether the XML file ``path`` starts with the element ``tag`` (``b"<Cameras"``), read from
+    its first 4 kB past a byte-order mark, the declaration and comments; False if unreadable."""
+    try:
+        with path.open("rb") as f:
+            head = f.read(4096)
+    except OSError:
+        return False
+    head = re.sub(rb"<\?.*?\?>|<!--.*?-->", b"", head.removeprefix(b"\xef\xbb\xbf"), flags=re.S)
+    return head.lstrip().startswith(tag)
 
 
 class LinedXml:
