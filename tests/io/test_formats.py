@@ -64,6 +64,12 @@ def test_openpose_json_of_every_version(tmp_path: Path) -> None:
         ('{"people": [', "not valid JSON"),
         ('{"persons": []}', "people"),
         ('{"people": [{"pose_keypoints_2d": [1, 2]}]}', "triples"),
+        ('{"people": [{"pose_keypoints_2d": [1, 2, true]}]}', r"value 2 \(keypoint 0\) is true"),
+        ('{"people": [{"pose_keypoints_2d": [1, 2, 3, 4, "5", 6]}]}', r"value 4 .* \"5\", not a"),
+        (
+            '{"people": [{"pose_keypoints_2d": [1, 2, 3, null, 5, 6]}]}',
+            r"value 3 \(keypoint 1\) is null",
+        ),
     ],
 )
 def test_openpose_errors(tmp_path: Path, text: str, message: str) -> None:

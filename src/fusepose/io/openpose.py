@@ -74,6 +74,10 @@ def _body(person: object, key: str) -> object:
     return person.get(key)
 
 
+#: The value types of a number in parsed JSON (``bool``, a subclass of ``int``, is not one).
+_NUMBERS = frozenset((int, float))
+
+
 def read_openpose_json(
     path: str | PathLike[str], key: str = "pose_keypoints_2d", dtype: torch.dtype = torch.float64
 ) -> torch.Tensor:
@@ -93,14 +97,9 @@ def read_openpose_json(
             raise FormatError(f"{path}:1: person {i} '{key}' must be a list of x, y, c triples")
         if not values:  # no body of this person (face or hands only)
             continue
-        bad = next(
-            (
-                k
-                for k, v in enumerate(values)
-                if isinstance(v, bool) or not isinstance(v, int | float)
-            ),
-            None,
-        )
+        bad = None
+        if not set(map(type, values)) <= _NUMBERS:  # json gives int and float for numbers
+            bad = next(k for k, v in enumerate(values) if type(v) not in _NUMBERS)
         if bad is not None:
             raise FormatError(
                 f"{path}:1: person {i} '{key}' value {bad} (keypoint {bad // 3}) "
