@@ -43,7 +43,7 @@ def fuse(
             help="OpenPose JSON folders, one per camera in the rig's order (or one "
             "folder holding one sub-folder per camera); MMPose JSON files or "
             "folders, AlphaPose results files, EasyMocap annots folders, DeepLabCut CSV files; "
-            "or one FreeMoCap 2D .npy of every camera"
+            "or one FreeMoCap 2D .npy of every camera; YOLO labels folders"
         ),
     ] = None,
     config: Annotated[
@@ -182,8 +182,8 @@ def fuse(
         str | None,
         typer.Option(
             "--format",
-            help="detections: auto, openpose, mmpose, alphapose, easymocap, deeplabcut or "
-            "freemocap (layout: "
+            help="detections: auto, openpose, mmpose, alphapose, easymocap, deeplabcut, "
+            "freemocap or yolo (layout: "
             "the file's "
             "own unless --layout is given)",
         ),

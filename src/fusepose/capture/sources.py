@@ -6,7 +6,9 @@ of JSON files holding OpenPose's ``people`` key is OpenPose, EasyMocap's ``annot
 AlphaPose's ``bodies`` key (``--format cmu``) AlphaPose, other JSON is MMPose; a JSON list of
 ``image_id`` + ``keypoints`` entries, or an object of images whose ``version`` names AlphaPose,
 is AlphaPose; ``.csv`` is DeepLabCut; ``.npy`` is FreeMoCap's array of every camera,
-:mod:`fusepose.io.freemocap`, which stands for all the rig's cameras).
+:mod:`fusepose.io.freemocap`; a folder of ``.txt`` files is Ultralytics YOLO's labels,
+:mod:`fusepose.io.yolo`, one camera per video whose files it holds; their normalised
+coordinates are made pixels by the rig's image sizes).
 :func:`resolve_layout_of` names their keypoints: a layout given by name or names,
 or ``"auto"``: the names a file states (DeepLabCut body parts through
 :func:`fusepose.io.deeplabcut.canonical_names`, MMPose ``meta_info``), else MMPose's set by its
@@ -42,11 +44,12 @@ from fusepose.io.easymocap import is_easymocap_annots, read_easymocap_annots
 from fusepose.io.freemocap import is_freemocap_array, read_freemocap_npy
 from fusepose.io.mmpose import layout_for, read_mmpose
 from fusepose.io.people import PeopleFrames, camera_folders, read_openpose_people
+from fusepose.io.yolo import is_yolo_labels, read_yolo_labels
 
 #: The detection file formats :func:`read_views` reads.
-INPUT_FORMATS = ("openpose", "mmpose", "deeplabcut", "alphapose", "easymocap", "freemocap")
-#: The formats one file of which holds every camera.
-ALL_CAMERAS_FORMATS = ("freemocap",)
+INPUT_FORMATS = ("openpose", "mmpose", "deeplabcut", "alphapose", "easymocap", "freemocap", "yolo")
+#: The formats one source of which may hold several cameras (read as a list of views).
+ALL_CAMERAS_FORMATS = ("freemocap", "yolo")
 
 
 def detect_format(path: str | PathLike[str]) -> str:
@@ -59,6 +62,8 @@ def detect_format(path: str | PathLike[str]) -> str:
     if path.is_dir():
         first = next((p for p in sorted(path.glob("*.json")) if p.is_file()), None)
         subs = sorted(p for p in path.iterdir() if p.is_dir())
+        if first is None and is_yolo_labels(path):
+            return "yolo"
         if first is None and subs:  # one folder per camera inside
             return detect_format(subs[0])
         if first is None:
@@ -120,10 +125,25 @@ def read_views(
     for s in sources:
         fmt = detect_format(s) if input_format == "auto" else input_format
         if fmt in ALL_CAMERAS_FORMATS:
-            out.extend(read_freemocap_npy(s))
+            out.extend(read_freemocap_npy(s) if fmt == "freemocap" else read_yolo_labels(s))
         else:
             out.append(readers[fmt](s))
     return out
+
+
+def in_pixels(view: PeopleFrames, camera: Camera) -> PeopleFrames:
+    """``view`` in pixels: normalised coordinates (YOLO's) times ``camera``'s image size."""
+    if not view.normalized:
+        return view
+    if camera.image_size is None:
+        raise ValueError(
+            f"{view.source}: the detections are normalised by the image size, and the rig gives "
+            f"none for camera {camera.name!r} (its 'size'): add it to the rig file"
+        )
+    W, H = camera.image_size
+    scale = torch.tensor([W, H, 1.0], dtype=torch.float64)
+    people = [p * scale for p in view.people]
+    return PeopleFrames(view.frames, people, view.keypoints, view.source)
 
 
 def resolve_layout_of(
@@ -187,6 +207,12 @@ def read_people(
 
     cameras = read_rig(rig_file, rig_units)
     views = read_views(sources, input_format)
+    if len(views) != len(cameras):
+        raise ValueError(
+            f"{len(views)} detection sources for {len(cameras)} cameras in the rig; give one "
+            "per camera, in the rig's order"
+        )
+    views = [in_pixels(v, c) for v, c in zip(views, cameras, strict=True)]
     names, views = resolve_layout_of(views, layout)
     every = [torch.cat([torch.zeros(0, 3), *(p.reshape(-1, 3) for p in v.people)]) for v in views]
     check_pixel_coordinates([v.source for v in views], every)

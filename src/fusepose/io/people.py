@@ -36,12 +36,15 @@ class PeopleFrames:
         people: per frame ``(P_t, K, 3)`` float64 ``x, y, confidence`` (``P_t`` may be 0).
         keypoints: the ``K`` keypoint names when the file states them, else None.
         source: the file or folder read.
+        normalized: ``x, y`` are fractions of the image's width and height, not pixels (YOLO's
+            labels): the rig's image size makes them pixels.
     """
 
     frames: list[int]
     people: list[torch.Tensor]
     keypoints: tuple[str, ...] | None
     source: str
+    normalized: bool = False
 
     @property
     def num_keypoints(self) -> int | None:
