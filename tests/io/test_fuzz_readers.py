@@ -39,6 +39,7 @@ from fusepose.data.synthetic.rig import RingRigConfig, ring_rig
 from fusepose.geometry.cameras import camera_problems
 from fusepose.io.caliscope import read_caliscope_rig
 from fusepose.io.errors import FormatError
+from fusepose.io.freemocap import read_freemocap_npy
 from fusepose.io.openpose import read_openpose_json
 from fusepose.io.qualisys import read_qualisys_rig
 from fusepose.io.rigs import read_toml_rig, read_totalcapture_rig, write_toml_rig
@@ -138,6 +139,22 @@ def _check_openpose(k: torch.Tensor) -> None:
     assert k.ndim == 3 and k.shape[-1] == 3  # NaN/inf values are documented as missing
 
 
+def _read_yolo_file(path: Path) -> torch.Tensor:
+    """One YOLO label file's people (the folder reader's per-file step)."""
+    from fusepose.io import yolo
+
+    return yolo._keypoints(path, yolo._read_file(path), None)[0]
+
+
+def _check_views(views) -> None:
+    for v in views:
+        assert len(v.frames) == len(v.people)
+        for p in v.people:
+            assert p.ndim == 3 and p.shape[-1] == 3
+            c = p[..., 2]
+            assert bool(((c == 0) | ((c == 1) & torch.isfinite(p[..., :2]).all(-1))).all())
+
+
 def _check_imu(s) -> None:
     assert _finite(s.times) and bool((s.times.diff() > 0).all())
     q = s.quaternions
@@ -165,6 +182,8 @@ READERS: dict[str, tuple[Callable, Callable]] = {
     "qualisys rig": (read_qualisys_rig, _check_cameras),
     "vicon rig": (read_vicon_rig, _check_cameras),
     "openpose": (read_openpose_json, _check_openpose),
+    "yolo": (_read_yolo_file, _check_openpose),
+    "freemocap": (read_freemocap_npy, _check_views),
     "imu csv": (read_imu_csv, _check_imu),
     "calibration": (read_imu_calibration, _check_calibration),
     "xio csv": (read_xio_csv, _check_xio),
@@ -192,6 +211,11 @@ def _own_files(folder: Path) -> list[tuple[str, Path]]:
         {"pose_keypoints_2d": (torch.rand(25 * 3, generator=g) * 900).tolist()} for _ in range(2)
     ]
     (folder / "frame.0001.json").write_text(json.dumps({"version": 1.3, "people": people}))
+    kp = " ".join(f"{v:.4f}" for v in (torch.rand(51, generator=g) * 0.9).tolist())
+    (folder / "walk_1.txt").write_text(f"0 0.5 0.5 0.2 0.6 {kp} 0.87\n0 0.4 0.5 0.2 0.6 {kp}\n")
+    holistic = np.random.default_rng(1).uniform(0, 1000, (2, 3, 553, 3))
+    holistic[0, 1, :5] = np.nan
+    np.save(folder / "mediapipe_2dData.npy", holistic)
     bones = ("left_forearm", "right_shin")
     t = torch.arange(12, dtype=torch.float64) / 100
     write_imu_csv(folder / "imu.csv", t, bones, random_quats((12, 2), seed=1))
@@ -217,6 +241,8 @@ def _own_files(folder: Path) -> list[tuple[str, Path]]:
         ("qualisys rig", folder / "rig.qca.txt"),
         ("vicon rig", folder / "rig.xcp"),
         ("openpose", folder / "frame.0001.json"),
+        ("yolo", folder / "walk_1.txt"),
+        ("freemocap", folder / "mediapipe_2dData.npy"),
         ("imu csv", folder / "imu.csv"),
         ("calibration", folder / "calib.toml"),
         ("calibration", folder / "calib.json"),
