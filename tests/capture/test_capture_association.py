@@ -268,6 +268,12 @@ def test_every_person_fused_from_files(tmp_path: Path, monkeypatch: pytest.Monke
         some = fuse_people(tmp_path / "rig.toml", dirs, person="all", layout=LAYOUT,
                            method="none", fps=30.0)  # fmt: skip
     assert list(some) == [0]
+    import fusepose.capture.sources as sources
+
+    monkeypatch.setattr(sources, "MIN_TRACK_FRAMES", 14)  # B is seen in 13 of the 16 frames
+    with pytest.warns(UserWarning, match=r"1 of 2 people not fused: 1 seen in fewer than 14 fr"):
+        assert list(fuse_people(tmp_path / "rig.toml", dirs, person="all", layout=LAYOUT,
+                                method="none", fps=30.0)) == [0]  # fmt: skip
     with pytest.raises(ValueError, match=r"bones \['belly'\]"):  # asked for by number: an error
         fuse_people(tmp_path / "rig.toml", dirs, person=1, layout=LAYOUT, method="none", fps=30.0)
     monkeypatch.undo()

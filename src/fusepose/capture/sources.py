@@ -48,6 +48,9 @@ from fusepose.io.yolo import is_yolo_labels, read_yolo_labels
 
 #: The detection file formats :func:`read_views` reads.
 INPUT_FORMATS = ("openpose", "mmpose", "deeplabcut", "alphapose", "easymocap", "freemocap", "yolo")
+#: ``person="all"`` leaves out the tracks seen in fewer frames (a passer-by at an edge of the
+#: view, or a ghost of the matching: too little to build a skeleton from).
+MIN_TRACK_FRAMES = 10
 #: The formats one source of which may hold several cameras (read as a list of views).
 ALL_CAMERAS_FORMATS = ("freemocap", "yolo")
 
@@ -275,7 +278,9 @@ def fuse_people(
 
     ``fuse_options`` go to :func:`fusepose.capture.fuse_capture` (its ``min_confidence`` also to
     the association). Returns ``{person: CaptureResult}``; with ``"all"``, a person who cannot
-    be fused (too little seen to build a skeleton) is left out with a warning naming why.
+    be fused (too little seen to build a skeleton) is left out with a warning naming why, and
+    the tracks seen in fewer than :data:`MIN_TRACK_FRAMES` frames are not tried (a long capture's
+    passers-by and ghosts: each would be a ``fuse_capture`` over the whole capture).
     """
     extra = (
         {"min_confidence": fuse_options["min_confidence"]}
@@ -291,8 +296,10 @@ def fuse_people(
         fuse_options["camera_offsets"] = _rest_of(offsets, whole)
     if people.num_tracks == 0:
         raise ValueError("no person was seen by two cameras in any frame")
-    if person == "all":
-        chosen = list(range(people.num_tracks))
+    short = []
+    if person == "all":  # a track of a few frames is a passer-by or a ghost of the matching
+        chosen = [n for n, t in enumerate(people.tracks) if len(t.rows) >= MIN_TRACK_FRAMES]
+        short = [n for n in range(people.num_tracks) if n not in set(chosen)]
     else:
         try:
             chosen = [int(person)]
@@ -302,6 +309,10 @@ def fuse_people(
     if person != "all":
         return {n: _fused(rig_file, people, n, whole, fuse_options) for n in chosen}
     out, skipped = {}, []
+    if short:
+        skipped.append(
+            f"{len(short)} seen in fewer than {MIN_TRACK_FRAMES} frames (people {_spans(short)})"
+        )
     for n in chosen:  # one person seen too little (a bystander in two views) loses no other
         try:
             out[n] = _fused(rig_file, people, n, whole, fuse_options)
@@ -313,11 +324,23 @@ def fuse_people(
     if not out:
         raise ValueError("no person could be fused: " + "; ".join(skipped))
     if skipped:
+        left = people.num_tracks - len(out)
         warnings.warn(
-            f"{len(skipped)} of {len(chosen)} people not fused: " + "; ".join(skipped),
+            f"{left} of {people.num_tracks} people not fused: " + "; ".join(skipped),
             stacklevel=2,
         )
     return out
+
+
+def _spans(numbers: list[int]) -> str:
+    """``[3, 4, 5, 9]`` -> ``"3-5, 9"``."""
+    runs: list[list[int]] = []
+    for n in numbers:
+        if runs and n == runs[-1][-1] + 1:
+            runs[-1].append(n)
+        else:
+            runs.append([n])
+    return ", ".join(f"{r[0]}-{r[-1]}" if len(r) > 1 else f"{r[0]}" for r in runs)
 
 
 def _rest_of(option: str | Sequence[float], whole: list[int]) -> str | list[float]:
