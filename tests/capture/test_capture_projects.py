@@ -88,6 +88,8 @@ def test_a_trial_of_a_pose2sim_batch_session(capture: Path, tmp_path: Path) -> N
     assert [s.name for s in sources] == ["cam1_json", "cam2_json", "cam3_json", "cam4_json"]
     run = _fuse(trial, tmp_path / "out")
     assert run.exit_code == 0, run.output
+    assert f"rig {session / 'Calibration' / 'Calib_board.toml'};" in run.output.replace("\n", "")
+    assert "detections in pose-sync: cam1_json, cam2_json, cam3_json, cam4_json" in run.output
     (session / "calibration").mkdir()  # two in the session: which is meant is unclear
     with pytest.raises(ValueError, match=r"2 calibration folders \(\['Calibration', 'calib"):
         discover_project(trial)

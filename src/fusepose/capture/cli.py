@@ -256,6 +256,7 @@ def fuse(
         if opts["rig"] is not None and not opts["keypoints"]:  # a Pose2Sim/EasyMocap folder
             found = discover_project(opts["rig"])
             if found is not None:
+                typer.echo(_found_line(Path(opts["rig"]), *found), err=True)
                 opts["rig"], opts["keypoints"] = str(found[0]), [str(k) for k in found[1]]
         _check_options(opts)
     out = Path(opts["out"])
@@ -346,6 +347,20 @@ def _saving(opts: dict[str, Any], result) -> dict[str, Any]:
         "bvh_unit": opts["bvh_unit"],
         "formats": tuple(opts["exports"] or EXPORT_FORMATS),
     }
+
+
+def _found_line(project: Path, rig: Path, sources: list[Path]) -> str:
+    """What was found in a project folder, relative to it (the rig may lie above it)."""
+
+    def rel(p: Path) -> str:
+        try:
+            return str(p.relative_to(project))
+        except ValueError:
+            return str(p)
+
+    where = sorted({rel(s.parent) for s in sources})
+    names = ", ".join(s.name for s in sources)
+    return f"{project}: rig {rel(rig)}; detections in {', '.join(where)}: {names}"
 
 
 def _run(opts: dict[str, Any]) -> dict[int, Any]:
