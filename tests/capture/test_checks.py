@@ -172,3 +172,37 @@ def test_a_rig_read_in_the_wrong_unit_warns(capture, tmp_path: Path, factor: flo
     assert any("another unit" in w for w in r.diagnostics["warnings"])
     plain = run(capture)  # the true scale: no such warning
     assert not any("another unit" in w for w in plain.diagnostics.get("warnings", []))
+
+
+def test_detections_of_some_cameras_are_matched_to_them_by_name(tmp_path: Path) -> None:
+    """Three of the rig's four cameras' folders, by their names: fused with those cameras (a
+    warning says which were left out), the poses as through a rig of those three; folders
+    that do not name the cameras stay an error."""
+    from fusepose.capture.sources import fuse_people
+    from fusepose.io.rigs import read_toml_rig, write_toml_rig
+
+    (tmp_path / "c").mkdir()
+    root = make_capture(tmp_path / "c")["root"]
+    dirs = sorted((root / "pose").iterdir())
+    some = [dirs[0], dirs[2], dirs[3]]
+    kw = {"method": "none", "fps": FPS, "layout": SKEL.names}
+    with pytest.warns(UserWarning, match=r"3 of the rig's 4 cameras, matched by name: cam1, cam3"):
+        got = fuse_capture(root / "rig.toml", some, **kw)
+    assert got.diagnostics["cameras_used"] == ["cam1", "cam3", "cam4"]
+    cams = read_toml_rig(root / "rig.toml")
+    write_toml_rig([cams[0], cams[2], cams[3]], tmp_path / "three.toml")
+    with pytest.warns(UserWarning):
+        ref = fuse_capture(tmp_path / "three.toml", some, **kw)
+    both = ref.valid & got.valid
+    diff = (got.triangulated[both] - ref.triangulated[both]).abs()
+    assert bool(both.any()) and float(diff.max()) < 1e-6  # mm: the rig file rounds a little
+    with pytest.warns(UserWarning, match="matched by name"):
+        (person,) = fuse_people(root / "rig.toml", some, person=0, **kw).values()
+    assert person.diagnostics["cameras_used"] == ["cam1", "cam3", "cam4"]
+    unnamed = [tmp_path / f"view{i}" for i in "abc"]
+    for d, src in zip(unnamed, some, strict=True):
+        shutil.copytree(src, d)
+        for f in d.iterdir():
+            f.rename(d / f.name.replace("cam0", "shot"))
+    with pytest.raises(ValueError, match="3 keypoint folders for 4 cameras"):
+        fuse_capture(root / "rig.toml", unnamed, **kw)

@@ -5,6 +5,8 @@
   (``cam01`` ~ ``cam1_json`` ~ ``cam01.0000.json``); where names say nothing, the order is
   checked by reprojection (:func:`order_by_reprojection`): an order reprojecting far worse than
   a permutation of it is an error suggesting that permutation.
+- :func:`cameras_named_by`: detections of only some of the rig's cameras are matched to them by
+  name (a camera left out on purpose, its detections bad), else the count is an error.
 - :func:`check_views_order`: the same before the people of several-person detections are
   associated (the association needs the right order), on each camera's most confident person.
 - :func:`check_pixel_coordinates`: detections in normalised coordinates (OpenPose's
@@ -102,6 +104,26 @@ def order_from_names(
             return None
         order.append(hits[0])
     return order if len(set(order)) == len(order) else None
+
+
+def cameras_named_by(
+    camera_names: Sequence[str], sources: Sequence[str | Path]
+) -> list[int] | None:
+    """Fewer sources than the rig has cameras: the rig camera each source names (as
+    :func:`order_from_names` matches them), in the sources' order, or None where a source names
+    no camera or more than one (the user then gives one source per camera, or the rig's)."""
+    if len(sources) >= len(camera_names):
+        return None
+    rig = [_norm(n) for n in camera_names]
+    if not all(rig) or len(set(rig)) != len(rig):
+        return None
+    picks = []
+    for label in folder_labels(sources):
+        hits = [i for i, name in enumerate(rig) if name in label]
+        if len(hits) != 1:
+            return None
+        picks.append(hits[0])
+    return picks if len(set(picks)) == len(picks) else None
 
 
 def _median_reprojection(uv: torch.Tensor, conf: torch.Tensor, P: torch.Tensor) -> float:

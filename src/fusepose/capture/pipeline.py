@@ -51,6 +51,7 @@ from fusepose.capture.angles import twisted_local_rotations
 from fusepose.capture.camera_sync import parse_camera_offsets, sync_cameras
 from fusepose.capture.checks import (
     MIN_JOINT_VALID_FRACTION,
+    cameras_named_by,
     check_scale,
     resolve_fps,
     warn,
@@ -307,6 +308,7 @@ def fuse_capture(
     if frame_times is None:  # detections read from files that carry timestamps
         frame_times = getattr(det, "times", None)
     fps = resolve_fps(fps, frame_times)
+    cameras, subset_warning = _cameras_given(cameras, dirs)
     checks_done = _check_detections(det, cameras, dirs, min_confidence, check_order)
     show_step("checking the cameras' clocks")
     det, sync_report, sync_warning = sync_cameras(det, cameras, camera_offsets, min_confidence)
@@ -467,6 +469,9 @@ def fuse_capture(
     }
     result.diagnostics["world_up"] = world_report
     result.diagnostics["camera_offsets"] = sync_report
+    if subset_warning is not None:
+        result.diagnostics["cameras_used"] = [c.name for c in cameras]
+        warn(result.diagnostics, subset_warning)
     if sync_warning is not None:
         warn(result.diagnostics, sync_warning)
     scale_warning = check_scale(result.bone_lengths, skel)
@@ -558,3 +563,17 @@ def _rate_of(times: torch.Tensor) -> float:
     if len(dt) == 0 or not bool((dt > 0).all()):
         raise ValueError("frame_times must be strictly increasing")
     return float(1.0 / dt.median())
+
+
+def _cameras_given(cameras: list, sources: Sequence[object]) -> tuple[list, str | None]:
+    """The rig's cameras the sources are of: all of them, or, given fewer sources, those their
+    names match (:func:`fusepose.capture.checks.cameras_named_by`) with a warning saying which."""
+    picks = cameras_named_by([c.name for c in cameras], [str(s) for s in sources])
+    if picks is None:
+        return cameras, None
+    left = [c.name for i, c in enumerate(cameras) if i not in picks]
+    used = [cameras[i] for i in picks]
+    return used, (
+        f"detections of {len(used)} of the rig's {len(cameras)} cameras, matched by name: "
+        f"{', '.join(c.name for c in used)} (none given for {', '.join(left)})"
+    )

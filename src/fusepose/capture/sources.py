@@ -33,7 +33,11 @@ from typing import Any
 import torch
 
 from fusepose.capture.association import PeopleDetections, associate_people
-from fusepose.capture.checks import check_pixel_coordinates, check_views_order
+from fusepose.capture.checks import (
+    cameras_named_by,
+    check_pixel_coordinates,
+    check_views_order,
+)
 from fusepose.capture.imu_step import reading_imu_once
 from fusepose.capture.keypoints import LAYOUTS, LAYOUTS_BY_COUNT, body_part, resolve_layout
 from fusepose.geometry.cameras import Camera
@@ -210,6 +214,9 @@ def read_people(
 
     cameras = read_rig(rig_file, rig_units)
     views = read_views(sources, input_format)
+    picks = cameras_named_by([c.name for c in cameras], [v.source for v in views])
+    if picks is not None:  # some of the rig's cameras, named: fuse_capture picks them again
+        cameras = [cameras[i] for i in picks]
     if len(views) != len(cameras):
         raise ValueError(
             f"{len(views)} detection sources for {len(cameras)} cameras in the rig; give one "
