@@ -109,6 +109,16 @@ def test_epipolar_costs_are_the_median_distance_over_common_keypoints() -> None:
                     else math.inf
                 )
                 assert math.isclose(float(got[a, b]), want, rel_tol=1e-9), (K, a, b)
+        # batched over frames: each frame's costs as alone
+        frames = epipolar_costs(
+            torch.stack([xa, xa.flip(0)]).double(),
+            torch.stack([ca, ca.flip(0)]),
+            torch.stack([xb, xb.flip(0)]).double(),
+            torch.stack([cb, cb.flip(0)]),
+            F,
+            min_common=2,
+        )
+        assert torch.equal(frames[0], got) and torch.equal(frames[1], got.flip(0, 1))
 
 
 def test_two_people_are_matched_across_views_and_tracked() -> None:

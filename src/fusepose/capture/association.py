@@ -171,29 +171,74 @@ def epipolar_costs(
     F: torch.Tensor,
     min_common: int = 3,
 ) -> torch.Tensor:
-    """Costs ``(Pa, Pb)``: median symmetric epipolar distance (px) over the keypoints both see.
+    """Costs ``(..., Pa, Pb)``: median symmetric epipolar distance (px) over the keypoints both
+    see, batched over any leading dims (frames).
 
     Args:
-        xa, xb: ``(Pa, K, 2)``, ``(Pb, K, 2)`` undistorted pixels; ``ca``, ``cb`` ``(P, K)`` > 0
-            where seen. Pairs with fewer than ``min_common`` common keypoints cost inf.
+        xa, xb: ``(..., Pa, K, 2)``, ``(..., Pb, K, 2)`` undistorted pixels; ``ca``, ``cb``
+            ``(..., P, K)`` > 0 where seen. Pairs with fewer than ``min_common`` common
+            keypoints cost inf.
     """
-    xa_, xb_, F_ = xa.detach().numpy(), xb.detach().numpy(), F.detach().numpy()
-    ha = np.concatenate([xa_, np.ones_like(xa_[..., :1])], -1)  # (Pa, K, 3)
+    xa_, xb_, F_ = (
+        np.asarray(x.detach() if isinstance(x, torch.Tensor) else x) for x in (xa, xb, F)
+    )
+    ca_, cb_ = (np.asarray(c.detach() if isinstance(c, torch.Tensor) else c) for c in (ca, cb))
+    ha = np.concatenate([xa_, np.ones_like(xa_[..., :1])], -1)  # (..., Pa, K, 3)
     hb = np.concatenate([xb_, np.ones_like(xb_[..., :1])], -1)
-    lb = ha @ F_.T  # epipolar lines in b of a's points (Pa, K, 3)
-    la = hb @ F_  # lines in a of b's points (Pb, K, 3)
-    num = np.abs(np.einsum("bkc,akc->abk", hb, lb))  # (Pa, Pb, K)
+    lb = ha @ F_.T  # epipolar lines in b of a's points (..., Pa, K, 3)
+    la = hb @ F_  # lines in a of b's points (..., Pb, K, 3)
+    num = np.abs(np.einsum("...bkc,...akc->...abk", hb, lb))  # (..., Pa, Pb, K)
     with np.errstate(invalid="ignore", divide="ignore"):
-        da = num / np.maximum(np.hypot(la[None, :, :, 0], la[None, :, :, 1]), 1e-12)
-        db = num / np.maximum(np.hypot(lb[:, None, :, 0], lb[:, None, :, 1]), 1e-12)
-        d = 0.5 * (da + db)
-    both = (ca.numpy() > 0)[:, None] & (cb.numpy() > 0)[None] & np.isfinite(d)
+        na = np.maximum(np.hypot(la[..., 0], la[..., 1]), 1e-12)[..., None, :, :]
+        nb = np.maximum(np.hypot(lb[..., 0], lb[..., 1]), 1e-12)[..., :, None, :]
+        d = 0.5 * (num / na + num / nb)
+    both = (ca_ > 0)[..., :, None, :] & (cb_ > 0)[..., None, :, :] & np.isfinite(d)
     count = both.sum(-1)
     d = np.sort(np.where(both, d, np.inf), axis=-1)  # the keypoints both see first
     lo = np.take_along_axis(d, np.maximum(count - 1, 0)[..., None] // 2, -1)[..., 0]
     hi = np.take_along_axis(d, np.maximum(count, 1)[..., None] // 2, -1)[..., 0]
     med = 0.5 * (lo + hi) if d.shape[-1] else np.zeros(count.shape)
     return torch.from_numpy(np.where(count >= min_common, med, np.inf))
+
+
+def _pair_costs(
+    clean: list[dict[int, torch.Tensor]],
+    frames: list[int],
+    F: dict[tuple[int, int], torch.Tensor],
+    min_common: int,
+    chunk: int = 2048,
+) -> dict[tuple[int, int], np.ndarray]:
+    """:func:`epipolar_costs` of every camera pair's detections in every frame at once:
+    ``{(a, b): (T, Pa_max, Pb_max)}``, each view's detections padded to its most in a frame."""
+    padded = []
+    for view in clean:
+        most = max((view[n].shape[0] for n in frames), default=0)
+        K = next((view[n].shape[1] for n in frames if view[n].shape[0]), 0)
+        U = np.zeros((len(frames), most, K, 3))
+        for t, n in enumerate(frames):
+            u = view[n]
+            if u.shape[0]:
+                U[t, : u.shape[0]] = u.numpy()
+        padded.append(U)
+    out = {}
+    for (a, b), Fab in F.items():
+        Ua, Ub = padded[a], padded[b]
+        if not Ua.shape[1] or not Ub.shape[1]:
+            continue
+        out[(a, b)] = np.concatenate(
+            [
+                epipolar_costs(
+                    Ua[i : i + chunk, ..., :2],
+                    Ua[i : i + chunk, ..., 2],
+                    Ub[i : i + chunk, ..., :2],
+                    Ub[i : i + chunk, ..., 2],
+                    Fab,
+                    min_common,
+                ).numpy()
+                for i in range(0, len(frames), chunk)
+            ]
+        )
+    return out
 
 
 def _assign(cost: torch.Tensor | np.ndarray, limit: float) -> list[tuple[int, int]]:
@@ -388,6 +433,7 @@ def associate_people(
     )  # the sources, not the rig's names: fuse_capture checks the camera order against them
     if all(p.shape[0] <= 1 for v in views for p in v.people):
         return _one_person(views, P, frames, clean, tuple(layout), names)
+    pair_costs = _pair_costs(clean, frames, F, min_common)
     for t, n in enumerate(frames):
         dets = [index[v].get(n, empty) for v in range(V)]
         und = [clean[v][n] for v in range(V)]
@@ -398,11 +444,10 @@ def associate_people(
         start = [0]
         for d in dets:
             start.append(start[-1] + d.shape[0])
-        for (a, b), Fab in F.items():
-            if dets[a].shape[0] and dets[b].shape[0]:
-                c = epipolar_costs(
-                    und[a][..., :2], conf[a], und[b][..., :2], conf[b], Fab, min_common
-                )
+        for a, b in F:
+            na, nb = dets[a].shape[0], dets[b].shape[0]
+            if na and nb:
+                c = torch.from_numpy(pair_costs[(a, b)][t, :na, :nb])
                 cost[start[a] : start[a + 1], start[b] : start[b + 1]] = c
                 cost[start[b] : start[b + 1], start[a] : start[a + 1]] = c.T
         seen = [c > 0 for c in conf]
