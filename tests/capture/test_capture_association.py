@@ -121,6 +121,25 @@ def test_epipolar_costs_are_the_median_distance_over_common_keypoints() -> None:
         assert torch.equal(frames[0], got) and torch.equal(frames[1], got.flip(0, 1))
 
 
+def test_the_pair_costs_are_the_same_in_chunks_of_any_size() -> None:
+    """Frames batched in chunks (each view padded to its most in the chunk): one frame a chunk
+    gives the costs of all frames at once, a frame of a camera that saw nobody an empty one."""
+    from fusepose.capture.association import _pair_costs
+
+    cams = cameras()
+    F = {(a, b): fundamental_matrix(cams[a], cams[b]) for a in range(4) for b in range(a + 1, 4)}
+    clean = [dict(zip(v.frames, v.people, strict=True)) for v in views(people(), cams)]
+    clean[2][13] = clean[2][13][:0]
+    frames = sorted(clean[0])
+    whole, single = _pair_costs(clean, frames, F, 3), _pair_costs(clean, frames, F, 3, budget=1)
+    for pair in F:
+        assert len(whole[pair]) == len(single[pair]) == T
+        for a, b in zip(whole[pair], single[pair], strict=True):
+            n, m = b.shape
+            assert torch.equal(torch.from_numpy(a[:n, :m]), torch.from_numpy(b))
+    assert whole[(2, 3)][3].shape[0] >= 1 and single[(2, 3)][3].shape[0] == 0
+
+
 def test_two_people_are_matched_across_views_and_tracked() -> None:
     truth, cams = people(), cameras()
     got = associate_people(views(truth, cams), cams, LAYOUT)

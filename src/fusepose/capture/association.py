@@ -206,38 +206,41 @@ def _pair_costs(
     frames: list[int],
     F: dict[tuple[int, int], torch.Tensor],
     min_common: int,
-    chunk: int = 2048,
-) -> dict[tuple[int, int], np.ndarray]:
-    """:func:`epipolar_costs` of every camera pair's detections in every frame at once:
-    ``{(a, b): (T, Pa_max, Pb_max)}``, each view's detections padded to its most in a frame."""
-    padded = []
-    for view in clean:
-        most = max((view[n].shape[0] for n in frames), default=0)
-        K = next((view[n].shape[1] for n in frames if view[n].shape[0]), 0)
-        U = np.zeros((len(frames), most, K, 3))
-        for t, n in enumerate(frames):
-            u = view[n]
-            if u.shape[0]:
-                U[t, : u.shape[0]] = u.numpy()
-        padded.append(U)
-    out = {}
-    for (a, b), Fab in F.items():
-        Ua, Ub = padded[a], padded[b]
-        if not Ua.shape[1] or not Ub.shape[1]:
-            continue
-        out[(a, b)] = np.concatenate(
-            [
-                epipolar_costs(
-                    Ua[i : i + chunk, ..., :2],
-                    Ua[i : i + chunk, ..., 2],
-                    Ub[i : i + chunk, ..., :2],
-                    Ub[i : i + chunk, ..., 2],
-                    Fab,
-                    min_common,
+    budget: int = 4_000_000,
+) -> dict[tuple[int, int], list[np.ndarray]]:
+    """:func:`epipolar_costs` of every camera pair's detections, frames batched:
+    ``{(a, b): [(Pa_t, Pb_t) per frame]}``. The frames go in chunks of about ``budget`` keypoint
+    pairs, each view's detections padded to its most in the chunk (a crowded frame costs its
+    chunk, not the capture)."""
+    K = next((u.shape[1] for view in clean for u in view.values() if u.shape[0]), 0)
+    out: dict[tuple[int, int], list[np.ndarray]] = {pair: [] for pair in F}
+    start = 0
+    while start < len(frames):
+        stop, most = start, [0] * len(clean)
+        while stop < len(frames):  # grow the chunk while its padded pairs fit the budget
+            grown = [max(m, v[frames[stop]].shape[0]) for m, v in zip(most, clean, strict=True)]
+            pairs = max((grown[a] * grown[b] for a, b in F), default=0)
+            if stop > start and (stop - start + 1) * pairs * max(K, 1) > budget:
+                break
+            most, stop = grown, stop + 1
+        chunk = frames[start:stop]
+        padded = []
+        for v, view in enumerate(clean):
+            U = np.zeros((len(chunk), most[v], K, 3))
+            for t, n in enumerate(chunk):
+                u = view[n]
+                if u.shape[0]:
+                    U[t, : u.shape[0]] = u.numpy()
+            padded.append(U)
+        for (a, b), Fab in F.items():
+            Ua, Ub = padded[a], padded[b]
+            c = np.full((len(chunk), Ua.shape[1], Ub.shape[1]), np.inf)
+            if Ua.shape[1] and Ub.shape[1]:
+                c = epipolar_costs(
+                    Ua[..., :2], Ua[..., 2], Ub[..., :2], Ub[..., 2], Fab, min_common
                 ).numpy()
-                for i in range(0, len(frames), chunk)
-            ]
-        )
+            out[(a, b)].extend(c)
+        start = stop
     return out
 
 
@@ -447,7 +450,7 @@ def associate_people(
         for a, b in F:
             na, nb = dets[a].shape[0], dets[b].shape[0]
             if na and nb:
-                c = torch.from_numpy(pair_costs[(a, b)][t, :na, :nb])
+                c = torch.from_numpy(pair_costs[(a, b)][t][:na, :nb])
                 cost[start[a] : start[a + 1], start[b] : start[b + 1]] = c
                 cost[start[b] : start[b + 1], start[a] : start[a + 1]] = c.T
         seen = [c > 0 for c in conf]
