@@ -120,6 +120,15 @@ def without_cut_last_row(
     return rows
 
 
+def is_number(text: str) -> bool:
+    """Whether ``float(text)`` reads ``text`` (to name the first cell of a row that is not)."""
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
 def array_json(values: object, decimals: int | None = None) -> str:
     """A numeric array (any shape) as compact JSON text, ``null`` where not finite.
 

@@ -33,7 +33,7 @@ import torch
 
 from fusepose.io.errors import FormatError
 from fusepose.io.people import PeopleFrames
-from fusepose.io.text import read_text
+from fusepose.io.text import is_number, read_text
 
 _STEM_FRAME = re.compile(r"^(.*?)(\d+)$")
 _BOX = 5  # class, x_c, y_c, w, h
@@ -58,7 +58,7 @@ def _read_file(path: Path) -> list[list[float]]:
         try:
             values = [float(c) for c in cells]
         except ValueError:
-            bad = next(i for i, c in enumerate(cells) if not _is_number(c))
+            bad = next(i for i, c in enumerate(cells) if not is_number(c))
             raise FormatError(f"{path}:{n}:{bad + 1}: not a number: {cells[bad]!r}") from None
         if len(values) < _BOX + 3:
             raise FormatError(
@@ -67,14 +67,6 @@ def _read_file(path: Path) -> list[list[float]]:
             )
         rows.append(values)
     return rows
-
-
-def _is_number(cell: str) -> bool:
-    try:
-        float(cell)
-    except ValueError:
-        return False
-    return True
 
 
 def _keypoints(path: Path, rows: list[list[float]], K: int | None) -> tuple[torch.Tensor, int]:

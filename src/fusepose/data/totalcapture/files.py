@@ -37,6 +37,7 @@ import torch
 from fusepose.geometry.cameras import Camera
 from fusepose.io.errors import FormatError
 from fusepose.io.rigs import read_totalcapture_rig
+from fusepose.io.text import is_number
 from fusepose.rotations import quat_canonical, quat_mul
 
 __all__ = [
@@ -163,16 +164,8 @@ def _numbers(words: list[str], path: Path, line: int, what: str) -> list[float]:
     try:
         return [float(w) for w in words]
     except ValueError:
-        bad = next(w for w in words if not _is_number(w))
+        bad = next(w for w in words if not is_number(w))
         raise FormatError(f"{path}:{line}: {what}: {bad!r} is not a number") from None
-
-
-def _is_number(word: str) -> bool:
-    try:
-        float(word)
-    except ValueError:
-        return False
-    return True
 
 
 def _lines(path: Path) -> list[str]:
