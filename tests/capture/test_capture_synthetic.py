@@ -128,8 +128,11 @@ def test_method_none_and_argument_errors(capture) -> None:
         fuse_capture(root / "rig.toml", dirs, method="kinefuse", **kw)
     with pytest.raises(ValueError, match="method must be one of"):
         fuse_capture(root / "rig.toml", dirs, method="adafuse", **kw)
-    with pytest.warns(UserWarning), pytest.raises(ValueError, match="3 keypoint folders for 4"):
+    # three of the four cameras' folders, named: fused with those (tests/capture/test_checks.py)
+    with pytest.warns(UserWarning, match="3 of the rig's 4 cameras, matched by name"):
         fuse_capture(root / "rig.toml", dirs[:3], method="none", **kw)
+    with pytest.warns(UserWarning), pytest.raises(ValueError, match="5 keypoint folders for 4"):
+        fuse_capture(root / "rig.toml", [*dirs, dirs[0]], method="none", **kw)
 
 
 @pytest.mark.filterwarnings("ignore:no detection")
