@@ -9,7 +9,8 @@ detected (distorted). A missing keypoint has confidence 0 (its coordinates may b
 - :func:`fusepose.io.deeplabcut.read_deeplabcut_csv`: a DeepLabCut CSV.
 
 :func:`frame_number` reads the frame number of a file name (its last number);
-:func:`camera_folders` lists a folder's camera sub-folders in their numbers' order.
+:func:`camera_folders` lists a folder's camera sub-folders in their numbers' order
+(:func:`last_number`).
 """
 
 from __future__ import annotations
@@ -66,13 +67,19 @@ def frame_number(path: Path, suffixes: tuple[str, ...] = (".json", "_keypoints")
     return int(m.group(1))
 
 
+def last_number(name: str) -> int | None:
+    """The last number in ``name`` (``cam10_json`` -> 10), None without one."""
+    m = _LAST_NUMBER.search(name)
+    return int(m.group(1)) if m else None
+
+
 def camera_folders(folder: Path) -> list[Path]:
     """The sub-folders of ``folder``, by the last number in their names where each has one
     (``cam2_json`` before ``cam10_json``, as Pose2Sim orders them), else by name."""
     subs = sorted(p for p in folder.iterdir() if p.is_dir())
-    numbers = [_LAST_NUMBER.search(p.name) for p in subs]
-    if subs and all(numbers):
-        return [p for _, p in sorted(zip((int(m.group(1)) for m in numbers), subs, strict=True))]
+    numbers = [last_number(p.name) for p in subs]
+    if subs and all(n is not None for n in numbers):
+        return [p for _, p in sorted(zip(numbers, subs, strict=True))]
     return subs
 
 

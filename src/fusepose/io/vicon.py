@@ -70,6 +70,7 @@ from fusepose.geometry.cameras import Camera, camera_problems
 from fusepose.geometry.distortion import distort_normalized, opencv_distortion
 from fusepose.io.errors import FormatError
 from fusepose.io.xml_lines import LinedXml, root_is
+from fusepose.rotations import quat_to_rotmat
 
 __all__ = ["MAX_FIT_PX", "is_vicon_calibration", "read_vicon_rig", "vicon_lens"]
 
@@ -242,14 +243,7 @@ def _camera(doc: LinedXml, cam: ET.Element, name: str, dtype: torch.dtype) -> tu
         if min(w_h) <= 0:
             raise FormatError(f"{doc.where(cam, 'SENSOR_SIZE', name)} 'SENSOR_SIZE' must be > 0")
         size = (round(w_h[0]), round(w_h[1]))
-    x, y, z, w = q / norm
-    R = np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
+    R = quat_to_rotmat(torch.from_numpy(q / norm)).numpy()  # xyzw, world to camera
     K = np.array([[f, skew, u0], [0.0, f / aspect, v0], [0.0, 0.0, 1.0]])
     centre, radial = _distortion(doc, key, name)
     fit_size = size or (max(round(2 * u0) + 1, 2), max(round(2 * v0) + 1, 2))

@@ -32,7 +32,7 @@ from pathlib import Path
 import torch
 
 from fusepose.io.errors import FormatError
-from fusepose.io.people import PeopleFrames
+from fusepose.io.people import PeopleFrames, last_number
 from fusepose.io.text import is_number, read_text
 
 _STEM_FRAME = re.compile(r"^(.*?)(\d+)$")
@@ -108,7 +108,7 @@ def read_yolo_labels(folder: str | PathLike[str]) -> list[PeopleFrames]:
         by_stem[stem][frame] = p
     if not by_stem:
         raise ValueError(f"YOLO labels folder {folder} holds no .txt files")
-    stems = sorted(by_stem, key=lambda s: (_last_number(s), s))
+    stems = sorted(by_stem, key=lambda s: (n if (n := last_number(s)) is not None else -1, s))
     K: int | None = None
     out = []
     for stem in stems:
@@ -121,8 +121,3 @@ def read_yolo_labels(folder: str | PathLike[str]) -> list[PeopleFrames]:
         source = str(folder / name) if len(stems) > 1 else str(folder)
         out.append(PeopleFrames(list(files), people, None, source, normalized=True))
     return out
-
-
-def _last_number(stem: str) -> int:
-    m = re.search(r"(\d+)(?!.*\d)", stem)
-    return int(m.group(1)) if m else -1
