@@ -1,5 +1,6 @@
-"""DeepLabCut's ``.h5`` predictions (pandas tables, through pandas and PyTables): read as the CSV
-DeepLabCut writes of the same table; without pandas, the error says what to install or export."""
+"""DeepLabCut's ``.h5`` predictions (pandas tables, written here by pandas and PyTables, read by
+h5py alone): read as the CSV DeepLabCut writes of the same table; their pickles never run; without
+h5py, the error says what to install or export."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import pytest
 from fusepose.capture.sources import read_views
 from fusepose.io.deeplabcut import read_deeplabcut_csv
 from fusepose.io.errors import FormatError
+from fusepose.io.safe_pickle import UnsafePickleError
 
 pd = pytest.importorskip("pandas")
 pytest.importorskip("tables")
@@ -74,9 +76,61 @@ def test_h5_that_is_not_deeplabcuts_names_what_it_holds(tmp_path: Path) -> None:
         read_deeplabcut_csv(tmp_path / "gone.h5")
 
 
-def test_without_pandas_the_error_says_what_to_install(tmp_path: Path, monkeypatch) -> None:
+def test_read_without_pandas_or_pytables(tmp_path: Path, monkeypatch) -> None:
     h5 = tmp_path / "camA.h5"
     _table(None, pd.RangeIndex(2)).to_hdf(h5, key="df_with_missing", format="table", mode="w")
+    want = read_deeplabcut_csv(h5)
     monkeypatch.setitem(sys.modules, "pandas", None)  # import pandas fails
+    monkeypatch.setitem(sys.modules, "tables", None)
+    got = read_deeplabcut_csv(h5)
+    assert got.frames == want.frames and bool((got.people[1] == want.people[1]).all())
+
+
+def test_without_h5py_the_error_says_what_to_install(tmp_path: Path, monkeypatch) -> None:
+    h5 = tmp_path / "camA.h5"
+    _table(None, pd.RangeIndex(2)).to_hdf(h5, key="df_with_missing", format="table", mode="w")
+    monkeypatch.setitem(sys.modules, "h5py", None)  # import h5py fails
     with pytest.raises(FormatError, match=r"camA\.h5: .*fusepose\[deeplabcut\].*save_as_csv=True"):
         read_deeplabcut_csv(h5)
+
+
+class _Runs:
+    """Unpickling this calls ``os.getcwd``: what a crafted file could do with ``os.system``."""
+
+    def __reduce__(self):
+        import os
+
+        return (os.getcwd, ())
+
+
+def test_a_pickle_that_would_run_code_is_refused(tmp_path: Path) -> None:
+    import pickle
+
+    h5py = pytest.importorskip("h5py")
+    h5 = tmp_path / "camA.h5"
+    _table(None, pd.RangeIndex(2)).to_hdf(h5, key="df_with_missing", format="table", mode="w")
+    with h5py.File(h5, "a") as f:  # the block's column names replaced by a pickle naming a call
+        f["df_with_missing/table"].attrs["values_block_0_kind"] = np.bytes_(
+            pickle.dumps(_Runs(), protocol=0)
+        )
+    where = r"camA\.h5:/df_with_missing/table attribute 'values_block_0_kind'"
+    with pytest.raises(UnsafePickleError, match=where + r".*getcwd.*could run code"):
+        read_deeplabcut_csv(h5)
+
+
+def test_table_of_two_value_blocks_and_an_image_path_index(tmp_path: Path) -> None:
+    """Columns of two dtypes are two blocks in the file; an index of image paths is strings."""
+    index = pd.Index([f"labeled-data/v1/img{i:04d}.png" for i in (7, 8, 9)])
+    table = _table(None, index)
+    table[("DLC_resnet50", "nose", "likelihood")] = table[
+        ("DLC_resnet50", "nose", "likelihood")
+    ].astype(np.float32)
+    h5, csv = tmp_path / "camA.h5", tmp_path / "camA.csv"
+    table.to_hdf(h5, key="df_with_missing", format="table", mode="w")
+    table.to_csv(csv)
+    with pytest.importorskip("h5py").File(h5) as f:
+        assert "values_block_1" in f["df_with_missing/table"].dtype.names
+    got, want = read_deeplabcut_csv(h5), read_deeplabcut_csv(csv)
+    assert got.frames == want.frames == [7, 8, 9]
+    for a, b in zip(got.people, want.people, strict=True):
+        assert bool((a == b).all())

@@ -38,6 +38,7 @@ from fusepose.data.bvh import read_bvh
 from fusepose.data.synthetic.rig import RingRigConfig, ring_rig
 from fusepose.geometry.cameras import camera_problems
 from fusepose.io.caliscope import read_caliscope_rig
+from fusepose.io.deeplabcut import read_deeplabcut_csv
 from fusepose.io.errors import FormatError
 from fusepose.io.freemocap import read_freemocap_npy
 from fusepose.io.openpose import read_openpose_json
@@ -155,6 +156,12 @@ def _check_views(views) -> None:
             assert bool(((c == 0) | ((c == 1) & torch.isfinite(p[..., :2]).all(-1))).all())
 
 
+def _check_deeplabcut(frames) -> None:
+    assert len(frames.frames) == len(frames.people)
+    for p in frames.people:
+        assert p.ndim == 3 and p.shape[-1] == 3 and _finite(p)
+
+
 def _check_imu(s) -> None:
     assert _finite(s.times) and bool((s.times.diff() > 0).all())
     q = s.quaternions
@@ -184,6 +191,7 @@ READERS: dict[str, tuple[Callable, Callable]] = {
     "openpose": (read_openpose_json, _check_openpose),
     "yolo": (_read_yolo_file, _check_openpose),
     "freemocap": (read_freemocap_npy, _check_views),
+    "deeplabcut h5": (read_deeplabcut_csv, _check_deeplabcut),
     "imu csv": (read_imu_csv, _check_imu),
     "calibration": (read_imu_calibration, _check_calibration),
     "xio csv": (read_xio_csv, _check_xio),
@@ -216,6 +224,7 @@ def _own_files(folder: Path) -> list[tuple[str, Path]]:
     holistic = np.random.default_rng(1).uniform(0, 1000, (2, 3, 553, 3))
     holistic[0, 1, :5] = np.nan
     np.save(folder / "mediapipe_2dData.npy", holistic)
+    dlc = _deeplabcut_h5s(folder)
     bones = ("left_forearm", "right_shin")
     t = torch.arange(12, dtype=torch.float64) / 100
     write_imu_csv(folder / "imu.csv", t, bones, random_quats((12, 2), seed=1))
@@ -247,7 +256,27 @@ def _own_files(folder: Path) -> list[tuple[str, Path]]:
         ("calibration", folder / "calib.toml"),
         ("calibration", folder / "calib.json"),
         ("bvh", folder / "walk.bvh"),
+        *(("deeplabcut h5", path) for path in dlc),
     ]
+
+
+def _deeplabcut_h5s(folder: Path) -> list[Path]:
+    """DeepLabCut's two ``.h5`` layouts, as pandas writes them (none where it cannot)."""
+    try:
+        import pandas as pd
+        import tables  # noqa: F401 - what pandas writes HDF5 with
+    except ModuleNotFoundError:
+        return []
+    columns = pd.MultiIndex.from_product(
+        [["DLC_resnet50"], ["ind1", "ind2"], ["nose", "left_knee"], ["x", "y", "likelihood"]],
+        names=["scorer", "individuals", "bodyparts", "coords"],
+    )
+    table = pd.DataFrame(np.random.default_rng(2).uniform(0, 900, (4, 12)), columns=columns)
+    out = []
+    for layout in ("table", "fixed"):
+        out.append(folder / f"cam_{layout}.h5")
+        table.to_hdf(out[-1], key="df_with_missing", format=layout, mode="w")
+    return out
 
 
 def _shared_files(shared: Path, folder: Path) -> list[tuple[str, Path]]:

@@ -203,7 +203,7 @@ def test_deeplabcut_unique_parts_h5_and_missing_files(tmp_path: Path) -> None:
     h5 = tmp_path / "camA_DLC_resnet50.h5"
     h5.write_bytes(b"\x89HDF\r\n\x1a\n")
     assert detect_format(h5) == "deeplabcut"
-    with pytest.raises(FormatError, match=r"DLC_resnet50\.h5: not an HDF5 file of pandas tables"):
+    with pytest.raises(FormatError, match=r"DLC_resnet50\.h5: not a readable HDF5 file"):
         read_views([h5])
     with pytest.raises(FormatError, match=r"nope\.csv: no such file"):
         read_deeplabcut_csv(tmp_path / "nope.csv")

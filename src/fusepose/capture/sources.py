@@ -63,7 +63,7 @@ def detect_format(path: str | PathLike[str]) -> str:
     """The format of one camera's source (module docstring)."""
     path = Path(path)
     if path.suffix.lower() in (".csv", ".h5", ".hdf5"):
-        return "deeplabcut"  # .h5 through pandas and PyTables where installed
+        return "deeplabcut"  # .h5 through h5py (fusepose.io.pandas_hdf) where installed
     if is_freemocap_array(path):
         return "freemocap"
     if path.is_dir():

@@ -10,11 +10,10 @@ names of :mod:`fusepose.capture.keypoints`. In a multi-animal file, the ``single
 (the project's unique body parts, not an animal or person) is left out beside the others.
 
 DeepLabCut's ``.h5`` output (the default of ``analyze_videos``: a pandas table under the key
-``df_with_missing``) is read through pandas and PyTables, which DeepLabCut's own environment has
-and fusepose does not depend on (the extra ``deeplabcut``): the table is turned into the CSV
-DeepLabCut would have written (its CSV is that table's ``to_csv``) and read as one. Without them
-it is refused with the pip line and the way to export the CSV instead. pandas restores the
-table's metadata with pickle: read only ``.h5`` files you trust, as your own analyses.
+``df_with_missing``) is read through h5py by :mod:`fusepose.io.pandas_hdf` (the extra
+``deeplabcut``; neither pandas nor PyTables, and none of the pickles in the file run): the table
+is turned into the CSV DeepLabCut would have written (its CSV is that table's ``to_csv``) and read
+as one. Without h5py it is refused with the pip line and the way to export the CSV instead.
 """
 
 from __future__ import annotations
@@ -30,6 +29,7 @@ from pathlib import Path
 import torch
 
 from fusepose.io.errors import FormatError
+from fusepose.io.pandas_hdf import INSTALL, frame_keys, h5py_available, read_hdf_frame
 from fusepose.io.people import PeopleFrames
 from fusepose.io.text import read_text
 
@@ -169,37 +169,32 @@ def read_deeplabcut_csv(path: str | PathLike[str], individual: str | None = None
 
 def _h5_as_csv(path: Path) -> str:
     """The CSV text DeepLabCut would have written for its ``.h5`` file ``path``."""
-    missing = FormatError(
-        f"{path}: DeepLabCut's .h5 predictions are read through pandas and PyTables, which are "
-        "not installed (pip install 'fusepose[deeplabcut]', or pandas and tables); or give the "
-        f"CSV of the same predictions: {EXPORT_CSV}"
-    )
-    try:
-        import pandas as pd
-    except ModuleNotFoundError:
-        raise missing from None
     if not path.is_file():
         raise FormatError(f"{path}: no such file")
-    try:
-        with pd.HDFStore(path, mode="r") as store:
-            keys = list(store.keys())
-            key = "/df_with_missing" if "/df_with_missing" in keys else None
-            if key is None and len(keys) != 1:
-                raise FormatError(
-                    f"{path}: not a DeepLabCut predictions file: tables {keys or 'none'} "
-                    "(DeepLabCut writes one, 'df_with_missing')"
-                )
-            table = store[key or keys[0]]
-    except ImportError:  # pandas without PyTables
-        raise missing from None
-    except FormatError:
-        raise
-    except Exception as e:  # not HDF5, or not a pandas table
-        raise FormatError(f"{path}: not an HDF5 file of pandas tables ({e})") from None
-    names = list(getattr(table, "columns", pd.Index([])).names)
-    if not isinstance(table, pd.DataFrame) or "bodyparts" not in names or "coords" not in names:
+    if not h5py_available():
+        raise FormatError(
+            f"{path}: DeepLabCut's .h5 predictions are read through h5py, which is not installed "
+            f"({INSTALL}); or give the CSV of the same predictions: {EXPORT_CSV}"
+        )
+    keys = frame_keys(path)
+    key = "/df_with_missing" if "/df_with_missing" in keys else None
+    if key is None and len(keys) != 1:
+        raise FormatError(
+            f"{path}: not a DeepLabCut predictions file: tables {keys or 'none'} "
+            "(DeepLabCut writes one, 'df_with_missing')"
+        )
+    table = read_hdf_frame(path, key or keys[0])
+    names = list(table.level_names)
+    if "bodyparts" not in names or "coords" not in names:
         raise FormatError(
             f"{path}: the table's columns are {names}, not DeepLabCut's scorer, [individuals,] "
             "bodyparts, coords"
         )
-    return table.to_csv()
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    pad = [""] * (max((len(i) for i in table.index), default=1) - 1)
+    for level, name in enumerate(names):
+        writer.writerow([name, *pad, *(str(c[level]) for c in table.columns)])
+    for labels, row in zip(table.index, table.values.tolist(), strict=True):
+        writer.writerow([*(str(v) for v in labels), *(repr(v) for v in row)])
+    return out.getvalue()
