@@ -26,10 +26,13 @@ def capture(tmp_path_factory):
     return root / "c", read_toml_rig(root / "c" / "rig.toml"), made["truth"]
 
 
-def write_labels(folder: Path, cams, truth: torch.Tensor, per_camera: bool) -> list[Path]:
+def write_labels(
+    folder: Path, cams, truth: torch.Tensor, per_camera: bool, visibility: bool = True
+) -> list[Path]:
     """The capture as YOLO's ``save_txt`` writes a predict over each camera's video
     (``cam1.mp4``...): ``cam1_<frame>.txt``, frames from 1, normalised, a file only where
-    someone was seen, ``save_conf`` on."""
+    someone was seen, ``save_conf`` on; keypoints ``x y`` only for a model trained without
+    visibility (``visibility=False``)."""
     pts = keypoints_3d(truth, LAYOUTS["coco17"])
     g = torch.Generator().manual_seed(9)
     out = []
@@ -46,6 +49,8 @@ def write_labels(folder: Path, cams, truth: torch.Tensor, per_camera: bool) -> l
             kp = torch.cat([xy, vis], -1)
             if f == 6:
                 kp[9] = torch.tensor([0.0, 0.0, 0.2])  # the left wrist under 0.5: 0 0
+            if not visibility:
+                kp = kp[:, :2]
             values = [0, 0.5, 0.5, 0.3, 0.8, *kp.flatten().tolist(), 0.91]
             line = ("%g " * len(values)).rstrip() % tuple(values)
             (where / f"cam{v + 1}_{f + 1}.txt").write_text(line + "\n")
@@ -67,10 +72,12 @@ def _triangulated(out: Path, T: int) -> torch.Tensor:
     return got
 
 
-@pytest.mark.parametrize("per_camera", [False, True])
-def test_yolo_labels_fuse_as_pixels(capture, tmp_path: Path, per_camera: bool) -> None:
+@pytest.mark.parametrize("per_camera, visibility", [(False, True), (True, True), (False, False)])
+def test_yolo_labels_fuse_as_pixels(
+    capture, tmp_path: Path, per_camera: bool, visibility: bool
+) -> None:
     root, cams, truth = capture
-    sources = write_labels(tmp_path, cams, truth, per_camera)
+    sources = write_labels(tmp_path, cams, truth, per_camera, visibility)
     run = _fuse(root, sources, tmp_path / "out")
     assert run.exit_code == 0, run.output
     report = json.loads((tmp_path / "out" / "capture.json").read_text())["diagnostics"]

@@ -144,7 +144,7 @@ def _read_yolo_file(path: Path) -> torch.Tensor:
     """One YOLO label file's people (the folder reader's per-file step)."""
     from fusepose.io import yolo
 
-    return yolo._keypoints(path, yolo._read_file(path), None)[0]
+    return yolo._keypoints(path, yolo._read_file(path), None, (17,))[0]
 
 
 def _check_views(views) -> None:

@@ -132,7 +132,10 @@ def read_views(
     for s in sources:
         fmt = detect_format(s) if input_format == "auto" else input_format
         if fmt in ALL_CAMERAS_FORMATS:
-            out.extend(read_freemocap_npy(s) if fmt == "freemocap" else read_yolo_labels(s))
+            if fmt == "freemocap":
+                out.extend(read_freemocap_npy(s))
+            else:  # x y keypoints told from x y visibility by fusepose's keypoint counts
+                out.extend(read_yolo_labels(s, keypoint_counts=LAYOUTS_BY_COUNT))
         else:
             out.append(readers[fmt](s))
     return out
