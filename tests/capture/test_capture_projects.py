@@ -11,8 +11,9 @@ import pytest
 from synthetic_capture import FPS, SKEL, make_capture
 from typer.testing import CliRunner
 
-from fusepose.capture.projects import discover_project
+from fusepose.capture.projects import discover_project, pose2sim_frame_rate
 from fusepose.cli import app
+from fusepose.io.errors import FormatError
 from fusepose.io.openpose import read_openpose_json
 from fusepose.io.rigs import read_toml_rig
 from rig_files import write_easymocap
@@ -111,3 +112,59 @@ def test_camera_folders_in_their_numbers_order(tmp_path: Path) -> None:
     ]
     (tmp_path / "pose" / "extra").mkdir()  # one without a number: by name
     assert camera_folders(tmp_path / "pose")[0].name == "cam10_json"
+
+
+def _video(path: Path, fps: int) -> None:
+    """A 4-frame MPEG-4 video at ``fps`` (PyAV)."""
+    av = pytest.importorskip("av")
+    import numpy as np
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with av.open(str(path), "w") as container:
+        stream = container.add_stream("mpeg4", rate=fps)
+        stream.width, stream.height, stream.pix_fmt = 32, 32, "yuv420p"
+        for k in range(4):
+            frame = av.VideoFrame.from_ndarray(np.full((32, 32, 3), 40 * k, np.uint8), "rgb24")
+            for packet in stream.encode(frame):
+                container.mux(packet)
+        for packet in stream.encode():
+            container.mux(packet)
+
+
+def test_a_pose2sim_project_states_its_frame_rate(capture: Path, tmp_path: Path) -> None:
+    """``[project] frame_rate`` of Pose2Sim's ``Config.toml`` (the trial's over the session's),
+    or the videos' rate for ``'auto'``: no ``--fps`` needed, and said on stderr."""
+    session = tmp_path / "Session"
+    (session / "calibration").mkdir(parents=True)
+    shutil.copy(capture / "rig.toml", session / "calibration" / "Calib_board.toml")
+    trial = session / "Trial_1"
+    shutil.copytree(capture / "pose", trial / "pose")
+    (session / "Config.toml").write_text(
+        f"[project]\nmulti_person = false\nframe_rate = {FPS}  # fps\nframe_range = []\n"
+    )
+    assert pose2sim_frame_rate(trial) == (FPS, f"frame_rate {FPS:g} of {session / 'Config.toml'}")
+    args = ["fuse", str(trial), "--method", "none", "--layout", ",".join(SKEL.names)]
+    run = CliRunner().invoke(app, [*args, "--out", str(tmp_path / "out")])
+    assert run.exit_code == 0, run.output
+    assert f"fps {FPS:g} from frame_rate {FPS:g} of" in run.output
+    report = json.loads((tmp_path / "out" / "capture.json").read_text())["diagnostics"]
+    assert report["fps"] == FPS
+    # --fps against the project's: said, and --fps used
+    run = CliRunner().invoke(app, [*args, "--fps", str(2 * FPS), "--out", str(tmp_path / "out2")])
+    assert run.exit_code == 0 and f"--fps {2 * FPS:g} given, the project says {FPS:g}" in run.output
+    # the trial's own Config.toml first; 'auto': the rate of its videos
+    (trial / "Config.toml").write_text("[project]\nframe_rate = 'auto'\n")
+    rate, note = pose2sim_frame_rate(trial)
+    assert rate is None and "no video in" in note
+    run = CliRunner().invoke(app, [*args, "--out", str(tmp_path / "out_auto")])
+    assert run.exit_code == 2 and "frame_rate 'auto'" in run.output and "--fps" in run.output
+    for cam in (1, 2):
+        _video(trial / "videos" / f"cam{cam:02d}.mp4", 50)
+    rate, note = pose2sim_frame_rate(trial)
+    assert rate == 50.0 and "cam01.mp4, cam02.mp4" in note
+    _video(trial / "videos" / "cam03.mp4", 30)
+    with pytest.raises(ValueError, match=r"videos: the cameras' videos run at different rates"):
+        pose2sim_frame_rate(trial)
+    (trial / "Config.toml").write_text("[project]\nframe_rate = -60\n")
+    with pytest.raises(FormatError, match=r"Trial_1/Config\.toml:2: frame_rate must be a positive"):
+        pose2sim_frame_rate(trial)

@@ -257,6 +257,7 @@ def fuse(
             found = discover_project(opts["rig"])
             if found is not None:
                 typer.echo(_found_line(Path(opts["rig"]), *found), err=True)
+                _project_fps(Path(opts["rig"]), opts)
                 opts["rig"], opts["keypoints"] = str(found[0]), [str(k) for k in found[1]]
         _check_options(opts)
     out = Path(opts["out"])
@@ -347,6 +348,25 @@ def _saving(opts: dict[str, Any], result) -> dict[str, Any]:
         "bvh_unit": opts["bvh_unit"],
         "formats": tuple(opts["exports"] or EXPORT_FORMATS),
     }
+
+
+def _project_fps(project: Path, opts: dict[str, Any]) -> None:
+    """The frame rate a Pose2Sim project states, into ``opts`` where ``--fps`` is not given
+    (said on stderr), or a line on stderr where ``--fps`` contradicts it."""
+    from fusepose.capture.projects import pose2sim_frame_rate
+
+    stated = pose2sim_frame_rate(project)
+    if stated is None:
+        return
+    fps, note = stated
+    if opts["fps"] is None:
+        if fps is not None:
+            opts["fps"] = fps
+        typer.echo(f"{project}: fps {fps:g} from {note}" if fps else note, err=True)
+    elif fps is not None and abs(opts["fps"] - fps) > 1e-6 * fps:
+        typer.echo(
+            f"warning: --fps {opts['fps']:g} given, the project says {fps:g} ({note})", err=True
+        )
 
 
 def _found_line(project: Path, rig: Path, sources: list[Path]) -> str:
