@@ -222,6 +222,25 @@ def test_not_a_qualisys_calibration(tmp_path: Path) -> None:
         read_qualisys_rig(tmp_path / "missing.qca.txt")
 
 
+def test_a_file_in_pixels_is_no_qtm_export(tmp_path: Path) -> None:
+    """Theia3D's calibration files take QTM's layout but count pixels (and hold the transform
+    the other way round): refused, where dividing by 64 would make a 23-pixel focal length."""
+    path = write(tmp_path, rig())
+    text = path.read_text()
+
+    def in_pixels(m: re.Match) -> str:
+        return f'{m.group(1)}="{float(m.group(2)) / 64!r}"'
+
+    keys = "sensorMaxU|sensorMaxV|focalLengthU|focalLengthV|centerPointU|centerPointV"
+    path.write_text(re.sub(rf'({keys})="([^"]+)"', in_pixels, text))
+    with pytest.raises(
+        FormatError,
+        match=r"cal\.qca\.txt:\d+: camera '\w+': the sensor spans "
+        r"1919\.98 units .*pixels, not QTM's subpixels .*Theia3D",
+    ):
+        read_qualisys_rig(path)
+
+
 def test_told_by_name_or_content_and_mm_by_its_format(tmp_path: Path) -> None:
     cams = rig()
     renamed = write(tmp_path, cams, name="calibration_export.xml")

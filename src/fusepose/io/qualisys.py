@@ -35,6 +35,9 @@ Read as follows (each step a fact of the format, the sources below):
   no ``model``) that are ``active`` and ``calibrated``, in the file's order, named by ``serial``.
   Marker-only cameras, inactive and uncalibrated ones are left out with one warning naming them;
   none left is an error.
+- A file in this layout that counts pixels (a sensor span ``sensorMaxU - sensorMinU`` under 320
+  pixels in subpixels: Theia3D's calibration files, whose ``transform`` is world to camera) is
+  refused, not misread.
 
 Where this was taken from: the converter of Pose2Sim (``calib_qca_to_toml``, ``read_qca`` and
 its inverse ``calib_toml_to_qca``, github.com/perfanalytics/pose2sim) for the layout, the
@@ -156,6 +159,7 @@ def _camera(doc: LinedXml, cam: ET.Element, serial: str, dtype: torch.dtype) -> 
     def pixels(name: str, default: float | None = None) -> float:
         return doc.number(intrinsic, name, serial, default) / SUBPIXELS
 
+    _check_subpixels(doc, intrinsic, serial)
     fx, fy, skew = s * pixels("focalLengthU"), s * pixels("focalLengthV"), s * pixels("skew", 0.0)
     # the principal point from the field of view's corner, then scaled about the image's corner
     cx = s * (pixels("centerPointU") - left + 0.5) - 0.5
@@ -183,6 +187,25 @@ def _camera(doc: LinedXml, cam: ET.Element, serial: str, dtype: torch.dtype) -> 
         where = f"{doc.path}:{doc.line_of[cam]}: camera {serial!r}"
         raise FormatError(f"{where}: " + "; ".join(problems))
     return out
+
+
+#: The narrowest sensor span (``sensorMaxU - sensorMinU``) of a QTM export, in subpixels: 320
+#: pixels. Spans below it are pixels, as a Theia3D calibration in QTM's layout gives them.
+MIN_SENSOR_SUBPIXELS = 320 * SUBPIXELS
+
+
+def _check_subpixels(doc: LinedXml, intrinsic: ET.Element, serial: str) -> None:
+    """A FormatError where the sensor's span says the file counts pixels, not subpixels."""
+    if intrinsic.get("sensorMinU") is None or intrinsic.get("sensorMaxU") is None:
+        return
+    span = doc.number(intrinsic, "sensorMaxU", serial) - doc.number(intrinsic, "sensorMinU", serial)
+    if 0 < span < MIN_SENSOR_SUBPIXELS:
+        raise FormatError(
+            f"{doc.path}:{doc.attr_line(intrinsic, 'sensorMaxU')}: camera {serial!r}: the sensor "
+            f"spans {span:g} units (sensorMinU..sensorMaxU): pixels, not QTM's subpixels (64 a "
+            "pixel: a 1280-pixel sensor spans 81919), so this is no QTM export (a Theia3D "
+            "calibration? its transform and units differ) and is not read"
+        )
 
 
 def read_qualisys_rig(
