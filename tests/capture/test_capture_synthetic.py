@@ -160,8 +160,16 @@ def test_cli_fuse_writes_the_exports(capture, tmp_path: Path) -> None:
         "capture.npz",
         "capture.json",
         "capture_fused.trc",
+        "capture_fused.c3d",
     ):
         assert (tmp_path / name).is_file(), name
+    ezc3d = pytest.importorskip("ezc3d")  # the C3D holds the fused joints, mm, world axes
+    c3d = ezc3d.c3d(str(tmp_path / "capture_fused.c3d"))
+    fused = np.load(tmp_path / "capture.npz")["fused"]
+    got = c3d["data"]["points"][:3].transpose(2, 1, 0)
+    assert list(c3d["parameters"]["POINT"]["LABELS"]["value"]) == list(SKEL.names)
+    assert got.shape == fused.shape and bool((np.isnan(got) == np.isnan(fused)).all())
+    assert float(np.nanmax(np.abs(got - fused))) < 1e-3
     only = tmp_path / "only"  # --exports: those files (and the resolved fuse.toml) alone
     args_only = [a if a != str(tmp_path) else str(only) for a in args]
     res = CliRunner().invoke(app, [*args_only, "--method", "none", "--exports", "npz,trc"])

@@ -198,7 +198,7 @@ def fuse(
     exports: Annotated[
         str | None,
         typer.Option(
-            help="the files to write, comma-separated, of csv, npz, json, trc, mot, bvh, html "
+            help="the files to write, comma-separated, of csv, npz, json, trc, c3d, mot, bvh, html "
             "(default: all; a long capture's json is the largest)"
         ),
     ] = None,

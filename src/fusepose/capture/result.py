@@ -15,11 +15,12 @@ import torch
 from fusepose.capture import export
 from fusepose.capture.outputs import OUTPUT_FORMATS, rotation_arrays, write_outputs
 from fusepose.imu import ImuCalibration
+from fusepose.io.c3d import write_c3d
 from fusepose.io.folders import folder_transaction, relocate
 from fusepose.skeleton import Skeleton
 
 #: What :meth:`CaptureResult.save` can write (``fusepose fuse --exports``).
-EXPORT_FORMATS = ("csv", "npz", "json", "trc", *OUTPUT_FORMATS)
+EXPORT_FORMATS = ("csv", "npz", "json", "trc", "c3d", *OUTPUT_FORMATS)
 KINEMATIC_ARRAYS = ("root_recovered", "filled", "root_positions", "local_rotations", "unfiltered")
 
 
@@ -92,10 +93,12 @@ class CaptureResult:
         ``csv``: ``<stem>_fused.csv`` and ``<stem>_triangulated.csv``; ``npz``, ``json``: every
         array (joint rotations and angles included) and the diagnostics; ``trc``: the fused pose
         (metres, Pose2Sim axes and numbering, ``trc_markers="pose2sim"`` for its marker names);
-        ``mot``, ``bvh``, ``html``: :func:`fusepose.capture.outputs.write_outputs`. The set is
-        one transaction (:func:`fusepose.io.folders.folder_transaction`): written into a staging
-        folder that then replaces ``out_dir``'s previous set, so a failure leaves the folder as
-        it was; files of the folder that are not exports are kept.
+        ``c3d``: the fused pose, mm in the world axes, the same markers
+        (:func:`fusepose.io.c3d.write_c3d`); ``mot``, ``bvh``, ``html``:
+        :func:`fusepose.capture.outputs.write_outputs`. The set is one transaction
+        (:func:`fusepose.io.folders.folder_transaction`): written into a staging folder that then
+        replaces ``out_dir``'s previous set, so a failure leaves the folder as it was; files of
+        the folder that are not exports are kept.
         """
         fps = fps or float(self.diagnostics.get("fps") or 30.0)
         if not math.isfinite(fps) or fps <= 0:
@@ -164,6 +167,11 @@ class CaptureResult:
                 self.frames,
                 rate=fps,
                 markers=trc_markers,
+            )
+        if "c3d" in formats:
+            keep, labels = export.marker_names(names, trc_markers)
+            written["c3d"] = write_c3d(
+                out / f"{stem}_fused.c3d", self.fused[:, keep], labels, self.frames, fps
             )
         written.update(self._save_imu_calibration(out, stem))
         written.update(write_outputs(self, out, formats, fps, stem, bvh_unit))
