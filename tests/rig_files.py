@@ -324,3 +324,31 @@ def vicon_project(c, X: torch.Tensor, radial: tuple[float, ...]) -> torch.Tensor
         r2 = (d * d).sum(-1, keepdim=True)
         d = (ideal - centre) / (1 + w0 * r2 + w1 * r2**2 + w2 * r2**3)
     return centre + d
+
+
+def write_opencap(folder: Path, cams, nested: bool = True) -> Path:
+    """OpenCap's per-camera calibration pickles of fusepose cameras: ``Cam<N>/
+    cameraIntrinsicsExtrinsics.pickle`` (or ``cam<NN>.pickle`` files, as Pose2Sim writes them),
+    a dict of numpy arrays: ``imageSize`` height then width, ``distortion`` ``(1, 5)``,
+    ``translation`` ``(3, 1)`` mm, ``rotation_EulerAngles`` the Rodrigues vector."""
+    import pickle
+
+    import numpy as np
+
+    for i, c in enumerate(cams):
+        c = c.to(torch.float64)
+        W, H = c.image_size
+        data = {
+            "distortion": np.pad(c.dist.numpy(), (0, 5 - len(c.dist)))[None, :],
+            "intrinsicMat": c.K.numpy(),
+            "imageSize": np.array([[H], [W]], dtype=np.float64),
+            "rotation": c.R.numpy(),
+            "translation": c.t.numpy()[:, None],
+            "rotation_EulerAngles": roma.rotmat_to_rotvec(c.R).numpy()[:, None],
+        }
+        path = folder / f"Cam{i}" / "cameraIntrinsicsExtrinsics.pickle"
+        if not nested:
+            path = folder / f"cam{i + 1:02d}.pickle"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(pickle.dumps(data, protocol=4))
+    return folder

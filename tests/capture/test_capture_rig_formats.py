@@ -210,3 +210,24 @@ def test_a_capture_through_a_vicon_calibration(tmp_path: Path) -> None:
     print(f"Vicon lens: {float(err.nanmedian()):.3f} mm median from the truth, read without it "
           f"{float(without.nanmedian()):.2f} mm")  # fmt: skip
     assert float(err.nanmedian()) < 0.1 and float(without.nanmedian()) > 10 * float(err.nanmedian())
+
+
+def test_a_capture_through_opencap_calibrations(tmp_path: Path) -> None:
+    """OpenCap's pickles hold a world whose up is a board axis (the board stands upright): the
+    same capture in such a world, fused with that axis as the world's up, triangulates as
+    through the TOML rig."""
+    from fusepose.capture.world_up import rotate_cameras
+    from rig_files import write_opencap
+
+    root = capture_root(tmp_path)
+    cams = read_toml_rig(root / "rig.toml")
+    upright = torch.tensor([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]]).double()
+    folder = write_opencap(tmp_path / "Videos", rotate_cameras(cams, upright))  # z up -> y up
+    dirs = sorted((root / "pose").iterdir())
+    kw = {"method": "none", "fps": FPS, "layout": SKEL.names}
+    with pytest.warns(UserWarning):
+        ref = fuse_capture(root / "rig.toml", dirs, **kw)
+    with pytest.warns(UserWarning):
+        got = fuse_capture(folder, dirs, world_up="y", **kw)
+    both = ref.valid
+    assert float((got.triangulated[both] - ref.triangulated[both]).abs().max()) < 1e-6

@@ -26,6 +26,7 @@ from fusepose.capture.keypoints import (
 from fusepose.geometry.cameras import Camera, stack_projections
 from fusepose.geometry.triangulation import triangulate
 from fusepose.io.caliscope import is_caliscope_toml, read_caliscope_rig
+from fusepose.io.opencap import is_opencap_calibration, read_opencap_rig
 from fusepose.io.opencv_yaml import easymocap_pair, read_easymocap_rig
 from fusepose.io.qualisys import is_qualisys_calibration, read_qualisys_rig
 from fusepose.io.rig_units import UNITS
@@ -41,8 +42,9 @@ def read_rig(path: str | PathLike[str], units: str = "auto") -> list[Camera]:
     :mod:`fusepose.io.caliscope`; else aniposelib/Pose2Sim), ``.cal`` (Total Capture), a
     Qualisys ``.qca.txt`` (or any XML whose root is ``<calibration>``,
     :mod:`fusepose.io.qualisys`), a Vicon ``.xcp`` (or any XML whose root is ``<Cameras>``,
-    :mod:`fusepose.io.vicon`), or EasyMocap's ``intri.yml`` + ``extri.yml`` (their folder or
-    either file, :func:`fusepose.io.opencv_yaml.read_easymocap_rig`).
+    :mod:`fusepose.io.vicon`), EasyMocap's ``intri.yml`` + ``extri.yml`` (their folder or
+    either file, :func:`fusepose.io.opencv_yaml.read_easymocap_rig`), or a folder of OpenCap's
+    calibration pickles (:mod:`fusepose.io.opencap`).
 
     ``units``: the translations' unit, ``"m"``, ``"mm"`` or ``"auto"`` (the file's
     ``translation_unit`` entry, else its cameras' span: :mod:`fusepose.io.rig_units`); a Total
@@ -61,6 +63,10 @@ def read_rig(path: str | PathLike[str], units: str = "auto") -> list[Camera]:
                 f"rig file {path}: {what} holds {'metres' if unit == 'm' else 'mm'} by its "
                 f"format; rig units {units!r} do not apply to it"
             )
+
+    if path.is_dir() and is_opencap_calibration(path):
+        fixed("mm", "an OpenCap calibration")
+        return read_opencap_rig(path)
 
     if suffix == ".toml":
         if path.is_file() and is_caliscope_toml(read_toml(path)[0]):
@@ -85,7 +91,8 @@ def read_rig(path: str | PathLike[str], units: str = "auto") -> list[Camera]:
         )
     raise ValueError(
         f"rig file {path}: unknown format {path.suffix!r}; use .toml (aniposelib, Pose2Sim, "
-        "Caliscope), .cal, a Qualisys .qca.txt, a Vicon .xcp or EasyMocap's intri.yml/extri.yml"
+        "Caliscope), .cal, a Qualisys .qca.txt, a Vicon .xcp, EasyMocap's intri.yml/extri.yml "
+        "or a folder of OpenCap's calibration pickles"
     )
 
 
