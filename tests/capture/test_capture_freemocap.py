@@ -6,6 +6,7 @@ reprojection (the array has no names to compare)."""
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +15,7 @@ import torch
 from synthetic_capture import FPS, SKEL, keypoints_3d, make_capture
 from typer.testing import CliRunner
 
+from fusepose.capture.project_rates import freemocap_frame_rate
 from fusepose.capture.projects import discover_project
 from fusepose.cli import app
 from fusepose.io.freemocap import BLAZEPOSE_33
@@ -123,3 +125,44 @@ def test_fuse_capture_sends_a_file_to_fuse_people(recording) -> None:
         fuse_capture(rig, [array], fps=FPS, method="none")
     (result,) = fuse_people(rig, [array], fps=FPS, method="none").values()
     assert result.diagnostics["layout"] == "blazepose" and result.triangulated.shape == truth.shape
+
+
+@pytest.mark.parametrize(
+    "name, scale, extra",
+    [
+        ("timestamps/unix_synced_timestamps.csv", 1.0, ",timestamp"),  # earlier versions: s
+        ("recording_15_22_35_timestamps.csv", 1e9, ",timestamp_mean"),  # later ones, in ns
+    ],
+)
+def test_the_frame_rate_from_freemocaps_timestamps(
+    recording, tmp_path: Path, name: str, scale: float, extra: str
+) -> None:
+    """FreeMoCap writes every camera's frame times: the rate follows (no ``--fps``), said on
+    stderr; ``-1`` where a camera has no frame; cameras at different rates are an error."""
+    rec, truth, _ = recording
+    copy = tmp_path / rec.name
+    shutil.copytree(rec, copy)
+    g = np.random.default_rng(3)
+    T = truth.shape[0]
+    times = 1.7e9 + np.arange(T)[:, None] / FPS + g.normal(0, 0.002, (T, 4))
+    times[7, 2] = -1 / scale  # camera 2 has no frame 7
+    path = copy / "synchronized_videos" / name
+    path.parent.mkdir(parents=True)
+    rows = [f"{i}{',' + repr(float(times[i].mean() * scale)) if extra else ''}," + ",".join(
+        repr(float(v * scale)) for v in times[i]) for i in range(T)]  # fmt: skip
+    path.write_text(f"{extra},Cam0,Cam1,Cam2,Cam3\n" + "\n".join(rows) + "\n")
+    rate = freemocap_frame_rate(copy)
+    assert rate is not None and abs(rate[0] - FPS) < 0.01 * FPS and str(path) in rate[1]
+    args = ["fuse", str(copy), "--method", "none", "--out", str(tmp_path / "out")]
+    run = CliRunner().invoke(app, args)
+    assert run.exit_code == 0, run.output
+    assert f"fps {rate[0]:g} from the timestamps of {path}" in run.output.replace("\n", "")
+    report = json.loads((tmp_path / "out" / "capture.json").read_text())["diagnostics"]
+    assert report["fps"] == pytest.approx(rate[0])
+    text = path.read_text().splitlines()
+    text[1:] = [
+        ",".join(line.split(",")[:-1] + [str(float(line.split(",")[-1]) * 2)]) for line in text[1:]
+    ]
+    path.write_text("\n".join(text) + "\n")  # camera 3 at half the rate
+    with pytest.raises(ValueError, match=r"timestamps\.csv: the cameras run at different rates"):
+        freemocap_frame_rate(copy)

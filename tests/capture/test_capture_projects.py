@@ -11,7 +11,8 @@ import pytest
 from synthetic_capture import FPS, SKEL, make_capture
 from typer.testing import CliRunner
 
-from fusepose.capture.projects import discover_project, pose2sim_frame_rate
+from fusepose.capture.project_rates import pose2sim_frame_rate
+from fusepose.capture.projects import discover_project
 from fusepose.cli import app
 from fusepose.io.errors import FormatError
 from fusepose.io.openpose import read_openpose_json
@@ -163,7 +164,7 @@ def test_a_pose2sim_project_states_its_frame_rate(capture: Path, tmp_path: Path)
     rate, note = pose2sim_frame_rate(trial)
     assert rate == 50.0 and "cam01.mp4, cam02.mp4" in note
     _video(trial / "videos" / "cam03.mp4", 30)
-    with pytest.raises(ValueError, match=r"videos: the cameras' videos run at different rates"):
+    with pytest.raises(ValueError, match=r"videos: the cameras run at different rates"):
         pose2sim_frame_rate(trial)
     (trial / "Config.toml").write_text("[project]\nframe_rate = -60\n")
     with pytest.raises(FormatError, match=r"Trial_1/Config\.toml:2: frame_rate must be a positive"):

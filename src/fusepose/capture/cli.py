@@ -351,11 +351,11 @@ def _saving(opts: dict[str, Any], result) -> dict[str, Any]:
 
 
 def _project_fps(project: Path, opts: dict[str, Any]) -> None:
-    """The frame rate a Pose2Sim project states, into ``opts`` where ``--fps`` is not given
-    (said on stderr), or a line on stderr where ``--fps`` contradicts it."""
-    from fusepose.capture.projects import pose2sim_frame_rate
+    """The frame rate a Pose2Sim or FreeMoCap project states, into ``opts`` where ``--fps`` is
+    not given (said on stderr), or a line on stderr where ``--fps`` contradicts it."""
+    from fusepose.capture.project_rates import project_frame_rate
 
-    stated = pose2sim_frame_rate(project)
+    stated = project_frame_rate(project)
     if stated is None:
         return
     fps, note = stated

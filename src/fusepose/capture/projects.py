@@ -18,10 +18,7 @@ inside (``fusepose fuse PROJECT --fps 60``).
 
 The cameras' order is then checked against the rig's names as for folders given one by one.
 
-A Pose2Sim project also states its frame rate (:func:`pose2sim_frame_rate`): ``frame_rate`` of
-the ``[project]`` table of its ``Config.toml`` (a trial's over its batch session's, as Pose2Sim
-reads them), or for ``'auto'`` the rate of the videos in its ``videos/`` folder, read by PyAV
-(Pose2Sim's own fallback for images, 60, is a guess: ``--fps`` stays required there).
+The frame rate a project states is found by :mod:`fusepose.capture.project_rates`.
 """
 
 from __future__ import annotations
@@ -29,11 +26,9 @@ from __future__ import annotations
 from os import PathLike
 from pathlib import Path
 
-from fusepose.io.errors import FormatError
 from fusepose.io.freemocap import ARRAY_SUFFIX
 from fusepose.io.opencv_yaml import easymocap_pair
 from fusepose.io.people import camera_folders
-from fusepose.io.toml import read_toml
 
 #: Pose2Sim's detection folders, in the order its triangulation prefers them.
 POSE2SIM_POSE_FOLDERS = ("pose-associated", "pose-sync", "pose")
@@ -114,73 +109,3 @@ def _freemocap_recording(folder: Path) -> tuple[Path, list[Path]] | None:
         )
     return tomls[0], arrays
 
-
-#: The file names of videos looked for in a Pose2Sim project's ``videos/`` folder.
-VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".mts", ".m4v")
-#: Cameras' video rates this far apart (relative) are an error: frames are not one moment.
-RATE_TOLERANCE = 0.01
-
-
-def pose2sim_frame_rate(trial: str | PathLike[str]) -> tuple[float | None, str] | None:
-    """``(frames per second, where it comes from)`` of a Pose2Sim trial (module docstring); the
-    rate is None where its ``Config.toml`` says ``'auto'`` and no video gives one (the text then
-    says why); None when no ``Config.toml`` is there.
-
-    Raises:
-        FormatError: a ``frame_rate`` that is neither a positive number nor ``'auto'`` (its file
-            and line), or a video PyAV cannot open.
-        ValueError: the videos' rates differ.
-    """
-    trial = Path(trial)
-    for config in (trial / "Config.toml", trial.parent / "Config.toml"):
-        if not config.is_file():
-            continue
-        tables, lines = read_toml(config)
-        rate = tables.get("project", {}).get("frame_rate")
-        if rate is None:
-            continue
-        where = f"{config}:{lines.get('project.frame_rate', 1)}"
-        if isinstance(rate, str) and rate.strip().lower() == "auto":
-            return _video_rate(trial, where)
-        if isinstance(rate, bool) or not isinstance(rate, int | float) or not rate > 0:
-            raise FormatError(
-                f"{where}: frame_rate must be a positive number or 'auto', got {rate!r}"
-            )
-        return float(rate), f"frame_rate {rate:g} of {config}"
-    return None
-
-
-def _video_rate(trial: Path, where: str) -> tuple[float | None, str]:
-    videos = (
-        sorted(p for p in (trial / "videos").glob("*") if p.suffix.lower() in VIDEO_SUFFIXES)
-        if (trial / "videos").is_dir()
-        else []
-    )
-    if not videos:
-        return (
-            None,
-            f"{where}: frame_rate 'auto', and no video in {trial / 'videos'} to read it from",
-        )
-    try:
-        import av
-    except ModuleNotFoundError:
-        return (
-            None,
-            f"{where}: frame_rate 'auto'; reading it from the videos needs PyAV "
-            "(pip install 'fusepose[video]')",
-        )
-    rates = {}
-    for video in videos:
-        try:
-            with av.open(str(video)) as container:
-                stream = container.streams.video[0]
-                rate = stream.average_rate or stream.guessed_rate
-        except (av.error.FFmpegError, IndexError) as e:
-            raise FormatError(f"{video}: cannot read its frame rate ({e})") from None
-        if not rate:
-            raise FormatError(f"{video}: the video states no frame rate")
-        rates[video.name] = float(rate)
-    first = next(iter(rates.values()))
-    if any(abs(r - first) > RATE_TOLERANCE * first for r in rates.values()):
-        raise ValueError(f"{trial / 'videos'}: the cameras' videos run at different rates {rates}")
-    return first, f"frame_rate 'auto' ({where}): {first:g} fps of {', '.join(rates)}"
