@@ -155,7 +155,13 @@ def freemocap_frame_rate(recording: str | PathLike[str]) -> tuple[float, str] | 
                 )
             # the line through the times by row: each frame's jitter averaged out
             slope = np.polyfit(rows_seen.astype(np.float64), t[rows_seen] - t[rows_seen[0]], 1)[0]
-            rates[rows[0][k].strip()] = 1.0 / (float(slope) * unit)
+            rate = 1.0 / (float(slope) * unit)
+            if not 1.0 <= rate <= 1000.0:
+                raise FormatError(
+                    f"{path}:1:{k + 1}: camera {rows[0][k]!r}: its times give {rate:g} frames a "
+                    "second (out of order?)"
+                )
+            rates[rows[0][k].strip()] = rate
         fps = _same_rates(rates, str(path))
         return fps, f"the timestamps of {path} ({', '.join(rates)})"
     return None
