@@ -526,3 +526,37 @@ def test_cameras_out_of_sync_are_synced_before_the_association(tmp_path: Path) -
     }
     auto = fused("auto", 0)[0]  # the rest found per person: nothing
     assert auto["offsets"] == true and auto["before_association"] == true
+
+
+def test_two_people_who_cross_out_of_view_keep_who_they_are() -> None:
+    """A and B walk towards each other and pass while no camera sees them (frames 5-10, longer
+    than the tracking bridges): each comes back nearer where the other left, so their positions
+    would join them swapped; B is 8 % smaller, and each is joined to himself."""
+    t = torch.arange(T, dtype=torch.float64)
+    L = quat_identity((T, 16), dtype=torch.float64)
+    lengths = torch.tensor(SKEL.default_lengths, dtype=torch.float64)
+    truth = []
+    for scale, x0, dx, y in ((1.0, -600.0, 60.0, 0.0), (0.92, 600.0, -60.0, 150.0)):
+        root = torch.stack([x0 + dx * t, y + 0 * t, 950 * scale + 0 * t], -1)
+        truth.append(forward_kinematics(L, SKEL.rest_pose(lengths * scale), SKEL, root))
+    truth = torch.stack(truth)  # (2, T, 16, 3)
+    cams = cameras()
+    g = torch.Generator().manual_seed(6)
+    seen = [f for f in range(T) if not 5 <= f <= 10]
+    views = []
+    for v, cam in enumerate(cams):
+        dets = []
+        for f in range(T):
+            ps = [
+                torch.cat([cam.project(truth[p, f]) + torch.randn(16, 2, generator=g).double(),
+                           torch.full((16, 1), 0.9, dtype=torch.float64)], -1)
+                for p in range(2) if f in seen
+            ]  # fmt: skip
+            dets.append(torch.stack(ps) if ps else torch.zeros(0, 16, 3, dtype=torch.float64))
+        views.append(PeopleFrames(list(range(T)), dets, None, f"cam{v}"))
+    got = associate_people(views, cams, LAYOUT, max_gap=1)
+    assert got.num_tracks == 2
+    centre = truth.mean(-2)  # (2, T, 3)
+    for n in range(2):
+        who = int((got.centres[0, n] - centre[:, 0]).norm(dim=-1).argmin())  # at the start
+        assert_close(got.centres[seen, n], centre[who, seen], 10.0, f"person {n}")

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import torch
 
-from fusepose.capture.track_joining import join_tracks
+from fusepose.capture.track_joining import body_sizes, join_tracks, size_differences
 
 
 def _tracks(spans: list[tuple[int, int, tuple, tuple]]):
@@ -49,3 +49,34 @@ def test_out_of_reach_overlapping_and_unseen_tracks_stay_apart() -> None:
         )
         == []
     )
+
+
+def test_two_people_who_come_back_swapped_are_told_apart_by_their_build() -> None:
+    """A and B vanish together and cross while away: each comes back nearer where the other left
+    (position alone joins them swapped); B is 8 % smaller, which joins each to himself."""
+    first, last, start, end = _tracks(
+        [
+            (0, 40, (0, 0, 900), (-360, 0, 900)),  # A, walking along +x
+            (0, 40, (0, 150, 900), (360, 150, 900)),  # B, along -x
+            (48, 90, (60, 0, 900), (300, 0, 900)),  # A back
+            (48, 90, (-60, 150, 900), (-300, 150, 900)),  # B back
+        ]
+    )
+    assert join_tracks(first, last, start, end) == [[0, 3], [1, 2]]  # by position: swapped
+    g = torch.Generator().manual_seed(0)
+    bones = torch.tensor([450.0, 420.0, 300.0, 260.0, 380.0])
+    X = []
+    for k in range(4):
+        scale = 0.92 if k in (1, 3) else 1.0
+        frames = 40
+        joints = torch.zeros(frames, 6, 3, dtype=torch.float64)
+        for j, length in enumerate(bones):  # a chain of bones, turning over the frames
+            turn = torch.rand(frames, generator=g, dtype=torch.float64) * 3
+            step = torch.stack([turn.cos(), turn.sin(), 0 * turn], -1) * length * scale
+            joints[:, j + 1] = joints[:, j] + step + torch.randn(frames, 3, generator=g) * 3
+        X.append(joints)
+    sizes = body_sizes(X)
+    assert sizes.shape == (4, 5)  # the chain's bones, not the pairs across it
+    diff = size_differences(sizes)
+    assert float(diff[0, 2]) < 0.01 and float(diff[1, 3]) < 0.01 and float(diff[0, 3]) > 0.06
+    assert join_tracks(first, last, start, end, size_difference=diff) == [[0, 2], [1, 3]]

@@ -52,7 +52,12 @@ import torch
 from scipy.optimize import linear_sum_assignment
 
 from fusepose.capture.keypoints import CaptureDetections
-from fusepose.capture.track_joining import join_tracks
+from fusepose.capture.track_joining import (
+    SIZE_SAMPLES,
+    body_sizes,
+    join_tracks,
+    size_differences,
+)
 from fusepose.geometry.cameras import Camera, stack_projections
 from fusepose.geometry.triangulation import triangulate
 from fusepose.io.people import PeopleFrames
@@ -479,6 +484,7 @@ def associate_people(
     if len(everyone):
         X = triangulate(everyone[..., :2], P, everyone[..., 2])
     centres = list(X.nanmean(dim=-2).split([len(g) for g in groups]))
+    keypoints = list(X.split([len(g) for g in groups]))
     # tracking: optimal assignment of the centres to the tracks' last centres
     track_of: list[list[int]] = []
     last: list[tuple[int, torch.Tensor]] = []  # per track: (frame index, centre)
@@ -503,7 +509,9 @@ def associate_people(
             pieces[k].append((t, i))
     rows = [
         sorted(r for k in chain for r in pieces[k])
-        for chain in _joined(pieces, centres, max_rejoin_gap, rejoin_mm_per_frame, max_jump_mm)
+        for chain in _joined(
+            pieces, centres, keypoints, max_rejoin_gap, rejoin_mm_per_frame, max_jump_mm
+        )
     ]
     order = sorted(range(len(rows)), key=lambda k: (-len(rows[k]), rows[k][0][0]))
     if max_people is not None:
@@ -523,9 +531,10 @@ def associate_people(
     return PeopleDetections(tuple(tracks), torch.tensor(frames), counts, tuple(layout), names)
 
 
-def _joined(pieces, centres, max_rejoin_gap: int, per_frame_mm: float, jump_mm: float):
+def _joined(pieces, centres, keypoints, max_rejoin_gap: int, per_frame_mm: float, jump_mm: float):
     """:func:`fusepose.capture.track_joining.join_tracks` of the tracks ``pieces`` (per track,
-    its ``(frame, group)``), by their first and last finite centres."""
+    its ``(frame, group)``), by their first and last finite centres and their build
+    (:func:`~fusepose.capture.track_joining.body_sizes` of their triangulated ``keypoints``)."""
     nan = torch.full((3,), torch.nan, dtype=torch.float64)
     ends = []
     for rows in pieces:
@@ -535,7 +544,18 @@ def _joined(pieces, centres, max_rejoin_gap: int, per_frame_mm: float, jump_mm: 
     last = torch.stack([c for _, (_, c) in ends]) if ends else torch.zeros(0, 3)
     start = torch.tensor([t for (t, _), _ in ends], dtype=torch.long)
     end = torch.tensor([t for _, (t, _) in ends], dtype=torch.long)
-    return join_tracks(first, last, start, end, max_rejoin_gap, per_frame_mm, jump_mm)
+    if max_rejoin_gap <= 0 or len(pieces) < 2:
+        return join_tracks(first, last, start, end, max_rejoin_gap, per_frame_mm, jump_mm)
+    picked = [[rows[k] for k in _spread(len(rows), SIZE_SAMPLES)] for rows in pieces]
+    sizes = body_sizes([torch.stack([keypoints[t][i] for t, i in rows]) for rows in picked])
+    return join_tracks(
+        first, last, start, end, max_rejoin_gap, per_frame_mm, jump_mm, size_differences(sizes)
+    )
+
+
+def _spread(n: int, most: int) -> list[int]:
+    """At most ``most`` indices of ``range(n)``, evenly spread from the first to the last."""
+    return torch.linspace(0, n - 1, min(n, most)).round().long().unique().tolist() if n else []
 
 
 def _one_person(

@@ -108,4 +108,3 @@ def _freemocap_recording(folder: Path) -> tuple[Path, list[Path]] | None:
             f"output_data/; give the rig file and {arrays[0]}"
         )
     return tomls[0], arrays
-

@@ -11,13 +11,59 @@ Pairs are taken nearest first, each track continuing at most one and continued b
 Tracks that overlap in time are never joined (two people seen at once are two people), so a
 bystander seen during the subject's absence can take the subject's place only if it is there
 when the subject could have been, and then the subject's return, overlapping it, stays a track
-of its own. Two people who vanish together and come back swapped cannot be told apart by where
-they are; nothing here tries.
+of its own.
+
+Where they are cannot tell apart two people who vanish together and come back swapped; their
+build can. :func:`body_sizes` gives each track its lengths between keypoints that keep their
+distance (the bones, found from the data: the keypoint pairs whose distance varies least within
+the tracks, so any layout works), :func:`size_differences` the relative difference of two
+tracks' lengths, and a join then costs its distance plus :data:`SIZE_COST_MM` for each 1 % of
+difference (50 mm: a person is matched to himself, a few tenths of a percent apart over his
+frames, before a neighbour a few percent taller who stands nearer).
 """
 
 from __future__ import annotations
 
 import torch
+
+#: What 1 % of difference in build adds to a join's cost, mm (:func:`size_differences`).
+SIZE_COST_MM = 50.0
+#: Frames of a track whose keypoints give its build (evenly spread over the track).
+SIZE_SAMPLES = 64
+#: A keypoint pair is a bone when its distance's spread within the tracks (median absolute
+#: deviation over the median) is under this.
+RIGID_SPREAD = 0.05
+
+
+def body_sizes(keypoints: list[torch.Tensor]) -> torch.Tensor:
+    """``(N, P)`` each track's median distance (mm) between the keypoint pairs that keep it,
+    NaN where the track does not give it; ``keypoints`` holds per track ``(n, K, 3)`` world mm
+    triangulated keypoints (NaN where missing; at most :data:`SIZE_SAMPLES` frames are used).
+    ``P`` is 0 where no pair is rigid enough (:data:`RIGID_SPREAD`)."""
+    if not keypoints:
+        return torch.zeros(0, 0, dtype=torch.float64)
+    K = keypoints[0].shape[1]
+    i, j = torch.triu_indices(K, K, 1)
+    medians, spreads = [], []
+    for X in keypoints:
+        at = torch.linspace(0, len(X) - 1, min(len(X), SIZE_SAMPLES)).round().long().unique()
+        d = (X[at][:, i] - X[at][:, j]).double().norm(dim=-1)  # (n, pairs)
+        m = d.nanmedian(dim=0).values
+        medians.append(m)
+        spread = (d - m).abs().nanmedian(dim=0).values / m
+        spreads.append(spread if len(at) >= 5 else torch.full_like(m, torch.nan))
+    spread = torch.stack(spreads).nanmedian(dim=0).values  # (pairs,) over the tracks
+    rigid = spread < RIGID_SPREAD
+    return torch.stack(medians)[:, rigid]
+
+
+def size_differences(sizes: torch.Tensor) -> torch.Tensor:
+    """``(N, N)`` the median over the pairs two tracks both give of their lengths' relative
+    difference ``|a - b| / ((a + b) / 2)``; 0 where they share none."""
+    a, b = sizes[:, None, :], sizes[None, :, :]
+    rel = (a - b).abs() / ((a + b) / 2)
+    out = rel.nanmedian(dim=-1).values if sizes.shape[1] else torch.zeros(len(sizes), len(sizes))
+    return out.nan_to_num(0.0).double()
 
 
 def join_tracks(
@@ -28,6 +74,7 @@ def join_tracks(
     max_rejoin_gap: int = 90,
     rejoin_mm_per_frame: float = 50.0,
     max_jump_mm: float = 500.0,
+    size_difference: torch.Tensor | None = None,
 ) -> list[list[int]]:
     """The tracks as chains of one person each (module docstring).
 
@@ -38,6 +85,9 @@ def join_tracks(
         max_rejoin_gap: the longest absence joined, frames (0: none).
         rejoin_mm_per_frame, max_jump_mm: the distance allowed over a gap of ``g`` frames is
             ``max_jump_mm + rejoin_mm_per_frame * g``.
+        size_difference: ``(N, N)`` the tracks' relative difference in build
+            (:func:`size_differences`), which adds :data:`SIZE_COST_MM` per 1 % to a join's
+            cost; None: by distance alone.
 
     Returns:
         Chains of track indices, each in time order; every track in exactly one, chains in the
@@ -49,7 +99,10 @@ def join_tracks(
     reach = max_jump_mm + rejoin_mm_per_frame * gap.double()
     ok = (gap > 0) & (gap <= max_rejoin_gap) & (dist <= reach)
     a_idx, b_idx = ok.nonzero(as_tuple=True)
-    order = dist[a_idx, b_idx].argsort(stable=True).tolist()
+    cost = dist[a_idx, b_idx]
+    if size_difference is not None:
+        cost = cost + 100.0 * SIZE_COST_MM * size_difference.double()[a_idx, b_idx]
+    order = cost.argsort(stable=True).tolist()
     after: dict[int, int] = {}
     before: dict[int, int] = {}
     for i in order:
