@@ -51,6 +51,7 @@ from rig_files import (
     vicon_camera,
     write_caliscope_array,
     write_caliscope_config,
+    write_opencap,
     write_qualisys,
     write_vicon,
 )
@@ -147,6 +148,34 @@ def _read_yolo_file(path: Path) -> torch.Tensor:
     return yolo._keypoints(path, yolo._read_file(path), None, (17,))[0]
 
 
+def _read_opencap_file(path: Path) -> list:
+    """One OpenCap calibration pickle as a camera (the folder reader's per-file step)."""
+    from fusepose.io import opencap
+
+    return [opencap._camera(path, "Cam0", torch.float64)]
+
+
+def _read_freemocap_times(path: Path) -> tuple:
+    """A FreeMoCap timestamps CSV's frame rate (the file put where a recording holds it)."""
+    import shutil
+
+    from fusepose.capture.project_rates import freemocap_frame_rate
+
+    where = path.parent / "recording" / "synchronized_videos" / "timestamps"
+    shutil.rmtree(where.parent.parent, ignore_errors=True)
+    where.mkdir(parents=True)
+    shutil.copy(path, where / "unix_synced_timestamps.csv")
+    try:
+        return freemocap_frame_rate(where.parent.parent) or (30.0, "none")
+    except FormatError as e:  # named by the copy: say it of the file given
+        copy = str(where / "unix_synced_timestamps.csv")
+        raise FormatError(str(e).replace(copy, str(path))) from None
+
+
+def _check_rate(r) -> None:
+    assert math.isfinite(r[0]) and 1 <= r[0] <= 1000
+
+
 def _check_views(views) -> None:
     for v in views:
         assert len(v.frames) == len(v.people)
@@ -192,6 +221,8 @@ READERS: dict[str, tuple[Callable, Callable]] = {
     "yolo": (_read_yolo_file, _check_openpose),
     "freemocap": (read_freemocap_npy, _check_views),
     "deeplabcut h5": (read_deeplabcut_csv, _check_deeplabcut),
+    "opencap pickle": (_read_opencap_file, _check_cameras),
+    "freemocap timestamps": (_read_freemocap_times, _check_rate),
     "imu csv": (read_imu_csv, _check_imu),
     "calibration": (read_imu_calibration, _check_calibration),
     "xio csv": (read_xio_csv, _check_xio),
@@ -225,6 +256,14 @@ def _own_files(folder: Path) -> list[tuple[str, Path]]:
     holistic[0, 1, :5] = np.nan
     np.save(folder / "mediapipe_2dData.npy", holistic)
     dlc = _deeplabcut_h5s(folder)
+    write_opencap(folder / "opencap", cams)
+    stamps = 1.7e9 + np.arange(40)[:, None] / 30 + np.random.default_rng(4).normal(0, 1e-3, (40, 2))
+    stamps[3, 1] = -1
+    (folder / "timestamps.csv").write_text(
+        ",timestamp,Cam0,Cam1\n"
+        + "\n".join(f"{i},{r.mean():.6f},{r[0]:.6f},{r[1]:.6f}" for i, r in enumerate(stamps))
+        + "\n"
+    )
     bones = ("left_forearm", "right_shin")
     t = torch.arange(12, dtype=torch.float64) / 100
     write_imu_csv(folder / "imu.csv", t, bones, random_quats((12, 2), seed=1))
@@ -257,6 +296,8 @@ def _own_files(folder: Path) -> list[tuple[str, Path]]:
         ("calibration", folder / "calib.json"),
         ("bvh", folder / "walk.bvh"),
         *(("deeplabcut h5", path) for path in dlc),
+        ("opencap pickle", folder / "opencap" / "Cam0" / "cameraIntrinsicsExtrinsics.pickle"),
+        ("freemocap timestamps", folder / "timestamps.csv"),
     ]
 
 

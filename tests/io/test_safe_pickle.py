@@ -70,3 +70,11 @@ def test_truncated_and_foreign_files(tmp_path):
     (tmp_path / "x.npy").write_text("hello")
     with pytest.raises(FormatError, match=r"x\.npy: not a \.npy file"):
         load_npy(tmp_path / "x.npy")
+
+
+def test_a_pickle_claiming_more_memory_than_there_is_is_a_format_error():
+    """A damaged length field (BINBYTES8 of 2^60 bytes): a FormatError naming the file, not a
+    MemoryError out of the reader."""
+    huge = b"\x80\x04\x8e" + (2**60).to_bytes(8, "little")
+    with pytest.raises(FormatError, match=r"cam0\.pickle: a damaged pickle \(MemoryError\)"):
+        safe_loads(huge, "cam0.pickle")

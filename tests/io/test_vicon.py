@@ -79,9 +79,9 @@ def test_a_lens_fitted_poorly_is_reported(tmp_path: Path) -> None:
     cam = _rig()[0]
     strong = (940.0, 560.0, 5e-8, -1e-14, 0.0)  # 46 px, its centre 28 px off: 0.40 px
     path = write_vicon(tmp_path / "cal.xcp", [vicon_camera(cam, "2107346", strong)])
-    with pytest.warns(UserWarning, match=r"off by up to 2107346 \(0\.\d\d px\)") as caught:
+    with pytest.warns(UserWarning, match=r"off by up to 0\.\d\d px on camera 2107346") as caught:
         read_vicon_rig(path)
-    figure = float(re.search(r"\((\d\.\d\d) px\)", str(caught[0].message)).group(1))
+    figure = float(re.search(r"up to (\d\.\d\d) px", str(caught[0].message)).group(1))
     assert figure > MAX_FIT_PX
 
 

@@ -104,14 +104,23 @@ def _video_rate(trial: Path, where: str) -> tuple[float | None, str]:
     return first, f"frame_rate 'auto' ({where}): {first:g} fps of {', '.join(rates)}"
 
 
+#: The fewest timestamps of a camera that give its frame rate.
+MIN_TIMESTAMPS = 10
 #: A step between two frames' timestamps, per unit: seconds, ms, us, ns (a frame lasts 1 ms-1 s).
 _STEP_UNITS = ((1e-3, 1.0, 1.0), (1.0, 1e3, 1e-3), (1e3, 1e6, 1e-6), (1e6, 1e9, 1e-9))
 
 
-def _same_rates(rates: dict[str, float], where: str) -> float:
-    first = next(iter(rates.values()))
-    if any(abs(r - first) > RATE_TOLERANCE * first for r in rates.values()):
-        raise ValueError(f"{where}: the cameras run at different rates {rates}")
+def _same_rates(
+    rates: dict[str, float], where: str, errors: dict[str, float] | None = None
+) -> float:
+    """The cameras' one rate; a FormatError where two differ by more than
+    :data:`RATE_TOLERANCE` and (given the rates' standard ``errors``) three standard errors."""
+    first = next(iter(rates))
+    for name, r in rates.items():
+        gap = abs(r - rates[first])
+        noise = 3 * math.hypot(errors[name], errors[first]) if errors else 0.0
+        if gap > RATE_TOLERANCE * rates[first] and gap > noise:
+            raise FormatError(f"{where}: the cameras run at different rates {rates}")
     return float(np.median(list(rates.values())))
 
 
@@ -122,7 +131,7 @@ def freemocap_frame_rate(recording: str | PathLike[str]) -> tuple[float, str] | 
     Raises:
         FormatError: a timestamp cell that is not a number (file, line, column), or a camera
             whose steps give no frame rate.
-        ValueError: the cameras' rates differ.
+        FormatError: also where the cameras' rates differ (beyond their timestamps' noise).
     """
     folder = Path(recording) / "synchronized_videos"
     files = sorted(folder.rglob("*timestamps*.csv")) if folder.is_dir() else []
@@ -133,7 +142,7 @@ def freemocap_frame_rate(recording: str | PathLike[str]) -> tuple[float, str] | 
         cams = [k for k, name in enumerate(rows[0]) if "cam" in name.lower()]
         if not cams:
             continue
-        rates = {}
+        rates, errors = {}, {}
         for k in cams:
             times = []
             for n, row in enumerate(rows[1:], start=2):
@@ -145,6 +154,11 @@ def freemocap_frame_rate(recording: str | PathLike[str]) -> tuple[float, str] | 
                 times.append(math.nan if value == -1 else value)
             t = np.asarray(times, dtype=np.float64)
             rows_seen = np.flatnonzero(np.isfinite(t))
+            if len(rows_seen) < MIN_TIMESTAMPS:
+                raise FormatError(
+                    f"{path}:1:{k + 1}: camera {rows[0][k]!r} has {len(rows_seen)} timestamps, "
+                    f"too few for a frame rate (fewer than {MIN_TIMESTAMPS})"
+                )
             steps = np.diff(t[rows_seen]) / np.diff(rows_seen)
             step = float(np.median(steps)) if steps.size else math.nan
             unit = next((u for lo, hi, u in _STEP_UNITS if lo <= step < hi), None)
@@ -154,15 +168,22 @@ def freemocap_frame_rate(recording: str | PathLike[str]) -> tuple[float, str] | 
                     "no frame rate (a frame of 1 ms to 1 s in s, ms, us or ns)"
                 )
             # the line through the times by row: each frame's jitter averaged out
-            slope = np.polyfit(rows_seen.astype(np.float64), t[rows_seen] - t[rows_seen[0]], 1)[0]
-            rate = 1.0 / (float(slope) * unit)
+            since = t[rows_seen] - t[rows_seen[0]]
+            slope, slope_error = math.nan, math.nan
+            if np.isfinite(since).all() and np.abs(since).max() < 1e300:
+                x = rows_seen.astype(np.float64) - rows_seen.mean()
+                slope = float(np.sum(x * (since - since.mean())) / np.sum(x**2))
+                off = since - since.mean() - slope * x
+                slope_error = math.sqrt(np.sum(off**2) / max(len(x) - 2, 1) / np.sum(x**2))
+            rate = 1.0 / (slope * unit) if slope else math.nan
             if not 1.0 <= rate <= 1000.0:
                 raise FormatError(
                     f"{path}:1:{k + 1}: camera {rows[0][k]!r}: its times give {rate:g} frames a "
                     "second (out of order?)"
                 )
             rates[rows[0][k].strip()] = rate
-        fps = _same_rates(rates, str(path))
+            errors[rows[0][k].strip()] = rate * slope_error / abs(slope)
+        fps = _same_rates(rates, str(path), errors)
         return fps, f"the timestamps of {path} ({', '.join(rates)})"
     return None
 

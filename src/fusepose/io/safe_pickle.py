@@ -129,6 +129,9 @@ def _unpickle(f: IO[bytes], source: str) -> Any:
         raise
     except (pickle.UnpicklingError, EOFError, ValueError, TypeError, AttributeError) as err:
         raise FormatError(f"{source}: not a readable numpy pickle ({err})") from None
+    except (MemoryError, OverflowError, RecursionError, IndexError, KeyError) as err:
+        what = f"{type(err).__name__}: {err}" if str(err) else type(err).__name__
+        raise FormatError(f"{source}: a damaged pickle ({what})") from None
 
 
 def _read_member(f: IO[bytes], source: str) -> Any:

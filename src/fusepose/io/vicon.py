@@ -78,6 +78,9 @@ __all__ = ["MAX_FIT_PX", "is_vicon_calibration", "read_vicon_rig", "vicon_lens"]
 MAX_FIT_PX = 0.1
 _ENOUGH_PX = 0.01  # the 5-coefficient fit is kept within this
 _GRID = (33, 19)
+#: The most evaluations of the 12-coefficient fit (35-72 on the lenses tested; a lens no OpenCV
+#: model follows can run to thousands, seconds each camera, for nothing better).
+_MAX_FITS = 300
 
 
 def is_vicon_calibration(path: str | PathLike[str]) -> bool:
@@ -150,7 +153,9 @@ def vicon_lens(
     from scipy.optimize import least_squares
 
     start = np.concatenate([five, np.zeros(7)])
-    fit = least_squares(pixel_errors, start, method="lm", xtol=1e-14, ftol=1e-14, gtol=1e-14)
+    fit = least_squares(
+        pixel_errors, start, method="lm", xtol=1e-14, ftol=1e-14, gtol=1e-14, max_nfev=_MAX_FITS
+    )
     best = fit.x if worst(fit.x) < worst(start) else start
     return best.tolist(), worst(best)
 
@@ -308,7 +313,7 @@ def read_vicon_rig(path: str | PathLike[str], dtype: torch.dtype = torch.float64
         camera, error = _camera(doc, cam, name, dtype)
         cameras.append(camera)
         if error > MAX_FIT_PX:
-            poor.append(f"{name} ({error:.2f} px)")
+            poor.append(f"{error:.2f} px on camera {name}")
         frames = cam.find("KeyFrames")
         if frames is not None and len(frames.findall("KeyFrame")) > 1:
             moving.append(name)
