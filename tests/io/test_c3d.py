@@ -52,3 +52,22 @@ def test_bad_arguments_are_named(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="rate must be > 0"):
         write_c3d(tmp_path / "a.c3d", points, ["a", "b"], torch.arange(3), 0.0)
     assert not (tmp_path / "a.c3d").exists()
+
+
+def test_frame_numbers_far_apart_give_a_row_a_frame(tmp_path: Path) -> None:
+    """Frame numbers that are milliseconds (an image's time in its name) would be a row a
+    millisecond: one row a frame given instead, said."""
+    points = torch.rand(5, 2, 3, dtype=torch.float64) * 1000
+    frames = torch.tensor(
+        [
+            1_700_000_000_000,
+            1_700_000_000_033,
+            1_700_000_000_067,
+            1_700_000_000_100,
+            1_700_000_000_133,
+        ]
+    )
+    with pytest.warns(UserWarning, match="one row a frame given"):
+        path = write_c3d(tmp_path / "ms.c3d", points, ["a", "b"], frames, 30.0)
+    got, _ = _read(path)
+    assert got.shape == (5, 2, 3) and np.abs(got - points.numpy()).max() < 1e-3

@@ -10,7 +10,9 @@ What :func:`write_c3d` writes, for readers to rely on:
 - Frames: C3D holds one row per frame at a constant rate, so rows run from the first frame
   number to the last; a frame number the capture does not have is a row of invalid points.
   The header's first frame is 1 at the capture's first frame (as Pose2Sim numbers its TRC
-  files), so a frame's time is ``(row) / rate`` from the first.
+  files), so a frame's time is ``(row) / rate`` from the first. Frame numbers spanning more
+  than :data:`SPARSE_ROWS` times the frames given (numbers that count something else) give one
+  row a frame instead, with a warning.
 - A missing marker is C3D's invalid point (residual -1, position 0), which readers such as
   ``ezc3d`` and OpenSim return as missing (NaN).
 
@@ -31,7 +33,11 @@ import torch
 
 from fusepose.io.atomic import atomic_write
 
-__all__ = ["write_c3d"]
+__all__ = ["SPARSE_ROWS", "write_c3d"]
+
+#: Frame numbers spanning more than this many times the frames given are not filled row by row
+#: (they count something else, such as milliseconds): one row a frame given, with a warning.
+SPARSE_ROWS = 10
 
 
 def write_c3d(
@@ -59,10 +65,17 @@ def write_c3d(
         raise ValueError("frames must increase")
     p = points.detach().cpu().to(torch.float64).numpy()
     rows = int(f[-1] - f[0] + 1) if len(f) else 0
+    at = f - f[0] if len(f) else f
+    if rows > SPARSE_ROWS * max(len(f), 1):  # frame numbers far apart (times, not counts)
+        warnings.warn(
+            f"{path}: the frame numbers {int(f[0])}..{int(f[-1])} hold {len(f)} frames; the C3D "
+            "gets one row a frame given, not one a frame number",
+            stacklevel=2,
+        )
+        rows, at = len(f), np.arange(len(f))
     table = np.zeros((rows, len(labels), 5), dtype=np.float32)
     table[..., 3] = -1.0  # every point invalid until given
     if len(f):
-        at = f - f[0]
         seen = np.isfinite(p).all(-1)
         table[at, :, :3] = np.where(seen[..., None], p, 0.0)
         table[at, :, 3] = np.where(seen, 0.0, -1.0)
