@@ -172,6 +172,22 @@ def _read_freemocap_times(path: Path) -> tuple:
         raise FormatError(str(e).replace(copy, str(path))) from None
 
 
+def _read_bids_samples(path: Path):
+    """A BIDS motion samples file read beside the channels and sidecar of its recording."""
+    import shutil
+
+    from fusepose.capture.bids_motion import read_bids_motion
+
+    where = path.parent if path.parent.name == "bids" else path.parent / "bids"
+    target = where / "sub-01_task-walk_tracksys-imu_motion.tsv"
+    if path != target:
+        shutil.copy(path, target)
+    try:
+        return read_bids_motion(target)
+    except FormatError as e:  # named by the copy: say it of the file given
+        raise FormatError(str(e).replace(str(target), str(path))) from None
+
+
 def _check_rate(r) -> None:
     assert math.isfinite(r[0]) and 1 <= r[0] <= 1000
 
@@ -223,6 +239,7 @@ READERS: dict[str, tuple[Callable, Callable]] = {
     "deeplabcut h5": (read_deeplabcut_csv, _check_deeplabcut),
     "opencap pickle": (_read_opencap_file, _check_cameras),
     "freemocap timestamps": (_read_freemocap_times, _check_rate),
+    "bids motion": (_read_bids_samples, _check_imu),
     "imu csv": (read_imu_csv, _check_imu),
     "calibration": (read_imu_calibration, _check_calibration),
     "xio csv": (read_xio_csv, _check_xio),
@@ -264,6 +281,19 @@ def _own_files(folder: Path) -> list[tuple[str, Path]]:
         + "\n".join(f"{i},{r.mean():.6f},{r[0]:.6f},{r[1]:.6f}" for i, r in enumerate(stamps))
         + "\n"
     )
+    bids = folder / "bids"
+    bids.mkdir()
+    head = "name\tcomponent\ttype\ttracked_point\tunits\n"
+    rows = [
+        f"LeftThigh_{c}\t{c}\tORNT\tLeftThigh\tn/a\n"
+        for c in ("quat_x", "quat_y", "quat_z", "quat_w")
+    ]
+    (bids / "sub-01_task-walk_tracksys-imu_channels.tsv").write_text(head + "".join(rows))
+    (bids / "sub-01_task-walk_tracksys-imu_motion.json").write_text('{"SamplingFrequency": 100}')
+    quats = random_quats((12,), seed=5).tolist()
+    (bids / "sub-01_task-walk_tracksys-imu_motion.tsv").write_text(
+        "".join("\t".join(f"{v:.6f}" for v in q) + "\n" for q in quats)
+    )
     bones = ("left_forearm", "right_shin")
     t = torch.arange(12, dtype=torch.float64) / 100
     write_imu_csv(folder / "imu.csv", t, bones, random_quats((12, 2), seed=1))
@@ -298,6 +328,7 @@ def _own_files(folder: Path) -> list[tuple[str, Path]]:
         *(("deeplabcut h5", path) for path in dlc),
         ("opencap pickle", folder / "opencap" / "Cam0" / "cameraIntrinsicsExtrinsics.pickle"),
         ("freemocap timestamps", folder / "timestamps.csv"),
+        ("bids motion", folder / "bids" / "sub-01_task-walk_tracksys-imu_motion.tsv"),
     ]
 
 

@@ -55,8 +55,8 @@ def fuse(
         typer.Option(
             "--imu",
             help="IMU orientation CSV, an OpenSense orientations .sto, an Xsens MVN .mvnx, an "
-            "APDM Opal .h5 recording, or a folder of Xsens MT Manager or Movella DOT exports "
-            "(--imu-map)",
+            "APDM Opal .h5 recording, a BIDS motion recording's _motion.tsv, or a folder of "
+            "Xsens MT Manager or Movella DOT exports or x-io recordings (--imu-map)",
         ),
     ] = None,
     calibration: Annotated[
@@ -91,7 +91,10 @@ def fuse(
     ] = None,
     imu_map: Annotated[
         Path | None,
-        typer.Option(help="sensor_id,bone map of a folder of Xsens exports or an APDM .h5"),
+        typer.Option(
+            help="sensor_id,bone map of a folder of Xsens exports or x-io recordings, an APDM "
+            ".h5 or a BIDS motion recording (its tracked points)"
+        ),
     ] = None,
     imu_ahrs: Annotated[
         bool | None,

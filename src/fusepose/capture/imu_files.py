@@ -111,8 +111,9 @@ UNIT_NORM_TOLERANCE = 0.1
 
 def first_not_unit(norm: torch.Tensor) -> int | None:
     """The index of the first of the readings' norms ``(N,)`` more than
-    :data:`UNIT_NORM_TOLERANCE` off 1 (NaN is a missing reading, not an error), or None."""
-    bad = ((norm - 1).abs() > UNIT_NORM_TOLERANCE) & torch.isfinite(norm)
+    :data:`UNIT_NORM_TOLERANCE` off 1 (NaN is a missing reading, not an error; an infinite norm,
+    of values that overflow when squared, is off), or None."""
+    bad = ((norm - 1).abs() > UNIT_NORM_TOLERANCE) & ~torch.isnan(norm)
     return int(bad.nonzero()[0, 0]) if bool(bad.any()) else None
 
 

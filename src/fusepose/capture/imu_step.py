@@ -32,6 +32,7 @@ from typing import Any
 
 import torch
 
+from fusepose.capture.bids_motion import is_bids_motion
 from fusepose.capture.imu_files import ImuStream, read_imu_calibration, read_imu_csv
 from fusepose.imu import (
     ImuCalibration,
@@ -151,7 +152,9 @@ def read_imu_stream(
     ``quat_order``, ``time_unit`` of its time column), an OpenSense orientation ``.sto``
     (:func:`~fusepose.capture.opensim_imu.read_opensim_orientations`), an Xsens MVN ``.mvnx``
     (:func:`~fusepose.capture.mvnx.read_mvnx`), an APDM Opal ``.h5`` recording
-    (:func:`~fusepose.capture.apdm.read_apdm`, ``sensor_map`` optional), or with ``sensor_map``
+    (:func:`~fusepose.capture.apdm.read_apdm`, ``sensor_map`` optional), a BIDS motion
+    recording (:func:`~fusepose.capture.bids_motion.read_bids_motion`, ``sensor_map``
+    optional), or with ``sensor_map``
     a folder of x-io recordings (NGIMU session folders, ``sensor_data.csv`` files:
     :func:`~fusepose.capture.xio_folder.read_xio_folder`, told by their names and headers) or
     of Xsens MT Manager or DOT exports (:func:`~fusepose.capture.xsens_folder.read_xsens_folder`).
@@ -182,6 +185,10 @@ def _read_imu_stream(
         from fusepose.capture.mvnx import read_mvnx
 
         return read_mvnx(path)
+    if is_bids_motion(path):
+        from fusepose.capture.bids_motion import read_bids_motion
+
+        return read_bids_motion(path, sensor_map, ahrs=ahrs)
     if path.is_dir():
         if sensor_map is None:
             raise ValueError(
@@ -199,10 +206,11 @@ def _read_imu_stream(
 
 
 def raw_samples_read(path: str | PathLike[str]) -> bool:
-    """Whether ``ahrs=True`` means anything for the IMU input ``path``: an APDM file or a folder
-    of Xsens exports or x-io recordings (the other files hold orientations only)."""
+    """Whether ``ahrs=True`` means anything for the IMU input ``path``: an APDM file, a BIDS
+    motion recording or a folder of Xsens exports or x-io recordings (the other files hold
+    orientations only)."""
     path = Path(path)
-    return path.is_dir() or path.suffix.lower() in APDM_SUFFIXES
+    return path.is_dir() or path.suffix.lower() in APDM_SUFFIXES or is_bids_motion(path)
 
 
 def bone_sensors(

@@ -46,7 +46,7 @@ def read_sensor_map(path: str | PathLike[str]) -> dict[str, str]:
         if not s:
             continue
         cells = [c.strip() for c in re.split(r"[,;\t]", s)]
-        if first and cells[0].lower() in ("sensor", "sensor_id", "id"):
+        if first and cells[0].lower() in ("sensor", "sensor_id", "id", "tracked_point"):
             first = False
             continue
         first = False
