@@ -217,6 +217,37 @@ XIO_COLUMNS = (
 )
 
 
+def fusion_on_complete_rows(
+    gyro: np.ndarray,
+    accel: np.ndarray,
+    times: torch.Tensor,
+    mag: np.ndarray | None,
+    where: str,
+) -> torch.Tensor:
+    """``(N, 4)`` xyzw of one sensor through :func:`fusion_ahrs` from its ``(N, 3)`` raw samples
+    (gyroscope rad/s, accelerometer and magnetometer any unit) at ``times (N,)``, on the rows
+    where every value is finite; the other rows are NaN (a missing reading).
+
+    Raises:
+        FormatError: naming ``where``, when fewer than two rows are complete.
+    """
+    parts = [gyro, accel] + ([mag] if mag is not None else [])
+    ok = np.isfinite(np.concatenate(parts, axis=-1)).all(-1)
+    if ok.sum() < 2:
+        raise FormatError(
+            f"{where}: fewer than two samples with a gyroscope and accelerometer reading to "
+            "compute orientations from"
+        )
+    keep = torch.from_numpy(ok)
+
+    def rows(x: np.ndarray | None) -> torch.Tensor | None:
+        return None if x is None else torch.from_numpy(x[ok])[:, None]
+
+    q = torch.full((len(ok), 4), math.nan, dtype=torch.float64)
+    q[keep] = fusion_ahrs(rows(gyro), rows(accel), times[keep], rows(mag))[:, 0]
+    return q
+
+
 @dataclass
 class RawImu:
     """Raw samples of one sensor: ``times (N,)`` s, ``gyro (N, 3)`` rad/s, ``accel (N, 3)`` g,

@@ -45,7 +45,6 @@ bone.
 
 from __future__ import annotations
 
-import math
 import warnings
 from dataclasses import dataclass
 from os import PathLike
@@ -55,7 +54,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from fusepose.capture.ahrs import RawImu, fusion_ahrs
+from fusepose.capture.ahrs import RawImu, fusion_on_complete_rows
 from fusepose.capture.imu_files import ImuStream, first_not_unit, stream_of_sensors
 from fusepose.capture.sensor_labels import LABEL_BONES, bone_of_label
 from fusepose.capture.xsens_folder import read_sensor_map
@@ -287,21 +286,9 @@ def _raw(f: Any, sid: str, path: Path, n: int) -> dict[str, np.ndarray] | None:
 
 def _ahrs(times: torch.Tensor, raw: dict[str, np.ndarray], path: Path, sid: str) -> torch.Tensor:
     """``(N, 4)`` xyzw from the raw samples through Fusion; rows with a NaN value stay NaN."""
-    parts = [raw["gyro"], raw["acc"]] + ([raw["mag"]] if raw["mag"] is not None else [])
-    ok = np.isfinite(np.concatenate(parts, axis=-1)).all(-1)
-    if ok.sum() < 2:
-        raise FormatError(
-            f"{path}: /Sensors/{sid}: fewer than two samples with a gyroscope and accelerometer "
-            "reading to compute orientations from"
-        )
-    keep = torch.from_numpy(ok)
-
-    def rows(x: np.ndarray | None) -> torch.Tensor | None:
-        return None if x is None else torch.from_numpy(x[ok])[:, None]
-
-    q = torch.full((len(ok), 4), math.nan, dtype=torch.float64)
-    q[keep] = fusion_ahrs(rows(raw["gyro"]), rows(raw["acc"]), times[keep], rows(raw["mag"]))[:, 0]
-    return q
+    return fusion_on_complete_rows(
+        raw["gyro"], raw["acc"], times, raw["mag"], f"{path}: /Sensors/{sid}"
+    )
 
 
 def read_apdm(

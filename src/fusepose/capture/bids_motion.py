@@ -46,7 +46,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from fusepose.capture.ahrs import fusion_ahrs
+from fusepose.capture.ahrs import fusion_on_complete_rows
 from fusepose.capture.imu_files import ImuStream, first_not_unit
 from fusepose.capture.sensor_labels import LABEL_BONES, bone_of_label
 from fusepose.capture.xsens_folder import read_sensor_map
@@ -277,18 +277,7 @@ def _from_raw(
     gyro = data[:, cols] * _gyro_scale(channels, cols, channels_path)
     acc = data[:, raw["ACCEL"][point]]
     mag = data[:, raw["MAGN"][point]] if point in raw["MAGN"] else None
-    ok = np.isfinite(np.concatenate([gyro, acc] + ([mag] if mag is not None else []), -1)).all(-1)
-    if ok.sum() < 2:
-        raise FormatError(f"{path}: {point!r}: fewer than two complete GYRO/ACCEL samples")
-    keep = torch.from_numpy(ok)
-    q = torch.full((len(data), 4), math.nan, dtype=torch.float64)
-    q[keep] = fusion_ahrs(
-        torch.from_numpy(gyro[ok])[:, None],
-        torch.from_numpy(acc[ok])[:, None],
-        times[keep],
-        None if mag is None else torch.from_numpy(mag[ok])[:, None],
-    )[:, 0]
-    return q
+    return fusion_on_complete_rows(gyro, acc, times, mag, f"{path}: {point!r}")
 
 
 def _bones(points: list[str], sensor_map, where: Path) -> dict[str, str]:
