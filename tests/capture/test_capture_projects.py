@@ -47,9 +47,11 @@ def test_a_pose2sim_project(capture: Path, tmp_path: Path) -> None:
     assert run.exit_code == 0, run.output
     report = json.loads((tmp_path / "out" / "capture.json").read_text())["diagnostics"]
     assert report["camera_order"].startswith("verified") and report["frames"] > 0
+    (project / "calibration" / "board_settings.toml").write_text("[board]\nsquare = 40\n")
+    assert discover_project(project)[0].name == "Calib_scene.toml"  # Pose2Sim's Calib*.toml
     shutil.copy(capture / "rig.toml", project / "calibration" / "Calib_other.toml")
     run = _fuse(project, tmp_path / "out2")
-    assert run.exit_code == 2 and "2 calibration .toml files" in run.output, run.output
+    assert run.exit_code == 2 and "3 calibration .toml files" in run.output, run.output
 
 
 def test_an_easymocap_project(capture: Path, tmp_path: Path) -> None:

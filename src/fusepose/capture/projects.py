@@ -2,7 +2,8 @@
 inside (``fusepose fuse PROJECT --fps 60``).
 
 - **Pose2Sim**: a calibration folder (a name holding ``calib``, as Pose2Sim finds it:
-  ``calibration/``, ``Calibration/``) holding one ``.toml``, in the project or, for a trial of a
+  ``calibration/``, ``Calibration/``) holding one ``.toml`` (or one ``Calib*.toml``, the name
+  Pose2Sim looks for, among others), in the project or, for a trial of a
   batch session, in the session folder above it; and the detections as Pose2Sim's triangulation
   takes them: ``pose-associated/`` (after its person association) if there, else ``pose-sync/``
   (after its synchronisation), else ``pose/``, each holding one folder of OpenPose-format JSON
@@ -59,6 +60,9 @@ def _pose2sim_project(folder: Path) -> tuple[Path, list[Path]] | None:
             "give the rig file and the keypoint folders"
         )
     tomls = sorted(found[0].glob("*.toml"))
+    named = [t for t in tomls if t.name.lower().startswith("calib")]  # Pose2Sim's Calib*.toml
+    if len(named) == 1:
+        tomls = named
     if len(tomls) != 1:
         raise ValueError(
             f"{found[0]}: {len(tomls)} calibration .toml files "
