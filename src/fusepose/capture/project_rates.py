@@ -11,11 +11,11 @@
   naming a camera (``Cam0``, ``camera_1``...) is a camera's times, ``-1`` or empty where it has
   none; the rate is the inverse of the slope of a line through the times by row (each frame's
   jitter averaged out), in the unit the median step's size says (seconds, ms, us or ns: a frame
-  lasts 1 ms to 1 s). No timestamps there, or no camera column, leaves
-  ``--fps`` required.
+  lasts 1 ms to 1 s), from at least :data:`MIN_TIMESTAMPS` a camera. No timestamps there, or no
+  camera column, leaves ``--fps`` required.
 
-Cameras whose rates differ by more than :data:`RATE_TOLERANCE` are an error: their frames are not
-one moment.
+Cameras whose rates differ by more than :data:`RATE_TOLERANCE` (and, for timestamps, more than
+their fits' noise) are an error: their frames are not one moment.
 """
 
 from __future__ import annotations
