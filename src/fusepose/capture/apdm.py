@@ -45,7 +45,6 @@ bone.
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
 from os import PathLike
 from pathlib import Path
@@ -56,8 +55,8 @@ import torch
 
 from fusepose.capture.ahrs import RawImu, fusion_on_complete_rows
 from fusepose.capture.imu_files import ImuStream, first_not_unit, stream_of_sensors
-from fusepose.capture.sensor_labels import LABEL_BONES, bone_of_label
-from fusepose.capture.xsens_folder import read_sensor_map
+from fusepose.capture.sensor_labels import LabelsNameNoBones, bones_of_labels
+from fusepose.capture.xsens_folder import mapped_sensors
 from fusepose.io.errors import FormatError
 
 #: The file format versions read (root attribute ``FileFormatVersion``).
@@ -202,38 +201,22 @@ def _label(f: Any, sid: str, path: Path) -> str:
 def _names(f: Any, ids: list[str], path: Path, sensor_map: Path | None) -> dict[str, str]:
     """``{sensor id: stream name}``: the map's, else the labels' (module docstring)."""
     if sensor_map is not None:
-        mapping = read_sensor_map(sensor_map)
-        by_upper = {s.upper(): s for s in ids}
-        absent = [s for s in mapping if s not in by_upper]
-        if absent:
-            raise FormatError(
-                f"{sensor_map}: sensors {absent} are not in {path} (its /Sensors has {ids})"
-            )
-        unmapped = [s for s in ids if s.upper() not in mapping]
-        if unmapped:
-            warnings.warn(
-                f"{path}: sensors {unmapped} are not in the map {sensor_map} and are not read",
-                stacklevel=3,
-            )
-        return {by_upper[s]: bone for s, bone in mapping.items()}
+        return mapped_sensors(sensor_map, ids, path, "sensor")
     labels = {s: _label(f, s, path) for s in ids}
-    names = {s: bone_of_label(label) for s, label in labels.items()}
-    if not LABEL_BONES & set(names.values()):
-        said = ", ".join(f"/Sensors/{s}: {labels[s]!r}" for s in ids)
-        raise FormatError(
-            f"{path}: no sensor's 'Label 0' (its Configuration's attribute) names a bone "
-            f"({said}): {_MAP_HINT}"
-        )
-    seen: dict[str, str] = {}
-    for s, name in names.items():
-        if name in seen:
-            other = seen[name]
+    try:
+        return bones_of_labels(labels)
+    except LabelsNameNoBones as e:
+        if e.both is None:
+            said = ", ".join(f"/Sensors/{s}: {labels[s]!r}" for s in ids)
             raise FormatError(
-                f"{path}: /Sensors/{other} and /Sensors/{s} are both {name!r} ('Label 0' "
-                f"{labels[other]!r} and {labels[s]!r}): {_MAP_HINT}"
-            )
-        seen[name] = s
-    return names
+                f"{path}: no sensor's 'Label 0' (its Configuration's attribute) names a bone "
+                f"({said}): {_MAP_HINT}"
+            ) from None
+        a, b, bone = e.both
+        raise FormatError(
+            f"{path}: /Sensors/{a} and /Sensors/{b} are both {bone!r} ('Label 0' "
+            f"{labels[a]!r} and {labels[b]!r}): {_MAP_HINT}"
+        ) from None
 
 
 def _orientation(f: Any, sid: str, path: Path, n: int) -> np.ndarray | None:

@@ -48,8 +48,8 @@ import torch
 
 from fusepose.capture.ahrs import fusion_on_complete_rows
 from fusepose.capture.imu_files import ImuStream, first_not_unit
-from fusepose.capture.sensor_labels import LABEL_BONES, bone_of_label
-from fusepose.capture.xsens_folder import read_sensor_map
+from fusepose.capture.sensor_labels import LabelsNameNoBones, bones_of_labels
+from fusepose.capture.xsens_folder import mapped_sensors
 from fusepose.io.errors import FormatError
 from fusepose.io.text import read_text
 
@@ -283,26 +283,17 @@ def _from_raw(
 def _bones(points: list[str], sensor_map, where: Path) -> dict[str, str]:
     """``{tracked point: bone}``: the map's, else the labels' (module docstring)."""
     if sensor_map is not None:
-        mapping = read_sensor_map(sensor_map)
-        by_upper = {p.upper(): p for p in points}
-        absent = [s for s in mapping if s not in by_upper]
-        if absent:
+        return mapped_sensors(sensor_map, points, where, "tracked point")
+    try:
+        return bones_of_labels({p: p for p in points})
+    except LabelsNameNoBones as e:
+        if e.both is None:
             raise FormatError(
-                f"{sensor_map}: tracked points {absent} are not in {where} ({points})"
-            )
-        return {by_upper[s]: bone for s, bone in mapping.items()}
-    names = {p: bone_of_label(p) for p in points}
-    if not LABEL_BONES & set(names.values()):
+                f"{where}: no tracked point names a bone ({points}): give a sensor map "
+                "(--imu-map map.csv: 'tracked_point,bone' rows)"
+            ) from None
+        a, b, bone = e.both
         raise FormatError(
-            f"{where}: no tracked point names a bone ({points}): give a sensor map "
-            "(--imu-map map.csv: 'tracked_point,bone' rows)"
-        )
-    seen: dict[str, str] = {}
-    for p, bone in names.items():
-        if bone in seen:
-            raise FormatError(
-                f"{where}: tracked points {seen[bone]!r} and {p!r} are both {bone!r}: give a "
-                "sensor map (--imu-map)"
-            )
-        seen[bone] = p
-    return names
+            f"{where}: tracked points {a!r} and {b!r} are both {bone!r}: give a sensor map "
+            "(--imu-map)"
+        ) from None

@@ -20,6 +20,7 @@ returned as they are: no bone of fusepose's skeletons (the pipeline names them i
 from __future__ import annotations
 
 import re
+from collections.abc import Mapping
 
 #: A label's limb part (lower case, no separators) -> fusepose's bone, after the side.
 LIMB_PARTS = {
@@ -51,3 +52,30 @@ def bone_of_label(label: str) -> str:
         if part != key and part in LIMB_PARTS:
             return f"{side}_{LIMB_PARTS[part]}"
     return label
+
+
+class LabelsNameNoBones(ValueError):
+    """The labels name no bone (``both`` None), or two sensors ``both = (a, b, bone)`` one bone:
+    the reader says so of its file and asks for a sensor map."""
+
+    def __init__(self, both: tuple[str, str, str] | None = None) -> None:
+        super().__init__("no label names a bone" if both is None else f"two sensors are {both[2]}")
+        self.both = both
+
+
+def bones_of_labels(labels: Mapping[str, str]) -> dict[str, str]:
+    """``{sensor: bone}`` of sensors named by their body-location ``labels`` (``{sensor:
+    label}``, :func:`bone_of_label`), for a file read without a sensor map.
+
+    Raises:
+        LabelsNameNoBones: no label names a bone, or two name the same one.
+    """
+    names = {s: bone_of_label(label) for s, label in labels.items()}
+    if not LABEL_BONES & set(names.values()):
+        raise LabelsNameNoBones()
+    seen: dict[str, str] = {}
+    for s, bone in names.items():
+        if bone in seen:
+            raise LabelsNameNoBones((seen[bone], s, bone))
+        seen[bone] = s
+    return names

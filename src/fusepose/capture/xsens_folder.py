@@ -16,6 +16,8 @@ ID the map lacks names the map.
 from __future__ import annotations
 
 import re
+import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass
 from os import PathLike
 from pathlib import Path
@@ -65,6 +67,33 @@ def read_sensor_map(path: str | PathLike[str]) -> dict[str, str]:
     if not out:
         raise FormatError(f"{path}:1:1: no 'sensor_id,bone' rows")
     return out
+
+
+def mapped_sensors(
+    sensor_map: str | PathLike[str], ids: Sequence[str], where: str | PathLike[str], what: str
+) -> dict[str, str]:
+    """``{sensor id as the file has it: bone}`` of the map's sensors, for a file that holds every
+    sensor (an APDM recording, a BIDS motion recording): IDs compared upper-cased; the file's
+    sensors the map leaves out are named in a warning and not read.
+
+    Args:
+        ids: the file's sensor IDs; ``where``: the file; ``what``: what it calls a sensor.
+
+    Raises:
+        FormatError: naming the map, for a sensor of the map the file does not have.
+    """
+    mapping = read_sensor_map(sensor_map)
+    by_upper = {s.upper(): s for s in ids}
+    absent = [s for s in mapping if s not in by_upper]
+    if absent:
+        raise FormatError(f"{sensor_map}: {what}s {absent} are not in {where} (it has {list(ids)})")
+    unmapped = [s for s in ids if s.upper() not in mapping]
+    if unmapped:
+        warnings.warn(
+            f"{where}: {what}s {unmapped} are not in the map {sensor_map} and are not read",
+            stacklevel=3,
+        )
+    return {by_upper[s]: bone for s, bone in mapping.items()}
 
 
 @dataclass
