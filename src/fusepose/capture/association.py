@@ -53,10 +53,10 @@ from scipy.optimize import linear_sum_assignment
 
 from fusepose.capture.keypoints import CaptureDetections
 from fusepose.capture.track_joining import (
-    SIZE_SAMPLES,
     body_sizes,
     join_tracks,
     size_differences,
+    spread_rows,
 )
 from fusepose.geometry.cameras import Camera, stack_projections
 from fusepose.geometry.triangulation import triangulate
@@ -546,16 +546,11 @@ def _joined(pieces, centres, keypoints, max_rejoin_gap: int, per_frame_mm: float
     end = torch.tensor([t for _, (t, _) in ends], dtype=torch.long)
     if max_rejoin_gap <= 0 or len(pieces) < 2:
         return join_tracks(first, last, start, end, max_rejoin_gap, per_frame_mm, jump_mm)
-    picked = [[rows[k] for k in _spread(len(rows), SIZE_SAMPLES)] for rows in pieces]
+    picked = [[rows[k] for k in spread_rows(len(rows))] for rows in pieces]
     sizes = body_sizes([torch.stack([keypoints[t][i] for t, i in rows]) for rows in picked])
     return join_tracks(
         first, last, start, end, max_rejoin_gap, per_frame_mm, jump_mm, size_differences(sizes)
     )
-
-
-def _spread(n: int, most: int) -> list[int]:
-    """At most ``most`` indices of ``range(n)``, evenly spread from the first to the last."""
-    return torch.linspace(0, n - 1, min(n, most)).round().long().unique().tolist() if n else []
 
 
 def _one_person(

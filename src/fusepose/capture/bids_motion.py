@@ -171,10 +171,8 @@ def _columns(
 def _quaternions(data: np.ndarray, cols: list[int], where: str) -> torch.Tensor:
     q = data[:, cols]
     q = np.where(np.isfinite(q).all(-1, keepdims=True), q, np.nan)
-    big = np.abs(q).max(-1, keepdims=True)  # scaled first: a value of 1e308 does not overflow
-    with np.errstate(invalid="ignore", divide="ignore"):
-        norm = np.where(big[:, 0] > 0, big[:, 0] * np.linalg.norm(q / big, axis=-1), 0.0)
-    norm = np.where(np.isfinite(q).all(-1), norm, np.nan)  # a missing reading: no norm
+    with np.errstate(over="ignore"):  # a value of 1e308: an infinite norm, off unit norm
+        norm = np.linalg.norm(q, axis=-1)
     k = first_not_unit(torch.from_numpy(norm))
     if k is not None:
         raise FormatError(f"{where}: sample {k + 1} has norm {norm[k]:.3g}, not a unit quaternion")

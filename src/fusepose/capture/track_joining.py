@@ -35,23 +35,28 @@ SIZE_SAMPLES = 64
 RIGID_SPREAD = 0.05
 
 
+def spread_rows(n: int, most: int = SIZE_SAMPLES) -> list[int]:
+    """At most ``most`` of the row indices ``range(n)``, evenly spread from the first to the last:
+    the frames of a track :func:`body_sizes` is given."""
+    return torch.linspace(0, n - 1, min(n, most)).round().long().unique().tolist() if n else []
+
+
 def body_sizes(keypoints: list[torch.Tensor]) -> torch.Tensor:
     """``(N, P)`` each track's median distance (mm) between the keypoint pairs that keep it,
     NaN where the track does not give it; ``keypoints`` holds per track ``(n, K, 3)`` world mm
-    triangulated keypoints (NaN where missing; at most :data:`SIZE_SAMPLES` frames are used).
-    ``P`` is 0 where no pair is rigid enough (:data:`RIGID_SPREAD`)."""
+    triangulated keypoints of some of its frames (NaN where missing; :func:`spread_rows` picks
+    them). ``P`` is 0 where no pair is rigid enough (:data:`RIGID_SPREAD`)."""
     if not keypoints:
         return torch.zeros(0, 0, dtype=torch.float64)
     K = keypoints[0].shape[1]
     i, j = torch.triu_indices(K, K, 1)
     medians, spreads = [], []
     for X in keypoints:
-        at = torch.linspace(0, len(X) - 1, min(len(X), SIZE_SAMPLES)).round().long().unique()
-        d = (X[at][:, i] - X[at][:, j]).double().norm(dim=-1)  # (n, pairs)
+        d = (X[:, i] - X[:, j]).double().norm(dim=-1)  # (n, pairs)
         m = d.nanmedian(dim=0).values
         medians.append(m)
         spread = (d - m).abs().nanmedian(dim=0).values / m
-        spreads.append(spread if len(at) >= 5 else torch.full_like(m, torch.nan))
+        spreads.append(spread if len(X) >= 5 else torch.full_like(m, torch.nan))
     spread = torch.stack(spreads).nanmedian(dim=0).values  # (pairs,) over the tracks
     rigid = spread < RIGID_SPREAD
     return torch.stack(medians)[:, rigid]

@@ -169,8 +169,6 @@ def read_deeplabcut_csv(path: str | PathLike[str], individual: str | None = None
 
 def _h5_as_csv(path: Path) -> str:
     """The CSV text DeepLabCut would have written for its ``.h5`` file ``path``."""
-    if not path.is_file():
-        raise FormatError(f"{path}: no such file")
     if not h5py_available():
         raise FormatError(
             f"{path}: DeepLabCut's .h5 predictions are read through h5py, which is not installed "

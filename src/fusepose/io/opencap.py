@@ -36,7 +36,7 @@ import torch
 from fusepose.geometry.cameras import Camera, camera_problems, rotation_problem
 from fusepose.geometry.distortion import opencv_distortion
 from fusepose.io.errors import FormatError
-from fusepose.io.people import last_number
+from fusepose.io.people import number_order
 from fusepose.io.safe_pickle import safe_loads
 
 __all__ = ["CALIBRATION_NAME", "is_opencap_calibration", "opencap_files", "read_opencap_rig"]
@@ -44,12 +44,6 @@ __all__ = ["CALIBRATION_NAME", "is_opencap_calibration", "opencap_files", "read_
 #: The file name of one camera's calibration in an OpenCap session.
 CALIBRATION_NAME = "cameraIntrinsicsExtrinsics.pickle"
 _KEYS = {"intrinsicMat": (3, 3), "distortion": None, "rotation": (3, 3), "translation": (3,)}
-
-
-def _by_number(paths: list[Path], name) -> list[Path]:
-    return sorted(
-        paths, key=lambda p: (n if (n := last_number(name(p))) is not None else -1, name(p))
-    )
 
 
 def opencap_files(folder: str | PathLike[str]) -> list[Path]:
@@ -60,8 +54,10 @@ def opencap_files(folder: str | PathLike[str]) -> list[Path]:
         return []
     nested = [p / CALIBRATION_NAME for p in folder.iterdir() if (p / CALIBRATION_NAME).is_file()]
     if nested:
-        return _by_number(nested, lambda p: p.parent.name)
-    return _by_number([p for p in folder.glob("*.pickle") if p.is_file()], lambda p: p.stem)
+        return sorted(nested, key=lambda p: number_order(p.parent.name))
+    return sorted(
+        (p for p in folder.glob("*.pickle") if p.is_file()), key=lambda p: number_order(p.stem)
+    )
 
 
 def is_opencap_calibration(path: str | PathLike[str]) -> bool:

@@ -73,6 +73,13 @@ def last_number(name: str) -> int | None:
     return int(m.group(1)) if m else None
 
 
+def number_order(name: str) -> tuple[int, str]:
+    """A sort key of names by their last number (``cam2`` before ``cam10``), those without one
+    first, then by name."""
+    n = last_number(name)
+    return (n if n is not None else -1, name)
+
+
 def camera_folders(folder: Path) -> list[Path]:
     """The sub-folders of ``folder``, by the last number in their names where each has one
     (``cam2_json`` before ``cam10_json``, as Pose2Sim orders them), else by name."""

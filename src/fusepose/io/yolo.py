@@ -38,7 +38,7 @@ from pathlib import Path
 import torch
 
 from fusepose.io.errors import FormatError
-from fusepose.io.people import PeopleFrames, last_number
+from fusepose.io.people import PeopleFrames, number_order
 from fusepose.io.text import is_number, read_text
 
 _STEM_FRAME = re.compile(r"^(.*?)(\d+)$")
@@ -158,7 +158,7 @@ def read_yolo_labels(
         by_stem[stem][frame] = p
     if not by_stem:
         raise ValueError(f"YOLO labels folder {folder} holds no .txt files")
-    stems = sorted(by_stem, key=lambda s: (n if (n := last_number(s)) is not None else -1, s))
+    stems = sorted(by_stem, key=number_order)
     shape: Shape | None = None
     out = []
     for stem in stems:
