@@ -18,6 +18,7 @@ from typer.testing import CliRunner
 from fusepose.capture.project_rates import freemocap_frame_rate
 from fusepose.capture.projects import discover_project
 from fusepose.cli import app
+from fusepose.io.errors import FormatError
 from fusepose.io.freemocap import BLAZEPOSE_33
 from fusepose.io.rigs import read_toml_rig
 from rig_files import write_anipose_toml
@@ -166,3 +167,21 @@ def test_the_frame_rate_from_freemocaps_timestamps(
     path.write_text("\n".join(text) + "\n")  # camera 3 at half the rate
     with pytest.raises(ValueError, match=r"timestamps\.csv: the cameras run at different rates"):
         freemocap_frame_rate(copy)
+
+
+def test_malformed_timestamps_name_file_line_and_column(tmp_path: Path) -> None:
+    folder = tmp_path / "rec" / "synchronized_videos" / "timestamps"
+    folder.mkdir(parents=True)
+    path = folder / "unix_synced_timestamps.csv"
+    rows = [f"{i},{1.7e9 + i / 30!r},{1.7e9 + i / 30!r}" for i in range(12)]
+    rows[3] = "3,1700000000.1,x"
+    path.write_text(",Cam0,Cam1\n" + "\n".join(rows) + "\n")
+    with pytest.raises(FormatError, match=r"unix_synced_timestamps\.csv:5:3: not a number: 'x'"):
+        freemocap_frame_rate(tmp_path / "rec")
+    path.write_text(
+        ",Cam0,Cam1\n"
+        + "\n".join(r for r in [f"{i},{i / 30!r},{i / 30!r}" for i in range(4)])
+        + "\n"
+    )
+    with pytest.raises(FormatError, match=r"csv:1:2: camera 'Cam0' has 4 timestamps, too few"):
+        freemocap_frame_rate(tmp_path / "rec")
